@@ -1,0 +1,267 @@
+//! Skeleton, joint limits and forward kinematics.
+//!
+//! A joint's local rotation `q_j` acts after its rest offset: `G_j = G_parent(j) · T(offset_j) · R(q_j)`.
+//! The root (joint 0) is placed by a per-pose root position: `G_0 = T(root) · T(offset_0) · R(q_0)`.
+//!
+//! Joint limits are boxes on the Euler angles `(x, y, z)` of the local rotation written as
+//! `R = Rz(z) · Ry(y) · Rx(x)` (the ZYX order of CMU BVH files), in radians.
+
+use glam::{EulerRot, Quat, Vec3};
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+
+/// Per-joint box limits on `(x, y, z)` Euler angles (radians, `R = Rz·Ry·Rx`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct JointLimits {
+    pub lower: Vec<Vec3>,
+    pub upper: Vec<Vec3>,
+}
+
+/// Euler angles `(x, y, z)` of `q` for `R = Rz(z)·Ry(y)·Rx(x)`.
+pub fn quat_to_euler(q: Quat) -> Vec3 {
+    let (z, y, x) = q.to_euler(EulerRot::ZYX);
+    Vec3::new(x, y, z)
+}
+
+/// The rotation `Rz(e.z)·Ry(e.y)·Rx(e.x)`.
+pub fn euler_to_quat(e: Vec3) -> Quat {
+    Quat::from_euler(EulerRot::ZYX, e.z, e.y, e.x)
+}
+
+impl JointLimits {
+    /// `q` projected into joint `j`'s box (by clamping its Euler angles).
+    pub fn clamp(&self, j: usize, q: Quat) -> Quat {
+        let (lo, hi) = (self.lower[j], self.upper[j]);
+        // A free joint (full ±π box) needs no projection; skipping it avoids needless Euler
+        // round trips near gimbal lock.
+        if lo.cmple(Vec3::splat(-std::f32::consts::PI + 1e-6)).all()
+            && hi.cmpge(Vec3::splat(std::f32::consts::PI - 1e-6)).all()
+        {
+            return q;
+        }
+        let e = quat_to_euler(q);
+        let c = e.clamp(lo, hi);
+        if c == e {
+            q
+        } else {
+            euler_to_quat(c)
+        }
+    }
+
+    /// How far (radians, ≥ 0) `q` lies outside joint `j`'s box: the largest per-angle excess.
+    pub fn violation(&self, j: usize, q: Quat) -> f32 {
+        let e = quat_to_euler(q);
+        let below = (self.lower[j] - e).max(Vec3::ZERO);
+        let above = (e - self.upper[j]).max(Vec3::ZERO);
+        below.max(above).max_element()
+    }
+}
+
+/// A joint hierarchy: parents come before children, joint 0 is the only root.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Skeleton {
+    parents: Vec<i32>,
+    offsets: Vec<Vec3>,
+    limits: JointLimits,
+}
+
+impl Skeleton {
+    /// Checks the hierarchy: `parents[0] == -1`, `0 <= parents[j] < j` for every other joint,
+    /// finite offsets, `lower <= upper`.
+    pub fn new(parents: Vec<i32>, offsets: Vec<Vec3>, limits: JointLimits) -> Result<Self> {
+        let n = parents.len();
+        if n == 0 {
+            return Err(Error::input("skeleton: no joints"));
+        }
+        if offsets.len() != n || limits.lower.len() != n || limits.upper.len() != n {
+            return Err(Error::input(format!(
+                "skeleton: {} parents but {} offsets, {} lower and {} upper limits",
+                n,
+                offsets.len(),
+                limits.lower.len(),
+                limits.upper.len()
+            )));
+        }
+        if parents[0] != -1 {
+            return Err(Error::input(
+                "skeleton: joint 0 must be the root (parent -1)",
+            ));
+        }
+        for (j, &p) in parents.iter().enumerate().skip(1) {
+            if p < 0 || p as usize >= j {
+                return Err(Error::input(format!(
+                    "skeleton: joint {j} has parent {p}; parents must come before children"
+                )));
+            }
+        }
+        for (j, off) in offsets.iter().enumerate() {
+            if !off.is_finite() {
+                return Err(Error::input(format!(
+                    "skeleton: joint {j} has a non-finite offset"
+                )));
+            }
+            let (lo, hi) = (limits.lower[j], limits.upper[j]);
+            if !lo.is_finite() || !hi.is_finite() || lo.cmpgt(hi).any() {
+                return Err(Error::input(format!(
+                    "skeleton: joint {j} has limits lower {lo} > upper {hi} or non-finite"
+                )));
+            }
+        }
+        Ok(Skeleton {
+            parents,
+            offsets,
+            limits,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.parents.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.parents.is_empty()
+    }
+    pub fn parents(&self) -> &[i32] {
+        &self.parents
+    }
+    pub fn offsets(&self) -> &[Vec3] {
+        &self.offsets
+    }
+    pub fn limits(&self) -> &JointLimits {
+        &self.limits
+    }
+
+    /// World positions and rotations of one pose. `rotations.len() == self.len()`;
+    /// the outputs must have the same length.
+    pub fn forward_into(
+        &self,
+        rotations: &[Quat],
+        root: Vec3,
+        positions: &mut [Vec3],
+        globals: &mut [Quat],
+    ) {
+        for j in 0..self.len() {
+            let local = rotations[j];
+            let p = self.parents[j];
+            if p < 0 {
+                positions[j] = root + self.offsets[j];
+                globals[j] = local;
+            } else {
+                let p = p as usize;
+                positions[j] = positions[p] + globals[p] * self.offsets[j];
+                globals[j] = globals[p] * local;
+            }
+        }
+    }
+
+    /// World positions and rotations of one pose, as new vectors.
+    pub fn forward(&self, rotations: &[Quat], root: Vec3) -> (Vec<Vec3>, Vec<Quat>) {
+        let mut pos = vec![Vec3::ZERO; self.len()];
+        let mut rot = vec![Quat::IDENTITY; self.len()];
+        self.forward_into(rotations, root, &mut pos, &mut rot);
+        (pos, rot)
+    }
+
+    /// Batched FK over `F` poses: `rotations` is `F·J` row-major, `roots` is `F`.
+    /// Fills `positions` and `globals` (each `F·J`). Parallel over poses.
+    pub fn forward_batch(
+        &self,
+        rotations: &[Quat],
+        roots: &[Vec3],
+        positions: &mut [Vec3],
+        globals: &mut [Quat],
+    ) -> Result<()> {
+        let j = self.len();
+        let f = roots.len();
+        if rotations.len() != f * j || positions.len() != f * j || globals.len() != f * j {
+            return Err(Error::input(format!(
+                "forward: {} rotations for {f} poses of {j} joints",
+                rotations.len()
+            )));
+        }
+        positions
+            .par_chunks_mut(j)
+            .zip(globals.par_chunks_mut(j))
+            .zip(rotations.par_chunks(j).zip(roots.par_iter()))
+            .for_each(|((pos, glob), (rot, root))| self.forward_into(rot, *root, pos, glob));
+        Ok(())
+    }
+
+    /// Index of every joint's children, in order.
+    pub fn children(&self) -> Vec<Vec<usize>> {
+        let mut c = vec![Vec::new(); self.len()];
+        for (j, &p) in self.parents.iter().enumerate().skip(1) {
+            c[p as usize].push(j);
+        }
+        c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn chain() -> Skeleton {
+        let n = 3;
+        Skeleton::new(
+            vec![-1, 0, 1],
+            vec![Vec3::ZERO, Vec3::X, Vec3::X],
+            JointLimits {
+                lower: vec![Vec3::splat(-3.2); n],
+                upper: vec![Vec3::splat(3.2); n],
+            },
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn fk_chain_bends() {
+        let s = chain();
+        let q = Quat::from_rotation_z(std::f32::consts::FRAC_PI_2);
+        let (p, _) = s.forward(
+            &[Quat::IDENTITY, q, Quat::IDENTITY],
+            Vec3::new(0.0, 1.0, 0.0),
+        );
+        assert!((p[1] - Vec3::new(1.0, 1.0, 0.0)).length() < 1e-6);
+        assert!((p[2] - Vec3::new(1.0, 2.0, 0.0)).length() < 1e-6);
+    }
+
+    #[test]
+    fn rejects_bad_parent_order() {
+        let l = JointLimits {
+            lower: vec![Vec3::ZERO; 2],
+            upper: vec![Vec3::ZERO; 2],
+        };
+        assert!(Skeleton::new(vec![-1, 1], vec![Vec3::ZERO; 2], l).is_err());
+    }
+
+    #[test]
+    fn euler_round_trip_and_clamp() {
+        let e = Vec3::new(0.3, -0.2, 0.5);
+        let back = quat_to_euler(euler_to_quat(e));
+        assert!((back - e).length() < 1e-5);
+        let l = JointLimits {
+            lower: vec![Vec3::new(0.0, -0.1, -0.1)],
+            upper: vec![Vec3::new(1.0, 0.1, 0.1)],
+        };
+        let c = l.clamp(0, euler_to_quat(e));
+        assert!(l.violation(0, c) < 1e-5);
+        assert!(l.violation(0, euler_to_quat(e)) > 0.3);
+    }
+
+    #[test]
+    fn batch_matches_single() {
+        let s = chain();
+        let rots: Vec<Quat> = (0..30)
+            .map(|i| Quat::from_rotation_y(i as f32 * 0.1))
+            .collect();
+        let roots: Vec<Vec3> = (0..10).map(|i| Vec3::splat(i as f32)).collect();
+        let mut pos = vec![Vec3::ZERO; 30];
+        let mut glob = vec![Quat::IDENTITY; 30];
+        s.forward_batch(&rots, &roots, &mut pos, &mut glob).unwrap();
+        for f in 0..10 {
+            let (p, _) = s.forward(&rots[f * 3..f * 3 + 3], roots[f]);
+            assert_eq!(&pos[f * 3..f * 3 + 3], &p[..]);
+        }
+    }
+}

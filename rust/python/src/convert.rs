@@ -1,0 +1,122 @@
+//! Shared glue: array conversion, the GIL-free guarded call, and the error mapping.
+//!
+//! Every binding runs its work through [`run`], which releases the GIL and turns both core
+//! errors and panics into exceptions of `manipret.errors`; a panic never reaches Python as
+//! `PanicException`.
+
+use std::panic::{catch_unwind, AssertUnwindSafe};
+
+use glam::{Quat, Vec3};
+use manipret_core::Error;
+use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use pyo3::prelude::*;
+use pyo3::types::PyString;
+
+/// A pair of float32 arrays returned to Python.
+pub type Arrays2<'py, A, B> = (Bound<'py, A>, Bound<'py, B>);
+
+/// Raise the `manipret.errors` exception that matches `err`.
+pub fn to_pyerr(py: Python<'_>, err: Error) -> PyErr {
+    let (class, msg) = match &err {
+        Error::Input(m) => ("InputError", m.clone()),
+        Error::Scene(m) => ("SceneError", m.clone()),
+        Error::Model(m) => ("ModelError", m.clone()),
+        Error::Compute(m) => ("ManipretError", m.clone()),
+    };
+    error_class(py, class, msg)
+}
+
+fn error_class(py: Python<'_>, class: &str, msg: String) -> PyErr {
+    match py.import("manipret.errors").and_then(|m| m.getattr(class)) {
+        Ok(cls) => match cls.call1((PyString::new(py, &msg),)) {
+            Ok(inst) => PyErr::from_value(inst),
+            Err(e) => e,
+        },
+        Err(e) => e,
+    }
+}
+
+/// Run `f` without the GIL; core errors and panics become `manipret` exceptions.
+pub fn run<T, F>(py: Python<'_>, f: F) -> PyResult<T>
+where
+    T: Send,
+    F: FnOnce() -> Result<T, Error> + Send,
+{
+    let outcome = py.detach(|| catch_unwind(AssertUnwindSafe(f)));
+    match outcome {
+        Ok(Ok(v)) => Ok(v),
+        Ok(Err(e)) => Err(to_pyerr(py, e)),
+        Err(panic) => {
+            let what = panic
+                .downcast_ref::<&str>()
+                .map(|s| s.to_string())
+                .or_else(|| panic.downcast_ref::<String>().cloned())
+                .unwrap_or_else(|| "unknown panic".into());
+            Err(error_class(
+                py,
+                "ManipretError",
+                format!("internal error in manipret core (please report): {what}"),
+            ))
+        }
+    }
+}
+
+fn shape_err(py: Python<'_>, name: &str, want: &str, got: &[usize]) -> PyErr {
+    to_pyerr(
+        py,
+        Error::input(format!("{name}: expected shape {want}, got {got:?}")),
+    )
+}
+
+/// `(n, 3)` float32 → `Vec<Vec3>`.
+pub fn vec3s(py: Python<'_>, name: &str, a: &PyReadonlyArray2<'_, f32>) -> PyResult<Vec<Vec3>> {
+    let v = a.as_array();
+    if v.shape()[1] != 3 {
+        return Err(shape_err(py, name, "(n, 3)", v.shape()));
+    }
+    Ok(v.rows()
+        .into_iter()
+        .map(|r| Vec3::new(r[0], r[1], r[2]))
+        .collect())
+}
+
+/// `(f, j, 4)` xyzw float32 → flat `Vec<Quat>` of `f·j`, with `(f, j)`.
+pub fn quats3(
+    py: Python<'_>,
+    name: &str,
+    a: &PyReadonlyArray3<'_, f32>,
+) -> PyResult<(Vec<Quat>, usize, usize)> {
+    let v = a.as_array();
+    let s = v.shape();
+    if s[2] != 4 {
+        return Err(shape_err(py, name, "(f, j, 4)", s));
+    }
+    let (f, j) = (s[0], s[1]);
+    let mut out = Vec::with_capacity(f * j);
+    for fi in 0..f {
+        for ji in 0..j {
+            out.push(Quat::from_xyzw(
+                v[[fi, ji, 0]],
+                v[[fi, ji, 1]],
+                v[[fi, ji, 2]],
+                v[[fi, ji, 3]],
+            ));
+        }
+    }
+    Ok((out, f, j))
+}
+
+/// `(n,)` int32 → `Vec<i32>`.
+pub fn ints(a: &PyReadonlyArray1<'_, i32>) -> Vec<i32> {
+    a.as_array().iter().copied().collect()
+}
+
+/// Flatten `Vec3`s into `n·3` floats (for `(n, 3)` output arrays).
+pub fn flat3(v: &[Vec3]) -> Vec<f32> {
+    v.iter().flat_map(|p| p.to_array()).collect()
+}
+
+/// Flatten `Quat`s into `n·4` xyzw floats.
+pub fn flat4(v: &[Quat]) -> Vec<f32> {
+    v.iter().flat_map(|q| q.to_array()).collect()
+}

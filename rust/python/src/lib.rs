@@ -1,0 +1,14 @@
+//! `manipret._core`: the PyO3 layer. Each submodule binds one part of the core; this file only
+//! registers them. Nothing here computes: it converts arrays, releases the GIL, maps errors.
+
+use pyo3::prelude::*;
+
+mod convert;
+mod kinematics;
+
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add("__version__", env!("CARGO_PKG_VERSION"))?;
+    kinematics::register(m)?;
+    Ok(())
+}
