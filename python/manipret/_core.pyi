@@ -2,11 +2,10 @@
 # `python -m mypy.stubtest manipret._core` in CI. Arrays are C-contiguous float32 (geometry)
 # or int32 (indices); shapes are in the docstrings of the Python wrappers that call these.
 
-from typing import final
+from typing import TypeAlias, final
 
 import numpy as np
 from numpy.typing import NDArray
-from typing_extensions import TypeAlias
 
 __all__ = ["__version__", "CoreSkeleton"]
 
