@@ -1,0 +1,488 @@
+"""The retargeting pipeline (DESIGN.md §1, §3.5–3.7), for poses and whole motions.
+
+Per frame:
+
+1. **classify** — the three features of the source pose in the source scene go through the
+   manipulation classifier; labels are smoothed over time (no segment shorter than
+   ``label_min_duration``);
+2. **contacts** — every contact joint (hands, elbows, pelvis, back, feet) near a source part
+   becomes a contact whose *kind* follows from the joint, the part's role and the label:
+   hands on the task part of a manipulating frame are ``manipulation``; pelvis on a seat, back
+   on a backrest, feet on the floor are ``support``; the rest (an elbow on the desk…) are
+   ``auxiliary``;
+3. **descriptors** — the source joints are encoded against sample points of the source scene
+   and transferred to the corresponding target samples (relationship descriptors);
+4. **reference pose** — manipulating frames: the generator builds a pose for the target task
+   plane with the hands on the transferred hand points; other frames: the source pose itself
+   (turned to face the target workplace, pelvis at its transferred position);
+5. **prioritised IK** — manipulating frames keep the hands on the task plane first, the feet
+   on the floor next, and the seat only when it is within reach of the reference pelvis;
+   other frames keep the support contacts first and ignore auxiliary ones;
+6. **motion** — frames are solved in order, warm-started from the previous one; stance feet
+   are pinned where they landed; at a label change the two branches are blended over
+   ``transition`` seconds while the contacts kept by both stay pinned; body points that end
+   up inside the target furniture are pushed out and the frame solved again.
+
+The result carries the retargeted :class:`Motion` (same skeleton as the input), per-frame
+labels and contacts, and a :class:`~manipret.metrics.QualityReport`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .classifier import ManipulationClassifier
+from .correspond import Correspondence, correspond
+from .descriptors import RelationshipDescriptors
+from .errors import InputError
+from .features import manipulation_features
+from .generator import ReferencePoseGenerator, _body_height, hand_normal_angle
+from .ik import solve_ik
+from .metrics import QualityReport, body_points, foot_contacts
+from .motion import Motion
+from .rotations import quat_from_axis_angle, quat_multiply, quat_slerp
+from .scene import Scene
+from .surfaces import sample_points, support_regions, task_plane
+from .synth import Workplace, workplace_of
+
+__all__ = ["RetargetOptions", "Contact", "RetargetResult", "retarget", "CONTACT_KINDS"]
+
+UP = np.array([0.0, 1.0, 0.0])
+CONTACT_KINDS = ("manipulation", "support", "auxiliary")
+
+
+@dataclass(frozen=True)
+class RetargetOptions:
+    """Tunable parameters of :func:`retarget` (lengths in metres, durations in seconds).
+
+    samples : sample points per scene for the descriptors; seed : their seed.
+    contact_distance : extra distance beyond each joint's rest clearance (see
+        :data:`CONTACT_CLEARANCE`) under which a joint touches a part.
+    label_min_duration : shortest label segment kept; shorter ones join their neighbours.
+    transition : blending window at a label change.
+    seat_reach : a manipulating frame keeps the seat when the transferred pelvis is this
+        close to the generated one; otherwise the seat contact is sacrificed.
+    penetration_margin : how far out of the furniture a penetrating point is pushed.
+    penetration_passes : push-out rounds per frame.
+    """
+
+    samples: int = 3000
+    seed: int = 0
+    contact_distance: float = 0.05
+    label_min_duration: float = 0.4
+    transition: float = 0.6
+    seat_reach: float = 0.12
+    penetration_margin: float = 0.01
+    penetration_passes: int = 2
+    posture_weight: float = 0.1
+
+
+#: Distance (m, for a 1.75 m body) from a contact joint to the surface it rests on when the
+#: contact is tight: the wrist above the desk, the hip joint above the seat, the ankle above
+#: the floor. A joint is in contact when it is within this plus ``contact_distance``.
+CONTACT_CLEARANCE: dict[str, float] = {
+    "left_hand": 0.04,
+    "right_hand": 0.04,
+    "left_forearm": 0.04,
+    "right_forearm": 0.04,
+    "pelvis": 0.09,
+    "chest": 0.11,
+    "spine": 0.11,
+    "left_foot": 0.07,
+    "right_foot": 0.07,
+}
+
+
+@dataclass
+class Contact:
+    """One contact of one frame.
+
+    frame, joint (name), part (target part name, or ``None`` when the target has no
+    counterpart), kind (``manipulation``/``support``/``auxiliary``), status (``kept``,
+    ``sacrificed`` or ``ignored``), error (m: change of the joint's distance to the
+    corresponding surface from source to target; NaN without a counterpart).
+    """
+
+    frame: int
+    joint: str
+    source_part: str
+    part: str | None
+    kind: str
+    status: str
+    error: float
+
+
+@dataclass
+class RetargetResult:
+    """What :func:`retarget` returns.
+
+    motion : the retargeted Motion (input skeleton, same frames and fps).
+    labels : (F,) bool, manipulating (after smoothing); scores : (F,) classifier decision
+    values (> 0: manipulating); raw_labels : (F,) before smoothing.
+    contacts : every contact of every frame; report : the quality report.
+    correspondence : the sample correspondence used.
+    """
+
+    motion: Motion
+    labels: NDArray[np.bool_]
+    scores: NDArray[np.float32]
+    raw_labels: NDArray[np.bool_]
+    contacts: list[Contact]
+    report: QualityReport
+    correspondence: Correspondence
+    source_positions: NDArray[np.float32] = field(repr=False)
+
+    def contacts_of(self, frame: int) -> list[Contact]:
+        return [c for c in self.contacts if c.frame == frame]
+
+
+def smooth_labels(raw: NDArray[np.bool_], min_frames: int) -> NDArray[np.bool_]:
+    """Remove label segments shorter than ``min_frames`` (they join the previous segment, or
+    the next one at the start), so a label never flickers for a frame."""
+    lab = np.asarray(raw, dtype=bool).copy()
+    if min_frames <= 1 or lab.size == 0:
+        return lab
+    changed = True
+    while changed:
+        changed = False
+        edges = np.flatnonzero(np.diff(lab.astype(np.int8))) + 1
+        starts = np.concatenate([[0], edges])
+        ends = np.concatenate([edges, [lab.size]])
+        lengths = ends - starts
+        if len(lengths) <= 1:
+            break
+        k = int(np.argmin(lengths))
+        if lengths[k] < min_frames:
+            lab[starts[k] : ends[k]] = ~lab[starts[k]]
+            changed = True
+    return lab
+
+
+def _yaw_of(f: NDArray) -> float:
+    return float(np.arctan2(f[0], f[2]))
+
+
+def _part_map(source: Scene, target: Scene) -> dict[int, int | None]:
+    """Source part → corresponding target part, by role: task → task plane part, seat →
+    primary seat, floor → floor; ``None`` where the target has none."""
+    out: dict[int, int | None] = {}
+    tgt_task = target.part_index(task_plane(target).part) if target.parts_with_role("task") else None
+    tgt_sup = support_regions(target)
+    tgt_seat = tgt_sup.seats[0].part if tgt_sup.seats else None
+    tgt_floor = tgt_sup.floor.part if tgt_sup.floor is not None else None
+    src_sup = support_regions(source)
+    src_seats = {r.part for r in src_sup.seats}
+    for i, p in enumerate(source.parts):
+        if p.role == "task":
+            out[i] = tgt_task
+        elif p.name == "floor":
+            out[i] = tgt_floor
+        elif i in src_seats:
+            out[i] = tgt_seat
+        else:
+            out[i] = None
+    return out
+
+
+def retarget(
+    motion: Motion,
+    source: Scene,
+    target: Scene,
+    *,
+    classifier: ManipulationClassifier | None = None,
+    generator: ReferencePoseGenerator | None = None,
+    correspondence: Correspondence | None = None,
+    options: RetargetOptions | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> RetargetResult:
+    """Retarget ``motion`` (interacting with ``source``) to the ``target`` scene.
+
+    A single pose is a one-frame Motion. ``classifier`` and ``generator`` default to the
+    models that ship with the package; ``correspondence`` defaults to the automatic one.
+    ``progress(done, total)`` is called after each frame.
+    """
+    opt = options or RetargetOptions()
+    clf = classifier or ManipulationClassifier.default()
+    gen = generator or ReferencePoseGenerator.default()
+    sk = motion.skeleton
+    n_frames = len(motion)
+    h = _body_height(sk)
+    scale = h / 1.75
+
+    src_pos, src_glob = sk.forward(motion.rotations, motion.root_positions, with_globals=True)
+
+    # 1. Classify and smooth.
+    feats = manipulation_features(src_pos, source, skeleton=sk, rotations=src_glob)
+    scores = np.asarray(clf.decision_function(feats), dtype=np.float32)
+    raw = scores > 0
+    labels = smooth_labels(raw, max(1, int(round(opt.label_min_duration * motion.fps))))
+
+    # 2. Correspondence and descriptors.
+    samples = sample_points(source, opt.samples, opt.seed)
+    corr = correspondence or correspond(source, target, samples)
+    desc = RelationshipDescriptors.encode(
+        src_pos, samples.positions, samples.frames, samples.normals, body_height=h, mask=corr.matched
+    )
+    moved = desc.transfer(corr.positions, corr.frames)
+
+    # 3. Source contacts.
+    src_wp, tgt_wp = workplace_of(source), workplace_of(target)
+    part_map = _part_map(source, target)
+    contact_roles = [r for r in CONTACT_CLEARANCE if r in sk.roles]
+    cj = np.array([sk.role(r) for r in contact_roles])
+    cp = source.closest_points(src_pos[:, cj].reshape(-1, 3))
+    src_dist = cp.distance.reshape(n_frames, len(cj))
+    src_part = cp.part.reshape(n_frames, len(cj))
+    near = src_dist < (np.array([CONTACT_CLEARANCE[r] for r in contact_roles]) * scale + opt.contact_distance)
+    seat_parts = {r.part for r in support_regions(source).seats}
+    backrest_parts = set(support_regions(source).backrests)
+    tgt_backrests = set(support_regions(target).backrests)
+
+    def kind_of(role: str, part: int, manip: bool) -> str:
+        prole = source.parts[part].role
+        if role.endswith("_hand") and prole == "task":
+            return "manipulation" if manip else "auxiliary"
+        if role == "pelvis" and part in seat_parts:
+            return "support"
+        if role.endswith("_foot") and source.parts[part].name == "floor":
+            return "support"
+        if role in ("chest", "spine") and part in backrest_parts:
+            return "support"
+        return "auxiliary"
+
+    # Stance feet (source): pinned in the target where they land.
+    stance = foot_contacts(src_pos, sk, source.floor, motion.fps)
+
+    # 4. Reference poses.
+    yaw_delta = _yaw_of(tgt_wp.forward) - _yaw_of(src_wp.forward)
+    turn = quat_from_axis_angle(UP, yaw_delta)
+    ref_rot = motion.rotations.astype(np.float64).copy()
+    root_j = 0
+    ref_rot[:, root_j] = quat_multiply(turn, ref_rot[:, root_j])
+    pelvis_j = sk.role("pelvis")
+    ref_root = motion.root_positions + (moved[:, pelvis_j] - src_pos[:, pelvis_j])
+
+    manip_idx = np.flatnonzero(labels)
+    gen_rot = np.zeros_like(ref_rot)
+    gen_root = np.zeros_like(ref_root)
+    if manip_idx.size:
+        lh, rh = sk.role("left_hand"), sk.role("right_hand")
+        angle = 0.5 * (
+            hand_normal_angle(src_glob[manip_idx, lh], src_wp.normal)
+            + hand_normal_angle(src_glob[manip_idx, rh], src_wp.normal)
+        )
+        hands = {"left_hand": moved[manip_idx, lh], "right_hand": moved[manip_idx, rh]}
+        g_rot, g_root, _ = gen.generate(
+            sk, tgt_wp.edge, tgt_wp.forward, tgt_wp.normal, tgt_wp.floor, hands, hand_normal_angle=angle
+        )
+        gen_rot[manip_idx] = g_rot
+        gen_root[manip_idx] = g_root
+
+    # 5./6. Solve frame by frame.
+    out_rot = np.zeros_like(motion.rotations)
+    out_root = np.zeros_like(motion.root_positions)
+    statuses: list[list[tuple[int, str]]] = []
+    win = max(1, int(round(opt.transition * motion.fps)))
+    change = np.flatnonzero(np.diff(labels.astype(np.int8))) + 1
+    foot_pin: dict[str, NDArray | None] = {"left_foot": None, "right_foot": None}
+    warm: tuple[NDArray, NDArray] | None = None
+    foot_roles = [r for r in ("left_foot", "right_foot") if r in sk.roles]
+    for f in range(n_frames):
+        # Blend weight toward the manipulating branch: 0/1 away from changes, smooth near.
+        alpha = float(labels[f])
+        for c in change:
+            d = (f - c + 0.5) / win + 0.5  # 0 at c - win/2, 1 at c + win/2
+            if 0.0 < d < 1.0:
+                s = d * d * (3 - 2 * d)
+                alpha = s if labels[c] else 1.0 - s
+        targets: dict[str, NDArray] = {}
+        prio: dict[str, int] = {}
+        frame_status: list[tuple[int, str]] = []
+        # Stance feet stay where they landed (support contacts of both branches).
+        for k, r in enumerate(foot_roles):
+            planted = bool(stance[f, k]) if stance.ndim == 2 else False
+            if planted:
+                if foot_pin[r] is None:
+                    p = moved[f, sk.role(r)].copy()
+                    p[1] = max(p[1], tgt_wp.floor + (src_pos[f, sk.role(r), 1] - (source.floor or 0.0)))
+                    foot_pin[r] = p
+                targets[r] = foot_pin[r]
+                prio[r] = 0
+            else:
+                foot_pin[r] = None
+        manip_w = alpha > 0.5
+        for k, r in enumerate(contact_roles):
+            if not near[f, k]:
+                continue
+            part = int(src_part[f, k])
+            kind = kind_of(r, part, bool(labels[f]))
+            status = "ignored"
+            if kind == "manipulation":
+                targets[r] = moved[f, sk.role(r)]
+                prio[r] = 0
+                status = "kept"
+            elif kind == "support":
+                if r.endswith("_foot"):
+                    status = "kept" if r in targets else "sacrificed"
+                elif r in ("chest", "spine") and not tgt_backrests:
+                    status = "sacrificed"
+                elif part_map.get(part) is None:
+                    status = "sacrificed"
+                elif manip_w and r == "pelvis":
+                    reach = np.linalg.norm(moved[f, pelvis_j] - gen_root[f]) if labels[f] else 0.0
+                    if reach <= opt.seat_reach * scale:
+                        targets[r] = moved[f, sk.role(r)]
+                        prio[r] = 1
+                        status = "kept"
+                    else:
+                        status = "sacrificed"
+                elif manip_w:
+                    status = "sacrificed"
+                else:
+                    targets[r] = moved[f, sk.role(r)]
+                    prio[r] = 0
+                    status = "kept"
+            frame_status.append((k, status))
+        statuses.append(frame_status)
+
+        # Posture reference: blend of the two branches.
+        if labels[f] or alpha > 0.0:
+            a_rot = gen_rot[f] if labels[f] else gen_rot[min(change, key=lambda c: abs(c - f))] if change.size else ref_rot[f]
+            a_root = gen_root[f] if labels[f] else gen_root[min(change, key=lambda c: abs(c - f))] if change.size else ref_root[f]
+            if not np.any(a_rot):
+                a_rot, a_root = ref_rot[f], ref_root[f]
+            r_rot = quat_slerp(ref_rot[f], a_rot, alpha)
+            r_root = (1 - alpha) * ref_root[f] + alpha * a_root
+        else:
+            r_rot, r_root = ref_rot[f], ref_root[f]
+        if "pelvis" not in targets:
+            targets["pelvis"] = r_root
+            prio["pelvis"] = 2
+        init = warm if warm is not None else (r_rot, r_root)
+        rot_f, root_f = _solve_frame(sk, targets, prio, r_rot, r_root, init, target, opt)
+        out_rot[f], out_root[f] = rot_f, root_f
+        warm = (rot_f, root_f)
+        if progress is not None:
+            progress(f + 1, n_frames)
+
+    result_motion = Motion(sk, out_rot, out_root, motion.fps)
+
+    # Contacts and the quality report.
+    out_pos = result_motion.positions()
+    contacts, c_src, c_tgt, c_kept, c_kind = _contact_table(
+        out_pos, src_dist, src_part, cj, contact_roles, statuses, source, target, part_map, labels, kind_of
+    )
+    pts = body_points(sk, out_pos)
+    sd = target.closest_points(pts.reshape(-1, 3)).signed_distance.reshape(n_frames, -1)
+    report = QualityReport.compute(
+        result_motion,
+        source=motion,
+        floor=target.floor,
+        source_floor=source.floor,
+        signed_distance=sd,
+        contacts=(c_src, c_tgt, c_kept),
+        contact_kinds=c_kind,
+        labels=labels,
+    )
+    return RetargetResult(result_motion, labels, scores, raw, contacts, report, corr, src_pos)
+
+
+def _solve_frame(
+    sk, targets: dict, prio: dict, ref_rot: NDArray, ref_root: NDArray, init: tuple, scene: Scene, opt: RetargetOptions
+) -> tuple[NDArray, NDArray]:
+    """One prioritised IK solve, then push-out rounds for body points inside furniture."""
+    tg = {k: np.asarray(v, dtype=np.float64)[None] for k, v in targets.items()}
+    res = solve_ik(
+        sk, tg, priorities=prio, reference=(ref_rot[None], ref_root[None]),
+        init=(np.asarray(init[0])[None], np.asarray(init[1])[None]), posture_weight=opt.posture_weight,
+    )  # fmt: skip
+    rot, root = res.rotations[0], res.root_positions[0]
+    for _ in range(opt.penetration_passes):
+        pos = sk.forward(rot, root)
+        pts, owner = _points_with_owner(sk, pos)
+        cp = scene.closest_points(pts)
+        inside = cp.signed_distance < -1e-3
+        if not inside.any():
+            break
+        extra = dict(tg)
+        extra_p = dict(prio)
+        for j in np.unique(owner[inside]):
+            name = sk.names[j]
+            if name in extra:
+                continue
+            m = inside & (owner == j)
+            k = int(np.argmin(cp.signed_distance[m]))
+            push = (-cp.signed_distance[m][k] + opt.penetration_margin) * cp.normal[m][k]
+            extra[name] = (pos[j] + push)[None]
+            extra_p[name] = 1
+        res = solve_ik(
+            sk, extra, priorities=extra_p, reference=(ref_rot[None], ref_root[None]),
+            init=(rot[None], root[None]), posture_weight=opt.posture_weight,
+        )  # fmt: skip
+        rot, root = res.rotations[0], res.root_positions[0]
+    return rot, root
+
+
+def _points_with_owner(sk, pos: NDArray) -> tuple[NDArray, NDArray]:
+    """Body points along bones (as :func:`manipret.metrics.body_points`) and, per point, the
+    child joint of its bone (the joint IK moves to take the point out)."""
+    from .metrics import body_point_joints
+
+    pts = body_points(sk, pos[None])[0]
+    owner = body_point_joints(sk)
+    return pts, owner
+
+
+def _contact_table(out_pos, src_dist, src_part, cj, roles, statuses, source, target, part_map, labels, kind_of):
+    n_frames = out_pos.shape[0]
+    c = len(roles)
+    c_src = np.full((n_frames, c), np.nan)
+    c_tgt = np.full((n_frames, c), np.nan)
+    c_kept = np.zeros((n_frames, c), dtype=bool)
+    c_kind = np.empty((n_frames, c), dtype=object)
+    c_kind[:] = "auxiliary"
+    contacts: list[Contact] = []
+    # Distance of each output joint to every target part: one query per target part.
+    tgt_d = {}
+    for tp in {v for v in part_map.values() if v is not None}:
+        tgt_d[tp] = _distance_to_part(target, tp, out_pos[:, cj].reshape(-1, 3)).reshape(n_frames, c)
+    for f in range(n_frames):
+        for k, status in statuses[f]:
+            part = int(src_part[f, k])
+            tp = part_map.get(part)
+            kind = kind_of(roles[k], part, bool(labels[f]))
+            err = float("nan")
+            c_src[f, k] = src_dist[f, k]
+            c_kind[f, k] = kind
+            if tp is not None:
+                c_tgt[f, k] = tgt_d[tp][f, k]
+                err = abs(float(c_tgt[f, k] - c_src[f, k]))
+            c_kept[f, k] = status == "kept" and tp is not None
+            contacts.append(
+                Contact(f, roles[k], source.parts[part].name, None if tp is None else target.parts[tp].name, kind, status, err)
+            )
+    return contacts, np.nan_to_num(c_src, nan=0.0), np.nan_to_num(c_tgt, nan=0.0), c_kept, c_kind
+
+
+def _distance_to_part(scene: Scene, part: int, points: NDArray) -> NDArray:
+    """Unsigned distance of ``points (n, 3)`` to one part of ``scene``."""
+    sub = Scene([scene.parts[part]], floor=None, name=f"{scene.name}/{scene.parts[part].name}")
+    cache: dict = scene._extra.setdefault("part_scenes", {})  # type: ignore[assignment]
+    sub = cache.setdefault(part, sub)
+    return np.asarray(sub.closest_points(points).distance, dtype=np.float64)
+
+
+def retarget_pose(
+    rotations: NDArray, root_position: NDArray, motion_skeleton, source: Scene, target: Scene, **kwargs
+) -> RetargetResult:
+    """Retarget a single pose (``rotations (J, 4)``, ``root_position (3,)``)."""
+    if np.asarray(rotations).ndim != 2:
+        raise InputError("retarget_pose: rotations must be (J, 4)")
+    return retarget(Motion.from_pose(motion_skeleton, rotations, root_position), source, target, **kwargs)
+
+
+del Workplace
