@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from . import reference, rotations
 from ._core import __version__ as _core_version
+from .bvh import load_bvh, save_bvh
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
 from .motion import Motion
 from .skeleton import Skeleton
@@ -25,6 +26,8 @@ __all__ = [
     "ModelError",
     "Skeleton",
     "Motion",
+    "load_bvh",
+    "save_bvh",
     "reference",
     "rotations",
 ]

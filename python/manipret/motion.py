@@ -8,6 +8,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
+from .rotations import quat_rotate
 from .skeleton import Skeleton
 
 __all__ = ["Motion"]
@@ -24,12 +25,17 @@ class Motion:
     rotations : (F, J, 4) float32, local joint rotations, xyzw.
     root_positions : (F, 3) float32, root joint position per frame, metres.
     fps : frames per second.
+    joint_offsets : optional (F, J, 3) float32, per-frame local offsets of every joint from its
+        parent, metres, replacing ``skeleton.offsets`` frame by frame (BVH position channels on
+        non-root joints); ``None`` (the usual case) means ``skeleton.offsets`` in every frame.
+        :meth:`positions` honours it; ``skeleton.forward`` does not.
     """
 
     skeleton: Skeleton
     rotations: NDArray[np.float32]
     root_positions: NDArray[np.float32]
     fps: float = 30.0
+    joint_offsets: NDArray[np.float32] | None = None
 
     def __post_init__(self) -> None:
         self.rotations = np.ascontiguousarray(self.rotations, dtype=np.float32)
@@ -47,6 +53,16 @@ class Motion:
             )
         if not (np.isfinite(self.rotations).all() and np.isfinite(self.root_positions).all()):
             raise InputError("Motion: rotations or root_positions contain NaN or Inf")
+        if self.joint_offsets is not None:
+            self.joint_offsets = np.ascontiguousarray(self.joint_offsets, dtype=np.float32)
+            if self.joint_offsets.ndim == 2:
+                self.joint_offsets = self.joint_offsets[None]
+            if self.joint_offsets.shape != (f, j, 3):
+                raise InputError(
+                    f"Motion: joint_offsets {self.joint_offsets.shape}; expected ({f}, {j}, 3)"
+                )
+            if not np.isfinite(self.joint_offsets).all():
+                raise InputError("Motion: joint_offsets contain NaN or Inf")
         if not (self.fps > 0 and np.isfinite(self.fps)):
             raise InputError(f"Motion: fps must be positive, got {self.fps}")
         self.fps = float(self.fps)
@@ -59,14 +75,26 @@ class Motion:
         return len(self)
 
     def positions(self) -> NDArray[np.float32]:
-        """World joint positions ``(F, J, 3)`` float32, metres."""
-        return self.skeleton.forward(self.rotations, self.root_positions)
+        """World joint positions ``(F, J, 3)`` float32, metres (with ``joint_offsets`` if set)."""
+        if self.joint_offsets is None:
+            return self.skeleton.forward(self.rotations, self.root_positions)
+        _, glob = self.skeleton.forward(self.rotations, self.root_positions, with_globals=True)
+        # Per-frame offsets: p_j = p_parent + G_parent · offset_j(frame), in NumPy.
+        pos = np.zeros(self.joint_offsets.shape, dtype=np.float64)
+        pos[:, 0] = self.root_positions + self.joint_offsets[:, 0]
+        for k in range(1, len(self.skeleton)):
+            p = int(self.skeleton.parents[k])
+            pos[:, k] = pos[:, p] + quat_rotate(glob[:, p], self.joint_offsets[:, k])
+        return pos.astype(np.float32)
 
     def __getitem__(self, index: slice | int) -> Motion:
         """Frames ``index`` as a new Motion (an int gives a one-frame motion)."""
         if isinstance(index, int):
             index = slice(index, index + 1 if index != -1 else None)
-        return Motion(self.skeleton, self.rotations[index], self.root_positions[index], self.fps)
+        jo = None if self.joint_offsets is None else self.joint_offsets[index]
+        return Motion(
+            self.skeleton, self.rotations[index], self.root_positions[index], self.fps, jo
+        )
 
     @classmethod
     def from_pose(
