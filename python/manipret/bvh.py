@@ -324,11 +324,18 @@ def _data(
     return values
 
 
-def _axis_quats(axis: int, angles: NDArray[np.float64]) -> NDArray[np.float64]:
-    q = np.zeros((*angles.shape, 4))
-    q[..., axis] = np.sin(0.5 * angles)
-    q[..., 3] = np.cos(0.5 * angles)
-    return q
+def _compose(degrees: NDArray[np.float64], axes: str) -> NDArray[np.float32]:
+    """float32 unit quaternions (``w >= 0``) of Euler ``degrees (F, n)`` about ``axes`` (left
+    to right). The reader and the writer's read-back check share it, so they agree bit for bit."""
+    q = None
+    for i, a in enumerate(axes):
+        half = 0.5 * np.deg2rad(degrees[:, i])
+        r = np.zeros((len(half), 4))
+        r[:, _AXIS[a]] = np.sin(half)
+        r[:, 3] = np.cos(half)
+        q = r if q is None else quat_multiply(q, r)
+    assert q is not None
+    return quat_normalize(q).astype(np.float32)
 
 
 def load_bvh(
@@ -383,19 +390,17 @@ def load_bvh(
     moved = np.zeros(j, dtype=bool)
     col = 0
     for k, node in enumerate(nodes):
-        q = None
+        axes, cols = "", []
         for c in node.channels or ():
-            v = values[:, col]
-            col += 1
-            axis = _AXIS[c[0]]
             if c.endswith("position"):
-                local[:, k, axis] = v * s
+                local[:, k, _AXIS[c[0]]] = values[:, col] * s
                 moved[k] = True
             else:
-                r = _axis_quats(axis, np.deg2rad(v))
-                q = r if q is None else quat_multiply(q, r)
-        if q is not None:
-            quats[:, k] = quat_normalize(q)
+                axes += c[0]
+                cols.append(col)
+            col += 1
+        if axes:
+            quats[:, k] = _compose(values[:, cols], axes)
     root_positions = local[:, 0].copy() if moved[0] else np.zeros((frames, 3))
     if moved[0]:
         offsets[0] = 0.0
@@ -540,8 +545,57 @@ def _layout(motion: Motion) -> tuple[list[tuple[str, ...]], list[bool], list[lis
     return chans, as_end, children, order
 
 
-def _fmt(values: NDArray[np.float64], spec: str) -> str:
-    return " ".join(format(float(v), spec) for v in values)
+_DIGITS = (6, 9, 12, 15, 17)
+
+
+def _clean(strings: NDArray[np.str_]) -> NDArray[np.str_]:
+    return np.where(
+        np.char.startswith(strings, "-0") & (strings.astype(np.float64) == 0), "0", strings
+    )
+
+
+def _length_strings(
+    values: NDArray[np.float64], metres: NDArray[np.float64], scale: float
+) -> list[str]:
+    """The shortest of 6/9/… significant digits that reads back (× ``scale``) to the same
+    float32 as ``metres``; ``values`` are in file units."""
+    want = np.asarray(metres).astype(np.float32)
+    out = np.full(len(values), "", dtype=object)
+    todo = np.ones(len(values), dtype=bool)
+    for p in _DIGITS:
+        strs = np.char.mod(f"%.{p}g", values[todo])
+        ok = (strs.astype(np.float64) * scale).astype(np.float32) == want[todo]
+        if p == _DIGITS[-1]:
+            ok[:] = True
+        idx = np.flatnonzero(todo)[ok]
+        out[idx] = _clean(strs[ok])
+        todo[idx] = False
+        if not todo.any():
+            break
+    return [str(v) for v in out]
+
+
+def _angle_strings(q32: NDArray[np.float32], axes: str) -> list[list[str]]:
+    """Per rotation channel, the angles (degrees) of ``q32 (F, 4)`` as the shortest decimals
+    whose read-back (:func:`_compose`) is the same float32 quaternion, frame by frame."""
+    f, n = len(q32), len(axes)
+    full = axes + "".join(a for a in "XYZ" if a not in axes)
+    ang = _euler_degrees(_unit_near(q32), full)[:, :n]
+    want = np.where(q32[:, 3:4] < 0, -q32, q32)  # the reader gives w >= 0
+    out = np.full((f, n), "", dtype=object)
+    todo = np.ones(f, dtype=bool)
+    for p in _DIGITS:
+        strs = np.char.mod(f"%.{p}g", ang[todo])
+        back = _compose(strs.astype(np.float64), axes)
+        ok = (back == want[todo]).all(axis=1)
+        if p == _DIGITS[-1]:
+            ok[:] = True  # fewer than 3 channels or w == 0: the best we have
+        idx = np.flatnonzero(todo)[ok]
+        out[idx] = _clean(strs[ok])
+        todo[idx] = False
+        if not todo.any():
+            break
+    return [[str(v) for v in out[:, i]] for i in range(n)]
 
 
 def save_bvh(
@@ -562,8 +616,10 @@ def save_bvh(
     path : the file to write.
     scale : metres per file unit, as in :func:`load_bvh` (``0.01`` writes centimetres).
 
-    Angles are written with 15 significant digits (so reading back gives the same float32
-    quaternions), lengths with 9 (float32 exact). Position channels are written with all three
+    Every number is written with the fewest significant digits (6, 9, 12, 15 or 17) that read
+    back to the same float32 value (angles: the same float32 quaternion), so a file read,
+    written and read again gives bit-identical rotations and positions, and a file that came
+    with short numbers keeps them. Position channels are written with all three
     axes and the root's OFFSET as zero, so readers that add OFFSET and readers that replace it
     agree.
     """
@@ -582,8 +638,10 @@ def save_bvh(
         else:
             out.append(f"{pad}{'ROOT' if k == 0 else 'JOINT'} {sk.names[k]}")
         out.append(f"{pad}{{")
-        off = np.zeros(3) if k == 0 and any(c.endswith("position") for c in chans[0]) else offs[k]
-        out.append(f"{pad}\tOFFSET {_fmt(off, '.9g')}")
+        zero = k == 0 and any(c.endswith("position") for c in chans[0])
+        off = np.zeros(3) if zero else offs[k]
+        target = np.zeros(3) if zero else sk.offsets[k].astype(np.float64)
+        out.append(f"{pad}\tOFFSET {' '.join(_length_strings(off, target, float(scale)))}")
         if not as_end[k]:
             out.append(f"{pad}\tCHANNELS {len(chans[k])} {' '.join(chans[k])}".rstrip())
         for c in children[k]:
@@ -592,36 +650,35 @@ def save_bvh(
 
     write(0, 0)
     f = len(motion)
-    columns: list[NDArray[np.float64]] = []
-    specs: list[str] = []
+    columns: list[list[str]] = []
     root_world = (motion.root_positions.astype(np.float64) + sk.offsets[0]) * inv
     for k in order:
         if not chans[k]:
             continue
         rot = [c for c in chans[k] if c.endswith("rotation")]
-        ang = np.zeros((f, 0))
+        angles: list[list[str]] = []
         if rot:
-            ang = _euler_degrees(_unit_near(motion.rotations[:, k]), "".join(c[0] for c in rot))
+            angles = _angle_strings(motion.rotations[:, k], "".join(c[0] for c in rot))
         if k == 0:
+            target = motion.root_positions.astype(np.float64) + sk.offsets[0]
             trans = root_world
         elif motion.joint_offsets is not None:
-            trans = motion.joint_offsets[:, k].astype(np.float64) * inv
+            target = motion.joint_offsets[:, k].astype(np.float64)
+            trans = target * inv
         else:
+            target = np.broadcast_to(sk.offsets[k].astype(np.float64), (f, 3))
             trans = np.broadcast_to(offs[k], (f, 3))
         for c in chans[k]:
             if c.endswith("position"):
-                columns.append(trans[:, _AXIS[c[0]]])
-                specs.append(".9g")
+                a = _AXIS[c[0]]
+                columns.append(_length_strings(trans[:, a], target[:, a], float(scale)))
             else:
-                columns.append(ang[:, rot.index(c)])
-                specs.append(".15g")
+                columns.append(angles[rot.index(c)])
     out.append("MOTION")
     out.append(f"Frames: {f}")
     out.append(f"Frame Time: {1.0 / motion.fps:.10g}")
     if columns:
-        table = np.stack(columns, axis=1) + 0.0  # + 0.0 turns -0.0 into 0.0
-        for row in table.tolist():
-            out.append(" ".join(format(v, s) for v, s in zip(row, specs, strict=True)))
+        out.extend(" ".join(row) for row in zip(*columns, strict=True))
     text = "\n".join(out) + "\n"
     _write_atomic(os.fspath(path), text)
 

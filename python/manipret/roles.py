@@ -38,9 +38,9 @@ _SIDED: dict[str, tuple[str, ...]] = {
     "upper_arm": ("{s}arm", "{s}upperarm", "{c}upperarm", "{c}arm", "{s}humerus", "{c}humerus", "{c}shoulderjoint"),
     "forearm": ("{s}forearm", "{c}forearm", "{s}lowerarm", "{c}lowerarm", "{s}elbow", "{c}elbow", "{c}radius"),
     "hand": ("{s}hand", "{c}hand", "{s}wrist", "{c}wrist"),
-    "hand_end": ("{s}handend", "{c}handend", "{s}handsite", "{s}fingerbase", "{c}fingerbase"),
+    "hand_end": ("{s}handend", "{c}handend", "{s}handsite", "{s}fingerbase", "{c}fingerbase", "{s}handmiddle1", "{c}handmiddle1", "{s}handindex1", "{c}handindex1", "{s}middle1", "{c}middle1"),
     "thigh": ("{s}upleg", "{c}upleg", "{s}thigh", "{c}thigh", "{s}upperleg", "{c}upperleg", "{s}hip", "{c}femur"),
-    "shin": ("{s}leg", "{c}leg", "{s}shin", "{c}shin", "{s}lowerleg", "{c}lowerleg", "{s}knee", "{c}knee", "{c}tibia"),
+    "shin": ("{s}leg", "{c}leg", "{s}shin", "{c}shin", "{s}lowerleg", "{c}lowerleg", "{s}knee", "{c}knee", "{c}tibia", "{s}calf", "{c}calf"),
     "foot": ("{s}foot", "{c}foot", "{s}ankle", "{c}ankle"),
     "toe": ("{s}toebase", "{c}toebase", "{s}toe", "{c}toe", "{s}toes", "{c}toes", "{s}ball", "{c}ball"),
 }  # fmt: skip
@@ -61,7 +61,11 @@ def _build_aliases() -> dict[str, tuple[str, ...]]:
     table = dict(_CENTRAL)
     for side, (word, code) in _SIDES.items():
         for role, pats in _SIDED.items():
-            table[f"{side}_{role}"] = tuple(p.format(s=word, c=code) for p in pats)
+            prefixed = [p.format(s=word, c=code) for p in pats]
+            # The side as a suffix too: Blender "hand.L", Unreal "hand_l", "Hand_Left".
+            bodies = dict.fromkeys(p[3:] for p in pats)
+            suffixed = [b + word for b in bodies] + [b + code for b in bodies]
+            table[f"{side}_{role}"] = tuple(dict.fromkeys(prefixed + suffixed))
     return table
 
 
@@ -98,11 +102,6 @@ def find_roles(
     for n in names:
         by_norm.setdefault(normalize_name(n), n)
     found: dict[str, str] = {}
-    for role in ROLES:
-        for alias in ALIASES[role]:
-            if alias in by_norm and by_norm[alias] not in found.values():
-                found[role] = by_norm[alias]
-                break
     for role, joint in (overrides or {}).items():
         if role not in ALIASES:
             raise SkeletonError(
@@ -113,6 +112,17 @@ def find_roles(
                 f"role override {role}={joint!r}: no joint of that name in the skeleton"
             )
         found[role] = joint
+    # Overrides first, so that the table never hands a user-named joint to a second role.
+    used = set(found.values())
+    for role in ROLES:
+        if role in found:
+            continue
+        for alias in ALIASES[role]:
+            if alias in by_norm and by_norm[alias] not in used:
+                found[role] = by_norm[alias]
+                used.add(by_norm[alias])
+                break
+    found = {r: found[r] for r in ROLES if r in found}
     missing = [r for r in required if r not in found]
     if missing:
         raise SkeletonError(
