@@ -34,12 +34,13 @@ REQUIRED_ROLES: tuple[str, ...] = (
 
 # Aliases are compared after normalize_name(); "{s}" is the side word, "{c}" its one-letter code.
 _SIDED: dict[str, tuple[str, ...]] = {
-    "shoulder": ("{s}shoulder", "{c}shoulder", "{s}clavicle", "{c}clavicle", "{s}collar", "{c}collar"),
-    "upper_arm": ("{s}arm", "{s}upperarm", "{c}upperarm", "{c}arm", "{s}humerus", "{c}humerus", "{c}shoulderjoint"),
+    # Clavicle names first: where a rig has both "L_Collar" and "L_Shoulder", the latter is the upper arm.
+    "shoulder": ("{s}clavicle", "{c}clavicle", "{s}collar", "{c}collar", "{s}shoulder", "{c}shoulder"),
+    "upper_arm": ("{s}arm", "{s}upperarm", "{c}upperarm", "{c}arm", "{s}humerus", "{c}humerus", "{c}shoulderjoint", "{s}shoulder", "{c}shoulder"),
     "forearm": ("{s}forearm", "{c}forearm", "{s}lowerarm", "{c}lowerarm", "{s}elbow", "{c}elbow", "{c}radius"),
     "hand": ("{s}hand", "{c}hand", "{s}wrist", "{c}wrist"),
     "hand_end": ("{s}handend", "{c}handend", "{s}handsite", "{s}fingerbase", "{c}fingerbase", "{s}handmiddle1", "{c}handmiddle1", "{s}handindex1", "{c}handindex1", "{s}middle1", "{c}middle1"),
-    "thigh": ("{s}upleg", "{c}upleg", "{s}thigh", "{c}thigh", "{s}upperleg", "{c}upperleg", "{s}hip", "{c}femur"),
+    "thigh": ("{s}upleg", "{c}upleg", "{s}thigh", "{c}thigh", "{s}upperleg", "{c}upperleg", "{s}hip", "{c}hip", "{c}femur"),
     "shin": ("{s}leg", "{c}leg", "{s}shin", "{c}shin", "{s}lowerleg", "{c}lowerleg", "{s}knee", "{c}knee", "{c}tibia", "{s}calf", "{c}calf"),
     "foot": ("{s}foot", "{c}foot", "{s}ankle", "{c}ankle"),
     "toe": ("{s}toebase", "{c}toebase", "{s}toe", "{c}toe", "{s}toes", "{c}toes", "{s}ball", "{c}ball"),
