@@ -270,6 +270,42 @@ def test_default_skeleton_round_trip_and_other_reader(tmp_path):
     assert max_difference(back, out, 1.0) < 1e-5  # PyPI 'bvh' + scipy read our file
 
 
+def test_save_adds_channels_that_the_motion_needs(tmp_path):
+    motion = manipret.load_bvh(DATA / "mixed.bvh", 0.01, require_roles=False)
+    # Give the two-channel arm a third angle and the chest a moving offset.
+    extra = quat_from_euler(np.deg2rad([[0.0, 0.0, 25.0]] * 3), "ZXY")
+    rot = motion.rotations.copy()
+    rot[:, 4] = quat_multiply(rot[:, 4], extra)
+    jo = motion.joint_offsets.copy()
+    jo[:, 1, 0] += np.array([0.01, 0.02, 0.03], dtype=np.float32)
+    changed = manipret.Motion(motion.skeleton, rot, motion.root_positions, motion.fps, jo)
+    out = tmp_path / "more.bvh"
+    manipret.save_bvh(changed, out, scale=0.01)
+    back = manipret.load_bvh(out, 0.01, require_roles=False)
+    assert back.skeleton.channels is not None
+    assert back.skeleton.channels[4] == ("Zrotation", "Xrotation", "Yrotation")
+    assert back.skeleton.channels[1][:3] == ("Xposition", "Yposition", "Zposition")
+    assert rotation_error_degrees(changed.rotations, back.rotations) < 1e-6
+    np.testing.assert_allclose(back.positions(), changed.positions(), atol=1e-6)
+    assert max_difference(back, out, 0.01) < 1e-6
+
+
+def test_root_without_position_channels_round_trips(tmp_path):
+    text = GOOD.replace(
+        "OFFSET 0 0 0\n\tCHANNELS 6 Xposition Yposition Zposition", "OFFSET 1 2 3\n\tCHANNELS 3"
+    )
+    text = text.replace("0 1 0 0 0 0 10", "0 0 0 10").replace("0 1 0 5 0 0 10", "5 0 0 10")
+    src = tmp_path / "rot_only.bvh"
+    src.write_text(text)
+    motion = manipret.load_bvh(src, require_roles=False)
+    np.testing.assert_array_equal(motion.root_positions, 0.0)
+    np.testing.assert_array_equal(motion.skeleton.offsets[0], [1, 2, 3])
+    out = tmp_path / "rot_only_out.bvh"
+    manipret.save_bvh(motion, out)
+    assert out.read_text() == text  # byte for byte
+    assert max_difference(manipret.load_bvh(out, require_roles=False), out, 1.0) < 1e-6
+
+
 def test_save_is_atomic(tmp_path, monkeypatch):
     motion = random_default_motion(5, seed=4)
     out = tmp_path / "kept.bvh"
@@ -341,9 +377,11 @@ MALFORMED = [
     ("extra frame", GOOD + "0 1 0 5 0 0 10 20 30\n", 21, "more frame lines"),
     ("channel count", edit("CHANNELS 3 Zrotation", "CHANNELS 4 Zrotation"), 9, "CHANNELS 4 for 'Spine' lists 3"),
     ("channel count word", edit("CHANNELS 3 Zrotation", "CHANNELS three Zrotation"), 9, "followed by a count"),
-    ("non-number in motion", edit("10 20 30\n0 1", "10 2x0 30\n0 1"), 19, "'2x0' is not a number"),
-    ("nan in motion", edit("10 20 30\n0 1", "10 nan 30\n0 1"), 19, "'nan' is not a number"),
-    ("non-number offset", edit("OFFSET 0 1 0", "OFFSET 0 one 0"), 8, "'one' is not a number"),
+    ("non-number in motion", edit("10 20 30\n0 1", "10 2x0 30\n0 1"), 19, "'2x0' is not a (finite) number"),
+    ("nan in motion", edit("10 20 30\n0 1", "10 nan 30\n0 1"), 19, "'nan' is not a"),
+    ("non-number offset", edit("OFFSET 0 1 0", "OFFSET 0 one 0"), 8, "'one' is not a"),
+    ("overflowing offset", edit("OFFSET 0 1 0", "OFFSET 0 1e999 0"), 8, "'1e999' is not a (finite) number"),
+    ("overflowing value", edit("10 20 30\n0 1", "10 -1e400 30\n0 1"), 19, "'-1e400' is not a (finite) number"),
     ("offset count", edit("OFFSET 0 1 0", "OFFSET 0 1"), 8, "OFFSET needs 3 numbers"),
     ("unknown channel", edit("Yrotation Xrotation\n\t\tEnd", "Wrotation Xrotation\n\t\tEnd"), 9, "unknown channel name 'Wrotation'"),
     ("duplicate channel", edit("Yrotation Xrotation\n\t\tEnd", "Zrotation Xrotation\n\t\tEnd"), 9, "listed twice"),
@@ -354,7 +392,7 @@ MALFORMED = [
     ("missing Frames", edit("Frames: 2\n", ""), 17, "expected 'Frames: <count>'"),
     ("frame time zero", edit("Frame Time: 0.05", "Frame Time: 0"), 18, "must be a positive"),
     ("frame time negative", edit("Frame Time: 0.05", "Frame Time: -0.05"), 18, "must be a positive"),
-    ("frame time text", edit("Frame Time: 0.05", "Frame Time: fast"), 18, "'fast' is not a number"),
+    ("frame time text", edit("Frame Time: 0.05", "Frame Time: fast"), 18, "'fast' is not a"),
     ("missing close brace", edit("\t}\n}\nMOTION", "\t}\nMOTION"), 15, "missing '}'"),
     ("missing open brace", edit("ROOT Hips\n{\n", "ROOT Hips\n"), 3, "expected '{' after 'Hips'"),
     ("extra close brace", edit("}\nMOTION", "}\n}\nMOTION"), 16, "after the root joint was closed"),
@@ -389,6 +427,8 @@ def test_good_text_of_the_error_table_reads(tmp_path):
     path.write_text(GOOD)
     motion = manipret.load_bvh(path, require_roles=False)
     assert len(motion) == 2 and motion.fps == 20.0
+    manipret.save_bvh(motion, tmp_path / "again.bvh")
+    assert (tmp_path / "again.bvh").read_text() == GOOD  # byte for byte
 
 
 def test_missing_file_and_bad_scale(tmp_path):

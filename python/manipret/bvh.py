@@ -35,7 +35,7 @@ import os
 import re
 import tempfile
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -44,7 +44,7 @@ from numpy.typing import NDArray
 
 from .errors import BvhError, SkeletonError
 from .motion import Motion
-from .roles import find_roles
+from .roles import REQUIRED_ROLES, find_roles
 from .rotations import quat_multiply, quat_normalize, quat_to_matrix
 from .skeleton import Skeleton
 
@@ -92,8 +92,8 @@ class _Parser:
         return BvhError(f"{self.source}:{line}: {problem}")
 
     def number(self, tok: str, line: int, what: str) -> float:
-        if not _NUM_RE.match(tok):
-            raise self.fail(line, f"{what}: {tok!r} is not a number")
+        if not _NUM_RE.match(tok) or not np.isfinite(float(tok)):
+            raise self.fail(line, f"{what}: {tok!r} is not a (finite) number")
         return float(tok)
 
     def statements(self) -> tuple[list[tuple[int, list[str]]], int]:
@@ -318,8 +318,10 @@ def _data(
     if values is None or not np.isfinite(values).all():
         for r, toks in enumerate(rows):  # slow path, only to name the culprit
             for t in toks:
-                if not _NUM_RE.match(t):
-                    raise parser.fail(numbers[r], f"frame {r}: {t!r} is not a number") from None
+                if not _NUM_RE.match(t) or not np.isfinite(float(t)):
+                    raise parser.fail(
+                        numbers[r], f"frame {r}: {t!r} is not a (finite) number"
+                    ) from None
         raise parser.fail(numbers[0], "frame values are not all finite numbers")
     return values
 
@@ -409,7 +411,7 @@ def load_bvh(
 
     names = [n.name for n in nodes]
     try:
-        found = find_roles(names, roles, required=() if not require_roles else _required())
+        found = find_roles(names, roles, required=REQUIRED_ROLES if require_roles else ())
     except SkeletonError as e:
         raise SkeletonError(f"{source}: {e}") from None
     skeleton = Skeleton(
@@ -439,12 +441,6 @@ def load_bvh(
         fps,
         joint_offsets=None if joint_offsets is None else joint_offsets.astype(np.float32),
     )
-
-
-def _required() -> Sequence[str]:
-    from .roles import REQUIRED_ROLES
-
-    return REQUIRED_ROLES
 
 
 def _rest_height(skeleton: Skeleton) -> float:
@@ -505,7 +501,6 @@ def _layout(motion: Motion) -> tuple[list[tuple[str, ...]], list[bool], list[lis
     children: list[list[int]] = [[] for _ in range(j)]
     for k in range(1, j):
         children[int(sk.parents[k])].append(k)
-    root_world = motion.root_positions.astype(np.float64) + sk.offsets[0]
     chans: list[tuple[str, ...]] = []
     as_end: list[bool] = []
     for k in range(j):
@@ -520,7 +515,7 @@ def _layout(motion: Motion) -> tuple[list[tuple[str, ...]], list[bool], list[lis
         pos = [c for c in stored if c.endswith("position")]
         rot = [c for c in stored if c.endswith("rotation")]
         if k == 0:
-            needs_pos = bool(np.any(root_world != 0.0))
+            needs_pos = bool(np.any(motion.root_positions != 0.0))  # else OFFSET places it
         else:
             jo = motion.joint_offsets
             needs_pos = jo is not None and bool(np.any(jo[:, k] != sk.offsets[k]))
