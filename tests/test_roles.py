@@ -134,3 +134,15 @@ def test_load_bvh_names_the_file_when_roles_are_missing():
 def test_bad_overrides(overrides, fragment):
     with pytest.raises(manipret.SkeletonError, match=fragment):
         find_roles(list(CMU_ROLES.values()), overrides)
+
+
+def test_role_limits_on_a_loaded_humanoid():
+    motion = manipret.load_bvh(DATA / "cmu_names.bvh", 0.056444)
+    sk = motion.skeleton.with_role_limits()
+    default = manipret.Skeleton.default()
+    for role in ("left_forearm", "right_shin", "chest", "head"):
+        j, d = sk.role(role), default.role(role)
+        assert (sk.lower[j] == default.lower[d]).all() and (sk.upper[j] == default.upper[d]).all()
+    free = sk.index("LHipJoint")  # no role: unchanged
+    assert (sk.lower[free] == motion.skeleton.lower[free]).all()
+    assert sk.names == motion.skeleton.names and sk.roles == motion.skeleton.roles

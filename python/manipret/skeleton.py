@@ -230,6 +230,23 @@ class Skeleton:
         sk.height = h
         return sk
 
+    def with_role_limits(self) -> Skeleton:
+        """A copy whose joints that play a role get the default humanoid's joint limits for
+        that role (other joints keep theirs). For loaded humanoids (CMU, Mixamo…) whose rest
+        pose is, like the default's, a T-pose facing +Z with joint axes aligned to the world."""
+        lower, upper = self.lower.copy(), self.upper.copy()
+        by_role = {role: n for n, _, role in _DEFAULT_JOINTS if role is not None}
+        for role, joint in self.roles.items():
+            if role in by_role and role != "pelvis":
+                lo, hi = _default_limits(by_role[role])
+                lower[self.index(joint)], upper[self.index(joint)] = lo, hi
+        sk = Skeleton(
+            self.names, self.parents, self.offsets, lower, upper,
+            end_sites=self.end_sites, roles=self.roles, channels=self.channels, find=False,
+        )  # fmt: skip
+        sk.rest_root, sk.height = self.rest_root, self.height
+        return sk
+
     # ----------------------------------------------------------------------------- queries
 
     rest_root: NDArray[np.float32] | None = None
