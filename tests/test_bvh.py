@@ -11,9 +11,6 @@ import pytest
 from manipret import bvh as bvh_module
 from manipret.rotations import quat_conjugate, quat_from_euler, quat_multiply
 
-bvh_pkg = pytest.importorskip("bvh", reason="the independent reader (PyPI 'bvh') is not installed")
-Rotation = pytest.importorskip("scipy.spatial.transform").Rotation
-
 DATA = Path(__file__).parent / "data"
 MOCAP = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "mocap"
 CMU_SCALE = 0.056444
@@ -37,6 +34,8 @@ def independent_positions(path: Path) -> tuple[list[str], np.ndarray]:
     channels compose left to right as intrinsic rotations), computed by other code.
     End sites are named "<Parent>_End".
     """
+    bvh_pkg = pytest.importorskip("bvh", reason="the independent reader (PyPI 'bvh') is missing")
+    Rotation = pytest.importorskip("scipy.spatial.transform").Rotation
     doc = bvh_pkg.Bvh(path.read_text())
     joints = doc.get_joints()
     names: list[str] = []
@@ -57,7 +56,7 @@ def independent_positions(path: Path) -> tuple[list[str], np.ndarray]:
             ends.append((jnt.name, tuple(float(v) for v in end["OFFSET"])))
     values = np.array(doc.frames, dtype=np.float64)
     f = values.shape[0]
-    world_rot: list[Rotation] = []
+    world_rot: list = []
     world_pos = np.zeros((f, len(names), 3))
     col = 0
     for k in range(len(names)):
