@@ -9,6 +9,7 @@ from __future__ import annotations
 from . import reference, rotations
 from ._core import __version__ as _core_version
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
+from .metrics import QualityReport
 from .motion import Motion
 from .skeleton import Skeleton
 
@@ -27,4 +28,5 @@ __all__ = [
     "Motion",
     "reference",
     "rotations",
+    "QualityReport",
 ]
