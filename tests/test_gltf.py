@@ -200,3 +200,38 @@ def test_glb_without_scene_and_single_frame(tmp_path):
     )
     # trimesh, an independent reader, loads the geometry too.
     assert len(trimesh.load(path).geometry) == 1
+
+
+def test_glb_follows_the_spec_rules_validators_check(exported):
+    path, motion, _ = exported
+    gl = pygltflib.GLTF2().load(str(path))
+    blob = gl.binary_blob()
+    assert gl.buffers[0].byteLength == len(blob)
+    size = {pygltflib.FLOAT: 4, pygltflib.UNSIGNED_INT: 4, pygltflib.UNSIGNED_SHORT: 2}
+    for acc in gl.accessors:
+        view = gl.bufferViews[acc.bufferView]
+        assert view.byteOffset % 4 == 0
+        assert view.byteOffset + view.byteLength <= len(blob)
+        assert acc.count * _WIDTH[acc.type] * size[acc.componentType] <= view.byteLength
+    for mesh in gl.meshes:
+        for prim in mesh.primitives:
+            acc = gl.accessors[prim.attributes.POSITION]
+            assert acc.min is not None and acc.max is not None  # required for POSITION
+            n = acc.count
+            assert read(gl, prim.indices).max() < n
+            if prim.attributes.JOINTS_0 is not None:
+                assert read(gl, prim.attributes.JOINTS_0).max() < len(gl.skins[0].joints)
+    # A tree: every node has at most one parent, and the skinned mesh is at the top level.
+    kids = [c for n in gl.nodes for c in n.children or []]
+    assert len(kids) == len(set(kids))
+    body = next(i for i, n in enumerate(gl.nodes) if n.skin is not None)
+    assert body not in kids and body in gl.scenes[0].nodes
+    # Keyframe times strictly increase; every sampler has one output key per input key.
+    anim = gl.animations[0]
+    for s in anim.samplers:
+        t = read(gl, s.input)[:, 0]
+        assert (np.diff(t) > 0).all()
+        assert gl.accessors[s.output].count == len(t)
+    # One channel per (node, path).
+    targets = [(c.target.node, c.target.path) for c in anim.channels]
+    assert len(targets) == len(set(targets))

@@ -42,12 +42,17 @@ def atomic_write(
     folder = target.parent if str(target.parent) else Path(".")
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")
     try:
-        # mkstemp makes the file 0600; give it what open() would have given.
-        os.chmod(tmp, 0o666 & ~_UMASK)
         if mode == "wb":
             f: IO[Any] = os.fdopen(fd, "wb")
         else:
             f = os.fdopen(fd, "w", encoding=encoding or "utf-8", newline="")
+    except BaseException:
+        os.close(fd)
+        os.unlink(tmp)
+        raise
+    try:
+        # mkstemp makes the file 0600; give it what open() would have given.
+        os.chmod(tmp, 0o666 & ~_UMASK)
         with f:
             yield f
             f.flush()
