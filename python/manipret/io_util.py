@@ -51,9 +51,9 @@ def atomic_write(
         os.unlink(tmp)
         raise
     try:
-        # mkstemp makes the file 0600; give it what open() would have given.
-        os.chmod(tmp, 0o666 & ~_UMASK)
         with f:
+            # mkstemp makes the file 0600; give it what open() would have given.
+            os.chmod(tmp, 0o666 & ~_UMASK)
             yield f
             f.flush()
             os.fsync(f.fileno())
