@@ -255,7 +255,7 @@ def render_comparison(
     label = {True: "manipulating", False: "not manipulating", None: None}[manipulating]
     head = " — ".join(s for s in (title, label) if s)
     if head:
-        fig.suptitle(head, fontsize=14)
+        fig.suptitle(head, fontsize=14, y=1.0 - 8.0 / h, va="top")
     names = (
         f"source: {getattr(source_scene, 'name', 'scene')}",
         f"retargeted: {getattr(target_scene, 'name', 'scene')}",
@@ -278,7 +278,9 @@ def render_comparison(
     ]
     if handles:
         fig.legend(handles=handles, loc="lower center", ncol=len(handles), frameon=False)
-    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.06, top=0.9, wspace=0.0)
+    # Margins in pixels, so the titles and legend keep clear of the panels at any size.
+    top = 1.0 - (75.0 if head else 40.0) / h
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=40.0 / h, top=top, wspace=0.0)
     _save(fig, path, dpi)
 
 
