@@ -10,6 +10,7 @@ from . import reference, rotations
 from ._core import __version__ as _core_version
 from .bvh import load_bvh, save_bvh
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
+from .metrics import QualityReport
 from .motion import Motion
 from .skeleton import Skeleton
 
@@ -30,4 +31,5 @@ __all__ = [
     "save_bvh",
     "reference",
     "rotations",
+    "QualityReport",
 ]
