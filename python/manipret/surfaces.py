@@ -277,14 +277,25 @@ def _plane_basis(n: NDArray[np.float64]) -> NDArray[np.float64]:
 def _merge_coplanar(
     mesh: _Mesh, comps: list[NDArray[np.int64]], angle_deg: float, offset: float, gap: float
 ) -> list[NDArray[np.int64]]:
-    """Merge components that lie on the same plane and touch within ``gap``."""
+    """Merge components that lie on the same plane and touch within ``gap``. Slivers under
+    1 cm² are dropped first (they cannot change which region is largest)."""
+    comps = [c for c in comps if mesh.areas[c].sum() >= 1e-4]
     k = len(comps)
     if k < 2:
         return comps
-    normals = np.stack([_mean_normal(mesh, c) for c in comps])
-    lo = np.stack([mesh.tri[c].reshape(-1, 3).min(axis=0) for c in comps])
-    hi = np.stack([mesh.tri[c].reshape(-1, 3).max(axis=0) for c in comps])
-    cen = np.stack([np.average(mesh.centers[c], axis=0, weights=mesh.areas[c] + 1e-18) for c in comps])
+    lab = np.concatenate([np.full(len(c), i) for i, c in enumerate(comps)])
+    tris = np.concatenate(comps)
+    w = mesh.areas[tris]
+    area = np.bincount(lab, weights=w, minlength=k)
+    normals = np.stack([np.bincount(lab, weights=w * mesh.normals[tris, j], minlength=k) for j in range(3)], axis=1)
+    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    cen = np.stack([np.bincount(lab, weights=w * mesh.centers[tris, j], minlength=k) for j in range(3)], axis=1)
+    cen /= np.maximum(area, 1e-18)[:, None]
+    corners = mesh.tri[tris]
+    lo = np.full((k, 3), np.inf)
+    hi = np.full((k, 3), -np.inf)
+    np.minimum.at(lo, lab, corners.min(axis=1))
+    np.maximum.at(hi, lab, corners.max(axis=1))
     ndot = normals @ normals.T
     # Offset of each component's centre along the other's normal.
     off = np.abs(np.einsum("jk,ijk->ij", normals, cen[:, None, :] - cen[None, :, :]))
@@ -292,10 +303,9 @@ def _merge_coplanar(
     link = (ndot > np.cos(np.radians(angle_deg))) & (off < offset) & (off.T < offset) & (boxgap < gap)
     np.fill_diagonal(link, False)
     _, labels = connected_components(coo_matrix(link), directed=False)
-    merged: list[NDArray[np.int64]] = []
-    for lab in np.unique(labels):
-        merged.append(np.concatenate([comps[i] for i in np.flatnonzero(labels == lab)]))
-    return merged
+    order = np.argsort(labels[lab], kind="stable")
+    cuts = np.flatnonzero(np.diff(labels[lab][order])) + 1
+    return [np.sort(g) for g in np.split(tris[order], cuts)]
 
 
 def _ray_hits_within(
@@ -602,7 +612,9 @@ def task_plane(scene: Scene, *, _meshes_cache: dict[int, _Mesh] | None = None) -
     return TaskPlane(reg.center, reg.normal, poly, reg.area, scene.parts[pi].name, reg, "detected")
 
 
-def support_regions(scene: Scene, *, _meshes_cache: dict[int, _Mesh] | None = None) -> SupportRegions:
+def support_regions(
+    scene: Scene, *, _meshes_cache: dict[int, _Mesh] | None = None, _task: TaskPlane | None | str = "auto"
+) -> SupportRegions:
     """Seats, backrests and the floor of ``scene``.
 
     Seat of a support part: the largest smooth upward region (tilt <= ``SEAT_MAX_TILT_DEG``)
@@ -615,10 +627,14 @@ def support_regions(scene: Scene, *, _meshes_cache: dict[int, _Mesh] | None = No
     meshes = _meshes_cache if _meshes_cache is not None else _meshes(scene)
     floor_y = _floor_height(scene)
     notes: list[str] = []
-    try:
-        tp_center: NDArray[np.float64] | None = task_plane(scene, _meshes_cache=meshes).center
-    except SceneError:
-        tp_center = None
+    tp_center: NDArray[np.float64] | None = None
+    if isinstance(_task, TaskPlane):
+        tp_center = _task.center
+    elif _task == "auto":
+        try:
+            tp_center = task_plane(scene, _meshes_cache=meshes).center
+        except SceneError:
+            tp_center = None
     seats: list[Region] = []
     backs: dict[int, Region] = {}
     floor: Region | None = None
@@ -771,7 +787,7 @@ class _SceneRegions:
     task: TaskPlane | None
     support: SupportRegions
     part_frames: dict[int, PartFrame]
-    labels: dict[int, NDArray[np.int32]]  # per part: (T,) region index into REGION_NAMES
+    labels: dict[int, NDArray[np.int32]]  # per part: (T,) region index into REGION_NAMES, -1: never sampled
     regions: dict[tuple[int, str], Region]  # (part, kind) -> region (kind != "other")
     notes: list[str]
 
@@ -787,7 +803,7 @@ def analyse(scene: Scene) -> _SceneRegions:
             raise
         tp = None
         notes.append(str(exc))
-    sup = support_regions(scene, _meshes_cache=meshes)
+    sup = support_regions(scene, _meshes_cache=meshes, _task=tp)
     notes.extend(sup.ambiguities)
     regions: dict[tuple[int, str], Region] = {}
     if tp is not None:
@@ -801,7 +817,9 @@ def analyse(scene: Scene) -> _SceneRegions:
     labels: dict[int, NDArray[np.int32]] = {}
     frames: dict[int, PartFrame] = {}
     for pi, m in meshes.items():
-        lab = np.full(len(m.areas), REGION_NAMES.index("other"), dtype=np.int32)
+        # The floor part is only its upward faces (a floor slab's sides are never sampled).
+        base = -1 if scene.parts[pi].name == "floor" else REGION_NAMES.index("other")
+        lab = np.full(len(m.areas), base, dtype=np.int32)
         front = None
         for (rp, kind), r in regions.items():
             if rp == pi:
