@@ -72,8 +72,9 @@ SMOOTH_ANGLE_DEG = 25.0
 MERGE_ANGLE_DEG = 5.0
 MERGE_OFFSET = 0.01
 MERGE_GAP = 0.02
-#: Regions smaller than this (m²) are ignored as candidates.
-MIN_REGION_AREA = 0.01
+#: Task planes and seats smaller than this (m², a 20 cm square) are ignored as candidates;
+#: backrests smaller than half of it.
+MIN_REGION_AREA = 0.04
 #: A task plane tilted more than this (deg) takes its front from the tilt direction.
 TILT_FRONT_DEG = 5.0
 
@@ -838,7 +839,8 @@ def sample_points(scene: Scene, count: int, seed: int = 0, *, _analysis: _SceneR
     20 %, backrests 10 %, floor 10 %, everything else 30 %; a kind the scene lacks passes its
     share on pro rata), then between the regions of a kind by area; inside a region points are
     uniform by area. Floor points stay within ``FLOOR_MARGIN`` of the furniture. Degenerate
-    triangles are never sampled. Same ``seed`` and scene → same points.
+    triangles are never sampled. Same ``seed`` and scene → same points; each (kind, part)
+    draws from its own seeded stream.
 
     Returns
     -------
@@ -848,7 +850,6 @@ def sample_points(scene: Scene, count: int, seed: int = 0, *, _analysis: _SceneR
         raise SceneError(f"scene {scene.name!r}: field 'count': must be positive, got {count}")
     count = int(count)
     an = _analysis if _analysis is not None else analyse(scene)
-    rng = np.random.default_rng(seed)
     # Triangles of each kind, per part.
     groups: dict[str, list[tuple[int, NDArray[np.int64]]]] = {k: [] for k in REGION_NAMES}
     for pi, lab in an.labels.items():
@@ -880,6 +881,8 @@ def sample_points(scene: Scene, count: int, seed: int = 0, *, _analysis: _SceneR
             sub[i] += 1
         for (pi, tris), n in zip(groups[kind], sub, strict=True):
             m = an.meshes[pi]
+            # One stream per (region kind, part): a change elsewhere never moves these points.
+            rng = np.random.default_rng([int(seed), REGION_NAMES.index(kind), pi])
             if kind == "floor":
                 pos, tri = _floor_sample(rng, m, tris, int(n), box_lo, box_hi)
             else:
