@@ -17,7 +17,9 @@ def yaw(deg: float) -> np.ndarray:
     return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
 
 
-def real(name: str, position=(0.0, 0.0, 0.0), yaw_deg: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def real(
+    name: str, position=(0.0, 0.0, 0.0), yaw_deg: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """A vendored mesh (cm, Y up) in metres, turned about Y then moved."""
     m = trimesh.load(FURNITURE / name, force="mesh")
     v = np.asarray(m.vertices) * 0.01 @ yaw(yaw_deg).T + np.asarray(position)
@@ -44,14 +46,20 @@ def floor() -> Part:
 
 def table(w: float, d: float, h: float) -> list:
     """Top (w × d, upper face at h) on four legs, centred on the origin."""
-    legs = [box((0.04, h - 0.03, 0.04), (sx * (w / 2 - 0.05), (h - 0.03) / 2, sz * (d / 2 - 0.05))) for sx in (-1, 1) for sz in (-1, 1)]
+    legs = [
+        box((0.04, h - 0.03, 0.04), (sx * (w / 2 - 0.05), (h - 0.03) / 2, sz * (d / 2 - 0.05)))
+        for sx in (-1, 1)
+        for sz in (-1, 1)
+    ]
     return [box((w, 0.03, d), (0, h - 0.015, 0)), *legs]
 
 
 def real_scene() -> Scene:
     dv, df = real("lbDesk/lbDesk.obj", (0, 0, 0.75), 180)
     cv, cf = real("osakaChair/osakaChair.obj")
-    return Scene([Part("desk", "task", dv, df), Part("chair", "support", cv, cf), floor()], name="real")
+    return Scene(
+        [Part("desk", "task", dv, df), Part("chair", "support", cv, cf), floor()], name="real"
+    )
 
 
 def test_real_desk_task_plane_height_and_outline():
@@ -78,7 +86,11 @@ def test_real_chair_seat_and_backrest():
     # Backrest toward -Z: the seat faces +Z, the backrest's surface faces the seat (+Z).
     assert seat.front[2] > 0.99 and seat.front_source == "backrest"
     back = sr.backrests[1]
-    assert back.normal[2] > 0.8 and back.center[1] > seat.center[1] + 0.1 and back.center[2] < seat.center[2]
+    assert (
+        back.normal[2] > 0.8
+        and back.center[1] > seat.center[1] + 0.1
+        and back.center[2] < seat.center[2]
+    )
     assert sr.floor is not None and sr.floor.part_name == "floor" and sr.floor.normal[1] > 0.999
     assert sr.ambiguities == []
 
@@ -110,7 +122,15 @@ def test_desk_with_shelves_picks_the_work_surface():
 
 def test_big_lower_shelf_under_a_small_top_is_not_the_work_surface():
     # The shelf is larger than the top but covered by it within the clearance: not a work surface.
-    s = Scene([part("desk", "task", [box((1.0, 0.03, 0.6), (0, 0.9, 0)), box((1.3, 0.02, 0.8), (0, 0.7, 0))])])
+    s = Scene(
+        [
+            part(
+                "desk",
+                "task",
+                [box((1.0, 0.03, 0.6), (0, 0.9, 0)), box((1.3, 0.02, 0.8), (0, 0.7, 0))],
+            )
+        ]
+    )
     assert abs(task_plane(s).center[1] - 0.915) < 1e-4
 
 
@@ -143,7 +163,16 @@ def test_override_wins():
     [
         ([box((1.0, 0.8, 0.02), (0, 0.8, 0))], "vertical panel only"),
         ([box((1.0, 0.03, 0.6), (0, 2.0, 0))], "top out of reach"),
-        ([box((1.0, 0.03, 0.6), (0, 0.75, 0), np.diag([1.0, 1.0, 1.0]) @ np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]]))], "top turned on its side"),
+        (
+            [
+                box(
+                    (1.0, 0.03, 0.6),
+                    (0, 0.75, 0),
+                    np.diag([1.0, 1.0, 1.0]) @ np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]]),
+                )
+            ],
+            "top turned on its side",
+        ),
     ],
 )
 def test_task_part_without_upward_surface_raises(meshes, why):
@@ -158,8 +187,20 @@ def test_no_task_part_raises():
 
 
 def test_stool_has_a_seat_and_no_backrest():
-    stool = [box((0.35, 0.04, 0.35), (0, 0.62, 0))] + [box((0.03, 0.6, 0.03), (sx * 0.15, 0.3, sz * 0.15)) for sx in (-1, 1) for sz in (-1, 1)]
-    s = Scene([part("bar", "task", table(1.2, 0.5, 1.05)), part("stool", "support", stool, ), floor()])
+    stool = [box((0.35, 0.04, 0.35), (0, 0.62, 0))] + [
+        box((0.03, 0.6, 0.03), (sx * 0.15, 0.3, sz * 0.15)) for sx in (-1, 1) for sz in (-1, 1)
+    ]
+    s = Scene(
+        [
+            part("bar", "task", table(1.2, 0.5, 1.05)),
+            part(
+                "stool",
+                "support",
+                stool,
+            ),
+            floor(),
+        ]
+    )
     s.parts[1].vertices[:, 2] -= 0.5
     sr = support_regions(s)
     assert len(sr.seats) == 1 and sr.backrests == {}
@@ -185,11 +226,20 @@ def test_sample_points_are_seeded_on_surface_and_framed():
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.frames, b.frames)
     assert not np.array_equal(a.positions, c.positions)
-    for arr, dt in ((a.positions, np.float32), (a.normals, np.float32), (a.frames, np.float32), (a.part, np.int32), (a.region, np.int32), (a.triangle, np.int32)):
+    for arr, dt in (
+        (a.positions, np.float32),
+        (a.normals, np.float32),
+        (a.frames, np.float32),
+        (a.part, np.int32),
+        (a.region, np.int32),
+        (a.triangle, np.int32),
+    ):
         assert arr.dtype == dt and arr.flags.c_contiguous
     # Frames: orthonormal, right-handed, third column the normal.
     f = a.frames.astype(np.float64)
-    np.testing.assert_allclose(np.einsum("nji,njk->nik", f, f), np.broadcast_to(np.eye(3), f.shape), atol=1e-5)
+    np.testing.assert_allclose(
+        np.einsum("nji,njk->nik", f, f), np.broadcast_to(np.eye(3), f.shape), atol=1e-5
+    )
     np.testing.assert_allclose(np.linalg.det(f), 1.0, atol=1e-5)
     np.testing.assert_allclose(f[:, :, 2], a.normals, atol=1e-6)
     # Every point lies on its triangle's plane, inside the triangle's bounds.
@@ -198,9 +248,17 @@ def test_sample_points_are_seeded_on_surface_and_framed():
         tri = p.vertices[p.faces[a.triangle[sel]]].astype(np.float64)
         d = np.einsum("ij,ij->i", a.positions[sel] - tri[:, 0], a.normals[sel])
         assert np.abs(d).max() < 1e-4
-        assert np.all(a.positions[sel] >= tri.min(axis=1) - 1e-4) and np.all(a.positions[sel] <= tri.max(axis=1) + 1e-4)
+        assert np.all(a.positions[sel] >= tri.min(axis=1) - 1e-4) and np.all(
+            a.positions[sel] <= tri.max(axis=1) + 1e-4
+        )
     # The shares: task plane 30 %, seat 20 %, backrest 10 %, floor 10 %, rest 30 %.
-    assert a.count_by_region == {"task_plane": 900, "seat": 600, "backrest": 300, "floor": 300, "other": 900}
+    assert a.count_by_region == {
+        "task_plane": 900,
+        "seat": 600,
+        "backrest": 300,
+        "floor": 300,
+        "other": 900,
+    }
     names = np.array(a.names)[a.region]
     assert np.all(a.part[names == "task_plane"] == 0) and np.all(a.part[names == "seat"] == 1)
     assert np.all(a.part[names == "floor"] == 2)
@@ -217,13 +275,19 @@ def test_samples_and_frames_turn_with_the_scene():
     """Yawing the whole scene yaws the samples and their frames (tangents transfer)."""
     s = real_scene()
     r = yaw(40.0)
-    turned = Scene([Part(p.name, p.role, p.vertices @ r.T.astype(np.float32), p.faces) for p in s.parts])
+    turned = Scene(
+        [Part(p.name, p.role, p.vertices @ r.T.astype(np.float32), p.faces) for p in s.parts]
+    )
     a = sample_points(s, 1000, seed=3)
     b = sample_points(turned, 1000, seed=3)
     on_furniture = a.part != 2  # the floor slab is square: its frame need not turn
     np.testing.assert_array_equal(a.triangle[on_furniture], b.triangle[on_furniture])
-    np.testing.assert_allclose(a.positions[on_furniture] @ r.T, b.positions[on_furniture], atol=1e-4)
-    np.testing.assert_allclose(np.einsum("ij,njk->nik", r, a.frames[on_furniture]), b.frames[on_furniture], atol=1e-4)
+    np.testing.assert_allclose(
+        a.positions[on_furniture] @ r.T, b.positions[on_furniture], atol=1e-4
+    )
+    np.testing.assert_allclose(
+        np.einsum("ij,njk->nik", r, a.frames[on_furniture]), b.frames[on_furniture], atol=1e-4
+    )
 
 
 def test_sample_count_must_be_positive():

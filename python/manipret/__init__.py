@@ -8,9 +8,11 @@ from __future__ import annotations
 
 from . import reference, rotations
 from ._core import __version__ as _core_version
+from .correspond import Correspondence, correspond
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
 from .motion import Motion
 from .skeleton import Skeleton
+from .surfaces import SamplePoints, TaskPlane, sample_points, support_regions, task_plane
 
 __version__ = "0.1.0"
 assert _core_version == __version__, "manipret._core and the Python package are out of step"
@@ -25,6 +27,13 @@ __all__ = [
     "ModelError",
     "Skeleton",
     "Motion",
+    "TaskPlane",
+    "SamplePoints",
+    "Correspondence",
+    "task_plane",
+    "support_regions",
+    "sample_points",
+    "correspond",
     "reference",
     "rotations",
 ]

@@ -82,7 +82,7 @@ class Correspondence:
 
 
 def snap_to_surface(
-    points: ArrayLike, triangles: ArrayLike
+    points: ArrayLike, triangles: ArrayLike, normals: ArrayLike | None = None
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
     """Closest point on a triangle soup for each query point.
 
@@ -90,6 +90,8 @@ def snap_to_surface(
     ----------
     points : (n, 3) metres.
     triangles : (m, 3, 3) metres, m >= 1.
+    normals : optional (n, 3) expected normals: among triangles equally close (within 1 µm:
+        back-to-back duplicates, shared edges) the one whose normal agrees best wins.
 
     Returns
     -------
@@ -112,24 +114,37 @@ def snap_to_surface(
     radius = np.linalg.norm(tri - centers[:, None], axis=2).max(axis=1)
     corners = cKDTree(tri.reshape(-1, 3))
     bound, _ = corners.query(p)
-    ctree = cKDTree(centers)
-    lists = ctree.query_ball_point(p, bound + radius.max() + 1e-9)
-    lens = np.array([len(x) for x in lists])
-    qi = np.repeat(np.arange(n), lens)
-    ti = np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])
-    # Drop candidates whose own sphere cannot reach (the ball used the largest radius).
+    # Large triangles (a fan-triangulated desk top) would widen every ball query: pair them
+    # with every point instead, and query the rest with their own largest radius.
+    thr = float(np.percentile(radius, 95))
+    big = np.flatnonzero(radius > thr)
+    small = np.flatnonzero(radius <= thr)
+    qi_l = [np.repeat(np.arange(n), len(big))]
+    ti_l = [np.tile(big, n)]
+    if len(small):
+        lists = cKDTree(centers[small]).query_ball_point(p, bound + thr + 1e-9)
+        lens = np.array([len(x) for x in lists])
+        qi_l.append(np.repeat(np.arange(n), lens))
+        ti_l.append(small[np.concatenate([np.asarray(x, dtype=np.int64) for x in lists])])
+    qi, ti = np.concatenate(qi_l), np.concatenate(ti_l)
+    # Keep only triangles whose own bounding sphere reaches within the bound.
     keep = np.linalg.norm(centers[ti] - p[qi], axis=1) <= bound[qi] + radius[ti] + 1e-9
     qi, ti = qi[keep], ti[keep]
     best_d = np.full(n, np.inf)
     best_p = np.zeros((n, 3))
     best_t = np.zeros(n, dtype=np.int64)
+    if normals is not None:
+        want = np.asarray(normals, dtype=np.float64).reshape(n, 3)
+        e = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+        tn = e / np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-30)
     step = 500_000
     for s in range(0, len(qi), step):
         q, t = qi[s : s + step], ti[s : s + step]
         cp = trimesh.triangles.closest_point(tri[t], p[q])
         d = np.linalg.norm(cp - p[q], axis=1)
-        # Per query, the smallest distance in this chunk (lexsort: query, then distance, then tri).
-        order = np.lexsort((t, d, q))
+        agree = -np.einsum("ij,ij->i", tn[t], want[q]) if normals is not None else np.zeros(len(q))
+        # Per query: smallest distance (to 1 µm), then best normal agreement, then lowest index.
+        order = np.lexsort((t, agree, np.floor(d * 1e6), q))
         q_o, first = np.unique(q[order], return_index=True)
         sel = order[first]
         better = d[sel] < best_d[q_o]
@@ -146,23 +161,31 @@ def _normalise_pairs(
     elif isinstance(pairs, (tuple, list)) and len(pairs) in (2, 3):
         items = list(pairs) + [None] * (3 - len(pairs))
     else:
-        raise InputError("correspond: field 'pairs': expected (indices, positions[, normals]) or a dict")
+        raise InputError(
+            "correspond: field 'pairs': expected (indices, positions[, normals]) or a dict"
+        )
     idx = np.asarray(items[0])
     if idx.ndim != 1 or not np.issubdtype(idx.dtype, np.integer):
-        raise InputError(f"correspond: field 'pairs.index': expected (k,) integers, got {idx.dtype} {idx.shape}")
+        raise InputError(
+            f"correspond: field 'pairs.index': expected (k,) integers, got {idx.dtype} {idx.shape}"
+        )
     if len(idx) and (idx.min() < 0 or idx.max() >= n):
         raise InputError(f"correspond: field 'pairs.index': indices must lie in [0, {n})")
     if len(np.unique(idx)) != len(idx):
         raise InputError("correspond: field 'pairs.index': duplicate sample indices")
     pos = np.asarray(items[1], dtype=np.float64)
     if pos.shape != (len(idx), 3) or not np.all(np.isfinite(pos)):
-        raise InputError(f"correspond: field 'pairs.position': expected finite ({len(idx)}, 3), got {pos.shape}")
+        raise InputError(
+            f"correspond: field 'pairs.position': expected finite ({len(idx)}, 3), got {pos.shape}"
+        )
     nrm = None
     if items[2] is not None:
         nrm = np.asarray(items[2], dtype=np.float64)
         ln = np.linalg.norm(nrm, axis=1) if nrm.ndim == 2 else np.zeros(0)
         if nrm.shape != (len(idx), 3) or not np.all(np.isfinite(nrm)) or np.any(ln < 1e-9):
-            raise InputError(f"correspond: field 'pairs.normal': expected finite non-zero ({len(idx)}, 3)")
+            raise InputError(
+                f"correspond: field 'pairs.normal': expected finite non-zero ({len(idx)}, 3)"
+            )
         nrm = nrm / ln[:, None]
     return idx.astype(np.int64), pos, nrm
 
@@ -203,7 +226,10 @@ def _region_targets(
 
 def _anchor(an: _SceneRegions) -> tuple[str, NDArray[np.float64], NDArray[np.float64]] | None:
     """Horizontal anchor frame for floor points: (kind, origin, axes (u, v, up))."""
-    for kind, reg in (("seat", an.support.seats[0] if an.support.seats else None), ("task_plane", an.task.region if an.task else None)):
+    for kind, reg in (
+        ("seat", an.support.seats[0] if an.support.seats else None),
+        ("task_plane", an.task.region if an.task else None),
+    ):
         if reg is None:
             continue
         v = reg.front - UP * (reg.front @ UP)
@@ -240,6 +266,8 @@ def correspond(
     Correspondence (float32 / int32 arrays, C-contiguous).
     """
     n = len(samples)
+    # Validate user input before the (slower) scene analysis.
+    given = _normalise_pairs(pairs, n) if pairs is not None else None
     src = analyse(source_scene)
     tgt = analyse(target_scene)
     pos = np.full((n, 3), np.nan)
@@ -267,7 +295,16 @@ def correspond(
         if i not in part_pair and p.role == "other" and p.name in tnames:
             part_pair[i] = tnames[p.name]
 
-    def place(sel: NDArray[np.int64], mapped: NDArray[np.float64], tp: int, kind: str, u: NDArray[np.float64]) -> None:
+    sn = samples.normals.astype(np.float64)
+
+    def place(
+        sel: NDArray[np.int64],
+        mapped: NDArray[np.float64],
+        tp: int,
+        kind: str,
+        u: NDArray[np.float64],
+        want: NDArray[np.float64],
+    ) -> None:
         tri, idx = _region_targets(tgt, tp, kind)
         if len(tri) == 0:
             # Override plane without triangles: project onto the plane.
@@ -277,7 +314,7 @@ def correspond(
             nrm[sel] = reg.normal
             ttri[sel] = -1
         else:
-            cp, k, _ = snap_to_surface(mapped, tri)
+            cp, k, _ = snap_to_surface(mapped, tri, want)
             pos[sel] = cp
             nrm[sel] = tgt.meshes[tp].normals[idx[k]]
             ttri[sel] = idx[k]
@@ -294,27 +331,49 @@ def correspond(
                 s_name = source_scene.parts[s_part].name
                 if kind == "other":
                     if s_part not in part_pair:
-                        reasons[kind].append(f"{len(sel)} samples on {s_name!r}: no counterpart part in the target")
+                        reasons[kind].append(
+                            f"{len(sel)} samples on {s_name!r}: no counterpart part in the target"
+                        )
                         continue
                     t_part = part_pair[s_part]
                     fs: PartFrame = src.part_frames[s_part]
                     ft: PartFrame = tgt.part_frames[t_part]
-                    mapped = _map_normalised(sp[sel], fs.center, fs.axes, fs.half_extent, ft.center, ft.axes, ft.half_extent, True)
-                    place(sel, mapped, t_part, kind, ft.axes[:, 0])
+                    mapped = _map_normalised(
+                        sp[sel],
+                        fs.center,
+                        fs.axes,
+                        fs.half_extent,
+                        ft.center,
+                        ft.axes,
+                        ft.half_extent,
+                        True,
+                    )
+                    place(sel, mapped, t_part, kind, ft.axes[:, 0], (sn[sel] @ fs.axes) @ ft.axes.T)
                     continue
                 if kind == "floor":
                     if tgt.support.floor is None:
-                        reasons[kind].append(f"{len(sel)} samples on {s_name!r}: the target has no floor part")
+                        reasons[kind].append(
+                            f"{len(sel)} samples on {s_name!r}: the target has no floor part"
+                        )
                         continue
                     a_s, a_t = anchors
                     t_part = tgt.support.floor.part
                     if a_s is None or a_t is None or a_s[0] != a_t[0]:
                         # No common anchor: keep the world horizontal position.
                         mapped = sp[sel].copy()
-                        reasons[kind].append(f"{len(sel)} samples on {s_name!r}: no common seat or task plane; floor kept in world coordinates")
+                        reasons[kind].append(
+                            f"{len(sel)} samples on {s_name!r}: no common seat or task plane; floor kept in world coordinates"
+                        )
                     else:
                         mapped = a_t[1] + ((sp[sel] - a_s[1]) @ a_s[2]) @ a_t[2].T
-                    place(sel, mapped, t_part, kind, tgt.support.floor.axes[:, 0])
+                    place(
+                        sel,
+                        mapped,
+                        t_part,
+                        kind,
+                        tgt.support.floor.axes[:, 0],
+                        np.broadcast_to(UP, mapped.shape),
+                    )
                     continue
                 s_reg: Region | None = src.regions.get((s_part, kind))
                 t_reg: Region | None = None
@@ -322,7 +381,11 @@ def correspond(
                     t_reg = tgt.task.region if tgt.task is not None else None
                     why = "the target has no task plane"
                 elif kind == "seat":
-                    t_reg = tgt.regions.get((seat_pair[s_part], "seat")) if s_part in seat_pair else None
+                    t_reg = (
+                        tgt.regions.get((seat_pair[s_part], "seat"))
+                        if s_part in seat_pair
+                        else None
+                    )
                     why = f"the target has no seat to pair with {s_name!r}'s (target seats: {len(tgt.support.seats)})"
                 else:  # backrest
                     if s_part in seat_pair:
@@ -333,13 +396,29 @@ def correspond(
                 if s_reg is None or t_reg is None:
                     reasons[kind].append(f"{len(sel)} samples on {s_name!r}: {why}")
                     continue
-                mapped = _map_normalised(sp[sel], s_reg.center, s_reg.axes, s_reg.half_extent, t_reg.center, t_reg.axes, t_reg.half_extent, False)
-                place(sel, mapped, t_reg.part, kind, t_reg.axes[:, 0])
+                mapped = _map_normalised(
+                    sp[sel],
+                    s_reg.center,
+                    s_reg.axes,
+                    s_reg.half_extent,
+                    t_reg.center,
+                    t_reg.axes,
+                    t_reg.half_extent,
+                    False,
+                )
+                place(
+                    sel,
+                    mapped,
+                    t_reg.part,
+                    kind,
+                    t_reg.axes[:, 0],
+                    (sn[sel] @ s_reg.axes) @ t_reg.axes.T,
+                )
 
     user = RegionReport()
     user_idx = np.zeros(0, dtype=np.int64)
-    if pairs is not None:
-        idx, ppos, pnrm = _normalise_pairs(pairs, n)
+    if given is not None:
+        idx, ppos, pnrm = given
         user_idx = idx
         if len(idx):
             tris = [tgt.meshes[i].tri for i in range(len(target_scene.parts))]
@@ -352,7 +431,9 @@ def correspond(
             nrm[idx] = pnrm if pnrm is not None else near_n
             uax[idx] = np.stack([tgt.part_frames[int(pi)].axes[:, 0] for pi in owner[k]])
             matched[idx] = True
-        user = RegionReport(matched=len(idx), unmatched=0, reasons=[] if len(idx) else ["no pairs given"])
+        user = RegionReport(
+            matched=len(idx), unmatched=0, reasons=[] if len(idx) else ["no pairs given"]
+        )
     if not auto:
         for kind in REGION_NAMES:
             reasons[kind].append("automatic mapping off (auto=False)")

@@ -288,10 +288,14 @@ def _merge_coplanar(
     tris = np.concatenate(comps)
     w = mesh.areas[tris]
     area = np.bincount(lab, weights=w, minlength=k)
-    normals = np.stack([np.bincount(lab, weights=w * mesh.normals[tris, j], minlength=k) for j in range(3)], axis=1)
-    normals /= np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
-    cen = np.stack([np.bincount(lab, weights=w * mesh.centers[tris, j], minlength=k) for j in range(3)], axis=1)
-    cen /= np.maximum(area, 1e-18)[:, None]
+    normals = np.stack(
+        [np.bincount(lab, weights=w * mesh.normals[tris, j], minlength=k) for j in range(3)], axis=1
+    )
+    normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
+    cen = np.stack(
+        [np.bincount(lab, weights=w * mesh.centers[tris, j], minlength=k) for j in range(3)], axis=1
+    )
+    cen = cen / np.maximum(area, 1e-18)[:, None]
     corners = mesh.tri[tris]
     lo = np.full((k, 3), np.inf)
     hi = np.full((k, 3), -np.inf)
@@ -300,8 +304,12 @@ def _merge_coplanar(
     ndot = normals @ normals.T
     # Offset of each component's centre along the other's normal.
     off = np.abs(np.einsum("jk,ijk->ij", normals, cen[:, None, :] - cen[None, :, :]))
-    boxgap = np.maximum(lo[:, None, :] - hi[None, :, :], lo[None, :, :] - hi[:, None, :]).max(axis=2)
-    link = (ndot > np.cos(np.radians(angle_deg))) & (off < offset) & (off.T < offset) & (boxgap < gap)
+    boxgap = np.maximum(lo[:, None, :] - hi[None, :, :], lo[None, :, :] - hi[:, None, :]).max(
+        axis=2
+    )
+    link = (
+        (ndot > np.cos(np.radians(angle_deg))) & (off < offset) & (off.T < offset) & (boxgap < gap)
+    )
     np.fill_diagonal(link, False)
     _, labels = connected_components(coo_matrix(link), directed=False)
     order = np.argsort(labels[lab], kind="stable")
@@ -310,7 +318,10 @@ def _merge_coplanar(
 
 
 def _ray_hits_within(
-    origins: NDArray[np.float64], direction: NDArray[np.float64], tri: NDArray[np.float64], max_dist: float
+    origins: NDArray[np.float64],
+    direction: NDArray[np.float64],
+    tri: NDArray[np.float64],
+    max_dist: float,
 ) -> NDArray[np.bool_]:
     """(n,) bool: does the ray from each origin along ``direction`` hit a triangle of ``tri``
     (T, 3, 3) within ``max_dist``? Möller–Trumbore, brute force in chunks (few rays)."""
@@ -345,7 +356,9 @@ def _area_sample(
         return np.zeros((0, 3)), np.zeros(0, dtype=np.int64)
     w = mesh.areas[tris]
     cdf = np.cumsum(w)
-    pick = tris[np.minimum(np.searchsorted(cdf, rng.random(n) * cdf[-1], side="right"), len(tris) - 1)]
+    pick = tris[
+        np.minimum(np.searchsorted(cdf, rng.random(n) * cdf[-1], side="right"), len(tris) - 1)
+    ]
     r = rng.random((n, 2))
     flip = r.sum(axis=1) > 1
     r[flip] = 1 - r[flip]
@@ -365,7 +378,9 @@ def _floor_height(scene: Scene) -> float:
     return min(ys) if ys else 0.0
 
 
-def _frame_from(normal: NDArray[np.float64], front_hint: NDArray[np.float64]) -> NDArray[np.float64]:
+def _frame_from(
+    normal: NDArray[np.float64], front_hint: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Columns (u, v, n): ``v`` = ``front_hint`` projected into the plane of ``normal``."""
     n = normal / np.linalg.norm(normal)
     v = front_hint - n * (front_hint @ n)
@@ -376,7 +391,9 @@ def _frame_from(normal: NDArray[np.float64], front_hint: NDArray[np.float64]) ->
     return np.stack([u, v, n], axis=1)
 
 
-def _min_rect_axes(points: NDArray[np.float64], n: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _min_rect_axes(
+    points: NDArray[np.float64], n: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """In-plane axes of the minimum-area bounding rectangle of ``points`` seen along ``n``
     (rotating calipers over the convex hull): (3, 2) axes (major, minor) and their
     (2,) lengths. Edge-aligned, unlike principal axes of fan-triangulated tops."""
@@ -400,7 +417,9 @@ def _min_rect_axes(points: NDArray[np.float64], n: NDArray[np.float64]) -> tuple
     return ax, lens
 
 
-def _principal_front(points: NDArray[np.float64], weights: NDArray[np.float64], n: NDArray[np.float64]) -> NDArray[np.float64]:
+def _principal_front(
+    points: NDArray[np.float64], weights: NDArray[np.float64], n: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Minor axis of the bounding rectangle of ``points`` (the depth of a desk), sign toward
     +Z (then +X): a deterministic default front when the scene gives no cue. ``weights`` is
     unused, kept for symmetry with callers."""
@@ -414,14 +433,23 @@ def _principal_front(points: NDArray[np.float64], weights: NDArray[np.float64], 
     return d
 
 
-def _snap_to_axis_edge(front: NDArray[np.float64], axes_candidates: NDArray[np.float64]) -> NDArray[np.float64]:
+def _snap_to_axis_edge(
+    front: NDArray[np.float64], axes_candidates: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """The candidate direction (columns, both signs) closest to ``front``."""
     cands = np.concatenate([axes_candidates, -axes_candidates], axis=1)
     return cands[:, int(np.argmax(front @ cands))]
 
 
 def _make_region(
-    kind: str, scene: Scene, part: int, mesh: _Mesh, tris: NDArray[np.int64], front_hint: NDArray[np.float64] | None, front_source: str, planar: bool
+    kind: str,
+    scene: Scene,
+    part: int,
+    mesh: _Mesh,
+    tris: NDArray[np.int64],
+    front_hint: NDArray[np.float64] | None,
+    front_source: str,
+    planar: bool,
 ) -> Region:
     n = _mean_normal(mesh, tris)
     pts = mesh.tri[tris].reshape(-1, 3)
@@ -456,7 +484,9 @@ def _make_region(
     )
 
 
-def _polygon(points: NDArray[np.float64], center: NDArray[np.float64], axes: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+def _polygon(
+    points: NDArray[np.float64], center: NDArray[np.float64], axes: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], float]:
     """Convex hull of ``points`` in the plane (center, axes[:, 2]): (k, 3) polygon, hull area."""
     uv = (points - center) @ axes[:, :2]
     try:
@@ -467,7 +497,9 @@ def _polygon(points: NDArray[np.float64], center: NDArray[np.float64], axes: NDA
     return center + ring @ axes[:, :2].T, float(hull.volume)
 
 
-def _task_candidates(scene: Scene, meshes: dict[int, _Mesh], floor_y: float) -> list[tuple[int, NDArray[np.int64]]]:
+def _task_candidates(
+    scene: Scene, meshes: dict[int, _Mesh], floor_y: float
+) -> list[tuple[int, NDArray[np.int64]]]:
     cos_tilt = np.cos(np.radians(TASK_MAX_TILT_DEG))
     out: list[tuple[int, NDArray[np.int64]]] = []
     for pi in scene.parts_with_role("task"):
@@ -484,7 +516,12 @@ def _task_candidates(scene: Scene, meshes: dict[int, _Mesh], floor_y: float) -> 
 
 
 def _clear_fraction(
-    scene: Scene, meshes: dict[int, _Mesh], part: int, tris: NDArray[np.int64], normal: NDArray[np.float64], seed: int = 0
+    scene: Scene,
+    meshes: dict[int, _Mesh],
+    part: int,
+    tris: NDArray[np.int64],
+    normal: NDArray[np.float64],
+    seed: int = 0,
 ) -> float:
     """Fraction of points of the region with no triangle of the scene within
     ``TASK_CLEARANCE`` along the region's normal (headroom for the hands)."""
@@ -514,20 +551,39 @@ def _override_plane(scene: Scene, meshes: dict[int, _Mesh], pi: int) -> TaskPlan
         point = np.asarray(ov["point"], dtype=np.float64).reshape(3)
         normal = np.asarray(ov["normal"], dtype=np.float64).reshape(3)
     except (KeyError, ValueError) as exc:
-        raise SceneError(f"part {part.name!r}: field 'task_plane': needs 'point' and 'normal' (3 numbers each): {exc}") from exc
+        raise SceneError(
+            f"part {part.name!r}: field 'task_plane': needs 'point' and 'normal' (3 numbers each): {exc}"
+        ) from exc
     nn = float(np.linalg.norm(normal))
     if not np.all(np.isfinite(point)) or not np.isfinite(nn) or nn < 1e-9:
-        raise SceneError(f"part {part.name!r}: field 'task_plane': point and normal must be finite, normal non-zero")
+        raise SceneError(
+            f"part {part.name!r}: field 'task_plane': point and normal must be finite, normal non-zero"
+        )
     normal = normal / nn
     m = meshes[pi]
-    near = (np.abs((m.centers - point) @ normal) < 0.02) & (m.normals @ normal > np.cos(np.radians(25.0))) & (m.areas > 0)
+    near = (
+        (np.abs((m.centers - point) @ normal) < 0.02)
+        & (m.normals @ normal > np.cos(np.radians(25.0)))
+        & (m.areas > 0)
+    )
     tris = np.flatnonzero(near)
     hint, src = _front_hint(scene, meshes, point, normal)
     if len(tris):
         reg = _make_region("task_plane", scene, pi, m, tris, hint, src, planar=True)
         # The override's point and normal win over the fitted ones.
         axes = _frame_from(normal, reg.front)
-        reg = Region("task_plane", pi, part.name, reg.triangles, point, normal, axes, reg.half_extent, reg.area, "override")
+        reg = Region(
+            "task_plane",
+            pi,
+            part.name,
+            reg.triangles,
+            point,
+            normal,
+            axes,
+            reg.half_extent,
+            reg.area,
+            "override",
+        )
         poly, _ = _polygon(m.tri[tris].reshape(-1, 3), point, axes)
         return TaskPlane(point, normal, poly, reg.area, part.name, reg, "override")
     # A virtual plane touching no triangle: outline is the part's shadow on it.
@@ -535,7 +591,18 @@ def _override_plane(scene: Scene, meshes: dict[int, _Mesh], pi: int) -> TaskPlan
     poly, area = _polygon(m.tri.reshape(-1, 3), point, axes)
     local = (poly - point) @ axes if len(poly) else np.zeros((1, 3))
     half = np.maximum(np.abs(local).max(axis=0), 1e-6)
-    reg = Region("task_plane", pi, part.name, np.zeros(0, np.int32), point, normal, axes, half, area, "override")
+    reg = Region(
+        "task_plane",
+        pi,
+        part.name,
+        np.zeros(0, np.int32),
+        point,
+        normal,
+        axes,
+        half,
+        area,
+        "override",
+    )
     return TaskPlane(point, normal, poly, area, part.name, reg, "override")
 
 
@@ -545,7 +612,10 @@ def _front_hint(
     """Front of a task plane: downhill for a tilted top, else toward the nearest support
     part (the chair stands in front of the desk); ``None`` when there is no cue."""
     horiz = normal - UP * (normal @ UP)
-    if np.degrees(np.arccos(np.clip(normal @ UP, -1, 1))) > TILT_FRONT_DEG and np.linalg.norm(horiz) > 1e-6:
+    if (
+        np.degrees(np.arccos(np.clip(normal @ UP, -1, 1))) > TILT_FRONT_DEG
+        and np.linalg.norm(horiz) > 1e-6
+    ):
         return horiz / np.linalg.norm(horiz), "tilt"
     best: tuple[float, NDArray[np.float64]] | None = None
     for pi in scene.parts_with_role("support"):
@@ -614,7 +684,10 @@ def task_plane(scene: Scene, *, _meshes_cache: dict[int, _Mesh] | None = None) -
 
 
 def support_regions(
-    scene: Scene, *, _meshes_cache: dict[int, _Mesh] | None = None, _task: TaskPlane | None | str = "auto"
+    scene: Scene,
+    *,
+    _meshes_cache: dict[int, _Mesh] | None = None,
+    _task: TaskPlane | None | str = "auto",
 ) -> SupportRegions:
     """Seats, backrests and the floor of ``scene``.
 
@@ -647,7 +720,9 @@ def support_regions(
             if len(tris) == 0:
                 notes.append(f"part {part.name!r}: floor has no upward triangle; not used")
                 continue
-            floor = _make_region("floor", scene, pi, m, tris, np.array([0.0, 0.0, 1.0]), "default", planar=True)
+            floor = _make_region(
+                "floor", scene, pi, m, tris, np.array([0.0, 0.0, 1.0]), "default", planar=True
+            )
             continue
         up = (m.normals @ UP >= np.cos(np.radians(SEAT_MAX_TILT_DEG))) & (m.areas > 0)
         comps = _components(m, up, SMOOTH_ANGLE_DEG)
@@ -659,7 +734,9 @@ def support_regions(
             if a >= MIN_REGION_AREA and SEAT_HEIGHT[0] <= h <= SEAT_HEIGHT[1]:
                 cand.append((a, c))
         if not cand:
-            notes.append(f"part {part.name!r}: no seat (no upward surface {SEAT_HEIGHT[0]:g}-{SEAT_HEIGHT[1]:g} m above the floor)")
+            notes.append(
+                f"part {part.name!r}: no seat (no upward surface {SEAT_HEIGHT[0]:g}-{SEAT_HEIGHT[1]:g} m above the floor)"
+            )
             continue
         cand.sort(key=lambda x: -x[0])
         if len(cand) > 1 and cand[1][0] >= AMBIGUITY_RATIO * cand[0][0]:
@@ -684,14 +761,18 @@ def support_regions(
             to_seat = seat_c - bc
             to_seat[1] = 0.0
             gap = np.maximum(np.maximum(lo - bc, bc - hi), 0.0)[[0, 2]].max()
-            facing = np.linalg.norm(to_seat) > 1e-6 and (bn @ to_seat) / np.linalg.norm(to_seat) > 0.5
+            facing = (
+                np.linalg.norm(to_seat) > 1e-6 and (bn @ to_seat) / np.linalg.norm(to_seat) > 0.5
+            )
             if bc[1] >= seat_c[1] + BACKREST_MIN_RISE and gap <= BACKREST_MAX_GAP and facing:
                 bcand.append((a, c, bn))
         seat_front: NDArray[np.float64] | None
         if bcand:
             bcand.sort(key=lambda x: -x[0])
             if len(bcand) > 1 and bcand[1][0] >= AMBIGUITY_RATIO * bcand[0][0]:
-                notes.append(f"part {part.name!r}: two candidate backrests of similar area; took the larger")
+                notes.append(
+                    f"part {part.name!r}: two candidate backrests of similar area; took the larger"
+                )
             bn = bcand[0][2]
             seat_front = np.array([bn[0], 0.0, bn[2]])
             src = "backrest"
@@ -758,12 +839,20 @@ def _part_frame(m: _Mesh, front: NDArray[np.float64] | None) -> PartFrame:
 
 #: Share of the sample count each region kind receives (absent kinds pass their share on);
 #: within a kind, points are area-even.
-SAMPLE_SHARES: dict[str, float] = {"task_plane": 0.3, "seat": 0.2, "backrest": 0.1, "floor": 0.1, "other": 0.3}
+SAMPLE_SHARES: dict[str, float] = {
+    "task_plane": 0.3,
+    "seat": 0.2,
+    "backrest": 0.1,
+    "floor": 0.1,
+    "other": 0.3,
+}
 #: Floor samples are kept within this margin (m) of the furniture's horizontal bounds.
 FLOOR_MARGIN = 0.6
 
 
-def tangent_frames(normals: NDArray[np.float64], u_axis: NDArray[np.float64]) -> NDArray[np.float64]:
+def tangent_frames(
+    normals: NDArray[np.float64], u_axis: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """(n, 3, 3) frames with columns (tangent, bitangent, normal): tangent = ``u_axis``
     ((n, 3) or (3,)) projected onto each tangent plane; falls back to world Y, then X, where
     ``u_axis`` is (nearly) parallel to the normal."""
@@ -788,7 +877,9 @@ class _SceneRegions:
     task: TaskPlane | None
     support: SupportRegions
     part_frames: dict[int, PartFrame]
-    labels: dict[int, NDArray[np.int32]]  # per part: (T,) region index into REGION_NAMES, -1: never sampled
+    labels: dict[
+        int, NDArray[np.int32]
+    ]  # per part: (T,) region index into REGION_NAMES, -1: never sampled
     regions: dict[tuple[int, str], Region]  # (part, kind) -> region (kind != "other")
     notes: list[str]
 
@@ -832,7 +923,9 @@ def analyse(scene: Scene) -> _SceneRegions:
     return _SceneRegions(meshes, tp, sup, frames, labels, regions, notes)
 
 
-def sample_points(scene: Scene, count: int, seed: int = 0, *, _analysis: _SceneRegions | None = None) -> SamplePoints:
+def sample_points(
+    scene: Scene, count: int, seed: int = 0, *, _analysis: _SceneRegions | None = None
+) -> SamplePoints:
     """``count`` sample points on the surfaces of ``scene``, seeded.
 
     The count is split between region kinds by :data:`SAMPLE_SHARES` (task plane 30 %, seats
@@ -877,7 +970,9 @@ def sample_points(scene: Scene, count: int, seed: int = 0, *, _analysis: _SceneR
     for kind, n_kind in zip(kinds, alloc, strict=True):
         areas = np.array([an.meshes[pi].areas[t].sum() for pi, t in groups[kind]])
         sub = np.floor(areas / areas.sum() * n_kind).astype(int)
-        for i in np.argsort(-(areas / areas.sum() * n_kind - sub), kind="stable")[: n_kind - int(sub.sum())]:
+        for i in np.argsort(-(areas / areas.sum() * n_kind - sub), kind="stable")[
+            : n_kind - int(sub.sum())
+        ]:
             sub[i] += 1
         for (pi, tris), n in zip(groups[kind], sub, strict=True):
             m = an.meshes[pi]
@@ -909,7 +1004,9 @@ def sample_points(scene: Scene, count: int, seed: int = 0, *, _analysis: _SceneR
         normals=np.ascontiguousarray(frames[:, :, 2], dtype=f32),
         frames=np.ascontiguousarray(frames, dtype=f32),
         part=np.ascontiguousarray(part, dtype=np.int32),
-        region=np.ascontiguousarray(np.concatenate(reg_l) if reg_l else np.zeros(0), dtype=np.int32),
+        region=np.ascontiguousarray(
+            np.concatenate(reg_l) if reg_l else np.zeros(0), dtype=np.int32
+        ),
         triangle=np.ascontiguousarray(tri, dtype=np.int32),
         names=REGION_NAMES,
         count_by_region=counts,
@@ -918,7 +1015,12 @@ def sample_points(scene: Scene, count: int, seed: int = 0, *, _analysis: _SceneR
 
 
 def _floor_sample(
-    rng: np.random.Generator, m: _Mesh, tris: NDArray[np.int64], n: int, lo: NDArray[np.float64], hi: NDArray[np.float64]
+    rng: np.random.Generator,
+    m: _Mesh,
+    tris: NDArray[np.int64],
+    n: int,
+    lo: NDArray[np.float64],
+    hi: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """Area-even floor points inside the horizontal box [lo, hi] (rejection, bounded)."""
     keep_p, keep_t, have = [], [], 0
