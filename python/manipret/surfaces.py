@@ -290,11 +290,11 @@ def _merge_coplanar(
     area = np.bincount(lab, weights=w, minlength=k)
     normals = np.stack(
         [np.bincount(lab, weights=w * mesh.normals[tris, j], minlength=k) for j in range(3)], axis=1
-    )
+    ).astype(np.float64)
     normals = normals / np.maximum(np.linalg.norm(normals, axis=1, keepdims=True), 1e-12)
     cen = np.stack(
         [np.bincount(lab, weights=w * mesh.centers[tris, j], minlength=k) for j in range(3)], axis=1
-    )
+    ).astype(np.float64)
     cen = cen / np.maximum(area, 1e-18)[:, None]
     corners = mesh.tri[tris]
     lo = np.full((k, 3), np.inf)
