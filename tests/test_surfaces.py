@@ -134,6 +134,15 @@ def test_big_lower_shelf_under_a_small_top_is_not_the_work_surface():
     assert abs(task_plane(s).center[1] - 0.915) < 1e-4
 
 
+def test_two_similar_tables_are_reported():
+    a = trimesh.util.concatenate(table(1.0, 0.6, 0.75))
+    b = trimesh.util.concatenate(table(1.0, 0.6, 0.76))
+    b.vertices += [2.0, 0, 0]
+    tp = task_plane(Scene([part("tables", "task", [a, b]), floor()]))
+    assert len(tp.ambiguities) == 1 and "two candidate task planes" in tp.ambiguities[0]
+    assert task_plane(real_scene()).ambiguities == ()
+
+
 def test_tall_standing_table():
     tp = task_plane(Scene([part("table", "task", table(0.8, 0.6, 1.1)), floor()]))
     assert abs(tp.center[1] - 1.1) < 1e-4

@@ -130,6 +130,7 @@ class TaskPlane:
     part : name of the task part.
     region : the :class:`Region` (frame, extents, triangles) used by correspondence.
     source : ``"detected"`` or ``"override"``.
+    ambiguities : notes when another candidate scored nearly as well (reported, not hidden).
     """
 
     center: NDArray[np.float64]
@@ -139,6 +140,7 @@ class TaskPlane:
     part: str
     region: Region
     source: str = "detected"
+    ambiguities: tuple[str, ...] = ()
 
     @property
     def front(self) -> NDArray[np.float64]:
@@ -672,7 +674,18 @@ def task_plane(scene: Scene, *, _meshes_cache: dict[int, _Mesh] | None = None) -
         n = _mean_normal(meshes[pi], tris)
         free = _clear_fraction(scene, meshes, pi, tris, n, seed=k)
         scored.append((float(meshes[pi].areas[tris].sum()) * free, k))
-    _, best = max(scored, key=lambda s: (s[0], -s[1]))
+    ranked = sorted(scored, key=lambda s: (-s[0], s[1]))
+    best = ranked[0][1]
+    notes: tuple[str, ...] = ()
+    if len(ranked) > 1 and ranked[1][0] >= AMBIGUITY_RATIO * ranked[0][0] > 0:
+        (p0, t0), (p1, t1) = cands[best], cands[ranked[1][1]]
+        h0 = float(np.average(meshes[p0].centers[t0, 1], weights=meshes[p0].areas[t0]))
+        h1 = float(np.average(meshes[p1].centers[t1, 1], weights=meshes[p1].areas[t1]))
+        notes = (
+            f"two candidate task planes score alike: {scene.parts[p0].name!r} at {h0:.3f} m "
+            f"and {scene.parts[p1].name!r} at {h1:.3f} m (free area {ranked[0][0]:.3f} vs "
+            f"{ranked[1][0]:.3f} m^2); took the first",
+        )
     pi, tris = cands[best]
     m = meshes[pi]
     n = _mean_normal(m, tris)
@@ -680,7 +693,9 @@ def task_plane(scene: Scene, *, _meshes_cache: dict[int, _Mesh] | None = None) -
     hint, src = _front_hint(scene, meshes, c, n)
     reg = _make_region("task_plane", scene, pi, m, tris, hint, src, planar=True)
     poly, _ = _polygon(m.tri[tris].reshape(-1, 3), reg.center, reg.axes)
-    return TaskPlane(reg.center, reg.normal, poly, reg.area, scene.parts[pi].name, reg, "detected")
+    return TaskPlane(
+        reg.center, reg.normal, poly, reg.area, scene.parts[pi].name, reg, "detected", notes
+    )
 
 
 def support_regions(
@@ -889,7 +904,9 @@ def analyse(scene: Scene) -> _SceneRegions:
     meshes = _meshes(scene)
     notes: list[str] = []
     try:
-        tp: TaskPlane | None = task_plane(scene, _meshes_cache=meshes)
+        found = task_plane(scene, _meshes_cache=meshes)
+        notes.extend(found.ambiguities)
+        tp: TaskPlane | None = found
     except SceneError as exc:
         if scene.parts_with_role("task"):
             raise
