@@ -4,7 +4,9 @@
 //! a skeleton at rest faces +Z. Every batched entry point is deterministic: results do not
 //! depend on the number of rayon threads.
 
+pub mod descriptors;
 pub mod error;
+pub mod models;
 pub mod skeleton;
 
 pub use error::{Error, Result};

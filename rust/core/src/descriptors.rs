@@ -1,0 +1,606 @@
+//! Relationship descriptors (Al-Asqhar, Komura, Choi, SCA 2013; DESIGN.md §3.5).
+//!
+//! A joint `p_j` is described against the sample points `s_i` (frame `R_i`, columns tangent,
+//! bitangent, normal; normal `n_i`) of a scene:
+//!
+//! - offset in the sample's frame `r_ij = R_iᵀ (p_j − s_i)`, distance `ρ_ij = |p_j − s_i|`;
+//! - weight `w_ij = w_normal · w_fade`, `w_normal = |n_i · (p_j − s_i)| / ρ_ij`;
+//!   `w_fade` is the smoothstep fall-off `(1 − t)² (1 + 2t)`, `t = (ρ_ij − r1) / (r2 − r1)`,
+//!   so it is 1 at `r1 = min_i ρ_ij`, 0 at `r2 = r1 + fade_fraction · body_height`, and has
+//!   zero slope at both ends (a sample crossing `r2` between frames enters without a jump);
+//! - samples with `ρ_ij ≥ r2` are skipped; the remaining weights are normalised to sum 1.
+//!
+//! Transfer to corresponding target samples: `p'_j = Σ_i w_ij (s'_i + R'_i r_ij)`.
+//!
+//! Degenerate cases, each with a documented fallback:
+//! - `ρ_ij < RHO_EPS` (the joint sits on the sample): `w_normal = 1`;
+//! - every nearby sample sees the joint in its tangent plane (`Σ w_normal·w_fade ≤
+//!   NORMAL_EPS · Σ w_fade`): the weights fall back to `w_fade` alone (the joint is then still
+//!   carried along by its nearest samples), and the joint is flagged in `fallback`.
+//!
+//! Samples outside the `mask` (for example source samples with no target counterpart) do not
+//! exist for the descriptor: they play no part in `r1`, the weights or the normalisation.
+//!
+//! Storage is sparse, one CSR row per (frame, joint). The nearest-sample search is a
+//! brute-force pass over the usable samples (`O(F · J · S)`, vectorisable), parallel over frames;
+//! the output does not depend on the number of threads.
+
+use glam::{DVec3, Mat3, Vec3};
+use rayon::prelude::*;
+
+use crate::error::{Error, Result};
+
+/// Below this distance (m) a joint is on its sample and the normal weight is 1.
+pub const RHO_EPS: f32 = 1e-6;
+/// Relative threshold under which the normal weights are all considered zero.
+pub const NORMAL_EPS: f64 = 1e-6;
+/// Frames must be orthonormal to this tolerance (max |RᵀR − I| entry).
+pub const FRAME_TOL: f32 = 1e-3;
+
+/// Parameters of the weights.
+#[derive(Debug, Clone, Copy)]
+pub struct DescriptorParams {
+    /// Body height (m) of the character; sets the fade width.
+    pub body_height: f32,
+    /// Fade width as a fraction of the body height (the design's 0.1).
+    pub fade_fraction: f32,
+}
+
+impl Default for DescriptorParams {
+    fn default() -> Self {
+        DescriptorParams {
+            body_height: 1.75,
+            fade_fraction: 0.1,
+        }
+    }
+}
+
+/// Scene samples as the descriptors see them.
+#[derive(Debug, Clone, Copy)]
+pub struct Samples<'a> {
+    pub positions: &'a [Vec3],
+    /// Columns tangent, bitangent, normal.
+    pub frames: &'a [Mat3],
+    pub normals: &'a [Vec3],
+    /// `true` for usable samples; `None` means all.
+    pub mask: Option<&'a [bool]>,
+    /// Part index of each sample; `None` means one part (0).
+    pub parts: Option<&'a [u32]>,
+}
+
+/// Encoded descriptors of `F` frames × `J` joints against `S` samples.
+#[derive(Debug, Clone)]
+pub struct Descriptors {
+    pub n_frames: usize,
+    pub n_joints: usize,
+    pub n_samples: usize,
+    pub n_parts: usize,
+    /// `F·J + 1` row starts; row `f·J + j` holds the samples of joint `j` in frame `f`.
+    pub indptr: Vec<usize>,
+    /// Sample index of each entry.
+    pub indices: Vec<u32>,
+    /// Normalised weight of each entry (each row sums to 1).
+    pub weights: Vec<f32>,
+    /// Local offset `r_ij` (m) of each entry.
+    pub offsets: Vec<Vec3>,
+    /// `r1` per (frame, joint), m.
+    pub nearest_distance: Vec<f32>,
+    /// Index of the nearest usable sample per (frame, joint).
+    pub nearest_index: Vec<u32>,
+    /// Share of the joint's weight carried by each part, `F·J·P`, rows sum to 1.
+    pub part_share: Vec<f32>,
+    /// Distance (m) to the nearest usable sample of each part, `F·J·P` (∞ if the part has none).
+    pub part_distance: Vec<f32>,
+    /// Joints whose weights fell back to fade only, `F·J`.
+    pub fallback: Vec<bool>,
+    /// The usable-sample mask used at encode time (length `S`).
+    pub mask: Vec<bool>,
+}
+
+fn check_finite3(what: &str, v: &[Vec3]) -> Result<()> {
+    match v.iter().position(|p| !p.is_finite()) {
+        Some(i) => Err(Error::input(format!("{what}: non-finite value in row {i}"))),
+        None => Ok(()),
+    }
+}
+
+fn check_frame(what: &str, i: usize, r: &Mat3) -> Result<()> {
+    if !r.is_finite() {
+        return Err(Error::input(format!("{what}: frame {i} is not finite")));
+    }
+    let e = (r.transpose() * *r - Mat3::IDENTITY).to_cols_array();
+    let err = e.iter().fold(0.0f32, |m, x| m.max(x.abs()));
+    if err > FRAME_TOL {
+        return Err(Error::input(format!(
+            "{what}: frame {i} is not orthonormal (|RᵀR − I| = {err:.2e}); columns must be unit tangent, bitangent, normal"
+        )));
+    }
+    Ok(())
+}
+
+struct FrameOut {
+    counts: Vec<usize>,
+    indices: Vec<u32>,
+    weights: Vec<f32>,
+    offsets: Vec<Vec3>,
+    nearest_distance: Vec<f32>,
+    nearest_index: Vec<u32>,
+    part_share: Vec<f32>,
+    part_distance: Vec<f32>,
+    fallback: Vec<bool>,
+}
+
+/// Usable samples packed structure-of-arrays for the distance pass.
+struct Packed {
+    idx: Vec<u32>,
+    x: Vec<f32>,
+    y: Vec<f32>,
+    z: Vec<f32>,
+    part: Vec<u32>,
+    normal: Vec<Vec3>,
+    frame_t: Vec<Mat3>,
+}
+
+fn smooth_fade(t: f32) -> f32 {
+    let u = 1.0 - t;
+    u * u * (1.0 + 2.0 * t)
+}
+
+fn encode_frame(
+    joints: &[Vec3],
+    pk: &Packed,
+    n_parts: usize,
+    width: f32,
+    d2: &mut Vec<f32>,
+) -> FrameOut {
+    let nj = joints.len();
+    let mut out = FrameOut {
+        counts: Vec::with_capacity(nj),
+        indices: Vec::new(),
+        weights: Vec::new(),
+        offsets: Vec::new(),
+        nearest_distance: Vec::with_capacity(nj),
+        nearest_index: Vec::with_capacity(nj),
+        part_share: vec![0.0; nj * n_parts],
+        part_distance: vec![f32::INFINITY; nj * n_parts],
+        fallback: Vec::with_capacity(nj),
+    };
+    let n = pk.idx.len();
+    d2.resize(n, 0.0);
+    let mut raw: Vec<(usize, f32, f32)> = Vec::new(); // (packed k, w_normal, w_fade)
+    for (j, p) in joints.iter().enumerate() {
+        // Pass 1: squared distances (vectorisable), nearest overall and per part.
+        for k in 0..n {
+            let dx = p.x - pk.x[k];
+            let dy = p.y - pk.y[k];
+            let dz = p.z - pk.z[k];
+            d2[k] = dx * dx + dy * dy + dz * dz;
+        }
+        let mut best = 0usize;
+        for k in 1..n {
+            if d2[k] < d2[best] {
+                best = k;
+            }
+        }
+        let pd = &mut out.part_distance[j * n_parts..(j + 1) * n_parts];
+        for k in 0..n {
+            let slot = &mut pd[pk.part[k] as usize];
+            *slot = slot.min(d2[k]);
+        }
+        pd.iter_mut().for_each(|v| *v = v.sqrt());
+        let r1 = d2[best].sqrt();
+        let r2 = r1 + width;
+        let r2sq = r2 * r2;
+        // Pass 2: the samples inside the fade radius.
+        raw.clear();
+        let (mut sum_w, mut sum_fade) = (0.0f64, 0.0f64);
+        for k in 0..n {
+            // The nearest sample is always kept, whatever rounding does to r1².
+            if d2[k] >= r2sq && k != best {
+                continue;
+            }
+            let rho = d2[k].sqrt();
+            let t = ((rho - r1) / width).clamp(0.0, 1.0);
+            let fade = smooth_fade(t);
+            if fade <= 0.0 {
+                continue;
+            }
+            let d = *p - Vec3::new(pk.x[k], pk.y[k], pk.z[k]);
+            let wn = if rho < RHO_EPS {
+                1.0
+            } else {
+                (pk.normal[k].dot(d) / rho).abs().min(1.0)
+            };
+            sum_w += (wn * fade) as f64;
+            sum_fade += fade as f64;
+            raw.push((k, wn, fade));
+        }
+        let fallback = sum_w <= NORMAL_EPS * sum_fade;
+        let total = if fallback { sum_fade } else { sum_w };
+        let share = &mut out.part_share[j * n_parts..(j + 1) * n_parts];
+        for &(k, wn, fade) in &raw {
+            let w = if fallback {
+                fade as f64
+            } else {
+                (wn * fade) as f64
+            };
+            let w = (w / total) as f32;
+            let d = *p - Vec3::new(pk.x[k], pk.y[k], pk.z[k]);
+            out.indices.push(pk.idx[k]);
+            out.weights.push(w);
+            out.offsets.push(pk.frame_t[k] * d);
+            share[pk.part[k] as usize] += w;
+        }
+        out.counts.push(raw.len());
+        out.nearest_distance.push(r1);
+        out.nearest_index.push(pk.idx[best]);
+        out.fallback.push(fallback);
+    }
+    out
+}
+
+impl Descriptors {
+    /// Encode `positions` (`n_frames · n_joints` joints, frame-major, m) against `samples`.
+    pub fn encode(
+        positions: &[Vec3],
+        n_joints: usize,
+        samples: Samples<'_>,
+        params: DescriptorParams,
+    ) -> Result<Descriptors> {
+        let s = samples.positions.len();
+        if samples.frames.len() != s || samples.normals.len() != s {
+            return Err(Error::input(format!(
+                "descriptors: {s} sample positions but {} frames and {} normals",
+                samples.frames.len(),
+                samples.normals.len()
+            )));
+        }
+        if n_joints == 0 || positions.len() % n_joints != 0 {
+            return Err(Error::input(format!(
+                "descriptors: {} joint positions is not a whole number of frames of {n_joints} joints",
+                positions.len()
+            )));
+        }
+        if !(params.body_height.is_finite() && params.body_height > 0.0) {
+            return Err(Error::input(format!(
+                "body_height: {} m is not a positive length",
+                params.body_height
+            )));
+        }
+        if !(params.fade_fraction.is_finite() && params.fade_fraction > 0.0) {
+            return Err(Error::input(format!(
+                "fade_fraction: {} is not a positive number",
+                params.fade_fraction
+            )));
+        }
+        let mask: Vec<bool> = match samples.mask {
+            Some(m) if m.len() != s => {
+                return Err(Error::input(format!(
+                    "mask: {} entries for {s} samples",
+                    m.len()
+                )))
+            }
+            Some(m) => m.to_vec(),
+            None => vec![true; s],
+        };
+        let parts: Vec<u32> = match samples.parts {
+            Some(p) if p.len() != s => {
+                return Err(Error::input(format!(
+                    "parts: {} entries for {s} samples",
+                    p.len()
+                )))
+            }
+            Some(p) => p.to_vec(),
+            None => vec![0; s],
+        };
+        let n_parts = parts.iter().copied().max().map_or(1, |m| m as usize + 1);
+        check_finite3("positions", positions)?;
+        let mut pk = Packed {
+            idx: Vec::new(),
+            x: Vec::new(),
+            y: Vec::new(),
+            z: Vec::new(),
+            part: Vec::new(),
+            normal: Vec::new(),
+            frame_t: Vec::new(),
+        };
+        for i in (0..s).filter(|&i| mask[i]) {
+            let sp = samples.positions[i];
+            if !sp.is_finite() {
+                return Err(Error::input(format!("samples_pos: row {i} is not finite")));
+            }
+            check_frame("frames", i, &samples.frames[i])?;
+            let nrm = samples.normals[i];
+            let len = nrm.length();
+            if !(len.is_finite() && len > 1e-6) {
+                return Err(Error::input(format!("normals: row {i} is not a direction")));
+            }
+            pk.idx.push(i as u32);
+            pk.x.push(sp.x);
+            pk.y.push(sp.y);
+            pk.z.push(sp.z);
+            pk.part.push(parts[i]);
+            pk.normal.push(nrm / len);
+            pk.frame_t.push(samples.frames[i].transpose());
+        }
+        if pk.idx.is_empty() {
+            return Err(Error::input(format!(
+                "descriptors: none of the {s} samples is usable (empty scene or mask all false)"
+            )));
+        }
+        let f = positions.len() / n_joints;
+        let width = params.fade_fraction * params.body_height;
+        let frames: Vec<FrameOut> = positions
+            .par_chunks(n_joints)
+            .map_init(Vec::new, |d2, joints| {
+                encode_frame(joints, &pk, n_parts, width, d2)
+            })
+            .collect();
+
+        let nnz: usize = frames.iter().map(|fo| fo.indices.len()).sum();
+        let mut d = Descriptors {
+            n_frames: f,
+            n_joints,
+            n_samples: s,
+            n_parts,
+            indptr: Vec::with_capacity(f * n_joints + 1),
+            indices: Vec::with_capacity(nnz),
+            weights: Vec::with_capacity(nnz),
+            offsets: Vec::with_capacity(nnz),
+            nearest_distance: Vec::with_capacity(f * n_joints),
+            nearest_index: Vec::with_capacity(f * n_joints),
+            part_share: Vec::with_capacity(f * n_joints * n_parts),
+            part_distance: Vec::with_capacity(f * n_joints * n_parts),
+            fallback: Vec::with_capacity(f * n_joints),
+            mask,
+        };
+        d.indptr.push(0);
+        let mut at = 0usize;
+        for fo in frames {
+            for c in &fo.counts {
+                at += c;
+                d.indptr.push(at);
+            }
+            d.indices.extend(fo.indices);
+            d.weights.extend(fo.weights);
+            d.offsets.extend(fo.offsets);
+            d.nearest_distance.extend(fo.nearest_distance);
+            d.nearest_index.extend(fo.nearest_index);
+            d.part_share.extend(fo.part_share);
+            d.part_distance.extend(fo.part_distance);
+            d.fallback.extend(fo.fallback);
+        }
+        Ok(d)
+    }
+
+    /// Number of stored (joint, sample) entries.
+    pub fn nnz(&self) -> usize {
+        self.indices.len()
+    }
+
+    /// Joint positions `F·J` (m) in the scene whose samples are `target_pos` with frames
+    /// `target_frames` (in correspondence with the encoded samples, same count).
+    pub fn transfer(&self, target_pos: &[Vec3], target_frames: &[Mat3]) -> Result<Vec<Vec3>> {
+        let s = self.n_samples;
+        if target_pos.len() != s || target_frames.len() != s {
+            return Err(Error::input(format!(
+                "transfer: encoded against {s} samples, got {} target positions and {} frames",
+                target_pos.len(),
+                target_frames.len()
+            )));
+        }
+        // Only the usable samples must be valid: unmatched ones may hold anything.
+        for i in (0..s).filter(|&i| self.mask[i]) {
+            if !target_pos[i].is_finite() {
+                return Err(Error::input(format!("target_pos: row {i} is not finite")));
+            }
+            check_frame("target_frames", i, &target_frames[i])?;
+        }
+        let nj = self.n_joints;
+        let mut out = vec![Vec3::ZERO; self.n_frames * nj];
+        out.par_chunks_mut(nj.max(1))
+            .enumerate()
+            .for_each(|(f, o)| {
+                for (j, oj) in o.iter_mut().enumerate() {
+                    let row = f * nj + j;
+                    let (a, b) = (self.indptr[row], self.indptr[row + 1]);
+                    let mut acc = DVec3::ZERO;
+                    let mut wsum = 0.0f64;
+                    for e in a..b {
+                        let i = self.indices[e] as usize;
+                        let w = self.weights[e] as f64;
+                        let q = target_pos[i] + target_frames[i] * self.offsets[e];
+                        acc += w * q.as_dvec3();
+                        wsum += w;
+                    }
+                    // Weights sum to 1 up to float32 rounding; dividing removes that rounding.
+                    *oj = (acc / wsum).as_vec3();
+                }
+            });
+        Ok(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A grid of samples on the plane y = 0 (normal +Y) and a wall x = 1 (normal −X).
+    fn scene() -> (Vec<Vec3>, Vec<Mat3>, Vec<Vec3>, Vec<u32>) {
+        let (mut p, mut f, mut n, mut part) = (vec![], vec![], vec![], vec![]);
+        for a in 0..10 {
+            for b in 0..10 {
+                p.push(Vec3::new(a as f32 * 0.1, 0.0, b as f32 * 0.1));
+                f.push(Mat3::from_cols(Vec3::X, Vec3::NEG_Z, Vec3::Y));
+                n.push(Vec3::Y);
+                part.push(0);
+                p.push(Vec3::new(1.0, a as f32 * 0.1, b as f32 * 0.1));
+                f.push(Mat3::from_cols(Vec3::Z, Vec3::Y, Vec3::NEG_X));
+                n.push(Vec3::NEG_X);
+                part.push(1);
+            }
+        }
+        (p, f, n, part)
+    }
+
+    fn joints() -> Vec<Vec3> {
+        vec![
+            Vec3::new(0.3, 0.2, 0.4),
+            Vec3::new(0.9, 0.5, 0.5),
+            Vec3::new(0.5, 0.0, 0.5), // on a sample
+            Vec3::new(0.55, 1.0, 0.45),
+        ]
+    }
+
+    #[test]
+    fn identity_transfer_gives_back_the_joints() {
+        let (p, f, n, part) = scene();
+        let js = joints();
+        let samples = Samples {
+            positions: &p,
+            frames: &f,
+            normals: &n,
+            mask: None,
+            parts: Some(&part),
+        };
+        let d = Descriptors::encode(&js, js.len(), samples, DescriptorParams::default()).unwrap();
+        let back = d.transfer(&p, &f).unwrap();
+        for (a, b) in js.iter().zip(&back) {
+            assert!((*a - *b).length() < 1e-5, "{a} vs {b}");
+        }
+        for row in 0..js.len() {
+            let w: f32 = d.weights[d.indptr[row]..d.indptr[row + 1]].iter().sum();
+            assert!((w - 1.0).abs() < 1e-5);
+            let sh: f32 = d.part_share[row * 2..row * 2 + 2].iter().sum();
+            assert!((sh - 1.0).abs() < 1e-5);
+        }
+        // The joint near the wall leans on the wall, the one near the floor on the floor.
+        assert!(d.part_share[2 + 1] > 0.5);
+        assert!(d.part_share[0] > 0.5);
+        assert!(d.nearest_distance[2] < 1e-6);
+    }
+
+    #[test]
+    fn rigid_motion_moves_joints_rigidly() {
+        let (p, f, n, _) = scene();
+        let js = joints();
+        let samples = Samples {
+            positions: &p,
+            frames: &f,
+            normals: &n,
+            mask: None,
+            parts: None,
+        };
+        let d = Descriptors::encode(&js, js.len(), samples, DescriptorParams::default()).unwrap();
+        let q = Mat3::from_axis_angle(Vec3::new(1.0, 2.0, 0.5).normalize(), 0.7);
+        let t = Vec3::new(0.3, -1.0, 2.0);
+        let p2: Vec<Vec3> = p.iter().map(|s| q * *s + t).collect();
+        let f2: Vec<Mat3> = f.iter().map(|r| q * *r).collect();
+        let moved = d.transfer(&p2, &f2).unwrap();
+        for (a, b) in js.iter().zip(&moved) {
+            assert!((q * *a + t - *b).length() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn tangent_plane_joint_falls_back_to_fade() {
+        // A joint in the plane of a flat patch: every w_normal is 0.
+        let p = vec![Vec3::ZERO, Vec3::new(0.1, 0.0, 0.0)];
+        let f = vec![Mat3::from_cols(Vec3::X, Vec3::NEG_Z, Vec3::Y); 2];
+        let n = vec![Vec3::Y; 2];
+        let js = vec![Vec3::new(-0.05, 0.0, 0.0)];
+        let samples = Samples {
+            positions: &p,
+            frames: &f,
+            normals: &n,
+            mask: None,
+            parts: None,
+        };
+        let d = Descriptors::encode(&js, 1, samples, DescriptorParams::default()).unwrap();
+        assert!(d.fallback[0]);
+        let back = d.transfer(&p, &f).unwrap();
+        assert!((back[0] - js[0]).length() < 1e-6);
+    }
+
+    #[test]
+    fn mask_excludes_samples() {
+        let (p, f, n, _) = scene();
+        let js = joints();
+        let mut mask = vec![true; p.len()];
+        for m in mask.iter_mut().step_by(3) {
+            *m = false;
+        }
+        let samples = Samples {
+            positions: &p,
+            frames: &f,
+            normals: &n,
+            mask: Some(&mask),
+            parts: None,
+        };
+        let d = Descriptors::encode(&js, js.len(), samples, DescriptorParams::default()).unwrap();
+        assert!(d.indices.iter().all(|&i| mask[i as usize]));
+        // Unmatched target samples may hold garbage.
+        let mut p2 = p.clone();
+        let mut f2 = f.clone();
+        p2[0] = Vec3::NAN;
+        f2[0] = Mat3::ZERO;
+        let back = d.transfer(&p2, &f2).unwrap();
+        for (a, b) in js.iter().zip(&back) {
+            assert!((*a - *b).length() < 1e-5);
+        }
+    }
+
+    #[test]
+    fn rejects_bad_input() {
+        let (p, f, n, _) = scene();
+        let js = joints();
+        let s = Samples {
+            positions: &p,
+            frames: &f,
+            normals: &n,
+            mask: None,
+            parts: None,
+        };
+        let bad_h = DescriptorParams {
+            body_height: 0.0,
+            fade_fraction: 0.1,
+        };
+        assert!(Descriptors::encode(&js, 4, s, bad_h).is_err());
+        assert!(Descriptors::encode(&js, 3, s, DescriptorParams::default()).is_err());
+        let mut f2 = f.clone();
+        f2[5] = Mat3::from_diagonal(Vec3::splat(2.0));
+        let s2 = Samples { frames: &f2, ..s };
+        assert!(Descriptors::encode(&js, 4, s2, DescriptorParams::default()).is_err());
+        let none = vec![false; p.len()];
+        let s3 = Samples {
+            mask: Some(&none),
+            ..s
+        };
+        assert!(Descriptors::encode(&js, 4, s3, DescriptorParams::default()).is_err());
+        let d = Descriptors::encode(&js, 4, s, DescriptorParams::default()).unwrap();
+        assert!(d.transfer(&p[1..], &f[1..]).is_err());
+    }
+
+    #[test]
+    fn frames_are_independent_of_batching() {
+        let (p, f, n, _) = scene();
+        let mut js = Vec::new();
+        for k in 0..50 {
+            for j in joints() {
+                js.push(j + Vec3::splat(k as f32 * 0.01));
+            }
+        }
+        let s = Samples {
+            positions: &p,
+            frames: &f,
+            normals: &n,
+            mask: None,
+            parts: None,
+        };
+        let all = Descriptors::encode(&js, 4, s, DescriptorParams::default()).unwrap();
+        let one = Descriptors::encode(&js[80..84], 4, s, DescriptorParams::default()).unwrap();
+        let (a, b) = (all.indptr[80], all.indptr[84]);
+        assert_eq!(&all.weights[a..b], &one.weights[..]);
+        assert_eq!(&all.indices[a..b], &one.indices[..]);
+    }
+}
