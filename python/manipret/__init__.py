@@ -8,8 +8,11 @@ from __future__ import annotations
 
 from . import reference, rotations
 from ._core import __version__ as _core_version
+from .classifier import ManipulationClassifier
+from .descriptors import RelationshipDescriptors
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
 from .motion import Motion
+from .regressor import ReferencePoseRegressor
 from .skeleton import Skeleton
 
 __version__ = "0.1.0"
@@ -25,6 +28,9 @@ __all__ = [
     "ModelError",
     "Skeleton",
     "Motion",
+    "ManipulationClassifier",
+    "ReferencePoseRegressor",
+    "RelationshipDescriptors",
     "reference",
     "rotations",
 ]

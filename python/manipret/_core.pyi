@@ -7,15 +7,96 @@ from typing import TypeAlias, final
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["__version__", "CoreSkeleton"]
+__all__ = ["__version__", "CoreSkeleton", "CoreSvc", "CoreMlp", "CoreDescriptors"]
 
 __version__: str
 
 _F32: TypeAlias = NDArray[np.float32]
 _I32: TypeAlias = NDArray[np.int32]
+_F64: TypeAlias = NDArray[np.float64]
 
 @final
 class CoreSkeleton:
     def __new__(cls, parents: _I32, offsets: _F32, lower: _F32, upper: _F32) -> CoreSkeleton: ...
     def __len__(self) -> int: ...
     def forward(self, rotations: _F32, roots: _F32) -> tuple[_F32, _F32]: ...
+
+@final
+class CoreSvc:
+    def __new__(
+        cls,
+        mean: _F64,
+        scale: _F64,
+        support: _F64,
+        dual_coef: _F64,
+        intercept: float,
+        gamma: float,
+    ) -> CoreSvc: ...
+    @property
+    def n_features(self) -> int: ...
+    @property
+    def n_support(self) -> int: ...
+    def decision_function(self, x: _F64) -> _F64: ...
+
+@final
+class CoreMlp:
+    def __new__(
+        cls,
+        coefs: list[_F64],
+        intercepts: list[_F64],
+        activation: str,
+        x_mean: _F64,
+        x_scale: _F64,
+        y_mean: _F64,
+        y_scale: _F64,
+    ) -> CoreMlp: ...
+    @property
+    def n_inputs(self) -> int: ...
+    @property
+    def n_outputs(self) -> int: ...
+    def predict(self, x: _F64) -> _F64: ...
+
+@final
+class CoreDescriptors:
+    @staticmethod
+    def encode(
+        positions: _F32,
+        samples_pos: _F32,
+        frames: _F32,
+        normals: _F32,
+        body_height: float,
+        fade_fraction: float,
+        mask: NDArray[np.bool_] | None = None,
+        parts: _I32 | None = None,
+    ) -> CoreDescriptors: ...
+    def transfer(self, target_pos: _F32, target_frames: _F32) -> _F32: ...
+    @property
+    def n_frames(self) -> int: ...
+    @property
+    def n_joints(self) -> int: ...
+    @property
+    def n_samples(self) -> int: ...
+    @property
+    def n_parts(self) -> int: ...
+    @property
+    def nnz(self) -> int: ...
+    @property
+    def indptr(self) -> NDArray[np.int64]: ...
+    @property
+    def indices(self) -> _I32: ...
+    @property
+    def weights(self) -> _F32: ...
+    @property
+    def offsets(self) -> _F32: ...
+    @property
+    def nearest_distance(self) -> _F32: ...
+    @property
+    def nearest_index(self) -> _I32: ...
+    @property
+    def part_share(self) -> _F32: ...
+    @property
+    def part_distance(self) -> _F32: ...
+    @property
+    def fallback(self) -> NDArray[np.bool_]: ...
+    @property
+    def mask(self) -> NDArray[np.bool_]: ...

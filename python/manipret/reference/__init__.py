@@ -7,6 +7,7 @@ inputs and outputs as its counterpart in the core.
 
 from __future__ import annotations
 
+from .descriptors import encode_descriptors, transfer_descriptors
 from .kinematics import forward
 
-__all__ = ["forward"]
+__all__ = ["forward", "encode_descriptors", "transfer_descriptors"]

@@ -4,11 +4,15 @@
 use pyo3::prelude::*;
 
 mod convert;
+mod descriptors;
 mod kinematics;
+mod models;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     kinematics::register(m)?;
+    models::register(m)?;
+    descriptors::register(m)?;
     Ok(())
 }
