@@ -233,3 +233,18 @@ def test_transfer_rejects_mismatched_targets():
     bad[d.indices[0]] = 0.0
     with pytest.raises(manipret.InputError, match="target_frames"):
         d.transfer(pos, bad)
+
+
+def test_transfer_motion_in_chunks_equals_one_call():
+    pos, fr, nr, parts = scene()
+    p = joints(7)
+    tp, tf = deformed(pos, fr)
+    whole = RelationshipDescriptors.encode(p, pos, fr, nr, HEIGHT, parts=parts)
+    res = RelationshipDescriptors.transfer_motion(
+        p, pos, fr, nr, HEIGHT, tp, tf, parts=parts, chunk=3
+    )
+    np.testing.assert_array_equal(res.positions, whole.transfer(tp, tf))
+    np.testing.assert_array_equal(res.part_share, whole.part_share)
+    np.testing.assert_array_equal(res.part_distance, whole.part_distance)
+    np.testing.assert_array_equal(res.nearest_distance, whole.nearest_distance)
+    np.testing.assert_array_equal(res.fallback, whole.fallback)

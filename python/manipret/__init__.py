@@ -9,7 +9,7 @@ from __future__ import annotations
 from . import reference, rotations
 from ._core import __version__ as _core_version
 from .classifier import ManipulationClassifier
-from .descriptors import RelationshipDescriptors
+from .descriptors import DescriptorTransfer, RelationshipDescriptors
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
 from .motion import Motion
 from .regressor import ReferencePoseRegressor
@@ -31,6 +31,7 @@ __all__ = [
     "ManipulationClassifier",
     "ReferencePoseRegressor",
     "RelationshipDescriptors",
+    "DescriptorTransfer",
     "reference",
     "rotations",
 ]

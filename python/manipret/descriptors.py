@@ -22,6 +22,7 @@ The encoding runs in the Rust core, batched over frames in parallel with the GIL
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -30,7 +31,7 @@ from numpy.typing import ArrayLike, NDArray
 from ._core import CoreDescriptors
 from .errors import InputError
 
-__all__ = ["RelationshipDescriptors"]
+__all__ = ["RelationshipDescriptors", "DescriptorTransfer"]
 
 
 def _f32(a: ArrayLike, name: str, shape_tail: tuple[int, ...]) -> NDArray[np.float32]:
@@ -39,6 +40,24 @@ def _f32(a: ArrayLike, name: str, shape_tail: tuple[int, ...]) -> NDArray[np.flo
         want = "(n, " + ", ".join(map(str, shape_tail)) + ")"
         raise InputError(f"{name}: expected a real array of shape {want}, got {x.shape}")
     return np.ascontiguousarray(x, dtype=np.float32)
+
+
+@dataclass(frozen=True)
+class DescriptorTransfer:
+    """What :meth:`RelationshipDescriptors.transfer_motion` returns, per frame and joint.
+
+    positions : (F, J, 3) float32, transferred joint positions (m).
+    part_share : (F, J, P) float32, share of each joint's weight on each part.
+    part_distance : (F, J, P) float32, source distance to each part's nearest sample (m).
+    nearest_distance : (F, J) float32, source distance to the nearest usable sample (m).
+    fallback : (F, J) bool, fade-only weights were used.
+    """
+
+    positions: NDArray[np.float32]
+    part_share: NDArray[np.float32]
+    part_distance: NDArray[np.float32]
+    nearest_distance: NDArray[np.float32]
+    fallback: NDArray[np.bool_]
 
 
 class RelationshipDescriptors:
@@ -109,6 +128,52 @@ class RelationshipDescriptors:
         tp = _f32(target_pos, "target_pos", (3,))
         tf = _f32(target_frames, "target_frames", (3, 3))
         return self._core.transfer(tp, tf)
+
+    @classmethod
+    def transfer_motion(
+        cls,
+        positions: ArrayLike,
+        samples_pos: ArrayLike,
+        frames: ArrayLike,
+        normals: ArrayLike | None,
+        body_height: float,
+        target_pos: ArrayLike,
+        target_frames: ArrayLike,
+        mask: ArrayLike | None = None,
+        parts: ArrayLike | None = None,
+        *,
+        fade_fraction: float = 0.1,
+        chunk: int = 256,
+    ) -> DescriptorTransfer:
+        """Encode and transfer a whole motion ``chunk`` frames at a time.
+
+        Same arguments as :meth:`encode` and :meth:`transfer`. Memory stays bounded by one
+        chunk's sparse rows (8 bytes per (joint, sample) pair, often hundreds of pairs per
+        joint), however long the motion; the result is identical to one big call.
+        """
+        pos = np.asarray(positions)
+        if pos.ndim == 2:
+            pos = pos[None]
+        if chunk < 1:
+            raise InputError(f"chunk: {chunk} frames, need at least 1")
+        tp = _f32(target_pos, "target_pos", (3,))
+        tf = _f32(target_frames, "target_frames", (3, 3))
+        out: dict[str, list[Any]] = {k: [] for k in DescriptorTransfer.__dataclass_fields__}
+        for a in range(0, max(len(pos), 1), chunk):
+            d = cls.encode(
+                pos[a : a + chunk],
+                samples_pos,
+                frames,
+                normals,
+                body_height,
+                mask,
+                parts,
+                fade_fraction=fade_fraction,
+            )
+            out["positions"].append(d.transfer(tp, tf))
+            for k in ("part_share", "part_distance", "nearest_distance", "fallback"):
+                out[k].append(getattr(d, k))
+        return DescriptorTransfer(**{k: np.concatenate(v) for k, v in out.items()})
 
     # -- inspection -----------------------------------------------------------------------
 

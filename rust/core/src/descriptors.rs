@@ -21,9 +21,12 @@
 //! Samples outside the `mask` (for example source samples with no target counterpart) do not
 //! exist for the descriptor: they play no part in `r1`, the weights or the normalisation.
 //!
-//! Storage is sparse, one CSR row per (frame, joint). The nearest-sample search is a
-//! brute-force pass over the usable samples (`O(F · J · S)`, vectorisable), parallel over frames;
-//! the output does not depend on the number of threads.
+//! Storage is sparse, one CSR row per (frame, joint): a sample index and a weight per entry
+//! (8 bytes). The offsets `r_ij` are not stored: they follow exactly from the joint and the
+//! sample kept with the descriptors, and transfer recomputes them (`R'_i R_iᵀ (p_j − s_i)`),
+//! which is cheaper than reading them back. The nearest-sample search is a brute-force pass over
+//! the usable samples (`O(F · J · S)`, vectorisable, grouped by part), parallel over frames; the
+//! output does not depend on the number of threads.
 
 use glam::{DVec3, Mat3, Vec3};
 use rayon::prelude::*;
@@ -81,8 +84,6 @@ pub struct Descriptors {
     pub indices: Vec<u32>,
     /// Normalised weight of each entry (each row sums to 1).
     pub weights: Vec<f32>,
-    /// Local offset `r_ij` (m) of each entry.
-    pub offsets: Vec<Vec3>,
     /// `r1` per (frame, joint), m.
     pub nearest_distance: Vec<f32>,
     /// Index of the nearest usable sample per (frame, joint).
@@ -95,6 +96,12 @@ pub struct Descriptors {
     pub fallback: Vec<bool>,
     /// The usable-sample mask used at encode time (length `S`).
     pub mask: Vec<bool>,
+    /// The encoded joint positions, `F·J` (m).
+    joints: Vec<Vec3>,
+    /// Source sample positions (`S`).
+    samples: Vec<Vec3>,
+    /// Source sample frames, transposed (`S`; identity for unusable samples).
+    frames_t: Vec<Mat3>,
 }
 
 fn check_finite3(what: &str, v: &[Vec3]) -> Result<()> {
@@ -122,7 +129,6 @@ struct FrameOut {
     counts: Vec<usize>,
     indices: Vec<u32>,
     weights: Vec<f32>,
-    offsets: Vec<Vec3>,
     nearest_distance: Vec<f32>,
     nearest_index: Vec<u32>,
     part_share: Vec<f32>,
@@ -130,15 +136,16 @@ struct FrameOut {
     fallback: Vec<bool>,
 }
 
-/// Usable samples packed structure-of-arrays for the distance pass.
+/// Usable samples packed structure-of-arrays, grouped by part, for the distance pass.
 struct Packed {
     idx: Vec<u32>,
     x: Vec<f32>,
     y: Vec<f32>,
     z: Vec<f32>,
-    part: Vec<u32>,
     normal: Vec<Vec3>,
-    frame_t: Vec<Mat3>,
+    part: Vec<u32>,
+    /// `part_ranges[k]..part_ranges[k + 1]` are the packed samples of part `k`.
+    part_ranges: Vec<usize>,
 }
 
 fn smooth_fade(t: f32) -> f32 {
@@ -146,19 +153,21 @@ fn smooth_fade(t: f32) -> f32 {
     u * u * (1.0 + 2.0 * t)
 }
 
+// Indexed loops over the structure-of-arrays samples vectorise and read plainly.
+#[allow(clippy::needless_range_loop)]
 fn encode_frame(
     joints: &[Vec3],
     pk: &Packed,
-    n_parts: usize,
     width: f32,
     d2: &mut Vec<f32>,
+    fades: &mut Vec<f32>,
 ) -> FrameOut {
     let nj = joints.len();
+    let n_parts = pk.part_ranges.len() - 1;
     let mut out = FrameOut {
         counts: Vec::with_capacity(nj),
         indices: Vec::new(),
         weights: Vec::new(),
-        offsets: Vec::new(),
         nearest_distance: Vec::with_capacity(nj),
         nearest_index: Vec::with_capacity(nj),
         part_share: vec![0.0; nj * n_parts],
@@ -167,32 +176,36 @@ fn encode_frame(
     };
     let n = pk.idx.len();
     d2.resize(n, 0.0);
-    let mut raw: Vec<(usize, f32, f32)> = Vec::new(); // (packed k, w_normal, w_fade)
     for (j, p) in joints.iter().enumerate() {
-        // Pass 1: squared distances (vectorisable), nearest overall and per part.
-        for k in 0..n {
-            let dx = p.x - pk.x[k];
-            let dy = p.y - pk.y[k];
-            let dz = p.z - pk.z[k];
-            d2[k] = dx * dx + dy * dy + dz * dz;
+        // Pass 1: squared distances, then the nearest sample per part and overall. Zipped
+        // slices and a min-fold let the compiler vectorise both loops.
+        let (px, py, pz) = (p.x, p.y, p.z);
+        for (((o, x), y), z) in d2.iter_mut().zip(&pk.x).zip(&pk.y).zip(&pk.z) {
+            let (dx, dy, dz) = (px - x, py - y, pz - z);
+            *o = dx * dx + dy * dy + dz * dz;
         }
-        let mut best = 0usize;
-        for k in 1..n {
-            if d2[k] < d2[best] {
+        let mut best = usize::MAX;
+        for part in 0..n_parts {
+            let (a, b) = (pk.part_ranges[part], pk.part_ranges[part + 1]);
+            if a == b {
+                continue;
+            }
+            let seg = &d2[a..b];
+            let m = seg.iter().fold(f32::INFINITY, |acc, &v| acc.min(v));
+            // First index reaching the minimum (lowest sample index within the part).
+            let k = a + seg.iter().position(|&v| v == m).unwrap_or(0);
+            out.part_distance[j * n_parts + part] = m.sqrt();
+            // Ties across parts go to the lower sample index, as a plain argmin would.
+            if best == usize::MAX || m < d2[best] || (m == d2[best] && pk.idx[k] < pk.idx[best]) {
                 best = k;
             }
         }
-        let pd = &mut out.part_distance[j * n_parts..(j + 1) * n_parts];
-        for k in 0..n {
-            let slot = &mut pd[pk.part[k] as usize];
-            *slot = slot.min(d2[k]);
-        }
-        pd.iter_mut().for_each(|v| *v = v.sqrt());
         let r1 = d2[best].sqrt();
         let r2 = r1 + width;
         let r2sq = r2 * r2;
-        // Pass 2: the samples inside the fade radius.
-        raw.clear();
+        // Pass 2: the samples inside the fade radius, unnormalised weights first.
+        let start = out.weights.len();
+        fades.clear();
         let (mut sum_w, mut sum_fade) = (0.0f64, 0.0f64);
         for k in 0..n {
             // The nearest sample is always kept, whatever rounding does to r1².
@@ -211,27 +224,29 @@ fn encode_frame(
             } else {
                 (pk.normal[k].dot(d) / rho).abs().min(1.0)
             };
-            sum_w += (wn * fade) as f64;
+            let w = wn * fade;
+            sum_w += w as f64;
             sum_fade += fade as f64;
-            raw.push((k, wn, fade));
+            out.indices.push(k as u32); // packed index for now, mapped below
+            out.weights.push(w);
+            fades.push(fade);
         }
         let fallback = sum_w <= NORMAL_EPS * sum_fade;
         let total = if fallback { sum_fade } else { sum_w };
         let share = &mut out.part_share[j * n_parts..(j + 1) * n_parts];
-        for &(k, wn, fade) in &raw {
+        for (e, fade) in (start..out.weights.len()).zip(fades.iter()) {
+            let k = out.indices[e] as usize;
             let w = if fallback {
-                fade as f64
+                *fade as f64
             } else {
-                (wn * fade) as f64
+                out.weights[e] as f64
             };
             let w = (w / total) as f32;
-            let d = *p - Vec3::new(pk.x[k], pk.y[k], pk.z[k]);
-            out.indices.push(pk.idx[k]);
-            out.weights.push(w);
-            out.offsets.push(pk.frame_t[k] * d);
+            out.weights[e] = w;
+            out.indices[e] = pk.idx[k];
             share[pk.part[k] as usize] += w;
         }
-        out.counts.push(raw.len());
+        out.counts.push(out.weights.len() - start);
         out.nearest_distance.push(r1);
         out.nearest_index.push(pk.idx[best]);
         out.fallback.push(fallback);
@@ -295,18 +310,11 @@ impl Descriptors {
         };
         let n_parts = parts.iter().copied().max().map_or(1, |m| m as usize + 1);
         check_finite3("positions", positions)?;
-        let mut pk = Packed {
-            idx: Vec::new(),
-            x: Vec::new(),
-            y: Vec::new(),
-            z: Vec::new(),
-            part: Vec::new(),
-            normal: Vec::new(),
-            frame_t: Vec::new(),
-        };
+        let mut frames_t = vec![Mat3::IDENTITY; s];
+        let mut usable: Vec<usize> = Vec::new();
+        let mut unit_normals = vec![Vec3::ZERO; s];
         for i in (0..s).filter(|&i| mask[i]) {
-            let sp = samples.positions[i];
-            if !sp.is_finite() {
+            if !samples.positions[i].is_finite() {
                 return Err(Error::input(format!("samples_pos: row {i} is not finite")));
             }
             check_frame("frames", i, &samples.frames[i])?;
@@ -315,26 +323,47 @@ impl Descriptors {
             if !(len.is_finite() && len > 1e-6) {
                 return Err(Error::input(format!("normals: row {i} is not a direction")));
             }
+            unit_normals[i] = nrm / len;
+            frames_t[i] = samples.frames[i].transpose();
+            usable.push(i);
+        }
+        if usable.is_empty() {
+            return Err(Error::input(format!(
+                "descriptors: none of the {s} samples is usable (empty scene or mask all false)"
+            )));
+        }
+        // Group by part (stable, so sample order is kept within a part).
+        usable.sort_by_key(|&i| parts[i]);
+        let mut pk = Packed {
+            idx: Vec::with_capacity(usable.len()),
+            x: Vec::with_capacity(usable.len()),
+            y: Vec::with_capacity(usable.len()),
+            z: Vec::with_capacity(usable.len()),
+            normal: Vec::with_capacity(usable.len()),
+            part: Vec::with_capacity(usable.len()),
+            part_ranges: vec![0; n_parts + 1],
+        };
+        for &i in &usable {
+            let sp = samples.positions[i];
             pk.idx.push(i as u32);
             pk.x.push(sp.x);
             pk.y.push(sp.y);
             pk.z.push(sp.z);
+            pk.normal.push(unit_normals[i]);
             pk.part.push(parts[i]);
-            pk.normal.push(nrm / len);
-            pk.frame_t.push(samples.frames[i].transpose());
+            pk.part_ranges[parts[i] as usize + 1] += 1;
         }
-        if pk.idx.is_empty() {
-            return Err(Error::input(format!(
-                "descriptors: none of the {s} samples is usable (empty scene or mask all false)"
-            )));
+        for k in 0..n_parts {
+            pk.part_ranges[k + 1] += pk.part_ranges[k];
         }
         let f = positions.len() / n_joints;
         let width = params.fade_fraction * params.body_height;
         let frames: Vec<FrameOut> = positions
             .par_chunks(n_joints)
-            .map_init(Vec::new, |d2, joints| {
-                encode_frame(joints, &pk, n_parts, width, d2)
-            })
+            .map_init(
+                || (Vec::new(), Vec::new()),
+                |(d2, fades), joints| encode_frame(joints, &pk, width, d2, fades),
+            )
             .collect();
 
         let nnz: usize = frames.iter().map(|fo| fo.indices.len()).sum();
@@ -346,13 +375,15 @@ impl Descriptors {
             indptr: Vec::with_capacity(f * n_joints + 1),
             indices: Vec::with_capacity(nnz),
             weights: Vec::with_capacity(nnz),
-            offsets: Vec::with_capacity(nnz),
             nearest_distance: Vec::with_capacity(f * n_joints),
             nearest_index: Vec::with_capacity(f * n_joints),
             part_share: Vec::with_capacity(f * n_joints * n_parts),
             part_distance: Vec::with_capacity(f * n_joints * n_parts),
             fallback: Vec::with_capacity(f * n_joints),
             mask,
+            joints: positions.to_vec(),
+            samples: samples.positions.to_vec(),
+            frames_t,
         };
         d.indptr.push(0);
         let mut at = 0usize;
@@ -363,7 +394,6 @@ impl Descriptors {
             }
             d.indices.extend(fo.indices);
             d.weights.extend(fo.weights);
-            d.offsets.extend(fo.offsets);
             d.nearest_distance.extend(fo.nearest_distance);
             d.nearest_index.extend(fo.nearest_index);
             d.part_share.extend(fo.part_share);
@@ -378,6 +408,19 @@ impl Descriptors {
         self.indices.len()
     }
 
+    /// Local offsets `r_ij = R_iᵀ (p_j − s_i)` (m) of every entry, in entry order.
+    pub fn offsets(&self) -> Vec<Vec3> {
+        let mut out = Vec::with_capacity(self.nnz());
+        for row in 0..self.n_frames * self.n_joints {
+            let p = self.joints[row];
+            for e in self.indptr[row]..self.indptr[row + 1] {
+                let i = self.indices[e] as usize;
+                out.push(self.frames_t[i] * (p - self.samples[i]));
+            }
+        }
+        out
+    }
+
     /// Joint positions `F·J` (m) in the scene whose samples are `target_pos` with frames
     /// `target_frames` (in correspondence with the encoded samples, same count).
     pub fn transfer(&self, target_pos: &[Vec3], target_frames: &[Mat3]) -> Result<Vec<Vec3>> {
@@ -390,33 +433,35 @@ impl Descriptors {
             )));
         }
         // Only the usable samples must be valid: unmatched ones may hold anything.
+        let mut rel = vec![Mat3::IDENTITY; s];
         for i in (0..s).filter(|&i| self.mask[i]) {
             if !target_pos[i].is_finite() {
                 return Err(Error::input(format!("target_pos: row {i} is not finite")));
             }
             check_frame("target_frames", i, &target_frames[i])?;
+            // s'_i + R'_i R_iᵀ (p − s_i): one matrix per sample instead of two per entry.
+            rel[i] = target_frames[i] * self.frames_t[i];
         }
         let nj = self.n_joints;
         let mut out = vec![Vec3::ZERO; self.n_frames * nj];
-        out.par_chunks_mut(nj.max(1))
-            .enumerate()
-            .for_each(|(f, o)| {
-                for (j, oj) in o.iter_mut().enumerate() {
-                    let row = f * nj + j;
-                    let (a, b) = (self.indptr[row], self.indptr[row + 1]);
-                    let mut acc = DVec3::ZERO;
-                    let mut wsum = 0.0f64;
-                    for e in a..b {
-                        let i = self.indices[e] as usize;
-                        let w = self.weights[e] as f64;
-                        let q = target_pos[i] + target_frames[i] * self.offsets[e];
-                        acc += w * q.as_dvec3();
-                        wsum += w;
-                    }
-                    // Weights sum to 1 up to float32 rounding; dividing removes that rounding.
-                    *oj = (acc / wsum).as_vec3();
+        out.par_chunks_mut(nj).enumerate().for_each(|(f, o)| {
+            for (j, oj) in o.iter_mut().enumerate() {
+                let row = f * nj + j;
+                let p = self.joints[row];
+                let (a, b) = (self.indptr[row], self.indptr[row + 1]);
+                let mut acc = DVec3::ZERO;
+                let mut wsum = 0.0f64;
+                for e in a..b {
+                    let i = self.indices[e] as usize;
+                    let w = self.weights[e] as f64;
+                    let q = target_pos[i] + rel[i] * (p - self.samples[i]);
+                    acc += w * q.as_dvec3();
+                    wsum += w;
                 }
-            });
+                // Weights sum to 1 up to float32 rounding; dividing removes that rounding.
+                *oj = (acc / wsum).as_vec3();
+            }
+        });
         Ok(out)
     }
 }

@@ -153,10 +153,10 @@ impl PyDescriptors {
     fn weights<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
         PyArray1::from_slice(py, &self.inner.weights)
     }
-    /// `(nnz, 3)` float32 local offsets (m).
+    /// `(nnz, 3)` float32 local offsets (m), recomputed from the stored joints and samples.
     #[getter]
     fn offsets<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        PyArray1::from_vec(py, flat3(&self.inner.offsets)).reshape([self.inner.nnz(), 3])
+        PyArray1::from_vec(py, flat3(&self.inner.offsets())).reshape([self.inner.nnz(), 3])
     }
     /// `(F, J)` float32 distance to the nearest usable sample (m).
     #[getter]
