@@ -9,10 +9,13 @@ from __future__ import annotations
 from . import reference, rotations
 from ._core import __version__ as _core_version
 from .bvh import load_bvh, save_bvh
+from .classifier import ManipulationClassifier
 from .correspond import Correspondence, correspond
+from .descriptors import DescriptorTransfer, RelationshipDescriptors
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
 from .metrics import QualityReport
 from .motion import Motion
+from .regressor import ReferencePoseRegressor
 from .skeleton import Skeleton
 from .surfaces import SamplePoints, TaskPlane, sample_points, support_regions, task_plane
 
@@ -38,6 +41,10 @@ __all__ = [
     "support_regions",
     "sample_points",
     "correspond",
+    "ManipulationClassifier",
+    "ReferencePoseRegressor",
+    "RelationshipDescriptors",
+    "DescriptorTransfer",
     "reference",
     "rotations",
     "QualityReport",
