@@ -18,12 +18,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from ._core import CoreSvc
 from .errors import InputError, ModelError
+from .features import FEATURE_NAMES
 from .modelio import ModelFile, default_model_path, load_model, save_model
 
 __all__ = ["ManipulationClassifier", "FEATURE_NAMES"]
 
-#: The paper's three features, in column order (DESIGN.md §3.3).
-FEATURE_NAMES: tuple[str, ...] = ("visual_field_ratio", "head_distance", "projected_area")
 KIND = "manipulation-classifier"
 DEFAULT_C_GRID: tuple[float, ...] = (0.1, 1.0, 10.0, 100.0, 1000.0)
 #: gamma acts on standardised features, so values around 1/3 (one over the feature count) matter.

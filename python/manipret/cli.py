@@ -306,7 +306,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             f"generated poses on unseen heights/tilts: hand contact error {report.generator_hand_error_mm:.2f} mm, "
             f"penetration {report.generator_penetration_cm:.2f} cm"
         )
-        gen.save(out / "generator.json")
+        gen.save(out / "regressor.json")
     from .io_util import atomic_write
 
     with atomic_write(out / "training_report.json", "w") as fh:

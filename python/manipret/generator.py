@@ -58,8 +58,6 @@ GENERATOR_OUTPUTS: tuple[str, ...] = (
     *(f"trunk{k}_{c}" for k in range(TRUNK_BONES) for c in ("f", "u")),
 )
 
-DEFAULT_MODEL = Path(__file__).parent / "data" / "models" / "generator.json"
-
 
 def _trunk_chain(sk: Skeleton) -> list[int]:
     """Joint indices pelvis → head along the trunk: ``[pelvis, spine, spine1, chest, neck, head]``."""
@@ -137,14 +135,14 @@ def _clamp(sk: Skeleton, j: int, q: NDArray) -> NDArray[np.float64]:
 class ReferencePoseGenerator:
     """MLP (one hidden layer of five cells) + FK/IK: a natural pose for a target task plane."""
 
-    def __init__(self, regressor: ReferencePoseRegressor | None = None) -> None:
-        self.regressor = regressor or ReferencePoseRegressor()
+    def __init__(self, regressor: ReferencePoseRegressor | None = None, seed: int = 0) -> None:
+        self.regressor = regressor or ReferencePoseRegressor(seed=seed)
 
     # ------------------------------------------------------------------ training and files
 
-    def fit(self, x: NDArray, y: NDArray, seed: int = 0) -> ReferencePoseGenerator:
+    def fit(self, x: NDArray, y: NDArray) -> ReferencePoseGenerator:
         """Fit on inputs ``(n, 4)`` and outputs ``(n, 16)`` from :func:`pose_features`."""
-        self.regressor.fit(x, y, input_names=GENERATOR_INPUTS, output_names=GENERATOR_OUTPUTS, seed=seed)
+        self.regressor.fit(x, y, input_names=GENERATOR_INPUTS, output_names=GENERATOR_OUTPUTS)
         return self
 
     def score(self, x: NDArray, y: NDArray) -> float:
@@ -161,7 +159,7 @@ class ReferencePoseGenerator:
     @classmethod
     def default(cls) -> ReferencePoseGenerator:
         """The generator that ships with the package (trained by ``manipret train``)."""
-        return cls.load(DEFAULT_MODEL)
+        return cls(ReferencePoseRegressor.default())
 
     # ------------------------------------------------------------------------- generation
 

@@ -142,7 +142,7 @@ def train_classifier(seed: int = 0, per_combination: int = 3, report: TrainingRe
     if len(order) < n_tr + n_va + n_te:
         raise ValueError(f"train_classifier: {len(order)} poses are fewer than the paper's {sum(PAPER_SPLIT)}")
     tr, va, te = order[:n_tr], order[n_tr : n_tr + n_va], order[n_tr + n_va : n_tr + n_va + n_te]
-    clf = ManipulationClassifier().fit(x[tr], y[tr], seed=seed)
+    clf = ManipulationClassifier(seed=seed).fit(x[tr], y[tr])
     report.n_train, report.n_validation, report.n_test = len(tr), len(va), len(te)
     report.C, report.gamma = float(clf.best_params_["C"]), float(clf.best_params_["gamma"])
     report.cv_error = float(clf.cv_error_)
@@ -159,7 +159,7 @@ def train_classifier(seed: int = 0, per_combination: int = 3, report: TrainingRe
     held_w = np.isin(poses.workplace, [4, 5, 12, 13])
     train_m = ~held_p & ~held_w
     test_m = held_p & held_w
-    clf_h = ManipulationClassifier().fit(x[train_m], y[train_m], seed=seed)
+    clf_h = ManipulationClassifier(seed=seed).fit(x[train_m], y[train_m])
     report.held_out_error = float(np.mean(clf_h.predict(x[test_m]) != y[test_m]))
     report.n_held_out = int(test_m.sum())
     return clf, report
@@ -189,13 +189,13 @@ def train_generator(seed: int = 0, report: TrainingReport | None = None) -> tupl
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(x))
     cut = int(0.8 * len(x))
-    gen = ReferencePoseGenerator().fit(x[order[:cut]], y[order[:cut]], seed=seed)
+    gen = ReferencePoseGenerator(seed=seed).fit(x[order[:cut]], y[order[:cut]])
     report.generator_r2 = gen.score(x[order[cut:]], y[order[cut:]])
     hand_err, pen = evaluate_generator(gen, seed=seed)
     report.generator_hand_error_mm = hand_err * 1000.0
     report.generator_penetration_cm = pen * 100.0
     # Refit on everything for the shipped model.
-    gen = ReferencePoseGenerator().fit(x, y, seed=seed)
+    gen = ReferencePoseGenerator(seed=seed).fit(x, y)
     return gen, report
 
 
@@ -226,3 +226,88 @@ def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[floa
                 sd = wp.scene.closest_points(pts.reshape(-1, 3)).signed_distance
                 worst_pen = max(worst_pen, float(max(0.0, -np.min(sd))))
     return worst_hand, worst_pen
+
+
+def read_labels_csv(path: str | Path, frames: int) -> NDArray[np.bool_]:
+    """Per-frame labels from a CSV with a header row and columns ``frame,manipulating[,kind]``
+    (``manipulating`` is 1/0 or true/false); every frame of the clip must be listed once."""
+    from .errors import InputError
+
+    p = Path(path)
+    try:
+        lines = p.read_text().splitlines()
+    except OSError as e:
+        raise InputError(f"{p}: cannot read labels: {e}") from None
+    if not lines or [c.strip() for c in lines[0].split(",")][:2] != ["frame", "manipulating"]:
+        raise InputError(f"{p}:1: header must start with 'frame,manipulating'")
+    out = np.zeros(frames, dtype=bool)
+    seen = np.zeros(frames, dtype=bool)
+    for i, line in enumerate(lines[1:], start=2):
+        if not line.strip():
+            continue
+        cols = [c.strip() for c in line.split(",")]
+        try:
+            f = int(cols[0])
+        except (ValueError, IndexError):
+            raise InputError(f"{p}:{i}: field 'frame': not an integer: {cols[0] if cols else ''!r}") from None
+        if not 0 <= f < frames:
+            raise InputError(f"{p}:{i}: field 'frame': {f} outside the clip's 0..{frames - 1}")
+        v = cols[1].lower() if len(cols) > 1 else ""
+        if v not in ("0", "1", "true", "false"):
+            raise InputError(f"{p}:{i}: field 'manipulating': expected 0/1/true/false, got {v!r}")
+        out[f] = v in ("1", "true")
+        seen[f] = True
+    if not seen.all():
+        raise InputError(f"{p}: {int((~seen).sum())} frames have no label (first: {int(np.flatnonzero(~seen)[0])})")
+    return out
+
+
+def train_on_captures(manifest: str | Path, seed: int = 0, report: TrainingReport | None = None) -> tuple[ManipulationClassifier, TrainingReport]:
+    """Train the classifier on the user's own captures.
+
+    ``manifest`` is a JSON file ``{"clips": [{"bvh": "a.bvh", "scene": "office.json",
+    "labels": "a.labels.csv", "bvh_scale": 0.01}, ...]}`` (paths relative to the manifest;
+    ``bvh_scale`` optional). Frames are split at random into the paper's proportions
+    (3136 : 784 : 2043) of training, validation and test.
+    """
+    import json
+
+    from .bvh import load_bvh
+    from .errors import InputError
+    from .scene import Scene
+
+    report = report or TrainingReport()
+    mp = Path(manifest)
+    try:
+        spec = json.loads(mp.read_text())
+    except (OSError, json.JSONDecodeError) as e:
+        raise InputError(f"{mp}: cannot read the manifest: {e}") from None
+    clips = spec.get("clips") if isinstance(spec, dict) else None
+    if not isinstance(clips, list) or not clips:
+        raise InputError(f"{mp}: field 'clips': a non-empty list of clips is required")
+    xs, ys = [], []
+    for k, c in enumerate(clips):
+        for key in ("bvh", "scene", "labels"):
+            if not isinstance(c, dict) or not isinstance(c.get(key), str):
+                raise InputError(f"{mp}: clips[{k}]: field {key!r} (a path) is required")
+        motion = load_bvh(mp.parent / c["bvh"], scale=c.get("bvh_scale"))
+        scene = Scene.from_file(mp.parent / c["scene"])
+        xs.append(manipulation_features(motion, scene))
+        ys.append(read_labels_csv(mp.parent / c["labels"], len(motion)))
+    x, y = np.concatenate(xs), np.concatenate(ys)
+    rng = np.random.default_rng(seed)
+    order = rng.permutation(len(x))
+    total = sum(PAPER_SPLIT)
+    n_tr = int(round(len(x) * PAPER_SPLIT[0] / total))
+    n_va = int(round(len(x) * PAPER_SPLIT[1] / total))
+    tr, va, te = order[:n_tr], order[n_tr : n_tr + n_va], order[n_tr + n_va :]
+    if len(np.unique(y[tr])) < 2 or len(te) == 0:
+        raise InputError(f"{mp}: the captures need both manipulating and other frames, and enough frames to test")
+    clf = ManipulationClassifier(seed=seed).fit(x[tr], y[tr])
+    report.n_train, report.n_validation, report.n_test = len(tr), len(va), len(te)
+    report.C, report.gamma = float(clf.best_params_["C"]), float(clf.best_params_["gamma"])
+    report.cv_error = float(clf.cv_error_)
+    report.validation_error = float(np.mean(clf.predict(x[va]) != y[va])) if len(va) else float("nan")
+    report.test_error = float(np.mean(clf.predict(x[te]) != y[te]))
+    report.single_feature_test_error = best_single_feature_error(x[tr], y[tr], x[te], y[te])
+    return clf, report
