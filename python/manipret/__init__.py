@@ -10,6 +10,7 @@ from . import reference, rotations
 from ._core import __version__ as _core_version
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
 from .motion import Motion
+from .scene import ClosestPoints, Part, RayHits, Scene, bundled_scene, data_path
 from .skeleton import Skeleton
 
 __version__ = "0.1.0"
@@ -25,6 +26,12 @@ __all__ = [
     "ModelError",
     "Skeleton",
     "Motion",
+    "Part",
+    "Scene",
+    "RayHits",
+    "ClosestPoints",
+    "bundled_scene",
+    "data_path",
     "reference",
     "rotations",
 ]

@@ -7,6 +7,7 @@ inputs and outputs as its counterpart in the core.
 
 from __future__ import annotations
 
+from .geometry import closest_points, raycast
 from .kinematics import forward
 
-__all__ = ["forward"]
+__all__ = ["forward", "raycast", "closest_points"]

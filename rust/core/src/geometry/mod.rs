@@ -1,0 +1,175 @@
+//! Scene geometry: one BVH per part (built with obvhs), watertight ray casting and closest
+//! points with a signed distance. Built once per scene, queried for every pose.
+//!
+//! The BVH2 topology comes from obvhs' PLOC builder; the nodes are copied into a compact array
+//! whose boxes are padded by a few ulps of the part's extent, and traversed here with a
+//! conservative slab test. That padding is what makes the traversal itself watertight: a ray
+//! through a vertex that sits exactly on a box face is never culled by rounding. The triangle
+//! test is the watertight one of Woop, Benthin & Wald (2013).
+
+mod closest;
+mod mesh;
+mod raycast;
+
+use std::time::Duration;
+
+use glam::{Vec3, Vec3A};
+use obvhs::{bvh2::builder::build_bvh2_from_tris, triangle::Triangle, BvhBuildParams};
+use rayon::prelude::*;
+
+pub use closest::ClosestHit;
+pub use mesh::TriMesh;
+pub use raycast::RayHit;
+
+use crate::error::{Error, Result};
+
+/// A BVH node: a padded box and either two children (`count == 0`, children at `first` and
+/// `first + 1`) or `count` triangles at `order[first..first + count]`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Node {
+    pub min: Vec3,
+    pub max: Vec3,
+    pub first: u32,
+    pub count: u32,
+}
+
+/// One part: its mesh and its BVH.
+#[derive(Debug, Clone)]
+pub struct PartGeometry {
+    pub name: String,
+    pub mesh: TriMesh,
+    pub(crate) nodes: Vec<Node>,
+    /// Leaf slots → face index of `mesh`.
+    pub(crate) order: Vec<u32>,
+    /// Corners of face `order[k]` stored at `3k..3k+3`, in leaf order (cache-friendly leaves).
+    pub(crate) tris: Vec<Vec3>,
+}
+
+impl PartGeometry {
+    pub fn new(name: &str, vertices: Vec<Vec3>, faces: Vec<[u32; 3]>) -> Result<Self> {
+        let mesh = TriMesh::new(name, vertices, faces)?;
+        let obvhs_tris: Vec<Triangle> = (0..mesh.faces.len())
+            .map(|f| {
+                let [a, b, c] = mesh.triangle(f);
+                Triangle {
+                    v0: Vec3A::from(a),
+                    v1: Vec3A::from(b),
+                    v2: Vec3A::from(c),
+                }
+            })
+            .collect();
+        // Deterministic: obvhs builds single-threaded without its `parallel` feature.
+        let bvh = build_bvh2_from_tris(
+            &obvhs_tris,
+            BvhBuildParams::medium_build(),
+            &mut Duration::default(),
+        );
+        let extent = mesh
+            .vertices
+            .iter()
+            .fold(0.0f32, |m, v| m.max(v.abs().max_element()));
+        // Padding far above the rounding error of the slab test, far below any real gap.
+        let pad = extent.max(1e-3) * 64.0 * f32::EPSILON;
+        let nodes: Vec<Node> = bvh
+            .nodes
+            .iter()
+            .map(|n| Node {
+                min: Vec3::from(n.aabb.min) - Vec3::splat(pad),
+                max: Vec3::from(n.aabb.max) + Vec3::splat(pad),
+                first: n.first_index,
+                count: n.prim_count,
+            })
+            .collect();
+        let order = bvh.primitive_indices.clone();
+        if order.len() != mesh.faces.len() || nodes.is_empty() {
+            return Err(Error::compute(format!(
+                "part {name:?}: BVH build returned {} primitives for {} faces",
+                order.len(),
+                mesh.faces.len()
+            )));
+        }
+        let tris = order
+            .iter()
+            .flat_map(|&f| mesh.triangle(f as usize))
+            .collect();
+        Ok(PartGeometry {
+            name: name.to_string(),
+            mesh,
+            nodes,
+            order,
+            tris,
+        })
+    }
+
+    pub fn triangle_count(&self) -> usize {
+        self.mesh.faces.len()
+    }
+}
+
+/// All parts of a scene, each with its BVH.
+#[derive(Debug, Clone)]
+pub struct SceneGeometry {
+    pub parts: Vec<PartGeometry>,
+}
+
+impl SceneGeometry {
+    /// Build from `(name, vertices, faces)` per part. Parts are built in parallel; the result
+    /// does not depend on the thread count.
+    pub fn new(parts: Vec<(String, Vec<Vec3>, Vec<[u32; 3]>)>) -> Result<Self> {
+        let parts = parts
+            .into_par_iter()
+            .map(|(n, v, f)| PartGeometry::new(&n, v, f))
+            .collect::<Result<Vec<_>>>()?;
+        Ok(SceneGeometry { parts })
+    }
+
+    /// Closest hit of every ray over all parts; rays with `|d| = 0` or non-finite input miss.
+    /// Hits are at distances `t ∈ [0, max_distance]` along the normalised direction.
+    pub fn raycast(
+        &self,
+        origins: &[Vec3],
+        directions: &[Vec3],
+        max_distance: f32,
+    ) -> Result<Vec<RayHit>> {
+        if origins.len() != directions.len() {
+            return Err(Error::input(format!(
+                "raycast: {} origins but {} directions",
+                origins.len(),
+                directions.len()
+            )));
+        }
+        if max_distance.is_nan() || max_distance < 0.0 {
+            return Err(Error::input(format!(
+                "raycast: max_distance must be >= 0, got {max_distance}"
+            )));
+        }
+        Ok(origins
+            .par_iter()
+            .zip(directions.par_iter())
+            .with_min_len(256)
+            .map(|(&o, &d)| raycast::cast(self, o, d, max_distance))
+            .collect())
+    }
+
+    /// Closest surface point of every query point over all parts.
+    pub fn closest_points(&self, points: &[Vec3]) -> Vec<ClosestHit> {
+        points
+            .par_iter()
+            .with_min_len(64)
+            .map(|&p| closest::closest(self, p))
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn single_triangle_part_builds() {
+        let g =
+            PartGeometry::new("tri", vec![Vec3::ZERO, Vec3::X, Vec3::Y], vec![[0, 1, 2]]).unwrap();
+        assert_eq!(g.nodes.len(), 1);
+        assert_eq!(g.nodes[0].count, 1);
+    }
+}

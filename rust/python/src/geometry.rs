@@ -1,0 +1,159 @@
+//! Scene geometry bindings: one BVH per part, ray casting and closest points.
+
+use manipret_core::geometry::SceneGeometry;
+use manipret_core::Error;
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2};
+use pyo3::prelude::*;
+
+use crate::convert::{flat3, run, to_pyerr, vec3s};
+
+type F32_1<'py> = Bound<'py, PyArray1<f32>>;
+type I32_1<'py> = Bound<'py, PyArray1<i32>>;
+type F32_2<'py> = Bound<'py, PyArray2<f32>>;
+
+/// The built scene: parts with their BVHs. Immutable; build a new one when parts change.
+#[pyclass(name = "CoreScene", module = "manipret._core", frozen)]
+pub struct PyScene {
+    inner: SceneGeometry,
+}
+
+fn faces_of(py: Python<'_>, name: &str, a: &PyReadonlyArray2<'_, i32>) -> PyResult<Vec<[u32; 3]>> {
+    let v = a.as_array();
+    if v.shape()[1] != 3 {
+        return Err(to_pyerr(
+            py,
+            Error::scene(format!(
+                "part {name:?}: field 'mesh': faces must be (T, 3), got {:?}",
+                v.shape()
+            )),
+        ));
+    }
+    let mut out = Vec::with_capacity(v.shape()[0]);
+    for (i, r) in v.rows().into_iter().enumerate() {
+        if r.iter().any(|&x| x < 0) {
+            return Err(to_pyerr(
+                py,
+                Error::scene(format!(
+                    "part {name:?}: field 'mesh': face {i} has a negative index"
+                )),
+            ));
+        }
+        out.push([r[0] as u32, r[1] as u32, r[2] as u32]);
+    }
+    Ok(out)
+}
+
+#[pymethods]
+impl PyScene {
+    /// `parts`: list of `(name, vertices (V, 3) float32, faces (T, 3) int32)`.
+    #[new]
+    fn new(
+        py: Python<'_>,
+        parts: Vec<(String, PyReadonlyArray2<'_, f32>, PyReadonlyArray2<'_, i32>)>,
+    ) -> PyResult<Self> {
+        let mut input = Vec::with_capacity(parts.len());
+        for (name, v, f) in &parts {
+            input.push((
+                name.clone(),
+                vec3s(py, "vertices", v)?,
+                faces_of(py, name, f)?,
+            ));
+        }
+        let inner = run(py, || SceneGeometry::new(input))?;
+        Ok(PyScene { inner })
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.parts.len()
+    }
+
+    /// Whether each part is a closed (watertight, consistently oriented) surface.
+    fn closed(&self) -> Vec<bool> {
+        self.inner.parts.iter().map(|p| p.mesh.closed).collect()
+    }
+
+    /// Triangle count of each part.
+    fn triangle_counts(&self) -> Vec<usize> {
+        self.inner
+            .parts
+            .iter()
+            .map(|p| p.triangle_count())
+            .collect()
+    }
+
+    /// → `(distance (n,), part (n,), triangle (n,), point (n, 3))`.
+    fn raycast<'py>(
+        &self,
+        py: Python<'py>,
+        origins: PyReadonlyArray2<'py, f32>,
+        directions: PyReadonlyArray2<'py, f32>,
+        max_distance: f32,
+    ) -> PyResult<(F32_1<'py>, I32_1<'py>, I32_1<'py>, F32_2<'py>)> {
+        let o = vec3s(py, "origins", &origins)?;
+        let d = vec3s(py, "directions", &directions)?;
+        let scene = &self.inner;
+        let (t, part, tri, pt) = run(py, || {
+            let hits = scene.raycast(&o, &d, max_distance)?;
+            let pts: Vec<glam::Vec3> = hits.iter().map(|h| h.point).collect();
+            Ok((
+                hits.iter().map(|h| h.t).collect::<Vec<_>>(),
+                hits.iter().map(|h| h.part).collect::<Vec<_>>(),
+                hits.iter().map(|h| h.triangle).collect::<Vec<_>>(),
+                flat3(&pts),
+            ))
+        })?;
+        let n = t.len();
+        Ok((
+            PyArray1::from_vec(py, t),
+            PyArray1::from_vec(py, part),
+            PyArray1::from_vec(py, tri),
+            PyArray1::from_vec(py, pt).reshape([n, 3])?,
+        ))
+    }
+
+    /// → `(distance (n,), part (n,), triangle (n,), point (n, 3), normal (n, 3),
+    /// signed_distance (n,))`.
+    #[allow(clippy::type_complexity)]
+    fn closest_points<'py>(
+        &self,
+        py: Python<'py>,
+        points: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<(
+        F32_1<'py>,
+        I32_1<'py>,
+        I32_1<'py>,
+        F32_2<'py>,
+        F32_2<'py>,
+        F32_1<'py>,
+    )> {
+        let p = vec3s(py, "points", &points)?;
+        let scene = &self.inner;
+        let (dist, part, tri, pt, nrm, sd) = run(py, || {
+            let hits = scene.closest_points(&p);
+            let pts: Vec<glam::Vec3> = hits.iter().map(|h| h.point).collect();
+            let nrm: Vec<glam::Vec3> = hits.iter().map(|h| h.normal).collect();
+            Ok((
+                hits.iter().map(|h| h.distance).collect::<Vec<_>>(),
+                hits.iter().map(|h| h.part).collect::<Vec<_>>(),
+                hits.iter().map(|h| h.triangle).collect::<Vec<_>>(),
+                flat3(&pts),
+                flat3(&nrm),
+                hits.iter().map(|h| h.signed_distance).collect::<Vec<_>>(),
+            ))
+        })?;
+        let n = dist.len();
+        Ok((
+            PyArray1::from_vec(py, dist),
+            PyArray1::from_vec(py, part),
+            PyArray1::from_vec(py, tri),
+            PyArray1::from_vec(py, pt).reshape([n, 3])?,
+            PyArray1::from_vec(py, nrm).reshape([n, 3])?,
+            PyArray1::from_vec(py, sd),
+        ))
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyScene>()?;
+    Ok(())
+}
