@@ -144,13 +144,17 @@ class Part:
         if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
             raise SceneError(f"{where}: vertices must be (V, 3) with V > 0, got {v.shape}")
         if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
-            raise SceneError(f"{where}: faces must be (T, 3) with T > 0 (empty mesh?), got {f.shape}")
+            raise SceneError(
+                f"{where}: faces must be (T, 3) with T > 0 (empty mesh?), got {f.shape}"
+            )
         if not np.issubdtype(f.dtype, np.integer):
             raise SceneError(f"{where}: faces must be integers, got {f.dtype}")
         if transform is not None:
             m = np.asarray(transform, dtype=np.float64)
             if m.shape != (4, 4) or not np.all(np.isfinite(m)):
-                raise SceneError(f"part {name!r}: field 'transform': expected a finite (4, 4) matrix")
+                raise SceneError(
+                    f"part {name!r}: field 'transform': expected a finite (4, 4) matrix"
+                )
             v = v @ m[:3, :3].T + m[:3, 3]
         bad = ~np.all(np.isfinite(v), axis=1)
         if bad.any():
@@ -211,7 +215,9 @@ def _unpack_mesh(name: str, mesh: Any) -> tuple[Any, Any]:
     )
 
 
-def _task_plane(name: str, tp: dict[str, ArrayLike] | None) -> dict[str, NDArray[np.float64]] | None:
+def _task_plane(
+    name: str, tp: dict[str, ArrayLike] | None
+) -> dict[str, NDArray[np.float64]] | None:
     if tp is None:
         return None
     where = f"part {name!r}: field 'task_plane'"
@@ -315,7 +321,9 @@ class Scene:
             raise SceneError(f"scene {self.name!r}: duplicate part names {names}")
         if self.floor is not None:
             if not isinstance(self.floor, int | float) or not math.isfinite(self.floor):
-                raise SceneError(f"scene {self.name!r}: field 'floor': expected a finite number or None")
+                raise SceneError(
+                    f"scene {self.name!r}: field 'floor': expected a finite number or None"
+                )
             self.floor = float(self.floor)
             if "floor" not in names:
                 self.parts.append(self._floor_part(self.floor))
@@ -330,7 +338,12 @@ class Scene:
             cx = cz = 0.0
         h = FLOOR_SIZE / 2
         v = np.array(
-            [[cx - h, height, cz - h], [cx + h, height, cz - h], [cx + h, height, cz + h], [cx - h, height, cz + h]]
+            [
+                [cx - h, height, cz - h],
+                [cx + h, height, cz - h],
+                [cx + h, height, cz + h],
+                [cx - h, height, cz + h],
+            ]
         )
         return Part("floor", "support", v, np.array([[0, 2, 1], [0, 3, 2]]))
 
@@ -360,7 +373,9 @@ class Scene:
     @property
     def bounds(self) -> NDArray[np.float32]:
         """(2, 3) float32 bounds of all parts except an automatic floor, metres."""
-        ps = [p for p in self.parts if not (self.has_auto_floor and p.name == "floor")] or list(self.parts)
+        ps = [p for p in self.parts if not (self.has_auto_floor and p.name == "floor")] or list(
+            self.parts
+        )
         return np.stack(
             [np.min([p.vertices.min(0) for p in ps], 0), np.max([p.vertices.max(0) for p in ps], 0)]
         )
@@ -371,7 +386,7 @@ class Scene:
     def core(self) -> Any:
         """The built :class:`manipret._core.CoreScene` (one BVH per part), built on first use
         and rebuilt when ``parts`` or a part's arrays are replaced."""
-        key = [(p, p.vertices, p.faces) for p in self.parts]
+        key: list[tuple[object, ...]] = [(p, p.vertices, p.faces) for p in self.parts]
         same = len(key) == len(self._core_key) and all(
             all(a is b for a, b in zip(k1, k2, strict=True))
             for k1, k2 in zip(key, self._core_key, strict=True)
@@ -501,7 +516,9 @@ def _read_scene(path: Path) -> Scene:
             raise fail(f"expected a non-empty string, got {pname!r}", part=f"#{k}", fld="name")
         extra = set(spec) - _PART_KEYS
         if extra:
-            raise fail(f"unknown keys {sorted(extra)}; expected some of {sorted(_PART_KEYS)}", part=pname)
+            raise fail(
+                f"unknown keys {sorted(extra)}; expected some of {sorted(_PART_KEYS)}", part=pname
+            )
         role = spec.get("role")
         if role not in ROLES:
             raise fail(f"unknown role {role!r}; expected one of {ROLES}", part=pname, fld="role")
@@ -526,10 +543,12 @@ def _read_scene(path: Path) -> Scene:
         mpath = (path.parent / mrel).resolve()
         if not mpath.is_file():
             raise fail(f"mesh file not found: {mpath}", part=pname, fld="mesh")
-        v, f = _load_mesh(mpath, lambda m, pn=pname: fail(m, part=pn, fld="mesh"))
+        v, f = _load_mesh(mpath, pname, fail)
         if not np.all(np.isfinite(v)):
             n_bad = int((~np.all(np.isfinite(v), axis=1)).sum())
-            raise fail(f"{mpath.name}: {n_bad} vertices are NaN or infinite", part=pname, fld="mesh")
+            raise fail(
+                f"{mpath.name}: {n_bad} vertices are NaN or infinite", part=pname, fld="mesh"
+            )
         if np.any(scale3 < 0) and np.prod(np.sign(scale3)) < 0:
             f = f[:, ::-1]  # a mirror flips the winding; keep normals outward
         c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
@@ -539,11 +558,19 @@ def _read_scene(path: Path) -> Scene:
         tp_m: dict[str, ArrayLike] | None = None
         if tp is not None:
             if not isinstance(tp, dict) or set(tp) != {"point", "normal"}:
-                raise fail("expected {'point': [x, y, z], 'normal': [x, y, z]}", part=pname, fld="task_plane")
+                raise fail(
+                    "expected {'point': [x, y, z], 'normal': [x, y, z]}",
+                    part=pname,
+                    fld="task_plane",
+                )
             for key in ("point", "normal"):
                 val = tp[key]
                 if not (isinstance(val, list) and len(val) == 3 and all(_is_num(x) for x in val)):
-                    raise fail(f"{key}: expected 3 finite numbers, got {val!r}", part=pname, fld="task_plane")
+                    raise fail(
+                        f"{key}: expected 3 finite numbers, got {val!r}",
+                        part=pname,
+                        fld="task_plane",
+                    )
             tp_m = {
                 "point": to_y_up(np.array(tp["point"], dtype=np.float64)) * scale_m,
                 "normal": to_y_up(np.array(tp["normal"], dtype=np.float64)),
@@ -561,8 +588,13 @@ def _read_scene(path: Path) -> Scene:
     return scene
 
 
-def _load_mesh(path: Path, fail: Callable[[str], SceneError]) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+def _load_mesh(
+    path: Path, part: str, fail_: Callable[..., SceneError]
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     import trimesh
+
+    def fail(msg: str) -> SceneError:
+        return fail_(msg, part=part, fld="mesh")
 
     kwargs: dict[str, Any] = {"force": "mesh", "process": False}
     if path.suffix.lower() == ".obj":
@@ -607,7 +639,9 @@ def _write_scene(scene: Scene, path: Path) -> None:
         safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", p.name)[:40]
         rel = f"{mesh_dir}/{i:02d}_{safe}.ply"
         tm = trimesh.Trimesh(p.vertices.astype(np.float64), p.faces, process=False)
-        _atomic_write(path.parent / rel, tm.export(file_type="ply", encoding="binary"))
+        blob = tm.export(file_type="ply", encoding="binary")
+        assert isinstance(blob, bytes)
+        _atomic_write(path.parent / rel, blob)
         e: dict[str, Any] = {"name": p.name, "role": p.role, "mesh": rel}
         if p.task_plane is not None:
             e["task_plane"] = {k: [float(x) for x in p.task_plane[k]] for k in ("point", "normal")}
