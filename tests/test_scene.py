@@ -6,11 +6,10 @@ import json
 import math
 from pathlib import Path
 
+import manipret as mp
 import numpy as np
 import pytest
 import trimesh
-
-import manipret as mp
 from manipret import scene as scene_mod
 from manipret.scene import SCENE_CHECKS, Part, Scene
 
@@ -125,7 +124,11 @@ def test_units(tmp_path, units, factor):
 
 
 def test_z_up_becomes_y_up(tmp_path):
-    doc = {"up": "z", "floor": 0.5, "parts": [{"name": "b", "role": "task", "mesh": "box.obj", "position": [0, 0, 1]}]}
+    doc = {
+        "up": "z",
+        "floor": 0.5,
+        "parts": [{"name": "b", "role": "task", "mesh": "box.obj", "position": [0, 0, 1]}],
+    }
     s = Scene.from_file(_write(tmp_path, doc))
     lo, hi = s.parts[0].bounds
     # (x, y, z) -> (x, z, -y): the 3-long z extent becomes the height; lifted by 1 along up.
@@ -150,7 +153,11 @@ def test_yaw_scale_and_mirror(tmp_path):
 
 
 def test_task_plane_override_in_scene_units(tmp_path):
-    doc = {"units": "cm", "up": "z", **_one(task_plane={"point": [10, 20, 30], "normal": [0, 0, 2]})}
+    doc = {
+        "units": "cm",
+        "up": "z",
+        **_one(task_plane={"point": [10, 20, 30], "normal": [0, 0, 2]}),
+    }
     tp = Scene.from_file(_write(tmp_path, doc)).parts[0].task_plane
     assert tp is not None
     np.testing.assert_allclose(tp["point"], [0.1, 0.3, -0.2])
@@ -163,7 +170,9 @@ def test_bundled_scenes_are_real_and_different():
     assert [p.role for p in office.parts] == ["task", "support", "support"]
     # The desk top is at 72.1 cm, the bar stool's seat at 75 cm, the drafting board tilted.
     top = office.raycast([[0.0, 2, 0.0]], [[0, -1, 0]])
-    assert office.parts[top.part[0]].name == "desk" and top.point[0, 1] == pytest.approx(0.721, abs=0.003)
+    assert office.parts[top.part[0]].name == "desk" and top.point[0, 1] == pytest.approx(
+        0.721, abs=0.003
+    )
     seat = office.raycast([[0.0, 2, -0.58]], [[0, -1, 0]])
     assert office.parts[seat.part[0]].name == "chair" and 0.4 < seat.point[0, 1] < 0.5
     board = draft.raycast([[0.0, 3, 0.0]], [[0, -1, 0]])
@@ -171,7 +180,9 @@ def test_bundled_scenes_are_real_and_different():
     assert draft.parts[board.part[0]].name == "table"
     assert math.degrees(math.acos(n[1])) == pytest.approx(20, abs=0.5) and n[2] < 0
     stool = draft.raycast([[0.0, 3, -0.58]], [[0, -1, 0]])
-    assert draft.parts[stool.part[0]].name == "stool" and stool.point[0, 1] == pytest.approx(0.75, abs=1e-4)
+    assert draft.parts[stool.part[0]].name == "stool" and stool.point[0, 1] == pytest.approx(
+        0.75, abs=1e-4
+    )
     assert mp.data_path("scenes", "office.json").is_file()
     with pytest.raises(mp.SceneError, match="no bundled scene"):
         mp.bundled_scene("nope")
@@ -179,7 +190,10 @@ def test_bundled_scenes_are_real_and_different():
 
 def test_round_trip_is_exact(tmp_path):
     src = mp.bundled_scene("office")
-    src.parts[0].task_plane = {"point": np.array([0.0, 0.721, 0.0]), "normal": np.array([0.0, 1.0, 0.0])}
+    src.parts[0].task_plane = {
+        "point": np.array([0.0, 0.721, 0.0]),
+        "normal": np.array([0.0, 1.0, 0.0]),
+    }
     out = tmp_path / "sub" / "copy.json"
     src.to_file(out)
     src.to_file(out)  # overwrite in place
@@ -200,7 +214,9 @@ def test_round_trip_without_floor_and_with_own_floor(tmp_path):
     tm = trimesh.creation.icosphere()
     for s in (
         Scene([Part("ball", "other", tm)], floor=None),
-        Scene([Part("ball", "other", tm), Part("floor", "support", trimesh.creation.box())], floor=0.0),
+        Scene(
+            [Part("ball", "other", tm), Part("floor", "support", trimesh.creation.box())], floor=0.0
+        ),
     ):
         s.to_file(tmp_path / "x.json")
         back = Scene.from_file(tmp_path / "x.json")
@@ -232,19 +248,36 @@ BAD = [
     ("scale zero", _one(scale=0), BOX_OBJ, ["part 'box'", "'scale'"]),
     ("scale length", _one(scale=[1, 2]), BOX_OBJ, ["part 'box'", "'scale'"]),
     ("unknown part key", _one(colour="red"), BOX_OBJ, ["part 'box'", "colour"]),
-    ("task plane keys", _one(task_plane={"point": [0, 0, 0]}), BOX_OBJ, ["part 'box'", "'task_plane'"]),
-    ("task plane zero normal", _one(task_plane={"point": [0, 0, 0], "normal": [0, 0, 0]}), BOX_OBJ, ["part 'box'", "'task_plane'"]),
+    (
+        "task plane keys",
+        _one(task_plane={"point": [0, 0, 0]}),
+        BOX_OBJ,
+        ["part 'box'", "'task_plane'"],
+    ),
+    (
+        "task plane zero normal",
+        _one(task_plane={"point": [0, 0, 0], "normal": [0, 0, 0]}),
+        BOX_OBJ,
+        ["part 'box'", "'task_plane'"],
+    ),
     ("mesh missing", _one(mesh="nowhere.obj"), BOX_OBJ, ["part 'box'", "'mesh'", "not found"]),
     ("mesh not a string", _one(mesh=3), BOX_OBJ, ["part 'box'", "'mesh'"]),
     ("mesh NaN", _one(), NAN_OBJ, ["part 'box'", "'mesh'", "NaN"]),
     ("mesh empty", _one(), EMPTY_OBJ, ["part 'box'", "'mesh'", "empty"]),
     ("mesh degenerate", _one(), FLAT_OBJ, ["part 'box'", "'mesh'", "zero area"]),
     ("mesh unreadable", _one(mesh="s.json"), BOX_OBJ, ["part 'box'", "'mesh'"]),
-    ("duplicate names", {"parts": [_one()["parts"][0], _one()["parts"][0]]}, BOX_OBJ, ["duplicate"]),
+    (
+        "duplicate names",
+        {"parts": [_one()["parts"][0], _one()["parts"][0]]},
+        BOX_OBJ,
+        ["duplicate"],
+    ),
 ]
 
 
-@pytest.mark.parametrize(("doc", "mesh", "fragments"), [b[1:] for b in BAD], ids=[b[0] for b in BAD])
+@pytest.mark.parametrize(
+    ("doc", "mesh", "fragments"), [b[1:] for b in BAD], ids=[b[0] for b in BAD]
+)
 def test_bad_scene_files(tmp_path, doc, mesh, fragments):
     path = _write(tmp_path, doc, mesh)
     with pytest.raises(mp.SceneError) as info:
@@ -280,7 +313,9 @@ def test_bad_parts(vertices, faces, fragment):
 
 def test_scene_checks_hook_runs_on_load(tmp_path):
     def no_task_up(scene: Scene) -> None:
-        raise mp.SceneError(f"part {scene.parts[0].name!r}: field 'mesh': task part has no upward surface")
+        raise mp.SceneError(
+            f"part {scene.parts[0].name!r}: field 'mesh': task part has no upward surface"
+        )
 
     SCENE_CHECKS.append(no_task_up)
     try:
