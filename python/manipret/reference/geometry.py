@@ -28,18 +28,24 @@ def _parts(scene: Any) -> list[tuple[_F64, NDArray[np.int64]]]:
     out = []
     for p in items:
         v, f = (p.vertices, p.faces) if hasattr(p, "vertices") else p
-        out.append((np.asarray(v, dtype=np.float32).astype(np.float64), np.asarray(f, dtype=np.int64)))
+        out.append(
+            (np.asarray(v, dtype=np.float32).astype(np.float64), np.asarray(f, dtype=np.int64))
+        )
     return out
 
 
-def _soup(parts: Sequence[tuple[_F64, NDArray[np.int64]]]) -> tuple[_F64, NDArray[np.int32], NDArray[np.int32]]:
+def _soup(
+    parts: Sequence[tuple[_F64, NDArray[np.int64]]],
+) -> tuple[_F64, NDArray[np.int32], NDArray[np.int32]]:
     tris = np.concatenate([v[f] for v, f in parts])
     pid = np.concatenate([np.full(len(f), i, np.int32) for i, (_, f) in enumerate(parts)])
     tid = np.concatenate([np.arange(len(f), dtype=np.int32) for _, f in parts])
     return tris, pid, tid
 
 
-def raycast(scene: Any, origins: ArrayLike, directions: ArrayLike, max_distance: float = math.inf) -> RayHits:
+def raycast(
+    scene: Any, origins: ArrayLike, directions: ArrayLike, max_distance: float = math.inf
+) -> RayHits:
     """Reference of :meth:`manipret.Scene.raycast`; ``scene`` is a Scene, a list of Parts or
     of ``(vertices, faces)`` pairs. Returns :class:`~manipret.scene.RayHits`."""
     tris, pid, tid = _soup(_parts(scene))
@@ -135,7 +141,9 @@ def _pseudonormals(v: _F64, f: NDArray[np.int64]) -> tuple[_F64, _F64, _F64]:
     for k in range(3):
         e1 = tri[:, (k + 1) % 3] - tri[:, k]
         e2 = tri[:, (k + 2) % 3] - tri[:, k]
-        cos = np.sum(e1 * e2, 1) / np.maximum(np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1), 1e-300)
+        cos = np.sum(e1 * e2, 1) / np.maximum(
+            np.linalg.norm(e1, axis=1) * np.linalg.norm(e2, axis=1), 1e-300
+        )
         ang = np.arccos(np.clip(cos, -1, 1))
         np.add.at(vsum, c[:, k], ang[:, None] * fn)
     edges = np.stack([np.sort(c[:, [k, (k + 1) % 3]], axis=1) for k in range(3)], axis=1)  # (T,3,2)
@@ -150,7 +158,9 @@ def closest_points(scene: Any, points: ArrayLike) -> ClosestPoints:
     pseudonormal of the nearest feature). Returns :class:`~manipret.scene.ClosestPoints`."""
     parts = _parts(scene)
     tris, pid, tid = _soup(parts)
-    fn, vpn, epn = (np.concatenate(x) for x in zip(*(_pseudonormals(v, f) for v, f in parts), strict=True))
+    fn, vpn, epn = (
+        np.concatenate(x) for x in zip(*(_pseudonormals(v, f) for v, f in parts), strict=True)
+    )
     p = np.asarray(points, dtype=np.float32).astype(np.float64).reshape(-1, 3)
     n = len(p)
     out_d = np.full(n, np.inf)

@@ -5,7 +5,7 @@
 //! outside (positive). For an open part (most real furniture) it is the side of the nearest
 //! surface: negative behind the face normals, consistent across edges and vertices.
 
-use glam::Vec3;
+use glam::{Vec3, Vec3A};
 
 use super::{PartGeometry, SceneGeometry};
 
@@ -91,8 +91,9 @@ fn closest_on_segment(p: Vec3, a: Vec3, b: Vec3) -> Vec3 {
     a + ab * ((p - a).dot(ab) / l2).clamp(0.0, 1.0)
 }
 
-fn box_dist2(p: Vec3, min: Vec3, max: Vec3) -> f32 {
-    let d = (min - p).max(p - max).max(Vec3::ZERO);
+fn box_dist2(p: Vec3, min: Vec3A, max: Vec3A) -> f32 {
+    let p = Vec3A::from(p);
+    let d = (min - p).max(p - max).max(Vec3A::ZERO);
     d.length_squared()
 }
 
@@ -120,7 +121,7 @@ fn closest_in_part(g: &PartGeometry, pi: i32, p: Vec3, best: &mut Best) {
             for k in node.first..node.first + node.count {
                 let k = k as usize;
                 let t = &g.tris[3 * k..3 * k + 3];
-                let (q, feat) = closest_on_triangle(p, t[0], t[1], t[2]);
+                let (q, feat) = closest_on_triangle(p, t[0].into(), t[1].into(), t[2].into());
                 let d2 = (q - p).length_squared();
                 let face = g.order[k] as i32;
                 if d2 < best.d2 || (d2 == best.d2 && best.part == pi && face < best.face) {

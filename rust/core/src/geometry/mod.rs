@@ -27,8 +27,9 @@ use crate::error::{Error, Result};
 /// `first + 1`) or `count` triangles at `order[first..first + count]`.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Node {
-    pub min: Vec3,
-    pub max: Vec3,
+    // Vec3A: the slab test runs on SSE lanes.
+    pub min: Vec3A,
+    pub max: Vec3A,
     pub first: u32,
     pub count: u32,
 }
@@ -42,7 +43,7 @@ pub struct PartGeometry {
     /// Leaf slots → face index of `mesh`.
     pub(crate) order: Vec<u32>,
     /// Corners of face `order[k]` stored at `3k..3k+3`, in leaf order (cache-friendly leaves).
-    pub(crate) tris: Vec<Vec3>,
+    pub(crate) tris: Vec<Vec3A>,
 }
 
 impl PartGeometry {
@@ -74,8 +75,8 @@ impl PartGeometry {
             .nodes
             .iter()
             .map(|n| Node {
-                min: Vec3::from(n.aabb.min) - Vec3::splat(pad),
-                max: Vec3::from(n.aabb.max) + Vec3::splat(pad),
+                min: n.aabb.min - Vec3A::splat(pad),
+                max: n.aabb.max + Vec3A::splat(pad),
                 first: n.first_index,
                 count: n.prim_count,
             })
@@ -90,7 +91,7 @@ impl PartGeometry {
         }
         let tris = order
             .iter()
-            .flat_map(|&f| mesh.triangle(f as usize))
+            .flat_map(|&f| mesh.triangle(f as usize).map(Vec3A::from))
             .collect();
         Ok(PartGeometry {
             name: name.to_string(),

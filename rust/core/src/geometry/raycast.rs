@@ -1,7 +1,7 @@
 //! Closest-hit ray casting: padded-box BVH traversal and the watertight ray/triangle test of
 //! Woop, Benthin & Wald, "Watertight Ray/Triangle Intersection", JCGT 2(1), 2013.
 
-use glam::Vec3;
+use glam::{Vec3, Vec3A};
 
 use super::{PartGeometry, SceneGeometry};
 
@@ -25,7 +25,7 @@ impl RayHit {
 
 /// Per-ray constants of the watertight test: the dominant axis and the shear.
 struct Sheared {
-    o: Vec3,
+    o: Vec3A,
     kx: usize,
     ky: usize,
     kz: usize,
@@ -50,7 +50,7 @@ impl Sheared {
             std::mem::swap(&mut kx, &mut ky);
         }
         Sheared {
-            o,
+            o: o.into(),
             kx,
             ky,
             kz,
@@ -63,8 +63,13 @@ impl Sheared {
     /// `(t, U, V, W, det)` or `None`. U, V, W are the edge functions of BC, CA, AB; a ray
     /// through an edge gives the same value (up to sign) in both triangles, so it cannot slip.
     #[inline]
-    fn intersect(&self, tri: &[Vec3]) -> Option<(f32, f32, f32, f32, f32)> {
-        let (a, b, c) = (tri[0] - self.o, tri[1] - self.o, tri[2] - self.o);
+    fn intersect(&self, tri: &[Vec3A]) -> Option<(f32, f32, f32, f32, f32)> {
+        // Arrays, not Vec3: indexing a Vec3 by a runtime axis is a branch, an array a load.
+        let (a, b, c) = (
+            (tri[0] - self.o).to_array(),
+            (tri[1] - self.o).to_array(),
+            (tri[2] - self.o).to_array(),
+        );
         let (kx, ky, kz) = (self.kx, self.ky, self.kz);
         let ax = a[kx] - self.sx * a[kz];
         let ay = a[ky] - self.sy * a[kz];
@@ -103,22 +108,18 @@ impl Sheared {
 const SLAB_GROW: f32 = 1.0 + 2.0 * (3.0 * f32::EPSILON * 0.5) / (1.0 - 3.0 * f32::EPSILON * 0.5);
 
 #[inline]
-fn slab(min: Vec3, max: Vec3, o: Vec3, inv: Vec3, tmax: f32) -> Option<f32> {
+fn slab(min: Vec3A, max: Vec3A, o: Vec3A, inv: Vec3A, tmax: f32) -> Option<f32> {
     let t1 = (min - o) * inv;
     let t2 = (max - o) * inv;
-    // f32::min/max drop a NaN (0·inf: origin on a padded face, parallel ray — nothing inside
-    // the box can be hit there, so either outcome is correct).
-    let near =
-        t1.x.min(t2.x)
-            .max(t1.y.min(t2.y))
-            .max(t1.z.min(t2.z))
-            .max(0.0);
-    let far = t1.x.max(t2.x).min(t1.y.max(t2.y)).min(t1.z.max(t2.z)) * SLAB_GROW;
+    // A NaN (0·inf) only arises for a ray lying in a padded face plane: nothing inside the box
+    // can be hit from there, so whatever the SSE min/max make of it is correct.
+    let near = t1.min(t2).max_element().max(0.0);
+    let far = t1.max(t2).min_element() * SLAB_GROW;
     (near <= far.min(tmax)).then_some(near)
 }
 
 /// Closest hit in one part with `t <= best.t` (ties keep the lower triangle index).
-fn cast_part(g: &PartGeometry, pi: i32, s: &Sheared, o: Vec3, inv: Vec3, best: &mut RayHit) {
+fn cast_part(g: &PartGeometry, pi: i32, s: &Sheared, o: Vec3A, inv: Vec3A, best: &mut RayHit) {
     let mut stack: [u32; 128] = [0; 128];
     let mut sp = 0usize;
     if slab(g.nodes[0].min, g.nodes[0].max, o, inv, best.t).is_none() {
@@ -145,7 +146,8 @@ fn cast_part(g: &PartGeometry, pi: i32, s: &Sheared, o: Vec3, inv: Vec3, best: &
                     best.triangle = face;
                     // Barycentric point: on the triangle's plane, unlike o + t·d.
                     best.point =
-                        (u * inv_det) * tri[0] + (v * inv_det) * tri[1] + (w * inv_det) * tri[2];
+                        ((u * inv_det) * tri[0] + (v * inv_det) * tri[1] + (w * inv_det) * tri[2])
+                            .into();
                 }
             }
             continue;
@@ -184,7 +186,8 @@ pub(super) fn cast(scene: &SceneGeometry, o: Vec3, d: Vec3, max_distance: f32) -
     }
     let d = d / len;
     let s = Sheared::new(o, d);
-    let inv = d.recip();
+    let inv = Vec3A::from(d).recip();
+    let o = Vec3A::from(o);
     let mut best = RayHit::MISS;
     best.t = max_distance;
     for (pi, g) in scene.parts.iter().enumerate() {

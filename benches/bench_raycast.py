@@ -1,0 +1,137 @@
+"""Rays per second on the bundled office scene (desk + chair + floor, 12.8k triangles): the Rust
+core, the NumPy reference and trimesh (embreex when installed, else trimesh's pure-Python
+ray_triangle). Every contender is checked against the core on the same rays before timing.
+
+    python -m pytest benches/bench_raycast.py -s            # figures
+    python -m pytest benches/bench_raycast.py --benchmark-disable   # CI: correctness only
+"""
+
+from __future__ import annotations
+
+import time
+
+import manipret as mp
+import numpy as np
+import pytest
+import trimesh
+from manipret import reference
+
+N_CORE = 200_000
+N_REF = 300  # brute force: every ray against every triangle
+N_TRIMESH_PY = 300  # trimesh's own ray_triangle is slow too
+RESULTS: dict[str, float] = {}
+
+
+@pytest.fixture(scope="module")
+def setup():
+    scene = mp.bundled_scene("office")
+    rng = np.random.default_rng(0)
+    lo, hi = scene.bounds
+    centre, radius = (lo + hi) / 2, float(np.linalg.norm(hi - lo))
+    o = (centre + rng.normal(size=(N_CORE, 3)) * radius).astype(np.float32)
+    d = (rng.uniform(lo, hi, (N_CORE, 3)) - o).astype(np.float32)
+    d /= np.linalg.norm(d, axis=1, keepdims=True)
+    scene.raycast(o[:10], d[:10])  # build the BVHs outside the timings
+    merged = trimesh.util.concatenate([p.to_trimesh() for p in scene.parts])
+    offsets = np.cumsum([0] + [len(p.faces) for p in scene.parts])
+    return scene, o, d, merged, offsets
+
+
+def _timed(benchmark, fn, n_rays: int, label: str, rounds: int):
+    best = [np.inf]
+
+    def run():
+        t = time.perf_counter()
+        out = fn()
+        best[0] = min(best[0], time.perf_counter() - t)
+        return out
+
+    out = benchmark.pedantic(run, rounds=rounds, iterations=1)
+    RESULTS[label] = n_rays / best[0]
+    return out
+
+
+def _trimesh_hits(intersector, o, d, offsets, n_parts):
+    tri, ray, loc = intersector.intersects_id(
+        o.astype(np.float64), d.astype(np.float64), multiple_hits=False, return_locations=True
+    )
+    part = np.full(len(o), -1, np.int32)
+    part[ray] = np.searchsorted(offsets, tri, side="right") - 1
+    dist = np.full(len(o), np.inf)
+    dist[ray] = np.linalg.norm(loc - o[ray], axis=1)
+    assert np.all(part < n_parts)
+    return part, dist
+
+
+def _check(core: mp.RayHits, part: np.ndarray, dist: np.ndarray, tol: float) -> None:
+    assert np.mean((part >= 0) == core.hit) > 0.999
+    both = core.hit & (part >= 0)
+    assert np.percentile(np.abs(core.distance[both] - dist[both]), 99.9) < tol
+
+
+def test_core(benchmark, setup):
+    scene, o, d, *_ = setup
+    hits = _timed(benchmark, lambda: scene.raycast(o, d), N_CORE, "manipret core (Rust, BVH2)", 5)
+    assert 0.3 < hits.hit.mean() < 0.99
+
+
+def test_reference(benchmark, setup):
+    scene, o, d, *_ = setup
+    o, d = o[:N_REF], d[:N_REF]
+    core = scene.raycast(o, d)
+    ref = _timed(
+        benchmark, lambda: reference.raycast(scene, o, d), N_REF, "NumPy reference (brute force)", 1
+    )
+    np.testing.assert_array_equal(ref.hit, core.hit)
+    np.testing.assert_allclose(ref.distance[core.hit], core.distance[core.hit], atol=2e-5)
+
+
+def test_trimesh(benchmark, setup):
+    scene, o, d, merged, offsets = setup
+    try:
+        from trimesh.ray.ray_pyembree import RayMeshIntersector
+
+        label, n = "trimesh + embreex", N_CORE
+    except ImportError:
+        from trimesh.ray.ray_triangle import RayMeshIntersector
+
+        label, n = "trimesh ray_triangle (no embreex)", N_TRIMESH_PY
+    intersector = RayMeshIntersector(merged)
+    o, d = o[:n], d[:n]
+    core = scene.raycast(o, d)
+    _check(core, *_trimesh_hits(intersector, o, d, offsets, len(scene.parts)), tol=1e-4)
+    _timed(
+        benchmark,
+        lambda: intersector.intersects_id(o, d, multiple_hits=False),
+        n,
+        label,
+        3 if n > 1000 else 1,
+    )
+
+
+def test_trimesh_python(benchmark, setup):
+    """trimesh's default (pure Python + rtree) engine, always, for the record."""
+    scene, o, d, merged, offsets = setup
+    from trimesh.ray.ray_triangle import RayMeshIntersector
+
+    intersector = RayMeshIntersector(merged)
+    o, d = o[:N_TRIMESH_PY], d[:N_TRIMESH_PY]
+    core = scene.raycast(o, d)
+    _check(core, *_trimesh_hits(intersector, o, d, offsets, len(scene.parts)), tol=1e-4)
+    _timed(
+        benchmark,
+        lambda: intersector.intersects_id(o, d, multiple_hits=False),
+        N_TRIMESH_PY,
+        "trimesh ray_triangle",
+        1,
+    )
+
+
+def test_print_table(setup, capsys):
+    scene = setup[0]
+    with capsys.disabled():
+        tris = sum(len(p.faces) for p in scene.parts)
+        print(f"\nrays/s on the office scene ({tris} triangles, {len(scene.parts)} parts):")
+        core = RESULTS.get("manipret core (Rust, BVH2)", float("nan"))
+        for label, rate in RESULTS.items():
+            print(f"  {label:<36} {rate:>14,.0f} rays/s   (core is {core / rate:,.1f}x)")
