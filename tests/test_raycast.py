@@ -181,6 +181,7 @@ def test_watertight_closed_meshes_million_rays():
         total += len(targets)
         misses += int((~hits.hit).sum())
         assert np.all(hits.distance[hits.hit] <= reach[hits.hit] * (1 + 1e-5) + 1e-6)
+    print(f"watertight, closed meshes: {misses} misses of {total} rays")
     assert total >= 700_000
     assert misses == 0, f"{misses} of {total} rays slipped through"
 
@@ -239,6 +240,7 @@ def test_watertight_furniture_edges_and_vertices(office, drafting):
         total += len(tgt)
         misses += int((~hits.hit).sum())
         assert np.all(hits.distance[hits.hit] <= reach[hits.hit] * (1 + 1e-5) + 1e-6)
+    print(f"watertight, furniture: {misses} misses of {total} rays")
     assert total >= 300_000
     assert misses == 0, f"{misses} of {total} rays slipped through"
 
