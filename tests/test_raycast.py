@@ -186,6 +186,36 @@ def test_watertight_closed_meshes_million_rays():
     assert misses == 0, f"{misses} of {total} rays slipped through"
 
 
+def test_edge_rays_defeat_a_naive_triangle_test():
+    """Control: the edge/vertex rays above are hard. A plain float32 Möller–Trumbore test lets
+    some slip through a closed box; the core lets none."""
+    rng = np.random.default_rng(10)
+    tf = np.eye(4)
+    tf[:3, :3] = _rotation(rng)
+    tf[:3, 3] = rng.uniform(-2, 2, 3)
+    part = Part("box", "other", trimesh.creation.box(extents=(0.8, 0.5, 1.3)), transform=tf)
+    welded = _weld(part)
+    tgt = np.concatenate([welded.vertices.repeat(200, axis=0), _edge_targets(welded, 2000, rng)])
+    tgt = tgt.astype(np.float32)
+    w = rng.dirichlet(np.ones(8) * 0.3, size=len(tgt))
+    centre = welded.vertices.mean(axis=0)
+    o = (centre + 0.9 * (w @ welded.vertices - centre)).astype(np.float32)
+    d = tgt - o
+    tri = part.vertices[part.faces]
+    a, e1, e2 = tri[:, 0], tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.cross(d[:, None], e2)
+        inv = np.float32(1) / np.sum(e1 * p, -1)
+        tv = o[:, None] - a
+        u = np.sum(tv * p, -1) * inv
+        q = np.cross(tv, e1)
+        v = np.sum(d[:, None] * q, -1) * inv
+        t = np.sum(e2 * q, -1) * inv
+    naive = np.any((u >= 0) & (v >= 0) & (u + v <= 1) & (t >= 0), axis=1)
+    assert (~naive).sum() > 100
+    assert Scene([part], floor=None).raycast(o, d).hit.all()
+
+
 def test_watertight_furniture_edges_and_vertices(office, drafting):
     """Rays from outside the real (open) furniture meshes at points of interior shared edges and
     at interior vertices, from directions that see every adjacent face from the front: the

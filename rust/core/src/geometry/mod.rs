@@ -59,10 +59,14 @@ impl PartGeometry {
                 }
             })
             .collect();
-        // Deterministic: obvhs builds single-threaded without its `parallel` feature.
+        // Deterministic: obvhs builds single-threaded without its `parallel` feature. Leaves of
+        // at most 4 triangles: ~1.5x the ray rate of the preset's 8 on the office scene.
         let bvh = build_bvh2_from_tris(
             &obvhs_tris,
-            BvhBuildParams::medium_build(),
+            BvhBuildParams {
+                max_prims_per_leaf: 4,
+                ..BvhBuildParams::medium_build()
+            },
             &mut Duration::default(),
         );
         let extent = mesh
