@@ -199,18 +199,10 @@ def test_stool_has_a_seat_and_no_backrest():
     stool = [box((0.35, 0.04, 0.35), (0, 0.62, 0))] + [
         box((0.03, 0.6, 0.03), (sx * 0.15, 0.3, sz * 0.15)) for sx in (-1, 1) for sz in (-1, 1)
     ]
-    s = Scene(
-        [
-            part("bar", "task", table(1.2, 0.5, 1.05)),
-            part(
-                "stool",
-                "support",
-                stool,
-            ),
-            floor(),
-        ]
-    )
-    s.parts[1].vertices[:, 2] -= 0.5
+    moved = [m.copy() for m in stool]
+    for m in moved:
+        m.apply_translation((0.0, 0.0, -0.5))
+    s = Scene([part("bar", "task", table(1.2, 0.5, 1.05)), part("stool", "support", moved), floor()])
     sr = support_regions(s)
     assert len(sr.seats) == 1 and sr.backrests == {}
     seat = sr.seats[0]

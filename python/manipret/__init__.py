@@ -16,6 +16,7 @@ from .errors import BvhError, InputError, ManipretError, ModelError, SceneError,
 from .metrics import QualityReport
 from .motion import Motion
 from .regressor import ReferencePoseRegressor
+from .scene import ClosestPoints, Part, RayHits, Scene, bundled_scene, data_path
 from .skeleton import Skeleton
 from .surfaces import SamplePoints, TaskPlane, sample_points, support_regions, task_plane
 
@@ -45,6 +46,12 @@ __all__ = [
     "ReferencePoseRegressor",
     "RelationshipDescriptors",
     "DescriptorTransfer",
+    "Part",
+    "Scene",
+    "RayHits",
+    "ClosestPoints",
+    "bundled_scene",
+    "data_path",
     "reference",
     "rotations",
     "QualityReport",

@@ -8,6 +8,7 @@ inputs and outputs as its counterpart in the core.
 from __future__ import annotations
 
 from .descriptors import encode_descriptors, transfer_descriptors
+from .geometry import closest_points, raycast
 from .kinematics import forward
 
-__all__ = ["forward", "encode_descriptors", "transfer_descriptors"]
+__all__ = ["forward", "encode_descriptors", "transfer_descriptors", "raycast", "closest_points"]
