@@ -202,7 +202,9 @@ def test_stool_has_a_seat_and_no_backrest():
     moved = [m.copy() for m in stool]
     for m in moved:
         m.apply_translation((0.0, 0.0, -0.5))
-    s = Scene([part("bar", "task", table(1.2, 0.5, 1.05)), part("stool", "support", moved), floor()])
+    s = Scene(
+        [part("bar", "task", table(1.2, 0.5, 1.05)), part("stool", "support", moved), floor()]
+    )
     sr = support_regions(s)
     assert len(sr.seats) == 1 and sr.backrests == {}
     seat = sr.seats[0]
