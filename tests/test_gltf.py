@@ -107,8 +107,10 @@ def test_glb_structure(exported):
     gl = pygltflib.GLTF2().load(str(path))
     sk = motion.skeleton
     names = [n.name for n in gl.nodes]
-    # Parts + floor quad, one node per joint, and the skinned body.
-    assert len(gl.nodes) == len(scene.parts) + 1 + len(sk) + 1
+    # Parts (the scene adds its floor as a part named "floor", so the exporter adds no quad),
+    # one node per joint, and the skinned body.
+    assert [p.name for p in scene.parts].count("floor") == 1
+    assert len(gl.nodes) == len(scene.parts) + len(sk) + 1
     assert [n for n in names if n in sk.names] == list(sk.names)
     for i, part in enumerate(scene.parts):
         prim = gl.meshes[gl.nodes[i].mesh].primitives[0]

@@ -6,6 +6,7 @@
 
 pub mod descriptors;
 pub mod error;
+pub mod geometry;
 pub mod models;
 pub mod skeleton;
 

@@ -5,6 +5,7 @@ use pyo3::prelude::*;
 
 mod convert;
 mod descriptors;
+mod geometry;
 mod kinematics;
 mod models;
 
@@ -14,5 +15,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     kinematics::register(m)?;
     models::register(m)?;
     descriptors::register(m)?;
+    geometry::register(m)?;
     Ok(())
 }
