@@ -5,6 +5,7 @@
 //! depend on the number of rayon threads.
 
 pub mod error;
+pub mod ik;
 pub mod skeleton;
 
 pub use error::{Error, Result};
