@@ -9,6 +9,7 @@ from __future__ import annotations
 from . import reference, rotations
 from ._core import __version__ as _core_version
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
+from .ik import IKResult, solve_ik
 from .motion import Motion
 from .skeleton import Skeleton
 
@@ -25,6 +26,8 @@ __all__ = [
     "ModelError",
     "Skeleton",
     "Motion",
+    "IKResult",
+    "solve_ik",
     "reference",
     "rotations",
 ]

@@ -7,6 +7,7 @@ inputs and outputs as its counterpart in the core.
 
 from __future__ import annotations
 
+from .ik import solve_ik
 from .kinematics import forward
 
-__all__ = ["forward"]
+__all__ = ["forward", "solve_ik"]

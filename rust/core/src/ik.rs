@@ -107,6 +107,9 @@ const PI: f64 = std::f64::consts::PI;
 /// Regulariser of the null-space projectors (keeps them bounded near singularities).
 const PROJ_EPS: f64 = 1e-9;
 const LAMBDA0: f64 = 1e-2;
+/// Limited joints keep their Euler `y` this far (rad) from ±π/2: the limit box is checked on
+/// the canonical decomposition (`|y| ≤ π/2`), which is ill-conditioned in f32 at gimbal lock.
+const GIMBAL_MARGIN: f64 = 0.02;
 const LAMBDA_MIN: f64 = 1e-6;
 const LAMBDA_MAX: f64 = 1e4;
 
@@ -188,6 +191,15 @@ impl Model {
                 }
             }
         }
+        let mut lower: Vec<DVec3> = lim.lower.iter().map(|v| v.as_dvec3()).collect();
+        let mut upper: Vec<DVec3> = lim.upper.iter().map(|v| v.as_dvec3()).collect();
+        for k in 0..j {
+            if kind[k] == Kind::Euler {
+                let cap = PI / 2.0 - GIMBAL_MARGIN;
+                upper[k].y = upper[k].y.min(cap);
+                lower[k].y = lower[k].y.max(-cap).min(upper[k].y);
+            }
+        }
         let parents = skel.parents().to_vec();
         let mut ancestors: Vec<Vec<usize>> = vec![Vec::new(); j];
         for k in 1..j {
@@ -199,8 +211,8 @@ impl Model {
         Model {
             parents,
             offsets: skel.offsets().iter().map(|o| o.as_dvec3()).collect(),
-            lower: lim.lower.iter().map(|v| v.as_dvec3()).collect(),
-            upper: lim.upper.iter().map(|v| v.as_dvec3()).collect(),
+            lower,
+            upper,
             kind,
             var,
             movable,
@@ -487,6 +499,7 @@ impl Solver<'_> {
         d0: &[f64],
         lambda: f64,
         posture: &[f64],
+        with_posture: bool,
     ) -> Vec<f64> {
         let n = self.m.n;
         let mut dx = d0.to_vec();
@@ -542,7 +555,7 @@ impl Solver<'_> {
             }
         }
         let pw = self.opts.posture_weight as f64;
-        if pw > 0.0 {
+        if pw > 0.0 && with_posture {
             let mut z: Vec<f64> = (0..n)
                 .map(|c| if free[c] { posture[c] - dx[c] } else { 0.0 })
                 .collect();
@@ -566,11 +579,12 @@ impl Solver<'_> {
         levels: &[(Vec<f64>, Vec<f64>)],
         lambda: f64,
         posture: &[f64],
+        with_posture: bool,
     ) -> Vec<f64> {
         let n = self.m.n;
         let mut free = self.m.movable.clone();
         let mut d0 = vec![0.0; n];
-        let mut dx = self.step(levels, &free, &d0, lambda, posture);
+        let mut dx = self.step(levels, &free, &d0, lambda, posture, with_posture);
         for _round in 0..4 {
             let mut changed = false;
             for k in 0..self.m.len() {
@@ -594,7 +608,7 @@ impl Solver<'_> {
             if !changed {
                 break;
             }
-            dx = self.step(levels, &free, &d0, lambda, posture);
+            dx = self.step(levels, &free, &d0, lambda, posture, with_posture);
         }
         dx
     }
@@ -813,14 +827,24 @@ impl Solver<'_> {
             let posture = self.m.posture_delta(&pose, reference);
             let mut accepted = false;
             while lambda <= LAMBDA_MAX {
-                let dx = self.limited_step(&pose, &levels, lambda, &posture);
-                let cand = self.m.apply(&pose, &dx);
-                let e = self.evaluate(prob, &cand, reference);
-                if e.better_than(&ev) {
-                    pose = cand;
-                    ev = e;
+                // The posture step is only first-order free of the targets: when it spoils a
+                // step, the same step is tried without it before the damping grows.
+                for with_posture in [true, false] {
+                    if !with_posture && self.opts.posture_weight == 0.0 {
+                        continue;
+                    }
+                    let dx = self.limited_step(&pose, &levels, lambda, &posture, with_posture);
+                    let cand = self.m.apply(&pose, &dx);
+                    let e = self.evaluate(prob, &cand, reference);
+                    if e.better_than(&ev) {
+                        pose = cand;
+                        ev = e;
+                        accepted = true;
+                        break;
+                    }
+                }
+                if accepted {
                     lambda = (lambda * 0.3).max(LAMBDA_MIN);
-                    accepted = true;
                     break;
                 }
                 lambda *= 10.0;

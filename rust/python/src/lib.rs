@@ -4,11 +4,13 @@
 use pyo3::prelude::*;
 
 mod convert;
+mod ik;
 mod kinematics;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     kinematics::register(m)?;
+    ik::register(m)?;
     Ok(())
 }
