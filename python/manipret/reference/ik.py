@@ -178,7 +178,9 @@ def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol
 
     ev = evaluate(rot, eul, root)
     lam, it = 1e-2, 0
-    while it < iters and not all(ev[1]):
+    # Once every target is met, go on only while the posture still improves noticeably.
+    improving = pw > 0 and ev[2] > 1e-12
+    while it < iters and (not all(ev[1]) or improving):
         it += 1
         pos, glob = ev[3], ev[4]
         ax = body.axes(eul, glob)
@@ -206,6 +208,8 @@ def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol
                 )
                 new = evaluate(*cand)
                 if better(new, ev):
+                    if all(ev[1]):
+                        improving = ev[2] - new[2] > 1e-3 * ev[2]
                     rot, eul, root = cand
                     ev = new
                     accepted = True

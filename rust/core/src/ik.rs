@@ -783,13 +783,43 @@ impl Solver<'_> {
     }
 
     fn solve(&self, prob: &Problem, init: Pose, reference: &Pose) -> (Pose, u32) {
-        let mut pose = init;
-        let mut ev = self.evaluate(prob, &pose, reference);
-        if ev.all_met() {
-            return (pose, 0);
+        let ev0 = self.evaluate(prob, &init, reference);
+        let fast = ev0.met.first() == Some(&false);
+        let (pose, ev, it) = self.descend(
+            prob,
+            init.clone(),
+            ev0,
+            reference,
+            fast,
+            self.opts.iterations,
+        );
+        if !fast || ev.met[0] {
+            return (pose, it);
         }
-        // Fast path.
-        if !ev.met[0] {
+        // The fast path led into a local minimum: descend once more from the start pose alone
+        // (with a fresh iteration budget) and keep the better end.
+        let ev0 = self.evaluate(prob, &init, reference);
+        let (p2, e2, it2) = self.descend(prob, init, ev0, reference, false, self.opts.iterations);
+        if e2.better_than(&ev) {
+            (p2, it + it2)
+        } else {
+            (pose, it + it2)
+        }
+    }
+
+    /// Optional fast path, then LM iterations (at most `iterations`).
+    fn descend(
+        &self,
+        prob: &Problem,
+        init: Pose,
+        ev0: Eval,
+        reference: &Pose,
+        fast: bool,
+        iterations: u32,
+    ) -> (Pose, Eval, u32) {
+        let mut pose = init;
+        let mut ev = ev0;
+        if fast {
             let try_pose = |cand: Option<Pose>, pose: &mut Pose, ev: &mut Eval| {
                 if let Some(c) = cand {
                     let e = self.evaluate(prob, &c, reference);
@@ -816,7 +846,10 @@ impl Solver<'_> {
         // Levenberg–Marquardt with strict priorities.
         let mut lambda = LAMBDA0;
         let mut it = 0;
-        while it < self.opts.iterations && !ev.all_met() {
+        // Once every target is met, iterations go on only while the posture still improves
+        // noticeably (each step keeps every target met).
+        let mut improving = self.opts.posture_weight > 0.0 && ev.posture > 1e-12;
+        while it < iterations && (!ev.all_met() || improving) {
             it += 1;
             let axes = self.m.axes(&pose);
             let levels: Vec<(Vec<f64>, Vec<f64>)> = prob
@@ -837,6 +870,9 @@ impl Solver<'_> {
                     let cand = self.m.apply(&pose, &dx);
                     let e = self.evaluate(prob, &cand, reference);
                     if e.better_than(&ev) {
+                        if ev.all_met() {
+                            improving = ev.posture - e.posture > 1e-3 * ev.posture;
+                        }
                         pose = cand;
                         ev = e;
                         accepted = true;
@@ -853,7 +889,7 @@ impl Solver<'_> {
                 break;
             }
         }
-        (pose, it)
+        (pose, ev, it)
     }
 }
 
