@@ -70,6 +70,12 @@ class _Body:
                 movable += [bool(self.free[k] or width[k, a] > 1e-7) for a in range(3)]
         self.movable = np.array(movable)
         self.n = len(movable)
+        # Bounds of each unknown (only Euler angles of limited joints have any).
+        self.var_lo = np.full(self.n, -np.inf)
+        self.var_hi = np.full(self.n, np.inf)
+        for k, v in enumerate(self.var):
+            if v >= 0 and not self.free[k]:
+                self.var_lo[v : v + 3], self.var_hi[v : v + 3] = self.lo[k], self.hi[k]
         self.ancestors: list[list[int]] = [[] for _ in range(j)]
         for k in range(1, j):
             self.ancestors[k] = [*self.ancestors[self.parents[k]], int(self.parents[k])]
@@ -183,33 +189,29 @@ def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol
     while it < iters and (not all(ev[1]) or improving):
         it += 1
         pos, glob = ev[3], ev[4]
-        ax = body.axes(eul, glob)
-        rows = []
-        for lvl in levels:
-            jac = np.zeros((3 * len(lvl), body.n))
-            e = np.zeros(3 * len(lvl))
-            for i, (is_ori, t, j, w) in enumerate(lvl):
-                e[3 * i : 3 * i + 3] = w * _error(is_ori, t, pos, glob, j)
-                if not is_ori:
-                    jac[3 * i : 3 * i + 3, :3] = w * np.eye(3)
-                for a in body.ancestors[j] + ([j] if is_ori else []):
-                    v = body.var[a]
-                    if v < 0:
-                        continue
-                    cols = ax[v : v + 3] if is_ori else np.cross(ax[v : v + 3], pos[j] - pos[a])
-                    jac[3 * i : 3 * i + 3, v : v + 3] = w * cols.T
-            rows.append((jac * body.movable, e))
+        rows = _rows(body, levels, pos, glob, body.axes(eul, glob))
         post = body.posture(rot, eul, root, ref_rot, ref_eul, ref_root)
         accepted = False
         while lam <= 1e4 and not accepted:
-            for with_posture in (True, False) if pw > 0 else (False,):
-                cand = body.apply(
-                    rot, eul, root, _step(rows, post, body, lam, pw if with_posture else 0.0)
-                )
+            # Posture joins in once the top level is met (earlier it slows the targets down).
+            top_met = ev[1][0] if ev[1] else True
+            # A full posture step may spoil the met targets (it is free of them only to first
+            # order): shorter ones are tried, then none.
+            for scale in (1.0, 0.3, 0.0) if pw > 0 and top_met else (0.0,):
+                dx = _limited_step(rows, post, body, lam, pw, eul, scale)
+                cand = body.apply(rot, eul, root, dx)
                 new = evaluate(*cand)
+                # A posture step that spoils the targets gets up to two restoring steps.
+                for _ in range(2):
+                    if scale == 0 or better(new, ev):
+                        break
+                    fix_rows = _rows(body, levels, new[3], new[4], body.axes(cand[1], new[4]))
+                    fix = _limited_step(fix_rows, post, body, lam, pw, cand[1], 0.0)
+                    cand = body.apply(*cand, fix)
+                    new = evaluate(*cand)
                 if better(new, ev):
                     if all(ev[1]):
-                        improving = ev[2] - new[2] > 1e-3 * ev[2]
+                        improving = ev[2] - new[2] > 1e-2 * ev[2]
                     rot, eul, root = cand
                     ev = new
                     accepted = True
@@ -220,23 +222,65 @@ def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol
     return rot, root, it
 
 
-def _step(rows, post, body, lam, pw):
-    """One prioritised damped step: each level in the null space of those above, then posture."""
-    dx = np.zeros(body.n)
+def _rows(body, levels, pos, glob, ax):
+    """Weighted Jacobian rows and desired changes of every level."""
+    rows = []
+    for lvl in levels:
+        jac = np.zeros((3 * len(lvl), body.n))
+        e = np.zeros(3 * len(lvl))
+        for i, (is_ori, t, j, w) in enumerate(lvl):
+            e[3 * i : 3 * i + 3] = w * _error(is_ori, t, pos, glob, j)
+            if not is_ori:
+                jac[3 * i : 3 * i + 3, :3] = w * np.eye(3)
+            for a in body.ancestors[j] + ([j] if is_ori else []):
+                v = body.var[a]
+                if v < 0:
+                    continue
+                cols = ax[v : v + 3] if is_ori else np.cross(ax[v : v + 3], pos[j] - pos[a])
+                jac[3 * i : 3 * i + 3, v : v + 3] = w * cols.T
+        rows.append((jac * body.movable, e))
+    return rows
+
+
+def _limited_step(rows, post, body, lam, pw, eul, scale):
+    """A step within the limits: unknowns that would leave their box are put on the bound and
+    the step is solved again without them (a few rounds)."""
+    x = np.zeros(body.n)
+    for k, v in enumerate(body.var):
+        if v >= 0 and not body.free[k]:
+            x[v : v + 3] = eul[k]
+    free = body.movable.copy()
+    d0 = np.zeros(body.n)
+    dx = _step(rows, post, body, lam, pw, free, d0, scale)
+    for _ in range(4):
+        out = free & ((x + dx < body.var_lo) | (x + dx > body.var_hi))
+        if not out.any():
+            break
+        free &= ~out
+        d0[out] = np.clip(x + dx, body.var_lo, body.var_hi)[out] - x[out]
+        dx = _step(rows, post, body, lam, pw, free, d0, scale)
+    return dx
+
+
+def _step(rows, post, body, lam, pw, free, d0, scale):
+    """One prioritised damped step, unknowns outside ``free`` held at ``d0``: each level in the
+    null space of those above, then posture in the null space of all."""
+    dx = d0.copy()
     aug = np.zeros((0, body.n))
     for jac, e in rows:
+        jm = jac * free
         proj = np.eye(body.n)
         if len(aug):
             proj -= aug.T @ np.linalg.solve(aug @ aug.T + _EPS * np.eye(len(aug)), aug)
-        a = jac @ proj
+        a = jm @ proj
         r = e - jac @ dx
         dx += a.T @ np.linalg.solve(a @ a.T + lam**2 * np.eye(len(e)), r)
-        aug = np.vstack([aug, jac])
-    if pw > 0:
-        z = (post - dx) * body.movable
+        aug = np.vstack([aug, jm])
+    if pw > 0 and scale > 0:
+        z = (post - dx) * free
         if len(aug):
             z -= aug.T @ np.linalg.solve(aug @ aug.T + _EPS * np.eye(len(aug)), aug @ z)
-        dx += pw / (pw + lam**2) * z
+        dx += scale * pw / (pw + lam**2) * z
     return dx
 
 

@@ -499,7 +499,7 @@ impl Solver<'_> {
         d0: &[f64],
         lambda: f64,
         posture: &[f64],
-        with_posture: bool,
+        posture_scale: f64,
     ) -> Vec<f64> {
         let n = self.m.n;
         let mut dx = d0.to_vec();
@@ -555,7 +555,7 @@ impl Solver<'_> {
             }
         }
         let pw = self.opts.posture_weight as f64;
-        if pw > 0.0 && with_posture {
+        if pw > 0.0 && posture_scale > 0.0 {
             let mut z: Vec<f64> = (0..n)
                 .map(|c| if free[c] { posture[c] - dx[c] } else { 0.0 })
                 .collect();
@@ -563,7 +563,7 @@ impl Solver<'_> {
                 let pz = project_rows(&z, 1, &aug, maug, &chol, n);
                 z = pz;
             }
-            let s = pw / (pw + lambda * lambda);
+            let s = posture_scale * pw / (pw + lambda * lambda);
             for c in 0..n {
                 dx[c] += s * z[c];
             }
@@ -579,12 +579,12 @@ impl Solver<'_> {
         levels: &[(Vec<f64>, Vec<f64>)],
         lambda: f64,
         posture: &[f64],
-        with_posture: bool,
+        posture_scale: f64,
     ) -> Vec<f64> {
         let n = self.m.n;
         let mut free = self.m.movable.clone();
         let mut d0 = vec![0.0; n];
-        let mut dx = self.step(levels, &free, &d0, lambda, posture, with_posture);
+        let mut dx = self.step(levels, &free, &d0, lambda, posture, posture_scale);
         for _round in 0..4 {
             let mut changed = false;
             for k in 0..self.m.len() {
@@ -608,7 +608,7 @@ impl Solver<'_> {
             if !changed {
                 break;
             }
-            dx = self.step(levels, &free, &d0, lambda, posture, with_posture);
+            dx = self.step(levels, &free, &d0, lambda, posture, posture_scale);
         }
         dx
     }
@@ -860,18 +860,39 @@ impl Solver<'_> {
             let posture = self.m.posture_delta(&pose, reference);
             let mut accepted = false;
             while lambda <= LAMBDA_MAX {
-                // The posture step is only first-order free of the targets: when it spoils a
-                // step, the same step is tried without it before the damping grows.
-                for with_posture in [true, false] {
-                    if !with_posture && self.opts.posture_weight == 0.0 {
-                        continue;
+                // Posture joins in once the top level is met: pulled along earlier, it slows the
+                // top-priority targets down (and can stall them) through the nonlinearity. Its
+                // step is free of the targets only to first order: when a full step spoils
+                // them, shorter ones are tried, then none, before the damping grows.
+                let top_met = ev.met.first().copied().unwrap_or(true);
+                let scales: &[f64] = if self.opts.posture_weight > 0.0 && top_met {
+                    &[1.0, 0.3, 0.0]
+                } else {
+                    &[0.0]
+                };
+                for &scale in scales {
+                    let dx = self.limited_step(&pose, &levels, lambda, &posture, scale);
+                    let mut cand = self.m.apply(&pose, &dx);
+                    let mut e = self.evaluate(prob, &cand, reference);
+                    // A posture step that spoils the targets gets up to two restoring steps
+                    // (targets only, from the new pose) before it is judged.
+                    for _ in 0..2 {
+                        if scale == 0.0 || e.better_than(&ev) {
+                            break;
+                        }
+                        let axes = self.m.axes(&cand);
+                        let lv: Vec<(Vec<f64>, Vec<f64>)> = prob
+                            .levels
+                            .iter()
+                            .map(|l| self.level_rows(prob, l, &cand, &axes))
+                            .collect();
+                        let fix = self.limited_step(&cand, &lv, lambda, &posture, 0.0);
+                        cand = self.m.apply(&cand, &fix);
+                        e = self.evaluate(prob, &cand, reference);
                     }
-                    let dx = self.limited_step(&pose, &levels, lambda, &posture, with_posture);
-                    let cand = self.m.apply(&pose, &dx);
-                    let e = self.evaluate(prob, &cand, reference);
                     if e.better_than(&ev) {
                         if ev.all_met() {
-                            improving = ev.posture - e.posture > 1e-3 * ev.posture;
+                            improving = ev.posture - e.posture > 1e-2 * ev.posture;
                         }
                         pose = cand;
                         ev = e;
