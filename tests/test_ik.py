@@ -201,7 +201,10 @@ def test_roles_and_joint_names_are_the_same_target():
             {"targets": {"left_hand": [0, 1, 0]}, "orientations": {"Head": [0, 0, 0, np.nan]}},
             "'Head'",
         ),
-        ({"targets": {"left_hand": [0, 1, 0]}, "init": (np.full((27, 4), np.nan), np.zeros(3))}, "init"),
+        (
+            {"targets": {"left_hand": [0, 1, 0]}, "init": (np.full((27, 4), np.nan), np.zeros(3))},
+            "init",
+        ),
         ({"targets": {}}, "no targets"),
     ],
 )

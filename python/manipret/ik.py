@@ -121,16 +121,17 @@ def _pose(skeleton: Skeleton, pose: PoseLike, what: str) -> tuple[NDArray[Any], 
             raise InputError(
                 f"solve_ik: {what} motion has {len(pose.skeleton)} joints, skeleton {len(skeleton)}"
             )
-        rot, root = pose.rotations, pose.root_positions
+        rot_in: ArrayLike = pose.rotations
+        root_in: ArrayLike = pose.root_positions
     else:
         try:
-            rot, root = pose
+            rot_in, root_in = pose
         except (TypeError, ValueError):
             raise InputError(
                 f"solve_ik: {what} must be a Motion or (rotations, root_positions)"
             ) from None
-    rot = np.asarray(rot, dtype=np.float64)
-    root = np.asarray(root, dtype=np.float64)
+    rot = np.asarray(rot_in, dtype=np.float64)
+    root = np.asarray(root_in, dtype=np.float64)
     if not (np.isfinite(rot).all() and np.isfinite(root).all()):
         raise InputError(f"solve_ik: {what} pose contains NaN or Inf")
     if rot.ndim == 3 and rot.shape[0] == 1:

@@ -207,7 +207,7 @@ def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol
                         break
                     fix_rows = _rows(body, levels, new[3], new[4], body.axes(cand[1], new[4]))
                     fix = _limited_step(fix_rows, post, body, lam, pw, cand[1], 0.0)
-                    cand = body.apply(*cand, fix)
+                    cand = body.apply(cand[0], cand[1], cand[2], fix)
                     new = evaluate(*cand)
                 if better(new, ev):
                     if all(ev[1]):
@@ -317,7 +317,7 @@ def solve_ik(
     roots = np.zeros((p.n, 3))
     its = np.zeros(p.n, dtype=np.int32)
     for k in range(p.n):
-        levels = [[] for _ in prios]
+        levels: list[list[tuple]] = [[] for _ in prios]
         for i, jt in enumerate(p.pos_joints):
             if p.pos_weights[k, i] > 0:
                 t = p.positions[k, i].astype(np.float64)

@@ -235,8 +235,8 @@ impl Model {
             pos: vec![DVec3::ZERO; j],
             glob: vec![DQuat::IDENTITY; j],
         };
-        for k in 0..j {
-            let q = dq(rot[k]).normalize();
+        for (k, &r) in rot.iter().enumerate().take(j) {
+            let q = dq(r).normalize();
             match self.kind[k] {
                 Kind::Free => p.local[k] = q,
                 _ => self.set_euler(&mut p, k, euler_of(q)),
@@ -692,7 +692,7 @@ impl Solver<'_> {
                     2.0 * PI
                 };
                 let score = range * axes[v0 + s].cross(bc).length();
-                if score > 1e-6 && best.is_none_or(|(_, sc)| score > sc) {
+                if score > 1e-6 && best.map_or(true, |(_, sc)| score > sc) {
                     best = Some((s, score));
                 }
             }
@@ -1099,6 +1099,9 @@ fn check(spec: &IkSpec, skel: &Skeleton, pr: &IkProblems<'_>) -> Result<usize> {
     Ok(n)
 }
 
+/// One problem's rotations, root, position and orientation residuals, iterations.
+type OneSolution = (Vec<Quat>, Vec3, Vec<f32>, Vec<f32>, u32);
+
 /// Solve `n` independent prioritised IK problems (parallel, deterministic).
 pub fn solve_ik(
     skel: &Skeleton,
@@ -1107,9 +1110,11 @@ pub fn solve_ik(
     opts: &IkOptions,
 ) -> Result<IkSolution> {
     let n = check(spec, skel, problems)?;
-    if !(opts.tolerance.is_finite() && opts.tolerance > 0.0)
-        || !(opts.posture_weight.is_finite() && opts.posture_weight >= 0.0)
-    {
+    let ok = opts.tolerance.is_finite()
+        && opts.tolerance > 0.0
+        && opts.posture_weight.is_finite()
+        && opts.posture_weight >= 0.0;
+    if !ok {
         return Err(Error::input(
             "solve_ik: tolerance must be > 0 and posture_weight >= 0",
         ));
@@ -1136,7 +1141,7 @@ pub fn solve_ik(
         opts: *opts,
         limbs,
     };
-    let results: Vec<(Vec<Quat>, Vec3, Vec<f32>, Vec<f32>, u32)> = (0..n)
+    let results: Vec<OneSolution> = (0..n)
         .into_par_iter()
         .map(|k| {
             let mut levels: Vec<Vec<(bool, usize, usize, f64)>> = vec![Vec::new(); prios.len()];
