@@ -1,5 +1,9 @@
 """Prioritised IK: accuracy on reachable targets, priorities, limits, API and parity with NumPy."""
 
+import os
+import subprocess
+import sys
+
 import manipret
 import numpy as np
 import pytest
@@ -238,3 +242,24 @@ def test_reference_respects_priorities():
     pinned = {"left_hand": [0.45, 1.2, 0.35], "LeftForeArm": [1.5, 2.5, -1.0]}
     ref = reference.solve_ik(sk, pinned, priorities={"LeftForeArm": 1}, iterations=60)
     assert ref.residuals["left_hand"][0] < 1e-4
+
+
+def test_same_result_at_any_thread_count(tmp_path):
+    code = (
+        "import sys, numpy as np, manipret\n"
+        "sk = manipret.Skeleton.default()\n"
+        "rng = np.random.default_rng(0)\n"
+        "t = {'left_hand': rng.uniform([0.2, 0.9, -0.2], [0.6, 1.4, 0.5], (64, 3)),\n"
+        "     'right_foot': rng.uniform([-0.3, 0.0, -0.3], [0.0, 0.3, 0.4], (64, 3)),\n"
+        "     'pelvis': sk.rest_root}\n"
+        "r = manipret.solve_ik(sk, t, priorities={'right_foot': 1})\n"
+        "np.savez(sys.argv[1], rot=r.rotations, root=r.root_positions)\n"
+    )
+    out = []
+    for threads in ("1", "2"):
+        path = tmp_path / f"t{threads}.npz"
+        env = dict(os.environ, RAYON_NUM_THREADS=threads)
+        subprocess.run([sys.executable, "-c", code, str(path)], env=env, check=True)
+        out.append(np.load(path))
+    np.testing.assert_array_equal(out[0]["rot"], out[1]["rot"])
+    np.testing.assert_array_equal(out[0]["root"], out[1]["root"])

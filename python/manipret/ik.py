@@ -333,7 +333,10 @@ def solve_ik(
         root_positions (n, 3) | (3,))``. Default: ``init``, else the rest pose.
     init : the start pose, same forms (default: ``reference``, else the rest pose at
         ``skeleton.rest_root``).
-    posture_weight : strength of the posture term (0 disables it).
+    posture_weight : strength of the posture term (0 disables it). The posture step acts in
+        the null space of every target once the top-priority targets are met, as a fraction
+        ``w / (w + λ²)`` of the way to the reference (``λ`` the LM damping), so it never trades
+        accuracy of a target for posture.
     iterations : maximum Levenberg–Marquardt iterations per problem.
     tolerance : a target is met within this error (metres; radians for orientations).
 

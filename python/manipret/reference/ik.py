@@ -201,9 +201,11 @@ def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol
                 dx = _limited_step(rows, post, body, lam, pw, eul, scale)
                 cand = body.apply(rot, eul, root, dx)
                 new = evaluate(*cand)
-                # A posture step that spoils the targets gets up to two restoring steps.
+                # A step that spoils a met level (free of it only to first order) gets up to
+                # two restoring steps before it is judged.
                 for _ in range(2):
-                    if scale == 0 or better(new, ev):
+                    spoils = any(o and not m for m, o in zip(new[1], ev[1], strict=True))
+                    if better(new, ev) or not spoils:
                         break
                     fix_rows = _rows(body, levels, new[3], new[4], body.axes(cand[1], new[4]))
                     fix = _limited_step(fix_rows, post, body, lam, pw, cand[1], 0.0)

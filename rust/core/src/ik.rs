@@ -11,15 +11,22 @@
 //!    position targets (rotation by Horn's quaternion method, translation pinned to the root's
 //!    own target when it has one), then each limb (upper, middle, end) whose end has a
 //!    top-priority target is solved by analytic two-bone IK (bend about the middle joint's
-//!    hinge axis, swing, then twist toward a pole taken from the reference pose). Every stage is
-//!    kept only if it improves the prioritised cost;
+//!    hinge axis, swing, then twist toward a pole taken from the reference pose's bend). Every
+//!    stage is kept only if it improves the prioritised cost;
 //! 2. *Levenberg–Marquardt* with strict priorities: each iteration solves the priority levels in
-//!    order, each in the null space of all higher levels (augmented-Jacobian projector), then a
-//!    posture step toward the reference pose in the null space of every target. Joint limits
-//!    are an active set: unknowns that would leave their box are moved onto the bound and the
-//!    step is solved again without them. A step is accepted when it improves the levels
-//!    lexicographically: a level already within `tolerance` must stay within it, otherwise its
-//!    cost must drop. So a lower-priority target can never pull a higher one off.
+//!    order, each in the null space of all higher levels (augmented-Jacobian projector), then,
+//!    once the top level is met, a posture step toward the reference pose in the null space of
+//!    every target. Joint limits are an active set: unknowns that would leave their box are
+//!    moved onto the bound and the step is solved again without them. A step is accepted when
+//!    it improves the levels lexicographically: a level already within `tolerance` must stay
+//!    within it (a step that spoils it gets two restoring steps first), otherwise its cost must
+//!    drop. So a lower-priority target (or the posture) can never pull a higher one off. Once
+//!    every target is met, iterations go on only while the posture improves by > 1 %;
+//! 3. if the top level is still off, the descent is repeated from the start pose without the
+//!    fast path (a fresh iteration budget) and the better end is kept.
+//!
+//! Limited joints keep their Euler `y` 0.02 rad away from ±π/2 (the limit box is checked on
+//! the canonical `|y| ≤ π/2` decomposition, which is ill-conditioned at gimbal lock).
 //!
 //! Everything runs in f64 inside; inputs and outputs are f32. Problems are independent and run
 //! in parallel with rayon; each is deterministic, so the results do not depend on the number of
@@ -397,6 +404,11 @@ struct Eval {
 impl Eval {
     fn all_met(&self) -> bool {
         self.met.iter().all(|&m| m)
+    }
+
+    /// Does `self` miss a level that `old` met?
+    fn spoils(&self, old: &Eval) -> bool {
+        self.met.iter().zip(&old.met).any(|(&n, &o)| o && !n)
     }
 
     /// Is `self` lexicographically better than `old`?
@@ -874,10 +886,11 @@ impl Solver<'_> {
                     let dx = self.limited_step(&pose, &levels, lambda, &posture, scale);
                     let mut cand = self.m.apply(&pose, &dx);
                     let mut e = self.evaluate(prob, &cand, reference);
-                    // A posture step that spoils the targets gets up to two restoring steps
-                    // (targets only, from the new pose) before it is judged.
+                    // A step that spoils a met level (a posture step, or a lower level's step,
+                    // both free of the higher levels only to first order) gets up to two
+                    // restoring steps (targets only, from the new pose) before it is judged.
                     for _ in 0..2 {
-                        if scale == 0.0 || e.better_than(&ev) {
+                        if e.better_than(&ev) || !e.spoils(&ev) {
                             break;
                         }
                         let axes = self.m.axes(&cand);
