@@ -14,6 +14,7 @@ from .correspond import Correspondence, correspond
 from .descriptors import DescriptorTransfer, RelationshipDescriptors
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
 from .metrics import QualityReport
+from .ik import IKResult, solve_ik
 from .motion import Motion
 from .regressor import ReferencePoseRegressor
 from .scene import ClosestPoints, Part, RayHits, Scene, bundled_scene, data_path
@@ -52,6 +53,8 @@ __all__ = [
     "ClosestPoints",
     "bundled_scene",
     "data_path",
+    "IKResult",
+    "solve_ik",
     "reference",
     "rotations",
     "QualityReport",

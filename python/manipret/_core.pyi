@@ -7,7 +7,7 @@ from typing import TypeAlias, final
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["__version__", "CoreSkeleton", "CoreSvc", "CoreMlp", "CoreDescriptors", "CoreScene"]
+__all__ = ["__version__", "CoreSkeleton", "CoreSvc", "CoreMlp", "CoreDescriptors", "CoreScene", "solve_ik_batch", "manipulation_features"]
 
 __version__: str
 
@@ -111,3 +111,38 @@ class CoreScene:
         self, origins: _F32, directions: _F32, max_distance: float
     ) -> tuple[_F32, _I32, _I32, _F32]: ...
     def closest_points(self, points: _F32) -> tuple[_F32, _I32, _I32, _F32, _F32, _F32]: ...
+def solve_ik_batch(
+    skeleton: CoreSkeleton,
+    position_joints: _I32,
+    position_priorities: _I32,
+    positions: _F32,
+    position_weights: _F32,
+    orientation_joints: _I32,
+    orientation_priorities: _I32,
+    orientations: _F32,
+    orientation_weights: _F32,
+    reference_rotations: _F32,
+    reference_roots: _F32,
+    init_rotations: _F32,
+    init_roots: _F32,
+    limbs: _I32,
+    fixed: NDArray[np.bool_],
+    posture_weight: float,
+    iterations: int,
+    tolerance: float,
+) -> tuple[_F32, _F32, _F32, _F32, NDArray[np.uint32]]: ...
+
+def manipulation_features(
+    scene: CoreScene,
+    heads: _F32,
+    gaze_frames: _F32,
+    positions: _F32,
+    cone: _F32,
+    task_parts: _I32,
+    bones: _I32,
+    radii: _F32,
+    cells: _F32,
+    cell_area: float,
+    max_distance: float,
+    no_hit_distance: float,
+) -> _F32: ...

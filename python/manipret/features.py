@@ -216,7 +216,7 @@ def manipulation_features(
     if backend != "core":
         raise InputError(f"manipulation_features: backend must be 'core' or 'reference', got {backend!r}")
     out: NDArray[np.float32] = _core.manipulation_features(
-        scene._core_scene(),
+        scene.core,
         np.ascontiguousarray(heads),
         np.ascontiguousarray(axes),
         np.ascontiguousarray(positions),

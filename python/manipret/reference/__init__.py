@@ -8,7 +8,17 @@ inputs and outputs as its counterpart in the core.
 from __future__ import annotations
 
 from .descriptors import encode_descriptors, transfer_descriptors
+from .features import manipulation_features
 from .geometry import closest_points, raycast
+from .ik import solve_ik
 from .kinematics import forward
 
-__all__ = ["forward", "encode_descriptors", "transfer_descriptors", "raycast", "closest_points"]
+__all__ = [
+    "forward",
+    "solve_ik",
+    "raycast",
+    "closest_points",
+    "encode_descriptors",
+    "transfer_descriptors",
+    "manipulation_features",
+]

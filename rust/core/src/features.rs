@@ -38,7 +38,7 @@ pub fn pose_features(
     let mut hits = 0usize;
     let mut sum = 0.0f64;
     for &d in setup.cone {
-        let h = crate::geometry::raycast::cast(scene, head, gaze_frame * d, setup.max_distance);
+        let h = scene.raycast_one(head, gaze_frame * d, setup.max_distance);
         if h.part >= 0 && setup.task_parts.contains(&h.part) {
             hits += 1;
             sum += h.t as f64;
@@ -122,7 +122,9 @@ pub fn manipulation_features(
         )));
     }
     if setup.bones.len() != setup.radii.len() {
-        return Err(Error::input("manipulation_features: bones and radii differ in length"));
+        return Err(Error::input(
+            "manipulation_features: bones and radii differ in length",
+        ));
     }
     let j = if n > 0 { joints.len() / n } else { 0 };
     if let Some(bad) = setup.bones.iter().flatten().find(|&&b| b as usize >= j) {
@@ -142,7 +144,15 @@ pub fn manipulation_features(
     }
     Ok((0..n)
         .into_par_iter()
-        .map(|i| pose_features(scene, setup, heads[i], gaze_frames[i], &joints[i * j..(i + 1) * j]))
+        .map(|i| {
+            pose_features(
+                scene,
+                setup,
+                heads[i],
+                gaze_frames[i],
+                &joints[i * j..(i + 1) * j],
+            )
+        })
         .collect())
 }
 
@@ -166,7 +176,9 @@ mod tests {
         let scene = slab();
         let cone = [Vec3::Z];
         let cells: Vec<Vec3> = (0..10)
-            .flat_map(|i| (0..10).map(move |k| Vec3::new(-0.45 + 0.1 * i as f32, 0.7, -0.45 + 0.1 * k as f32)))
+            .flat_map(|i| {
+                (0..10).map(move |k| Vec3::new(-0.45 + 0.1 * i as f32, 0.7, -0.45 + 0.1 * k as f32))
+            })
             .collect();
         let setup = FeatureSetup {
             cone: &cone,
@@ -183,7 +195,14 @@ mod tests {
         let down = Mat3::from_cols(Vec3::X, Vec3::Z, -Vec3::Y);
         let up = Mat3::from_cols(Vec3::X, -Vec3::Z, Vec3::Y);
         let arm = [Vec3::new(-0.45, 0.8, 0.01), Vec3::new(0.45, 0.8, 0.01)];
-        let f = manipulation_features(&scene, &setup, &[head, head], &[down, up], &[arm, arm].concat()).unwrap();
+        let f = manipulation_features(
+            &scene,
+            &setup,
+            &[head, head],
+            &[down, up],
+            &[arm, arm].concat(),
+        )
+        .unwrap();
         assert_eq!(f[0][0], 1.0);
         assert!((f[0][1] - 0.5).abs() < 1e-5);
         assert_eq!(f[1][0], 0.0);

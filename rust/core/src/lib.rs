@@ -6,7 +6,9 @@
 
 pub mod descriptors;
 pub mod error;
+pub mod features;
 pub mod geometry;
+pub mod ik;
 pub mod models;
 pub mod skeleton;
 

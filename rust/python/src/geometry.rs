@@ -14,7 +14,7 @@ type F32_2<'py> = Bound<'py, PyArray2<f32>>;
 /// The built scene: parts with their BVHs. Immutable; build a new one when parts change.
 #[pyclass(name = "CoreScene", module = "manipret._core", frozen)]
 pub struct PyScene {
-    inner: SceneGeometry,
+    pub(crate) inner: SceneGeometry,
 }
 
 fn faces_of(py: Python<'_>, name: &str, a: &PyReadonlyArray2<'_, i32>) -> PyResult<Vec<[u32; 3]>> {

@@ -5,7 +5,9 @@ use pyo3::prelude::*;
 
 mod convert;
 mod descriptors;
+mod features;
 mod geometry;
+mod ik;
 mod kinematics;
 mod models;
 
@@ -16,5 +18,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     models::register(m)?;
     descriptors::register(m)?;
     geometry::register(m)?;
+    ik::register(m)?;
+    features::register(m)?;
     Ok(())
 }

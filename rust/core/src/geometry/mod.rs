@@ -156,6 +156,11 @@ impl SceneGeometry {
             .collect())
     }
 
+    /// Closest hit of one ray (for kernels that cast their own rays inside a parallel loop).
+    pub fn raycast_one(&self, origin: Vec3, direction: Vec3, max_distance: f32) -> RayHit {
+        raycast::cast(self, origin, direction, max_distance)
+    }
+
     /// Closest surface point of every query point over all parts.
     pub fn closest_points(&self, points: &[Vec3]) -> Vec<ClosestHit> {
         points
