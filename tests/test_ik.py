@@ -146,6 +146,18 @@ def test_orientation_target():
     assert res.residuals["left_hand:orientation"][0] < 1e-3
     _, glob = sk.forward(res.rotations, res.root_positions, with_globals=True)
     assert abs(np.dot(glob[0, sk.role("left_hand")], want)) > 1 - 1e-6
+    # The hand's direction is fixed by two top-priority positions; a low-priority orientation
+    # asks it to point the other way (at least π off): the positions win.
+    hand = np.array([0.45, 1.15, 0.3])
+    end = hand + sk.offsets[sk.index("LeftHandEnd")]
+    low = manipret.solve_ik(
+        sk,
+        {"left_hand": hand, "LeftHandEnd": end, "pelvis": sk.rest_root},
+        orientations={"left_hand": quat_from_euler([0.0, np.pi, 0.0], "ZYX")},
+        priorities={"left_hand:orientation": 1},
+    )
+    assert low.residuals["left_hand"][0] < 1e-4 and low.residuals["LeftHandEnd"][0] < 1e-4
+    assert low.residuals["left_hand:orientation"][0] > 2.5
 
 
 def test_batch_matches_single_problems_and_warm_start():

@@ -169,7 +169,7 @@ def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol
         for lvl in levels:
             r = [np.linalg.norm(_error(o, t, pos, glob, j)) for o, t, j, _ in lvl]
             costs.append(sum((w * x) ** 2 for (_, _, _, w), x in zip(lvl, r, strict=True)))
-            met.append(max(r) <= tol)
+            met.append(max(r) <= 0.9 * tol)  # margin for the float32 output
         post = body.posture(rot, eul, root, ref_rot, ref_eul, ref_root)
         return costs, met, float(post @ post), pos, glob
 
@@ -207,8 +207,12 @@ def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol
                     spoils = any(o and not m for m, o in zip(new[1], ev[1], strict=True))
                     if better(new, ev) or not spoils:
                         break
-                    fix_rows = _rows(body, levels, new[3], new[4], body.axes(cand[1], new[4]))
-                    fix = _limited_step(fix_rows, post, body, lam, pw, cand[1], 0.0)
+                    # Only the levels that were met are restored, lightly damped.
+                    n_met = next((i for i, m in enumerate(ev[1]) if not m), len(ev[1]))
+                    fix_rows = _rows(
+                        body, levels[:n_met], new[3], new[4], body.axes(cand[1], new[4])
+                    )
+                    fix = _limited_step(fix_rows, post, body, 1e-4, pw, cand[1], 0.0)
                     cand = body.apply(cand[0], cand[1], cand[2], fix)
                     new = evaluate(*cand)
                 if better(new, ev):

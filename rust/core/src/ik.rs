@@ -118,6 +118,8 @@ const LAMBDA0: f64 = 1e-2;
 /// the canonical decomposition (`|y| ≤ π/2`), which is ill-conditioned in f32 at gimbal lock.
 const GIMBAL_MARGIN: f64 = 0.02;
 const LAMBDA_MIN: f64 = 1e-6;
+/// Damping of the steps that restore met levels after a step spoiled them (small errors).
+const RESTORE_LAMBDA: f64 = 1e-4;
 const LAMBDA_MAX: f64 = 1e4;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -433,7 +435,8 @@ struct Solver<'m> {
 
 impl Solver<'_> {
     fn evaluate(&self, prob: &Problem, p: &Pose, reference: &Pose) -> Eval {
-        let tol = self.opts.tolerance as f64;
+        // A margin below the tolerance, so that the f32 output still meets it.
+        let tol = 0.9 * self.opts.tolerance as f64;
         let mut cost = Vec::with_capacity(prob.levels.len());
         let mut met = Vec::with_capacity(prob.levels.len());
         for lvl in &prob.levels {
@@ -893,13 +896,17 @@ impl Solver<'_> {
                         if e.better_than(&ev) || !e.spoils(&ev) {
                             break;
                         }
+                        // Only the levels that were met are restored (lightly damped): the
+                        // lower ones would push on with the step that spoiled them.
                         let axes = self.m.axes(&cand);
                         let lv: Vec<(Vec<f64>, Vec<f64>)> = prob
                             .levels
                             .iter()
-                            .map(|l| self.level_rows(prob, l, &cand, &axes))
+                            .zip(&ev.met)
+                            .take_while(|(_, &met)| met)
+                            .map(|(l, _)| self.level_rows(prob, l, &cand, &axes))
                             .collect();
-                        let fix = self.limited_step(&cand, &lv, lambda, &posture, 0.0);
+                        let fix = self.limited_step(&cand, &lv, RESTORE_LAMBDA, &posture, 0.0);
                         cand = self.m.apply(&cand, &fix);
                         e = self.evaluate(prob, &cand, reference);
                     }
@@ -1403,6 +1410,54 @@ mod tests {
         let s = spec(vec![4], vec![0]);
         let err = solve(&sk, &s, &[Vec3::new(f32::NAN, 0.0, 0.0)], &[1.0], 1).unwrap_err();
         assert!(matches!(err, Error::Input(m) if m.contains("joint 4")));
+    }
+
+    /// Random poses inside the limits: hand, foot and root targets are reached from the rest
+    /// pose, and `JointLimits::violation` stays below 1e-4 rad.
+    #[test]
+    fn random_poses_are_reached_within_limits() {
+        let sk = body();
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = |lo: f32, hi: f32| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            lo + (hi - lo) * ((state >> 40) as f32 / (1u64 << 24) as f32)
+        };
+        let n = 64;
+        let mut pos = Vec::new();
+        for _ in 0..n {
+            let rot: Vec<Quat> = (0..sk.len())
+                .map(|k| {
+                    let (lo, hi) = (sk.limits().lower[k], sk.limits().upper[k]);
+                    let cap = std::f32::consts::FRAC_PI_2 - 0.05;
+                    let e = if k == 0 {
+                        Vec3::new(uniform(-0.3, 0.3), uniform(-3.1, 3.1), uniform(-0.3, 0.3))
+                    } else {
+                        Vec3::new(
+                            uniform(lo.x, hi.x),
+                            uniform(lo.y.max(-cap), hi.y.min(cap)),
+                            uniform(lo.z, hi.z),
+                        )
+                    };
+                    euler_to_quat(e)
+                })
+                .collect();
+            let root = Vec3::new(uniform(-1.0, 1.0), uniform(0.7, 1.1), uniform(-1.0, 1.0));
+            let (p, _) = sk.forward(&rot, root);
+            pos.extend([p[0], p[4], p[7]]);
+        }
+        let s = spec(vec![0, 4, 7], vec![0, 0, 0]);
+        let out = solve(&sk, &s, &pos, &vec![1.0; 3 * n], n).unwrap();
+        let within = out.position_residuals.iter().filter(|&&r| r < 1e-3).count();
+        assert!(
+            within as f32 >= 0.99 * (3 * n) as f32,
+            "{within} of {}",
+            3 * n
+        );
+        for (i, q) in out.rotations.iter().enumerate() {
+            assert!(sk.limits().violation(i % sk.len(), *q) <= 1e-4);
+        }
     }
 
     #[test]
