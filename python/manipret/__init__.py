@@ -13,6 +13,7 @@ from .classifier import ManipulationClassifier
 from .correspond import Correspondence, correspond
 from .descriptors import DescriptorTransfer, RelationshipDescriptors
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
+from .ik import IKResult, solve_ik
 from .metrics import QualityReport
 from .motion import Motion
 from .regressor import ReferencePoseRegressor
@@ -52,6 +53,8 @@ __all__ = [
     "ClosestPoints",
     "bundled_scene",
     "data_path",
+    "IKResult",
+    "solve_ik",
     "reference",
     "rotations",
     "QualityReport",

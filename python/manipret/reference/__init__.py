@@ -9,6 +9,14 @@ from __future__ import annotations
 
 from .descriptors import encode_descriptors, transfer_descriptors
 from .geometry import closest_points, raycast
+from .ik import solve_ik
 from .kinematics import forward
 
-__all__ = ["forward", "encode_descriptors", "transfer_descriptors", "raycast", "closest_points"]
+__all__ = [
+    "forward",
+    "solve_ik",
+    "raycast",
+    "closest_points",
+    "encode_descriptors",
+    "transfer_descriptors",
+]

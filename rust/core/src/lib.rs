@@ -7,6 +7,7 @@
 pub mod descriptors;
 pub mod error;
 pub mod geometry;
+pub mod ik;
 pub mod models;
 pub mod skeleton;
 

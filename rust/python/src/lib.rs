@@ -6,6 +6,7 @@ use pyo3::prelude::*;
 mod convert;
 mod descriptors;
 mod geometry;
+mod ik;
 mod kinematics;
 mod models;
 
@@ -16,5 +17,6 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     models::register(m)?;
     descriptors::register(m)?;
     geometry::register(m)?;
+    ik::register(m)?;
     Ok(())
 }
