@@ -13,8 +13,8 @@ from .classifier import ManipulationClassifier
 from .correspond import Correspondence, correspond
 from .descriptors import DescriptorTransfer, RelationshipDescriptors
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
-from .metrics import QualityReport
 from .ik import IKResult, solve_ik
+from .metrics import QualityReport
 from .motion import Motion
 from .regressor import ReferencePoseRegressor
 from .scene import ClosestPoints, Part, RayHits, Scene, bundled_scene, data_path

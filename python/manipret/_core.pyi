@@ -7,7 +7,16 @@ from typing import TypeAlias, final
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["__version__", "CoreSkeleton", "CoreSvc", "CoreMlp", "CoreDescriptors", "CoreScene", "solve_ik_batch", "manipulation_features"]
+__all__ = [
+    "__version__",
+    "CoreSkeleton",
+    "CoreSvc",
+    "CoreMlp",
+    "CoreDescriptors",
+    "CoreScene",
+    "solve_ik_batch",
+    "manipulation_features",
+]
 
 __version__: str
 
@@ -111,6 +120,7 @@ class CoreScene:
         self, origins: _F32, directions: _F32, max_distance: float
     ) -> tuple[_F32, _I32, _I32, _F32]: ...
     def closest_points(self, points: _F32) -> tuple[_F32, _I32, _I32, _F32, _F32, _F32]: ...
+
 def solve_ik_batch(
     skeleton: CoreSkeleton,
     position_joints: _I32,
@@ -131,7 +141,6 @@ def solve_ik_batch(
     iterations: int,
     tolerance: float,
 ) -> tuple[_F32, _F32, _F32, _F32, NDArray[np.uint32]]: ...
-
 def manipulation_features(
     scene: CoreScene,
     heads: _F32,

@@ -58,12 +58,22 @@ def _models(args: argparse.Namespace):
     from .classifier import ManipulationClassifier
     from .generator import ReferencePoseGenerator
 
-    clf = ManipulationClassifier.load(args.classifier) if args.classifier else ManipulationClassifier.default()
-    gen = ReferencePoseGenerator.load(args.generator) if args.generator else ReferencePoseGenerator.default()
+    clf = (
+        ManipulationClassifier.load(args.classifier)
+        if args.classifier
+        else ManipulationClassifier.default()
+    )
+    gen = (
+        ReferencePoseGenerator.load(args.generator)
+        if args.generator
+        else ReferencePoseGenerator.default()
+    )
     return clf, gen
 
 
-def _write_outputs(result, source, target, args: argparse.Namespace, out_bvh: Path | None) -> list[str]:
+def _write_outputs(
+    result, source, target, args: argparse.Namespace, out_bvh: Path | None
+) -> list[str]:
     """BVH, report, GLB and pictures of a retargeting result; returns the paths written."""
     from .bvh import save_bvh
 
@@ -117,7 +127,9 @@ def _contact_summary(result) -> list[dict]:
     for c in result.contacts:
         groups.setdefault((c.joint, c.source_part, c.part, c.kind, c.status), []).append(c)
     out = []
-    for (joint, sp, tp, kind, status), cs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][3], kv[0][4])):
+    for (joint, sp, tp, kind, status), cs in sorted(
+        groups.items(), key=lambda kv: (kv[0][0], kv[0][3], kv[0][4])
+    ):
         errs = np.array([c.error for c in cs], dtype=float)
         errs = errs[np.isfinite(errs)]
         out.append(
@@ -154,7 +166,11 @@ def _render(result, source, target, path: Path) -> list[str]:
     for k, (name, f) in enumerate(frames):
         p = path if k == 0 else path.with_name(f"{path.stem}_{name}{path.suffix}")
         contacts = [
-            {"joint": c.joint if c.joint in sk.names else sk.roles[c.joint], "status": c.status, "kind": c.kind}
+            {
+                "joint": c.joint if c.joint in sk.names else sk.roles[c.joint],
+                "status": c.status,
+                "kind": c.kind,
+            }
             for c in result.contacts_of(f)
         ]
         render.render_comparison(
@@ -165,7 +181,9 @@ def _render(result, source, target, path: Path) -> list[str]:
     err = result.report.per_frame.get("contact_error")
     if err is not None:
         tl = path.with_name(f"{path.stem}_timeline{path.suffix}")
-        render.plot_timeline(tl, {"largest kept contact error": np.asarray(err, dtype=float)}, lab, result.motion.fps)
+        render.plot_timeline(
+            tl, {"largest kept contact error": np.asarray(err, dtype=float)}, lab, result.motion.fps
+        )
         written.append(str(tl))
     return written
 
@@ -192,7 +210,9 @@ def _cmd_retarget(args: argparse.Namespace) -> int:
 
 def _print_summary(result) -> None:
     lab = result.labels
-    print(f"frames: {lab.size}, manipulating: {int(lab.sum())}, not manipulating: {int((~lab).sum())}")
+    print(
+        f"frames: {lab.size}, manipulating: {int(lab.sum())}, not manipulating: {int((~lab).sum())}"
+    )
     for line in result.report.lines():
         print("  " + line)
 
@@ -211,8 +231,12 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"source scene: {source.name} ({', '.join(p.name for p in source.parts)})")
     print(f"target scene: {target.name} ({', '.join(p.name for p in target.parts)})")
     kinds = ["leaning_back", "typing", "writing", "phone_call"]
-    print(f"synthesising a {args.frames}-frame clip in the source scene: {' → '.join(kinds)} (synthetic data)")
-    motion, frame_kind = synthesize_clip(kinds, workplace_of(source), frames=args.frames, fps=30.0, seed=args.seed)
+    print(
+        f"synthesising a {args.frames}-frame clip in the source scene: {' → '.join(kinds)} (synthetic data)"
+    )
+    motion, frame_kind = synthesize_clip(
+        kinds, workplace_of(source), frames=args.frames, fps=30.0, seed=args.seed
+    )
     save_bvh(motion, out / "source.bvh")
     clf, gen = _models(args)
     bar = Progress("retarget", len(motion), not args.quiet)
@@ -239,12 +263,16 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     kinds = args.kind.split(",")
     bad = [k for k in kinds if k not in INTERACTION_TYPES]
     if bad:
-        raise ManipretError(f"--kind: unknown interaction type(s) {', '.join(bad)}; known: {', '.join(INTERACTION_TYPES)}")
+        raise ManipretError(
+            f"--kind: unknown interaction type(s) {', '.join(bad)}; known: {', '.join(INTERACTION_TYPES)}"
+        )
     scene = _load_scene(args.scene, "--scene")
     person = None
     if args.skeleton:
         person = Participant("user", load_bvh(args.skeleton, scale=args.bvh_scale).skeleton)
-    motion, frame_kind = synthesize_clip(kinds, workplace_of(scene), person, frames=args.frames, fps=args.fps, seed=args.seed)
+    motion, frame_kind = synthesize_clip(
+        kinds, workplace_of(scene), person, frames=args.frames, fps=args.fps, seed=args.seed
+    )
     save_bvh(motion, args.output)
     labels = Path(args.output).with_suffix(".labels.csv")
     with atomic_write(labels, "w") as fh:
@@ -262,7 +290,13 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    poses = synthesize_poses(list(INTERACTION_TYPES), classifier_workplaces(), participants(10, args.seed), args.per_combination, args.seed)
+    poses = synthesize_poses(
+        list(INTERACTION_TYPES),
+        classifier_workplaces(),
+        participants(10, args.seed),
+        args.per_combination,
+        args.seed,
+    )
     x = pose_dataset_features(poses)
     with atomic_write(out / "poses.npz", "wb") as fh:
         np.savez_compressed(
@@ -271,8 +305,12 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
             workplace=poses.workplace,
         )  # fmt: skip
     with atomic_write(out / "features.csv", "w") as fh:
-        fh.write("visual_field_ratio,head_distance,projected_area,manipulating,kind,participant,workplace\n")
-        for row, lab, k, p, w in zip(x, poses.label, poses.kind, poses.participant, poses.workplace, strict=True):
+        fh.write(
+            "visual_field_ratio,head_distance,projected_area,manipulating,kind,participant,workplace\n"
+        )
+        for row, lab, k, p, w in zip(
+            x, poses.label, poses.kind, poses.participant, poses.workplace, strict=True
+        ):
             fh.write(f"{row[0]:.6f},{row[1]:.6f},{row[2]:.6f},{int(lab)},{k},{p},{w}\n")
     print(f"wrote {len(poses)} labelled synthetic poses to {out}/poses.npz and {out}/features.csv")
     return 0
@@ -289,12 +327,18 @@ def _cmd_train(args: argparse.Namespace) -> int:
         clf, report = train_on_captures(args.data, seed=args.seed, report=report)
     else:
         clf, report = train_classifier(seed=args.seed, report=report)
-    print(f"poses: {report.n_train} training, {report.n_validation} validation, {report.n_test} test")
-    print(f"chosen C: {report.C:g}, gamma: {report.gamma:g} (10-fold stratified CV error {report.cv_error:.4f})")
+    print(
+        f"poses: {report.n_train} training, {report.n_validation} validation, {report.n_test} test"
+    )
+    print(
+        f"chosen C: {report.C:g}, gamma: {report.gamma:g} (10-fold stratified CV error {report.cv_error:.4f})"
+    )
     print(f"validation error: {report.validation_error:.4f}")
     print(f"test error: {report.test_error:.4f}")
     if report.n_held_out:
-        print(f"held-out participants and furniture error: {report.held_out_error:.4f} ({report.n_held_out} poses)")
+        print(
+            f"held-out participants and furniture error: {report.held_out_error:.4f} ({report.n_held_out} poses)"
+        )
     if report.single_feature_test_error:
         s = ", ".join(f"{k} {v:.4f}" for k, v in report.single_feature_test_error.items())
         print(f"best single-feature test error (separability): {s}")
@@ -319,7 +363,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="manipret", description="Manipulation-aware retargeting of human–furniture interaction motion.")
+    p = argparse.ArgumentParser(
+        prog="manipret",
+        description="Manipulation-aware retargeting of human–furniture interaction motion.",
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     def models(sp: argparse.ArgumentParser) -> None:
@@ -327,15 +374,26 @@ def _parser() -> argparse.ArgumentParser:
         sp.add_argument("--generator", help="generator model JSON (default: the shipped one)")
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
 
-    d = sub.add_parser("demo", help="retarget a synthetic clip from the bundled office to a very different scene")
+    d = sub.add_parser(
+        "demo", help="retarget a synthetic clip from the bundled office to a very different scene"
+    )
     d.add_argument("--out", default="manipret-demo", help="output folder (default: %(default)s)")
-    d.add_argument("--target", default="drafting", help="bundled target scene (default: %(default)s)")
-    d.add_argument("--frames", type=int, default=240, help="clip length in frames at 30 fps (default: %(default)s)")
+    d.add_argument(
+        "--target", default="drafting", help="bundled target scene (default: %(default)s)"
+    )
+    d.add_argument(
+        "--frames",
+        type=int,
+        default=240,
+        help="clip length in frames at 30 fps (default: %(default)s)",
+    )
     d.add_argument("--seed", type=int, default=0)
     models(d)
     d.set_defaults(run=_cmd_demo)
 
-    r = sub.add_parser("retarget", help="retarget a BVH motion from a source scene to a target scene")
+    r = sub.add_parser(
+        "retarget", help="retarget a BVH motion from a source scene to a target scene"
+    )
     r.add_argument("input", help="input BVH file")
     r.add_argument("--source", required=True, help="source scene JSON")
     r.add_argument("--target", required=True, help="target scene JSON")
@@ -343,13 +401,26 @@ def _parser() -> argparse.ArgumentParser:
     r.add_argument("--report", help="write the quality report (JSON) here")
     r.add_argument("--glb", help="write a GLB with the target furniture and the animated skeleton")
     r.add_argument("--render", help="write Figure-1-style PNGs (this name and suffixed siblings)")
-    r.add_argument("--bvh-scale", type=float, default=None, help="metres per BVH unit (CMU: 0.056444; default 1)")
+    r.add_argument(
+        "--bvh-scale",
+        type=float,
+        default=None,
+        help="metres per BVH unit (CMU: 0.056444; default 1)",
+    )
     models(r)
     r.set_defaults(run=_cmd_retarget)
 
-    s = sub.add_parser("synth", help="write a synthetic interaction clip (BVH + per-frame labels CSV)")
-    s.add_argument("--scene", required=True, help="scene JSON with a desk (and a seat, or none to stand)")
-    s.add_argument("--kind", required=True, help="interaction type(s), comma-separated, e.g. typing or leaning_back,typing")
+    s = sub.add_parser(
+        "synth", help="write a synthetic interaction clip (BVH + per-frame labels CSV)"
+    )
+    s.add_argument(
+        "--scene", required=True, help="scene JSON with a desk (and a seat, or none to stand)"
+    )
+    s.add_argument(
+        "--kind",
+        required=True,
+        help="interaction type(s), comma-separated, e.g. typing or leaning_back,typing",
+    )
     s.add_argument("--frames", type=int, default=120)
     s.add_argument("--fps", type=float, default=30.0)
     s.add_argument("--seed", type=int, default=0)
@@ -358,16 +429,27 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", required=True, help="output BVH")
     s.set_defaults(run=_cmd_synth)
 
-    ds = sub.add_parser("dataset", help="write the whole labelled synthetic pose set (NPZ + CSV of features)")
+    ds = sub.add_parser(
+        "dataset", help="write the whole labelled synthetic pose set (NPZ + CSV of features)"
+    )
     ds.add_argument("--out", required=True)
     ds.add_argument("--seed", type=int, default=0)
-    ds.add_argument("--per-combination", type=int, default=3, help="poses per type × participant × workplace")
+    ds.add_argument(
+        "--per-combination", type=int, default=3, help="poses per type × participant × workplace"
+    )
     ds.set_defaults(run=_cmd_dataset)
 
-    t = sub.add_parser("train", help="train the classifier and the generator (paper protocol) and print the figures")
-    t.add_argument("--out", default="models", help="folder for the model files (default: %(default)s)")
+    t = sub.add_parser(
+        "train",
+        help="train the classifier and the generator (paper protocol) and print the figures",
+    )
+    t.add_argument(
+        "--out", default="models", help="folder for the model files (default: %(default)s)"
+    )
     t.add_argument("--seed", type=int, default=0)
-    t.add_argument("--data", help="train the classifier on your captures: a manifest JSON (see README)")
+    t.add_argument(
+        "--data", help="train the classifier on your captures: a manifest JSON (see README)"
+    )
     t.set_defaults(run=_cmd_train)
     return p
 

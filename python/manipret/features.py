@@ -82,7 +82,9 @@ class FeatureParams:
 def view_cone(rays: int, half_angle_deg: float) -> NDArray[np.float32]:
     """``(rays, 3)`` unit directions evenly spread over a cone around +Z (sunflower pattern)."""
     if rays < 1 or not (0.0 < half_angle_deg <= 90.0):
-        raise InputError(f"view_cone: need rays >= 1 and 0 < half_angle_deg <= 90, got {rays}, {half_angle_deg}")
+        raise InputError(
+            f"view_cone: need rays >= 1 and 0 < half_angle_deg <= 90, got {rays}, {half_angle_deg}"
+        )
     k = np.arange(rays) + 0.5
     cos_max = np.cos(np.radians(half_angle_deg))
     cz = 1.0 - (1.0 - cos_max) * k / rays  # even in solid angle
@@ -137,11 +139,15 @@ def _in_polygon(pts: NDArray, poly: NDArray) -> NDArray[np.bool_]:
     x, y = pts[:, 0:1], pts[:, 1:2]
     x0, y0 = poly[:, 0], poly[:, 1]
     x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
-    cross = ((y0 > y) != (y1 > y)) & (x < (x1 - x0) * (y - y0) / np.where(y1 == y0, 1e-12, y1 - y0) + x0)
+    cross = ((y0 > y) != (y1 > y)) & (
+        x < (x1 - x0) * (y - y0) / np.where(y1 == y0, 1e-12, y1 - y0) + x0
+    )
     return (cross.sum(axis=1) % 2) == 1
 
 
-def head_frames(skeleton: Skeleton, positions: NDArray, globals_: NDArray) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+def head_frames(
+    skeleton: Skeleton, positions: NDArray, globals_: NDArray
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Head centres ``(n, 3)`` and gaze frames ``(n, 3, 3)`` (third column = gaze axis).
 
     The head centre is 40 % of the way from the head joint to the head's end site (the skull's
@@ -184,20 +190,30 @@ def manipulation_features(
     params = params or FeatureParams()
     if isinstance(poses, Motion):
         skeleton = poses.skeleton
-        positions, globals_ = skeleton.forward(poses.rotations, poses.root_positions, with_globals=True)
+        positions, globals_ = skeleton.forward(
+            poses.rotations, poses.root_positions, with_globals=True
+        )
     else:
         if skeleton is None or rotations is None:
-            raise InputError("manipulation_features: positions need skeleton= and rotations= (world)")
+            raise InputError(
+                "manipulation_features: positions need skeleton= and rotations= (world)"
+            )
         positions = np.asarray(poses, dtype=np.float32)
         globals_ = np.asarray(rotations, dtype=np.float32)
-        if positions.ndim != 3 or positions.shape[1:] != (len(skeleton), 3) or globals_.shape != positions.shape[:2] + (4,):
+        if (
+            positions.ndim != 3
+            or positions.shape[1:] != (len(skeleton), 3)
+            or globals_.shape != positions.shape[:2] + (4,)
+        ):
             raise InputError(
                 f"manipulation_features: positions {positions.shape} and rotations {globals_.shape}; "
                 f"expected (n, {len(skeleton)}, 3) and (n, {len(skeleton)}, 4)"
             )
     task = np.asarray(scene.parts_with_role("task"), dtype=np.int32)
     if task.size == 0:
-        raise InputError(f"scene {scene.name!r}: no part with role 'task'; the features need a desk")
+        raise InputError(
+            f"scene {scene.name!r}: no part with role 'task'; the features need a desk"
+        )
     heads, axes = head_frames(skeleton, positions, globals_)
     cone = view_cone(params.rays, params.half_angle_deg)
     bones, radii = body_capsules(skeleton)
@@ -214,7 +230,9 @@ def manipulation_features(
             cells=cells, cell_area=cell_area, no_hit_distance=params.no_hit_distance,
         ).astype(np.float32)  # fmt: skip
     if backend != "core":
-        raise InputError(f"manipulation_features: backend must be 'core' or 'reference', got {backend!r}")
+        raise InputError(
+            f"manipulation_features: backend must be 'core' or 'reference', got {backend!r}"
+        )
     out: NDArray[np.float32] = _core.manipulation_features(
         scene.core,
         np.ascontiguousarray(heads),

@@ -34,7 +34,9 @@ def _box(extents: Sequence[float], center: Sequence[float], tilt_x: float = 0.0)
     return b
 
 
-def _part(name: str, role: str, boxes: list[trimesh.Trimesh], position: ArrayLike, yaw: float) -> Part:
+def _part(
+    name: str, role: str, boxes: list[trimesh.Trimesh], position: ArrayLike, yaw: float
+) -> Part:
     m = trimesh.util.concatenate(boxes)
     v = np.asarray(m.vertices) @ yaw_matrix(yaw).T + np.asarray(position, dtype=np.float64)
     return Part(name, role, v.astype(np.float32), np.asarray(m.faces, dtype=np.int32))
@@ -86,10 +88,20 @@ def chair(
     for sx in (-1, 1):
         for sz in (-1, 1):
             h = seat_height - th
-            boxes.append(_box((leg, h, leg), (sx * (seat_width / 2 - leg), h / 2, sz * (seat_depth / 2 - leg))))
+            boxes.append(
+                _box(
+                    (leg, h, leg), (sx * (seat_width / 2 - leg), h / 2, sz * (seat_depth / 2 - leg))
+                )
+            )
     if backrest:
         bh = 0.42
-        boxes.append(_box((seat_width, bh, 0.03), (0.0, seat_height + bh / 2 + 0.04, -seat_depth / 2 + 0.015), tilt_x=-0.12))
+        boxes.append(
+            _box(
+                (seat_width, bh, 0.03),
+                (0.0, seat_height + bh / 2 + 0.04, -seat_depth / 2 + 0.015),
+                tilt_x=-0.12,
+            )
+        )
     return _part(name, "support", boxes, position, yaw)
 
 

@@ -40,7 +40,9 @@ def _shortest_arc(a: NDArray, b: NDArray) -> NDArray[np.float64]:
     s = np.linalg.norm(axis, axis=-1)
     c = np.sum(a * b, axis=-1)
     angle = np.arctan2(s, c)
-    safe = np.where(s[:, None] > 1e-9, axis / np.maximum(s, 1e-12)[:, None], np.array([0.0, 1.0, 0.0]))
+    safe = np.where(
+        s[:, None] > 1e-9, axis / np.maximum(s, 1e-12)[:, None], np.array([0.0, 1.0, 0.0])
+    )
     return quat_from_axis_angle(safe, angle)
 
 
@@ -71,7 +73,9 @@ def aim_head(
         g_head = glob[:, head].astype(np.float64)
         want = targets - pos[:, head]
         want /= np.maximum(np.linalg.norm(want, axis=-1, keepdims=True), 1e-9)
-        delta = quat_slerp(np.array([0.0, 0.0, 0.0, 1.0]), _shortest_arc(gaze_axis(g_head), want), share)
+        delta = quat_slerp(
+            np.array([0.0, 0.0, 0.0, 1.0]), _shortest_arc(gaze_axis(g_head), want), share
+        )
         g_j = glob[:, j].astype(np.float64)
         parent = skeleton.parents[j]
         g_parent = glob[:, parent].astype(np.float64)

@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
-from .gaze import aim_head, _shortest_arc
+from .gaze import _shortest_arc, aim_head
 from .ik import solve_ik
 from .regressor import ReferencePoseRegressor
 from .rotations import (
@@ -42,12 +42,24 @@ from .rotations import (
 )
 from .skeleton import Skeleton
 
-__all__ = ["GENERATOR_INPUTS", "GENERATOR_OUTPUTS", "TRUNK_BONES", "hand_normal_angle", "pose_features", "ReferencePoseGenerator"]
+__all__ = [
+    "GENERATOR_INPUTS",
+    "GENERATOR_OUTPUTS",
+    "TRUNK_BONES",
+    "hand_normal_angle",
+    "pose_features",
+    "ReferencePoseGenerator",
+]
 
 UP = np.array([0.0, 1.0, 0.0])
 #: Number of trunk bones the generator predicts: the pelvis→head chain resampled to 5 bones.
 TRUNK_BONES = 5
-GENERATOR_INPUTS: tuple[str, ...] = ("task_height", "normal_forward", "normal_up", "hand_normal_angle")
+GENERATOR_INPUTS: tuple[str, ...] = (
+    "task_height",
+    "normal_forward",
+    "normal_up",
+    "hand_normal_angle",
+)
 GENERATOR_OUTPUTS: tuple[str, ...] = (
     "pelvis_back",
     "pelvis_height",
@@ -211,7 +223,11 @@ class ReferencePoseGenerator:
         )
         y = self.predict(x)
         mid = np.mean([np.broadcast_to(v, (n, 3)) for v in pts.values()], axis=0)
-        lat = (mid - edge) @ left if np.isscalar(lateral) and lateral == 0.0 else np.broadcast_to(lateral, (n,))
+        lat = (
+            (mid - edge) @ left
+            if np.isscalar(lateral) and lateral == 0.0
+            else np.broadcast_to(lateral, (n,))
+        )
         pelvis = edge + np.outer(lat, left) - np.outer(y[:, 0] * h, f)
         pelvis[:, 1] = floor + y[:, 1] * h
 
@@ -223,7 +239,9 @@ class ReferencePoseGenerator:
         for k, (a, b) in enumerate(zip(chain[:-1], chain[1:], strict=True)):
             want = y[:, 6 + 2 * k, None] * f + y[:, 7 + 2 * k, None] * UP
             want /= np.maximum(np.linalg.norm(want, axis=1, keepdims=True), 1e-9)
-            pos, glob = sk.forward(rot.astype(np.float32), pelvis.astype(np.float32), with_globals=True)
+            pos, glob = sk.forward(
+                rot.astype(np.float32), pelvis.astype(np.float32), with_globals=True
+            )
             cur = pos[:, b] - pos[:, a]
             cur /= np.maximum(np.linalg.norm(cur, axis=1, keepdims=True), 1e-9)
             delta = _shortest_arc(cur, want)

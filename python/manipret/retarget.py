@@ -170,7 +170,9 @@ def _part_map(source: Scene, target: Scene) -> dict[int, int | None]:
     """Source part → corresponding target part, by role: task → task plane part, seat →
     primary seat, floor → floor; ``None`` where the target has none."""
     out: dict[int, int | None] = {}
-    tgt_task = target.part_index(task_plane(target).part) if target.parts_with_role("task") else None
+    tgt_task = (
+        target.part_index(task_plane(target).part) if target.parts_with_role("task") else None
+    )
     tgt_sup = support_regions(target)
     tgt_seat = tgt_sup.seats[0].part if tgt_sup.seats else None
     tgt_floor = tgt_sup.floor.part if tgt_sup.floor is not None else None
@@ -225,7 +227,12 @@ def retarget(
     samples = sample_points(source, opt.samples, opt.seed)
     corr = correspondence or correspond(source, target, samples)
     desc = RelationshipDescriptors.encode(
-        src_pos, samples.positions, samples.frames, samples.normals, body_height=h, mask=corr.matched
+        src_pos,
+        samples.positions,
+        samples.frames,
+        samples.normals,
+        body_height=h,
+        mask=corr.matched,
     )
     moved = desc.transfer(corr.positions, corr.frames)
 
@@ -237,7 +244,9 @@ def retarget(
     cp = source.closest_points(src_pos[:, cj].reshape(-1, 3))
     src_dist = cp.distance.reshape(n_frames, len(cj))
     src_part = cp.part.reshape(n_frames, len(cj))
-    near = src_dist < (np.array([CONTACT_CLEARANCE[r] for r in contact_roles]) * scale + opt.contact_distance)
+    near = src_dist < (
+        np.array([CONTACT_CLEARANCE[r] for r in contact_roles]) * scale + opt.contact_distance
+    )
     seat_parts = {r.part for r in support_regions(source).seats}
     backrest_parts = set(support_regions(source).backrests)
     tgt_backrests = set(support_regions(target).backrests)
@@ -277,7 +286,13 @@ def retarget(
         )
         hands = {"left_hand": moved[manip_idx, lh], "right_hand": moved[manip_idx, rh]}
         g_rot, g_root, _ = gen.generate(
-            sk, tgt_wp.edge, tgt_wp.forward, tgt_wp.normal, tgt_wp.floor, hands, hand_normal_angle=angle
+            sk,
+            tgt_wp.edge,
+            tgt_wp.forward,
+            tgt_wp.normal,
+            tgt_wp.floor,
+            hands,
+            hand_normal_angle=angle,
         )
         gen_rot[manip_idx] = g_rot
         gen_root[manip_idx] = g_root
@@ -308,7 +323,9 @@ def retarget(
             if planted:
                 if foot_pin[r] is None:
                     p = moved[f, sk.role(r)].copy()
-                    p[1] = max(p[1], tgt_wp.floor + (src_pos[f, sk.role(r), 1] - (source.floor or 0.0)))
+                    p[1] = max(
+                        p[1], tgt_wp.floor + (src_pos[f, sk.role(r), 1] - (source.floor or 0.0))
+                    )
                     foot_pin[r] = p
                 targets[r] = foot_pin[r]
                 prio[r] = 0
@@ -351,8 +368,20 @@ def retarget(
 
         # Posture reference: blend of the two branches.
         if labels[f] or alpha > 0.0:
-            a_rot = gen_rot[f] if labels[f] else gen_rot[min(change, key=lambda c: abs(c - f))] if change.size else ref_rot[f]
-            a_root = gen_root[f] if labels[f] else gen_root[min(change, key=lambda c: abs(c - f))] if change.size else ref_root[f]
+            a_rot = (
+                gen_rot[f]
+                if labels[f]
+                else gen_rot[min(change, key=lambda c: abs(c - f))]
+                if change.size
+                else ref_rot[f]
+            )
+            a_root = (
+                gen_root[f]
+                if labels[f]
+                else gen_root[min(change, key=lambda c: abs(c - f))]
+                if change.size
+                else ref_root[f]
+            )
             if not np.any(a_rot):
                 a_rot, a_root = ref_rot[f], ref_root[f]
             r_rot = quat_slerp(ref_rot[f], a_rot, alpha)
@@ -374,7 +403,17 @@ def retarget(
     # Contacts and the quality report.
     out_pos = result_motion.positions()
     contacts, c_src, c_tgt, c_kept, c_kind = _contact_table(
-        out_pos, src_dist, src_part, cj, contact_roles, statuses, source, target, part_map, labels, kind_of
+        out_pos,
+        src_dist,
+        src_part,
+        cj,
+        contact_roles,
+        statuses,
+        source,
+        target,
+        part_map,
+        labels,
+        kind_of,
     )
     pts = body_points(sk, out_pos)
     sd = target.closest_points(pts.reshape(-1, 3)).signed_distance.reshape(n_frames, -1)
@@ -392,7 +431,14 @@ def retarget(
 
 
 def _solve_frame(
-    sk, targets: dict, prio: dict, ref_rot: NDArray, ref_root: NDArray, init: tuple, scene: Scene, opt: RetargetOptions
+    sk,
+    targets: dict,
+    prio: dict,
+    ref_rot: NDArray,
+    ref_root: NDArray,
+    init: tuple,
+    scene: Scene,
+    opt: RetargetOptions,
 ) -> tuple[NDArray, NDArray]:
     """One prioritised IK solve, then push-out rounds for body points inside furniture."""
     tg = {k: np.asarray(v, dtype=np.float64)[None] for k, v in targets.items()}
@@ -437,7 +483,9 @@ def _points_with_owner(sk, pos: NDArray) -> tuple[NDArray, NDArray]:
     return pts, owner
 
 
-def _contact_table(out_pos, src_dist, src_part, cj, roles, statuses, source, target, part_map, labels, kind_of):
+def _contact_table(
+    out_pos, src_dist, src_part, cj, roles, statuses, source, target, part_map, labels, kind_of
+):
     n_frames = out_pos.shape[0]
     c = len(roles)
     c_src = np.full((n_frames, c), np.nan)
@@ -449,7 +497,9 @@ def _contact_table(out_pos, src_dist, src_part, cj, roles, statuses, source, tar
     # Distance of each output joint to every target part: one query per target part.
     tgt_d = {}
     for tp in {v for v in part_map.values() if v is not None}:
-        tgt_d[tp] = _distance_to_part(target, tp, out_pos[:, cj].reshape(-1, 3)).reshape(n_frames, c)
+        tgt_d[tp] = _distance_to_part(target, tp, out_pos[:, cj].reshape(-1, 3)).reshape(
+            n_frames, c
+        )
     for f in range(n_frames):
         for k, status in statuses[f]:
             part = int(src_part[f, k])
@@ -463,7 +513,15 @@ def _contact_table(out_pos, src_dist, src_part, cj, roles, statuses, source, tar
                 err = abs(float(c_tgt[f, k] - c_src[f, k]))
             c_kept[f, k] = status == "kept" and tp is not None
             contacts.append(
-                Contact(f, roles[k], source.parts[part].name, None if tp is None else target.parts[tp].name, kind, status, err)
+                Contact(
+                    f,
+                    roles[k],
+                    source.parts[part].name,
+                    None if tp is None else target.parts[tp].name,
+                    kind,
+                    status,
+                    err,
+                )
             )
     return contacts, np.nan_to_num(c_src, nan=0.0), np.nan_to_num(c_tgt, nan=0.0), c_kept, c_kind
 
@@ -477,12 +535,19 @@ def _distance_to_part(scene: Scene, part: int, points: NDArray) -> NDArray:
 
 
 def retarget_pose(
-    rotations: NDArray, root_position: NDArray, motion_skeleton, source: Scene, target: Scene, **kwargs
+    rotations: NDArray,
+    root_position: NDArray,
+    motion_skeleton,
+    source: Scene,
+    target: Scene,
+    **kwargs,
 ) -> RetargetResult:
     """Retarget a single pose (``rotations (J, 4)``, ``root_position (3,)``)."""
     if np.asarray(rotations).ndim != 2:
         raise InputError("retarget_pose: rotations must be (J, 4)")
-    return retarget(Motion.from_pose(motion_skeleton, rotations, root_position), source, target, **kwargs)
+    return retarget(
+        Motion.from_pose(motion_skeleton, rotations, root_position), source, target, **kwargs
+    )
 
 
 del Workplace

@@ -107,7 +107,9 @@ class Workplace:
         """Angle of the work surface from horizontal, radians."""
         return float(np.arccos(np.clip(self.normal[1], -1.0, 1.0)))
 
-    def on_plane(self, lateral: NDArray, depth: NDArray, lift: NDArray | float = 0.0) -> NDArray[np.float64]:
+    def on_plane(
+        self, lateral: NDArray, depth: NDArray, lift: NDArray | float = 0.0
+    ) -> NDArray[np.float64]:
         """Points ``(n, 3)``: ``lateral`` m to the user's left of the edge midpoint, ``depth`` m
         into the surface, ``lift`` m above it along the normal."""
         lateral, depth = np.asarray(lateral, dtype=np.float64), np.asarray(depth, dtype=np.float64)
@@ -180,11 +182,15 @@ def synthetic_workplace(
         elif seat == "stool":
             parts.append(furniture.stool(sh, position=centre))
         else:
-            raise InputError(f"synthetic_workplace: seat must be chair, stool or none, got {seat!r}")
+            raise InputError(
+                f"synthetic_workplace: seat must be chair, stool or none, got {seat!r}"
+            )
         seat_pos = centre + UP * sh
     t = np.radians(tilt_deg)
     normal = np.cos(t) * UP - np.sin(t) * forward
-    scene = Scene(parts, floor=float(off[1]), name=f"desk{desk_height:.2f}-tilt{tilt_deg:.0f}-{seat}")
+    scene = Scene(
+        parts, floor=float(off[1]), name=f"desk{desk_height:.2f}-tilt{tilt_deg:.0f}-{seat}"
+    )
     return Workplace(edge, forward, normal, width, depth, float(off[1]), seat_pos, scene)
 
 
@@ -204,7 +210,16 @@ def workplace_of(scene: Scene) -> Workplace:
     seats = support_regions(scene).seats
     seat = np.asarray(seats[0].center, dtype=np.float64) if seats else None
     floor = float(scene.floor) if scene.floor is not None else 0.0
-    return Workplace(edge, f, np.asarray(tp.normal, dtype=np.float64), float(2 * half[0]), float(2 * half[1]), floor, seat, scene)
+    return Workplace(
+        edge,
+        f,
+        np.asarray(tp.normal, dtype=np.float64),
+        float(2 * half[0]),
+        float(2 * half[1]),
+        floor,
+        seat,
+        scene,
+    )
 
 
 # ---------------------------------------------------------------------------------- pose rules
@@ -233,7 +248,9 @@ class _Batch:
         self.weights[name][m] = 1.0
 
 
-def _hand_rotation(forward: NDArray, normal: NDArray, side: float, roll: NDArray) -> NDArray[np.float64]:
+def _hand_rotation(
+    forward: NDArray, normal: NDArray, side: float, roll: NDArray
+) -> NDArray[np.float64]:
     """World rotations ``(n, 4)`` of a hand lying on a surface: fingers along ``forward``
     (projected on the surface), palm toward the surface, rolled by ``roll`` about the fingers
     (thumb up). ``side`` is +1 for the left hand (bone along +X at rest), -1 for the right."""
@@ -291,7 +308,9 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
     def on_desk(lat: NDArray, dep: NDArray, lift: NDArray | float) -> NDArray[np.float64]:
         return wp.on_plane(lat * s, dep * s, lift)
 
-    def hands_on(lat_l: NDArray, lat_r: NDArray, dep_l: NDArray, dep_r: NDArray, lift: NDArray, roll: NDArray) -> None:
+    def hands_on(
+        lat_l: NDArray, lat_r: NDArray, dep_l: NDArray, dep_r: NDArray, lift: NDArray, roll: NDArray
+    ) -> None:
         b.target("LeftHand", on_desk(lat_l, dep_l, lift))
         b.target("RightHand", on_desk(lat_r, dep_r, lift))
         b.orientations["LeftHand"] = _hand_rotation(fwd, wp.normal, 1.0, roll)
@@ -352,9 +371,9 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
         up_hand = rng.random(n) < 0.5
         mouth = head_est - UP * (0.12 * s) + fwd[None] * (0.16 * s) - left * (0.04 * s)
         blend = _u(rng, 0.3, 1.0, n)[:, None]
-        b.targets["RightHand"][up_hand] = (
-            blend * mouth + (1 - blend) * b.targets["RightHand"]
-        )[up_hand]
+        b.targets["RightHand"][up_hand] = (blend * mouth + (1 - blend) * b.targets["RightHand"])[
+            up_hand
+        ]
         gaze_at_desk(rng.normal(0, 0.06, n), _u(rng, 0.12, 0.30, n))
     elif kind == "leaning_back":
         pitch -= _u(rng, 0.10, 0.28, n)
@@ -369,7 +388,10 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
     elif kind == "elbow_rest":
         spine[:] = _u(rng, 0.06, 0.2, n)[:, None]
         side = np.where(rng.random(n) < 0.5, 1.0, -1.0)
-        for name, elbow, sgn in (("LeftHand", "LeftForeArm", 1.0), ("RightHand", "RightForeArm", -1.0)):
+        for name, elbow, sgn in (
+            ("LeftHand", "LeftForeArm", 1.0),
+            ("RightHand", "RightForeArm", -1.0),
+        ):
             m = side == sgn
             b.target(elbow, on_desk(sgn * _u(rng, 0.12, 0.22, n), _u(rng, 0.04, 0.14, n), 0.04), m)
             chin = head_est - UP * (0.14 * s) + fwd * (0.10 * s) + sgn * left * (0.03 * s)
@@ -396,7 +418,11 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
         pitch -= _u(rng, 0.05, 0.2, n)
         spine[:] = _u(rng, -0.15, 0.0, n)[:, None]
         for name, sgn in (("LeftHand", 1.0), ("RightHand", -1.0)):
-            up = head_est + UP * (_u(rng, 0.25, 0.42, n) * s)[:, None] + sgn * left * (_u(rng, 0.05, 0.3, n) * s)[:, None]
+            up = (
+                head_est
+                + UP * (_u(rng, 0.25, 0.42, n) * s)[:, None]
+                + sgn * left * (_u(rng, 0.05, 0.3, n) * s)[:, None]
+            )
             b.target(name, up + fwd * (_u(rng, -0.05, 0.2, n) * s)[:, None])
         gaze_dir(rng.normal(0, 0.3, n), _u(rng, 0.05, 0.6, n))
     elif kind == "looking_away":
@@ -408,13 +434,20 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
     elif kind == "head_rest":
         spine[:] = _u(rng, 0.30, 0.45, n)[:, None]
         pitch += _u(rng, 0.05, 0.2, n)
-        for name, elbow, sgn in (("LeftHand", "LeftForeArm", 1.0), ("RightHand", "RightForeArm", -1.0)):
+        for name, elbow, sgn in (
+            ("LeftHand", "LeftForeArm", 1.0),
+            ("RightHand", "RightForeArm", -1.0),
+        ):
             b.target(elbow, on_desk(sgn * _u(rng, 0.18, 0.26, n), _u(rng, 0.10, 0.2, n), 0.04))
             b.target(name, on_desk(sgn * _u(rng, 0.0, 0.08, n), _u(rng, 0.25, 0.36, n), 0.05))
-        b.target("Head", on_desk(rng.normal(0, 0.03, n), _u(rng, 0.22, 0.34, n), _u(rng, 0.14, 0.2, n)))
+        b.target(
+            "Head", on_desk(rng.normal(0, 0.03, n), _u(rng, 0.22, 0.34, n), _u(rng, 0.14, 0.2, n))
+        )
         gaze_at_desk(rng.normal(0, 0.05, n), _u(rng, 0.20, 0.40, n))
     else:
-        raise InputError(f"unknown interaction type {kind!r}; known: {', '.join(INTERACTION_TYPES)}")
+        raise InputError(
+            f"unknown interaction type {kind!r}; known: {', '.join(INTERACTION_TYPES)}"
+        )
 
     # Any hand no rule placed rests on the lap.
     for name, side in (("LeftHand", 1.0), ("RightHand", -1.0)):
@@ -426,7 +459,9 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
                 lap(side, unset)
 
     yaw_q = quat_from_axis_angle(np.broadcast_to(UP, (n, 3)), yaw)
-    b.root_rot = quat_multiply(yaw_q, quat_from_axis_angle(np.broadcast_to([1.0, 0.0, 0.0], (n, 3)), pitch))
+    b.root_rot = quat_multiply(
+        yaw_q, quat_from_axis_angle(np.broadcast_to([1.0, 0.0, 0.0], (n, 3)), pitch)
+    )
     b.twist = twist
     if b.gaze is None:
         raise AssertionError(f"rule {kind} set no gaze")
@@ -475,7 +510,9 @@ class Poses:
         return int(self.rotations.shape[0])
 
 
-def _solve(sk: Skeleton, b: _Batch, *, warm: tuple[NDArray, NDArray] | None = None) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
+def _solve(
+    sk: Skeleton, b: _Batch, *, warm: tuple[NDArray, NDArray] | None = None
+) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
     ref = _reference_pose(sk, b)
     priorities = {k: 0 for k in b.targets}
     if "Head" in priorities:
@@ -490,7 +527,9 @@ def _solve(sk: Skeleton, b: _Batch, *, warm: tuple[NDArray, NDArray] | None = No
         init=warm if warm is not None else (ref, b.pelvis),
         posture_weight=0.1,
     )
-    rot = aim_head(sk, res.rotations, res.root_positions, b.gaze if b.gaze is not None else b.pelvis)
+    rot = aim_head(
+        sk, res.rotations, res.root_positions, b.gaze if b.gaze is not None else b.pelvis
+    )
     worst = np.zeros(b.n, dtype=np.float32)
     for name, r in res.residuals.items():
         if ":" not in name:
@@ -596,7 +635,13 @@ def _interp_batch(k: _Batch, lo: NDArray, a: NDArray) -> _Batch:
 
     from .rotations import quat_slerp
 
-    out = _Batch(len(lo), lerp(k.pelvis), quat_slerp(k.root_rot[lo], k.root_rot[lo + 1], a), lerp(k.spine), lerp(k.twist))
+    out = _Batch(
+        len(lo),
+        lerp(k.pelvis),
+        quat_slerp(k.root_rot[lo], k.root_rot[lo + 1], a),
+        lerp(k.spine),
+        lerp(k.twist),
+    )
     out.targets = {n: lerp(v) for n, v in k.targets.items()}
     out.weights = {n: np.where(lerp(v) > 0.5, 1.0, 0.0) for n, v in k.weights.items()}
     out.orientations = {n: quat_slerp(v[lo], v[lo + 1], a) for n, v in k.orientations.items()}

@@ -54,11 +54,17 @@ def classifier_workplaces() -> list[Workplace]:
     for i, h in enumerate(np.linspace(0.62, 1.10, 9)):
         for tilt in (0.0, 20.0):
             seat = "chair" if h < 0.82 else ("stool" if h < 0.98 else "none")
-            out.append(synthetic_workplace(float(h), tilt, seat, yaw=0.35 * i, offset=(0.3 * i, 0.0, -0.2 * i)))
+            out.append(
+                synthetic_workplace(
+                    float(h), tilt, seat, yaw=0.35 * i, offset=(0.3 * i, 0.0, -0.2 * i)
+                )
+            )
     return out
 
 
-def generator_workplaces(heights: NDArray | None = None, tilts: tuple[float, ...] = (0.0, 15.0, 30.0)) -> list[Workplace]:
+def generator_workplaces(
+    heights: NDArray | None = None, tilts: tuple[float, ...] = (0.0, 15.0, 30.0)
+) -> list[Workplace]:
     """Desk heights at equal intervals (default 0.60–1.20 m, 13 of them) × tilts; the user sits
     on a chair at desks below 0.86 m and stands at higher ones."""
     heights = np.linspace(0.60, 1.20, 13) if heights is None else heights
@@ -79,11 +85,15 @@ def pose_dataset_features(poses: Poses, params: FeatureParams | None = None) -> 
                 continue
             assert wp.scene is not None
             _, glob = sk.forward(poses.rotations[m], poses.root_positions[m], with_globals=True)
-            out[m] = manipulation_features(poses.positions[m], wp.scene, skeleton=sk, rotations=glob, params=params)
+            out[m] = manipulation_features(
+                poses.positions[m], wp.scene, skeleton=sk, rotations=glob, params=params
+            )
     return out
 
 
-def best_single_feature_error(x_train: NDArray, y_train: NDArray, x_test: NDArray, y_test: NDArray) -> dict[str, float]:
+def best_single_feature_error(
+    x_train: NDArray, y_train: NDArray, x_test: NDArray, y_test: NDArray
+) -> dict[str, float]:
     """Test error of the best threshold on each feature alone (fitted on the training set):
     how separable the data is without combining features."""
     out = {}
@@ -128,7 +138,12 @@ class TrainingReport:
         return asdict(self)
 
 
-def train_classifier(seed: int = 0, per_combination: int = 3, report: TrainingReport | None = None, progress: bool = False) -> tuple[ManipulationClassifier, TrainingReport]:
+def train_classifier(
+    seed: int = 0,
+    per_combination: int = 3,
+    report: TrainingReport | None = None,
+    progress: bool = False,
+) -> tuple[ManipulationClassifier, TrainingReport]:
     """The paper's protocol on synthetic data; see the module docstring."""
     report = report or TrainingReport()
     people = participants(10, seed=seed)
@@ -140,7 +155,9 @@ def train_classifier(seed: int = 0, per_combination: int = 3, report: TrainingRe
     order = rng.permutation(len(poses))
     n_tr, n_va, n_te = PAPER_SPLIT
     if len(order) < n_tr + n_va + n_te:
-        raise ValueError(f"train_classifier: {len(order)} poses are fewer than the paper's {sum(PAPER_SPLIT)}")
+        raise ValueError(
+            f"train_classifier: {len(order)} poses are fewer than the paper's {sum(PAPER_SPLIT)}"
+        )
     tr, va, te = order[:n_tr], order[n_tr : n_tr + n_va], order[n_tr + n_va : n_tr + n_va + n_te]
     clf = ManipulationClassifier(seed=seed).fit(x[tr], y[tr])
     report.n_train, report.n_validation, report.n_test = len(tr), len(va), len(te)
@@ -150,7 +167,8 @@ def train_classifier(seed: int = 0, per_combination: int = 3, report: TrainingRe
     pred_te = clf.predict(x[te])
     report.test_error = float(np.mean(pred_te != y[te]))
     report.per_type_test_error = {
-        k: float(np.mean(pred_te[poses.kind[te] == k] != y[te][poses.kind[te] == k])) for k in INTERACTION_TYPES
+        k: float(np.mean(pred_te[poses.kind[te] == k] != y[te][poses.kind[te] == k]))
+        for k in INTERACTION_TYPES
     }
     report.single_feature_test_error = best_single_feature_error(x[tr], y[tr], x[te], y[te])
 
@@ -165,7 +183,9 @@ def train_classifier(seed: int = 0, per_combination: int = 3, report: TrainingRe
     return clf, report
 
 
-def generator_dataset(seed: int = 0, per_combination: int = 4, workplaces: list[Workplace] | None = None) -> tuple[NDArray, NDArray, Poses]:
+def generator_dataset(
+    seed: int = 0, per_combination: int = 4, workplaces: list[Workplace] | None = None
+) -> tuple[NDArray, NDArray, Poses]:
     """Generator inputs and outputs from manipulating poses of the 10 participants."""
     people = participants(10, seed=seed)
     wps = workplaces if workplaces is not None else generator_workplaces()
@@ -181,7 +201,9 @@ def generator_dataset(seed: int = 0, per_combination: int = 4, workplaces: list[
     return np.concatenate(xs), np.concatenate(ys), poses
 
 
-def train_generator(seed: int = 0, report: TrainingReport | None = None) -> tuple[ReferencePoseGenerator, TrainingReport]:
+def train_generator(
+    seed: int = 0, report: TrainingReport | None = None
+) -> tuple[ReferencePoseGenerator, TrainingReport]:
     """Fit the generator; report held-out R², and hand error / penetration of generated poses
     on desk heights and tilts that are not in the training set."""
     report = report or TrainingReport()
@@ -219,8 +241,12 @@ def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[floa
                     "left_hand": wp.on_plane(lat, dep, 0.04),
                     "right_hand": wp.on_plane(-lat, dep, 0.04),
                 }
-                rot, root, res = gen.generate(person.skeleton, wp.edge, wp.forward, wp.normal, wp.floor, hands)
-                worst_hand = max(worst_hand, float(max(res["left_hand"].max(), res["right_hand"].max())))
+                rot, root, res = gen.generate(
+                    person.skeleton, wp.edge, wp.forward, wp.normal, wp.floor, hands
+                )
+                worst_hand = max(
+                    worst_hand, float(max(res["left_hand"].max(), res["right_hand"].max()))
+                )
                 pos = person.skeleton.forward(rot, root)
                 pts = body_points(person.skeleton, pos)
                 sd = wp.scene.closest_points(pts.reshape(-1, 3)).signed_distance
@@ -249,7 +275,9 @@ def read_labels_csv(path: str | Path, frames: int) -> NDArray[np.bool_]:
         try:
             f = int(cols[0])
         except (ValueError, IndexError):
-            raise InputError(f"{p}:{i}: field 'frame': not an integer: {cols[0] if cols else ''!r}") from None
+            raise InputError(
+                f"{p}:{i}: field 'frame': not an integer: {cols[0] if cols else ''!r}"
+            ) from None
         if not 0 <= f < frames:
             raise InputError(f"{p}:{i}: field 'frame': {f} outside the clip's 0..{frames - 1}")
         v = cols[1].lower() if len(cols) > 1 else ""
@@ -258,11 +286,15 @@ def read_labels_csv(path: str | Path, frames: int) -> NDArray[np.bool_]:
         out[f] = v in ("1", "true")
         seen[f] = True
     if not seen.all():
-        raise InputError(f"{p}: {int((~seen).sum())} frames have no label (first: {int(np.flatnonzero(~seen)[0])})")
+        raise InputError(
+            f"{p}: {int((~seen).sum())} frames have no label (first: {int(np.flatnonzero(~seen)[0])})"
+        )
     return out
 
 
-def train_on_captures(manifest: str | Path, seed: int = 0, report: TrainingReport | None = None) -> tuple[ManipulationClassifier, TrainingReport]:
+def train_on_captures(
+    manifest: str | Path, seed: int = 0, report: TrainingReport | None = None
+) -> tuple[ManipulationClassifier, TrainingReport]:
     """Train the classifier on the user's own captures.
 
     ``manifest`` is a JSON file ``{"clips": [{"bvh": "a.bvh", "scene": "office.json",
@@ -302,12 +334,16 @@ def train_on_captures(manifest: str | Path, seed: int = 0, report: TrainingRepor
     n_va = int(round(len(x) * PAPER_SPLIT[1] / total))
     tr, va, te = order[:n_tr], order[n_tr : n_tr + n_va], order[n_tr + n_va :]
     if len(np.unique(y[tr])) < 2 or len(te) == 0:
-        raise InputError(f"{mp}: the captures need both manipulating and other frames, and enough frames to test")
+        raise InputError(
+            f"{mp}: the captures need both manipulating and other frames, and enough frames to test"
+        )
     clf = ManipulationClassifier(seed=seed).fit(x[tr], y[tr])
     report.n_train, report.n_validation, report.n_test = len(tr), len(va), len(te)
     report.C, report.gamma = float(clf.best_params_["C"]), float(clf.best_params_["gamma"])
     report.cv_error = float(clf.cv_error_)
-    report.validation_error = float(np.mean(clf.predict(x[va]) != y[va])) if len(va) else float("nan")
+    report.validation_error = (
+        float(np.mean(clf.predict(x[va]) != y[va])) if len(va) else float("nan")
+    )
     report.test_error = float(np.mean(clf.predict(x[te]) != y[te]))
     report.single_feature_test_error = best_single_feature_error(x[tr], y[tr], x[te], y[te])
     return clf, report

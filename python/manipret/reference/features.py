@@ -18,7 +18,12 @@ RayCaster = Callable[[NDArray, NDArray], tuple[NDArray, NDArray]]
 
 
 def visual_field(
-    heads: NDArray, axes: NDArray, cone: NDArray, cast: RayCaster, task_parts: NDArray, no_hit_distance: float
+    heads: NDArray,
+    axes: NDArray,
+    cone: NDArray,
+    cast: RayCaster,
+    task_parts: NDArray,
+    no_hit_distance: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Visual-field ratio and mean hit distance per pose.
 
@@ -34,7 +39,9 @@ def visual_field(
     dist = np.asarray(dist, dtype=np.float64).reshape(n, r)
     count = hit.sum(axis=1)
     ratio = count / r
-    mean = np.where(count > 0, np.where(hit, dist, 0.0).sum(axis=1) / np.maximum(count, 1), no_hit_distance)
+    mean = np.where(
+        count > 0, np.where(hit, dist, 0.0).sum(axis=1) / np.maximum(count, 1), no_hit_distance
+    )
     return ratio, mean
 
 
