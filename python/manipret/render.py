@@ -159,7 +159,7 @@ def _panel(
         segs = [[(x, lo[1], floor), (x, hi[1], floor)] for x in ticks]
         segs += [[(lo[0], y, floor), (hi[0], y, floor)] for y in yt]
         ax.add_collection3d(Line3DCollection(segs, colors="#d0d0d0", linewidths=0.6))
-    for part in getattr(scene, "parts", []):
+    for part in _furniture(scene):
         v, f = decimate(part.vertices, part.faces)
         tris = _plot(v)[f]
         rgb = PART_COLOURS.get(part.role, PART_COLOURS["other"])
@@ -197,9 +197,15 @@ def _panel(
     ax.set_title(title, fontsize=12)
 
 
+def _furniture(scene: Any) -> list[Any]:
+    """The parts to draw: all but the floor part (the floor is drawn as a grid, and its 20 m
+    quad would swamp the view)."""
+    return [p for p in getattr(scene, "parts", []) if p.name != "floor"]
+
+
 def _extent(scene: Any, pose: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
     pts = [_plot(pose)]
-    pts += [_plot(p.vertices) for p in getattr(scene, "parts", [])]
+    pts += [_plot(p.vertices) for p in _furniture(scene)]
     allp = np.concatenate(pts)
     lo, hi = allp.min(axis=0), allp.max(axis=0)
     floor = getattr(scene, "floor", None)

@@ -159,7 +159,7 @@ def synthetic_workplace(
     depth: float = 0.7,
     yaw: float = 0.0,
     offset: Sequence[float] = (0.0, 0.0, 0.0),
-    seat_distance: float = 0.42,
+    seat_distance: float = 0.34,
 ) -> Workplace:
     """A procedural desk and seat (synthetic furniture; see :mod:`manipret.furniture`).
 
@@ -386,16 +386,22 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
             b.target(name, pt, behind)
         gaze_dir(rng.normal(0, 0.3, n), _u(rng, -0.05, 0.35, n))
     elif kind == "elbow_rest":
-        spine[:] = _u(rng, 0.06, 0.2, n)[:, None]
+        # Leaning on an elbow, people slide forward on the seat.
+        b.targets["Hips"] += fwd * (_u(rng, 0.04, 0.09, n) * s)[:, None] * seated
+        spine[:] = _u(rng, 0.10, 0.25, n)[:, None]
+        pitch += _u(rng, 0.0, 0.15, n)
         side = np.where(rng.random(n) < 0.5, 1.0, -1.0)
-        for name, elbow, sgn in (
-            ("LeftHand", "LeftForeArm", 1.0),
-            ("RightHand", "RightForeArm", -1.0),
-        ):
+        forearm = float(np.linalg.norm(sk.offsets[sk.role("left_hand")]))
+        for name, elbow, sgn in (("LeftHand", "LeftForeArm", 1.0), ("RightHand", "RightForeArm", -1.0)):
             m = side == sgn
-            b.target(elbow, on_desk(sgn * _u(rng, 0.12, 0.22, n), _u(rng, 0.04, 0.14, n), 0.04), m)
-            chin = head_est - UP * (0.14 * s) + fwd * (0.10 * s) + sgn * left * (0.03 * s)
-            b.target(name, chin, m)
+            e = on_desk(sgn * _u(rng, 0.10, 0.2, n), _u(rng, -0.02, 0.07, n), 0.04)
+            b.target(elbow, e, m)
+            # The forearm stands up from the elbow, the chin rests on the hand.
+            up_dir = UP + 0.9 * (-fwd) - sgn * 0.2 * left
+            up_dir = up_dir / np.linalg.norm(up_dir)
+            hand = e + 0.92 * forearm * up_dir
+            b.target(name, hand, m)
+            b.target("Head", hand + UP * (0.05 * s) - fwd * (0.05 * s), m)
         lap(1.0, side < 0)
         lap(-1.0, side > 0)
         gaze_dir(rng.normal(0, 0.45, n), _u(rng, -0.25, 0.2, n))
@@ -432,18 +438,14 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
         yaw_off = np.where(rng.random(n) < 0.5, 1.0, -1.0) * _u(rng, 0.7, 1.35, n)
         gaze_dir(yaw_off, _u(rng, -0.25, 0.15, n))
     elif kind == "head_rest":
-        spine[:] = _u(rng, 0.30, 0.45, n)[:, None]
-        pitch += _u(rng, 0.05, 0.2, n)
-        for name, elbow, sgn in (
-            ("LeftHand", "LeftForeArm", 1.0),
-            ("RightHand", "RightForeArm", -1.0),
-        ):
-            b.target(elbow, on_desk(sgn * _u(rng, 0.18, 0.26, n), _u(rng, 0.10, 0.2, n), 0.04))
-            b.target(name, on_desk(sgn * _u(rng, 0.0, 0.08, n), _u(rng, 0.25, 0.36, n), 0.05))
-        b.target(
-            "Head", on_desk(rng.normal(0, 0.03, n), _u(rng, 0.22, 0.34, n), _u(rng, 0.14, 0.2, n))
-        )
-        gaze_at_desk(rng.normal(0, 0.05, n), _u(rng, 0.20, 0.40, n))
+        b.targets["Hips"] += fwd * (_u(rng, 0.05, 0.10, n) * s)[:, None] * seated
+        spine[:] = _u(rng, 0.35, 0.5, n)[:, None]
+        pitch += _u(rng, 0.15, 0.35, n)
+        for name, elbow, sgn in (("LeftHand", "LeftForeArm", 1.0), ("RightHand", "RightForeArm", -1.0)):
+            b.target(elbow, on_desk(sgn * _u(rng, 0.2, 0.28, n), _u(rng, 0.0, 0.08, n), 0.04))
+            b.target(name, on_desk(sgn * _u(rng, 0.02, 0.08, n), _u(rng, 0.12, 0.22, n), 0.05))
+        b.target("Head", on_desk(rng.normal(0, 0.03, n), _u(rng, -0.08, 0.02, n), _u(rng, 0.18, 0.26, n)))
+        gaze_at_desk(rng.normal(0, 0.05, n), _u(rng, 0.10, 0.30, n))
     else:
         raise InputError(
             f"unknown interaction type {kind!r}; known: {', '.join(INTERACTION_TYPES)}"
@@ -517,12 +519,29 @@ def _solve(
     priorities = {k: 0 for k in b.targets}
     if "Head" in priorities:
         priorities["Head"] = 1
+    targets, weights = dict(b.targets), dict(b.weights)
+    # Elbows hang below the shoulder–hand line and a little outward, as people hold them:
+    # a soft target (priority 1) that keeps the arm's swivel natural.
+    ref_pos = sk.forward(ref, b.pelvis.astype(np.float32))
+    hip_l = ref_pos[:, sk.role("left_thigh")] - ref_pos[:, sk.role("right_thigh")]
+    lateral = hip_l / np.maximum(np.linalg.norm(hip_l, axis=1, keepdims=True), 1e-9)
+    scale = (sk.height or 1.75) / 1.75
+    for hand, elbow, shoulder, side in (
+        ("LeftHand", "LeftForeArm", "left_upper_arm", 1.0),
+        ("RightHand", "RightForeArm", "right_upper_arm", -1.0),
+    ):
+        if elbow in targets or hand not in targets:
+            continue
+        mid = 0.5 * (ref_pos[:, sk.role(shoulder)] + targets[hand])
+        targets[elbow] = mid - UP * (0.14 * scale) + side * lateral * (0.05 * scale)
+        weights[elbow] = weights[hand] * 0.5
+        priorities[elbow] = 1
     res = solve_ik(
         sk,
-        b.targets,
+        targets,
         orientations=b.orientations or None,
         priorities=priorities,
-        weights=b.weights,
+        weights=weights,
         reference=(ref, b.pelvis),
         init=warm if warm is not None else (ref, b.pelvis),
         posture_weight=0.1,
@@ -531,8 +550,9 @@ def _solve(
         sk, res.rotations, res.root_positions, b.gaze if b.gaze is not None else b.pelvis
     )
     worst = np.zeros(b.n, dtype=np.float32)
+    # The worst error over the hard (priority 0) targets; the head's is only a preference.
     for name, r in res.residuals.items():
-        if ":" not in name:
+        if ":" not in name and priorities.get(name, 0) == 0:
             worst = np.maximum(worst, np.where(b.weights.get(name, np.ones(b.n)) > 0, r, 0.0))
     return rot, res.root_positions, worst
 
