@@ -26,7 +26,7 @@ __all__ = ["ManipulationClassifier", "FEATURE_NAMES"]
 KIND = "manipulation-classifier"
 DEFAULT_C_GRID: tuple[float, ...] = (0.1, 1.0, 10.0, 100.0, 1000.0)
 #: gamma acts on standardised features, so values around 1/3 (one over the feature count) matter.
-DEFAULT_GAMMA_GRID: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0)
+DEFAULT_GAMMA_GRID: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0)
 
 
 def _features(X: ArrayLike, name: str = "X") -> NDArray[np.float64]:

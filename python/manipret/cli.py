@@ -345,7 +345,10 @@ def _cmd_train(args: argparse.Namespace) -> int:
     clf.save(out / "classifier.json")
     if not args.data:
         gen, report = train_generator(seed=args.seed, report=report)
-        print(f"generator held-out R2: {report.generator_r2:.4f}")
+        print(
+            f"generator held-out R2: {report.generator_r2:.4f} (mean over outputs), "
+            f"{report.generator_r2_variance_weighted:.4f} (variance-weighted)"
+        )
         print(
             f"generated poses on unseen heights/tilts: hand contact error {report.generator_hand_error_mm:.2f} mm, "
             f"penetration {report.generator_penetration_cm:.2f} cm"

@@ -11,9 +11,10 @@ model serves people of any size:
 Outputs — the pelvis position, the feet relative to the pelvis, and the directions of the
 trunk bones — in the same frame (lateral components are symmetric about zero and left out):
 
-``pelvis_back`` (behind the front edge), ``pelvis_height`` (above the floor), per foot
-``*_forward`` and ``*_down`` relative to the pelvis (all / body height), and per trunk bone
-(the pelvis→head chain in five bones) its unit direction's ``*_f`` and ``*_u`` components.
+``pelvis_back`` (behind the front edge, m), ``pelvis_height`` (above the floor), per foot
+``*_forward`` and ``*_down`` relative to the pelvis (these / body height), and per trunk bone
+(the pelvis→head chain in five bones) the forward component of its unit direction (the
+bones lie in the sagittal plane: the up component follows).
 
 :class:`ReferencePoseGenerator` turns predicted outputs into a full pose: the trunk bones are
 swung onto their directions (FK), then the IK core puts the hands on the given contact points
@@ -31,6 +32,7 @@ from numpy.typing import NDArray
 from .errors import InputError
 from .gaze import _shortest_arc, aim_head
 from .ik import solve_ik
+from .penetration import resolve_penetration
 from .regressor import ReferencePoseRegressor
 from .rotations import (
     limits_euler,
@@ -40,6 +42,7 @@ from .rotations import (
     quat_multiply,
     quat_rotate,
 )
+from .scene import Scene
 from .skeleton import Skeleton
 
 __all__ = [
@@ -67,7 +70,7 @@ GENERATOR_OUTPUTS: tuple[str, ...] = (
     "left_foot_down",
     "right_foot_forward",
     "right_foot_down",
-    *(f"trunk{k}_{c}" for k in range(TRUNK_BONES) for c in ("f", "u")),
+    *(f"trunk{k}_f" for k in range(TRUNK_BONES)),
 )
 
 
@@ -104,7 +107,7 @@ def pose_features(
     normal: NDArray,
     floor: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Generator inputs ``(n, 4)`` and outputs ``(n, 16)`` of poses at one workplace.
+    """Generator inputs ``(n, 4)`` and outputs ``(n, 11)`` of poses at one workplace.
 
     positions : (n, J, 3) world joints (m); globals_ : (n, J, 4) world rotations; edge,
     forward, normal : (3,) the workplace frame (see :class:`manipret.synth.Workplace`)."""
@@ -112,14 +115,16 @@ def pose_features(
     h = _body_height(sk)
     n = positions.shape[0]
     f = forward / np.linalg.norm(forward)
-    task_h = np.full(n, (edge[1] - floor) / h)
+    task_h = np.full(n, edge[1] - floor)
     angle = 0.5 * (
         hand_normal_angle(globals_[:, sk.role("left_hand")], normal)
         + hand_normal_angle(globals_[:, sk.role("right_hand")], normal)
     )
     x = np.stack([task_h, np.full(n, normal @ f), np.full(n, normal[1]), angle], axis=1)
     pelvis = positions[:, sk.role("pelvis")]
-    cols = [((edge - pelvis) @ f) / h, (pelvis[:, 1] - floor) / h]
+    # The pelvis's distance behind the edge is set by the furniture (where the chair stands,
+    # how close one stands), not by body size: it stays in metres.
+    cols = [(edge - pelvis) @ f, (pelvis[:, 1] - floor) / h]
     for foot in ("left_foot", "right_foot"):
         d = positions[:, sk.role(foot)] - pelvis
         cols += [(d @ f) / h, -d[:, 1] / h]
@@ -127,7 +132,7 @@ def pose_features(
     for a, b in zip(chain[:-1], chain[1:], strict=True):
         d = positions[:, b] - positions[:, a]
         d /= np.linalg.norm(d, axis=1, keepdims=True)
-        cols += [d @ f, d[:, 1]]
+        cols.append(d @ f)
     return x, np.stack(cols, axis=1)
 
 
@@ -139,6 +144,18 @@ def _body_height(sk: Skeleton) -> float:
     return float(np.ptp(pos[:, 1]) * 1.06)
 
 
+def _residuals(
+    sk: Skeleton, rot: NDArray, root: NDArray, pts: Mapping[str, NDArray], n: int
+) -> dict[str, NDArray[np.float32]]:
+    pos = sk.forward(rot, root)
+    return {
+        k: np.linalg.norm(pos[:, sk.role(k)] - np.broadcast_to(v, (n, 3)), axis=1).astype(
+            np.float32
+        )
+        for k, v in pts.items()
+    }
+
+
 def _clamp(sk: Skeleton, j: int, q: NDArray) -> NDArray[np.float64]:
     e = np.clip(limits_euler(q), sk.lower[j], sk.upper[j])
     return quat_from_euler(e[..., ::-1], "ZYX")
@@ -147,13 +164,15 @@ def _clamp(sk: Skeleton, j: int, q: NDArray) -> NDArray[np.float64]:
 class ReferencePoseGenerator:
     """MLP (one hidden layer of five cells) + FK/IK: a natural pose for a target task plane."""
 
-    def __init__(self, regressor: ReferencePoseRegressor | None = None, seed: int = 0) -> None:
-        self.regressor = regressor or ReferencePoseRegressor(seed=seed)
+    def __init__(
+        self, regressor: ReferencePoseRegressor | None = None, seed: int = 0, n_init: int = 1
+    ) -> None:
+        self.regressor = regressor or ReferencePoseRegressor(seed=seed, n_init=n_init)
 
     # ------------------------------------------------------------------ training and files
 
     def fit(self, x: NDArray, y: NDArray) -> ReferencePoseGenerator:
-        """Fit on inputs ``(n, 4)`` and outputs ``(n, 16)`` from :func:`pose_features`."""
+        """Fit on inputs ``(n, 4)`` and outputs ``(n, 11)`` from :func:`pose_features`."""
         self.regressor.fit(x, y, input_names=GENERATOR_INPUTS, output_names=GENERATOR_OUTPUTS)
         return self
 
@@ -176,7 +195,7 @@ class ReferencePoseGenerator:
     # ------------------------------------------------------------------------- generation
 
     def predict(self, x: NDArray) -> NDArray[np.float64]:
-        """Outputs ``(n, 16)`` for inputs ``(n, 4)``."""
+        """Outputs ``(n, 11)`` for inputs ``(n, 4)``."""
         return np.asarray(self.regressor.predict(np.asarray(x, dtype=np.float64)), dtype=np.float64)
 
     def generate(
@@ -192,6 +211,7 @@ class ReferencePoseGenerator:
         hand_orientations: Mapping[str, NDArray] | None = None,
         lateral: NDArray | float = 0.0,
         init: tuple[NDArray, NDArray] | None = None,
+        scene: Scene | None = None,
     ) -> tuple[NDArray[np.float32], NDArray[np.float32], dict[str, NDArray[np.float32]]]:
         """Reference poses for ``n`` problems at one target workplace.
 
@@ -200,6 +220,8 @@ class ReferencePoseGenerator:
         may be missing (that hand then hangs where the posture puts it).
         lateral : (n,) offset of the pelvis to the user's left of the edge midpoint, m
         (default: under the hands' midpoint).
+        scene : the target furniture; when given, the body is pushed out of it
+        (:func:`manipret.penetration.resolve_penetration`).
         Returns ``(rotations (n, J, 4), root_positions (n, 3), residuals)``.
         """
         sk = skeleton
@@ -215,7 +237,7 @@ class ReferencePoseGenerator:
         normal = np.asarray(normal, dtype=np.float64)
         x = np.column_stack(
             [
-                np.full(n, (edge[1] - floor) / h),
+                np.full(n, edge[1] - floor),
                 np.full(n, normal @ f),
                 np.full(n, normal[1]),
                 np.broadcast_to(np.asarray(hand_normal_angle, dtype=np.float64), (n,)),
@@ -228,7 +250,7 @@ class ReferencePoseGenerator:
             if np.isscalar(lateral) and lateral == 0.0
             else np.broadcast_to(lateral, (n,))
         )
-        pelvis = edge + np.outer(lat, left) - np.outer(y[:, 0] * h, f)
+        pelvis = edge + np.outer(lat, left) - np.outer(y[:, 0], f)
         pelvis[:, 1] = floor + y[:, 1] * h
 
         # Trunk: swing each bone onto its predicted direction, pelvis first (facing forward).
@@ -237,7 +259,8 @@ class ReferencePoseGenerator:
         rot = np.asarray(sk.rest_rotations(n), dtype=np.float64)
         rot[:, chain[0]] = quat_from_axis_angle(np.broadcast_to(UP, (n, 3)), np.full(n, yaw))
         for k, (a, b) in enumerate(zip(chain[:-1], chain[1:], strict=True)):
-            want = y[:, 6 + 2 * k, None] * f + y[:, 7 + 2 * k, None] * UP
+            fk = np.clip(y[:, 6 + k, None], -0.99, 0.99)
+            want = fk * f + np.sqrt(1.0 - fk * fk) * UP
             want /= np.maximum(np.linalg.norm(want, axis=1, keepdims=True), 1e-9)
             pos, glob = sk.forward(
                 rot.astype(np.float32), pelvis.astype(np.float32), with_globals=True
@@ -261,6 +284,23 @@ class ReferencePoseGenerator:
             ft[:, 1] = floor + max(ankle, 0.02)
             targets[foot] = ft
             priorities[foot] = 1
+        # Toes on the floor ahead of the ankles, fingertips just above the work surface:
+        # soft targets that keep the feet flat and the fingers out of the desk.
+        for foot, toe in (("left_foot", "left_toe"), ("right_foot", "right_toe")):
+            if toe in sk.roles:
+                reach = float(np.linalg.norm(sk.offsets[sk.role(toe)]))
+                tt = targets[foot] + reach * 0.97 * f
+                tt[:, 1] = floor + 0.015
+                targets[toe], priorities[toe] = tt, 1
+        depth_axis = f - (f @ normal) * normal
+        depth_axis /= np.linalg.norm(depth_axis)
+        for hand, end in (("left_hand", "left_hand_end"), ("right_hand", "right_hand_end")):
+            if hand in pts and end in sk.roles:
+                reach = float(np.linalg.norm(sk.offsets[sk.role(end)]))
+                base = np.broadcast_to(pts[hand], (n, 3))
+                lift = (base - edge) @ normal  # the hand's height above the surface
+                tip = base + reach * 0.95 * depth_axis - np.outer(lift - 0.015, normal)
+                targets[end], priorities[end] = tip, 1
         for role in ("chest", "neck"):
             targets[role] = pos[:, sk.role(role)]
             priorities[role] = 2
@@ -276,5 +316,19 @@ class ReferencePoseGenerator:
             init=init if init is not None else (rot32, pelvis.astype(np.float32)),
             posture_weight=0.1,
         )
-        rot_out = aim_head(sk, res.rotations, res.root_positions, mid)
-        return rot_out, res.root_positions, res.residuals
+        rot_out, root_out = res.rotations, res.root_positions
+        if scene is not None:
+            rot_out, root_out = resolve_penetration(
+                sk,
+                rot_out,
+                root_out,
+                scene,
+                targets,
+                priorities,
+                (rot32, pelvis.astype(np.float32)),
+            )
+            res = _residuals(sk, rot_out, root_out, pts, n)
+        else:
+            res = res.residuals
+        rot_out = aim_head(sk, rot_out, root_out, mid)
+        return rot_out, root_out, res

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -265,6 +266,25 @@ def _hand_rotation(
     return quat_multiply(quat_from_axis_angle(np.broadcast_to(f, (n, 3)), -side * roll), base)
 
 
+class _Shrunk:
+    """A random generator whose spreads are scaled by ``variation`` about their centres: the
+    same rules with less natural variation (the generator's training data, where each person
+    settles into their own posture at each desk height)."""
+
+    def __init__(self, rng: np.random.Generator, variation: float) -> None:
+        self.rng, self.v = rng, float(variation)
+
+    def uniform(self, lo: float, hi: float, n: int) -> NDArray[np.float64]:
+        c = 0.5 * (lo + hi)
+        return c + (self.rng.uniform(lo, hi, n) - c) * self.v
+
+    def normal(self, mu: float, sd: float, n: int) -> NDArray[np.float64]:
+        return self.rng.normal(mu, sd * self.v, n)
+
+    def random(self, n: int) -> NDArray[np.float64]:
+        return self.rng.random(n)
+
+
 def _u(rng: np.random.Generator, lo: float, hi: float, n: int) -> NDArray[np.float64]:
     return rng.uniform(lo, hi, n)
 
@@ -284,7 +304,7 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
         pelvis = wp.seat + UP * (0.085 * s) + fwd * rng.normal(0.02, 0.03, n)[:, None]
         pelvis = pelvis + left * rng.normal(0.0, 0.02, n)[:, None]
     else:
-        stand_back = _u(rng, 0.18, 0.30, n) * s
+        stand_back = _u(rng, 0.18, 0.30, n)
         pelvis = wp.edge - fwd * stand_back[:, None]
         pelvis[:, 1] = wp.floor + 0.545 * h - _u(rng, 0.0, 0.02, n)
         pelvis = pelvis + left * rng.normal(0.0, 0.03, n)[:, None]
@@ -392,7 +412,10 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
         pitch += _u(rng, 0.0, 0.15, n)
         side = np.where(rng.random(n) < 0.5, 1.0, -1.0)
         forearm = float(np.linalg.norm(sk.offsets[sk.role("left_hand")]))
-        for name, elbow, sgn in (("LeftHand", "LeftForeArm", 1.0), ("RightHand", "RightForeArm", -1.0)):
+        for name, elbow, sgn in (
+            ("LeftHand", "LeftForeArm", 1.0),
+            ("RightHand", "RightForeArm", -1.0),
+        ):
             m = side == sgn
             e = on_desk(sgn * _u(rng, 0.10, 0.2, n), _u(rng, -0.02, 0.07, n), 0.04)
             b.target(elbow, e, m)
@@ -438,18 +461,29 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
         yaw_off = np.where(rng.random(n) < 0.5, 1.0, -1.0) * _u(rng, 0.7, 1.35, n)
         gaze_dir(yaw_off, _u(rng, -0.25, 0.15, n))
     elif kind == "head_rest":
-        b.targets["Hips"] += fwd * (_u(rng, 0.05, 0.10, n) * s)[:, None] * seated
-        spine[:] = _u(rng, 0.35, 0.5, n)[:, None]
-        pitch += _u(rng, 0.15, 0.35, n)
-        for name, elbow, sgn in (("LeftHand", "LeftForeArm", 1.0), ("RightHand", "RightForeArm", -1.0)):
+        # Head down on the forearms: slid forward on the seat, trunk folded over the desk.
+        b.targets["Hips"] += fwd * (_u(rng, 0.08, 0.14, n) * s)[:, None] * seated
+        spine[:] = _u(rng, 0.45, 0.6, n)[:, None]
+        pitch += _u(rng, 0.3, 0.5, n)
+        for name, elbow, sgn in (
+            ("LeftHand", "LeftForeArm", 1.0),
+            ("RightHand", "RightForeArm", -1.0),
+        ):
             b.target(elbow, on_desk(sgn * _u(rng, 0.2, 0.28, n), _u(rng, 0.0, 0.08, n), 0.04))
             b.target(name, on_desk(sgn * _u(rng, 0.02, 0.08, n), _u(rng, 0.12, 0.22, n), 0.05))
-        b.target("Head", on_desk(rng.normal(0, 0.03, n), _u(rng, -0.08, 0.02, n), _u(rng, 0.18, 0.26, n)))
-        gaze_at_desk(rng.normal(0, 0.05, n), _u(rng, 0.10, 0.30, n))
+        b.target(
+            "Head", on_desk(rng.normal(0, 0.03, n), _u(rng, 0.0, 0.1, n), _u(rng, 0.12, 0.2, n))
+        )
+        gaze_at_desk(rng.normal(0, 0.05, n), _u(rng, 0.05, 0.2, n))
     else:
         raise InputError(
             f"unknown interaction type {kind!r}; known: {', '.join(INTERACTION_TYPES)}"
         )
+
+    if INTERACTION_TYPES[kind]:
+        # At a desk below the elbows people bend forward more; above them, less.
+        elbow_h = pelvis[:, 1] + 0.085 * h
+        spine += np.clip(0.6 * (elbow_h - wp.edge[1]), -0.03, 0.1)[:, None]
 
     # Any hand no rule placed rests on the lap.
     for name, side in (("LeftHand", 1.0), ("RightHand", -1.0)):
@@ -563,9 +597,13 @@ def synthesize_poses(
     people: Sequence[Participant],
     per_combination: int,
     seed: int = 0,
+    variation: float = 1.0,
 ) -> Poses:
-    """Poses for every (kind, workplace, participant) combination, ``per_combination`` each."""
-    rng = np.random.default_rng(seed)
+    """Poses for every (kind, workplace, participant) combination, ``per_combination`` each.
+
+    ``variation`` scales the random spread of every rule (1: natural variation)."""
+    base = np.random.default_rng(seed)
+    rng: Any = base if variation == 1.0 else _Shrunk(base, variation)
     out: dict[str, list] = {k: [] for k in ("rot", "root", "pos", "kind", "pi", "wi", "res")}
     for pi, person in enumerate(people):
         for wi, wp in enumerate(workplaces):

@@ -24,7 +24,6 @@ from .features import FEATURE_NAMES, FeatureParams, manipulation_features
 from .generator import ReferencePoseGenerator, pose_features
 from .synth import (
     INTERACTION_TYPES,
-    MANIPULATING,
     Poses,
     Workplace,
     participants,
@@ -65,14 +64,15 @@ def classifier_workplaces() -> list[Workplace]:
 def generator_workplaces(
     heights: NDArray | None = None, tilts: tuple[float, ...] = (0.0, 15.0, 30.0)
 ) -> list[Workplace]:
-    """Desk heights at equal intervals (default 0.60–1.20 m, 13 of them) × tilts; the user sits
-    on a chair at desks below 0.86 m and stands at higher ones."""
+    """Desk heights at equal intervals (default 0.60–1.20 m, 13 of them) × tilts. The user
+    sits on a chair at desks below 0.86 m, on a stool (seat 0.27 m below the desk) up to
+    1.0 m, and stands at higher ones."""
     heights = np.linspace(0.60, 1.20, 13) if heights is None else heights
-    return [
-        synthetic_workplace(float(h), t, "chair" if h < 0.86 else "none")
-        for h in heights
-        for t in tilts
-    ]
+    return [synthetic_workplace(float(h), t, _seat_for(float(h))) for h in heights for t in tilts]
+
+
+def _seat_for(desk_height: float) -> str:
+    return "chair" if desk_height < 0.86 else ("stool" if desk_height <= 1.0 else "none")
 
 
 def pose_dataset_features(poses: Poses, params: FeatureParams | None = None) -> NDArray[np.float32]:
@@ -130,6 +130,7 @@ class TrainingReport:
     n_held_out: int = 0
     single_feature_test_error: dict[str, float] = field(default_factory=dict)
     generator_r2: float = 0.0
+    generator_r2_variance_weighted: float = 0.0
     generator_hand_error_mm: float = 0.0
     generator_penetration_cm: float = 0.0
     per_type_test_error: dict[str, float] = field(default_factory=dict)
@@ -183,13 +184,29 @@ def train_classifier(
     return clf, report
 
 
+#: Interaction types and variation of the generator's training poses: the paper's
+#: participants worked at each desk height; here they type and write, each settling into
+#: a posture with a quarter of the classifier data's random spread.
+GENERATOR_KINDS = ("typing", "writing")
+GENERATOR_VARIATION = 0.25
+#: Random restarts of the MLP fit (the best on the training data is kept).
+GENERATOR_RESTARTS = 4
+
+
 def generator_dataset(
     seed: int = 0, per_combination: int = 4, workplaces: list[Workplace] | None = None
 ) -> tuple[NDArray, NDArray, Poses]:
     """Generator inputs and outputs from manipulating poses of the 10 participants."""
     people = participants(10, seed=seed)
     wps = workplaces if workplaces is not None else generator_workplaces()
-    poses = synthesize_poses(list(MANIPULATING), wps, people, per_combination, seed=seed + 1)
+    poses = synthesize_poses(
+        list(GENERATOR_KINDS),
+        wps,
+        people,
+        per_combination,
+        seed=seed + 1,
+        variation=GENERATOR_VARIATION,
+    )
     xs, ys = [], []
     for wi, wp in enumerate(poses.workplaces):
         for pi, sk in enumerate(poses.skeletons):
@@ -211,13 +228,24 @@ def train_generator(
     rng = np.random.default_rng(seed)
     order = rng.permutation(len(x))
     cut = int(0.8 * len(x))
-    gen = ReferencePoseGenerator(seed=seed).fit(x[order[:cut]], y[order[:cut]])
-    report.generator_r2 = gen.score(x[order[cut:]], y[order[cut:]])
+    gen = ReferencePoseGenerator(seed=seed, n_init=GENERATOR_RESTARTS).fit(
+        x[order[:cut]], y[order[:cut]]
+    )
+    from sklearn.metrics import r2_score
+
+    held_x, held_y = x[order[cut:]], y[order[cut:]]
+    report.generator_r2 = gen.score(held_x, held_y)
+    # The same R² with each output weighted by its variance: the share of the pose variation
+    # explained (sit/stand and pelvis height dominate; the uniform mean above weighs every
+    # output alike, including small trunk-direction changes that vary from person to person).
+    report.generator_r2_variance_weighted = float(
+        r2_score(held_y, gen.predict(held_x), multioutput="variance_weighted")
+    )
     hand_err, pen = evaluate_generator(gen, seed=seed)
     report.generator_hand_error_mm = hand_err * 1000.0
     report.generator_penetration_cm = pen * 100.0
     # Refit on everything for the shipped model.
-    gen = ReferencePoseGenerator(seed=seed).fit(x, y)
+    gen = ReferencePoseGenerator(seed=seed, n_init=GENERATOR_RESTARTS).fit(x, y)
     return gen, report
 
 
@@ -231,7 +259,7 @@ def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[floa
     worst_hand, worst_pen = 0.0, 0.0
     for h in (0.655, 0.805, 0.955, 1.105):
         for tilt in (7.5, 22.5):
-            wp = synthetic_workplace(h, tilt, "none")
+            wp = synthetic_workplace(h, tilt, _seat_for(h))
             assert wp.scene is not None
             for person in people[::3]:
                 n = 4
@@ -242,7 +270,7 @@ def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[floa
                     "right_hand": wp.on_plane(-lat, dep, 0.04),
                 }
                 rot, root, res = gen.generate(
-                    person.skeleton, wp.edge, wp.forward, wp.normal, wp.floor, hands
+                    person.skeleton, wp.edge, wp.forward, wp.normal, wp.floor, hands, scene=wp.scene
                 )
                 worst_hand = max(
                     worst_hand, float(max(res["left_hand"].max(), res["right_hand"].max()))
