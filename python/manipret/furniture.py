@@ -37,7 +37,7 @@ def _box(extents: Sequence[float], center: Sequence[float], tilt_x: float = 0.0)
 def _part(
     name: str, role: str, boxes: list[trimesh.Trimesh], position: ArrayLike, yaw: float
 ) -> Part:
-    m = trimesh.util.concatenate(boxes)
+    m: trimesh.Trimesh = trimesh.util.concatenate(boxes)  # type: ignore[assignment]
     v = np.asarray(m.vertices) @ yaw_matrix(yaw).T + np.asarray(position, dtype=np.float64)
     return Part(name, role, v.astype(np.float32), np.asarray(m.faces, dtype=np.int32))
 

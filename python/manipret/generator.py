@@ -304,9 +304,9 @@ class ReferencePoseGenerator:
         for role in ("chest", "neck"):
             targets[role] = pos[:, sk.role(role)]
             priorities[role] = 2
-        for k, v in pts.items():
-            targets[k] = np.broadcast_to(v, (n, 3))
-            priorities[k] = 0
+        for hand_name, v in pts.items():
+            targets[hand_name] = np.broadcast_to(v, (n, 3))
+            priorities[hand_name] = 0
         res = solve_ik(
             sk,
             targets,
@@ -327,8 +327,8 @@ class ReferencePoseGenerator:
                 priorities,
                 (rot32, pelvis.astype(np.float32)),
             )
-            res = _residuals(sk, rot_out, root_out, pts, n)
+            residuals = _residuals(sk, rot_out, root_out, pts, n)
         else:
-            res = res.residuals
+            residuals = res.residuals
         rot_out = aim_head(sk, rot_out, root_out, mid)
-        return rot_out, root_out, res
+        return rot_out, root_out, residuals

@@ -44,6 +44,7 @@ from .generator import ReferencePoseGenerator, _body_height, hand_normal_angle
 from .ik import solve_ik
 from .metrics import QualityReport, body_points, foot_contacts
 from .motion import Motion
+from .penetration import resolve_penetration
 from .rotations import quat_from_axis_angle, quat_multiply, quat_slerp
 from .scene import Scene
 from .surfaces import sample_points, support_regions, task_plane
@@ -76,8 +77,8 @@ class RetargetOptions:
     label_min_duration: float = 0.4
     transition: float = 0.6
     seat_reach: float = 0.12
-    penetration_margin: float = 0.01
-    penetration_passes: int = 2
+    penetration_margin: float = 0.02
+    penetration_passes: int = 4
     posture_weight: float = 0.1
 
 
@@ -263,6 +264,25 @@ def retarget(
             return "support"
         return "auxiliary"
 
+    # Where each contact joint goes in the target: the transferred position, moved along the
+    # corresponding surface's normal so that its distance to that surface is the source's
+    # (descriptors blend many samples; this keeps a contact exact on a tilted or curved part).
+    snapped = moved[:, cj].astype(np.float64).copy()
+    for sp, tp in part_map.items():
+        if tp is None:
+            continue
+        m = src_part == sp
+        if not m.any():
+            continue
+        q = _closest_on_part(target, tp, snapped[m])
+        # The nearest source surface may be another piece of the part (a backrest behind the
+        # pelvis): never seat the pelvis closer to the target than the flesh under it allows.
+        clear = np.array(
+            [CONTACT_CLEARANCE[r] * scale if r == "pelvis" else 0.0 for r in contact_roles]
+        )
+        keep = np.maximum(src_dist[m], np.broadcast_to(clear, m.shape)[m])
+        snapped[m] = q.point + q.normal * keep[:, None]
+
     # Stance feet (source): pinned in the target where they land.
     stance = foot_contacts(src_pos, sk, source.floor, motion.fps)
 
@@ -305,7 +325,7 @@ def retarget(
     change = np.flatnonzero(np.diff(labels.astype(np.int8))) + 1
     foot_pin: dict[str, NDArray | None] = {"left_foot": None, "right_foot": None}
     warm: tuple[NDArray, NDArray] | None = None
-    foot_roles = [r for r in ("left_foot", "right_foot") if r in sk.roles]
+    foot_roles: list[str] = [r for r in ("left_foot", "right_foot") if r in sk.roles]
     for f in range(n_frames):
         # Blend weight toward the manipulating branch: 0/1 away from changes, smooth near.
         alpha = float(labels[f])
@@ -317,18 +337,26 @@ def retarget(
         targets: dict[str, NDArray] = {}
         prio: dict[str, int] = {}
         frame_status: list[tuple[int, str]] = []
-        # Stance feet stay where they landed (support contacts of both branches).
+        # Stance feet stay where they landed (support contacts of both branches). A foot that
+        # lands this frame may still move out of the furniture; it is pinned where it ends up.
+        landing: set[str] = set()
         for k, r in enumerate(foot_roles):
             planted = bool(stance[f, k]) if stance.ndim == 2 else False
+            toe = r.replace("foot", "toe")
+            pinned = [r] + ([toe] if toe in sk.roles else [])
             if planted:
                 if foot_pin[r] is None:
-                    p = moved[f, sk.role(r)].copy()
-                    p[1] = max(
-                        p[1], tgt_wp.floor + (src_pos[f, sk.role(r), 1] - (source.floor or 0.0))
-                    )
-                    foot_pin[r] = p
-                targets[r] = foot_pin[r]
-                prio[r] = 0
+                    landing.update(pinned)
+                    # Ankle and toe land at their source heights above the target floor.
+                    pin = moved[f, [sk.role(j) for j in pinned]].astype(np.float64).copy()
+                    src_h = src_pos[f, [sk.role(j) for j in pinned], 1] - (source.floor or 0.0)
+                    pin[:, 1] = tgt_wp.floor + src_h
+                    foot_pin[r] = pin
+                pin_now = foot_pin[r]
+                assert pin_now is not None
+                for j, p in zip(pinned, pin_now, strict=True):
+                    targets[j] = p
+                    prio[j] = 0
             else:
                 foot_pin[r] = None
         manip_w = alpha > 0.5
@@ -339,7 +367,7 @@ def retarget(
             kind = kind_of(r, part, bool(labels[f]))
             status = "ignored"
             if kind == "manipulation":
-                targets[r] = moved[f, sk.role(r)]
+                targets[r] = snapped[f, k]
                 prio[r] = 0
                 status = "kept"
             elif kind == "support":
@@ -352,7 +380,7 @@ def retarget(
                 elif manip_w and r == "pelvis":
                     reach = np.linalg.norm(moved[f, pelvis_j] - gen_root[f]) if labels[f] else 0.0
                     if reach <= opt.seat_reach * scale:
-                        targets[r] = moved[f, sk.role(r)]
+                        targets[r] = snapped[f, k]
                         prio[r] = 1
                         status = "kept"
                     else:
@@ -360,7 +388,7 @@ def retarget(
                 elif manip_w:
                     status = "sacrificed"
                 else:
-                    targets[r] = moved[f, sk.role(r)]
+                    targets[r] = snapped[f, k]
                     prio[r] = 0
                     status = "kept"
             frame_status.append((k, status))
@@ -391,8 +419,20 @@ def retarget(
         if "pelvis" not in targets:
             targets["pelvis"] = r_root
             prio["pelvis"] = 2
+        # One key per joint: roles become joint names.
+        targets = {sk.roles.get(k, k): v for k, v in targets.items()}
+        prio = {sk.roles.get(k, k): v for k, v in prio.items()}
         init = warm if warm is not None else (r_rot, r_root)
-        rot_f, root_f = _solve_frame(sk, targets, prio, r_rot, r_root, init, target, opt)
+        soft = frozenset(sk.roles.get(j, j) for j in landing)
+        rot_f, root_f = _solve_frame(sk, targets, prio, r_rot, r_root, init, target, opt, soft)
+        if landing:
+            solved = sk.forward(rot_f, root_f)
+            for r in foot_roles:
+                pin = foot_pin[r]
+                if pin is not None and r in landing:
+                    toe = r.replace("foot", "toe")
+                    joints = [r] + ([toe] if toe in sk.roles else [])
+                    foot_pin[r] = solved[[sk.role(j) for j in joints]].astype(np.float64)
         out_rot[f], out_root[f] = rot_f, root_f
         warm = (rot_f, root_f)
         if progress is not None:
@@ -439,48 +479,21 @@ def _solve_frame(
     init: tuple,
     scene: Scene,
     opt: RetargetOptions,
+    soft: frozenset[str] = frozenset(),
 ) -> tuple[NDArray, NDArray]:
     """One prioritised IK solve, then push-out rounds for body points inside furniture."""
     tg = {k: np.asarray(v, dtype=np.float64)[None] for k, v in targets.items()}
+    ref = (ref_rot[None].astype(np.float32), ref_root[None].astype(np.float32))
     res = solve_ik(
-        sk, tg, priorities=prio, reference=(ref_rot[None], ref_root[None]),
+        sk, tg, priorities=prio, reference=ref,
         init=(np.asarray(init[0])[None], np.asarray(init[1])[None]), posture_weight=opt.posture_weight,
     )  # fmt: skip
-    rot, root = res.rotations[0], res.root_positions[0]
-    for _ in range(opt.penetration_passes):
-        pos = sk.forward(rot, root)
-        pts, owner = _points_with_owner(sk, pos)
-        cp = scene.closest_points(pts)
-        inside = cp.signed_distance < -1e-3
-        if not inside.any():
-            break
-        extra = dict(tg)
-        extra_p = dict(prio)
-        for j in np.unique(owner[inside]):
-            name = sk.names[j]
-            if name in extra:
-                continue
-            m = inside & (owner == j)
-            k = int(np.argmin(cp.signed_distance[m]))
-            push = (-cp.signed_distance[m][k] + opt.penetration_margin) * cp.normal[m][k]
-            extra[name] = (pos[j] + push)[None]
-            extra_p[name] = 1
-        res = solve_ik(
-            sk, extra, priorities=extra_p, reference=(ref_rot[None], ref_root[None]),
-            init=(rot[None], root[None]), posture_weight=opt.posture_weight,
-        )  # fmt: skip
-        rot, root = res.rotations[0], res.root_positions[0]
-    return rot, root
-
-
-def _points_with_owner(sk, pos: NDArray) -> tuple[NDArray, NDArray]:
-    """Body points along bones (as :func:`manipret.metrics.body_points`) and, per point, the
-    child joint of its bone (the joint IK moves to take the point out)."""
-    from .metrics import body_point_joints
-
-    pts = body_points(sk, pos[None])[0]
-    owner = body_point_joints(sk)
-    return pts, owner
+    rot, root = resolve_penetration(
+        sk, res.rotations, res.root_positions, scene, tg, prio, ref,
+        passes=opt.penetration_passes, margin=opt.penetration_margin,
+        posture_weight=opt.posture_weight, soft=soft,
+    )  # fmt: skip
+    return rot[0], root[0]
 
 
 def _contact_table(
@@ -526,12 +539,19 @@ def _contact_table(
     return contacts, np.nan_to_num(c_src, nan=0.0), np.nan_to_num(c_tgt, nan=0.0), c_kept, c_kind
 
 
+def _closest_on_part(scene: Scene, part: int, points: NDArray):
+    """Closest points of ``points (n, 3)`` on one part of ``scene`` (a cached one-part scene)."""
+    cache: dict = scene._extra.setdefault("part_scenes", {})  # type: ignore[assignment]
+    if part not in cache:
+        cache[part] = Scene(
+            [scene.parts[part]], floor=None, name=f"{scene.name}/{scene.parts[part].name}"
+        )
+    return cache[part].closest_points(np.asarray(points, dtype=np.float32))
+
+
 def _distance_to_part(scene: Scene, part: int, points: NDArray) -> NDArray:
     """Unsigned distance of ``points (n, 3)`` to one part of ``scene``."""
-    sub = Scene([scene.parts[part]], floor=None, name=f"{scene.name}/{scene.parts[part].name}")
-    cache: dict = scene._extra.setdefault("part_scenes", {})  # type: ignore[assignment]
-    sub = cache.setdefault(part, sub)
-    return np.asarray(sub.closest_points(points).distance, dtype=np.float64)
+    return np.asarray(_closest_on_part(scene, part, points).distance, dtype=np.float64)
 
 
 def retarget_pose(

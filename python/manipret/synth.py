@@ -240,11 +240,11 @@ class _Batch:
     orientations: dict[str, NDArray[np.float64]] = field(default_factory=dict)
     gaze: NDArray[np.float64] | None = None
 
-    def target(self, name: str, where: NDArray, mask: NDArray | None = None) -> None:
+    def target(self, name: str, where: NDArray, mask: NDArray | bool | None = None) -> None:
         if name not in self.targets:
             self.targets[name] = np.zeros((self.n, 3))
             self.weights[name] = np.zeros(self.n)
-        m = np.ones(self.n, dtype=bool) if mask is None else mask
+        m = np.ones(self.n, dtype=bool) if mask is None else np.broadcast_to(np.asarray(mask, dtype=bool), (self.n,))
         self.targets[name][m] = where[m] if where.ndim == 2 else where
         self.weights[name][m] = 1.0
 
@@ -336,7 +336,7 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
         b.orientations["LeftHand"] = _hand_rotation(fwd, wp.normal, 1.0, roll)
         b.orientations["RightHand"] = _hand_rotation(fwd, wp.normal, -1.0, roll)
 
-    def lap(side: float, mask: NDArray | None = None) -> None:
+    def lap(side: float, mask: NDArray | bool | None = None) -> None:
         pt = pelvis + fwd * (0.22 * s) + side * left * (0.10 * s) + UP * (0.10 * s)
         if not seated:
             pt = pelvis + fwd * (0.10 * s) + side * left * (0.17 * s) - UP * (0.12 * s)
@@ -410,13 +410,13 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
         b.targets["Hips"] += fwd * (_u(rng, 0.04, 0.09, n) * s)[:, None] * seated
         spine[:] = _u(rng, 0.10, 0.25, n)[:, None]
         pitch += _u(rng, 0.0, 0.15, n)
-        side = np.where(rng.random(n) < 0.5, 1.0, -1.0)
+        which = np.where(rng.random(n) < 0.5, 1.0, -1.0)
         forearm = float(np.linalg.norm(sk.offsets[sk.role("left_hand")]))
         for name, elbow, sgn in (
             ("LeftHand", "LeftForeArm", 1.0),
             ("RightHand", "RightForeArm", -1.0),
         ):
-            m = side == sgn
+            m = which == sgn
             e = on_desk(sgn * _u(rng, 0.10, 0.2, n), _u(rng, -0.02, 0.07, n), 0.04)
             b.target(elbow, e, m)
             # The forearm stands up from the elbow, the chin rests on the hand.
@@ -425,22 +425,22 @@ def _rules(kind: str, wp: Workplace, p: Participant, n: int, rng: np.random.Gene
             hand = e + 0.92 * forearm * up_dir
             b.target(name, hand, m)
             b.target("Head", hand + UP * (0.05 * s) - fwd * (0.05 * s), m)
-        lap(1.0, side < 0)
-        lap(-1.0, side > 0)
+        lap(1.0, which < 0)
+        lap(-1.0, which > 0)
         gaze_dir(rng.normal(0, 0.45, n), _u(rng, -0.25, 0.2, n))
     elif kind == "phone_call":
         spine[:] = _u(rng, -0.05, 0.1, n)[:, None]
-        side = np.where(rng.random(n) < 0.5, 1.0, -1.0)
+        which = np.where(rng.random(n) < 0.5, 1.0, -1.0)
         for name, sgn in (("LeftHand", 1.0), ("RightHand", -1.0)):
             ear = head_est + sgn * left * (0.09 * s) - UP * (0.02 * s) + fwd * (0.03 * s)
-            b.target(name, ear, side == sgn)
+            b.target(name, ear, which == sgn)
         on_lap = rng.random(n) < 0.6
-        lap(1.0, (side < 0) & on_lap)
-        lap(-1.0, (side > 0) & on_lap)
+        lap(1.0, (which < 0) & on_lap)
+        lap(-1.0, (which > 0) & on_lap)
         edge_l = on_desk(_u(rng, 0.1, 0.25, n), _u(rng, 0.0, 0.1, n), 0.04)
         edge_r = on_desk(-_u(rng, 0.1, 0.25, n), _u(rng, 0.0, 0.1, n), 0.04)
-        b.target("LeftHand", edge_l, (side < 0) & ~on_lap)
-        b.target("RightHand", edge_r, (side > 0) & ~on_lap)
+        b.target("LeftHand", edge_l, (which < 0) & ~on_lap)
+        b.target("RightHand", edge_r, (which > 0) & ~on_lap)
         yaw_off = np.where(rng.random(n) < 0.5, 1.0, -1.0) * _u(rng, 0.25, 1.0, n)
         gaze_dir(yaw_off, _u(rng, -0.15, 0.25, n))
     elif kind == "stretching":

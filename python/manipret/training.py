@@ -162,6 +162,7 @@ def train_classifier(
     tr, va, te = order[:n_tr], order[n_tr : n_tr + n_va], order[n_tr + n_va : n_tr + n_va + n_te]
     clf = ManipulationClassifier(seed=seed).fit(x[tr], y[tr])
     report.n_train, report.n_validation, report.n_test = len(tr), len(va), len(te)
+    assert clf.best_params_ is not None and clf.cv_error_ is not None
     report.C, report.gamma = float(clf.best_params_["C"]), float(clf.best_params_["gamma"])
     report.cv_error = float(clf.cv_error_)
     report.validation_error = float(np.mean(clf.predict(x[va]) != y[va]))
@@ -367,6 +368,7 @@ def train_on_captures(
         )
     clf = ManipulationClassifier(seed=seed).fit(x[tr], y[tr])
     report.n_train, report.n_validation, report.n_test = len(tr), len(va), len(te)
+    assert clf.best_params_ is not None and clf.cv_error_ is not None
     report.C, report.gamma = float(clf.best_params_["C"]), float(clf.best_params_["gamma"])
     report.cv_error = float(clf.cv_error_)
     report.validation_error = (

@@ -126,7 +126,7 @@ pub fn manipulation_features(
             "manipulation_features: bones and radii differ in length",
         ));
     }
-    let j = if n > 0 { joints.len() / n } else { 0 };
+    let j = joints.len().checked_div(n).unwrap_or(0);
     if let Some(bad) = setup.bones.iter().flatten().find(|&&b| b as usize >= j) {
         return Err(Error::input(format!(
             "manipulation_features: bone joint {bad} out of range for {j} joints"
