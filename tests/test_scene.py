@@ -45,7 +45,8 @@ def _write(tmp: Path, doc: dict | str, mesh: str | None = BOX_OBJ, name: str = "
 
 
 def _one(**part: object) -> dict:
-    spec = {"name": "box", "role": "task", "mesh": "box.obj"}
+    # Role "other": a task part must have a work surface at reach height (tested below).
+    spec = {"name": "box", "role": "other", "mesh": "box.obj"}
     spec.update(part)
     return {"floor": None, "parts": [spec]}
 
@@ -127,7 +128,7 @@ def test_z_up_becomes_y_up(tmp_path):
     doc = {
         "up": "z",
         "floor": 0.5,
-        "parts": [{"name": "b", "role": "task", "mesh": "box.obj", "position": [0, 0, 1]}],
+        "parts": [{"name": "b", "role": "other", "mesh": "box.obj", "position": [0, 0, 1]}],
     }
     s = Scene.from_file(_write(tmp_path, doc))
     lo, hi = s.parts[0].bounds
@@ -156,7 +157,7 @@ def test_task_plane_override_in_scene_units(tmp_path):
     doc = {
         "units": "cm",
         "up": "z",
-        **_one(task_plane={"point": [10, 20, 30], "normal": [0, 0, 2]}),
+        **_one(role="task", task_plane={"point": [10, 20, 30], "normal": [0, 0, 2]}),
     }
     tp = Scene.from_file(_write(tmp_path, doc)).parts[0].task_plane
     assert tp is not None

@@ -41,7 +41,13 @@ from .surfaces import (
     tangent_frames,
 )
 
-__all__ = ["RegionReport", "Correspondence", "correspond", "snap_to_surface"]
+__all__ = [
+    "RegionReport",
+    "Correspondence",
+    "correspond",
+    "snap_to_surface",
+    "snap_to_surface_reference",
+]
 
 
 @dataclass(frozen=True)
@@ -81,8 +87,21 @@ class Correspondence:
     notes: list[str] = field(default_factory=list)
 
 
+#: ``method="auto"`` of :func:`snap_to_surface` uses the Rust core from this many points and
+#: point × triangle pairs on; below, building the BVH (~1 ms) costs more than the NumPy query
+#: saves (measured: 100 points × 12 triangles break even; 760 × 106 is 11x faster on the core).
+CORE_MIN_POINTS = 100
+CORE_MIN_PAIRS = 1_000
+#: Two candidate distances within this (m) are a tie, broken by the expected normal.
+TIE_DISTANCE = 1e-6
+
+
 def snap_to_surface(
-    points: ArrayLike, triangles: ArrayLike, normals: ArrayLike | None = None
+    points: ArrayLike,
+    triangles: ArrayLike,
+    normals: ArrayLike | None = None,
+    *,
+    method: str = "auto",
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
     """Closest point on a triangle soup for each query point.
 
@@ -90,18 +109,121 @@ def snap_to_surface(
     ----------
     points : (n, 3) metres.
     triangles : (m, 3, 3) metres, m >= 1.
-    normals : optional (n, 3) expected normals: among triangles equally close (within 1 µm:
-        back-to-back duplicates, shared edges) the one whose normal agrees best wins.
+    normals : optional (n, 3) expected normals: among triangles equally close (within
+        ``TIE_DISTANCE``: back-to-back duplicates, shared edges and vertices) the one whose
+        normal agrees best wins.
+    method : ``"core"`` (Rust BVH closest-point query on a one-part sub-scene), ``"numpy"``
+        (:func:`snap_to_surface_reference`) or ``"auto"``: the core from ``CORE_MIN_POINTS``
+        points and ``CORE_MIN_PAIRS`` point × triangle pairs on, where it is faster.
 
     Returns
     -------
     closest : (n, 3) float64, triangle : (n,) int64 index into ``triangles``,
     distance : (n,) float64.
 
+    The core picks the nearest triangle (float32); the point and distance are then computed
+    in float64 on that triangle, and ties are broken among the triangles that contain the
+    closest point's edge or vertex (welded by exact position) or duplicate its triangle.
+    """
+    if method not in ("auto", "core", "numpy"):
+        raise InputError(
+            f"snap_to_surface: field 'method': expected auto, core or numpy, got {method!r}"
+        )
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    tri = np.asarray(triangles, dtype=np.float64).reshape(-1, 3, 3)
+    if len(p) and len(tri) == 0:
+        raise InputError("snap_to_surface: field 'triangles': empty")
+    use_core = method == "core" or (
+        method == "auto" and len(p) >= CORE_MIN_POINTS and len(p) * len(tri) >= CORE_MIN_PAIRS
+    )
+    if use_core and len(p) and np.all(np.isfinite(p)) and np.all(np.isfinite(tri)):
+        want = None if normals is None else np.asarray(normals, dtype=np.float64).reshape(-1, 3)
+        out = _snap_core(p, tri, want)
+        if out is not None:
+            return out
+    return snap_to_surface_reference(p, tri, normals)
+
+
+def _snap_core(
+    p: NDArray[np.float64], tri: NDArray[np.float64], want: NDArray[np.float64] | None
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]] | None:
+    """The core path of :func:`snap_to_surface`; ``None`` when the soup has no triangle of
+    non-zero area (the reference handles that)."""
+    from .errors import SceneError
+    from .scene import Part, Scene
+
+    m = len(tri)
+    v32 = np.ascontiguousarray(tri.reshape(-1, 3), dtype=np.float32)
+    faces = np.arange(3 * m, dtype=np.int32).reshape(m, 3)
+    try:
+        sub = Scene([Part("snap", "other", v32, faces)], floor=None, name="snap")
+    except SceneError:
+        return None
+    k = sub.closest_points(p).triangle.astype(np.int64)
+    # float64 point on the chosen triangle (the soup is float32-exact when it comes from a Part).
+    cp = trimesh.triangles.closest_point(tri[k], p)
+    d = np.linalg.norm(cp - p, axis=1)
+    if want is None:
+        return cp, k, d
+    # Ties: a closest point on an edge or a vertex of triangle k is as near on every triangle
+    # that holds that edge or vertex; one inside k only on a duplicate of k. S = the corners of
+    # k whose barycentric weight is not ~0 (~0: cp within TIE_DISTANCE of the opposite edge).
+    n = len(p)
+    _, wid = np.unique(v32, axis=0, return_inverse=True)
+    tw = wid.reshape(m, 3)
+    t = tri[k]
+    bary = trimesh.triangles.points_to_barycentric(t, cp)
+    e = np.roll(t, -1, axis=1) - np.roll(t, -2, axis=1)  # e[:, j] = edge opposite corner j
+    area2 = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
+    height = area2[:, None] / np.maximum(np.linalg.norm(e, axis=2), 1e-30)
+    in_s = bary * height > TIE_DISTANCE  # (n, 3)
+    in_s[~in_s.any(axis=1), 0] = True
+    # Vertex → triangles (CSR); search from the support corner with the fewest triangles.
+    flat = tw.reshape(-1)
+    order = np.argsort(flat, kind="stable")
+    owner = order // 3
+    start = np.searchsorted(flat[order], np.arange(wid.max() + 2))
+    star = start[tw + 1] - start[tw]  # (m, 3) triangles at each corner
+    star_k = np.where(in_s, star[k], np.iinfo(np.int64).max)
+    s0 = tw[k, np.argmin(star_k, axis=1)]
+    lens = start[s0 + 1] - start[s0]
+    qi = np.repeat(np.arange(n), lens)
+    offs = np.arange(len(qi)) - np.repeat(np.cumsum(lens) - lens, lens)
+    ci = owner[start[s0][qi] + offs]
+    # Keep the candidates that hold every support corner of k.
+    hold = (tw[k[qi]][:, :, None] == tw[ci][:, None, :]).any(axis=2)  # (pairs, 3)
+    keep = np.all(hold | ~in_s[qi], axis=1) & (ci != k[qi])
+    qi, ci = qi[keep], ci[keep]
+    if len(qi) == 0:
+        return cp, k, d
+    cc = trimesh.triangles.closest_point(tri[ci], p[qi])
+    cd = np.linalg.norm(cc - p[qi], axis=1)
+    qi = np.concatenate([np.arange(n), qi])
+    ci = np.concatenate([k, ci])
+    cc = np.concatenate([cp, cc])
+    cd = np.concatenate([d, cd])
+    en = np.cross(tri[ci, 1] - tri[ci, 0], tri[ci, 2] - tri[ci, 0])
+    agree = -np.einsum(
+        "ij,ij->i", en / np.maximum(np.linalg.norm(en, axis=1, keepdims=True), 1e-30), want[qi]
+    )
+    nearest = np.full(n, np.inf)
+    np.minimum.at(nearest, qi, cd)
+    near = cd <= nearest[qi] + TIE_DISTANCE
+    sel = np.lexsort((ci, agree, ~near, qi))
+    _, first = np.unique(qi[sel], return_index=True)
+    best = sel[first]
+    return cc[best], ci[best], cd[best]
+
+
+def snap_to_surface_reference(
+    points: ArrayLike, triangles: ArrayLike, normals: ArrayLike | None = None
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    """Pure-NumPy :func:`snap_to_surface` (the reference the core path is tested against).
+
     Exact: candidates are the triangles whose bounding sphere reaches within the distance to
     the nearest corner (an upper bound on the answer), found with a k-d tree, then
-    ``trimesh.triangles.closest_point`` on those pairs. (The Rust closest-point query of
-    ``Scene`` can replace this function later.)
+    ``trimesh.triangles.closest_point`` on those pairs; among candidates within 1 µm (by
+    µm bucket) the best-agreeing normal, then the lowest index, wins.
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     tri = np.asarray(triangles, dtype=np.float64).reshape(-1, 3, 3)

@@ -33,12 +33,15 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError, SceneError
+
+if TYPE_CHECKING:  # surfaces imports this module; import it lazily at run time
+    from .surfaces import SamplePoints, TaskPlane
 
 __all__ = [
     "ROLES",
@@ -63,7 +66,8 @@ UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 FLOOR_SIZE = 20.0
 
 #: Extra scene checks run by :meth:`Scene.validate` and :meth:`Scene.from_file`, e.g. "a task
-#: part has an upward surface" (registered by task-plane detection). Each raises SceneError.
+#: part has an upward surface" (registered by :mod:`manipret.surfaces` on import). Each raises
+#: SceneError naming the part and the field; ``from_file`` prefixes the file.
 SCENE_CHECKS: list[Callable[[Scene], None]] = []
 
 _DATA = Path(__file__).resolve().parent / "data"
@@ -310,6 +314,7 @@ class Scene:
     _extra: dict[str, object] = field(default_factory=dict, repr=False)
     _core: Any = field(default=None, init=False, repr=False)
     _core_key: list[tuple[object, ...]] = field(default_factory=list, init=False, repr=False)
+    _task_plane: tuple[object, TaskPlane] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
         self.parts = list(self.parts)
@@ -401,9 +406,69 @@ class Scene:
         return self._core
 
     def invalidate(self) -> None:
-        """Drop the built BVHs (the next query rebuilds them)."""
+        """Drop the built BVHs and the cached task plane (the next query rebuilds them)."""
         self._core = None
         self._core_key = []
+        self._task_plane = None
+
+    def _surface_key(self) -> tuple[object, ...]:
+        # What the task plane depends on: the parts and their arrays (as for the BVHs), each
+        # part's role and override (plain attributes, so compared by value), and the floor.
+        parts = tuple(
+            (
+                p,
+                p.vertices,
+                p.faces,
+                p.role,
+                None
+                if p.task_plane is None
+                else tuple(tuple(float(x) for x in p.task_plane[k]) for k in ("point", "normal")),
+            )
+            for p in self.parts
+        )
+        return (parts, self.floor)
+
+    def _same_key(self, a: tuple[object, ...], b: tuple[object, ...]) -> bool:
+        pa, pb = a[0], b[0]
+        assert isinstance(pa, tuple) and isinstance(pb, tuple)
+        return (
+            a[1] == b[1]
+            and len(pa) == len(pb)
+            and all(
+                x[0] is y[0] and x[1] is y[1] and x[2] is y[2] and x[3:] == y[3:]
+                for x, y in zip(pa, pb, strict=True)
+            )
+        )
+
+    def task_plane(self, *, _meshes_cache: Any = None) -> TaskPlane:
+        """The work surface (see :func:`manipret.surfaces.task_plane`): ``center``, ``normal``,
+        ``polygon``, ``area``. Computed once and cached on the scene; recomputed when the
+        parts, their arrays, roles or ``task_plane`` overrides, or the floor change, or after
+        :meth:`invalidate`.
+
+        Raises
+        ------
+        SceneError
+            no task part, or a task part with no usable upward surface.
+        """
+        key = self._surface_key()
+        if self._task_plane is not None:
+            old_key, plane = self._task_plane
+            assert isinstance(old_key, tuple)
+            if self._same_key(old_key, key):
+                return plane
+        from .surfaces import task_plane
+
+        plane = task_plane(self, _meshes_cache=_meshes_cache)
+        self._task_plane = (key, plane)
+        return plane
+
+    def sample_points(self, count: int, seed: int = 0) -> SamplePoints:
+        """``count`` seeded, area-even sample points on every part, with normal, tangent frame,
+        part and region (see :func:`manipret.surfaces.sample_points`)."""
+        from .surfaces import sample_points
+
+        return sample_points(self, count, seed)
 
     def closed_parts(self) -> list[bool]:
         """Per part: a closed, consistently oriented surface (vertices welded by position)."""

@@ -33,7 +33,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
 from .errors import SceneError
-from .scene import Part, Scene
+from .scene import SCENE_CHECKS, Part, Scene
 
 __all__ = [
     "REGION_NAMES",
@@ -45,6 +45,7 @@ __all__ = [
     "support_regions",
     "sample_points",
     "part_frame",
+    "check_task_surface",
 ]
 
 #: Region labels of sample points; ``SamplePoints.region`` indexes this tuple.
@@ -721,7 +722,7 @@ def support_regions(
         tp_center = _task.center
     elif _task == "auto":
         try:
-            tp_center = task_plane(scene, _meshes_cache=meshes).center
+            tp_center = scene.task_plane(_meshes_cache=meshes).center
         except SceneError:
             tp_center = None
     seats: list[Region] = []
@@ -904,7 +905,7 @@ def analyse(scene: Scene) -> _SceneRegions:
     meshes = _meshes(scene)
     notes: list[str] = []
     try:
-        found = task_plane(scene, _meshes_cache=meshes)
+        found = scene.task_plane(_meshes_cache=meshes)  # cached on the scene
         notes.extend(found.ambiguities)
         tp: TaskPlane | None = found
     except SceneError as exc:
@@ -1052,3 +1053,19 @@ def _floor_sample(
     if not keep_p:
         return np.zeros((0, 3)), np.zeros(0, np.int64)
     return np.concatenate(keep_p)[:n], np.concatenate(keep_t)[:n]
+
+
+def check_task_surface(scene: Scene) -> None:
+    """Scene check (in :data:`manipret.scene.SCENE_CHECKS`): every scene with a task part has
+    a usable task plane (an upward surface at reach height, or an override). Raises the
+    SceneError of :func:`task_plane`, which names the part and the field; the plane found is
+    cached on the scene, so loading a file computes it once."""
+    if scene.parts_with_role("task"):
+        scene.task_plane()
+
+
+# Registered once (a module reload replaces the old function rather than adding a second).
+SCENE_CHECKS[:] = [
+    c for c in SCENE_CHECKS if (c.__module__, c.__qualname__) != (__name__, "check_task_surface")
+]
+SCENE_CHECKS.append(check_task_surface)
