@@ -44,6 +44,21 @@ def _write(tmp: Path, doc: dict | str, mesh: str | None = BOX_OBJ, name: str = "
     return p
 
 
+def _box_obj(ex: float, ey: float, ez: float) -> str:
+    """BOX_OBJ resized to extents (ex, ey, ez) metres, corner at the origin."""
+    lines = []
+    for ln in BOX_OBJ.splitlines():
+        if ln.startswith("v "):
+            x, y, z = (float(c) for c in ln.split()[1:])
+            ln = f"v {x / 2 * ex} {y * ey} {z / 3 * ez}"
+        lines.append(ln)
+    return "\n".join(lines) + "\n"
+
+
+# A vertical board 1 m wide, 1.2 m tall, 3 cm thick: its only upward face is 0.03 m^2.
+BOARD_OBJ = _box_obj(1.0, 1.2, 0.03)
+
+
 def _one(**part: object) -> dict:
     # Role "other": a task part must have a work surface at reach height (tested below).
     spec = {"name": "box", "role": "other", "mesh": "box.obj"}
@@ -268,6 +283,18 @@ BAD = [
     ("mesh degenerate", _one(), FLAT_OBJ, ["part 'box'", "'mesh'", "zero area"]),
     ("mesh unreadable", _one(mesh="s.json"), BOX_OBJ, ["part 'box'", "'mesh'"]),
     (
+        "task part is a vertical board",
+        _one(name="board", role="task"),
+        BOARD_OBJ,
+        ["part 'board'", "'mesh'", "no upward-facing planar surface", "'task_plane' override"],
+    ),
+    (
+        "task top out of reach",
+        {"floor": 0.0, "parts": [_one(role="task", position=[0, 2, 0])["parts"][0]]},
+        BOX_OBJ,
+        ["part 'box'", "'mesh'", "no upward-facing planar surface"],
+    ),
+    (
         "duplicate names",
         {"parts": [_one()["parts"][0], _one()["parts"][0]]},
         BOX_OBJ,
@@ -326,3 +353,87 @@ def test_scene_checks_hook_runs_on_load(tmp_path):
         assert str(path) in str(info.value)
     finally:
         SCENE_CHECKS.remove(no_task_up)
+
+
+@pytest.mark.parametrize(
+    ("spec", "loads"),
+    [
+        ({"role": "task"}, False),
+        ({"role": "other"}, True),  # only task parts need a work surface
+        ({"role": "task", "task_plane": {"point": [0.5, 1.2, 0], "normal": [0, 1, 0]}}, True),
+    ],
+    ids=["task", "other", "task with override"],
+)
+def test_vertical_board_needs_a_task_plane_only_as_task(tmp_path, spec, loads):
+    path = _write(tmp_path, _one(name="board", **spec), BOARD_OBJ)
+    if loads:
+        s = Scene.from_file(path)
+        if spec["role"] == "task":
+            assert s.task_plane().source == "override"
+    else:
+        with pytest.raises(mp.SceneError, match="part 'board': field 'mesh'") as info:
+            Scene.from_file(path)
+        assert str(path) in str(info.value)
+
+
+# -- task plane and sample points as scene methods ----------------------------------------
+
+
+def _desk_scene() -> Scene:
+    top = trimesh.creation.box((1.2, 0.03, 0.6))
+    top.apply_translation([0, 0.735, 0])
+    return Scene([Part("desk", "task", top)], name="desk")
+
+
+def test_task_plane_is_cached_and_invalidated(monkeypatch):
+    from manipret import surfaces
+
+    s = _desk_scene()
+    calls = []
+    real = surfaces.task_plane
+
+    def counting(scene, **kw):
+        calls.append(scene.name)
+        return real(scene, **kw)
+
+    monkeypatch.setattr(surfaces, "task_plane", counting)
+    tp = s.task_plane()
+    assert tp.center[1] == pytest.approx(0.75) and tp.area == pytest.approx(0.72)
+    assert s.task_plane() is tp and len(calls) == 1
+    # A new floor height, a role or override change, new parts or invalidate() recompute it.
+    s.floor = 0.1
+    assert s.task_plane().center[1] == pytest.approx(0.75) and len(calls) == 2
+    s.parts[0].task_plane = {"point": np.array([0, 0.7, 0.0]), "normal": np.array([0, 1, 0.0])}
+    assert s.task_plane().source == "override" and len(calls) == 3
+    s.parts[0].task_plane = None
+    assert s.task_plane().source == "detected" and len(calls) == 4
+    s.parts = [Part("desk", "task", s.parts[0].vertices + [0, 0.05, 0], s.parts[0].faces)]
+    assert s.task_plane().center[1] == pytest.approx(0.80) and len(calls) == 5
+    s.invalidate()
+    s.task_plane()
+    assert len(calls) == 6
+    s.task_plane()
+    assert len(calls) == 6
+
+
+def test_from_file_computes_the_task_plane_once(tmp_path, monkeypatch):
+    from manipret import surfaces
+
+    s = mp.bundled_scene("office")
+    monkeypatch.setattr(surfaces, "task_plane", lambda *a, **k: pytest.fail("recomputed"))
+    assert s.task_plane().center[1] == pytest.approx(0.721, abs=0.02)  # cached by the check
+    surfaces.sample_points(s, 10, seed=0)  # the analysis reuses the cached plane too
+
+
+def test_scene_sample_points_delegates_and_is_seeded():
+    from manipret import surfaces
+
+    s = _desk_scene()
+    a, b, c = s.sample_points(200, seed=3), s.sample_points(200, seed=3), s.sample_points(200, 4)
+    ref = surfaces.sample_points(s, 200, seed=3)
+    assert len(a) == 200 and a.seed == 3
+    np.testing.assert_array_equal(a.positions, b.positions)
+    np.testing.assert_array_equal(a.positions, ref.positions)
+    np.testing.assert_array_equal(a.frames, ref.frames)
+    assert not np.array_equal(a.positions, c.positions)
+    assert a.count_by_region["task_plane"] > 0

@@ -88,11 +88,12 @@ class Correspondence:
 
 
 #: ``method="auto"`` of :func:`snap_to_surface` uses the Rust core from this many points and
-#: point × triangle pairs on; below, building the BVH (~1 ms) costs more than the NumPy query
-#: saves (measured: 100 points × 12 triangles break even; 760 × 106 is 11x faster on the core).
+#: point × triangle pairs on; below, building the BVH (~1 ms) costs more than it saves
+#: (measured on the bundled office/drafting correspondence: 900 × 2 is 10 % slower on the
+#: core, 600 × 32 1.6x and 682 × 9907 1.5x faster).
 CORE_MIN_POINTS = 100
-CORE_MIN_PAIRS = 1_000
-#: Two candidate distances within this (m) are a tie, broken by the expected normal.
+CORE_MIN_PAIRS = 5_000
+#: Distances are compared in buckets of this size (m); a tie is broken by the expected normal.
 TIE_DISTANCE = 1e-6
 
 
@@ -109,9 +110,9 @@ def snap_to_surface(
     ----------
     points : (n, 3) metres.
     triangles : (m, 3, 3) metres, m >= 1.
-    normals : optional (n, 3) expected normals: among triangles equally close (within
-        ``TIE_DISTANCE``: back-to-back duplicates, shared edges and vertices) the one whose
-        normal agrees best wins.
+    normals : optional (n, 3) expected normals: among triangles equally close (same µm:
+        back-to-back duplicates, shared edges and vertices) the one whose normal agrees best
+        wins, then the lowest index.
     method : ``"core"`` (Rust BVH closest-point query on a one-part sub-scene), ``"numpy"``
         (:func:`snap_to_surface_reference`) or ``"auto"``: the core from ``CORE_MIN_POINTS``
         points and ``CORE_MIN_PAIRS`` point × triangle pairs on, where it is faster.
@@ -121,9 +122,8 @@ def snap_to_surface(
     closest : (n, 3) float64, triangle : (n,) int64 index into ``triangles``,
     distance : (n,) float64.
 
-    The core picks the nearest triangle (float32); the point and distance are then computed
-    in float64 on that triangle, and ties are broken among the triangles that contain the
-    closest point's edge or vertex (welded by exact position) or duplicate its triangle.
+    Both methods give the same answer: the core only narrows the candidates (see
+    :func:`_snap_core`).
     """
     if method not in ("auto", "core", "numpy"):
         raise InputError(
@@ -148,7 +148,13 @@ def _snap_core(
     p: NDArray[np.float64], tri: NDArray[np.float64], want: NDArray[np.float64] | None
 ) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]] | None:
     """The core path of :func:`snap_to_surface`; ``None`` when the soup has no triangle of
-    non-zero area (the reference handles that)."""
+    non-zero area (the reference handles that).
+
+    The Rust query (float32) gives a nearest triangle; its float64 distance bounds the
+    answer tightly, so the exact float64 selection of the reference (:func:`_snap_within`)
+    sees only the few triangles within that bound: the same answer as the reference, ties
+    (duplicates, shared edges, back-to-back sheets) broken the same way.
+    """
     from .errors import SceneError
     from .scene import Part, Scene
 
@@ -160,59 +166,9 @@ def _snap_core(
     except SceneError:
         return None
     k = sub.closest_points(p).triangle.astype(np.int64)
-    # float64 point on the chosen triangle (the soup is float32-exact when it comes from a Part).
-    cp = trimesh.triangles.closest_point(tri[k], p)
-    d = np.linalg.norm(cp - p, axis=1)
-    if want is None:
-        return cp, k, d
-    # Ties: a closest point on an edge or a vertex of triangle k is as near on every triangle
-    # that holds that edge or vertex; one inside k only on a duplicate of k. S = the corners of
-    # k whose barycentric weight is not ~0 (~0: cp within TIE_DISTANCE of the opposite edge).
-    n = len(p)
-    _, wid = np.unique(v32, axis=0, return_inverse=True)
-    tw = wid.reshape(m, 3)
-    t = tri[k]
-    bary = trimesh.triangles.points_to_barycentric(t, cp)
-    e = np.roll(t, -1, axis=1) - np.roll(t, -2, axis=1)  # e[:, j] = edge opposite corner j
-    area2 = np.linalg.norm(np.cross(t[:, 1] - t[:, 0], t[:, 2] - t[:, 0]), axis=1)
-    height = area2[:, None] / np.maximum(np.linalg.norm(e, axis=2), 1e-30)
-    in_s = bary * height > TIE_DISTANCE  # (n, 3)
-    in_s[~in_s.any(axis=1), 0] = True
-    # Vertex → triangles (CSR); search from the support corner with the fewest triangles.
-    flat = tw.reshape(-1)
-    order = np.argsort(flat, kind="stable")
-    owner = order // 3
-    start = np.searchsorted(flat[order], np.arange(wid.max() + 2))
-    star = start[tw + 1] - start[tw]  # (m, 3) triangles at each corner
-    star_k = np.where(in_s, star[k], np.iinfo(np.int64).max)
-    s0 = tw[k, np.argmin(star_k, axis=1)]
-    lens = start[s0 + 1] - start[s0]
-    qi = np.repeat(np.arange(n), lens)
-    offs = np.arange(len(qi)) - np.repeat(np.cumsum(lens) - lens, lens)
-    ci = owner[start[s0][qi] + offs]
-    # Keep the candidates that hold every support corner of k.
-    hold = (tw[k[qi]][:, :, None] == tw[ci][:, None, :]).any(axis=2)  # (pairs, 3)
-    keep = np.all(hold | ~in_s[qi], axis=1) & (ci != k[qi])
-    qi, ci = qi[keep], ci[keep]
-    if len(qi) == 0:
-        return cp, k, d
-    cc = trimesh.triangles.closest_point(tri[ci], p[qi])
-    cd = np.linalg.norm(cc - p[qi], axis=1)
-    qi = np.concatenate([np.arange(n), qi])
-    ci = np.concatenate([k, ci])
-    cc = np.concatenate([cp, cc])
-    cd = np.concatenate([d, cd])
-    en = np.cross(tri[ci, 1] - tri[ci, 0], tri[ci, 2] - tri[ci, 0])
-    agree = -np.einsum(
-        "ij,ij->i", en / np.maximum(np.linalg.norm(en, axis=1, keepdims=True), 1e-30), want[qi]
-    )
-    nearest = np.full(n, np.inf)
-    np.minimum.at(nearest, qi, cd)
-    near = cd <= nearest[qi] + TIE_DISTANCE
-    sel = np.lexsort((ci, agree, ~near, qi))
-    _, first = np.unique(qi[sel], return_index=True)
-    best = sel[first]
-    return cc[best], ci[best], cd[best]
+    bound = np.linalg.norm(trimesh.triangles.closest_point(tri[k], p) - p, axis=1)
+    # Slack: the tie bucket (1 µm) plus rounding of the float64 distance.
+    return _snap_within(p, tri, bound * (1 + 1e-9) + 2 * TIE_DISTANCE, want)
 
 
 def snap_to_surface_reference(
@@ -232,17 +188,40 @@ def snap_to_surface_reference(
         return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0)
     if len(tri) == 0:
         raise InputError("snap_to_surface: field 'triangles': empty")
+    # The distance to the nearest corner bounds the answer.
+    bound, _ = cKDTree(tri.reshape(-1, 3)).query(p)
+    want = None if normals is None else np.asarray(normals, dtype=np.float64).reshape(n, 3)
+    return _snap_within(p, tri, bound, want)
+
+
+def _snap_within(
+    p: NDArray[np.float64],
+    tri: NDArray[np.float64],
+    bound: NDArray[np.float64],
+    want: NDArray[np.float64] | None,
+) -> tuple[NDArray[np.float64], NDArray[np.int64], NDArray[np.float64]]:
+    """Exact closest points over the triangles whose bounding sphere reaches within
+    ``bound`` (n,) of each point (``bound`` must be >= the true distance)."""
+    n = len(p)
     centers = tri.mean(axis=1)
     radius = np.linalg.norm(tri - centers[:, None], axis=2).max(axis=1)
-    corners = cKDTree(tri.reshape(-1, 3))
-    bound, _ = corners.query(p)
-    # Large triangles (a fan-triangulated desk top) would widen every ball query: pair them
-    # with every point instead, and query the rest with their own largest radius.
+    lo, hi = tri.min(axis=1), tri.max(axis=1)
+    # Large triangles (a fan-triangulated desk top) would widen every ball query: test them
+    # against every point by their bounding box instead, and query the rest (k-d tree of
+    # centres) with their own largest radius.
     thr = float(np.percentile(radius, 95))
     big = np.flatnonzero(radius > thr)
     small = np.flatnonzero(radius <= thr)
-    qi_l = [np.repeat(np.arange(n), len(big))]
-    ti_l = [np.tile(big, n)]
+    qi_l, ti_l = [], []
+    step = max(1, 1_000_000 // max(len(big), 1))
+    for s in range(0, n if len(big) else 0, step):
+        q = p[s : s + step, None]
+        gap = np.maximum(np.maximum(lo[big][None] - q, q - hi[big][None]), 0.0)
+        qb, tb = np.nonzero(
+            np.einsum("ijk,ijk->ij", gap, gap) <= (bound[s : s + step, None] + 1e-9) ** 2
+        )
+        qi_l.append(qb + s)
+        ti_l.append(big[tb])
     if len(small):
         lists = cKDTree(centers[small]).query_ball_point(p, bound + thr + 1e-9)
         lens = np.array([len(x) for x in lists])
@@ -252,11 +231,20 @@ def snap_to_surface_reference(
     # Keep only triangles whose own bounding sphere reaches within the bound.
     keep = np.linalg.norm(centers[ti] - p[qi], axis=1) <= bound[qi] + radius[ti] + 1e-9
     qi, ti = qi[keep], ti[keep]
+    # Two cheaper lower bounds on a triangle's distance (its box, its plane) before the exact
+    # one: a tight bound (the core path) leaves only the triangles around the answer.
+    gap = np.maximum(np.maximum(lo[ti] - p[qi], p[qi] - hi[ti]), 0.0)
+    keep = np.einsum("ij,ij->i", gap, gap) <= (bound[qi] + 1e-9) ** 2
+    qi, ti = qi[keep], ti[keep]
+    cr = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    unit = cr / np.maximum(np.linalg.norm(cr, axis=1, keepdims=True), 1e-300)
+    plane = np.abs(np.einsum("ij,ij->i", p[qi] - tri[ti, 0], unit[ti]))
+    keep = plane <= bound[qi] + 1e-9
+    qi, ti = qi[keep], ti[keep]
     best_d = np.full(n, np.inf)
     best_p = np.zeros((n, 3))
     best_t = np.zeros(n, dtype=np.int64)
-    if normals is not None:
-        want = np.asarray(normals, dtype=np.float64).reshape(n, 3)
+    if want is not None:
         e = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
         tn = e / np.maximum(np.linalg.norm(e, axis=1, keepdims=True), 1e-30)
     step = 500_000
@@ -264,9 +252,9 @@ def snap_to_surface_reference(
         q, t = qi[s : s + step], ti[s : s + step]
         cp = trimesh.triangles.closest_point(tri[t], p[q])
         d = np.linalg.norm(cp - p[q], axis=1)
-        agree = -np.einsum("ij,ij->i", tn[t], want[q]) if normals is not None else np.zeros(len(q))
+        agree = -np.einsum("ij,ij->i", tn[t], want[q]) if want is not None else np.zeros(len(q))
         # Per query: smallest distance (to 1 µm), then best normal agreement, then lowest index.
-        order = np.lexsort((t, agree, np.floor(d * 1e6), q))
+        order = np.lexsort((t, agree, np.floor(d / TIE_DISTANCE), q))
         q_o, first = np.unique(q[order], return_index=True)
         sel = order[first]
         better = d[sel] < best_d[q_o]

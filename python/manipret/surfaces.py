@@ -1040,12 +1040,20 @@ def _floor_sample(
     lo: NDArray[np.float64],
     hi: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Area-even floor points inside the horizontal box [lo, hi] (rejection, bounded)."""
-    keep_p, keep_t, have = [], [], 0
+    """Area-even floor points inside the horizontal box [lo, hi] (rejection, bounded). The
+    batch grows with the observed acceptance rate: the automatic floor is 20 m square and the
+    box a few metres, so a fixed batch would come back short."""
+    keep_p, keep_t, have, drawn = [], [], 0, 0
     for _ in range(50):
         if have >= n:
             break
-        p, t = _area_sample(rng, m, tris, max(4 * (n - have), 16))
+        need = n - have
+        rate = have / drawn if have else 0.0
+        batch = max(4 * need, 16) if rate == 0 else int(min(1.5 * need / rate + 16, 4_000_000))
+        if drawn and not have:
+            batch = min(max(batch, 4 * drawn), 4_000_000)  # nothing accepted yet: widen
+        p, t = _area_sample(rng, m, tris, batch)
+        drawn += batch
         ok = np.all((p[:, [0, 2]] >= lo[[0, 2]]) & (p[:, [0, 2]] <= hi[[0, 2]]), axis=1)
         keep_p.append(p[ok])
         keep_t.append(t[ok])
