@@ -1,12 +1,13 @@
 """Source→target correspondence of sample points between very different scenes."""
 
+import importlib
 from pathlib import Path
 
 import manipret
 import numpy as np
 import pytest
 import trimesh
-from manipret.correspond import correspond, snap_to_surface
+from manipret.correspond import correspond, snap_to_surface, snap_to_surface_reference
 from manipret.scene import Part, Scene
 from manipret.surfaces import REGION_NAMES, sample_points, support_regions, task_plane
 
@@ -249,3 +250,129 @@ def test_snap_to_surface_matches_brute_force():
     np.testing.assert_allclose(
         np.linalg.norm(trimesh.triangles.closest_point(tri[k], pts) - pts, axis=1), d, atol=1e-9
     )
+
+
+# -- the bundled scenes: office desk (real mesh) → drafting table (synthetic) ---------------
+
+# The drafting table of python/manipret/data/furniture/synthetic/make_synthetic.py: a 90 × 65 cm
+# board, 2.5 cm thick, tilted 20° toward the user (-Z), top front edge at 0.95 m.
+DRAFT_W, DRAFT_D, DRAFT_TH, DRAFT_FRONT_Y, DRAFT_TILT = 0.90, 0.65, 0.025, 0.95, np.radians(20.0)
+# Top front edge line (x free), up-slope direction from it, and the board's top normal.
+DRAFT_FRONT = np.array(
+    [
+        0.0,
+        DRAFT_FRONT_Y,
+        -(DRAFT_D / 2) * np.cos(DRAFT_TILT) - (DRAFT_TH / 2) * np.sin(DRAFT_TILT),
+    ]
+)
+DRAFT_UPSLOPE = np.array([0.0, np.sin(DRAFT_TILT), np.cos(DRAFT_TILT)])
+DRAFT_NORMAL = np.array([0.0, np.cos(DRAFT_TILT), -np.sin(DRAFT_TILT)])
+# The office desk (lbDesk, yaw 180°): a 1.6 × 0.8 m top at 0.721 m, its front edge (toward the
+# chair) at z = -0.40 m.
+DESK_HALF_W, DESK_FRONT_Z, DESK_BACK_Z = 0.80, -0.40, 0.40
+
+
+@pytest.fixture(scope="module")
+def bundled():
+    office, drafting = manipret.bundled_scene("office"), manipret.bundled_scene("drafting")
+    samples = office.sample_points(3000, seed=5)
+    return office, drafting, samples, correspond(office, drafting, samples)
+
+
+def test_bundled_desk_front_edge_maps_to_drafting_front_edge(bundled):
+    office, drafting, samples, co = bundled
+    on_top = samples.region == TASK
+    z = samples.positions[:, 2]
+    near = 0.02  # 2 cm of 0.8 m depth: 1.6 cm of the board's 0.65 m
+    front = on_top & (z < DESK_FRONT_Z + near)
+    back = on_top & (z > DESK_BACK_Z - near)
+    assert front.sum() >= 10 and back.sum() >= 10
+    np.testing.assert_allclose(samples.positions[on_top, 1], 0.721, atol=0.003)
+    assert co.matched[on_top].all() and (co.part[on_top] == drafting.part_index("table")).all()
+    depth_f = (co.positions[front] - DRAFT_FRONT) @ DRAFT_UPSLOPE
+    depth_b = (co.positions[back] - DRAFT_FRONT) @ DRAFT_UPSLOPE
+    # On the board's top face...
+    for sel in (front, back):
+        np.testing.assert_allclose((co.positions[sel] - DRAFT_FRONT) @ DRAFT_NORMAL, 0, atol=1e-4)
+        np.testing.assert_allclose(co.normals[sel] @ DRAFT_NORMAL, 1, atol=1e-4)
+    # ... at its front edge (0.95 m high, toward the stool) and at its back edge.
+    assert np.all(depth_f > -1e-4) and np.all(depth_f < near * DRAFT_D / 0.8 + 0.005)
+    assert np.all(depth_b < DRAFT_D + 1e-4) and np.all(
+        depth_b > DRAFT_D - near * DRAFT_D / 0.8 - 0.005
+    )
+    assert np.all(np.abs(co.positions[front, 1] - DRAFT_FRONT_Y) < 0.01)
+    # Lateral: scaled by width (1.6 m → 0.9 m), same side.
+    np.testing.assert_allclose(
+        co.positions[front, 0], samples.positions[front, 0] * (DRAFT_W / 2) / DESK_HALF_W, atol=0.02
+    )
+
+
+def test_bundled_correspondence_same_with_numpy_snapping(bundled, monkeypatch):
+    mod = importlib.import_module("manipret.correspond")  # manipret.correspond is the function
+    office, drafting, samples, co = bundled
+    monkeypatch.setattr(mod, "CORE_MIN_POINTS", 10**12)  # every snap on the NumPy reference
+    ref = mod.correspond(office, drafting, samples)
+    np.testing.assert_array_equal(ref.matched, co.matched)
+    np.testing.assert_array_equal(ref.triangle, co.triangle)
+    np.testing.assert_allclose(ref.positions, co.positions, atol=1e-7, equal_nan=True)
+    np.testing.assert_allclose(ref.frames, co.frames, atol=1e-6, equal_nan=True)
+
+
+def _soup_with_ties() -> np.ndarray:
+    """A box whose every face is doubled back to back (reversed winding), plus a coplanar
+    sheet on its top triangulated differently: ties at shared edges, duplicates, overlaps."""
+    b = trimesh.creation.box((0.6, 0.4, 0.8))
+    tri = np.asarray(b.triangles)
+    sheet = np.array(
+        [
+            [[-0.3, 0.2, -0.4], [0.3, 0.2, 0.4], [0.3, 0.2, -0.4]],
+            [[-0.3, 0.2, -0.4], [-0.3, 0.2, 0.4], [0.3, 0.2, 0.4]],
+        ]
+    )
+    return np.concatenate([tri, tri[:, ::-1], sheet, sheet[:, ::-1]])
+
+
+@pytest.mark.parametrize("with_normals", [False, True])
+def test_snap_core_matches_reference_on_ties(with_normals):
+    rng = np.random.default_rng(1)
+    tri = _soup_with_ties()
+    # Points near faces, edges and corners, inside and outside; expected normals random.
+    corners = tri.reshape(-1, 3)
+    pts = np.concatenate(
+        [
+            rng.uniform(-0.5, 0.5, (400, 3)),
+            corners[rng.integers(0, len(corners), 200)] + rng.normal(scale=0.05, size=(200, 3)),
+            rng.uniform(-0.3, 0.3, (200, 3)) * [1, 0, 1] + [0, 0.2, 0],  # on the top
+        ]
+    )
+    want = rng.normal(size=pts.shape) if with_normals else None
+    a = snap_to_surface(pts, tri, want, method="core")
+    b = snap_to_surface_reference(pts, tri, want)
+    c = snap_to_surface(pts, tri, want, method="numpy")
+    np.testing.assert_array_equal(a[1], b[1])
+    np.testing.assert_allclose(a[0], b[0], atol=1e-12)
+    np.testing.assert_allclose(a[2], b[2], atol=1e-12)
+    np.testing.assert_array_equal(c[1], b[1])
+    if with_normals:
+        # The tie-break is real: the chosen face agrees with the wanted normal at least as well
+        # as its back-to-back twin.
+        n = np.cross(tri[a[1], 1] - tri[a[1], 0], tri[a[1], 2] - tri[a[1], 0])
+        assert np.mean(np.einsum("ij,ij->i", n, want) >= 0) > 0.99
+
+
+def test_snap_core_matches_reference_on_real_mesh():
+    rng = np.random.default_rng(2)
+    desk = manipret.bundled_scene("office").parts[0]
+    tri = desk.vertices[desk.faces].astype(np.float64)
+    lo, hi = desk.bounds
+    pts = rng.uniform(lo - 0.1, hi + 0.1, (500, 3))
+    want = rng.normal(size=pts.shape)
+    a = snap_to_surface(pts, tri, want, method="core")
+    b = snap_to_surface_reference(pts, tri, want)
+    np.testing.assert_array_equal(a[1], b[1])
+    np.testing.assert_allclose(a[2], b[2], atol=1e-12)
+
+
+def test_snap_method_is_checked():
+    with pytest.raises(manipret.InputError, match="method"):
+        snap_to_surface(np.zeros((1, 3)), _soup_with_ties(), method="gpu")

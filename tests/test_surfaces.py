@@ -296,3 +296,28 @@ def test_samples_and_frames_turn_with_the_scene():
 def test_sample_count_must_be_positive():
     with pytest.raises(manipret.SceneError, match="count"):
         sample_points(real_scene(), 0)
+
+
+# Real work heights of the bundled scenes: the lbDesk top is at 72.1 cm; the drafting board
+# (make_synthetic.py: 65 cm deep, tilted 20°, top front edge at 0.95 m) has its centre at
+# 0.95 + 0.325 sin 20° and its top edge at 0.95 + 0.65 sin 20°.
+TILT = np.radians(20.0)
+BUNDLED_WORK = [
+    # (scene, centre height, lowest and highest point of the outline, tilt in degrees)
+    ("office", 0.721, 0.721, 0.721, 0.0),
+    ("drafting", 0.95 + 0.325 * np.sin(TILT), 0.95, 0.95 + 0.65 * np.sin(TILT), 20.0),
+]
+
+
+@pytest.mark.parametrize(("name", "centre", "low", "high", "tilt"), BUNDLED_WORK)
+def test_bundled_task_planes_at_real_work_height(name, centre, low, high, tilt):
+    s = manipret.bundled_scene(name)
+    tp = s.task_plane()
+    assert tp.source == "detected" and tp.part == s.parts[s.parts_with_role("task")[0]].name
+    assert abs(tp.center[1] - centre) < 0.02
+    assert abs(tp.polygon[:, 1].min() - low) < 0.02 and abs(tp.polygon[:, 1].max() - high) < 0.02
+    assert np.degrees(np.arccos(tp.normal[1])) == pytest.approx(tilt, abs=0.5)
+    # The front faces the user (toward the chair / stool at -Z).
+    assert tp.front[2] < -0.9
+    assert s.task_plane() is tp  # cached
+    np.testing.assert_allclose(task_plane(s).center, tp.center)
