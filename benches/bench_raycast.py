@@ -1,6 +1,7 @@
 """Rays per second on the bundled office scene (desk + chair + floor, 12.8k triangles): the Rust
-core, the NumPy reference and trimesh (embreex when installed, else trimesh's pure-Python
-ray_triangle). Every contender is checked against the core on the same rays before timing.
+core, the NumPy reference and trimesh (embreex when installed, and always trimesh's pure-Python
+ray_triangle). Each contender is first checked against the NumPy reference (the core) or the
+core (trimesh) on the same rays; only then is it timed. Figures are medians over the rounds.
 
     python -m pytest benches/bench_raycast.py -s            # figures
     python -m pytest benches/bench_raycast.py --benchmark-disable   # CI: correctness only
@@ -19,7 +20,9 @@ from manipret import reference
 N_CORE = 200_000
 N_REF = 300  # brute force: every ray against every triangle
 N_TRIMESH_PY = 300  # trimesh's own ray_triangle is slow too
-RESULTS: dict[str, float] = {}
+CORE = "manipret core (Rust, obvhs BVH2)"
+#: label -> (rays per call, median seconds per call, rounds)
+RESULTS: dict[str, tuple[int, float, int]] = {}
 
 
 @pytest.fixture(scope="module")
@@ -37,18 +40,17 @@ def setup():
     return scene, o, d, merged, offsets
 
 
-def _timed(benchmark, fn, n_rays: int, label: str, rounds: int):
-    best = [np.inf]
+def _timed(benchmark, fn, n_rays: int, label: str, rounds: int) -> None:
+    times: list[float] = []
 
     def run():
         t = time.perf_counter()
         out = fn()
-        best[0] = min(best[0], time.perf_counter() - t)
+        times.append(time.perf_counter() - t)
         return out
 
-    out = benchmark.pedantic(run, rounds=rounds, iterations=1)
-    RESULTS[label] = n_rays / best[0]
-    return out
+    benchmark.pedantic(run, rounds=rounds, iterations=1)
+    RESULTS[label] = (n_rays, float(np.median(times)), len(times))
 
 
 def _trimesh_hits(intersector, o, d, offsets, n_parts):
@@ -63,7 +65,8 @@ def _trimesh_hits(intersector, o, d, offsets, n_parts):
     return part, dist
 
 
-def _check(core: mp.RayHits, part: np.ndarray, dist: np.ndarray, tol: float) -> None:
+def _check_against_core(core: mp.RayHits, part: np.ndarray, dist: np.ndarray, tol: float) -> None:
+    # trimesh's own test is not watertight: allow a few grazing rays to disagree.
     assert np.mean((part >= 0) == core.hit) > 0.999
     both = core.hit & (part >= 0)
     assert np.percentile(np.abs(core.distance[both] - dist[both]), 99.9) < tol
@@ -71,19 +74,27 @@ def _check(core: mp.RayHits, part: np.ndarray, dist: np.ndarray, tol: float) -> 
 
 def test_core(benchmark, setup):
     scene, o, d, *_ = setup
-    hits = _timed(benchmark, lambda: scene.raycast(o, d), N_CORE, "manipret core (Rust, BVH2)", 5)
+    # Parity first: the core against the NumPy reference on the first rays.
+    ref = reference.raycast(scene, o[:N_REF], d[:N_REF])
+    core = scene.raycast(o[:N_REF], d[:N_REF])
+    np.testing.assert_array_equal(core.hit, ref.hit)
+    np.testing.assert_array_equal(core.part, ref.part)
+    np.testing.assert_allclose(core.distance[core.hit], ref.distance[ref.hit], atol=2e-5)
+    hits = scene.raycast(o, d)
     assert 0.3 < hits.hit.mean() < 0.99
+    _timed(benchmark, lambda: scene.raycast(o, d), N_CORE, CORE, 7)
 
 
 def test_reference(benchmark, setup):
     scene, o, d, *_ = setup
     o, d = o[:N_REF], d[:N_REF]
     core = scene.raycast(o, d)
-    ref = _timed(
-        benchmark, lambda: reference.raycast(scene, o, d), N_REF, "NumPy reference (brute force)", 1
-    )
+    ref = reference.raycast(scene, o, d)
     np.testing.assert_array_equal(ref.hit, core.hit)
     np.testing.assert_allclose(ref.distance[core.hit], core.distance[core.hit], atol=2e-5)
+    _timed(
+        benchmark, lambda: reference.raycast(scene, o, d), N_REF, "NumPy reference (brute force)", 3
+    )
 
 
 def test_trimesh(benchmark, setup):
@@ -93,45 +104,44 @@ def test_trimesh(benchmark, setup):
 
         label, n = "trimesh + embreex", N_CORE
     except ImportError:
-        from trimesh.ray.ray_triangle import RayMeshIntersector
-
-        label, n = "trimesh ray_triangle (no embreex)", N_TRIMESH_PY
+        pytest.skip("embreex is not installed (pip install embreex); see test_trimesh_python")
     intersector = RayMeshIntersector(merged)
     o, d = o[:n], d[:n]
     core = scene.raycast(o, d)
-    _check(core, *_trimesh_hits(intersector, o, d, offsets, len(scene.parts)), tol=1e-4)
-    _timed(
-        benchmark,
-        lambda: intersector.intersects_id(o, d, multiple_hits=False),
-        n,
-        label,
-        3 if n > 1000 else 1,
-    )
+    _check_against_core(core, *_trimesh_hits(intersector, o, d, offsets, len(scene.parts)), 1e-4)
+    _timed(benchmark, lambda: intersector.intersects_id(o, d, multiple_hits=False), n, label, 7)
 
 
 def test_trimesh_python(benchmark, setup):
-    """trimesh's default (pure Python + rtree) engine, always, for the record."""
+    """trimesh's default (pure Python + rtree) engine, always."""
     scene, o, d, merged, offsets = setup
     from trimesh.ray.ray_triangle import RayMeshIntersector
 
     intersector = RayMeshIntersector(merged)
     o, d = o[:N_TRIMESH_PY], d[:N_TRIMESH_PY]
     core = scene.raycast(o, d)
-    _check(core, *_trimesh_hits(intersector, o, d, offsets, len(scene.parts)), tol=1e-4)
+    _check_against_core(core, *_trimesh_hits(intersector, o, d, offsets, len(scene.parts)), 1e-4)
     _timed(
         benchmark,
         lambda: intersector.intersects_id(o, d, multiple_hits=False),
         N_TRIMESH_PY,
-        "trimesh ray_triangle",
-        1,
+        "trimesh ray_triangle (pure Python)",
+        3,
     )
 
 
 def test_print_table(setup, capsys):
     scene = setup[0]
+    assert CORE in RESULTS  # the core ran (and passed its parity check)
     with capsys.disabled():
         tris = sum(len(p.faces) for p in scene.parts)
-        print(f"\nrays/s on the office scene ({tris} triangles, {len(scene.parts)} parts):")
-        core = RESULTS.get("manipret core (Rust, BVH2)", float("nan"))
-        for label, rate in RESULTS.items():
-            print(f"  {label:<36} {rate:>14,.0f} rays/s   (core is {core / rate:,.1f}x)")
+        print(
+            f"\nrays/s on the office scene ({tris} triangles, {len(scene.parts)} parts), medians:"
+        )
+        core = RESULTS[CORE][0] / RESULTS[CORE][1]
+        print(f"  {'engine':<36} {'rays':>8} {'rounds':>6} {'rays/s':>14}   core speed-up")
+        for label, (n, t, rounds) in RESULTS.items():
+            rate = n / t
+            print(f"  {label:<36} {n:>8} {rounds:>6} {rate:>14,.0f}   {core / rate:>8,.1f}x")
+        if "trimesh + embreex" not in RESULTS:
+            print("  (trimesh + embreex: not installed)")
