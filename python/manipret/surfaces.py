@@ -33,7 +33,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
 from .errors import SceneError
-from .scene import Part, Scene
+from .scene import SCENE_CHECKS, Part, Scene
 
 __all__ = [
     "REGION_NAMES",
@@ -45,6 +45,7 @@ __all__ = [
     "support_regions",
     "sample_points",
     "part_frame",
+    "check_task_surface",
 ]
 
 #: Region labels of sample points; ``SamplePoints.region`` indexes this tuple.
@@ -721,7 +722,7 @@ def support_regions(
         tp_center = _task.center
     elif _task == "auto":
         try:
-            tp_center = task_plane(scene, _meshes_cache=meshes).center
+            tp_center = scene.task_plane(_meshes_cache=meshes).center
         except SceneError:
             tp_center = None
     seats: list[Region] = []
@@ -904,7 +905,7 @@ def analyse(scene: Scene) -> _SceneRegions:
     meshes = _meshes(scene)
     notes: list[str] = []
     try:
-        found = task_plane(scene, _meshes_cache=meshes)
+        found = scene.task_plane(_meshes_cache=meshes)  # cached on the scene
         notes.extend(found.ambiguities)
         tp: TaskPlane | None = found
     except SceneError as exc:
@@ -1039,12 +1040,20 @@ def _floor_sample(
     lo: NDArray[np.float64],
     hi: NDArray[np.float64],
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    """Area-even floor points inside the horizontal box [lo, hi] (rejection, bounded)."""
-    keep_p, keep_t, have = [], [], 0
+    """Area-even floor points inside the horizontal box [lo, hi] (rejection, bounded). The
+    batch grows with the observed acceptance rate: the automatic floor is 20 m square and the
+    box a few metres, so a fixed batch would come back short."""
+    keep_p, keep_t, have, drawn = [], [], 0, 0
     for _ in range(50):
         if have >= n:
             break
-        p, t = _area_sample(rng, m, tris, max(4 * (n - have), 16))
+        need = n - have
+        rate = have / drawn if have else 0.0
+        batch = max(4 * need, 16) if rate == 0 else int(min(1.5 * need / rate + 16, 4_000_000))
+        if drawn and not have:
+            batch = min(max(batch, 4 * drawn), 4_000_000)  # nothing accepted yet: widen
+        p, t = _area_sample(rng, m, tris, batch)
+        drawn += batch
         ok = np.all((p[:, [0, 2]] >= lo[[0, 2]]) & (p[:, [0, 2]] <= hi[[0, 2]]), axis=1)
         keep_p.append(p[ok])
         keep_t.append(t[ok])
@@ -1052,3 +1061,19 @@ def _floor_sample(
     if not keep_p:
         return np.zeros((0, 3)), np.zeros(0, np.int64)
     return np.concatenate(keep_p)[:n], np.concatenate(keep_t)[:n]
+
+
+def check_task_surface(scene: Scene) -> None:
+    """Scene check (in :data:`manipret.scene.SCENE_CHECKS`): every scene with a task part has
+    a usable task plane (an upward surface at reach height, or an override). Raises the
+    SceneError of :func:`task_plane`, which names the part and the field; the plane found is
+    cached on the scene, so loading a file computes it once."""
+    if scene.parts_with_role("task"):
+        scene.task_plane()
+
+
+# Registered once (a module reload replaces the old function rather than adding a second).
+SCENE_CHECKS[:] = [
+    c for c in SCENE_CHECKS if (c.__module__, c.__qualname__) != (__name__, "check_task_surface")
+]
+SCENE_CHECKS.append(check_task_surface)
