@@ -6,17 +6,20 @@ Conventions: Y up, metres, radians, quaternions xyzw (see :mod:`manipret.rotatio
 
 from __future__ import annotations
 
-from . import reference, rotations
+from . import metrics, reference, rotations, synth
 from ._core import __version__ as _core_version
 from .bvh import load_bvh, save_bvh
 from .classifier import ManipulationClassifier
 from .correspond import Correspondence, correspond
 from .descriptors import DescriptorTransfer, RelationshipDescriptors
 from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
+from .features import FeatureParams, manipulation_features
+from .generator import ReferencePoseGenerator
 from .ik import IKResult, solve_ik
 from .metrics import QualityReport
 from .motion import Motion
 from .regressor import ReferencePoseRegressor
+from .retarget import Contact, RetargetOptions, RetargetResult, retarget
 from .scene import ClosestPoints, Part, RayHits, Scene, bundled_scene, data_path
 from .skeleton import Skeleton
 from .surfaces import SamplePoints, TaskPlane, sample_points, support_regions, task_plane
@@ -58,4 +61,13 @@ __all__ = [
     "reference",
     "rotations",
     "QualityReport",
+    "metrics",
+    "synth",
+    "FeatureParams",
+    "manipulation_features",
+    "ReferencePoseGenerator",
+    "retarget",
+    "RetargetOptions",
+    "RetargetResult",
+    "Contact",
 ]

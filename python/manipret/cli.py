@@ -97,18 +97,14 @@ def _write_outputs(
 def _save_report(result, path: Path) -> None:
     from .io_util import atomic_write
 
-    data = {
-        "summary": result.report.to_dict(per_frame=False),
-        "goals": result.report.goals(),
-        "labels": {
-            "manipulating_frames": int(result.labels.sum()),
-            "frames": int(result.labels.size),
-            "per_frame": result.labels.astype(int).tolist(),
-            "scores": np.round(result.scores.astype(float), 4).tolist(),
-        },
-        "contacts": _contact_summary(result),
-        "per_frame": result.report.to_dict(per_frame=True).get("per_frame", {}),
+    data = result.report.to_dict(per_frame=True)  # summary, goals, passed, per_frame
+    data["labels"] = {
+        "manipulating_frames": int(result.labels.sum()),
+        "frames": int(result.labels.size),
+        "per_frame": result.labels.astype(int).tolist(),
+        "scores": np.round(result.scores.astype(float), 4).tolist(),
     }
+    data["contacts"] = _contact_summary(result)
     with atomic_write(path, "w") as fh:
         json.dump(data, fh, indent=1, allow_nan=False, default=_json_default)
 

@@ -37,7 +37,6 @@ def resolve_penetration(
     passes: int = 2,
     margin: float = 0.01,
     posture_weight: float = 0.1,
-    soft: frozenset[str] = frozenset(),
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Push the body of ``n`` poses out of ``scene``.
 
@@ -51,7 +50,6 @@ def resolve_penetration(
     n = rot.shape[0]
     owner = body_point_joints(sk)
     push_prio = max(priorities.values(), default=0) + 1
-    priorities = {k: (push_prio + 1 if k in soft else v) for k, v in priorities.items()}
     for _ in range(passes):
         pos = sk.forward(rot, root)
         pts = body_points(sk, pos)

@@ -69,6 +69,12 @@ class RetargetOptions:
         close to the generated one; otherwise the seat contact is sacrificed.
     penetration_margin : how far out of the furniture a penetrating point is pushed.
     penetration_passes : push-out rounds per frame.
+    posture_weight : strength of the IK's pull toward the reference pose.
+    reference_smoothing : Gaussian smoothing (s) of the generated reference poses over time.
+    warm_start : where each frame's solve starts: ``"reference"`` (its own reference pose:
+        every frame is then a function of its inputs alone, which keeps the motion as smooth
+        as its references) or ``"previous"`` (the previous frame's result; the IK's posture
+        term then converges over several frames and the motion lags behind its references).
     """
 
     samples: int = 3000
@@ -78,8 +84,10 @@ class RetargetOptions:
     transition: float = 0.6
     seat_reach: float = 0.12
     penetration_margin: float = 0.02
-    penetration_passes: int = 4
+    penetration_passes: int = 2
     posture_weight: float = 0.1
+    reference_smoothing: float = 0.15
+    warm_start: str = "reference"
 
 
 #: Distance (m, for a 1.75 m body) from a contact joint to the surface it rests on when the
@@ -139,6 +147,30 @@ class RetargetResult:
 
     def contacts_of(self, frame: int) -> list[Contact]:
         return [c for c in self.contacts if c.frame == frame]
+
+
+def _gauss_weights(idx: NDArray, sigma: float) -> NDArray[np.float64]:
+    """Row-normalised Gaussian weights between frames ``idx``, only within runs of
+    consecutive frames (a segment never borrows from the next one)."""
+    idx = np.asarray(idx)
+    run = np.concatenate([[0], np.cumsum(np.diff(idx) != 1)])
+    d = idx[:, None] - idx[None, :]
+    w = np.exp(-0.5 * (d / sigma) ** 2) * (run[:, None] == run[None, :])
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def _smooth_rows(x: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
+    return _gauss_weights(idx, sigma) @ np.asarray(x, dtype=np.float64).reshape(len(idx), -1)
+
+
+def _smooth_quats(q: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
+    """Quaternions ``(n, J, 4)`` averaged over nearby frames (signs aligned, renormalised)."""
+    q = np.asarray(q, dtype=np.float64).copy()
+    for i in range(1, len(q)):
+        flip = np.sum(q[i] * q[i - 1], axis=-1) < 0
+        q[i, flip] *= -1.0
+    out = (_gauss_weights(idx, sigma) @ q.reshape(len(q), -1)).reshape(q.shape)
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
 
 def smooth_labels(raw: NDArray[np.bool_], min_frames: int) -> NDArray[np.bool_]:
@@ -314,8 +346,12 @@ def retarget(
             hands,
             hand_normal_angle=angle,
         )
-        gen_rot[manip_idx] = g_rot
-        gen_root[manip_idx] = g_root
+        # The references of consecutive frames are generated independently: smooth them over
+        # time so the posture they pull toward does not flicker (contacts are IK targets and
+        # stay exact).
+        sigma = max(1.0, opt.reference_smoothing * motion.fps)
+        gen_rot[manip_idx] = _smooth_quats(g_rot, manip_idx, sigma)
+        gen_root[manip_idx] = _smooth_rows(g_root, manip_idx, sigma)
 
     # 5./6. Solve frame by frame.
     out_rot = np.zeros_like(motion.rotations)
@@ -337,16 +373,13 @@ def retarget(
         targets: dict[str, NDArray] = {}
         prio: dict[str, int] = {}
         frame_status: list[tuple[int, str]] = []
-        # Stance feet stay where they landed (support contacts of both branches). A foot that
-        # lands this frame may still move out of the furniture; it is pinned where it ends up.
-        landing: set[str] = set()
+        # Stance feet stay where they landed (support contacts of both branches).
         for k, r in enumerate(foot_roles):
             planted = bool(stance[f, k]) if stance.ndim == 2 else False
             toe = r.replace("foot", "toe")
             pinned = [r] + ([toe] if toe in sk.roles else [])
             if planted:
                 if foot_pin[r] is None:
-                    landing.update(pinned)
                     # Ankle and toe land at their source heights above the target floor.
                     pin = moved[f, [sk.role(j) for j in pinned]].astype(np.float64).copy()
                     src_h = src_pos[f, [sk.role(j) for j in pinned], 1] - (source.floor or 0.0)
@@ -372,7 +405,10 @@ def retarget(
                 status = "kept"
             elif kind == "support":
                 if r.endswith("_foot"):
-                    status = "kept" if r in targets else "sacrificed"
+                    if r not in targets:  # on the floor but not planted: follow it there
+                        targets[r] = snapped[f, k]
+                        prio[r] = 0
+                    status = "kept"
                 elif r in ("chest", "spine") and not tgt_backrests:
                     status = "sacrificed"
                 elif part_map.get(part) is None:
@@ -422,17 +458,13 @@ def retarget(
         # One key per joint: roles become joint names.
         targets = {sk.roles.get(k, k): v for k, v in targets.items()}
         prio = {sk.roles.get(k, k): v for k, v in prio.items()}
-        init = warm if warm is not None else (r_rot, r_root)
-        soft = frozenset(sk.roles.get(j, j) for j in landing)
-        rot_f, root_f = _solve_frame(sk, targets, prio, r_rot, r_root, init, target, opt, soft)
-        if landing:
-            solved = sk.forward(rot_f, root_f)
-            for r in foot_roles:
-                pin = foot_pin[r]
-                if pin is not None and r in landing:
-                    toe = r.replace("foot", "toe")
-                    joints = [r] + ([toe] if toe in sk.roles else [])
-                    foot_pin[r] = solved[[sk.role(j) for j in joints]].astype(np.float64)
+        init = (r_rot, r_root) if opt.warm_start == "reference" or warm is None else warm
+        rot_f, root_f = _solve_frame(sk, targets, prio, r_rot, r_root, init, target, opt)
+        if warm is None and opt.warm_start == "previous":
+            # Settle the first frame as every later one is solved: from a solved pose.
+            rot_f, root_f = _solve_frame(
+                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt
+            )
         out_rot[f], out_root[f] = rot_f, root_f
         warm = (rot_f, root_f)
         if progress is not None:
@@ -479,7 +511,6 @@ def _solve_frame(
     init: tuple,
     scene: Scene,
     opt: RetargetOptions,
-    soft: frozenset[str] = frozenset(),
 ) -> tuple[NDArray, NDArray]:
     """One prioritised IK solve, then push-out rounds for body points inside furniture."""
     tg = {k: np.asarray(v, dtype=np.float64)[None] for k, v in targets.items()}
@@ -491,7 +522,7 @@ def _solve_frame(
     rot, root = resolve_penetration(
         sk, res.rotations, res.root_positions, scene, tg, prio, ref,
         passes=opt.penetration_passes, margin=opt.penetration_margin,
-        posture_weight=opt.posture_weight, soft=soft,
+        posture_weight=opt.posture_weight,
     )  # fmt: skip
     return rot[0], root[0]
 

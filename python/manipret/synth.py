@@ -244,7 +244,11 @@ class _Batch:
         if name not in self.targets:
             self.targets[name] = np.zeros((self.n, 3))
             self.weights[name] = np.zeros(self.n)
-        m = np.ones(self.n, dtype=bool) if mask is None else np.broadcast_to(np.asarray(mask, dtype=bool), (self.n,))
+        m = (
+            np.ones(self.n, dtype=bool)
+            if mask is None
+            else np.broadcast_to(np.asarray(mask, dtype=bool), (self.n,))
+        )
         self.targets[name][m] = where[m] if where.ndim == 2 else where
         self.weights[name][m] = 1.0
 
@@ -654,36 +658,78 @@ def synthesize_clip(
     rng = np.random.default_rng(seed)
     per = np.array_split(np.arange(frames), len(kinds))
     frame_kind = np.empty(frames, dtype=object)
+    # Keyframes of every segment on one timeline (at the centres of equal slots), so that
+    # targets blend smoothly across a change of interaction type too.
+    batches, times = [], []
+    for kind, idx in zip(kinds, per, strict=True):
+        frame_kind[idx] = kind
+        nk = max(2, int(np.ceil(len(idx) / (keyframe_every * fps))))
+        batches.append(_rules(kind, workplace, person, nk, rng))
+        times.append(idx[0] + (np.arange(nk) + 0.5) * len(idx) / nk)
+    keys = _concat_batches(batches)
+    # Hand orientation targets that fade in and out make the solve jump between branches from
+    # one frame to the next; in clips the hands take the orientation the posture gives them.
+    keys.orientations = {}
+    keys.weights = {k: v for k, v in keys.weights.items() if ":" not in k}
+    t_key = np.concatenate(times)
+    # The body stays put on the seat and the feet stay planted within a clip.
+    keys.targets["Hips"][:] = keys.targets["Hips"][0]
+    keys.pelvis = keys.targets["Hips"]
+    for f in ("LeftFoot", "RightFoot"):
+        keys.targets[f][:] = keys.targets[f][0]
+    t = np.arange(frames, dtype=np.float64)
+    lo = (np.searchsorted(t_key, t, side="right") - 1).clip(0, len(t_key) - 2)
+    a = ((t - t_key[lo]) / (t_key[lo + 1] - t_key[lo])).clip(0.0, 1.0)
+    a = a * a * (3 - 2 * a)  # smoothstep between keyframes
+    fb = _interp_batch(keys, lo, a)
     rots: list[NDArray] = []
     roots: list[NDArray] = []
     warm: tuple[NDArray, NDArray] | None = None
-    pelvis_anchor: NDArray | None = None
-    feet_anchor: dict[str, NDArray] = {}
-    for kind, idx in zip(kinds, per, strict=True):
-        frame_kind[idx] = kind
-        nk = max(2, int(np.ceil(len(idx) / (keyframe_every * fps))) + 1)
-        keys = _rules(kind, workplace, person, nk, rng)
-        # The body stays put on the seat and the feet stay planted within a clip.
-        if pelvis_anchor is None:
-            pelvis_anchor = keys.targets["Hips"][0].copy()
-            feet_anchor = {f: keys.targets[f][0].copy() for f in ("LeftFoot", "RightFoot")}
-        keys.targets["Hips"][:] = pelvis_anchor
-        keys.pelvis = keys.targets["Hips"]
-        for f, v in feet_anchor.items():
-            keys.targets[f][:] = v
-        t = np.linspace(0.0, nk - 1, len(idx))
-        lo = np.floor(t).astype(int).clip(0, nk - 2)
-        a = t - lo
-        a = a * a * (3 - 2 * a)  # smoothstep between keyframes
-        fb = _interp_batch(keys, lo, a)
-        for i in range(len(idx)):
-            one = _slice_batch(fb, i)
-            rot, root, _ = _solve(sk, one, warm=warm)
-            warm = (rot, root)
-            rots.append(rot[0])
-            roots.append(root[0])
+    for i in range(frames):
+        rot, root, _ = _solve(sk, _slice_batch(fb, i), warm=warm)
+        warm = (rot, root)
+        rots.append(rot[0])
+        roots.append(root[0])
     motion = Motion(sk, np.stack(rots), np.stack(roots), fps)
     return motion, frame_kind.astype(str)
+
+
+def _concat_batches(batches: Sequence[_Batch]) -> _Batch:
+    """One batch of all problems; a target missing from some batches has weight 0 there (its
+    position copied from the nearest problem that has it, so blends start from there)."""
+    n = sum(b.n for b in batches)
+    cat = np.concatenate
+    out = _Batch(n, cat([b.pelvis for b in batches]), cat([b.root_rot for b in batches]),
+                 cat([b.spine for b in batches]), cat([b.twist for b in batches]))  # fmt: skip
+    out.gaze = cat([b.gaze if b.gaze is not None else b.pelvis for b in batches])
+    names = sorted({k for b in batches for k in b.targets})
+    onames = sorted({k for b in batches for k in b.orientations})
+    for name in names:
+        pos = np.full((n, 3), np.nan)
+        w = np.zeros(n)
+        o = 0
+        for b in batches:
+            if name in b.targets:
+                pos[o : o + b.n] = b.targets[name]
+                w[o : o + b.n] = b.weights[name]
+            o += b.n
+        have = np.flatnonzero(~np.isnan(pos[:, 0]))
+        near = have[np.abs(np.arange(n)[:, None] - have[None]).argmin(axis=1)]
+        pos = np.where(np.isnan(pos), pos[near], pos)
+        out.targets[name], out.weights[name] = pos, w
+    for name in onames:
+        q = np.zeros((n, 4))
+        q[:, 3] = 1.0
+        w = np.zeros(n)
+        o = 0
+        for b in batches:
+            if name in b.orientations:
+                q[o : o + b.n] = b.orientations[name]
+                w[o : o + b.n] = 1.0
+            o += b.n
+        out.orientations[name] = q
+        out.weights[f"{name}:orientation"] = w
+    return out
 
 
 def _interp_batch(k: _Batch, lo: NDArray, a: NDArray) -> _Batch:
@@ -701,7 +747,7 @@ def _interp_batch(k: _Batch, lo: NDArray, a: NDArray) -> _Batch:
         lerp(k.twist),
     )
     out.targets = {n: lerp(v) for n, v in k.targets.items()}
-    out.weights = {n: np.where(lerp(v) > 0.5, 1.0, 0.0) for n, v in k.weights.items()}
+    out.weights = {n: lerp(v) for n, v in k.weights.items()}
     out.orientations = {n: quat_slerp(v[lo], v[lo + 1], a) for n, v in k.orientations.items()}
     out.gaze = lerp(k.gaze) if k.gaze is not None else None
     return out

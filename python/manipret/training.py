@@ -174,8 +174,9 @@ def train_classifier(
     }
     report.single_feature_test_error = best_single_feature_error(x[tr], y[tr], x[te], y[te])
 
-    # Held out: participants 8–9 and the workplaces of desk-height index 2 and 6 never seen.
-    held_p = np.isin(poses.participant, [8, 9])
+    # Held out: two people (the 3rd and 8th of the 10 heights, 1.61 m and 1.79 m) and the
+    # workplaces of two desk heights (0.74 m and 0.98 m, flat and tilted), never seen in training.
+    held_p = np.isin(poses.participant, [2, 7])
     held_w = np.isin(poses.workplace, [4, 5, 12, 13])
     train_m = ~held_p & ~held_w
     test_m = held_p & held_w

@@ -1,0 +1,123 @@
+"""The command line: help, exit codes, bad input in one line, outputs written whole."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import manipret
+import pytest
+from manipret.cli import main
+
+SCENES = Path(manipret.__file__).parent / "data" / "scenes"
+
+
+def cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "manipret", *args], capture_output=True, text=True, timeout=600
+    )
+
+
+@pytest.mark.parametrize("cmd", ["demo", "retarget", "synth", "dataset", "train"])
+def test_every_command_has_help(cmd):
+    r = cli(cmd, "--help")
+    assert r.returncode == 0 and "usage: manipret " + cmd in r.stdout
+
+
+def test_bad_usage_exits_2():
+    assert cli().returncode == 2
+    r = cli("retarget", "in.bvh")
+    assert r.returncode == 2 and "required" in r.stderr
+
+
+@pytest.fixture(scope="module")
+def clip(tmp_path_factory):
+    d = tmp_path_factory.mktemp("clip")
+    out = d / "clip.bvh"
+    assert main(["synth", "--scene", str(SCENES / "office.json"), "--kind", "leaning_back,typing",
+                 "--frames", "30", "--seed", "1", "-o", str(out)]) == 0  # fmt: skip
+    return out
+
+
+def test_synth_writes_a_clip_and_its_labels(clip):
+    m = manipret.load_bvh(clip)
+    assert len(m) == 30
+    rows = clip.with_suffix(".labels.csv").read_text().splitlines()
+    assert (
+        rows[0] == "frame,manipulating,kind"
+        and rows[1].endswith(",0,leaning_back")
+        and rows[-1].endswith(",1,typing")
+    )
+
+
+def test_retarget_end_to_end(clip, tmp_path):
+    out = tmp_path / "out.bvh"
+    rep = tmp_path / "report.json"
+    r = cli("retarget", str(clip), "--source", str(SCENES / "office.json"), "--target", str(SCENES / "drafting.json"),
+            "-o", str(out), "--report", str(rep), "--glb", str(tmp_path / "o.glb"), "--render", str(tmp_path / "o.png"), "--quiet")  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    m = manipret.load_bvh(out)
+    assert len(m) == 30 and m.skeleton.names == manipret.load_bvh(clip).skeleton.names
+    data = json.loads(rep.read_text())
+    assert data["goals"]["kept_manipulation_contacts"]["passed"] is True
+    assert len(data["labels"]["per_frame"]) == 30
+    for name in ("o.glb", "o.png", "o_not_manipulating.png", "o_timeline.png"):
+        assert (tmp_path / name).stat().st_size > 1000
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ["retarget", "missing.bvh", "--source", "S", "--target", "T", "-o", "x.bvh"],
+            "missing.bvh",
+        ),
+        (
+            ["synth", "--scene", str(SCENES / "office.json"), "--kind", "juggling", "-o", "x.bvh"],
+            "juggling",
+        ),
+        (["synth", "--scene", "nowhere.json", "--kind", "typing", "-o", "x.bvh"], "nowhere.json"),
+    ],
+)
+def test_failed_work_exits_1_with_one_line(tmp_path, args, message):
+    r = subprocess.run(
+        [sys.executable, "-m", "manipret", *args],
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+        timeout=300,
+    )
+    assert r.returncode == 1
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0] and "error" in lines[0]
+    assert not (tmp_path / "x.bvh").exists()
+
+
+def test_bad_bvh_leaves_no_output(tmp_path):
+    bad = tmp_path / "bad.bvh"
+    bad.write_text(
+        "HIERARCHY\nROOT Hips\n{\n OFFSET 0 0 0\n CHANNELS 6 Xposition Yposition Zposition Zrotation Yrotation Xrotation\n}\nMOTION\nFrames: 2\nFrame Time: 0.03\n0 0 0 0 0 0\n"
+    )
+    out = tmp_path / "out.bvh"
+    code = main(["retarget", str(bad), "--source", str(SCENES / "office.json"), "--target",
+                 str(SCENES / "drafting.json"), "-o", str(out), "--quiet"])  # fmt: skip
+    assert code == 1 and not out.exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["bad.bvh"]
+
+
+def test_demo_writes_everything(tmp_path):
+    out = tmp_path / "demo"
+    r = cli("demo", "--out", str(out), "--frames", "40", "--quiet")
+    assert r.returncode == 0, r.stderr
+    names = {p.name for p in out.iterdir()}
+    assert {
+        "source.bvh",
+        "retargeted.bvh",
+        "retargeted.glb",
+        "report.json",
+        "comparison.png",
+        "comparison_timeline.png",
+    } <= names
+    assert "labels agree" in r.stdout and "goals" in r.stdout
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["summary"]["bone_length_error"] < 1e-5 and "kept_support_contacts" in rep["goals"]

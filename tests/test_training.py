@@ -1,0 +1,100 @@
+"""Training on synthetic data and on the user's own captures (small runs)."""
+
+import manipret
+import numpy as np
+import pytest
+from manipret.cli import main
+from manipret.generator import GENERATOR_INPUTS, GENERATOR_OUTPUTS, ReferencePoseGenerator
+from manipret.synth import INTERACTION_TYPES, participants, synthesize_poses, synthetic_workplace
+from manipret.training import (
+    best_single_feature_error,
+    generator_dataset,
+    pose_dataset_features,
+    read_labels_csv,
+)
+
+
+def test_small_classifier_run_separates_the_classes(tmp_path):
+    wps = [synthetic_workplace(0.7, 0.0, "chair"), synthetic_workplace(0.9, 20.0, "stool")]
+    poses = synthesize_poses(list(INTERACTION_TYPES), wps, participants(4, seed=1), 6, seed=3)
+    x = pose_dataset_features(poses)
+    rng = np.random.default_rng(0)
+    order = rng.permutation(len(x))
+    tr, te = order[: len(x) * 3 // 4], order[len(x) * 3 // 4 :]
+    clf = manipret.ManipulationClassifier(
+        seed=0, n_splits=3, C_grid=(1.0, 10.0), gamma_grid=(0.3, 1.0)
+    ).fit(x[tr], poses.label[tr])
+    err = np.mean(clf.predict(x[te]) != poses.label[te])
+    single = best_single_feature_error(x[tr], poses.label[tr], x[te], poses.label[te])
+    assert err < 0.1
+    assert min(single.values()) > err  # the three features together beat any one alone
+    clf.save(tmp_path / "c.json")
+    back = manipret.ManipulationClassifier.load(tmp_path / "c.json")
+    np.testing.assert_array_equal(back.predict(x[te]), clf.predict(x[te]))
+
+
+def test_generator_learns_and_generates_hands_on_the_plane(tmp_path):
+    x, y, _ = generator_dataset(seed=0, per_combination=1)
+    assert x.shape[1] == len(GENERATOR_INPUTS) and y.shape[1] == len(GENERATOR_OUTPUTS)
+    gen = ReferencePoseGenerator(seed=0).fit(x, y)
+    assert gen.score(x, y) > 0.6
+    wp = synthetic_workplace(0.83, 12.0, "chair")  # a height and tilt not in the training set
+    sk = participants(10)[4].skeleton
+    hands = {"left_hand": wp.on_plane(np.array([0.12]), np.array([0.2]), 0.04),
+             "right_hand": wp.on_plane(np.array([-0.12]), np.array([0.2]), 0.04)}  # fmt: skip
+    rot, root, res = gen.generate(
+        sk, wp.edge, wp.forward, wp.normal, wp.floor, hands, scene=wp.scene
+    )
+    assert max(res["left_hand"].max(), res["right_hand"].max()) <= 0.005
+    gen.save(tmp_path / "g.json")
+    np.testing.assert_allclose(
+        ReferencePoseGenerator.load(tmp_path / "g.json").predict(x[:5]),
+        gen.predict(x[:5]),
+        atol=1e-9,
+    )
+
+
+def test_labels_csv_errors_name_the_line(tmp_path):
+    p = tmp_path / "l.csv"
+    p.write_text("frame,manipulating\n0,1\n1,maybe\n")
+    with pytest.raises(manipret.InputError, match=r"l.csv:3: field 'manipulating'"):
+        read_labels_csv(p, 2)
+    p.write_text("frame,manipulating\n0,1\n")
+    with pytest.raises(manipret.InputError, match="1 frames have no label"):
+        read_labels_csv(p, 2)
+
+
+def test_train_on_own_captures(tmp_path):
+    scene = manipret.data_path("scenes", "office.json")
+    clips = []
+    for i, kinds in enumerate(["typing,leaning_back", "phone_call,writing", "stretching,reading"]):
+        out = tmp_path / f"c{i}.bvh"
+        assert (
+            main(
+                [
+                    "synth",
+                    "--scene",
+                    str(scene),
+                    "--kind",
+                    kinds,
+                    "--frames",
+                    "40",
+                    "--seed",
+                    str(i),
+                    "-o",
+                    str(out),
+                ]
+            )
+            == 0
+        )
+        clips.append(
+            {"bvh": out.name, "scene": str(scene), "labels": out.with_suffix(".labels.csv").name}
+        )
+    import json
+
+    (tmp_path / "m.json").write_text(json.dumps({"clips": clips}))
+    assert (
+        main(["train", "--data", str(tmp_path / "m.json"), "--out", str(tmp_path / "models")]) == 0
+    )
+    clf = manipret.ManipulationClassifier.load(tmp_path / "models" / "classifier.json")
+    assert clf.best_params_ is not None
