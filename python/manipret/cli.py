@@ -171,7 +171,7 @@ def _render(result, source, target, path: Path) -> list[str]:
         ]
         render.render_comparison(
             p, source, result.source_positions[f], target, out_pos[f], sk, contacts,
-            title=f"frame {f}: {'manipulating' if lab[f] else 'not manipulating'}", manipulating=bool(lab[f]),
+            title=f"frame {f} of {len(lab)}", manipulating=bool(lab[f]),
         )  # fmt: skip
         written.append(str(p))
     err = result.report.per_frame.get("contact_error")
