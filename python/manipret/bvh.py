@@ -33,7 +33,6 @@ from __future__ import annotations
 
 import os
 import re
-import tempfile
 import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -43,6 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import BvhError, SkeletonError
+from .io_util import atomic_write
 from .motion import Motion
 from .roles import REQUIRED_ROLES, find_roles
 from .rotations import quat_multiply, quat_normalize, quat_to_matrix
@@ -675,21 +675,5 @@ def save_bvh(
     if columns:
         out.extend(" ".join(row) for row in zip(*columns, strict=True))
     text = "\n".join(out) + "\n"
-    _write_atomic(os.fspath(path), text)
-
-
-def _write_atomic(path: str, text: str) -> None:
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=".", suffix=".bvh.tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    with atomic_write(path, "wb") as fh:  # bytes: "\n" line ends on every platform
+        fh.write(text.encode("utf-8"))

@@ -20,7 +20,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import tempfile
 import zipfile
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -31,6 +30,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import ModelError
+from .io_util import atomic_write
 
 __all__ = [
     "FORMAT_NAME",
@@ -95,20 +95,6 @@ def _digest(a: NDArray[Any]) -> str:
     return hashlib.sha256(np.ascontiguousarray(a).tobytes()).hexdigest()
 
 
-def _atomic_write(path: Path, write: Any) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def save_model(
     path: str | os.PathLike[str],
     kind: str,
@@ -152,8 +138,10 @@ def save_model(
         raise ModelError(f"{jpath}: hyperparameters or metadata are not plain JSON: {e}") from e
     jpath.parent.mkdir(parents=True, exist_ok=True)
     savez: Any = np.savez  # its stub mistakes **arrays for its keyword flags
-    _atomic_write(npath, lambda fh: savez(fh, allow_pickle=False, **stored))
-    _atomic_write(jpath, lambda fh: fh.write(text.encode("utf-8")))
+    with atomic_write(npath, "wb") as fh:
+        savez(fh, allow_pickle=False, **stored)
+    with atomic_write(jpath, "wb") as fh:
+        fh.write(text.encode("utf-8"))
     return jpath, npath
 
 

@@ -29,7 +29,6 @@ import json
 import math
 import os
 import re
-import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InputError, SceneError
+from .io_util import atomic_write
 
 if TYPE_CHECKING:  # surfaces imports this module; import it lazily at run time
     from .surfaces import SamplePoints, TaskPlane
@@ -678,21 +678,6 @@ def _load_mesh(
 # -- writing ---------------------------------------------------------------------------------
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def _write_scene(scene: Scene, path: Path) -> None:
     import trimesh
 
@@ -706,10 +691,13 @@ def _write_scene(scene: Scene, path: Path) -> None:
         tm = trimesh.Trimesh(p.vertices.astype(np.float64), p.faces, process=False)
         blob = tm.export(file_type="ply", encoding="binary")
         assert isinstance(blob, bytes)
-        _atomic_write(path.parent / rel, blob)
+        (path.parent / rel).parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(path.parent / rel, "wb") as fh:
+            fh.write(blob)
         e: dict[str, Any] = {"name": p.name, "role": p.role, "mesh": rel}
         if p.task_plane is not None:
             e["task_plane"] = {k: [float(x) for x in p.task_plane[k]] for k in ("point", "normal")}
         entries.append(e)
     doc = {"name": scene.name, "units": "m", "up": "y", "floor": scene.floor, "parts": entries}
-    _atomic_write(path, (json.dumps(doc, indent=1) + "\n").encode("utf-8"))
+    with atomic_write(path, "wb") as fh:
+        fh.write((json.dumps(doc, indent=1) + "\n").encode("utf-8"))
