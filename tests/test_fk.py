@@ -61,3 +61,24 @@ def test_forward_rejects_bad_shapes():
 def test_skeleton_rejects_children_before_parents():
     with pytest.raises(manipret.SkeletonError, match="parents must come before children"):
         manipret.Skeleton(["a", "b"], [-1, 1], np.zeros((2, 3)), find=False)
+
+
+def test_core_reads_strided_and_contiguous_arrays_alike():
+    """The core copies C-contiguous inputs in one pass and strided views element by element:
+    both give the same bits (F-ordered and sliced arrays must not be read in buffer order)."""
+    sk = manipret.Skeleton.default()
+    rot, root = random_pose(sk, 24, seed=5)
+    want = sk._core.forward(rot[::2].copy(), root[::2].copy())
+    wide = np.zeros((24, len(sk), 6), np.float32)
+    wide[..., 1:5] = rot
+    for r, o in (
+        (rot[::2], root[::2]),  # strided frames
+        (wide[::2, :, 1:5], np.asfortranarray(root[::2])),  # strided last axis, F order
+        (np.asfortranarray(rot[::2]), root[::2]),
+    ):
+        assert not (r.flags.c_contiguous and o.flags.c_contiguous)
+        got = sk._core.forward(r, o)
+        for g, w in zip(got, want, strict=True):
+            np.testing.assert_array_equal(g, w)
+    with pytest.raises(ValueError, match="rotations"):
+        sk._core.forward(wide[::2], root[::2])

@@ -74,6 +74,11 @@ pub fn vec3s(py: Python<'_>, name: &str, a: &PyReadonlyArray2<'_, f32>) -> PyRes
     if v.shape()[1] != 3 {
         return Err(shape_err(py, name, "(n, 3)", v.shape()));
     }
+    // C-contiguous (what the Python wrappers pass): one chunked pass over the buffer.
+    if let Some(flat) = v.as_slice() {
+        return Ok(flat.chunks_exact(3).map(Vec3::from_slice).collect());
+    }
+    // Strided views: element by element, same values.
     Ok(v.rows()
         .into_iter()
         .map(|r| Vec3::new(r[0], r[1], r[2]))
@@ -92,6 +97,11 @@ pub fn quats3(
         return Err(shape_err(py, name, "(f, j, 4)", s));
     }
     let (f, j) = (s[0], s[1]);
+    // `as_slice` is `Some` only in standard (C) order, so the chunks are xyzw per joint.
+    if let Some(flat) = v.as_slice() {
+        let out = flat.chunks_exact(4).map(Quat::from_slice).collect();
+        return Ok((out, f, j));
+    }
     let mut out = Vec::with_capacity(f * j);
     for fi in 0..f {
         for ji in 0..j {
