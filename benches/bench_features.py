@@ -55,9 +55,10 @@ def poses(request):
 def _features(scene, groups, backend: str, n: int | None = None) -> np.ndarray:
     out = []
     for sk, pos, glob in groups:
-        k = len(pos) if n is None else min(n, len(pos))
+        # ``n`` poses spread over the first participant's batch (every interaction type).
+        k = slice(None) if n is None else np.linspace(0, len(pos) - 1, n).round().astype(int)
         out.append(
-            manipulation_features(pos[:k], scene, skeleton=sk, rotations=glob[:k], backend=backend)
+            manipulation_features(pos[k], scene, skeleton=sk, rotations=glob[k], backend=backend)
         )
         if n is not None:
             break
