@@ -69,6 +69,9 @@ class RetargetOptions:
         close to the generated one; otherwise the seat contact is sacrificed.
     penetration_margin : how far out of the furniture a penetrating point is pushed.
     penetration_passes : push-out rounds per frame.
+    perch : longest slide (m) of a seated pelvis toward the front of the seat, so that
+        thighs clear a seat much higher than the source's (see :func:`_perch_shift`);
+        0 disables it.
     posture_weight : strength of the IK's pull toward the reference pose.
     reference_smoothing : Gaussian smoothing (s) of the generated reference poses over time.
     warm_start : where each frame's solve starts: ``"reference"`` (its own reference pose:
@@ -85,6 +88,7 @@ class RetargetOptions:
     seat_reach: float = 0.12
     penetration_margin: float = 0.02
     penetration_passes: int = 2
+    perch: float = 0.3
     posture_weight: float = 0.1
     reference_smoothing: float = 0.15
     warm_start: str = "reference"
@@ -104,6 +108,79 @@ CONTACT_CLEARANCE: dict[str, float] = {
     "left_foot": 0.07,
     "right_foot": 0.07,
 }
+
+
+#: Lowest height (m, for a 1.75 m body) of a pinned toe joint above the floor.
+TOE_CLEARANCE = 0.015
+
+
+def _two_bone_knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDArray) -> NDArray:
+    """Knee of a leg from ``hip`` to ``ankle`` (``(..., 3)``), bent toward ``bend`` (3,)."""
+    d_vec = ankle - hip
+    d = np.linalg.norm(d_vec, axis=-1, keepdims=True)
+    u = d_vec / np.maximum(d, 1e-9)
+    d = np.clip(d, abs(l1 - l2) + 1e-6, l1 + l2 - 1e-6)
+    a = (l1 * l1 - l2 * l2 + d * d) / (2 * d)
+    h = np.sqrt(np.maximum(l1 * l1 - a * a, 0.0))
+    b = bend - np.sum(bend * u, axis=-1, keepdims=True) * u
+    b /= np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-9)
+    return hip + a * u + h * b
+
+
+def _perch_shift(
+    sk, rot, pelvis, moved, pin_h, floor, scene: Scene, seat: int, fwd: NDArray, longest: float
+) -> float:
+    """How far (m) to slide seated pelvis targets along ``fwd`` so that the legs, from the hip
+    joints to the feet where they land, clear the target furniture.
+
+    rot : (n, J, 4) reference rotations of the seated frames; pelvis : (n, 3) pelvis targets;
+    moved : (n, J, 3) transferred joints (the feet's horizontal landing points); pin_h :
+    (n, J) the feet's heights above the floor. The legs are modelled as two bones bent
+    forward. Returns the smallest slide in 1 cm steps up to ``longest`` whose deepest leg
+    point is outside (or above the tolerance), the least deep one if none is, 0 when the
+    legs already clear or the slide would lift the pelvis off the seat by more than 5 mm.
+    """
+    legs = [
+        (sk.role(t), sk.role(s), sk.role(f))
+        for t, s, f in (
+            ("left_thigh", "left_shin", "left_foot"),
+            ("right_thigh", "right_shin", "right_foot"),
+        )
+        if t in sk.roles and s in sk.roles and f in sk.roles
+    ]
+    if not legs or len(pelvis) == 0:
+        return 0.0
+    # The pelvis is the root joint (offset 0): its target is the root position.
+    pos = sk.forward(rot.astype(np.float32), np.asarray(pelvis, dtype=np.float32))
+    lengths = sk.bone_lengths()
+    t = np.array([0.25, 0.5, 0.75])[:, None]
+    base = _distance_to_part(scene, seat, pelvis)
+    # Use a subset of frames: the legs of a seated clip change slowly.
+    step = max(1, len(pelvis) // 40)
+    sel = np.arange(0, len(pelvis), step)
+    best, best_depth = 0.0, np.inf
+    for s in np.arange(0.0, longest + 1e-9, 0.01):
+        off = s * fwd
+        if s > 0:
+            lift = _distance_to_part(scene, seat, pelvis[sel] + off) - base[sel]
+            if np.max(np.abs(lift)) > 0.005:
+                break
+        pts = []
+        for tj, sj, fj in legs:
+            hip = pos[sel, tj].astype(np.float64) + off
+            ankle = moved[sel, fj].astype(np.float64).copy()
+            ankle[:, 1] = floor + pin_h[sel, fj]
+            knee = _two_bone_knee(hip, ankle, float(lengths[sj]), float(lengths[fj]), fwd)
+            for a, b in ((hip, knee), (knee, ankle)):
+                pts.append(a[:, None] + (b - a)[:, None] * t[None])
+            pts.append(knee[:, None])
+        p = np.concatenate(pts, axis=1).reshape(-1, 3)
+        depth = -float(np.min(scene.closest_points(p.astype(np.float32)).signed_distance))
+        if depth < best_depth - 1e-4:
+            best, best_depth = float(s), depth
+        if depth <= 0.0:
+            break
+    return best
 
 
 @dataclass
@@ -317,6 +394,12 @@ def retarget(
 
     # Stance feet (source): pinned in the target where they land.
     stance = foot_contacts(src_pos, sk, source.floor, motion.fps)
+    # Ankle and toe land at their source heights above the target floor (never below it:
+    # a source toe dipping into its floor would pin the target toe inside the floor).
+    pin_h = src_pos[..., 1] - (source.floor or 0.0)
+    for r in ("left_toe", "right_toe"):
+        if r in sk.roles:
+            pin_h[:, sk.role(r)] = np.maximum(pin_h[:, sk.role(r)], TOE_CLEARANCE * scale)
 
     # 4. Reference poses.
     yaw_delta = _yaw_of(tgt_wp.forward) - _yaw_of(src_wp.forward)
@@ -326,6 +409,30 @@ def retarget(
     ref_rot[:, root_j] = quat_multiply(turn, ref_rot[:, root_j])
     pelvis_j = sk.role("pelvis")
     ref_root = motion.root_positions + (moved[:, pelvis_j] - src_pos[:, pelvis_j])
+
+    # A seat much higher than the source's: slide the seated pelvis toward the seat's front
+    # edge until the thighs can reach the feet on the floor without passing through the seat.
+    # The pelvis keeps its distance to the seat (the support contact's measure), the feet stay
+    # where the descriptors put them.
+    kp = contact_roles.index("pelvis") if "pelvis" in contact_roles else -1
+    if kp >= 0 and opt.perch > 0:
+        seated = near[:, kp] & np.isin(src_part[:, kp], list(seat_parts))
+        tgt_seat = part_map.get(int(src_part[seated, kp][0])) if seated.any() else None
+        if tgt_seat is not None:
+            fwd = np.asarray(tgt_wp.forward, dtype=np.float64) * np.array([1.0, 0.0, 1.0])
+            fwd /= np.linalg.norm(fwd)
+            s = _perch_shift(
+                sk, ref_rot[seated], snapped[seated, kp], moved[seated], pin_h[seated],
+                tgt_wp.floor, target, tgt_seat, fwd, opt.perch,
+            )  # fmt: skip
+            if s > 0:
+                # Ramp in and out of seated runs so the pelvis never jumps.
+                sig = max(1.0, 0.5 * opt.transition * motion.fps)
+                ramp = _smooth_rows(seated.astype(np.float64), np.arange(n_frames), sig)
+                shift = s * np.minimum(1.0, 2.0 * ramp[:, 0])
+                shift[seated] = s
+                snapped[:, kp] += shift[:, None] * fwd
+                ref_root += shift[:, None] * fwd
 
     manip_idx = np.flatnonzero(labels)
     gen_rot = np.zeros_like(ref_rot)
@@ -382,8 +489,7 @@ def retarget(
                 if foot_pin[r] is None:
                     # Ankle and toe land at their source heights above the target floor.
                     pin = moved[f, [sk.role(j) for j in pinned]].astype(np.float64).copy()
-                    src_h = src_pos[f, [sk.role(j) for j in pinned], 1] - (source.floor or 0.0)
-                    pin[:, 1] = tgt_wp.floor + src_h
+                    pin[:, 1] = tgt_wp.floor + pin_h[f, [sk.role(j) for j in pinned]]
                     foot_pin[r] = pin
                 pin_now = foot_pin[r]
                 assert pin_now is not None
