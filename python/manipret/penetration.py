@@ -22,6 +22,7 @@ __all__ = ["resolve_penetration", "PENETRATION_TOLERANCE"]
 
 #: Points deeper than this (m) are pushed out.
 PENETRATION_TOLERANCE = 1e-3
+_DEBUG = False
 
 
 def resolve_penetration(
@@ -50,6 +51,18 @@ def resolve_penetration(
     n = rot.shape[0]
     owner = body_point_joints(sk)
     push_prio = max(priorities.values(), default=0) + 1
+    nj = len(sk)
+    bones = np.nonzero((sk.parents >= 0) & (sk.bone_lengths() > 0))[0]
+    per_bone = (len(owner) - nj) // max(1, len(bones))
+    # Fraction along its bone of every body point (1 for the joints themselves).
+    frac = np.concatenate(
+        [np.ones(nj), np.tile((np.arange(per_bone) + 1.0) / (per_bone + 1.0), len(bones))]
+    )
+
+    def bone_dir(p: NDArray) -> NDArray:
+        v = p[:, bones].astype(np.float64) - p[:, sk.parents[bones]]
+        return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
     for _ in range(passes):
         pos = sk.forward(rot, root)
         pts = body_points(sk, pos)
@@ -59,6 +72,9 @@ def resolve_penetration(
         inside = sd < -PENETRATION_TOLERANCE
         if not inside.any():
             break
+        # Unit bone direction (parent to child) of every point's bone; zero for joints.
+        along = np.zeros((n, k, 3))
+        along[:, nj:] = np.repeat(bone_dir(pos), per_bone, axis=1)
         tg = {
             name: np.broadcast_to(np.asarray(v, dtype=np.float64), (n, 3))
             for name, v in targets.items()
@@ -72,19 +88,36 @@ def resolve_penetration(
                 }
             )
         pr = dict(priorities)
-        normals = cp.normal.reshape(n, k, 3)
-        for j in np.unique(owner[inside.any(axis=0)]):
+        normals = cp.normal.reshape(n, k, 3).astype(np.float64)
+        # Push direction: the face normal without its component along the bone (moving the
+        # child joint along the bone does not take a bone point out), so a thigh under a seat
+        # rim is lifted over it instead of being driven through the seat's underside.
+        dirs = normals - np.sum(normals * along, axis=-1, keepdims=True) * along
+        dn = np.linalg.norm(dirs, axis=-1, keepdims=True)
+        dirs = np.where(dn > 0.3, dirs / np.maximum(dn, 1e-9), normals)
+        # Continuous weight: 0 at ``margin`` outside, 1 from the surface inward, so targets
+        # fade in and out instead of switching on and off from one frame to the next.
+        act = np.clip((margin - sd) / margin, 0.0, 1.0) if margin > 0 else inside.astype(float)
+        # Each point is pushed through the child joint of its bone (moving it by ``1 / t``
+        # of the point's way out), or through the parent when the child is held by a
+        # contact (a forearm on the desk under a hand on its target).
+        held = np.array([sk.names[j] in tg for j in owner])
+        mover = np.where(held & (sk.parents[owner] >= 0), sk.parents[owner], owner)
+        lever = np.where(held, 1.0 - frac, frac)
+        ok = lever > 0.2
+        need = (margin - sd) / np.maximum(lever, 0.5)[None]
+        for j in np.unique(mover[((act > 0) & ok[None]).any(axis=0)]):
             name = sk.names[j]
-            if name in tg or sk.end_sites[j] and sk.parents[j] < 0:
+            if name in tg:
                 continue
-            m = inside & (owner == j)[None]
+            m = (mover == j)[None] & ok[None] & (act > 0)
             hit = m.any(axis=1)
-            deepest = np.argmin(np.where(m, sd, np.inf), axis=1)
-            d = sd[np.arange(n), deepest]
-            nrm = normals[np.arange(n), deepest]
-            push = (-d + margin)[:, None] * nrm
+            score = np.where(m, act * need, -np.inf)
+            worst = np.argmax(score, axis=1)
+            ar = np.arange(n)
+            push = need[ar, worst][:, None] * dirs[ar, worst]
             tg[name] = np.where(hit[:, None], pos[:, j] + push, pos[:, j])
-            w[name] = hit.astype(np.float64)
+            w[name] = np.where(hit, act[ar, worst], 0.0)
             pr[name] = push_prio
         res = solve_ik(
             sk,
@@ -96,4 +129,20 @@ def resolve_penetration(
             posture_weight=posture_weight,
         )
         rot, root = res.rotations, res.root_positions
+        if _DEBUG:
+            p2 = sk.forward(rot, root)
+            for name in tg:
+                if pr[name] == push_prio:
+                    j = sk.names.index(name)
+                    print(
+                        "  push",
+                        name,
+                        pos[0, j],
+                        "->",
+                        tg[name][0],
+                        "w",
+                        w[name][0],
+                        "got",
+                        p2[0, j],
+                    )
     return rot, root

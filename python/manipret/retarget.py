@@ -114,6 +114,17 @@ CONTACT_CLEARANCE: dict[str, float] = {
 TOE_CLEARANCE = 0.015
 
 
+def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
+    """The toe pin moved to ``length`` from the ankle pin, keeping its height above the ankle
+    (within the foot's length) and its horizontal direction."""
+    d = toe - ankle
+    dy = float(np.clip(d[1], -length, length))
+    flat = np.array([d[0], 0.0, d[2]])
+    nf = np.linalg.norm(flat)
+    flat = flat / nf if nf > 1e-9 else np.array([0.0, 0.0, 1.0])
+    return ankle + flat * np.sqrt(max(length * length - dy * dy, 0.0)) + np.array([0.0, dy, 0.0])
+
+
 def _two_bone_knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDArray) -> NDArray:
     """Knee of a leg from ``hip`` to ``ankle`` (``(..., 3)``), bent toward ``bend`` (3,)."""
     d_vec = ankle - hip
@@ -467,6 +478,11 @@ def retarget(
     win = max(1, int(round(opt.transition * motion.fps)))
     change = np.flatnonzero(np.diff(labels.astype(np.int8))) + 1
     foot_pin: dict[str, NDArray | None] = {"left_foot": None, "right_foot": None}
+    # Ankle-to-toe distance of each foot: pins must be reachable, or the IK's top level is
+    # never met and no lower level (push-out) can move the body.
+    foot_len = {
+        r: float(sk.bone_lengths()[sk.role(r)]) for r in ("left_toe", "right_toe") if r in sk.roles
+    }
     warm: tuple[NDArray, NDArray] | None = None
     foot_roles: list[str] = [r for r in ("left_foot", "right_foot") if r in sk.roles]
     for f in range(n_frames):
@@ -490,6 +506,8 @@ def retarget(
                     # Ankle and toe land at their source heights above the target floor.
                     pin = moved[f, [sk.role(j) for j in pinned]].astype(np.float64).copy()
                     pin[:, 1] = tgt_wp.floor + pin_h[f, [sk.role(j) for j in pinned]]
+                    if len(pinned) == 2:
+                        pin[1] = _foot_length_pin(pin[0], pin[1], foot_len[toe])
                     foot_pin[r] = pin
                 pin_now = foot_pin[r]
                 assert pin_now is not None
