@@ -38,6 +38,7 @@ def resolve_penetration(
     passes: int = 2,
     margin: float = 0.01,
     posture_weight: float = 0.1,
+    hold_weight: float = 1.0,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Push the body of ``n`` poses out of ``scene``.
 
@@ -97,7 +98,10 @@ def resolve_penetration(
         dirs = np.where(dn > 0.3, dirs / np.maximum(dn, 1e-9), normals)
         # Continuous weight: 0 at ``margin`` outside, 1 from the surface inward, so targets
         # fade in and out instead of switching on and off from one frame to the next.
-        act = np.clip((margin - sd) / margin, 0.0, 1.0) if margin > 0 else inside.astype(float)
+        # Points start to count ``ramp / 2`` outside the surface and count fully ``ramp / 2``
+        # inside (the target is still ``margin`` outside).
+        ramp = max(min(margin, 0.01), 1e-4)
+        act = np.clip((0.5 * ramp - sd) / ramp, 0.0, 1.0)
         # Each point is pushed through the child joint of its bone (moving it by ``1 / t``
         # of the point's way out), or through the parent when the child is held by a
         # contact (a forearm on the desk under a hand on its target).
@@ -106,6 +110,7 @@ def resolve_penetration(
         lever = np.where(held, 1.0 - frac, frac)
         ok = lever > 0.2
         need = (margin - sd) / np.maximum(lever, 0.5)[None]
+        hit_any = ((act > 0) & ok[None]).any(axis=1)
         for j in np.unique(mover[((act > 0) & ok[None]).any(axis=0)]):
             name = sk.names[j]
             if name in tg:
@@ -119,6 +124,22 @@ def resolve_penetration(
             tg[name] = np.where(hit[:, None], pos[:, j] + push, pos[:, j])
             w[name] = np.where(hit, act[ar, worst], 0.0)
             pr[name] = push_prio
+        # Hold every joint outside the pushed joints' subtrees where it is, at the push level:
+        # the pushed limb moves, the rest of the body does not drift with it (the IK's
+        # posture term alone lets the spine and head wander by centimetres).
+        pushed = [sk.names.index(nm) for nm, lv in pr.items() if lv == push_prio]
+        if pushed:
+            moving = np.zeros(nj, dtype=bool)
+            moving[pushed] = True
+            for j in range(nj):  # parents come before their children
+                if sk.parents[j] >= 0 and moving[sk.parents[j]]:
+                    moving[j] = True
+            for j in np.flatnonzero(~moving):
+                name = sk.names[j]
+                if name not in tg:
+                    tg[name] = pos[:, j].astype(np.float64)
+                    w[name] = np.where(hit_any, hold_weight, 0.0)
+                    pr[name] = push_prio
         res = solve_ik(
             sk,
             tg,

@@ -78,6 +78,10 @@ class RetargetOptions:
         every frame is then a function of its inputs alone, which keeps the motion as smooth
         as its references) or ``"previous"`` (the previous frame's result; the IK's posture
         term then converges over several frames and the motion lags behind its references).
+    smoothing : Gaussian sigma (s) of the refinement pass: the solved motion is smoothed over
+        time and every frame solved again (contacts, pins, push-out) from and toward its
+        smoothed pose, which removes frame-to-frame jumps of per-frame IK solutions (the
+        push-out's above all); 0 disables it.
     """
 
     samples: int = 3000
@@ -92,6 +96,7 @@ class RetargetOptions:
     posture_weight: float = 0.1
     reference_smoothing: float = 0.15
     warm_start: str = "reference"
+    smoothing: float = 0.05
 
 
 #: Distance (m, for a 1.75 m body) from a contact joint to the surface it rests on when the
@@ -473,6 +478,7 @@ def retarget(
 
     # 5./6. Solve frame by frame.
     out_rot = np.zeros_like(motion.rotations)
+    frame_targets: list[tuple[dict[str, NDArray], dict[str, int]]] = []
     out_root = np.zeros_like(motion.root_positions)
     statuses: list[list[tuple[int, str]]] = []
     win = max(1, int(round(opt.transition * motion.fps)))
@@ -590,10 +596,15 @@ def retarget(
                 sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt
             )
         out_rot[f], out_root[f] = rot_f, root_f
+        frame_targets.append((targets, prio))
         warm = (rot_f, root_f)
         if progress is not None:
             progress(f + 1, n_frames)
 
+    if opt.smoothing > 0 and n_frames > 1:
+        out_rot, out_root = _refine(
+            sk, out_rot, out_root, frame_targets, target, opt, opt.smoothing * motion.fps
+        )
     result_motion = Motion(sk, out_rot, out_root, motion.fps)
 
     # Contacts and the quality report.
@@ -649,6 +660,45 @@ def _solve_frame(
         posture_weight=opt.posture_weight,
     )  # fmt: skip
     return rot[0], root[0]
+
+
+def _refine(
+    sk,
+    rot: NDArray,
+    root: NDArray,
+    frame_targets: list[tuple[dict[str, NDArray], dict[str, int]]],
+    scene: Scene,
+    opt: RetargetOptions,
+    sigma: float,
+) -> tuple[NDArray, NDArray]:
+    """Smooth the solved motion over time, then solve every frame again from and toward its
+    smoothed pose with the same targets and push-out. Frames with the same targets and
+    priorities are solved as one batch (a target missing from a frame gets weight 0)."""
+    idx = np.arange(len(rot))
+    sm_rot = _smooth_quats(rot, idx, sigma).astype(np.float32)
+    sm_root = _smooth_rows(root, idx, sigma).astype(np.float32)
+    out_rot, out_root = rot.copy(), root.copy()
+    groups: dict[tuple, list[int]] = {}
+    for f, (_, prio) in enumerate(frame_targets):
+        groups.setdefault(tuple(sorted(prio.items())), []).append(f)
+    for key, frames in groups.items():
+        fr = np.array(frames)
+        prio = dict(key)
+        tg = {
+            name: np.stack([np.asarray(frame_targets[f][0][name], dtype=np.float64) for f in fr])
+            for name in prio
+        }
+        ref = (sm_rot[fr], sm_root[fr])
+        res = solve_ik(
+            sk, tg, priorities=prio, reference=ref, init=ref, posture_weight=opt.posture_weight
+        )
+        r, t = resolve_penetration(
+            sk, res.rotations, res.root_positions, scene, tg, prio, ref,
+            passes=opt.penetration_passes, margin=opt.penetration_margin,
+            posture_weight=opt.posture_weight,
+        )  # fmt: skip
+        out_rot[fr], out_root[fr] = r, t
+    return out_rot, out_root
 
 
 def _contact_table(
