@@ -90,6 +90,17 @@ def resolve_penetration(
             )
         pr = dict(priorities)
         normals = cp.normal.reshape(n, k, 3).astype(np.float64)
+        # Out through the parent joint's side: a bone tip deep in a thin part (fingertips in
+        # a drafting board) has its nearest face on the far side; when the bone's parent joint
+        # is outside, the point goes back out through the face the parent is above, by its
+        # depth under that face's plane.
+        par = np.where(sk.parents[owner] >= 0, sk.parents[owner], owner)
+        p_sd, p_n = sd[:, par], normals[:, par]
+        p_pt = cp.point.reshape(n, k, 3)[:, par].astype(np.float64)
+        below = np.sum((pts.astype(np.float64) - p_pt) * p_n, axis=-1)
+        far = (p_sd > 0) & (np.sum(normals * p_n, axis=-1) < 0) & (sd < 0)
+        normals = np.where(far[..., None], p_n, normals)
+        sd = np.where(far, np.minimum(below, sd), sd)
         # Push direction: the face normal without its component along the bone (moving the
         # child joint along the bone does not take a bone point out), so a thigh under a seat
         # rim is lifted over it instead of being driven through the seat's underside.
