@@ -64,6 +64,7 @@ def resolve_penetration(
         v = p[:, bones].astype(np.float64) - p[:, sk.parents[bones]]
         return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
 
+    was_pushed: set[int] = set()
     for _ in range(passes):
         pos = sk.forward(rot, root)
         pts = body_points(sk, pos)
@@ -140,11 +141,23 @@ def resolve_penetration(
         # posture term alone lets the spine and head wander by centimetres).
         pushed = [sk.names.index(nm) for nm, lv in pr.items() if lv == push_prio]
         if pushed:
+            # The limb that may move: everything below the pushed joint's grandparent (its
+            # parent when the grandparent is the root), so a wrist swings about the shoulder,
+            # a knee about the hip, a fingertip about the wrist.
             moving = np.zeros(nj, dtype=bool)
-            moving[pushed] = True
-            for j in range(nj):  # parents come before their children
-                if sk.parents[j] >= 0 and moving[sk.parents[j]]:
-                    moving[j] = True
+            for j in pushed:
+                a = sk.parents[j]
+                if a >= 0 and sk.parents[a] > 0:
+                    a = sk.parents[a]
+                for c in range(nj):
+                    b = sk.parents[c]
+                    while b >= 0 and b != a:
+                        b = sk.parents[b]
+                    if b == a and a >= 0 or c == j:
+                        moving[c] = True
+            # Joints pushed in an earlier round stay where that round put them.
+            moving[list(was_pushed - set(pushed))] = False
+            was_pushed.update(pushed)
             for j in np.flatnonzero(~moving):
                 name = sk.names[j]
                 if name not in tg:

@@ -44,7 +44,7 @@ from .generator import ReferencePoseGenerator, _body_height, hand_normal_angle
 from .ik import solve_ik
 from .metrics import QualityReport, body_points, foot_contacts
 from .motion import Motion
-from .penetration import resolve_penetration
+from .penetration import PENETRATION_TOLERANCE, resolve_penetration
 from .rotations import quat_from_axis_angle, quat_multiply, quat_slerp
 from .scene import Scene
 from .surfaces import sample_points, support_regions, task_plane
@@ -91,7 +91,7 @@ class RetargetOptions:
     transition: float = 0.6
     seat_reach: float = 0.12
     penetration_margin: float = 0.02
-    penetration_passes: int = 2
+    penetration_passes: int = 4
     perch: float = 0.3
     posture_weight: float = 0.1
     reference_smoothing: float = 0.15
@@ -698,7 +698,19 @@ def _refine(
             posture_weight=opt.posture_weight,
         )  # fmt: skip
         out_rot[fr], out_root[fr] = r, t
+    # Where the smoothed solve ends up deeper in the furniture than the first solve (the
+    # push-out from a shallow start can stall), keep the first solve's frame.
+    deep = [_depth(sk, a, b, scene) for a, b in ((out_rot, out_root), (rot, root))]
+    back = deep[0] > np.maximum(deep[1], PENETRATION_TOLERANCE)
+    out_rot[back], out_root[back] = rot[back], root[back]
     return out_rot, out_root
+
+
+def _depth(sk, rot: NDArray, root: NDArray, scene: Scene) -> NDArray:
+    """(F,) deepest body point of each frame inside ``scene``, metres (0 when outside)."""
+    pts = body_points(sk, sk.forward(rot, root))
+    sd = scene.closest_points(pts.reshape(-1, 3)).signed_distance.reshape(len(rot), -1)
+    return np.maximum(-sd.min(axis=1), 0.0)
 
 
 def _contact_table(
