@@ -486,7 +486,7 @@ def retarget(
     foot_pin: dict[str, NDArray | None] = {"left_foot": None, "right_foot": None}
     # Ankle-to-toe distance of each foot: pins must be reachable, or the IK's top level is
     # never met and no lower level (push-out) can move the body.
-    foot_len = {
+    foot_len: dict[str, float] = {
         r: float(sk.bone_lengths()[sk.role(r)]) for r in ("left_toe", "right_toe") if r in sk.roles
     }
     warm: tuple[NDArray, NDArray] | None = None
