@@ -84,3 +84,73 @@ def test_same_input_same_output(scenes, models):
     a = run(scenes, models, motion, options=RetargetOptions(seed=1))
     b = run(scenes, models, motion, options=RetargetOptions(seed=1))
     np.testing.assert_array_equal(a.motion.rotations, b.motion.rotations)
+
+
+# ----------------------------------------------------------------------------- penetration
+
+
+def test_push_out_lifts_a_bone_axis_out_of_a_box_and_keeps_held_targets():
+    import trimesh
+    from manipret.metrics import body_points
+    from manipret.penetration import resolve_penetration
+    from manipret.scene import Part, Scene
+    from manipret.skeleton import Skeleton
+
+    sk = Skeleton.default()
+    rot = sk.rest_rotations(1)
+    root = np.array([[0.0, 1.0, 0.0]], dtype=np.float32)
+    pos = sk.forward(rot, root)[0]
+    # A thin slab through the middle of the left forearm (the bone axis, no capsule radius),
+    # its top 1.5 cm above the axis: the forearm must come out over the top.
+    elbow, wrist = pos[sk.role("left_forearm")], pos[sk.role("left_hand")]
+    mid = 0.5 * (elbow + wrist)
+    box = trimesh.creation.box(extents=(0.12, 0.05, 0.3))
+    box.apply_translation(mid + np.array([0.0, -0.01, 0.0]))
+    scene = Scene([Part("slab", "task", box)], floor=None)
+    before = scene.closest_points(body_points(sk, pos)).signed_distance
+    assert before.min() < -0.005
+    held = {"Hips": root[0].astype(np.float64)}
+    r, t = resolve_penetration(
+        sk, rot, root, scene, held, {"Hips": 0}, (rot, root), passes=4, margin=0.02
+    )
+    after_pos = sk.forward(r, t)[0]
+    after = scene.closest_points(body_points(sk, after_pos)).signed_distance
+    assert after.min() > -1e-3
+    np.testing.assert_allclose(after_pos[0], root[0], atol=1e-4)
+    # The rest of the body stays put (limb-local push-out): the head does not drift.
+    assert np.linalg.norm(after_pos[sk.role("head")] - pos[sk.role("head")]) < 5e-3
+
+
+def test_foot_length_pin_is_reachable():
+    from manipret.retarget import _foot_length_pin
+
+    ankle = np.array([0.1, 0.07, 0.0])
+    toe = np.array([0.12, -0.02, 0.25])  # source toe below the floor, too far from the ankle
+    p = _foot_length_pin(ankle, toe, 0.18)
+    assert abs(np.linalg.norm(p - ankle) - 0.18) < 1e-9
+    assert p[1] == pytest.approx(ankle[1] + (toe[1] - ankle[1]))
+
+
+def test_high_stool_seated_clip_clears_the_seat_and_keeps_supports(scenes, models):
+    """Office chair → bar stool (seat 0.75 m): the pelvis perches toward the front edge so
+    the thighs clear the seat rim with the feet on the floor where they landed."""
+    motion, _ = clip(scenes, ["leaning_back"], frames=30, seed=5)
+    res = run(scenes, models, motion)
+    rep = res.report
+    assert rep.penetration_max_depth <= 0.01 and rep.penetration_frame_ratio <= 0.01
+    assert rep.contact_error_support_max <= 0.01
+    assert rep.foot_sliding_ratio <= 0.05
+    sup = [c for c in res.contacts if c.kind == "support" and c.joint.endswith("foot")]
+    assert sup and all(c.status == "kept" for c in sup)
+    # Without the perch the thighs pass through the stool.
+    flat = run(scenes, models, motion, options=RetargetOptions(perch=0.0, penetration_passes=0))
+    assert flat.report.penetration_max_depth > 0.01
+
+
+def test_refinement_reduces_jerk(scenes, models):
+    motion, _ = clip(scenes, ["leaning_back", "typing"], frames=60, seed=3)
+    raw = run(scenes, models, motion, options=RetargetOptions(smoothing=0.0))
+    smooth = run(scenes, models, motion)
+    assert smooth.report.jerk_ratio < raw.report.jerk_ratio
+    assert smooth.report.contact_error_manipulation_max <= 0.005
+    assert smooth.report.penetration_max_depth <= 0.01

@@ -130,6 +130,27 @@ def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
     return ankle + flat * np.sqrt(max(length * length - dy * dy, 0.0)) + np.array([0.0, dy, 0.0])
 
 
+def _clear_foot_pin(pin: NDArray, scene: Scene, margin: float) -> NDArray:
+    """Ankle and toe pins ``(2, 3)`` moved together, horizontally, out of the furniture (a
+    foot landing where the descriptors put it may be inside a table's foot bar): the foot
+    then lands next to it and stays pinned there."""
+    t = np.linspace(0.0, 1.0, 5)[:, None]
+    pin = pin.copy()
+    for _ in range(3):
+        seg = pin[0] + (pin[1] - pin[0]) * t
+        cp = scene.closest_points(seg.astype(np.float32))
+        sd = np.asarray(cp.signed_distance, dtype=np.float64)
+        k = int(np.argmin(sd))
+        if sd[k] >= -PENETRATION_TOLERANCE:
+            break
+        n = np.asarray(cp.normal[k], dtype=np.float64) * np.array([1.0, 0.0, 1.0])
+        nn = np.linalg.norm(n)
+        if nn < 0.3:  # an upward face (the floor): heights are handled by the pins
+            break
+        pin += (n / nn) * ((-sd[k] + margin) / nn)
+    return pin
+
+
 def _two_bone_knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDArray) -> NDArray:
     """Knee of a leg from ``hip`` to ``ankle`` (``(..., 3)``), bent toward ``bend`` (3,)."""
     d_vec = ankle - hip
@@ -514,6 +535,7 @@ def retarget(
                     pin[:, 1] = tgt_wp.floor + pin_h[f, [sk.role(j) for j in pinned]]
                     if len(pinned) == 2:
                         pin[1] = _foot_length_pin(pin[0], pin[1], foot_len[toe])
+                        pin = _clear_foot_pin(pin, target, opt.penetration_margin)
                     foot_pin[r] = pin
                 pin_now = foot_pin[r]
                 assert pin_now is not None
