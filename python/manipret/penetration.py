@@ -1,9 +1,21 @@
 """Taking the body out of furniture: push-out rounds of the prioritised IK.
 
-Body points along the bones (:func:`manipret.metrics.body_points`) that lie inside the
-furniture (negative signed distance) get an IK target just outside the surface, on the
-child joint of their bone, one priority level below the contacts; the pose is solved again
-from where it was. A few rounds resolve what one round's targets leave.
+Body points along the bones (:func:`manipret.metrics.body_points`, the bone axes: no capsule
+radius) that lie inside the furniture, or within a few millimetres of it, get an IK target
+``margin`` outside, one priority level below the contacts:
+
+* the push direction is the face normal without its component along the bone (a thigh under
+  a seat rim is lifted over it, not driven through the underside); a bone tip deep in a thin
+  part whose parent joint is outside goes back out on the parent's side;
+* the point moves through the child joint of its bone, or through the parent when the child
+  is held by a contact (a forearm under a hand on its target);
+* the target's weight ramps with the depth (0 a few millimetres outside, 1 inside), so
+  targets fade in and out over frames instead of switching on and off;
+* every joint outside the pushed limb (below the pushed joint's grandparent) is held where
+  it is at the same level, and joints pushed in an earlier round stay put, so the spine and
+  head do not drift with a push.
+
+The pose is solved again from where it was; a few rounds resolve what one round leaves.
 """
 
 from __future__ import annotations
@@ -44,6 +56,8 @@ def resolve_penetration(
 
     rotations : (n, J, 4); root_positions : (n, 3); targets / priorities / weights : the IK
     targets that must keep holding (``(n, 3)`` each); reference : the posture reference.
+    passes : push-out rounds; margin : how far outside (m) a point is pushed; hold_weight :
+    weight of the targets that keep the joints outside the pushed limbs in place.
     Returns new ``(rotations, root_positions)``.
     """
     sk = skeleton

@@ -21,7 +21,16 @@ Per frame:
 6. **motion** — frames are solved in order, warm-started from the previous one; stance feet
    are pinned where they landed; at a label change the two branches are blended over
    ``transition`` seconds while the contacts kept by both stay pinned; body points that end
-   up inside the target furniture are pushed out and the frame solved again.
+   up inside the target furniture are pushed out and the frame solved again
+   (:mod:`manipret.penetration`);
+7. **seat height** — on a seat much higher than the source's (office chair → bar stool) the
+   seated pelvis slides toward the seat's front edge, by the smallest step that lets two-bone
+   legs reach the feet on the floor without passing through the seat (the pelvis keeps its
+   distance to the seat: the support contact holds); the feet stay kept support contacts,
+   none is sacrificed. A foot landing inside furniture is pinned next to it;
+8. **refinement** — the solved motion is smoothed over time (``smoothing``) and every frame
+   solved again from and toward its smoothed pose, with the same targets and push-out;
+   frames where that leaves the body deeper in the furniture keep the first solve.
 
 The result carries the retargeted :class:`Motion` (same skeleton as the input), per-frame
 labels and contacts, and a :class:`~manipret.metrics.QualityReport`.
