@@ -34,7 +34,6 @@ __all__ = ["resolve_penetration", "PENETRATION_TOLERANCE"]
 
 #: Points deeper than this (m) are pushed out.
 PENETRATION_TOLERANCE = 1e-3
-_DEBUG = False
 
 
 def resolve_penetration(
@@ -188,20 +187,4 @@ def resolve_penetration(
             posture_weight=posture_weight,
         )
         rot, root = res.rotations, res.root_positions
-        if _DEBUG:
-            p2 = sk.forward(rot, root)
-            for name in tg:
-                if pr[name] == push_prio:
-                    j = sk.names.index(name)
-                    print(
-                        "  push",
-                        name,
-                        pos[0, j],
-                        "->",
-                        tg[name][0],
-                        "w",
-                        w[name][0],
-                        "got",
-                        p2[0, j],
-                    )
     return rot, root
