@@ -1,9 +1,21 @@
 """Taking the body out of furniture: push-out rounds of the prioritised IK.
 
-Body points along the bones (:func:`manipret.metrics.body_points`) that lie inside the
-furniture (negative signed distance) get an IK target just outside the surface, on the
-child joint of their bone, one priority level below the contacts; the pose is solved again
-from where it was. A few rounds resolve what one round's targets leave.
+Body points along the bones (:func:`manipret.metrics.body_points`, the bone axes: no capsule
+radius) that lie inside the furniture, or within a few millimetres of it, get an IK target
+``margin`` outside, one priority level below the contacts:
+
+* the push direction is the face normal without its component along the bone (a thigh under
+  a seat rim is lifted over it, not driven through the underside); a bone tip deep in a thin
+  part whose parent joint is outside goes back out on the parent's side;
+* the point moves through the child joint of its bone, or through the parent when the child
+  is held by a contact (a forearm under a hand on its target);
+* the target's weight ramps with the depth (0 a few millimetres outside, 1 inside), so
+  targets fade in and out over frames instead of switching on and off;
+* every joint outside the pushed limb (below the pushed joint's grandparent) is held where
+  it is at the same level, and joints pushed in an earlier round stay put, so the spine and
+  head do not drift with a push.
+
+The pose is solved again from where it was; a few rounds resolve what one round leaves.
 """
 
 from __future__ import annotations
@@ -37,11 +49,14 @@ def resolve_penetration(
     passes: int = 2,
     margin: float = 0.01,
     posture_weight: float = 0.1,
+    hold_weight: float = 1.0,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Push the body of ``n`` poses out of ``scene``.
 
     rotations : (n, J, 4); root_positions : (n, 3); targets / priorities / weights : the IK
     targets that must keep holding (``(n, 3)`` each); reference : the posture reference.
+    passes : push-out rounds; margin : how far outside (m) a point is pushed; hold_weight :
+    weight of the targets that keep the joints outside the pushed limbs in place.
     Returns new ``(rotations, root_positions)``.
     """
     sk = skeleton
@@ -50,6 +65,19 @@ def resolve_penetration(
     n = rot.shape[0]
     owner = body_point_joints(sk)
     push_prio = max(priorities.values(), default=0) + 1
+    nj = len(sk)
+    bones = np.nonzero((sk.parents >= 0) & (sk.bone_lengths() > 0))[0]
+    per_bone = (len(owner) - nj) // max(1, len(bones))
+    # Fraction along its bone of every body point (1 for the joints themselves).
+    frac = np.concatenate(
+        [np.ones(nj), np.tile((np.arange(per_bone) + 1.0) / (per_bone + 1.0), len(bones))]
+    )
+
+    def bone_dir(p: NDArray) -> NDArray:
+        v = p[:, bones].astype(np.float64) - p[:, sk.parents[bones]]
+        return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
+
+    was_pushed: set[int] = set()
     for _ in range(passes):
         pos = sk.forward(rot, root)
         pts = body_points(sk, pos)
@@ -59,6 +87,9 @@ def resolve_penetration(
         inside = sd < -PENETRATION_TOLERANCE
         if not inside.any():
             break
+        # Unit bone direction (parent to child) of every point's bone; zero for joints.
+        along = np.zeros((n, k, 3))
+        along[:, nj:] = np.repeat(bone_dir(pos), per_bone, axis=1)
         tg = {
             name: np.broadcast_to(np.asarray(v, dtype=np.float64), (n, 3))
             for name, v in targets.items()
@@ -72,20 +103,80 @@ def resolve_penetration(
                 }
             )
         pr = dict(priorities)
-        normals = cp.normal.reshape(n, k, 3)
-        for j in np.unique(owner[inside.any(axis=0)]):
+        normals = cp.normal.reshape(n, k, 3).astype(np.float64)
+        # Out through the parent joint's side: a bone tip deep in a thin part (fingertips in
+        # a drafting board) has its nearest face on the far side; when the bone's parent joint
+        # is outside, the point goes back out through the face the parent is above, by its
+        # depth under that face's plane.
+        par = np.where(sk.parents[owner] >= 0, sk.parents[owner], owner)
+        p_sd, p_n = sd[:, par], normals[:, par]
+        p_pt = cp.point.reshape(n, k, 3)[:, par].astype(np.float64)
+        below = np.sum((pts.astype(np.float64) - p_pt) * p_n, axis=-1)
+        far = (p_sd > 0) & (np.sum(normals * p_n, axis=-1) < 0) & (sd < 0)
+        normals = np.where(far[..., None], p_n, normals)
+        sd = np.where(far, np.minimum(below, sd), sd)
+        # Push direction: the face normal without its component along the bone (moving the
+        # child joint along the bone does not take a bone point out), so a thigh under a seat
+        # rim is lifted over it instead of being driven through the seat's underside.
+        dirs = normals - np.sum(normals * along, axis=-1, keepdims=True) * along
+        dn = np.linalg.norm(dirs, axis=-1, keepdims=True)
+        dirs = np.where(dn > 0.3, dirs / np.maximum(dn, 1e-9), normals)
+        # Continuous weight: 0 at ``margin`` outside, 1 from the surface inward, so targets
+        # fade in and out instead of switching on and off from one frame to the next.
+        # Points start to count ``ramp / 2`` outside the surface and count fully ``ramp / 2``
+        # inside (the target is still ``margin`` outside).
+        ramp = max(min(margin, 0.01), 1e-4)
+        act = np.clip((0.5 * ramp - sd) / ramp, 0.0, 1.0)
+        # Each point is pushed through the child joint of its bone (moving it by ``1 / t``
+        # of the point's way out), or through the parent when the child is held by a
+        # contact (a forearm on the desk under a hand on its target).
+        held = np.array([sk.names[j] in tg for j in owner])
+        mover = np.where(held & (sk.parents[owner] >= 0), sk.parents[owner], owner)
+        lever = np.where(held, 1.0 - frac, frac)
+        ok = lever > 0.2
+        need = (margin - sd) / np.maximum(lever, 0.5)[None]
+        hit_any = ((act > 0) & ok[None]).any(axis=1)
+        for j in np.unique(mover[((act > 0) & ok[None]).any(axis=0)]):
             name = sk.names[j]
-            if name in tg or sk.end_sites[j] and sk.parents[j] < 0:
+            if name in tg:
                 continue
-            m = inside & (owner == j)[None]
+            m = (mover == j)[None] & ok[None] & (act > 0)
             hit = m.any(axis=1)
-            deepest = np.argmin(np.where(m, sd, np.inf), axis=1)
-            d = sd[np.arange(n), deepest]
-            nrm = normals[np.arange(n), deepest]
-            push = (-d + margin)[:, None] * nrm
+            score = np.where(m, act * need, -np.inf)
+            worst = np.argmax(score, axis=1)
+            ar = np.arange(n)
+            push = need[ar, worst][:, None] * dirs[ar, worst]
             tg[name] = np.where(hit[:, None], pos[:, j] + push, pos[:, j])
-            w[name] = hit.astype(np.float64)
+            w[name] = np.where(hit, act[ar, worst], 0.0)
             pr[name] = push_prio
+        # Hold every joint outside the pushed joints' subtrees where it is, at the push level:
+        # the pushed limb moves, the rest of the body does not drift with it (the IK's
+        # posture term alone lets the spine and head wander by centimetres).
+        pushed = [sk.names.index(nm) for nm, lv in pr.items() if lv == push_prio]
+        if pushed:
+            # The limb that may move: everything below the pushed joint's grandparent (its
+            # parent when the grandparent is the root), so a wrist swings about the shoulder,
+            # a knee about the hip, a fingertip about the wrist.
+            moving = np.zeros(nj, dtype=bool)
+            for j in pushed:
+                a = sk.parents[j]
+                if a >= 0 and sk.parents[a] > 0:
+                    a = sk.parents[a]
+                for c in range(nj):
+                    b = sk.parents[c]
+                    while b >= 0 and b != a:
+                        b = sk.parents[b]
+                    if b == a and a >= 0 or c == j:
+                        moving[c] = True
+            # Joints pushed in an earlier round stay where that round put them.
+            moving[list(was_pushed - set(pushed))] = False
+            was_pushed.update(pushed)
+            for j in np.flatnonzero(~moving):
+                name = sk.names[j]
+                if name not in tg:
+                    tg[name] = pos[:, j].astype(np.float64)
+                    w[name] = np.where(hit_any, hold_weight, 0.0)
+                    pr[name] = push_prio
         res = solve_ik(
             sk,
             tg,

@@ -21,7 +21,16 @@ Per frame:
 6. **motion** — frames are solved in order, warm-started from the previous one; stance feet
    are pinned where they landed; at a label change the two branches are blended over
    ``transition`` seconds while the contacts kept by both stay pinned; body points that end
-   up inside the target furniture are pushed out and the frame solved again.
+   up inside the target furniture are pushed out and the frame solved again
+   (:mod:`manipret.penetration`);
+7. **seat height** — on a seat much higher than the source's (office chair → bar stool) the
+   seated pelvis slides toward the seat's front edge, by the smallest step that lets two-bone
+   legs reach the feet on the floor without passing through the seat (the pelvis keeps its
+   distance to the seat: the support contact holds); the feet stay kept support contacts,
+   none is sacrificed. A foot landing inside furniture is pinned next to it;
+8. **refinement** — the solved motion is smoothed over time (``smoothing``) and every frame
+   solved again from and toward its smoothed pose, with the same targets and push-out;
+   frames where that leaves the body deeper in the furniture keep the first solve.
 
 The result carries the retargeted :class:`Motion` (same skeleton as the input), per-frame
 labels and contacts, and a :class:`~manipret.metrics.QualityReport`.
@@ -44,7 +53,7 @@ from .generator import ReferencePoseGenerator, _body_height, hand_normal_angle
 from .ik import solve_ik
 from .metrics import QualityReport, body_points, foot_contacts
 from .motion import Motion
-from .penetration import resolve_penetration
+from .penetration import PENETRATION_TOLERANCE, resolve_penetration
 from .rotations import quat_from_axis_angle, quat_multiply, quat_slerp
 from .scene import Scene
 from .surfaces import sample_points, support_regions, task_plane
@@ -69,12 +78,19 @@ class RetargetOptions:
         close to the generated one; otherwise the seat contact is sacrificed.
     penetration_margin : how far out of the furniture a penetrating point is pushed.
     penetration_passes : push-out rounds per frame.
+    perch : longest slide (m) of a seated pelvis toward the front of the seat, so that
+        thighs clear a seat much higher than the source's (see :func:`_perch_shift`);
+        0 disables it.
     posture_weight : strength of the IK's pull toward the reference pose.
     reference_smoothing : Gaussian smoothing (s) of the generated reference poses over time.
     warm_start : where each frame's solve starts: ``"reference"`` (its own reference pose:
         every frame is then a function of its inputs alone, which keeps the motion as smooth
         as its references) or ``"previous"`` (the previous frame's result; the IK's posture
         term then converges over several frames and the motion lags behind its references).
+    smoothing : Gaussian sigma (s) of the refinement pass: the solved motion is smoothed over
+        time and every frame solved again (contacts, pins, push-out) from and toward its
+        smoothed pose, which removes frame-to-frame jumps of per-frame IK solutions (the
+        push-out's above all); 0 disables it.
     """
 
     samples: int = 3000
@@ -84,10 +100,12 @@ class RetargetOptions:
     transition: float = 0.6
     seat_reach: float = 0.12
     penetration_margin: float = 0.02
-    penetration_passes: int = 2
+    penetration_passes: int = 4
+    perch: float = 0.3
     posture_weight: float = 0.1
     reference_smoothing: float = 0.15
     warm_start: str = "reference"
+    smoothing: float = 0.05
 
 
 #: Distance (m, for a 1.75 m body) from a contact joint to the surface it rests on when the
@@ -104,6 +122,111 @@ CONTACT_CLEARANCE: dict[str, float] = {
     "left_foot": 0.07,
     "right_foot": 0.07,
 }
+
+
+#: Lowest height (m, for a 1.75 m body) of a pinned toe joint above the floor.
+TOE_CLEARANCE = 0.015
+
+
+def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
+    """The toe pin moved to ``length`` from the ankle pin, keeping its height above the ankle
+    (within the foot's length) and its horizontal direction."""
+    d = toe - ankle
+    dy = float(np.clip(d[1], -length, length))
+    flat = np.array([d[0], 0.0, d[2]])
+    nf = np.linalg.norm(flat)
+    flat = flat / nf if nf > 1e-9 else np.array([0.0, 0.0, 1.0])
+    return ankle + flat * np.sqrt(max(length * length - dy * dy, 0.0)) + np.array([0.0, dy, 0.0])
+
+
+def _clear_foot_pin(pin: NDArray, scene: Scene, margin: float) -> NDArray:
+    """Ankle and toe pins ``(2, 3)`` moved together, horizontally, out of the furniture (a
+    foot landing where the descriptors put it may be inside a table's foot bar): the foot
+    then lands next to it and stays pinned there."""
+    t = np.linspace(0.0, 1.0, 5)[:, None]
+    pin = pin.copy()
+    for _ in range(3):
+        seg = pin[0] + (pin[1] - pin[0]) * t
+        cp = scene.closest_points(seg.astype(np.float32))
+        sd = np.asarray(cp.signed_distance, dtype=np.float64)
+        k = int(np.argmin(sd))
+        if sd[k] >= -PENETRATION_TOLERANCE:
+            break
+        n = np.asarray(cp.normal[k], dtype=np.float64) * np.array([1.0, 0.0, 1.0])
+        nn = np.linalg.norm(n)
+        if nn < 0.3:  # an upward face (the floor): heights are handled by the pins
+            break
+        pin += (n / nn) * ((-sd[k] + margin) / nn)
+    return pin
+
+
+def _two_bone_knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDArray) -> NDArray:
+    """Knee of a leg from ``hip`` to ``ankle`` (``(..., 3)``), bent toward ``bend`` (3,)."""
+    d_vec = ankle - hip
+    d = np.linalg.norm(d_vec, axis=-1, keepdims=True)
+    u = d_vec / np.maximum(d, 1e-9)
+    d = np.clip(d, abs(l1 - l2) + 1e-6, l1 + l2 - 1e-6)
+    a = (l1 * l1 - l2 * l2 + d * d) / (2 * d)
+    h = np.sqrt(np.maximum(l1 * l1 - a * a, 0.0))
+    b = bend - np.sum(bend * u, axis=-1, keepdims=True) * u
+    b /= np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-9)
+    return hip + a * u + h * b
+
+
+def _perch_shift(
+    sk, rot, pelvis, moved, pin_h, floor, scene: Scene, seat: int, fwd: NDArray, longest: float
+) -> float:
+    """How far (m) to slide seated pelvis targets along ``fwd`` so that the legs, from the hip
+    joints to the feet where they land, clear the target furniture.
+
+    rot : (n, J, 4) reference rotations of the seated frames; pelvis : (n, 3) pelvis targets;
+    moved : (n, J, 3) transferred joints (the feet's horizontal landing points); pin_h :
+    (n, J) the feet's heights above the floor. The legs are modelled as two bones bent
+    forward. Returns the smallest slide in 1 cm steps up to ``longest`` whose deepest leg
+    point is outside (or above the tolerance), the least deep one if none is, 0 when the
+    legs already clear or the slide would lift the pelvis off the seat by more than 5 mm.
+    """
+    legs = [
+        (sk.role(t), sk.role(s), sk.role(f))
+        for t, s, f in (
+            ("left_thigh", "left_shin", "left_foot"),
+            ("right_thigh", "right_shin", "right_foot"),
+        )
+        if t in sk.roles and s in sk.roles and f in sk.roles
+    ]
+    if not legs or len(pelvis) == 0:
+        return 0.0
+    # The pelvis is the root joint (offset 0): its target is the root position.
+    pos = sk.forward(rot.astype(np.float32), np.asarray(pelvis, dtype=np.float32))
+    lengths = sk.bone_lengths()
+    t = np.array([0.25, 0.5, 0.75])[:, None]
+    base = _distance_to_part(scene, seat, pelvis)
+    # Use a subset of frames: the legs of a seated clip change slowly.
+    step = max(1, len(pelvis) // 40)
+    sel = np.arange(0, len(pelvis), step)
+    best, best_depth = 0.0, np.inf
+    for s in np.arange(0.0, longest + 1e-9, 0.01):
+        off = s * fwd
+        if s > 0:
+            lift = _distance_to_part(scene, seat, pelvis[sel] + off) - base[sel]
+            if np.max(np.abs(lift)) > 0.005:
+                break
+        pts = []
+        for tj, sj, fj in legs:
+            hip = pos[sel, tj].astype(np.float64) + off
+            ankle = moved[sel, fj].astype(np.float64).copy()
+            ankle[:, 1] = floor + pin_h[sel, fj]
+            knee = _two_bone_knee(hip, ankle, float(lengths[sj]), float(lengths[fj]), fwd)
+            for a, b in ((hip, knee), (knee, ankle)):
+                pts.append(a[:, None] + (b - a)[:, None] * t[None])
+            pts.append(knee[:, None])
+        p = np.concatenate(pts, axis=1).reshape(-1, 3)
+        depth = -float(np.min(scene.closest_points(p.astype(np.float32)).signed_distance))
+        if depth < best_depth - 1e-4:
+            best, best_depth = float(s), depth
+        if depth <= 0.0:
+            break
+    return best
 
 
 @dataclass
@@ -317,6 +440,12 @@ def retarget(
 
     # Stance feet (source): pinned in the target where they land.
     stance = foot_contacts(src_pos, sk, source.floor, motion.fps)
+    # Ankle and toe land at their source heights above the target floor (never below it:
+    # a source toe dipping into its floor would pin the target toe inside the floor).
+    pin_h = src_pos[..., 1] - (source.floor or 0.0)
+    for r in ("left_toe", "right_toe"):
+        if r in sk.roles:
+            pin_h[:, sk.role(r)] = np.maximum(pin_h[:, sk.role(r)], TOE_CLEARANCE * scale)
 
     # 4. Reference poses.
     yaw_delta = _yaw_of(tgt_wp.forward) - _yaw_of(src_wp.forward)
@@ -326,6 +455,30 @@ def retarget(
     ref_rot[:, root_j] = quat_multiply(turn, ref_rot[:, root_j])
     pelvis_j = sk.role("pelvis")
     ref_root = motion.root_positions + (moved[:, pelvis_j] - src_pos[:, pelvis_j])
+
+    # A seat much higher than the source's: slide the seated pelvis toward the seat's front
+    # edge until the thighs can reach the feet on the floor without passing through the seat.
+    # The pelvis keeps its distance to the seat (the support contact's measure), the feet stay
+    # where the descriptors put them.
+    kp = contact_roles.index("pelvis") if "pelvis" in contact_roles else -1
+    if kp >= 0 and opt.perch > 0:
+        seated = near[:, kp] & np.isin(src_part[:, kp], list(seat_parts))
+        tgt_seat = part_map.get(int(src_part[seated, kp][0])) if seated.any() else None
+        if tgt_seat is not None:
+            fwd = np.asarray(tgt_wp.forward, dtype=np.float64) * np.array([1.0, 0.0, 1.0])
+            fwd /= np.linalg.norm(fwd)
+            s = _perch_shift(
+                sk, ref_rot[seated], snapped[seated, kp], moved[seated], pin_h[seated],
+                tgt_wp.floor, target, tgt_seat, fwd, opt.perch,
+            )  # fmt: skip
+            if s > 0:
+                # Ramp in and out of seated runs so the pelvis never jumps.
+                sig = max(1.0, 0.5 * opt.transition * motion.fps)
+                ramp = _smooth_rows(seated.astype(np.float64), np.arange(n_frames), sig)
+                shift = s * np.minimum(1.0, 2.0 * ramp[:, 0])
+                shift[seated] = s
+                snapped[:, kp] += shift[:, None] * fwd
+                ref_root += shift[:, None] * fwd
 
     manip_idx = np.flatnonzero(labels)
     gen_rot = np.zeros_like(ref_rot)
@@ -355,11 +508,17 @@ def retarget(
 
     # 5./6. Solve frame by frame.
     out_rot = np.zeros_like(motion.rotations)
+    frame_targets: list[tuple[dict[str, NDArray], dict[str, int]]] = []
     out_root = np.zeros_like(motion.root_positions)
     statuses: list[list[tuple[int, str]]] = []
     win = max(1, int(round(opt.transition * motion.fps)))
     change = np.flatnonzero(np.diff(labels.astype(np.int8))) + 1
     foot_pin: dict[str, NDArray | None] = {"left_foot": None, "right_foot": None}
+    # Ankle-to-toe distance of each foot: pins must be reachable, or the IK's top level is
+    # never met and no lower level (push-out) can move the body.
+    foot_len: dict[str, float] = {
+        r: float(sk.bone_lengths()[sk.role(r)]) for r in ("left_toe", "right_toe") if r in sk.roles
+    }
     warm: tuple[NDArray, NDArray] | None = None
     foot_roles: list[str] = [r for r in ("left_foot", "right_foot") if r in sk.roles]
     for f in range(n_frames):
@@ -382,8 +541,10 @@ def retarget(
                 if foot_pin[r] is None:
                     # Ankle and toe land at their source heights above the target floor.
                     pin = moved[f, [sk.role(j) for j in pinned]].astype(np.float64).copy()
-                    src_h = src_pos[f, [sk.role(j) for j in pinned], 1] - (source.floor or 0.0)
-                    pin[:, 1] = tgt_wp.floor + src_h
+                    pin[:, 1] = tgt_wp.floor + pin_h[f, [sk.role(j) for j in pinned]]
+                    if len(pinned) == 2:
+                        pin[1] = _foot_length_pin(pin[0], pin[1], foot_len[toe])
+                        pin = _clear_foot_pin(pin, target, opt.penetration_margin)
                     foot_pin[r] = pin
                 pin_now = foot_pin[r]
                 assert pin_now is not None
@@ -466,10 +627,15 @@ def retarget(
                 sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt
             )
         out_rot[f], out_root[f] = rot_f, root_f
+        frame_targets.append((targets, prio))
         warm = (rot_f, root_f)
         if progress is not None:
             progress(f + 1, n_frames)
 
+    if opt.smoothing > 0 and n_frames > 1:
+        out_rot, out_root = _refine(
+            sk, out_rot, out_root, frame_targets, target, opt, opt.smoothing * motion.fps
+        )
     result_motion = Motion(sk, out_rot, out_root, motion.fps)
 
     # Contacts and the quality report.
@@ -525,6 +691,57 @@ def _solve_frame(
         posture_weight=opt.posture_weight,
     )  # fmt: skip
     return rot[0], root[0]
+
+
+def _refine(
+    sk,
+    rot: NDArray,
+    root: NDArray,
+    frame_targets: list[tuple[dict[str, NDArray], dict[str, int]]],
+    scene: Scene,
+    opt: RetargetOptions,
+    sigma: float,
+) -> tuple[NDArray, NDArray]:
+    """Smooth the solved motion over time, then solve every frame again from and toward its
+    smoothed pose with the same targets and push-out. Frames with the same targets and
+    priorities are solved as one batch (a target missing from a frame gets weight 0)."""
+    idx = np.arange(len(rot))
+    sm_rot = _smooth_quats(rot, idx, sigma).astype(np.float32)
+    sm_root = _smooth_rows(root, idx, sigma).astype(np.float32)
+    out_rot, out_root = rot.copy(), root.copy()
+    groups: dict[tuple, list[int]] = {}
+    for f, (_, prio) in enumerate(frame_targets):
+        groups.setdefault(tuple(sorted(prio.items())), []).append(f)
+    for key, frames in groups.items():
+        fr = np.array(frames)
+        prio = dict(key)
+        tg = {
+            name: np.stack([np.asarray(frame_targets[f][0][name], dtype=np.float64) for f in fr])
+            for name in prio
+        }
+        ref = (sm_rot[fr], sm_root[fr])
+        res = solve_ik(
+            sk, tg, priorities=prio, reference=ref, init=ref, posture_weight=opt.posture_weight
+        )
+        r, t = resolve_penetration(
+            sk, res.rotations, res.root_positions, scene, tg, prio, ref,
+            passes=opt.penetration_passes, margin=opt.penetration_margin,
+            posture_weight=opt.posture_weight,
+        )  # fmt: skip
+        out_rot[fr], out_root[fr] = r, t
+    # Where the smoothed solve ends up deeper in the furniture than the first solve (the
+    # push-out from a shallow start can stall), keep the first solve's frame.
+    deep = [_depth(sk, a, b, scene) for a, b in ((out_rot, out_root), (rot, root))]
+    back = deep[0] > np.maximum(deep[1], PENETRATION_TOLERANCE)
+    out_rot[back], out_root[back] = rot[back], root[back]
+    return out_rot, out_root
+
+
+def _depth(sk, rot: NDArray, root: NDArray, scene: Scene) -> NDArray:
+    """(F,) deepest body point of each frame inside ``scene``, metres (0 when outside)."""
+    pts = body_points(sk, sk.forward(rot, root))
+    sd = scene.closest_points(pts.reshape(-1, 3)).signed_distance.reshape(len(rot), -1)
+    return np.maximum(-sd.min(axis=1), 0.0)
 
 
 def _contact_table(
