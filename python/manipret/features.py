@@ -110,9 +110,7 @@ def body_capsules(skeleton: Skeleton) -> tuple[NDArray[np.int32], NDArray[np.flo
 def task_cells(scene: Scene, cell: float) -> tuple[NDArray[np.float32], float]:
     """Cell centres ``(C, 3)`` float32 on the scene's task plane polygon, and the area of one
     cell in m² (the cell's footprint seen from above)."""
-    from .surfaces import task_plane
-
-    tp = task_plane(scene)
+    tp = scene.task_plane()
     n = np.asarray(tp.normal, dtype=np.float64)
     poly = np.asarray(tp.polygon, dtype=np.float64)
     # A frame in the plane: u horizontal, v up the slope.

@@ -56,7 +56,7 @@ from .motion import Motion
 from .penetration import PENETRATION_TOLERANCE, resolve_penetration
 from .rotations import quat_from_axis_angle, quat_multiply, quat_slerp
 from .scene import Scene
-from .surfaces import sample_points, support_regions, task_plane
+from .surfaces import sample_points
 from .synth import Workplace, workplace_of
 
 __all__ = ["RetargetOptions", "Contact", "RetargetResult", "retarget", "CONTACT_KINDS"]
@@ -327,12 +327,12 @@ def _part_map(source: Scene, target: Scene) -> dict[int, int | None]:
     primary seat, floor → floor; ``None`` where the target has none."""
     out: dict[int, int | None] = {}
     tgt_task = (
-        target.part_index(task_plane(target).part) if target.parts_with_role("task") else None
+        target.part_index(target.task_plane().part) if target.parts_with_role("task") else None
     )
-    tgt_sup = support_regions(target)
+    tgt_sup = target.support_regions()
     tgt_seat = tgt_sup.seats[0].part if tgt_sup.seats else None
     tgt_floor = tgt_sup.floor.part if tgt_sup.floor is not None else None
-    src_sup = support_regions(source)
+    src_sup = source.support_regions()
     src_seats = {r.part for r in src_sup.seats}
     for i, p in enumerate(source.parts):
         if p.role == "task":
@@ -403,9 +403,9 @@ def retarget(
     near = src_dist < (
         np.array([CONTACT_CLEARANCE[r] for r in contact_roles]) * scale + opt.contact_distance
     )
-    seat_parts = {r.part for r in support_regions(source).seats}
-    backrest_parts = set(support_regions(source).backrests)
-    tgt_backrests = set(support_regions(target).backrests)
+    seat_parts = {r.part for r in source.support_regions().seats}
+    backrest_parts = set(source.support_regions().backrests)
+    tgt_backrests = set(target.support_regions().backrests)
 
     def kind_of(role: str, part: int, manip: bool) -> str:
         prole = source.parts[part].role

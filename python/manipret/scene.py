@@ -41,7 +41,7 @@ from .errors import InputError, SceneError
 from .io_util import atomic_write
 
 if TYPE_CHECKING:  # surfaces imports this module; import it lazily at run time
-    from .surfaces import SamplePoints, TaskPlane
+    from .surfaces import SamplePoints, SupportRegions, TaskPlane
 
 __all__ = [
     "ROLES",
@@ -314,7 +314,10 @@ class Scene:
     _extra: dict[str, object] = field(default_factory=dict, repr=False)
     _core: Any = field(default=None, init=False, repr=False)
     _core_key: list[tuple[object, ...]] = field(default_factory=list, init=False, repr=False)
-    _task_plane: tuple[object, TaskPlane] | None = field(default=None, init=False, repr=False)
+    # Scene analysis (task plane, support regions) cached with the key it was computed for.
+    _surface_cache: dict[str, tuple[object, Any]] = field(
+        default_factory=dict, init=False, repr=False
+    )
 
     def __post_init__(self) -> None:
         self.parts = list(self.parts)
@@ -409,7 +412,7 @@ class Scene:
         """Drop the built BVHs and the cached task plane (the next query rebuilds them)."""
         self._core = None
         self._core_key = []
-        self._task_plane = None
+        self._surface_cache = {}
 
     def _surface_key(self) -> tuple[object, ...]:
         # What the task plane depends on: the parts and their arrays (as for the BVHs), each
@@ -451,17 +454,25 @@ class Scene:
         SceneError
             no task part, or a task part with no usable upward surface.
         """
-        key = self._surface_key()
-        if self._task_plane is not None:
-            old_key, plane = self._task_plane
-            assert isinstance(old_key, tuple)
-            if self._same_key(old_key, key):
-                return plane
         from .surfaces import task_plane
 
-        plane = task_plane(self, _meshes_cache=_meshes_cache)
-        self._task_plane = (key, plane)
-        return plane
+        return self._cached("task_plane", lambda: task_plane(self, _meshes_cache=_meshes_cache))
+
+    def support_regions(self) -> SupportRegions:
+        """Seats, backrests and floor (see :func:`manipret.surfaces.support_regions`), cached
+        on the scene like :meth:`task_plane`."""
+        from .surfaces import support_regions
+
+        return self._cached("support_regions", lambda: support_regions(self))
+
+    def _cached(self, what: str, compute: Callable[[], Any]) -> Any:
+        key = self._surface_key()
+        hit = self._surface_cache.get(what)
+        if hit is not None and isinstance(hit[0], tuple) and self._same_key(hit[0], key):
+            return hit[1]
+        value = compute()
+        self._surface_cache[what] = (key, value)
+        return value
 
     def sample_points(self, count: int, seed: int = 0) -> SamplePoints:
         """``count`` seeded, area-even sample points on every part, with normal, tangent frame,

@@ -198,9 +198,8 @@ def synthetic_workplace(
 def workplace_of(scene: Scene) -> Workplace:
     """Read the workplace off a scene: its task plane (front edge, normal) and its primary
     seat (the one nearest the task plane), if any."""
-    from .surfaces import support_regions, task_plane
 
-    tp = task_plane(scene)
+    tp = scene.task_plane()
     front = np.asarray(tp.front, dtype=np.float64)
     f = -(front - front[1] * UP)
     if np.linalg.norm(f) < 1e-6:
@@ -208,7 +207,7 @@ def workplace_of(scene: Scene) -> Workplace:
     f /= np.linalg.norm(f)
     half = np.asarray(tp.region.half_extent, dtype=np.float64)
     edge = np.asarray(tp.center, dtype=np.float64) + front * half[1]
-    seats = support_regions(scene).seats
+    seats = scene.support_regions().seats
     seat = np.asarray(seats[0].center, dtype=np.float64) if seats else None
     floor = float(scene.floor) if scene.floor is not None else 0.0
     return Workplace(
