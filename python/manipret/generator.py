@@ -12,13 +12,17 @@ Outputs — the pelvis position, the feet relative to the pelvis, and the direct
 trunk bones — in the same frame (lateral components are symmetric about zero and left out):
 
 ``pelvis_back`` (behind the front edge, m), ``pelvis_height`` (above the floor), per foot
-``*_forward`` and ``*_down`` relative to the pelvis (these / body height), and per trunk bone
-(the pelvis→head chain in five bones) the forward component of its unit direction (the
-bones lie in the sagittal plane: the up component follows).
+``*_forward`` and ``*_down`` relative to the pelvis (these / body height), and the trunk as
+two well-defined directions: ``chest_forward`` (the pelvis→neck direction) and
+``head_forward`` (the neck→head direction), the forward component of each unit vector (they
+lie in the sagittal plane: the up component follows). How the IK shares one trunk flexion
+among the spine joints changes with the hands' reach and is not a function of the task
+plane, so the generator predicts the flexion and shares it evenly itself.
 
-:class:`ReferencePoseGenerator` turns predicted outputs into a full pose: the trunk bones are
-swung onto their directions (FK), then the IK core puts the hands on the given contact points
-(top priority), the feet and pelvis where predicted, and the head looks at the work.
+:class:`ReferencePoseGenerator` turns predicted outputs into a full pose: the spine joints
+between pelvis and neck share the chest's flexion evenly and the neck takes the head's (FK),
+then the IK core puts the hands on the given contact points (top priority), the feet and
+pelvis where predicted, and the head looks at the work.
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .errors import InputError
-from .gaze import _shortest_arc, aim_head
+from .gaze import aim_head
 from .ik import solve_ik
 from .penetration import resolve_penetration
 from .regressor import ReferencePoseRegressor
@@ -48,15 +52,12 @@ from .skeleton import Skeleton
 __all__ = [
     "GENERATOR_INPUTS",
     "GENERATOR_OUTPUTS",
-    "TRUNK_BONES",
     "hand_normal_angle",
     "pose_features",
     "ReferencePoseGenerator",
 ]
 
 UP = np.array([0.0, 1.0, 0.0])
-#: Number of trunk bones the generator predicts: the pelvis→head chain resampled to 5 bones.
-TRUNK_BONES = 5
 GENERATOR_INPUTS: tuple[str, ...] = (
     "task_height",
     "normal_forward",
@@ -70,22 +71,27 @@ GENERATOR_OUTPUTS: tuple[str, ...] = (
     "left_foot_down",
     "right_foot_forward",
     "right_foot_down",
-    *(f"trunk{k}_f" for k in range(TRUNK_BONES)),
+    "chest_forward",
+    "head_forward",
 )
 
 
-def _trunk_chain(sk: Skeleton) -> list[int]:
-    """Joint indices pelvis → head along the trunk: ``[pelvis, spine, spine1, chest, neck, head]``."""
-    head = sk.role("head")
-    chain = [head]
-    while sk.parents[chain[-1]] >= 0:
-        chain.append(int(sk.parents[chain[-1]]))
-    chain = chain[::-1]
-    if chain[0] != sk.role("pelvis"):
-        raise InputError("generator: the head does not descend from the pelvis")
-    # Keep exactly the five trunk bones: resample the chain if it is longer or shorter.
-    idx = np.round(np.linspace(0, len(chain) - 1, TRUNK_BONES + 1)).astype(int)
-    return [chain[i] for i in idx]
+def _spine_joints(sk: Skeleton) -> list[int]:
+    """Joint indices strictly between the pelvis and the neck (the spine), pelvis side first."""
+    pelvis, j = sk.role("pelvis"), int(sk.parents[sk.role("neck")])
+    out = []
+    while j >= 0 and j != pelvis:
+        out.append(j)
+        j = int(sk.parents[j])
+    if j != pelvis:
+        raise InputError("generator: the neck does not descend from the pelvis")
+    return out[::-1]
+
+
+def _forward_of(positions: NDArray, a: int, b: int, f: NDArray) -> NDArray[np.float64]:
+    d = positions[:, b] - positions[:, a]
+    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    return np.asarray(d @ f, dtype=np.float64)
 
 
 def hand_normal_angle(hand_global: NDArray, plane_normal: NDArray) -> NDArray[np.float64]:
@@ -107,7 +113,7 @@ def pose_features(
     normal: NDArray,
     floor: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Generator inputs ``(n, 4)`` and outputs ``(n, 11)`` of poses at one workplace.
+    """Generator inputs ``(n, 4)`` and outputs ``(n, 8)`` of poses at one workplace.
 
     positions : (n, J, 3) world joints (m); globals_ : (n, J, 4) world rotations; edge,
     forward, normal : (3,) the workplace frame (see :class:`manipret.synth.Workplace`)."""
@@ -128,11 +134,9 @@ def pose_features(
     for foot in ("left_foot", "right_foot"):
         d = positions[:, sk.role(foot)] - pelvis
         cols += [(d @ f) / h, -d[:, 1] / h]
-    chain = _trunk_chain(sk)
-    for a, b in zip(chain[:-1], chain[1:], strict=True):
-        d = positions[:, b] - positions[:, a]
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        cols.append(d @ f)
+    neck = sk.role("neck")
+    cols.append(_forward_of(positions, sk.role("pelvis"), neck, f))
+    cols.append(_forward_of(positions, neck, sk.role("head"), f))
     return x, np.stack(cols, axis=1)
 
 
@@ -172,7 +176,7 @@ class ReferencePoseGenerator:
     # ------------------------------------------------------------------ training and files
 
     def fit(self, x: NDArray, y: NDArray) -> ReferencePoseGenerator:
-        """Fit on inputs ``(n, 4)`` and outputs ``(n, 11)`` from :func:`pose_features`."""
+        """Fit on inputs ``(n, 4)`` and outputs ``(n, 8)`` from :func:`pose_features`."""
         self.regressor.fit(x, y, input_names=GENERATOR_INPUTS, output_names=GENERATOR_OUTPUTS)
         return self
 
@@ -195,7 +199,7 @@ class ReferencePoseGenerator:
     # ------------------------------------------------------------------------- generation
 
     def predict(self, x: NDArray) -> NDArray[np.float64]:
-        """Outputs ``(n, 11)`` for inputs ``(n, 4)``."""
+        """Outputs ``(n, 8)`` for inputs ``(n, 4)``."""
         return np.asarray(self.regressor.predict(np.asarray(x, dtype=np.float64)), dtype=np.float64)
 
     def generate(
@@ -253,25 +257,33 @@ class ReferencePoseGenerator:
         pelvis = edge + np.outer(lat, left) - np.outer(y[:, 0], f)
         pelvis[:, 1] = floor + y[:, 1] * h
 
-        # Trunk: swing each bone onto its predicted direction, pelvis first (facing forward).
-        chain = _trunk_chain(sk)
+        # Trunk, facing forward: the spine joints share the chest's flexion evenly (each
+        # swings its share of the remaining arc), then the neck takes the head's.
         yaw = np.arctan2(f[0], f[2])
         rot = np.asarray(sk.rest_rotations(n), dtype=np.float64)
-        rot[:, chain[0]] = quat_from_axis_angle(np.broadcast_to(UP, (n, 3)), np.full(n, yaw))
-        for k, (a, b) in enumerate(zip(chain[:-1], chain[1:], strict=True)):
-            fk = np.clip(y[:, 6 + k, None], -0.99, 0.99)
+        pel, neck, head = sk.role("pelvis"), sk.role("neck"), sk.role("head")
+        rot[:, pel] = quat_from_axis_angle(np.broadcast_to(UP, (n, 3)), np.full(n, yaw))
+        spine = _spine_joints(sk)
+        for joints, (a, b), col in (
+            (spine, (pel, neck), 6),
+            ([neck], (neck, head), 7),
+        ):
+            fk = np.clip(y[:, col, None], -0.99, 0.99)
             want = fk * f + np.sqrt(1.0 - fk * fk) * UP
-            want /= np.maximum(np.linalg.norm(want, axis=1, keepdims=True), 1e-9)
-            pos, glob = sk.forward(
-                rot.astype(np.float32), pelvis.astype(np.float32), with_globals=True
-            )
-            cur = pos[:, b] - pos[:, a]
-            cur /= np.maximum(np.linalg.norm(cur, axis=1, keepdims=True), 1e-9)
-            delta = _shortest_arc(cur, want)
-            g = quat_multiply(delta, glob[:, a])
-            parent = sk.parents[a]
-            local = g if parent < 0 else quat_multiply(quat_conjugate(glob[:, parent]), g)
-            rot[:, a] = local if parent < 0 else _clamp(sk, a, local)
+            for k, j in enumerate(joints):
+                pos, glob = sk.forward(
+                    rot.astype(np.float32), pelvis.astype(np.float32), with_globals=True
+                )
+                cur = pos[:, b] - pos[:, a]
+                cur /= np.maximum(np.linalg.norm(cur, axis=1, keepdims=True), 1e-9)
+                axis = np.cross(cur, want)
+                sin = np.linalg.norm(axis, axis=1)
+                ang = np.arctan2(sin, np.sum(cur * want, axis=1)) / (len(joints) - k)
+                axis = axis / np.maximum(sin, 1e-12)[:, None]
+                delta = quat_from_axis_angle(axis, ang)
+                g = quat_multiply(delta, glob[:, j])
+                local = quat_multiply(quat_conjugate(glob[:, sk.parents[j]]), g)
+                rot[:, j] = _clamp(sk, j, local)
         rot32 = rot.astype(np.float32)
         pos = sk.forward(rot32, pelvis.astype(np.float32))
 
