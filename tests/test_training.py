@@ -54,6 +54,25 @@ def test_generator_learns_and_generates_hands_on_the_plane(tmp_path):
     )
 
 
+def test_generator_file_with_another_output_layout_is_refused(tmp_path):
+    from manipret.regressor import ReferencePoseRegressor
+
+    rng = np.random.default_rng(0)
+    x, y = rng.normal(size=(40, 4)), rng.normal(size=(40, 11))  # the old 11-output layout
+    ReferencePoseRegressor(seed=0, max_iter=20).fit(x, y, input_names=GENERATOR_INPUTS).save(
+        tmp_path / "old.json"
+    )
+    with pytest.raises(manipret.ModelError, match="retrain"):
+        ReferencePoseGenerator.load(tmp_path / "old.json")
+
+
+def test_generator_outputs_are_the_chest_and_head_directions():
+    x, y, poses = generator_dataset(seed=0, per_combination=1)
+    assert GENERATOR_OUTPUTS[-2:] == ("chest_forward", "head_forward")
+    # Forward components of unit vectors, varying with the workplace.
+    assert np.all(np.abs(y[:, -2:]) < 1.0) and np.all(y[:, -2:].std(axis=0) > 0.01)
+
+
 def test_labels_csv_errors_name_the_line(tmp_path):
     p = tmp_path / "l.csv"
     p.write_text("frame,manipulating\n0,1\n1,maybe\n")

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import InputError
+from .errors import InputError, ModelError
 from .gaze import aim_head
 from .ik import solve_ik
 from .penetration import resolve_penetration
@@ -187,14 +187,25 @@ class ReferencePoseGenerator:
     def save(self, path: str | Path) -> None:
         self.regressor.save(path)
 
+    @staticmethod
+    def _checked(reg: ReferencePoseRegressor, where: str) -> ReferencePoseRegressor:
+        # A regressor fitted for another output layout would be silently misread.
+        ins, outs = tuple(reg.input_names_), tuple(reg.output_names_)
+        if ins != GENERATOR_INPUTS or outs != GENERATOR_OUTPUTS:
+            raise ModelError(
+                f"{where}: generator columns {ins} -> {outs} do not match this version's "
+                f"{GENERATOR_INPUTS} -> {GENERATOR_OUTPUTS}; retrain with `manipret train`"
+            )
+        return reg
+
     @classmethod
     def load(cls, path: str | Path) -> ReferencePoseGenerator:
-        return cls(ReferencePoseRegressor.load(path))
+        return cls(cls._checked(ReferencePoseRegressor.load(path), str(path)))
 
     @classmethod
     def default(cls) -> ReferencePoseGenerator:
         """The generator that ships with the package (trained by ``manipret train``)."""
-        return cls(ReferencePoseRegressor.default())
+        return cls(cls._checked(ReferencePoseRegressor.default(), "default generator"))
 
     # ------------------------------------------------------------------------- generation
 
