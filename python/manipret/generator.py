@@ -160,6 +160,46 @@ def _residuals(
     }
 
 
+def _seat_of(scene: Scene) -> NDArray[np.float64] | None:
+    """Top centre of the scene's primary seat (m), or ``None`` (standing)."""
+    from .synth import workplace_of
+
+    seat = workplace_of(scene).seat
+    return None if seat is None else np.asarray(seat, dtype=np.float64)
+
+
+def _feet_clear_of_seat(
+    sk: Skeleton, foot: str, pelvis: NDArray, ankle: NDArray, f: NDArray, seat_top: float
+) -> NDArray[np.float64]:
+    """Ankle targets ``(n, 3)`` that keep the thigh above a seat's top.
+
+    With the knee bent forward, an ankle close under the seat drops the knee below the seat
+    (a short person on a high seat): such an ankle moves forward, with the knee just above
+    the seat, and hangs from it when the shin cannot reach the floor."""
+    thigh = sk.parents[sk.parents[sk.role(foot)]]
+    knee = sk.parents[sk.role(foot)]
+    l1 = float(np.linalg.norm(sk.offsets[knee]))
+    l2 = float(np.linalg.norm(sk.offsets[sk.role(foot)]))
+    hip_y = pelvis[:, 1] + float(sk.offsets[thigh, 1])
+    fwd = (ankle - pelvis) @ f
+    drop = ankle[:, 1] - hip_y
+    d = np.clip(np.hypot(fwd, drop), 1e-6, l1 + l2)
+    a1 = np.arccos(np.clip((l1 * l1 + d * d - l2 * l2) / (2 * l1 * d), -1.0, 1.0))
+    knee_y = hip_y + l1 * np.sin(np.arctan2(drop, fwd) + a1)
+    want = seat_top + 0.03
+    low = knee_y < want
+    if not low.any():
+        return np.asarray(ankle, dtype=np.float64)
+    knee_fwd = np.sqrt(np.maximum(l1 * l1 - (hip_y - want) ** 2, 0.0))
+    down = np.minimum(0.98 * l2, want - ankle[:, 1])
+    ahead = knee_fwd + np.sqrt(np.maximum(l2 * l2 - down * down, 0.0))
+    out = np.array(ankle, dtype=np.float64)
+    moved = ankle + np.outer(ahead - fwd, f)
+    moved[:, 1] = want - down
+    out[low] = moved[low]
+    return out
+
+
 def _clamp(sk: Skeleton, j: int, q: NDArray) -> NDArray[np.float64]:
     e = np.clip(limits_euler(q), sk.lower[j], sk.upper[j])
     return quat_from_euler(e[..., ::-1], "ZYX")
@@ -267,6 +307,12 @@ class ReferencePoseGenerator:
         )
         pelvis = edge + np.outer(lat, left) - np.outer(y[:, 0], f)
         pelvis[:, 1] = floor + y[:, 1] * h
+        seat = _seat_of(scene) if scene is not None else None
+        if seat is not None:
+            # Sitting on a real seat: the pelvis rests on its top as in the training data
+            # (8.5 % of a 1.75 m body above it). The predicted height is a mean over body
+            # sizes and would sink a short person into the seat or float a tall one above it.
+            pelvis[:, 1] = seat[1] + 0.085 * h / 1.75
 
         # Trunk, facing forward: the spine joints share the chest's flexion evenly (each
         # swings its share of the remaining arc), then the neck takes the head's.
@@ -305,6 +351,8 @@ class ReferencePoseGenerator:
         for k, (foot, side) in enumerate((("left_foot", 1.0), ("right_foot", -1.0))):
             ft = pelvis + np.outer(y[:, 2 + 2 * k] * h, f) + side * (hip_w * 1.6) * left
             ft[:, 1] = floor + max(ankle, 0.02)
+            if seat is not None:
+                ft = _feet_clear_of_seat(sk, foot, pelvis, ft, f, float(seat[1]))
             targets[foot] = ft
             priorities[foot] = 1
         # Toes on the floor ahead of the ankles, fingertips just above the work surface:
@@ -313,7 +361,7 @@ class ReferencePoseGenerator:
             if toe in sk.roles:
                 reach = float(np.linalg.norm(sk.offsets[sk.role(toe)]))
                 tt = targets[foot] + reach * 0.97 * f
-                tt[:, 1] = floor + 0.015
+                tt[:, 1] = targets[foot][:, 1] - max(ankle, 0.02) + 0.015  # a dangling foot too
                 targets[toe], priorities[toe] = tt, 1
         depth_axis = f - (f @ normal) * normal
         depth_axis /= np.linalg.norm(depth_axis)
