@@ -171,11 +171,12 @@ def _seat_of(scene: Scene) -> NDArray[np.float64] | None:
 def _feet_clear_of_seat(
     sk: Skeleton, foot: str, pelvis: NDArray, ankle: NDArray, f: NDArray, seat_top: float
 ) -> NDArray[np.float64]:
-    """Ankle targets ``(n, 3)`` that keep the thigh above a seat's top.
+    """Ankle targets ``(n, 3)`` that keep the thigh between a seat's top and the hip.
 
     With the knee bent forward, an ankle close under the seat drops the knee below the seat
-    (a short person on a high seat): such an ankle moves forward, with the knee just above
-    the seat, and hangs from it when the shin cannot reach the floor."""
+    (a short person on a high seat) or raises it above the hip (a tall one on a low seat):
+    such an ankle moves forward, with the knee at the nearest allowed height, and hangs from
+    it when the shin cannot reach the floor."""
     thigh = sk.parents[sk.parents[sk.role(foot)]]
     knee = sk.parents[sk.role(foot)]
     l1 = float(np.linalg.norm(sk.offsets[knee]))
@@ -186,8 +187,10 @@ def _feet_clear_of_seat(
     d = np.clip(np.hypot(fwd, drop), 1e-6, l1 + l2)
     a1 = np.arccos(np.clip((l1 * l1 + d * d - l2 * l2) / (2 * l1 * d), -1.0, 1.0))
     knee_y = hip_y + l1 * np.sin(np.arctan2(drop, fwd) + a1)
-    want = seat_top + 0.03
-    low = knee_y < want
+    # The knee stays between just above the seat and the hip's height: higher, the hip flexes
+    # past its limit (a tall person on a low seat) and the IK lifts the pelvis off the seat.
+    want = np.clip(knee_y, seat_top + 0.03, np.maximum(hip_y, seat_top + 0.03))
+    low = np.abs(knee_y - want) > 1e-6
     if not low.any():
         return np.asarray(ankle, dtype=np.float64)
     knee_fwd = np.sqrt(np.maximum(l1 * l1 - (hip_y - want) ** 2, 0.0))
