@@ -189,7 +189,7 @@ def _feet_clear_of_seat(
     knee_y = hip_y + l1 * np.sin(np.arctan2(drop, fwd) + a1)
     # The knee stays between just above the seat and the hip's height: higher, the hip flexes
     # past its limit (a tall person on a low seat) and the IK lifts the pelvis off the seat.
-    want = np.clip(knee_y, seat_top + 0.03, np.maximum(hip_y, seat_top + 0.03))
+    want = np.clip(knee_y, seat_top + 0.06, np.maximum(hip_y, seat_top + 0.06))
     low = np.abs(knee_y - want) > 1e-6
     if not low.any():
         return np.asarray(ankle, dtype=np.float64)
