@@ -12,13 +12,17 @@ Outputs — the pelvis position, the feet relative to the pelvis, and the direct
 trunk bones — in the same frame (lateral components are symmetric about zero and left out):
 
 ``pelvis_back`` (behind the front edge, m), ``pelvis_height`` (above the floor), per foot
-``*_forward`` and ``*_down`` relative to the pelvis (these / body height), and per trunk bone
-(the pelvis→head chain in five bones) the forward component of its unit direction (the
-bones lie in the sagittal plane: the up component follows).
+``*_forward`` and ``*_down`` relative to the pelvis (these / body height), and the trunk as
+two well-defined directions: ``chest_forward`` (the pelvis→neck direction) and
+``head_forward`` (the neck→head direction), the forward component of each unit vector (they
+lie in the sagittal plane: the up component follows). How the IK shares one trunk flexion
+among the spine joints changes with the hands' reach and is not a function of the task
+plane, so the generator predicts the flexion and shares it evenly itself.
 
-:class:`ReferencePoseGenerator` turns predicted outputs into a full pose: the trunk bones are
-swung onto their directions (FK), then the IK core puts the hands on the given contact points
-(top priority), the feet and pelvis where predicted, and the head looks at the work.
+:class:`ReferencePoseGenerator` turns predicted outputs into a full pose: the spine joints
+between pelvis and neck share the chest's flexion evenly and the neck takes the head's (FK),
+then the IK core puts the hands on the given contact points (top priority), the feet and
+pelvis where predicted, and the head looks at the work.
 """
 
 from __future__ import annotations
@@ -29,8 +33,8 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import InputError
-from .gaze import _shortest_arc, aim_head
+from .errors import InputError, ModelError
+from .gaze import aim_head
 from .ik import solve_ik
 from .penetration import resolve_penetration
 from .regressor import ReferencePoseRegressor
@@ -48,15 +52,12 @@ from .skeleton import Skeleton
 __all__ = [
     "GENERATOR_INPUTS",
     "GENERATOR_OUTPUTS",
-    "TRUNK_BONES",
     "hand_normal_angle",
     "pose_features",
     "ReferencePoseGenerator",
 ]
 
 UP = np.array([0.0, 1.0, 0.0])
-#: Number of trunk bones the generator predicts: the pelvis→head chain resampled to 5 bones.
-TRUNK_BONES = 5
 GENERATOR_INPUTS: tuple[str, ...] = (
     "task_height",
     "normal_forward",
@@ -70,22 +71,27 @@ GENERATOR_OUTPUTS: tuple[str, ...] = (
     "left_foot_down",
     "right_foot_forward",
     "right_foot_down",
-    *(f"trunk{k}_f" for k in range(TRUNK_BONES)),
+    "chest_forward",
+    "head_forward",
 )
 
 
-def _trunk_chain(sk: Skeleton) -> list[int]:
-    """Joint indices pelvis → head along the trunk: ``[pelvis, spine, spine1, chest, neck, head]``."""
-    head = sk.role("head")
-    chain = [head]
-    while sk.parents[chain[-1]] >= 0:
-        chain.append(int(sk.parents[chain[-1]]))
-    chain = chain[::-1]
-    if chain[0] != sk.role("pelvis"):
-        raise InputError("generator: the head does not descend from the pelvis")
-    # Keep exactly the five trunk bones: resample the chain if it is longer or shorter.
-    idx = np.round(np.linspace(0, len(chain) - 1, TRUNK_BONES + 1)).astype(int)
-    return [chain[i] for i in idx]
+def _spine_joints(sk: Skeleton) -> list[int]:
+    """Joint indices strictly between the pelvis and the neck (the spine), pelvis side first."""
+    pelvis, j = sk.role("pelvis"), int(sk.parents[sk.role("neck")])
+    out = []
+    while j >= 0 and j != pelvis:
+        out.append(j)
+        j = int(sk.parents[j])
+    if j != pelvis:
+        raise InputError("generator: the neck does not descend from the pelvis")
+    return out[::-1]
+
+
+def _forward_of(positions: NDArray, a: int, b: int, f: NDArray) -> NDArray[np.float64]:
+    d = positions[:, b] - positions[:, a]
+    d = d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
+    return np.asarray(d @ f, dtype=np.float64)
 
 
 def hand_normal_angle(hand_global: NDArray, plane_normal: NDArray) -> NDArray[np.float64]:
@@ -107,7 +113,7 @@ def pose_features(
     normal: NDArray,
     floor: float,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Generator inputs ``(n, 4)`` and outputs ``(n, 11)`` of poses at one workplace.
+    """Generator inputs ``(n, 4)`` and outputs ``(n, 8)`` of poses at one workplace.
 
     positions : (n, J, 3) world joints (m); globals_ : (n, J, 4) world rotations; edge,
     forward, normal : (3,) the workplace frame (see :class:`manipret.synth.Workplace`)."""
@@ -128,11 +134,9 @@ def pose_features(
     for foot in ("left_foot", "right_foot"):
         d = positions[:, sk.role(foot)] - pelvis
         cols += [(d @ f) / h, -d[:, 1] / h]
-    chain = _trunk_chain(sk)
-    for a, b in zip(chain[:-1], chain[1:], strict=True):
-        d = positions[:, b] - positions[:, a]
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        cols.append(d @ f)
+    neck = sk.role("neck")
+    cols.append(_forward_of(positions, sk.role("pelvis"), neck, f))
+    cols.append(_forward_of(positions, neck, sk.role("head"), f))
     return x, np.stack(cols, axis=1)
 
 
@@ -156,6 +160,49 @@ def _residuals(
     }
 
 
+def _seat_of(scene: Scene) -> NDArray[np.float64] | None:
+    """Top centre of the scene's primary seat (m), or ``None`` (standing)."""
+    from .synth import workplace_of
+
+    seat = workplace_of(scene).seat
+    return None if seat is None else np.asarray(seat, dtype=np.float64)
+
+
+def _feet_clear_of_seat(
+    sk: Skeleton, foot: str, pelvis: NDArray, ankle: NDArray, f: NDArray, seat_top: float
+) -> NDArray[np.float64]:
+    """Ankle targets ``(n, 3)`` that keep the thigh between a seat's top and the hip.
+
+    With the knee bent forward, an ankle close under the seat drops the knee below the seat
+    (a short person on a high seat) or raises it above the hip (a tall one on a low seat):
+    such an ankle moves forward, with the knee at the nearest allowed height, and hangs from
+    it when the shin cannot reach the floor."""
+    thigh = sk.parents[sk.parents[sk.role(foot)]]
+    knee = sk.parents[sk.role(foot)]
+    l1 = float(np.linalg.norm(sk.offsets[knee]))
+    l2 = float(np.linalg.norm(sk.offsets[sk.role(foot)]))
+    hip_y = pelvis[:, 1] + float(sk.offsets[thigh, 1])
+    fwd = (ankle - pelvis) @ f
+    drop = ankle[:, 1] - hip_y
+    d = np.clip(np.hypot(fwd, drop), 1e-6, l1 + l2)
+    a1 = np.arccos(np.clip((l1 * l1 + d * d - l2 * l2) / (2 * l1 * d), -1.0, 1.0))
+    knee_y = hip_y + l1 * np.sin(np.arctan2(drop, fwd) + a1)
+    # The knee stays between just above the seat and the hip's height: higher, the hip flexes
+    # past its limit (a tall person on a low seat) and the IK lifts the pelvis off the seat.
+    want = np.clip(knee_y, seat_top + 0.06, np.maximum(hip_y, seat_top + 0.06))
+    low = np.abs(knee_y - want) > 1e-6
+    if not low.any():
+        return np.asarray(ankle, dtype=np.float64)
+    knee_fwd = np.sqrt(np.maximum(l1 * l1 - (hip_y - want) ** 2, 0.0))
+    down = np.minimum(0.98 * l2, want - ankle[:, 1])
+    ahead = knee_fwd + np.sqrt(np.maximum(l2 * l2 - down * down, 0.0))
+    out = np.array(ankle, dtype=np.float64)
+    moved = ankle + np.outer(ahead - fwd, f)
+    moved[:, 1] = want - down
+    out[low] = moved[low]
+    return out
+
+
 def _clamp(sk: Skeleton, j: int, q: NDArray) -> NDArray[np.float64]:
     e = np.clip(limits_euler(q), sk.lower[j], sk.upper[j])
     return quat_from_euler(e[..., ::-1], "ZYX")
@@ -172,7 +219,7 @@ class ReferencePoseGenerator:
     # ------------------------------------------------------------------ training and files
 
     def fit(self, x: NDArray, y: NDArray) -> ReferencePoseGenerator:
-        """Fit on inputs ``(n, 4)`` and outputs ``(n, 11)`` from :func:`pose_features`."""
+        """Fit on inputs ``(n, 4)`` and outputs ``(n, 8)`` from :func:`pose_features`."""
         self.regressor.fit(x, y, input_names=GENERATOR_INPUTS, output_names=GENERATOR_OUTPUTS)
         return self
 
@@ -183,19 +230,30 @@ class ReferencePoseGenerator:
     def save(self, path: str | Path) -> None:
         self.regressor.save(path)
 
+    @staticmethod
+    def _checked(reg: ReferencePoseRegressor, where: str) -> ReferencePoseRegressor:
+        # A regressor fitted for another output layout would be silently misread.
+        ins, outs = tuple(reg.input_names_), tuple(reg.output_names_)
+        if ins != GENERATOR_INPUTS or outs != GENERATOR_OUTPUTS:
+            raise ModelError(
+                f"{where}: generator columns {ins} -> {outs} do not match this version's "
+                f"{GENERATOR_INPUTS} -> {GENERATOR_OUTPUTS}; retrain with `manipret train`"
+            )
+        return reg
+
     @classmethod
     def load(cls, path: str | Path) -> ReferencePoseGenerator:
-        return cls(ReferencePoseRegressor.load(path))
+        return cls(cls._checked(ReferencePoseRegressor.load(path), str(path)))
 
     @classmethod
     def default(cls) -> ReferencePoseGenerator:
         """The generator that ships with the package (trained by ``manipret train``)."""
-        return cls(ReferencePoseRegressor.default())
+        return cls(cls._checked(ReferencePoseRegressor.default(), "default generator"))
 
     # ------------------------------------------------------------------------- generation
 
     def predict(self, x: NDArray) -> NDArray[np.float64]:
-        """Outputs ``(n, 11)`` for inputs ``(n, 4)``."""
+        """Outputs ``(n, 8)`` for inputs ``(n, 4)``."""
         return np.asarray(self.regressor.predict(np.asarray(x, dtype=np.float64)), dtype=np.float64)
 
     def generate(
@@ -252,26 +310,40 @@ class ReferencePoseGenerator:
         )
         pelvis = edge + np.outer(lat, left) - np.outer(y[:, 0], f)
         pelvis[:, 1] = floor + y[:, 1] * h
+        seat = _seat_of(scene) if scene is not None else None
+        if seat is not None:
+            # Sitting on a real seat: the pelvis rests on its top as in the training data
+            # (8.5 % of a 1.75 m body above it). The predicted height is a mean over body
+            # sizes and would sink a short person into the seat or float a tall one above it.
+            pelvis[:, 1] = seat[1] + 0.085 * h / 1.75
 
-        # Trunk: swing each bone onto its predicted direction, pelvis first (facing forward).
-        chain = _trunk_chain(sk)
+        # Trunk, facing forward: the spine joints share the chest's flexion evenly (each
+        # swings its share of the remaining arc), then the neck takes the head's.
         yaw = np.arctan2(f[0], f[2])
         rot = np.asarray(sk.rest_rotations(n), dtype=np.float64)
-        rot[:, chain[0]] = quat_from_axis_angle(np.broadcast_to(UP, (n, 3)), np.full(n, yaw))
-        for k, (a, b) in enumerate(zip(chain[:-1], chain[1:], strict=True)):
-            fk = np.clip(y[:, 6 + k, None], -0.99, 0.99)
+        pel, neck, head = sk.role("pelvis"), sk.role("neck"), sk.role("head")
+        rot[:, pel] = quat_from_axis_angle(np.broadcast_to(UP, (n, 3)), np.full(n, yaw))
+        spine = _spine_joints(sk)
+        for joints, (a, b), col in (
+            (spine, (pel, neck), 6),
+            ([neck], (neck, head), 7),
+        ):
+            fk = np.clip(y[:, col, None], -0.99, 0.99)
             want = fk * f + np.sqrt(1.0 - fk * fk) * UP
-            want /= np.maximum(np.linalg.norm(want, axis=1, keepdims=True), 1e-9)
-            pos, glob = sk.forward(
-                rot.astype(np.float32), pelvis.astype(np.float32), with_globals=True
-            )
-            cur = pos[:, b] - pos[:, a]
-            cur /= np.maximum(np.linalg.norm(cur, axis=1, keepdims=True), 1e-9)
-            delta = _shortest_arc(cur, want)
-            g = quat_multiply(delta, glob[:, a])
-            parent = sk.parents[a]
-            local = g if parent < 0 else quat_multiply(quat_conjugate(glob[:, parent]), g)
-            rot[:, a] = local if parent < 0 else _clamp(sk, a, local)
+            for k, j in enumerate(joints):
+                pos, glob = sk.forward(
+                    rot.astype(np.float32), pelvis.astype(np.float32), with_globals=True
+                )
+                cur = pos[:, b] - pos[:, a]
+                cur /= np.maximum(np.linalg.norm(cur, axis=1, keepdims=True), 1e-9)
+                axis = np.cross(cur, want)
+                sin = np.linalg.norm(axis, axis=1)
+                ang = np.arctan2(sin, np.sum(cur * want, axis=1)) / (len(joints) - k)
+                axis = axis / np.maximum(sin, 1e-12)[:, None]
+                delta = quat_from_axis_angle(axis, ang)
+                g = quat_multiply(delta, glob[:, j])
+                local = quat_multiply(quat_conjugate(glob[:, sk.parents[j]]), g)
+                rot[:, j] = _clamp(sk, j, local)
         rot32 = rot.astype(np.float32)
         pos = sk.forward(rot32, pelvis.astype(np.float32))
 
@@ -282,6 +354,8 @@ class ReferencePoseGenerator:
         for k, (foot, side) in enumerate((("left_foot", 1.0), ("right_foot", -1.0))):
             ft = pelvis + np.outer(y[:, 2 + 2 * k] * h, f) + side * (hip_w * 1.6) * left
             ft[:, 1] = floor + max(ankle, 0.02)
+            if seat is not None:
+                ft = _feet_clear_of_seat(sk, foot, pelvis, ft, f, float(seat[1]))
             targets[foot] = ft
             priorities[foot] = 1
         # Toes on the floor ahead of the ankles, fingertips just above the work surface:
@@ -290,7 +364,7 @@ class ReferencePoseGenerator:
             if toe in sk.roles:
                 reach = float(np.linalg.norm(sk.offsets[sk.role(toe)]))
                 tt = targets[foot] + reach * 0.97 * f
-                tt[:, 1] = floor + 0.015
+                tt[:, 1] = targets[foot][:, 1] - max(ankle, 0.02) + 0.015  # a dangling foot too
                 targets[toe], priorities[toe] = tt, 1
         depth_axis = f - (f @ normal) * normal
         depth_axis /= np.linalg.norm(depth_axis)
