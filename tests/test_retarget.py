@@ -154,3 +154,17 @@ def test_refinement_reduces_jerk(scenes, models):
     assert smooth.report.jerk_ratio < raw.report.jerk_ratio
     assert smooth.report.contact_error_manipulation_max <= 0.005
     assert smooth.report.penetration_max_depth <= 0.01
+
+
+def test_warm_start_from_the_previous_frame_keeps_the_contacts(scenes, models):
+    motion, _ = clip(scenes, ["typing"], frames=12, seed=6)
+    res = run(scenes, models, motion, options=RetargetOptions(warm_start="previous"))
+    assert res.labels.all()
+    assert res.report.contact_error_manipulation_max <= 0.005
+    assert res.report.foot_sliding_ratio <= 0.05
+
+
+def test_bad_options_are_input_errors(scenes, models):
+    motion, _ = clip(scenes, ["typing"], frames=2, seed=7)
+    with pytest.raises(manipret.InputError, match="warm_start"):
+        run(scenes, models, motion, options=RetargetOptions(warm_start="sometimes"))

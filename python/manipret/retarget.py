@@ -364,6 +364,10 @@ def retarget(
     ``progress(done, total)`` is called after each frame.
     """
     opt = options or RetargetOptions()
+    if opt.warm_start not in ("reference", "previous"):
+        raise InputError(
+            f"RetargetOptions.warm_start: {opt.warm_start!r}; expected 'reference' or 'previous'"
+        )
     clf = classifier or ManipulationClassifier.default()
     gen = generator or ReferencePoseGenerator.default()
     sk = motion.skeleton
