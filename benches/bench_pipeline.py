@@ -9,7 +9,7 @@ functions :func:`manipret.retarget` calls (``time.perf_counter`` around each cal
 * generator — ``ReferencePoseGenerator.generate`` and the smoothing of its poses;
 * per-frame IK loop — first to last ``_solve_frame`` (IK, push-out, the per-frame targets);
 * report — contact table, body points, signed distances, ``QualityReport.compute``;
-* scene analysis — ``workplace_of``, ``support_regions``, ``task_plane`` (both scenes);
+* scene analysis — ``workplace_of``, ``Scene.support_regions``, ``Scene.task_plane`` (both scenes, cached on them);
 * other — the rest (source contacts, snapping onto the target parts, stance detection).
 
 (b) A crowd: N participants of different heights (:func:`manipret.synth.participants`), each
@@ -37,6 +37,7 @@ import manipret
 import numpy as np
 import pytest
 from manipret.descriptors import RelationshipDescriptors
+from manipret.scene import Scene
 from manipret.synth import participants, synthesize_clip, workplace_of
 
 # The module (``manipret.retarget`` the attribute is the function).
@@ -144,8 +145,9 @@ def _instrumented(clf: Any, gen: Any) -> Iterator[_Stages]:
         (rt, "_smooth_quats", st.wrap(gen_s, rt._smooth_quats)),
         (rt, "_smooth_rows", st.wrap(gen_s, rt._smooth_rows)),
         (rt, "workplace_of", st.wrap(STAGES[5], rt.workplace_of)),
-        (rt, "support_regions", st.wrap(STAGES[5], rt.support_regions)),
-        (rt, "task_plane", st.wrap(STAGES[5], rt.task_plane)),
+        # The scene caches its analysis: only the first call of each scene costs time.
+        (Scene, "support_regions", st.wrap(STAGES[5], Scene.support_regions)),
+        (Scene, "task_plane", st.wrap(STAGES[5], Scene.task_plane)),
         (rt, "_part_map", st.wrap(STAGES[5], rt._part_map)),
         (rt, "_solve_frame", st.span("ik0", "ik1", rt._solve_frame)),
         (rt, "_contact_table", st.span("report0", "_", rt._contact_table)),
