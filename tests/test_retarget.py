@@ -168,3 +168,22 @@ def test_bad_options_are_input_errors(scenes, models):
     motion, _ = clip(scenes, ["typing"], frames=2, seed=7)
     with pytest.raises(manipret.InputError, match="warm_start"):
         run(scenes, models, motion, options=RetargetOptions(warm_start="sometimes"))
+
+
+def test_a_single_pose_is_a_one_frame_motion(scenes, models):
+    from manipret.retarget import retarget_pose
+
+    motion, _ = clip(scenes, ["writing"], frames=4, seed=8)
+    clf, gen = models
+    res = retarget_pose(
+        motion.rotations[1],
+        motion.root_positions[1],
+        motion.skeleton,
+        *scenes,
+        classifier=clf,
+        generator=gen,
+    )
+    assert len(res.motion) == 1 and res.labels.tolist() == [True]
+    assert res.report.contact_error_manipulation_max <= 0.005
+    with pytest.raises(manipret.InputError, match="rotations"):
+        retarget_pose(motion.rotations, motion.root_positions[1], motion.skeleton, *scenes)

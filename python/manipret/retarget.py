@@ -56,10 +56,18 @@ from .motion import Motion
 from .penetration import PENETRATION_TOLERANCE, resolve_penetration
 from .rotations import quat_from_axis_angle, quat_multiply, quat_slerp
 from .scene import Scene
+from .skeleton import Skeleton
 from .surfaces import sample_points
-from .synth import Workplace, workplace_of
+from .synth import workplace_of
 
-__all__ = ["RetargetOptions", "Contact", "RetargetResult", "retarget", "CONTACT_KINDS"]
+__all__ = [
+    "RetargetOptions",
+    "Contact",
+    "RetargetResult",
+    "retarget",
+    "retarget_pose",
+    "CONTACT_KINDS",
+]
 
 UP = np.array([0.0, 1.0, 0.0])
 CONTACT_KINDS = ("manipulation", "support", "auxiliary")
@@ -809,17 +817,13 @@ def _distance_to_part(scene: Scene, part: int, points: NDArray) -> NDArray:
 def retarget_pose(
     rotations: NDArray,
     root_position: NDArray,
-    motion_skeleton,
+    skeleton: Skeleton,
     source: Scene,
     target: Scene,
     **kwargs,
 ) -> RetargetResult:
-    """Retarget a single pose (``rotations (J, 4)``, ``root_position (3,)``)."""
+    """Retarget a single pose (``rotations (J, 4)`` xyzw, ``root_position (3,)`` m): a
+    one-frame motion through :func:`retarget`."""
     if np.asarray(rotations).ndim != 2:
         raise InputError("retarget_pose: rotations must be (J, 4)")
-    return retarget(
-        Motion.from_pose(motion_skeleton, rotations, root_position), source, target, **kwargs
-    )
-
-
-del Workplace
+    return retarget(Motion.from_pose(skeleton, rotations, root_position), source, target, **kwargs)
