@@ -11,10 +11,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from .rotations import (
-    limits_euler,
     quat_conjugate,
     quat_from_axis_angle,
-    quat_from_euler,
     quat_multiply,
     quat_rotate,
     quat_slerp,
@@ -46,11 +44,6 @@ def _shortest_arc(a: NDArray, b: NDArray) -> NDArray[np.float64]:
     return quat_from_axis_angle(safe, angle)
 
 
-def _clamp_limits(skeleton: Skeleton, j: int, q: NDArray) -> NDArray[np.float64]:
-    e = np.clip(limits_euler(q), skeleton.lower[j], skeleton.upper[j])
-    return quat_from_euler(e[..., ::-1], "ZYX")
-
-
 def aim_head(
     skeleton: Skeleton,
     rotations: NDArray,
@@ -80,5 +73,5 @@ def aim_head(
         parent = skeleton.parents[j]
         g_parent = glob[:, parent].astype(np.float64)
         local = quat_multiply(quat_conjugate(g_parent), quat_multiply(delta, g_j))
-        rot[:, j] = _clamp_limits(skeleton, j, local)
+        rot[:, j] = skeleton.clamp_to_limits(j, local)
     return rot.astype(np.float32)

@@ -39,10 +39,8 @@ from .ik import solve_ik
 from .penetration import resolve_penetration
 from .regressor import ReferencePoseRegressor
 from .rotations import (
-    limits_euler,
     quat_conjugate,
     quat_from_axis_angle,
-    quat_from_euler,
     quat_multiply,
     quat_rotate,
 )
@@ -203,11 +201,6 @@ def _feet_clear_of_seat(
     return out
 
 
-def _clamp(sk: Skeleton, j: int, q: NDArray) -> NDArray[np.float64]:
-    e = np.clip(limits_euler(q), sk.lower[j], sk.upper[j])
-    return quat_from_euler(e[..., ::-1], "ZYX")
-
-
 class ReferencePoseGenerator:
     """MLP (one hidden layer of five cells) + FK/IK: a natural pose for a target task plane."""
 
@@ -343,7 +336,7 @@ class ReferencePoseGenerator:
                 delta = quat_from_axis_angle(axis, ang)
                 g = quat_multiply(delta, glob[:, j])
                 local = quat_multiply(quat_conjugate(glob[:, sk.parents[j]]), g)
-                rot[:, j] = _clamp(sk, j, local)
+                rot[:, j] = sk.clamp_to_limits(j, local)
         rot32 = rot.astype(np.float32)
         pos = sk.forward(rot32, pelvis.astype(np.float32))
 

@@ -284,6 +284,14 @@ class Skeleton:
         q[..., 3] = 1.0
         return q
 
+    def clamp_to_limits(self, j: int, q: ArrayLike) -> NDArray[np.float64]:
+        """Rotations ``q (..., 4)`` of joint ``j`` projected into its joint-limit box (their
+        ``(x, y, z)`` Euler angles clamped, ``R = Rz·Ry·Rx``)."""
+        from .rotations import limits_euler, quat_from_euler
+
+        e = np.clip(limits_euler(q), self.lower[j], self.upper[j])
+        return quat_from_euler(e[..., ::-1], "ZYX")
+
     def bone_lengths(self) -> NDArray[np.float32]:
         """``(J,)`` float32 length of each joint's offset (0 for the root), metres."""
         return np.linalg.norm(self.offsets, axis=1).astype(np.float32)
