@@ -117,3 +117,31 @@ def test_train_on_own_captures(tmp_path):
     )
     clf = manipret.ManipulationClassifier.load(tmp_path / "models" / "classifier.json")
     assert clf.best_params_ is not None
+
+
+@pytest.mark.parametrize(
+    "height, tilt, person",
+    [(0.955, 22.5, 6), (0.955, 7.5, 3), (0.655, 7.5, 3), (1.105, 7.5, 0), (0.805, 22.5, 9)],
+)
+def test_default_generator_keeps_the_seat_and_stays_out_of_the_furniture(height, tilt, person):
+    """Shipped model, unseen heights and tilts: hands on their points, a seated pelvis on the
+    seat (the IK may not drag it toward the hands), no bone deeper than 1 cm in the furniture.
+    These cases once put a thigh 2.5 cm into a stool and a forearm 1.3 cm into a desk."""
+    from manipret.metrics import body_points
+    from manipret.training import _seat_for
+
+    wp = synthetic_workplace(height, tilt, _seat_for(height))
+    sk = participants(10, seed=0)[person].skeleton
+    rng = np.random.default_rng(3)
+    lat, dep = rng.uniform(0.08, 0.16, 4), rng.uniform(0.12, 0.26, 4)
+    hands = {"left_hand": wp.on_plane(lat, dep, 0.04), "right_hand": wp.on_plane(-lat, dep, 0.04)}
+    rot, root, res = ReferencePoseGenerator.default().generate(
+        sk, wp.edge, wp.forward, wp.normal, wp.floor, hands, scene=wp.scene
+    )
+    assert max(res["left_hand"].max(), res["right_hand"].max()) <= 0.005
+    pos = sk.forward(rot, root)
+    if wp.seat is not None:
+        seat_top = wp.seat[1] + 0.085 * sk.height / 1.75
+        np.testing.assert_allclose(pos[:, sk.role("pelvis"), 1], seat_top, atol=0.01)
+    sd = wp.scene.closest_points(body_points(sk, pos).reshape(-1, 3)).signed_distance
+    assert -sd.min() <= 0.01

@@ -37,13 +37,9 @@ from .errors import InputError, ModelError
 from .gaze import aim_head
 from .ik import solve_ik
 from .penetration import resolve_penetration
+from .posture import elbow_hints, hang_arms, turn_bone
 from .regressor import ReferencePoseRegressor
-from .rotations import (
-    quat_conjugate,
-    quat_from_axis_angle,
-    quat_multiply,
-    quat_rotate,
-)
+from .rotations import quat_from_axis_angle, quat_rotate
 from .scene import Scene
 from .skeleton import Skeleton
 
@@ -324,19 +320,8 @@ class ReferencePoseGenerator:
             fk = np.clip(y[:, col, None], -0.99, 0.99)
             want = fk * f + np.sqrt(1.0 - fk * fk) * UP
             for k, j in enumerate(joints):
-                pos, glob = sk.forward(
-                    rot.astype(np.float32), pelvis.astype(np.float32), with_globals=True
-                )
-                cur = pos[:, b] - pos[:, a]
-                cur /= np.maximum(np.linalg.norm(cur, axis=1, keepdims=True), 1e-9)
-                axis = np.cross(cur, want)
-                sin = np.linalg.norm(axis, axis=1)
-                ang = np.arctan2(sin, np.sum(cur * want, axis=1)) / (len(joints) - k)
-                axis = axis / np.maximum(sin, 1e-12)[:, None]
-                delta = quat_from_axis_angle(axis, ang)
-                g = quat_multiply(delta, glob[:, j])
-                local = quat_multiply(quat_conjugate(glob[:, sk.parents[j]]), g)
-                rot[:, j] = sk.clamp_to_limits(j, local)
+                rot = turn_bone(sk, rot, pelvis, j, a, b, want, share=1.0 / (len(joints) - k))
+        rot = hang_arms(sk, rot, pelvis, f)
         rot32 = rot.astype(np.float32)
         pos = sk.forward(rot32, pelvis.astype(np.float32))
 
@@ -374,11 +359,16 @@ class ReferencePoseGenerator:
         for hand_name, v in pts.items():
             targets[hand_name] = np.broadcast_to(v, (n, 3))
             priorities[hand_name] = 0
+        # Elbows below the shoulder-hand line, as in the training poses (soft, half weight).
+        weights: dict[str, NDArray] = {}
+        for elbow, t in elbow_hints(sk, pos, targets).items():
+            targets[elbow], priorities[elbow], weights[elbow] = t, 1, np.full(n, 0.5)
         res = solve_ik(
             sk,
             targets,
             orientations=dict(hand_orientations) if hand_orientations else None,
             priorities=priorities,
+            weights=weights,
             reference=(rot32, pelvis.astype(np.float32)),
             init=init if init is not None else (rot32, pelvis.astype(np.float32)),
             posture_weight=0.1,
@@ -393,6 +383,7 @@ class ReferencePoseGenerator:
                 targets,
                 priorities,
                 (rot32, pelvis.astype(np.float32)),
+                weights=weights,
             )
             residuals = _residuals(sk, rot_out, root_out, pts, n)
         else:

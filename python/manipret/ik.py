@@ -96,10 +96,9 @@ class _Prepared:
 
 
 def _joint(skeleton: Skeleton, name: str) -> int:
-    if name in skeleton._index:
-        return skeleton._index[name]
-    if name in skeleton.roles:
-        return skeleton.role(name)
+    j = skeleton.lookup(name)
+    if j is not None:
+        return j
     raise InputError(
         f"solve_ik: target {name!r} is neither a joint ({', '.join(skeleton.names)}) "
         f"nor a role ({', '.join(sorted(skeleton.roles))})"

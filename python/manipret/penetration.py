@@ -60,6 +60,16 @@ def resolve_penetration(
     Returns new ``(rotations, root_positions)``.
     """
     sk = skeleton
+
+    # Targets may name joints or roles; below they are keyed by joint name, so that a hand
+    # given as ``left_hand`` is known to hold its joint.
+    def canon(key: str) -> str:
+        j = sk.lookup(key.split(":")[0])
+        return key if j is None else sk.names[j]
+
+    targets = {canon(k): v for k, v in targets.items()}
+    priorities = {canon(k): v for k, v in priorities.items()}
+    weights = {canon(k): v for k, v in weights.items()} if weights else None
     rot = np.asarray(rotations, dtype=np.float32)
     root = np.asarray(root_positions, dtype=np.float32)
     n = rot.shape[0]

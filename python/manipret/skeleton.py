@@ -277,6 +277,12 @@ class Skeleton:
             raise SkeletonError(f"skeleton has no joint for role {role!r}")
         return self.index(self.roles[role])
 
+    def lookup(self, key: str) -> int | None:
+        """Index of the joint named ``key``, else of the joint playing role ``key``, else None."""
+        if key in self._index:
+            return self._index[key]
+        return self._index.get(self.roles[key]) if key in self.roles else None
+
     def rest_rotations(self, frames: int | None = None) -> NDArray[np.float32]:
         """Identity local rotations, ``(J, 4)`` or ``(frames, J, 4)`` float32 xyzw."""
         shape = (len(self),) if frames is None else (frames, len(self))

@@ -9,10 +9,11 @@
 //! Per problem:
 //! 1. *fast path*, only if a top-priority target is off: the root is fitted to the top-priority
 //!    position targets (rotation by Horn's quaternion method, translation pinned to the root's
-//!    own target when it has one), then each limb (upper, middle, end) whose end has a
-//!    top-priority target is solved by analytic two-bone IK (bend about the middle joint's
-//!    hinge axis, swing, then twist toward a pole taken from the reference pose's bend). Every
-//!    stage is kept only if it improves the prioritised cost;
+//!    own target when it has one, at any level), then each limb (upper, middle, end) whose end
+//!    has a position target (its highest-priority one, at any level) is solved by analytic
+//!    two-bone IK (bend about the middle joint's hinge axis, swing, then twist toward a pole
+//!    taken from the reference pose's bend). Every stage is kept only if it improves the
+//!    prioritised cost;
 //! 2. *Levenberg–Marquardt* with strict priorities: each iteration solves the priority levels in
 //!    order, each in the null space of all higher levels (augmented-Jacobian projector), then,
 //!    once the top level is met, a posture step toward the reference pose in the null space of
@@ -420,7 +421,16 @@ impl Eval {
                 (true, true) => continue,
                 (true, false) => return false,
                 (false, true) => return true,
-                (false, false) => return self.cost[k] < old.cost[k] * (1.0 - 1e-12),
+                // A level left as it was (a leg moved while the hands are still off) passes
+                // the judgement on to the next level.
+                (false, false) => {
+                    if self.cost[k] < old.cost[k] * (1.0 - 1e-12) {
+                        return true;
+                    }
+                    if self.cost[k] > old.cost[k] * (1.0 + 1e-12) {
+                        return false;
+                    }
+                }
             }
         }
         self.posture < old.posture
@@ -639,8 +649,13 @@ impl Solver<'_> {
         if pts.is_empty() {
             return None;
         }
-        // Pivot: the root joint's own target if it has one, else the weighted centroids.
-        let pinned = lvl.iter().find(|t| !t.0 && t.2 == 0).map(|t| prob.pos[t.1]);
+        // Pivot: the root joint's own target if it has one (at any level: a seated pelvis held
+        // below the hands stays on the seat), else the weighted centroids.
+        let pinned = prob
+            .levels
+            .iter()
+            .find_map(|l| l.iter().find(|t| !t.0 && t.2 == 0))
+            .map(|t| prob.pos[t.1]);
         let wsum: f64 = pts.iter().map(|x| x.2).sum();
         let (pc, tc) = match pinned {
             Some(t) => (p.pos[0], t),
@@ -822,6 +837,36 @@ impl Solver<'_> {
         }
     }
 
+    /// Analytic two-bone IK of every limb whose end has a position target, each stage kept
+    /// only if it improves the prioritised cost.
+    fn reach(
+        &self,
+        prob: &Problem,
+        mut pose: Pose,
+        mut ev: Eval,
+        reference: &Pose,
+    ) -> (Pose, Eval) {
+        for limb in &self.limbs {
+            let end = limb[2];
+            // The end's highest-priority position target: a lower-level one matters too (the
+            // LM cannot bend a straight knee toward a foot target: at full extension the
+            // hip–foot distance does not change to first order, so it drags the root instead).
+            let tgt = prob
+                .levels
+                .iter()
+                .find_map(|l| l.iter().find(|t| !t.0 && t.2 == end))
+                .map(|t| prob.pos[t.1]);
+            if let Some(c) = tgt.and_then(|t| self.two_bone(&pose, *limb, t, reference)) {
+                let e = self.evaluate(prob, &c, reference);
+                if e.better_than(&ev) {
+                    pose = c;
+                    ev = e;
+                }
+            }
+        }
+        (pose, ev)
+    }
+
     /// Optional fast path, then LM iterations (at most `iterations`).
     fn descend(
         &self,
@@ -835,28 +880,14 @@ impl Solver<'_> {
         let mut pose = init;
         let mut ev = ev0;
         if fast {
-            let try_pose = |cand: Option<Pose>, pose: &mut Pose, ev: &mut Eval| {
-                if let Some(c) = cand {
-                    let e = self.evaluate(prob, &c, reference);
-                    if e.better_than(ev) {
-                        *pose = c;
-                        *ev = e;
-                    }
-                }
-            };
-            let cand = self.fit_root(prob, &pose);
-            try_pose(cand, &mut pose, &mut ev);
-            for limb in &self.limbs {
-                let end = limb[2];
-                let tgt = prob.levels[0]
-                    .iter()
-                    .find(|t| !t.0 && t.2 == end)
-                    .map(|t| prob.pos[t.1]);
-                if let Some(t) = tgt {
-                    let cand = self.two_bone(&pose, *limb, t, reference);
-                    try_pose(cand, &mut pose, &mut ev);
+            if let Some(c) = self.fit_root(prob, &pose) {
+                let e = self.evaluate(prob, &c, reference);
+                if e.better_than(&ev) {
+                    pose = c;
+                    ev = e;
                 }
             }
+            (pose, ev) = self.reach(prob, pose, ev, reference);
         }
         // Levenberg–Marquardt with strict priorities.
         let mut lambda = LAMBDA0;
@@ -1370,6 +1401,22 @@ mod tests {
             assert!(sk.limits().violation(k, out.rotations[k]) < 1e-4);
         }
         assert_eq!(out.rotations[4], Quat::IDENTITY);
+    }
+
+    /// A seated pose: the hand is on top, the root and the foot one level below. The foot's
+    /// target needs a bent knee, which the LM cannot start from a straight leg (it would drag
+    /// the root toward the foot instead): the analytic stage bends it, and the root stays.
+    #[test]
+    fn lower_level_root_and_foot_hold_while_the_hand_reaches() {
+        let sk = body();
+        let root = Vec3::new(0.0, 1.0, 0.0);
+        let hand = Vec3::new(0.5, 1.2, 0.3);
+        let foot = Vec3::new(0.1, 0.5, 0.45);
+        let s = spec(vec![4, 0, 7], vec![0, 1, 1]);
+        let out = solve(&sk, &s, &[hand, root, foot], &[1.0; 3], 1).unwrap();
+        for r in &out.position_residuals {
+            assert!(*r < 1e-3, "residuals {:?}", out.position_residuals);
+        }
     }
 
     /// A conflicting low-priority target never pulls the high-priority one off.
