@@ -2,17 +2,17 @@
 
 Inputs (per pose), as the paper has them — the task plane's position and normal, and the
 angle between the hand's normal and the plane's normal — expressed in the workplace frame
-(``forward`` from the user into the desk, ``up``) and in units of body height so that one
-model serves people of any size:
+(``forward`` from the user into the desk, ``up``):
 
-``task_height`` (front-edge height above the floor / body height), ``normal_forward``,
-``normal_up`` (the plane normal's components), ``hand_normal_angle`` (rad).
+``task_height`` (front-edge height above the floor, m: the furniture sets it, and one model
+serves people of any size through the outputs below), ``normal_forward``, ``normal_up`` (the
+plane normal's components), ``hand_normal_angle`` (rad).
 
 Outputs — the pelvis position, the feet relative to the pelvis, and the directions of the
 trunk bones — in the same frame (lateral components are symmetric about zero and left out):
 
 ``pelvis_back`` (behind the front edge, m), ``pelvis_height`` (above the floor), per foot
-``*_forward`` and ``*_down`` relative to the pelvis (these / body height), and the trunk as
+``*_forward`` and ``*_down`` relative to the pelvis (these three / body height), the trunk as
 two well-defined directions: ``chest_forward`` (the pelvis→neck direction) and
 ``head_forward`` (the neck→head direction), the forward component of each unit vector (they
 lie in the sagittal plane: the up component follows). How the IK shares one trunk flexion
@@ -20,9 +20,11 @@ among the spine joints changes with the hands' reach and is not a function of th
 plane, so the generator predicts the flexion and shares it evenly itself.
 
 :class:`ReferencePoseGenerator` turns predicted outputs into a full pose: the spine joints
-between pelvis and neck share the chest's flexion evenly and the neck takes the head's (FK),
-then the IK core puts the hands on the given contact points (top priority), the feet and
-pelvis where predicted, and the head looks at the work.
+between pelvis and neck share the chest's flexion evenly and the neck takes the head's, the
+arms hang at the sides (FK); then the IK core puts the hands on the given contact points (top
+priority), the feet and pelvis where predicted with the elbows below the shoulder–hand lines
+(:mod:`manipret.posture`), pushes the body out of the target furniture when it is given
+(:mod:`manipret.penetration`), and the head looks at the work.
 """
 
 from __future__ import annotations
