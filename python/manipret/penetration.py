@@ -9,8 +9,9 @@ radius) that lie inside the furniture, or within a few millimetres of it, get an
   part whose parent joint is outside goes back out on the parent's side;
 * the point moves through the child joint of its bone, or through the parent when the child
   is held by a contact (a forearm under a hand on its target);
-* the target's weight ramps with the depth (0 a few millimetres outside, 1 inside), so
-  targets fade in and out over frames instead of switching on and off;
+* the push ramps with the depth, in distance and in weight: nothing half a centimetre
+  outside, the full way out from half a centimetre inside; rounds run while any point is
+  in that band, so pushes fade in and out over frames instead of switching on and off;
 * every joint outside the pushed limb (below the pushed joint's grandparent) is held where
   it is at the same level, and joints pushed in an earlier round stay put, so the spine and
   head do not drift with a push.
@@ -87,15 +88,92 @@ def resolve_penetration(
         v = p[:, bones].astype(np.float64) - p[:, sk.parents[bones]]
         return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
 
+    # A point is pushed through the child joint of its bone, or through the parent when the
+    # child is held by a contact (a forearm on the desk under a hand on its target); the
+    # other end is the bone's anchor.
+    held = np.array([sk.names[j] in targets for j in owner])
+    mover = np.where(held & (sk.parents[owner] >= 0), sk.parents[owner], owner)
+    lever = np.where(held, 1.0 - frac, frac)
+    child_held = np.array([sk.names[c] in targets for c in bones])
+    anchor_j = np.where(child_held, bones, sk.parents[bones])
+    mover_j = np.where(child_held, sk.parents[bones], bones)
+    # Body points of each bone past its anchor: the bone's inner points, then its mover joint.
+    bone_pts = nj + np.arange(len(bones))[:, None] * per_bone + np.arange(per_bone)[None]
+    bone_pts = np.concatenate([bone_pts, mover_j[:, None]], axis=1)
+    bone_t = np.concatenate(
+        [
+            np.broadcast_to(frac[nj : nj + per_bone], (len(bones), per_bone)),
+            np.ones((len(bones), 1)),
+        ],
+        axis=1,
+    )
+    bone_t = np.where(child_held[:, None], 1.0 - bone_t, bone_t)
+    bone_t[:, -1] = 1.0
+
+    def crossings(
+        pos: NDArray, pts: NDArray, sd: NDArray, normals: NDArray
+    ) -> tuple[NDArray, NDArray]:
+        """Depths and normals of bones that pass right through a part between their points.
+
+        A bone that enters a part (a ray from its anchor joint toward the other end hits a
+        face before that end) while none of its points is inside went through a part thinner
+        than the points' spacing: its points past the entry are put on the entry face's inner
+        side (depth below that face's plane, out along its normal). So an upper arm through a
+        thin drafting board, elbow just under it, is taken back to the shoulder's side, as it
+        is once the elbow is inside the board (the parent-side rule below), instead of being
+        pushed down until the elbow enters the board and then up."""
+        a = pos[:, anchor_j].astype(np.float64)
+        d = pos[:, mover_j].astype(np.float64) - a
+        length = np.linalg.norm(d, axis=-1)
+        outside = sd[:, anchor_j] > PENETRATION_TOLERANCE
+        cand = outside & (length > 1e-6)
+        if not cand.any():
+            return sd, normals
+        fi, bi = np.nonzero(cand)
+        hits = scene.raycast(a[fi, bi], d[fi, bi], float(length[cand].max()))
+        t = hits.distance.astype(np.float64) / length[fi, bi]
+        got = hits.hit & (t < 1.0)
+        if not got.any():
+            return sd, normals
+        fi, bi, t = fi[got], bi[got], t[got]
+        hp = hits.point[got].astype(np.float64)
+        hn = scene.closest_points(hp).normal.astype(np.float64)
+        entering = np.sum(hn * d[fi, bi], axis=-1) < 0
+        fi, bi, t, hp, hn = fi[entering], bi[entering], t[entering], hp[entering], hn[entering]
+        through = np.all(sd[fi[:, None], bone_pts[bi]] > -PENETRATION_TOLERANCE, axis=1)
+        fi, bi, t, hp, hn = fi[through], bi[through], t[through], hp[through], hn[through]
+        sd, normals = sd.copy(), normals.copy()
+        for m in range(bone_pts.shape[1]):
+            past = bone_t[bi, m] > t
+            f, k = fi[past], bone_pts[bi[past], m]
+            sd[f, k] = np.sum((pts[f, k].astype(np.float64) - hp[past]) * hn[past], axis=-1)
+            normals[f, k] = hn[past]
+        return sd, normals
+
     was_pushed: set[int] = set()
+    # Rounds run while any point is within the push band (``ramp / 2`` outside or deeper):
+    # pushes fade in continuously there, so no frame switches them on at once.
+    ramp = max(min(margin, 0.01), 1e-4)
     for _ in range(passes):
         pos = sk.forward(rot, root)
         pts = body_points(sk, pos)
         k = pts.shape[1]
         cp = scene.closest_points(pts.reshape(-1, 3))
-        sd = cp.signed_distance.reshape(n, k)
-        inside = sd < -PENETRATION_TOLERANCE
-        if not inside.any():
+        sd = cp.signed_distance.reshape(n, k).astype(np.float64)
+        normals = cp.normal.reshape(n, k, 3).astype(np.float64)
+        # Out through the parent joint's side: a bone tip deep in a thin part (fingertips in
+        # a drafting board) has its nearest face on the far side; when the bone's parent joint
+        # is outside, the point goes back out through the face the parent is above, by its
+        # depth under that face's plane.
+        par = np.where(sk.parents[owner] >= 0, sk.parents[owner], owner)
+        p_sd, p_n = sd[:, par], normals[:, par]
+        p_pt = cp.point.reshape(n, k, 3)[:, par].astype(np.float64)
+        below = np.sum((pts.astype(np.float64) - p_pt) * p_n, axis=-1)
+        far = (p_sd > 0) & (np.sum(normals * p_n, axis=-1) < 0) & (sd < 0)
+        normals = np.where(far[..., None], p_n, normals)
+        sd = np.where(far, np.minimum(below, sd), sd)
+        sd, normals = crossings(pos, pts, sd, normals)
+        if not (sd < 0.5 * ramp).any():
             break
         # Unit bone direction (parent to child) of every point's bone; zero for joints.
         along = np.zeros((n, k, 3))
@@ -113,36 +191,15 @@ def resolve_penetration(
                 }
             )
         pr = dict(priorities)
-        normals = cp.normal.reshape(n, k, 3).astype(np.float64)
-        # Out through the parent joint's side: a bone tip deep in a thin part (fingertips in
-        # a drafting board) has its nearest face on the far side; when the bone's parent joint
-        # is outside, the point goes back out through the face the parent is above, by its
-        # depth under that face's plane.
-        par = np.where(sk.parents[owner] >= 0, sk.parents[owner], owner)
-        p_sd, p_n = sd[:, par], normals[:, par]
-        p_pt = cp.point.reshape(n, k, 3)[:, par].astype(np.float64)
-        below = np.sum((pts.astype(np.float64) - p_pt) * p_n, axis=-1)
-        far = (p_sd > 0) & (np.sum(normals * p_n, axis=-1) < 0) & (sd < 0)
-        normals = np.where(far[..., None], p_n, normals)
-        sd = np.where(far, np.minimum(below, sd), sd)
         # Push direction: the face normal without its component along the bone (moving the
         # child joint along the bone does not take a bone point out), so a thigh under a seat
         # rim is lifted over it instead of being driven through the seat's underside.
         dirs = normals - np.sum(normals * along, axis=-1, keepdims=True) * along
         dn = np.linalg.norm(dirs, axis=-1, keepdims=True)
         dirs = np.where(dn > 0.3, dirs / np.maximum(dn, 1e-9), normals)
-        # Continuous weight: 0 at ``margin`` outside, 1 from the surface inward, so targets
-        # fade in and out instead of switching on and off from one frame to the next.
-        # Points start to count ``ramp / 2`` outside the surface and count fully ``ramp / 2``
+        # Continuous activation: 0 at ``ramp / 2`` outside the surface, 1 from ``ramp / 2``
         # inside (the target is still ``margin`` outside).
-        ramp = max(min(margin, 0.01), 1e-4)
         act = np.clip((0.5 * ramp - sd) / ramp, 0.0, 1.0)
-        # Each point is pushed through the child joint of its bone (moving it by ``1 / t``
-        # of the point's way out), or through the parent when the child is held by a
-        # contact (a forearm on the desk under a hand on its target).
-        held = np.array([sk.names[j] in tg for j in owner])
-        mover = np.where(held & (sk.parents[owner] >= 0), sk.parents[owner], owner)
-        lever = np.where(held, 1.0 - frac, frac)
         ok = lever > 0.2
         need = (margin - sd) / np.maximum(lever, 0.5)[None]
         hit_any = ((act > 0) & ok[None]).any(axis=1)
@@ -155,7 +212,9 @@ def resolve_penetration(
             score = np.where(m, act * need, -np.inf)
             worst = np.argmax(score, axis=1)
             ar = np.arange(n)
-            push = need[ar, worst][:, None] * dirs[ar, worst]
+            # The push itself fades in with the depth (a weight alone would not: the IK meets
+            # a lone push target in full whatever its weight).
+            push = (act[ar, worst] * need[ar, worst])[:, None] * dirs[ar, worst]
             tg[name] = np.where(hit[:, None], pos[:, j] + push, pos[:, j])
             w[name] = np.where(hit, act[ar, worst], 0.0)
             pr[name] = push_prio
