@@ -72,6 +72,48 @@ def test_transition_blends_and_feet_do_not_slide(scenes, models):
     assert res.report.stance_frames > 0 and res.report.foot_slide_mean < 1e-3
 
 
+def test_contact_easing_slides_in_before_and_out_after():
+    from manipret.retarget import _ease_contacts
+
+    p = np.array([1.0, 2.0, 3.0])
+    on = range(5, 8)
+    ft = [
+        ({"left_hand": p} if f in on else {}, {"left_hand": 0} if f in on else {})
+        for f in range(12)
+    ]
+    ease = _ease_contacts(ft, ["left_hand"], 3)
+    assert [f for f in range(12) if ease[f]] == [2, 3, 4, 8, 9, 10]
+    free = np.zeros(3)
+    gap = [np.linalg.norm(ease[f]["left_hand"].target(free) - p) for f in (2, 3, 4, 8, 9, 10)]
+    assert gap[0] > gap[1] > gap[2] > 0 and 0 < gap[3] < gap[4] < gap[5] < np.linalg.norm(p)
+    assert all(e["left_hand"].priority == 0 for e in ease if e)
+    # Runs closer than twice the easing share the gap: midway, the mean of the two points.
+    q = np.array([-1.0, 0.0, 1.0])
+    ft = [({"left_hand": p if f < 3 else q}, {"left_hand": 0}) if f < 3 or f > 5 else ({}, {})
+          for f in range(9)]  # fmt: skip
+    mid = _ease_contacts(ft, ["left_hand"], 3)[4]["left_hand"].target(np.full(3, 9.0))
+    np.testing.assert_allclose(mid, 0.5 * (p + q))
+    assert _ease_contacts(ft, ["left_hand"], 0) == [{} for _ in range(9)]
+
+
+def test_hands_glide_onto_the_task_plane(scenes, models):
+    """Hands landing on the desk mid-motion are eased in before the contact starts: a smaller
+    largest step per frame than without easing, and the kept contacts stay exact."""
+    motion, _ = clip(scenes, ["leaning_back", "typing"], frames=60, seed=3)
+    sk = motion.skeleton
+    hands = [sk.role("left_hand"), sk.role("right_hand")]
+
+    def largest_step(res):
+        p = res.motion.positions()[:, hands]
+        return float(np.linalg.norm(np.diff(p, axis=0), axis=-1).max())
+
+    eased = run(scenes, models, motion)
+    abrupt = run(scenes, models, motion, options=RetargetOptions(contact_ease=0.0))
+    assert largest_step(eased) < 0.8 * largest_step(abrupt)
+    assert eased.report.jerk_ratio < abrupt.report.jerk_ratio
+    assert eased.report.passed and eased.report.contact_error_manipulation_max <= 0.005
+
+
 def test_smooth_labels_removes_short_segments():
     raw = np.array([0, 0, 0, 1, 0, 0, 1, 1, 1, 1, 0, 1, 1, 1], dtype=bool)
     out = smooth_labels(raw, 3)

@@ -51,13 +51,16 @@ def resolve_penetration(
     margin: float = 0.01,
     posture_weight: float = 0.1,
     hold_weight: float = 1.0,
+    soft_targets: Mapping[str, NDArray] | None = None,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Push the body of ``n`` poses out of ``scene``.
 
     rotations : (n, J, 4); root_positions : (n, 3); targets / priorities / weights : the IK
     targets that must keep holding (``(n, 3)`` each); reference : the posture reference.
     passes : push-out rounds; margin : how far outside (m) a point is pushed; hold_weight :
-    weight of the targets that keep the joints outside the pushed limbs in place.
+    weight of the targets that keep the joints outside the pushed limbs in place;
+    soft_targets : ``{joint or role: (n, 3)}`` targets that yield to the pushes (a level
+    below them): a contact being eased in, whose straight path may cross the furniture.
     Returns new ``(rotations, root_positions)``.
     """
     sk = skeleton
@@ -71,6 +74,7 @@ def resolve_penetration(
     targets = {canon(k): v for k, v in targets.items()}
     priorities = {canon(k): v for k, v in priorities.items()}
     weights = {canon(k): v for k, v in weights.items()} if weights else None
+    soft = {canon(k): v for k, v in (soft_targets or {}).items()}
     rot = np.asarray(rotations, dtype=np.float32)
     root = np.asarray(root_positions, dtype=np.float32)
     n = rot.shape[0]
@@ -124,22 +128,12 @@ def resolve_penetration(
         pushed down until the elbow enters the board and then up."""
         a = pos[:, anchor_j].astype(np.float64)
         d = pos[:, mover_j].astype(np.float64) - a
-        length = np.linalg.norm(d, axis=-1)
-        outside = sd[:, anchor_j] > PENETRATION_TOLERANCE
-        cand = outside & (length > 1e-6)
+        cand = sd[:, anchor_j] > PENETRATION_TOLERANCE
         if not cand.any():
             return sd, normals
         fi, bi = np.nonzero(cand)
-        hits = scene.raycast(a[fi, bi], d[fi, bi], float(length[cand].max()))
-        t = hits.distance.astype(np.float64) / length[fi, bi]
-        got = hits.hit & (t < 1.0)
-        if not got.any():
-            return sd, normals
-        fi, bi, t = fi[got], bi[got], t[got]
-        hp = hits.point[got].astype(np.float64)
-        hn = scene.closest_points(hp).normal.astype(np.float64)
-        entering = np.sum(hn * d[fi, bi], axis=-1) < 0
-        fi, bi, t, hp, hn = fi[entering], bi[entering], t[entering], hp[entering], hn[entering]
+        got, t, hp, hn = _entry(scene, a[fi, bi], a[fi, bi] + d[fi, bi])
+        fi, bi, t, hp, hn = fi[got], bi[got], t[got], hp[got], hn[got]
         through = np.all(sd[fi[:, None], bone_pts[bi]] > -PENETRATION_TOLERANCE, axis=1)
         fi, bi, t, hp, hn = fi[through], bi[through], t[through], hp[through], hn[through]
         sd, normals = sd.copy(), normals.copy()
@@ -246,6 +240,10 @@ def resolve_penetration(
                     tg[name] = pos[:, j].astype(np.float64)
                     w[name] = np.where(hit_any, hold_weight, 0.0)
                     pr[name] = push_prio
+        for name, v in soft.items():
+            if name not in tg:  # neither pushed nor held
+                tg[name] = np.broadcast_to(np.asarray(v, dtype=np.float64), (n, 3))
+                w[name], pr[name] = np.ones(n), push_prio + 1
         res = solve_ik(
             sk,
             tg,
@@ -257,3 +255,27 @@ def resolve_penetration(
         )
         rot, root = res.rotations, res.root_positions
     return rot, root
+
+
+def _entry(
+    scene: Scene, start: NDArray, end: NDArray
+) -> tuple[NDArray[np.bool_], NDArray, NDArray, NDArray]:
+    """Where segments ``start → end`` (both ``(m, 3)``) first enter a part.
+
+    Returns ``(entered (m,), t (m,) fraction along the segment, point (m, 3), outward normal
+    (m, 3) of the entry face)``; only hits strictly before ``end`` on a face the segment goes
+    into (not out of) count."""
+    d = end - start
+    length = np.linalg.norm(d, axis=-1)
+    m = len(start)
+    if m == 0 or not (length > 1e-6).any():
+        return np.zeros(m, dtype=bool), np.zeros(m), np.zeros((m, 3)), np.zeros((m, 3))
+    hits = scene.raycast(start, np.where(length[:, None] > 1e-6, d, 0.0), float(length.max()))
+    t = hits.distance.astype(np.float64) / np.maximum(length, 1e-12)
+    got = hits.hit & (t < 1.0)
+    hp = np.where(got[:, None], hits.point, 0.0).astype(np.float64)
+    hn = np.zeros((m, 3))
+    if got.any():
+        hn[got] = scene.closest_points(hp[got]).normal
+    got &= np.sum(hn * d, axis=-1) < 0
+    return got, t, hp, hn

@@ -20,9 +20,10 @@ Per frame:
    other frames keep the support contacts first and ignore auxiliary ones;
 6. **motion** — frames are solved in order, warm-started from the previous one; stance feet
    are pinned where they landed; at a label change the two branches are blended over
-   ``transition`` seconds while the contacts kept by both stay pinned; body points that end
-   up inside the target furniture are pushed out and the frame solved again
-   (:mod:`manipret.penetration`);
+   ``transition`` seconds while the contacts kept by both stay pinned; a contact that
+   starts or ends mid-motion (hands landing on the desk) is eased in over ``contact_ease``
+   seconds before it starts and out after it ends; body points that end up inside the
+   target furniture are pushed out and the frame solved again (:mod:`manipret.penetration`);
 7. **seat height** — on a seat much higher than the source's (office chair → bar stool) the
    seated pelvis slides toward the seat's front edge, by the smallest step that lets two-bone
    legs reach the feet on the floor without passing through the seat (the pelvis keeps its
@@ -82,6 +83,9 @@ class RetargetOptions:
         :data:`CONTACT_CLEARANCE`) under which a joint touches a part.
     label_min_duration : shortest label segment kept; shorter ones join their neighbours.
     transition : blending window at a label change.
+    contact_ease : a contact that starts or ends mid-motion (hands landing on the desk) is
+        eased in over this long before it starts and out over this long after it ends, so
+        its joint glides to and from the contact point instead of jumping; 0 disables it.
     seat_reach : a manipulating frame keeps the seat when the transferred pelvis is this
         close to the generated one; otherwise the seat contact is sacrificed.
     penetration_margin : how far out of the furniture a penetrating point is pushed.
@@ -106,6 +110,7 @@ class RetargetOptions:
     contact_distance: float = 0.05
     label_min_duration: float = 0.4
     transition: float = 0.6
+    contact_ease: float = 0.2
     seat_reach: float = 0.12
     penetration_margin: float = 0.02
     penetration_passes: int = 4
@@ -518,10 +523,9 @@ def retarget(
         gen_rot[manip_idx] = _smooth_quats(g_rot, manip_idx, sigma)
         gen_root[manip_idx] = _smooth_rows(g_root, manip_idx, sigma)
 
-    # 5./6. Solve frame by frame.
-    out_rot = np.zeros_like(motion.rotations)
+    # 5. Targets of every frame (a function of the inputs alone), then 6. the solves.
     frame_targets: list[tuple[dict[str, NDArray], dict[str, int]]] = []
-    out_root = np.zeros_like(motion.root_positions)
+    frame_refs: list[tuple[NDArray, NDArray]] = []
     statuses: list[list[tuple[int, str]]] = []
     win = max(1, int(round(opt.transition * motion.fps)))
     change = np.flatnonzero(np.diff(labels.astype(np.int8))) + 1
@@ -531,7 +535,6 @@ def retarget(
     foot_len: dict[str, float] = {
         r: float(sk.bone_lengths()[sk.role(r)]) for r in ("left_toe", "right_toe") if r in sk.roles
     }
-    warm: tuple[NDArray, NDArray] | None = None
     foot_roles: list[str] = [r for r in ("left_foot", "right_foot") if r in sk.roles]
     for f in range(n_frames):
         # Blend weight toward the manipulating branch: 0/1 away from changes, smooth near.
@@ -628,25 +631,66 @@ def retarget(
         if "pelvis" not in targets:
             targets["pelvis"] = r_root
             prio["pelvis"] = 2
-        # One key per joint: roles become joint names.
-        targets = {sk.roles.get(k, k): v for k, v in targets.items()}
-        prio = {sk.roles.get(k, k): v for k, v in prio.items()}
+        frame_targets.append((targets, prio))
+        frame_refs.append((r_rot, r_root))
+
+    # Contacts that start or end mid-motion (hands landing on the task plane) are eased in
+    # and out: their joint would otherwise jump between where the posture puts it and the
+    # contact point. The easing happens before the onset and after the release, so every
+    # kept contact is still exact.
+    eased = [r for r in contact_roles if r != "pelvis" and not r.endswith("_foot")]
+    easing = _ease_contacts(frame_targets, eased, max(0, int(round(opt.contact_ease * motion.fps))))
+    # One key per joint: roles become joint names.
+    frame_targets = [
+        (
+            {sk.roles.get(k, k): v for k, v in t.items()},
+            {sk.roles.get(k, k): v for k, v in p.items()},
+        )
+        for t, p in frame_targets
+    ]
+
+    out_rot = np.zeros_like(motion.rotations)
+    out_root = np.zeros_like(motion.root_positions)
+    warm: tuple[NDArray, NDArray] | None = None
+    frame_soft: list[frozenset[str]] = []
+    for f, ((targets, prio), (r_rot, r_root)) in enumerate(
+        zip(frame_targets, frame_refs, strict=True)
+    ):
         init = (r_rot, r_root) if opt.warm_start == "reference" or warm is None else warm
         rot_f, root_f = _solve_frame(sk, targets, prio, r_rot, r_root, init, target, opt)
+        soft = frozenset(sk.roles[r] for r in easing[f])
+        if soft:
+            # Eased contacts: where the joints go without them, then solved again with them
+            # (the refinement keeps these targets).
+            free = sk.forward(rot_f, root_f)
+            for role, e in easing[f].items():
+                name = sk.roles[role]
+                targets[name] = e.target(free[sk.index(name)])
+                prio[name] = e.priority
+            rot_f, root_f = _solve_frame(
+                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft
+            )
+        frame_soft.append(soft)
         if warm is None and opt.warm_start == "previous":
             # Settle the first frame as every later one is solved: from a solved pose.
             rot_f, root_f = _solve_frame(
-                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt
+                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft
             )
         out_rot[f], out_root[f] = rot_f, root_f
-        frame_targets.append((targets, prio))
         warm = (rot_f, root_f)
         if progress is not None:
             progress(f + 1, n_frames)
 
     if opt.smoothing > 0 and n_frames > 1:
         out_rot, out_root = _refine(
-            sk, out_rot, out_root, frame_targets, target, opt, opt.smoothing * motion.fps
+            sk,
+            out_rot,
+            out_root,
+            frame_targets,
+            frame_soft,
+            target,
+            opt,
+            opt.smoothing * motion.fps,
         )
     result_motion = Motion(sk, out_rot, out_root, motion.fps)
 
@@ -680,6 +724,67 @@ def retarget(
     return RetargetResult(result_motion, labels, scores, raw, contacts, report, corr, src_pos)
 
 
+@dataclass
+class _Ease:
+    """A contact eased in or out at one frame: the target is
+    ``(pulled + free_weight * free) / (weight + free_weight)`` where ``free`` is where the
+    joint goes without it."""
+
+    pulled: NDArray  # (3,) sum of the weighted contact points
+    weight: float
+    free_weight: float
+    priority: int
+
+    def target(self, free: NDArray) -> NDArray[np.float64]:
+        total = self.weight + self.free_weight
+        return np.asarray((self.pulled + self.free_weight * free) / total, dtype=np.float64)
+
+
+def _ease_contacts(
+    frame_targets: list[tuple[dict[str, NDArray], dict[str, int]]],
+    roles: list[str],
+    frames: int,
+) -> list[dict[str, _Ease]]:
+    """Per frame, the contacts to ease in before they start and out after they end.
+
+    frame_targets : per frame ``({role: (3,) target}, {role: priority})``; roles : the eased
+    contact roles; frames : easing length. In the ``frames`` frames before a run of targets of
+    a role, the role's target slides (smoothstep) from where the joint goes without it to
+    the run's first target, and after the run from the last target back; two runs closer
+    than twice that share the gap.
+    """
+    n = len(frame_targets)
+    out: list[dict[str, _Ease]] = [{} for _ in range(n)]
+    if frames <= 0 or n < 2:
+        return out
+    for role in roles:
+        has = np.array([role in t for t, _ in frame_targets])
+        if has.all() or not has.any():
+            continue
+        starts = np.flatnonzero(has & ~np.r_[False, has[:-1]])
+        ends = np.flatnonzero(has & ~np.r_[has[1:], False])
+        for f in np.flatnonzero(~has):
+            pull = []  # (frames away, point, priority) of the runs within reach of frame f
+            before, after = ends[ends < f], starts[starts > f]
+            if before.size and f - before[-1] <= frames:
+                e = int(before[-1])
+                pull.append((f - e, frame_targets[e][0][role], frame_targets[e][1][role]))
+            if after.size and after[0] - f <= frames:
+                b = int(after[0])
+                pull.append((b - f, frame_targets[b][0][role], frame_targets[b][1][role]))
+            if not pull:
+                continue
+            u = [1.0 - d / (frames + 1.0) for d, _, _ in pull]
+            w = [x * x * (3.0 - 2.0 * x) for x in u]
+            pulled = sum(
+                wi * np.asarray(p, dtype=np.float64) for wi, (_, p, _) in zip(w, pull, strict=True)
+            )
+            out[f][role] = _Ease(
+                np.asarray(pulled), sum(w), max(0.0, 1.0 - sum(w)), min(pr for _, _, pr in pull)
+            )
+    return out
+
+
 def _solve_frame(
     sk,
     targets: dict,
@@ -689,18 +794,23 @@ def _solve_frame(
     init: tuple,
     scene: Scene,
     opt: RetargetOptions,
+    soft: frozenset[str] = frozenset(),
 ) -> tuple[NDArray, NDArray]:
-    """One prioritised IK solve, then push-out rounds for body points inside furniture."""
+    """One prioritised IK solve, then push-out rounds for body points inside furniture.
+    Targets named in ``soft`` (eased contacts) yield to the push-out: the straight path of
+    an easing may cross the furniture."""
     tg = {k: np.asarray(v, dtype=np.float64)[None] for k, v in targets.items()}
     ref = (ref_rot[None].astype(np.float32), ref_root[None].astype(np.float32))
     res = solve_ik(
         sk, tg, priorities=prio, reference=ref,
         init=(np.asarray(init[0])[None], np.asarray(init[1])[None]), posture_weight=opt.posture_weight,
     )  # fmt: skip
+    hard = {k: v for k, v in tg.items() if k not in soft}
     rot, root = resolve_penetration(
-        sk, res.rotations, res.root_positions, scene, tg, prio, ref,
+        sk, res.rotations, res.root_positions, scene, hard,
+        {k: v for k, v in prio.items() if k in hard}, ref,
         passes=opt.penetration_passes, margin=opt.penetration_margin,
-        posture_weight=opt.posture_weight,
+        posture_weight=opt.posture_weight, soft_targets={k: tg[k] for k in soft},
     )  # fmt: skip
     return rot[0], root[0]
 
@@ -710,21 +820,23 @@ def _refine(
     rot: NDArray,
     root: NDArray,
     frame_targets: list[tuple[dict[str, NDArray], dict[str, int]]],
+    frame_soft: list[frozenset[str]],
     scene: Scene,
     opt: RetargetOptions,
     sigma: float,
 ) -> tuple[NDArray, NDArray]:
     """Smooth the solved motion over time, then solve every frame again from and toward its
     smoothed pose with the same targets and push-out. Frames with the same targets and
-    priorities are solved as one batch (a target missing from a frame gets weight 0)."""
+    priorities are solved as one batch (a target missing from a frame gets weight 0); eased
+    contacts (``frame_soft``) yield to the push-out, as in the first solve."""
     idx = np.arange(len(rot))
     sm_rot = _smooth_quats(rot, idx, sigma).astype(np.float32)
     sm_root = _smooth_rows(root, idx, sigma).astype(np.float32)
     out_rot, out_root = rot.copy(), root.copy()
     groups: dict[tuple, list[int]] = {}
     for f, (_, prio) in enumerate(frame_targets):
-        groups.setdefault(tuple(sorted(prio.items())), []).append(f)
-    for key, frames in groups.items():
+        groups.setdefault((tuple(sorted(prio.items())), frame_soft[f]), []).append(f)
+    for (key, soft), frames in groups.items():
         fr = np.array(frames)
         prio = dict(key)
         tg = {
@@ -735,10 +847,12 @@ def _refine(
         res = solve_ik(
             sk, tg, priorities=prio, reference=ref, init=ref, posture_weight=opt.posture_weight
         )
+        hard = {k: v for k, v in tg.items() if k not in soft}
         r, t = resolve_penetration(
-            sk, res.rotations, res.root_positions, scene, tg, prio, ref,
+            sk, res.rotations, res.root_positions, scene, hard,
+            {k: v for k, v in prio.items() if k in hard}, ref,
             passes=opt.penetration_passes, margin=opt.penetration_margin,
-            posture_weight=opt.posture_weight,
+            posture_weight=opt.posture_weight, soft_targets={k: tg[k] for k in soft},
         )  # fmt: skip
         out_rot[fr], out_root[fr] = r, t
     # Where the smoothed solve ends up deeper in the furniture than the first solve (the
