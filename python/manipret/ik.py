@@ -9,7 +9,7 @@ joint limits (the skeleton's Euler boxes) always hold on output; end sites never
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Union
 
@@ -300,6 +300,13 @@ def result(
     )
 
 
+def _fixed_mask(skeleton: Skeleton, fixed: Sequence[str]) -> NDArray[np.bool_]:
+    mask = np.array(skeleton.end_sites, dtype=bool)
+    for name in fixed:
+        mask[_joint(skeleton, name)] = True
+    return np.ascontiguousarray(mask)
+
+
 def solve_ik(
     skeleton: Skeleton,
     targets: Mapping[str, ArrayLike],
@@ -312,6 +319,7 @@ def solve_ik(
     posture_weight: float = 0.05,
     iterations: int = 100,
     tolerance: float = 1e-4,
+    fixed: Sequence[str] = (),
 ) -> IKResult:
     """Prioritised multi-target IK over ``n`` independent problems (Rust core).
 
@@ -338,6 +346,9 @@ def solve_ik(
         accuracy of a target for posture.
     iterations : maximum Levenberg–Marquardt iterations per problem.
     tolerance : a target is met within this error (metres; radians for orientations).
+    fixed : joints or roles whose local rotations stay as in ``init`` in every problem
+        (the root position still moves): fewer unknowns, and everything hanging only from
+        fixed joints keeps its place relative to the root.
 
     Returns an :class:`IKResult`.
 
@@ -371,7 +382,7 @@ def solve_ik(
         p.init_rot,
         p.init_root,
         limb_chains(skeleton),
-        np.ascontiguousarray(skeleton.end_sites, dtype=bool),
+        _fixed_mask(skeleton, fixed),
         p.posture_weight,
         p.iterations,
         p.tolerance,

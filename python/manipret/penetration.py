@@ -144,6 +144,18 @@ def resolve_penetration(
             normals[f, k] = hn[past]
         return sd, normals
 
+    key_joints = [
+        sk.role(r)
+        for r in ("chest", "neck", "head", "left_hand", "right_hand", "left_foot", "right_foot")
+        if r in sk.roles
+    ]
+    # subtree[a]: joint a and every joint below it.
+    subtree = np.eye(nj, dtype=bool)
+    for c in range(nj):
+        b = int(sk.parents[c])
+        while b >= 0:
+            subtree[b, c] = True
+            b = int(sk.parents[b])
     was_pushed: set[int] = set()
     # Rounds run while any point is within the push band (``ramp / 2`` outside or deeper):
     # pushes fade in continuously there, so no frame switches them on at once.
@@ -216,25 +228,35 @@ def resolve_penetration(
         # the pushed limb moves, the rest of the body does not drift with it (the IK's
         # posture term alone lets the spine and head wander by centimetres).
         pushed = [sk.names.index(nm) for nm, lv in pr.items() if lv == push_prio]
+        fixed: list[str] = []
         if pushed:
-            # The limb that may move: everything below the pushed joint's grandparent (its
-            # parent when the grandparent is the root), so a wrist swings about the shoulder,
-            # a knee about the hip, a fingertip about the wrist.
-            moving = np.zeros(nj, dtype=bool)
+            # The limb that may move: the pushed joint's grandparent (its parent when the
+            # grandparent is the root) and everything below it, so a wrist swings about the
+            # shoulder, a knee about the hip, a fingertip about the wrist. Every other joint
+            # keeps its rotation in the solve and the root its place, so the rest of the body
+            # does not drift with a push (the IK's posture term alone lets the spine and head
+            # wander by centimetres), and the solve has only the limb's unknowns.
+            free = np.zeros(nj, dtype=bool)
+            from_root = False
             for j in pushed:
-                a = sk.parents[j]
+                a = int(sk.parents[j])
                 if a >= 0 and sk.parents[a] > 0:
-                    a = sk.parents[a]
-                for c in range(nj):
-                    b = sk.parents[c]
-                    while b >= 0 and b != a:
-                        b = sk.parents[b]
-                    if b == a and a >= 0 or c == j:
-                        moving[c] = True
+                    a = int(sk.parents[a])
+                free |= subtree[a] if a >= 0 else False
+                from_root |= a >= 0 and sk.parents[a] == 0
+            held_now = [j for j in (was_pushed - set(pushed)) if free[j]]
+            if from_root:
+                # A limb hanging from the pelvis (a thigh over a seat rim) may need the pelvis
+                # to tilt: the whole body is free, and the trunk's and the other limbs' key
+                # joints hold their places instead.
+                held_now += [j for j in key_joints if not free[j]]
+                free[:] = True
+            if not free[0] or from_root:
+                held_now.append(0)
+            fixed = [sk.names[j] for j in np.flatnonzero(~free)]
             # Joints pushed in an earlier round stay where that round put them.
-            moving[list(was_pushed - set(pushed))] = False
             was_pushed.update(pushed)
-            for j in np.flatnonzero(~moving):
+            for j in held_now:
                 name = sk.names[j]
                 if name not in tg:
                     tg[name] = pos[:, j].astype(np.float64)
@@ -252,6 +274,7 @@ def resolve_penetration(
             reference=reference,
             init=(rot, root),
             posture_weight=posture_weight,
+            fixed=fixed,
         )
         rot, root = res.rotations, res.root_positions
     return rot, root

@@ -51,7 +51,8 @@ pub struct IkSpec {
     /// `[upper, middle, end]` joint chains (e.g. thigh, shin, foot) for the analytic two-bone
     /// stage; `parent(end) == middle`, `parent(middle) == upper` is required (others are ignored).
     pub limbs: Vec<[usize; 3]>,
-    /// Joints that never rotate (end sites), besides those whose limit box has zero width.
+    /// Joints whose local rotation stays as in the start pose (end sites, joints held on
+    /// request), besides those whose limit box has zero width.
     pub fixed: Vec<bool>,
 }
 
@@ -414,20 +415,31 @@ impl Eval {
         self.met.iter().zip(&old.met).any(|(&n, &o)| o && !n)
     }
 
-    /// Is `self` lexicographically better than `old`?
+    /// Is `self` lexicographically better than `old`? A level missed by both decides alone:
+    /// the LM must make progress on the highest level it misses.
     fn better_than(&self, old: &Eval) -> bool {
+        self.compare(old, false)
+    }
+
+    /// As [`Self::better_than`], but a missed level left as it was passes the judgement on
+    /// to the next level: an analytic stage that bends a leg toward its foot target while the
+    /// hands are still off is an improvement. (In the LM this would let it creep on lower
+    /// levels for its whole iteration budget.)
+    fn better_deferring(&self, old: &Eval) -> bool {
+        self.compare(old, true)
+    }
+
+    fn compare(&self, old: &Eval, defer: bool) -> bool {
         for k in 0..self.cost.len() {
             match (old.met[k], self.met[k]) {
                 (true, true) => continue,
                 (true, false) => return false,
                 (false, true) => return true,
-                // A level left as it was (a leg moved while the hands are still off) passes
-                // the judgement on to the next level.
                 (false, false) => {
                     if self.cost[k] < old.cost[k] * (1.0 - 1e-12) {
                         return true;
                     }
-                    if self.cost[k] > old.cost[k] * (1.0 + 1e-12) {
+                    if !defer || self.cost[k] > old.cost[k] * (1.0 + 1e-12) {
                         return false;
                     }
                 }
@@ -858,7 +870,7 @@ impl Solver<'_> {
                 .map(|t| prob.pos[t.1]);
             if let Some(c) = tgt.and_then(|t| self.two_bone(&pose, *limb, t, reference)) {
                 let e = self.evaluate(prob, &c, reference);
-                if e.better_than(&ev) {
+                if e.better_deferring(&ev) {
                     pose = c;
                     ev = e;
                 }
@@ -1244,10 +1256,13 @@ pub fn solve_ik(
             let rot: Vec<Quat> = (0..j)
                 .map(|jj| {
                     let q = pose.local[jj].as_quat().normalize();
-                    let q = if model.kind[jj] == Kind::Fixed {
-                        crate::skeleton::euler_to_quat(skel.limits().lower[jj])
+                    let lim = skel.limits();
+                    // Zero-width joints (end sites) come out exact; joints fixed on request keep
+                    // their start rotation (already within the limits).
+                    let q = if (lim.upper[jj] - lim.lower[jj]).max_element() < 1e-7 {
+                        crate::skeleton::euler_to_quat(lim.lower[jj])
                     } else {
-                        skel.limits().clamp(jj, q)
+                        lim.clamp(jj, q)
                     };
                     if q.w < 0.0 {
                         -q
@@ -1417,6 +1432,41 @@ mod tests {
         for r in &out.position_residuals {
             assert!(*r < 1e-3, "residuals {:?}", out.position_residuals);
         }
+    }
+
+    /// Joints fixed on request keep their start rotation; the others reach.
+    #[test]
+    fn fixed_joints_keep_their_start_rotation() {
+        let sk = body();
+        let mut s = spec(vec![0, 4], vec![0, 1]);
+        s.fixed = vec![false, true, false, false, false, true, true, true];
+        let (mut rot, root) = rest(1, sk.len());
+        rot[1] = euler_to_quat(Vec3::new(0.3, -0.2, 0.1));
+        rot[6] = euler_to_quat(Vec3::new(1.0, 0.0, 0.0));
+        let (p, _) = sk.forward(&rot, root[0]);
+        let hand = p[4] + Vec3::new(0.0, 0.1, 0.1);
+        let pr = IkProblems {
+            positions: &[p[0], hand],
+            position_weights: &[1.0, 1.0],
+            orientations: &[],
+            orientation_weights: &[],
+            reference_rotations: &rot,
+            reference_roots: &root,
+            init_rotations: &rot,
+            init_roots: &root,
+        };
+        let out = solve_ik(&sk, &s, &pr, &IkOptions::default()).unwrap();
+        for k in [1, 5, 6, 7] {
+            assert!(
+                out.rotations[k].angle_between(rot[k]) < 1e-5,
+                "joint {k} moved"
+            );
+        }
+        assert!(
+            out.position_residuals[1] < 1e-3,
+            "{:?}",
+            out.position_residuals
+        );
     }
 
     /// A conflicting low-priority target never pulls the high-priority one off.
