@@ -52,6 +52,7 @@ def resolve_penetration(
     posture_weight: float = 0.1,
     hold_weight: float = 1.0,
     soft_targets: Mapping[str, NDArray] | None = None,
+    iterations: int = 30,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Push the body of ``n`` poses out of ``scene``.
 
@@ -60,7 +61,9 @@ def resolve_penetration(
     passes : push-out rounds; margin : how far outside (m) a point is pushed; hold_weight :
     weight of the targets that keep the joints outside the pushed limbs in place;
     soft_targets : ``{joint or role: (n, 3)}`` targets that yield to the pushes (a level
-    below them): a contact being eased in, whose straight path may cross the furniture.
+    below them): a contact being eased in, whose straight path may cross the furniture;
+    iterations : LM iterations per round: a push target out of reach uses them all, and
+        rounds are approximate anyway (the next round corrects).
     Returns new ``(rotations, root_positions)``.
     """
     sk = skeleton
@@ -275,6 +278,7 @@ def resolve_penetration(
             init=(rot, root),
             posture_weight=posture_weight,
             fixed=fixed,
+            iterations=iterations,
         )
         rot, root = res.rotations, res.root_positions
     return rot, root
