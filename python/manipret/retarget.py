@@ -796,23 +796,44 @@ def _solve_frame(
     opt: RetargetOptions,
     soft: frozenset[str] = frozenset(),
 ) -> tuple[NDArray, NDArray]:
-    """One prioritised IK solve, then push-out rounds for body points inside furniture.
-    Targets named in ``soft`` (eased contacts) yield to the push-out: the straight path of
-    an easing may cross the furniture."""
-    tg = {k: np.asarray(v, dtype=np.float64)[None] for k, v in targets.items()}
-    ref = (ref_rot[None].astype(np.float32), ref_root[None].astype(np.float32))
+    """One frame through :func:`_solve_batch`."""
+    rot, root = _solve_batch(
+        sk,
+        {k: np.asarray(v, dtype=np.float64)[None] for k, v in targets.items()},
+        prio,
+        (ref_rot[None].astype(np.float32), ref_root[None].astype(np.float32)),
+        (np.asarray(init[0])[None], np.asarray(init[1])[None]),
+        scene,
+        opt,
+        soft,
+    )
+    return rot[0], root[0]
+
+
+def _solve_batch(
+    sk,
+    tg: dict[str, NDArray],
+    prio: dict[str, int],
+    ref: tuple[NDArray, NDArray],
+    init: tuple[NDArray, NDArray],
+    scene: Scene,
+    opt: RetargetOptions,
+    soft: frozenset[str],
+) -> tuple[NDArray, NDArray]:
+    """One prioritised IK solve of ``n`` poses (targets ``(n, 3)``, reference and start
+    ``((n, J, 4), (n, 3))``), then push-out rounds for body points inside furniture. Targets
+    named in ``soft`` (eased contacts) yield to the push-out: the straight path of an easing
+    may cross the furniture."""
     res = solve_ik(
-        sk, tg, priorities=prio, reference=ref,
-        init=(np.asarray(init[0])[None], np.asarray(init[1])[None]), posture_weight=opt.posture_weight,
-    )  # fmt: skip
+        sk, tg, priorities=prio, reference=ref, init=init, posture_weight=opt.posture_weight
+    )
     hard = {k: v for k, v in tg.items() if k not in soft}
-    rot, root = resolve_penetration(
+    return resolve_penetration(
         sk, res.rotations, res.root_positions, scene, hard,
         {k: v for k, v in prio.items() if k in hard}, ref,
         passes=opt.penetration_passes, margin=opt.penetration_margin,
         posture_weight=opt.posture_weight, soft_targets={k: tg[k] for k in soft},
     )  # fmt: skip
-    return rot[0], root[0]
 
 
 def _refine(
@@ -844,17 +865,7 @@ def _refine(
             for name in prio
         }
         ref = (sm_rot[fr], sm_root[fr])
-        res = solve_ik(
-            sk, tg, priorities=prio, reference=ref, init=ref, posture_weight=opt.posture_weight
-        )
-        hard = {k: v for k, v in tg.items() if k not in soft}
-        r, t = resolve_penetration(
-            sk, res.rotations, res.root_positions, scene, hard,
-            {k: v for k, v in prio.items() if k in hard}, ref,
-            passes=opt.penetration_passes, margin=opt.penetration_margin,
-            posture_weight=opt.posture_weight, soft_targets={k: tg[k] for k in soft},
-        )  # fmt: skip
-        out_rot[fr], out_root[fr] = r, t
+        out_rot[fr], out_root[fr] = _solve_batch(sk, tg, prio, ref, ref, scene, opt, soft)
     # Where the smoothed solve ends up deeper in the furniture than the first solve (the
     # push-out from a shallow start can stall), keep the first solve's frame.
     deep = [_depth(sk, a, b, scene) for a, b in ((out_rot, out_root), (rot, root))]
