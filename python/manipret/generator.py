@@ -363,7 +363,7 @@ class ReferencePoseGenerator:
             priorities[hand_name] = 0
         # Elbows below the shoulder-hand line, as in the training poses (soft, half weight).
         weights: dict[str, NDArray] = {}
-        for elbow, t in elbow_hints(sk, pos, targets).items():
+        for elbow, (_, t) in elbow_hints(sk, pos, targets).items():
             targets[elbow], priorities[elbow], weights[elbow] = t, 1, np.full(n, 0.5)
         res = solve_ik(
             sk,

@@ -67,11 +67,9 @@ def turn_bone(
     return rot
 
 
-def _left_of(sk: Skeleton, positions: NDArray) -> NDArray[np.float64]:
+def _left_of(sk: Skeleton, positions: NDArray) -> NDArray:
     """The body's left axis ``(n, 3)`` from the hip joints (right hip to left hip)."""
-    d = (positions[:, sk.role("left_thigh")] - positions[:, sk.role("right_thigh")]).astype(
-        np.float64
-    )
+    d = positions[:, sk.role("left_thigh")] - positions[:, sk.role("right_thigh")]
     return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-9)
 
 
@@ -100,19 +98,21 @@ def hang_arms(
 
 def elbow_hints(
     sk: Skeleton, positions: NDArray, hands: Mapping[str, NDArray]
-) -> dict[str, NDArray[np.float64]]:
-    """Soft elbow targets ``{forearm joint name: (n, 3)}`` for the hands in ``hands``.
+) -> dict[str, tuple[str, NDArray[np.float64]]]:
+    """Soft elbow targets ``{forearm joint name: (hand key, (n, 3) target)}`` for the hands
+    in ``hands``.
 
     positions : (n, J, 3) joints of the starting pose (shoulders and hips, m); hands :
-    ``{hand joint or role name: (n, 3)}`` hand targets. Each elbow goes 14 cm (for a 1.75 m
-    body) below the middle of the shoulder–hand line and 5 cm outward."""
+    ``{hand joint or role name: (n, 3)}`` hand targets (other keys are ignored); the hand
+    key returned is the one of ``hands`` the elbow follows. Each elbow goes 14 cm (for a
+    1.75 m body) below the middle of the shoulder–hand line and 5 cm outward."""
     scale = (sk.height or 1.75) / 1.75
     left = _left_of(sk, positions)
-    out: dict[str, NDArray[np.float64]] = {}
+    out: dict[str, tuple[str, NDArray[np.float64]]] = {}
     for side, upper, fore, hand in ARM_SIDES:
         key = next((k for k in (hand, sk.roles.get(hand)) if k is not None and k in hands), None)
         if key is None or fore not in sk.roles:
             continue
         mid = 0.5 * (positions[:, sk.role(upper)] + np.asarray(hands[key], dtype=np.float64))
-        out[sk.roles[fore]] = mid - UP * (0.14 * scale) + side * left * (0.05 * scale)
+        out[sk.roles[fore]] = (key, mid - UP * (0.14 * scale) + side * left * (0.05 * scale))
     return out

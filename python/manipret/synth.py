@@ -29,6 +29,7 @@ from .errors import InputError
 from .gaze import aim_head
 from .ik import solve_ik
 from .motion import Motion
+from .posture import elbow_hints
 from .rotations import quat_from_axis_angle, quat_from_euler, quat_from_matrix, quat_multiply
 from .scene import Part, Scene
 from .skeleton import Skeleton
@@ -560,19 +561,11 @@ def _solve(
     # Elbows hang below the shoulder–hand line and a little outward, as people hold them:
     # a soft target (priority 1) that keeps the arm's swivel natural.
     ref_pos = sk.forward(ref, b.pelvis.astype(np.float32))
-    hip_l = ref_pos[:, sk.role("left_thigh")] - ref_pos[:, sk.role("right_thigh")]
-    lateral = hip_l / np.maximum(np.linalg.norm(hip_l, axis=1, keepdims=True), 1e-9)
-    scale = (sk.height or 1.75) / 1.75
-    for hand, elbow, shoulder, side in (
-        ("LeftHand", "LeftForeArm", "left_upper_arm", 1.0),
-        ("RightHand", "RightForeArm", "right_upper_arm", -1.0),
-    ):
-        if elbow in targets or hand not in targets:
-            continue
-        mid = 0.5 * (ref_pos[:, sk.role(shoulder)] + targets[hand])
-        targets[elbow] = mid - UP * (0.14 * scale) + side * lateral * (0.05 * scale)
-        weights[elbow] = weights[hand] * 0.5
-        priorities[elbow] = 1
+    for elbow, (hand, t) in elbow_hints(sk, ref_pos, b.targets).items():
+        if elbow not in targets:
+            targets[elbow] = t
+            weights[elbow] = weights[hand] * 0.5
+            priorities[elbow] = 1
     res = solve_ik(
         sk,
         targets,
