@@ -12,9 +12,10 @@ radius) that lie inside the furniture, or within a few millimetres of it, get an
 * the push ramps with the depth, in distance and in weight: nothing half a centimetre
   outside, the full way out from half a centimetre inside; rounds run while any point is
   in that band, so pushes fade in and out over frames instead of switching on and off;
-* every joint outside the pushed limb (below the pushed joint's grandparent) is held where
-  it is at the same level, and joints pushed in an earlier round stay put, so the spine and
-  head do not drift with a push.
+* only the pushed limb (the pushed joint's grandparent and below) moves: every other joint
+  keeps its rotation in the IK and the root its place (a limb hanging from the pelvis frees
+  the body, with its key joints held), and joints pushed in an earlier round stay put, so
+  the spine and head do not drift with a push.
 
 The pose is solved again from where it was; a few rounds resolve what one round leaves.
 """
@@ -129,13 +130,15 @@ def resolve_penetration(
         thin drafting board, elbow just under it, is taken back to the shoulder's side, as it
         is once the elbow is inside the board (the parent-side rule below), instead of being
         pushed down until the elbow enters the board and then up."""
-        a = pos[:, anchor_j].astype(np.float64)
-        d = pos[:, mover_j].astype(np.float64) - a
         cand = sd[:, anchor_j] > PENETRATION_TOLERANCE
         if not cand.any():
             return sd, normals
         fi, bi = np.nonzero(cand)
-        got, t, hp, hn = _entry(scene, a[fi, bi], a[fi, bi] + d[fi, bi])
+        got, t, hp, hn = _entry(
+            scene,
+            pos[fi, anchor_j[bi]].astype(np.float64),
+            pos[fi, mover_j[bi]].astype(np.float64),
+        )
         fi, bi, t, hp, hn = fi[got], bi[got], t[got], hp[got], hn[got]
         through = np.all(sd[fi[:, None], bone_pts[bi]] > -PENETRATION_TOLERANCE, axis=1)
         fi, bi, t, hp, hn = fi[through], bi[through], t[through], hp[through], hn[through]
@@ -227,9 +230,6 @@ def resolve_penetration(
             tg[name] = np.where(hit[:, None], pos[:, j] + push, pos[:, j])
             w[name] = np.where(hit, act[ar, worst], 0.0)
             pr[name] = push_prio
-        # Hold every joint outside the pushed joints' subtrees where it is, at the push level:
-        # the pushed limb moves, the rest of the body does not drift with it (the IK's
-        # posture term alone lets the spine and head wander by centimetres).
         pushed = [sk.names.index(nm) for nm, lv in pr.items() if lv == push_prio]
         fixed: list[str] = []
         if pushed:
