@@ -1368,15 +1368,27 @@ mod tests {
         n: usize,
     ) -> Result<IkSolution> {
         let (rot, root) = rest(n, sk.len());
+        solve_from(sk, spec, pos, w, &rot, &root)
+    }
+
+    /// Solve from (and toward) the given pose.
+    fn solve_from(
+        sk: &Skeleton,
+        spec: &IkSpec,
+        pos: &[Vec3],
+        w: &[f32],
+        rot: &[Quat],
+        root: &[Vec3],
+    ) -> Result<IkSolution> {
         let pr = IkProblems {
             positions: pos,
             position_weights: w,
             orientations: &[],
             orientation_weights: &[],
-            reference_rotations: &rot,
-            reference_roots: &root,
-            init_rotations: &rot,
-            init_roots: &root,
+            reference_rotations: rot,
+            reference_roots: root,
+            init_rotations: rot,
+            init_roots: root,
         };
         solve_ik(sk, spec, &pr, &IkOptions::default())
     }
@@ -1445,17 +1457,7 @@ mod tests {
         rot[6] = euler_to_quat(Vec3::new(1.0, 0.0, 0.0));
         let (p, _) = sk.forward(&rot, root[0]);
         let hand = p[4] + Vec3::new(0.0, 0.1, 0.1);
-        let pr = IkProblems {
-            positions: &[p[0], hand],
-            position_weights: &[1.0, 1.0],
-            orientations: &[],
-            orientation_weights: &[],
-            reference_rotations: &rot,
-            reference_roots: &root,
-            init_rotations: &rot,
-            init_roots: &root,
-        };
-        let out = solve_ik(&sk, &s, &pr, &IkOptions::default()).unwrap();
+        let out = solve_from(&sk, &s, &[p[0], hand], &[1.0, 1.0], &rot, &root).unwrap();
         for k in [1, 5, 6, 7] {
             assert!(
                 out.rotations[k].angle_between(rot[k]) < 1e-5,
