@@ -16,7 +16,7 @@ from manipret import (
     ManipulationClassifier,
     ReferencePoseRegressor,
     RelationshipDescriptors,
-    reference,
+    twins,
 )
 
 HEIGHT = 1.75
@@ -71,8 +71,8 @@ def test_descriptors_encode_transfer(benchmark, desc_data):
         return enc.transfer(d["tp"], d["tf"])
 
     def ref() -> np.ndarray:
-        enc = reference.encode_descriptors(d["joints"][:F_REF], p, fr, nr, HEIGHT)
-        return reference.transfer_descriptors(enc, d["tp"], d["tf"])
+        enc = twins.encode_descriptors(d["joints"][:F_REF], p, fr, nr, HEIGHT)
+        return twins.transfer_descriptors(enc, d["tp"], d["tf"])
 
     out = core()
     np.testing.assert_allclose(out[:F_REF], ref(), atol=1e-5)

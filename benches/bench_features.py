@@ -20,8 +20,13 @@ from typing import Any
 
 import numpy as np
 import pytest
-from manipret.features import manipulation_features
-from manipret.synth import INTERACTION_TYPES, participants, synthesize_poses, synthetic_workplace
+from manipret.classify.features import manipulation_features
+from manipret.synth.poses import (
+    INTERACTION_TYPES,
+    participants,
+    synthesize_poses,
+    synthetic_workplace,
+)
 
 #: label -> (poses per call, median seconds per call, rounds)
 RESULTS: dict[str, tuple[int, float, int]] = {}

@@ -18,8 +18,8 @@ from typing import Any
 
 import manipret
 import numpy as np
-from manipret import reference
-from manipret.rotations import limits_euler, quat_from_euler
+from manipret import twins
+from manipret.body.rotations import limits_euler, quat_from_euler
 
 HEIGHTS = (1.55, 1.75, 1.95)
 ROLES = ("left_hand", "right_hand", "left_foot", "right_foot", "pelvis")
@@ -61,13 +61,11 @@ def _violation(sk: manipret.Skeleton, rotations: np.ndarray) -> float:
 def test_fk_throughput(benchmark):
     sk = manipret.Skeleton.default()
     rot, root = _poses(sk, F_FK, seed=0)
-    ref_pos, _ = reference.forward(sk.parents, sk.offsets, rot[:F_FK_REF], root[:F_FK_REF])
+    ref_pos, _ = twins.forward(sk.parents, sk.offsets, rot[:F_FK_REF], root[:F_FK_REF])
     np.testing.assert_allclose(sk.forward(rot[:F_FK_REF], root[:F_FK_REF]), ref_pos, atol=2e-5)
     benchmark(sk.forward, rot, root)
     t_core = _best_of(lambda: sk.forward(rot, root))
-    t_ref = _best_of(
-        lambda: reference.forward(sk.parents, sk.offsets, rot[:F_FK_REF], root[:F_FK_REF])
-    )
+    t_ref = _best_of(lambda: twins.forward(sk.parents, sk.offsets, rot[:F_FK_REF], root[:F_FK_REF]))
     core, ref = F_FK / t_core, F_FK_REF / t_ref
     print(
         f"\nFK, {len(sk)} joints: core {core:,.0f} poses/s, NumPy reference {ref:,.0f} poses/s "
@@ -109,7 +107,7 @@ def test_ik_accuracy_and_throughput(benchmark):
     for sk, targets in problems:
         few = {r: v[:N_IK_REF] for r, v in targets.items()}
         t = time.perf_counter()
-        res = reference.solve_ik(sk, few)
+        res = twins.solve_ik(sk, few)
         t_ref += time.perf_counter() - t
         ref_errs.append(np.stack([res.residuals[r] for r in ROLES], axis=1))
         assert _violation(sk, res.rotations) <= 1e-4

@@ -2,7 +2,7 @@
 
 (a) One synthetic clip (typing, then leaning back: both branches and a transition) from the
 bundled office scene to the bundled drafting scene. The stages are timed by wrapping the public
-functions :func:`manipret.retarget` calls (``time.perf_counter`` around each call):
+functions :func:`manipret.retargeting.pipeline` calls (``time.perf_counter`` around each call):
 
 * features + classification — ``manipulation_features``, the classifier, label smoothing;
 * correspondence + descriptors — ``sample_points``, ``correspond``, descriptor encode/transfer;
@@ -12,7 +12,7 @@ functions :func:`manipret.retarget` calls (``time.perf_counter`` around each cal
 * scene analysis — ``workplace_of``, ``Scene.support_regions``, ``Scene.task_plane`` (both scenes, cached on them);
 * other — the rest (source contacts, snapping onto the target parts, stance detection).
 
-(b) A crowd: N participants of different heights (:func:`manipret.synth.participants`), each
+(b) A crowd: N participants of different heights (:func:`manipret.synth.poses.participants`), each
 with its own synthesized clip, retargeted one after the other with the same models and the
 same scene correspondence (it depends on the scenes only). Every output is checked before the
 figures are printed: bone lengths exact (< 1e-5 m) and kept manipulation contacts within 5 mm.
@@ -36,12 +36,12 @@ from typing import Any
 import manipret
 import numpy as np
 import pytest
-from manipret.descriptors import RelationshipDescriptors
-from manipret.scene import Scene
-from manipret.synth import participants, synthesize_clip, workplace_of
+from manipret.scene.scene import Scene
+from manipret.synth.poses import participants, synthesize_clip, workplace_of
+from manipret.transfer.descriptors import RelationshipDescriptors
 
-# The module (``manipret.retarget`` the attribute is the function).
-rt = importlib.import_module("manipret.retarget")
+# The module (``manipret.retargeting.pipeline`` the attribute is the function).
+rt = importlib.import_module("manipret.retargeting.pipeline")
 
 KINDS = ["typing", "leaning_back"]
 FPS = 30.0

@@ -1,11 +1,11 @@
 """Retargeting quality over a set of clips, not one demo: how often every goal is met.
 
-Synthetic two-part clips (:func:`manipret.synth.synthesize_clip`: one interaction, then
+Synthetic two-part clips (:func:`manipret.synth.poses.synthesize_clip`: one interaction, then
 another, with a blended change between them) from the bundled office scene to the bundled
 drafting table and bar stool, 60 frames each at 30 fps. Each is retargeted with the default
 options and the shipped models; the table gives, per clip, the jerk ratio (retargeted over
 source), the deepest penetration and the share of frames deeper than 1 mm, and which goals of
-its :class:`~manipret.metrics.QualityReport` it misses; then the share of clips that meet
+its :class:`~manipret.report.metrics.QualityReport` it misses; then the share of clips that meet
 every goal and the median jerk ratio. These are measurements, not thresholds: nothing here
 fails because a figure is poor, only when an output is invalid (bone lengths, a lost
 manipulation contact).
@@ -19,7 +19,7 @@ from __future__ import annotations
 import manipret
 import numpy as np
 import pytest
-from manipret.synth import synthesize_clip, workplace_of
+from manipret.synth.poses import synthesize_clip, workplace_of
 
 #: (interaction types, seed) of the clips.
 CLIPS: list[tuple[list[str], int]] = [
@@ -46,7 +46,8 @@ def test_quality_over_clips(request, benchmark):
 
     def run_all():
         return [
-            manipret.retarget(m, source, target, classifier=clf, generator=gen) for m in motions
+            manipret.retargeting.pipeline(m, source, target, classifier=clf, generator=gen)
+            for m in motions
         ]
 
     results = benchmark.pedantic(run_all, rounds=1, iterations=1)

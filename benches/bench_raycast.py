@@ -15,7 +15,7 @@ import manipret as mp
 import numpy as np
 import pytest
 import trimesh
-from manipret import reference
+from manipret import twins
 
 N_CORE = 200_000
 N_REF = 300  # brute force: every ray against every triangle
@@ -75,7 +75,7 @@ def _check_against_core(core: mp.RayHits, part: np.ndarray, dist: np.ndarray, to
 def test_core(benchmark, setup):
     scene, o, d, *_ = setup
     # Parity first: the core against the NumPy reference on the first rays.
-    ref = reference.raycast(scene, o[:N_REF], d[:N_REF])
+    ref = twins.raycast(scene, o[:N_REF], d[:N_REF])
     core = scene.raycast(o[:N_REF], d[:N_REF])
     np.testing.assert_array_equal(core.hit, ref.hit)
     np.testing.assert_array_equal(core.part, ref.part)
@@ -89,12 +89,10 @@ def test_reference(benchmark, setup):
     scene, o, d, *_ = setup
     o, d = o[:N_REF], d[:N_REF]
     core = scene.raycast(o, d)
-    ref = reference.raycast(scene, o, d)
+    ref = twins.raycast(scene, o, d)
     np.testing.assert_array_equal(ref.hit, core.hit)
     np.testing.assert_allclose(ref.distance[core.hit], core.distance[core.hit], atol=2e-5)
-    _timed(
-        benchmark, lambda: reference.raycast(scene, o, d), N_REF, "NumPy reference (brute force)", 3
-    )
+    _timed(benchmark, lambda: twins.raycast(scene, o, d), N_REF, "NumPy reference (brute force)", 3)
 
 
 def test_trimesh(benchmark, setup):

@@ -4,8 +4,13 @@ import manipret
 import numpy as np
 import pytest
 from manipret.cli import main
-from manipret.generator import GENERATOR_INPUTS, GENERATOR_OUTPUTS, ReferencePoseGenerator
-from manipret.synth import INTERACTION_TYPES, participants, synthesize_poses, synthetic_workplace
+from manipret.refpose.generator import GENERATOR_INPUTS, GENERATOR_OUTPUTS, ReferencePoseGenerator
+from manipret.synth.poses import (
+    INTERACTION_TYPES,
+    participants,
+    synthesize_poses,
+    synthetic_workplace,
+)
 from manipret.training import (
     best_single_feature_error,
     generator_dataset,
@@ -55,7 +60,7 @@ def test_generator_learns_and_generates_hands_on_the_plane(tmp_path):
 
 
 def test_generator_file_with_another_output_layout_is_refused(tmp_path):
-    from manipret.regressor import ReferencePoseRegressor
+    from manipret.refpose.regressor import ReferencePoseRegressor
 
     rng = np.random.default_rng(0)
     x, y = rng.normal(size=(40, 4)), rng.normal(size=(40, 11))  # the old 11-output layout
@@ -127,7 +132,7 @@ def test_default_generator_keeps_the_seat_and_stays_out_of_the_furniture(height,
     """Shipped model, unseen heights and tilts: hands on their points, a seated pelvis on the
     seat (the IK may not drag it toward the hands), no bone deeper than 1 cm in the furniture.
     These cases once put a thigh 2.5 cm into a stool and a forearm 1.3 cm into a desk."""
-    from manipret.metrics import body_points
+    from manipret.report.metrics import body_points
     from manipret.training import _seat_for
 
     wp = synthetic_workplace(height, tilt, _seat_for(height))

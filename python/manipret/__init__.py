@@ -1,34 +1,49 @@
 """manipret: manipulation-aware retargeting of human–furniture interaction motion.
 
 The algorithms run in a Rust core (``manipret._core``); this package is the public API.
-Conventions: Y up, metres, radians, quaternions xyzw (see :mod:`manipret.rotations`).
+Conventions: Y up, metres, radians, quaternions xyzw (see :mod:`manipret.body.rotations`).
 """
 
 from __future__ import annotations
 
-from . import metrics, reference, rotations, synth
-from ._core import __version__ as _core_version
-from .bvh import load_bvh, save_bvh
-from .classifier import ManipulationClassifier
-from .correspond import Correspondence, correspond
-from .descriptors import DescriptorTransfer, RelationshipDescriptors
-from .errors import BvhError, InputError, ManipretError, ModelError, SceneError, SkeletonError
-from .features import FeatureParams, manipulation_features
-from .generator import ReferencePoseGenerator
-from .ik import IKResult, solve_ik
-from .metrics import QualityReport
-from .motion import Motion
-from .regressor import ReferencePoseRegressor
-from .retarget import Contact, RetargetOptions, RetargetResult, retarget
-from .scene import ClosestPoints, Part, RayHits, Scene, bundled_scene, data_path
-from .skeleton import Skeleton
-from .surfaces import SamplePoints, TaskPlane, sample_points, support_regions, task_plane
+from manipret import synth, twins
+from manipret._core import __version__ as _core_version
+from manipret.body.motion import Motion
+from manipret.body.skeleton import Skeleton
+from manipret.classify.classifier import ManipulationClassifier
+from manipret.classify.features import FeatureParams, manipulation_features
+from manipret.errors import (
+    BvhError,
+    InputError,
+    ManipretError,
+    ModelError,
+    SceneError,
+    SkeletonError,
+)
+from manipret.ik.solve import IKResult, solve_ik
+from manipret.io.bvh import load_bvh, save_bvh
+from manipret.refpose.generator import ReferencePoseGenerator
+from manipret.refpose.regressor import ReferencePoseRegressor
+from manipret.report.metrics import QualityReport
+from manipret.retargeting.pipeline import Contact, RetargetOptions, RetargetResult, retarget
+from manipret.scene.regions import (
+    SamplePoints,
+    TaskPlane,
+    sample_points,
+    support_regions,
+    task_plane,
+)
+from manipret.scene.scene import ClosestPoints, Part, RayHits, Scene, bundled_scene, data_path
+from manipret.transfer.correspond import Correspondence, correspond
+from manipret.transfer.descriptors import DescriptorTransfer, RelationshipDescriptors
 
 __version__ = "0.1.0"
 assert _core_version == __version__, "manipret._core and the Python package are out of step"
 
 __all__ = [
     "__version__",
+    "synth",
+    "twins",
     "ManipretError",
     "InputError",
     "SkeletonError",

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ManipretError
+from manipret.errors import ManipretError
 
 __all__ = ["main"]
 
@@ -49,14 +49,14 @@ class Progress:
 
 
 def _load_scene(path: str, what: str):
-    from .scene import Scene
+    from manipret.scene.scene import Scene
 
     return Scene.from_file(path)
 
 
 def _models(args: argparse.Namespace):
-    from .classifier import ManipulationClassifier
-    from .generator import ReferencePoseGenerator
+    from manipret.classify.classifier import ManipulationClassifier
+    from manipret.refpose.generator import ReferencePoseGenerator
 
     clf = (
         ManipulationClassifier.load(args.classifier)
@@ -75,7 +75,7 @@ def _write_outputs(
     result, source, target, args: argparse.Namespace, out_bvh: Path | None
 ) -> list[str]:
     """BVH, report, GLB and pictures of a retargeting result; returns the paths written."""
-    from .bvh import save_bvh
+    from manipret.io.bvh import save_bvh
 
     written = []
     if out_bvh is not None:
@@ -85,7 +85,7 @@ def _write_outputs(
         _save_report(result, Path(args.report))
         written.append(args.report)
     if getattr(args, "glb", None):
-        from .export import save_glb
+        from manipret.io.gltf import save_glb
 
         save_glb(args.glb, result.motion, target)
         written.append(args.glb)
@@ -95,7 +95,7 @@ def _write_outputs(
 
 
 def _save_report(result, path: Path) -> None:
-    from .io_util import atomic_write
+    from manipret.io.atomic import atomic_write
 
     data = result.report.to_dict(per_frame=True)  # summary, goals, passed, per_frame
     data["labels"] = {
@@ -146,7 +146,7 @@ def _contact_summary(result) -> list[dict]:
 def _render(result, source, target, path: Path) -> list[str]:
     """Figure-1-style PNGs: one manipulating and one non-manipulating frame (when present),
     and the timeline plot. ``path`` names the first; the others get suffixes."""
-    from . import render
+    from manipret.report import render
 
     sk = result.motion.skeleton
     out_pos = result.motion.positions()
@@ -188,8 +188,8 @@ def _render(result, source, target, path: Path) -> list[str]:
 
 
 def _cmd_retarget(args: argparse.Namespace) -> int:
-    from .bvh import load_bvh
-    from .retarget import retarget
+    from manipret.io.bvh import load_bvh
+    from manipret.retargeting.pipeline import retarget
 
     motion = load_bvh(args.input, scale=args.bvh_scale)
     source = _load_scene(args.source, "--source")
@@ -214,10 +214,10 @@ def _print_summary(result) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from .bvh import save_bvh
-    from .retarget import retarget
-    from .scene import bundled_scene
-    from .synth import synthesize_clip, workplace_of
+    from manipret.io.bvh import save_bvh
+    from manipret.retargeting.pipeline import retarget
+    from manipret.scene.scene import bundled_scene
+    from manipret.synth.poses import synthesize_clip, workplace_of
 
     t0 = time.perf_counter()
     out = Path(args.out)
@@ -252,9 +252,9 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
-    from .bvh import load_bvh, save_bvh
-    from .io_util import atomic_write
-    from .synth import INTERACTION_TYPES, Participant, synthesize_clip, workplace_of
+    from manipret.io.atomic import atomic_write
+    from manipret.io.bvh import load_bvh, save_bvh
+    from manipret.synth.poses import INTERACTION_TYPES, Participant, synthesize_clip, workplace_of
 
     kinds = args.kind.split(",")
     bad = [k for k in kinds if k not in INTERACTION_TYPES]
@@ -280,9 +280,9 @@ def _cmd_synth(args: argparse.Namespace) -> int:
 
 
 def _cmd_dataset(args: argparse.Namespace) -> int:
-    from .io_util import atomic_write
-    from .synth import INTERACTION_TYPES, participants, synthesize_poses
-    from .training import classifier_workplaces, pose_dataset_features
+    from manipret.io.atomic import atomic_write
+    from manipret.synth.poses import INTERACTION_TYPES, participants, synthesize_poses
+    from manipret.training import classifier_workplaces, pose_dataset_features
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -313,7 +313,12 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from .training import TrainingReport, train_classifier, train_generator, train_on_captures
+    from manipret.training import (
+        TrainingReport,
+        train_classifier,
+        train_generator,
+        train_on_captures,
+    )
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -350,7 +355,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             f"penetration {report.generator_penetration_cm:.2f} cm"
         )
         gen.save(out / "regressor.json")
-    from .io_util import atomic_write
+    from manipret.io.atomic import atomic_write
 
     with atomic_write(out / "training_report.json", "w") as fh:
         json.dump(report.to_dict(), fh, indent=1)

@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import NDArray
 
-from .classifier import ManipulationClassifier
-from .features import FEATURE_NAMES, FeatureParams, manipulation_features
-from .generator import ReferencePoseGenerator, pose_features
-from .synth import (
+from manipret.classify.classifier import ManipulationClassifier
+from manipret.classify.features import FEATURE_NAMES, FeatureParams, manipulation_features
+from manipret.refpose.generator import ReferencePoseGenerator, pose_features
+from manipret.synth.poses import (
     INTERACTION_TYPES,
     Poses,
     Workplace,
@@ -254,7 +254,7 @@ def train_generator(
 def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[float, float]:
     """Worst hand contact error (m) and deepest penetration (m) of generated poses on unseen
     workplaces (desk heights between the training ones, tilts 7.5° and 22.5°)."""
-    from .metrics import body_points
+    from manipret.report.metrics import body_points
 
     people = participants(10, seed=seed)
     rng = np.random.default_rng(seed + 7)
@@ -287,7 +287,7 @@ def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[floa
 def read_labels_csv(path: str | Path, frames: int) -> NDArray[np.bool_]:
     """Per-frame labels from a CSV with a header row and columns ``frame,manipulating[,kind]``
     (``manipulating`` is 1/0 or true/false); every frame of the clip must be listed once."""
-    from .errors import InputError
+    from manipret.errors import InputError
 
     p = Path(path)
     try:
@@ -334,9 +334,9 @@ def train_on_captures(
     """
     import json
 
-    from .bvh import load_bvh
-    from .errors import InputError
-    from .scene import Scene
+    from manipret.errors import InputError
+    from manipret.io.bvh import load_bvh
+    from manipret.scene.scene import Scene
 
     report = report or TrainingReport()
     mp = Path(manifest)

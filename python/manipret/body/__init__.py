@@ -1,0 +1,1 @@
+"""The character: skeleton and FK, joint roles, motions, rotations, posture helpers, gaze."""

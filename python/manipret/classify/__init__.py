@@ -1,0 +1,1 @@
+"""Step 1: is the pose manipulating? Features (Rust) and the C-SVM."""

@@ -1,0 +1,256 @@
+"""The three manipulation features of the paper (§2.1), per pose.
+
+1. **visual-field ratio** — ``rays`` rays from the head centre, spread evenly (a sunflower
+   pattern) over a cone of ``half_angle_deg`` around the gaze axis
+   (:data:`manipret.body.gaze.GAZE_LOCAL` in the head frame); the fraction whose *first* hit,
+   within ``max_distance``, is a task part (other furniture occludes the desk);
+2. **mean head distance** — the mean hit distance of those rays, m (``no_hit_distance``
+   when none hits the desk);
+3. **projected area** — the area of the task surface covered by the vertical projection of the
+   body, m²: the body is a set of capsules around its bones (radii in :data:`CAPSULE_RADII`,
+   scaled by body height), the task surface a grid of ``cell`` m cells over the task-plane
+   polygon; a cell counts when a capsule covers it seen from above and passes above it.
+
+The kernel runs in the Rust core (batched over poses, GIL released); the same computation in
+NumPy is :func:`manipret.twins.features.manipulation_features`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manipret import _core
+from manipret.body.gaze import GAZE_LOCAL
+from manipret.body.motion import Motion
+from manipret.body.skeleton import Skeleton
+from manipret.errors import InputError
+from manipret.scene.scene import Scene
+
+__all__ = [
+    "FEATURE_NAMES",
+    "CAPSULE_RADII",
+    "FeatureParams",
+    "manipulation_features",
+    "view_cone",
+    "body_capsules",
+    "task_cells",
+    "head_frames",
+]
+
+FEATURE_NAMES: tuple[str, ...] = ("visual_field_ratio", "head_distance", "projected_area")
+
+#: Capsule radius (m, for a body 1.75 m tall) of the bone that starts at a joint of each role;
+#: bones from joints without a listed role get ``"default"``.
+CAPSULE_RADII: dict[str, float] = {
+    "pelvis": 0.12,
+    "spine": 0.12,
+    "chest": 0.12,
+    "neck": 0.05,
+    "head": 0.09,
+    "left_shoulder": 0.05,
+    "right_shoulder": 0.05,
+    "left_upper_arm": 0.045,
+    "right_upper_arm": 0.045,
+    "left_forearm": 0.04,
+    "right_forearm": 0.04,
+    "left_hand": 0.035,
+    "right_hand": 0.035,
+    "left_thigh": 0.075,
+    "right_thigh": 0.075,
+    "left_shin": 0.05,
+    "right_shin": 0.05,
+    "left_foot": 0.04,
+    "right_foot": 0.04,
+    "default": 0.06,
+}
+
+
+@dataclass(frozen=True)
+class FeatureParams:
+    """Parameters of the features (defaults used to train the shipped classifier)."""
+
+    rays: int = 256
+    half_angle_deg: float = 45.0
+    max_distance: float = 4.0
+    no_hit_distance: float = 4.0
+    cell: float = 0.02
+
+
+def view_cone(rays: int, half_angle_deg: float) -> NDArray[np.float32]:
+    """``(rays, 3)`` unit directions evenly spread over a cone around +Z (sunflower pattern)."""
+    if rays < 1 or not (0.0 < half_angle_deg <= 90.0):
+        raise InputError(
+            f"view_cone: need rays >= 1 and 0 < half_angle_deg <= 90, got {rays}, {half_angle_deg}"
+        )
+    k = np.arange(rays) + 0.5
+    cos_max = np.cos(np.radians(half_angle_deg))
+    cz = 1.0 - (1.0 - cos_max) * k / rays  # even in solid angle
+    sz = np.sqrt(np.maximum(0.0, 1.0 - cz * cz))
+    phi = k * np.pi * (3.0 - np.sqrt(5.0))
+    return np.stack([sz * np.cos(phi), sz * np.sin(phi), cz], axis=1).astype(np.float32)
+
+
+def body_capsules(skeleton: Skeleton) -> tuple[NDArray[np.int32], NDArray[np.float32]]:
+    """Bones ``(B, 2)`` int32 (parent, child) and capsule radii ``(B,)`` float32 in metres."""
+    by_joint = {skeleton.index(j): r for r, j in skeleton.roles.items()}
+    h = skeleton.height or 1.75
+    bones, radii = [], []
+    for c, p in enumerate(skeleton.parents):
+        if p < 0 or np.linalg.norm(skeleton.offsets[c]) < 1e-4:
+            continue
+        role = by_joint.get(int(p), "default")
+        bones.append((int(p), c))
+        radii.append(CAPSULE_RADII.get(role, CAPSULE_RADII["default"]) * h / 1.75)
+    return np.asarray(bones, dtype=np.int32), np.asarray(radii, dtype=np.float32)
+
+
+def task_cells(scene: Scene, cell: float) -> tuple[NDArray[np.float32], float]:
+    """Cell centres ``(C, 3)`` float32 on the scene's task plane polygon, and the area of one
+    cell in m² (the cell's footprint seen from above)."""
+    tp = scene.task_plane()
+    n = np.asarray(tp.normal, dtype=np.float64)
+    poly = np.asarray(tp.polygon, dtype=np.float64)
+    # A frame in the plane: u horizontal, v up the slope.
+    u = np.cross([0.0, 1.0, 0.0], n)
+    if np.linalg.norm(u) < 1e-6:
+        u = np.array([1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    c = np.asarray(tp.center, dtype=np.float64)
+    p2 = np.stack([(poly - c) @ u, (poly - c) @ v], axis=1)
+    lo, hi = p2.min(axis=0), p2.max(axis=0)
+    gu = np.arange(lo[0] + cell / 2, hi[0], cell)
+    gv = np.arange(lo[1] + cell / 2, hi[1], cell)
+    uu, vv = np.meshgrid(gu, gv, indexing="ij")
+    pts = np.stack([uu.ravel(), vv.ravel()], axis=1)
+    inside = _in_polygon(pts, p2)
+    world = c + pts[inside, :1] * u + pts[inside, 1:] * v
+    footprint = cell * cell * abs(float(n[1]))
+    return world.astype(np.float32), footprint
+
+
+def _in_polygon(pts: NDArray, poly: NDArray) -> NDArray[np.bool_]:
+    """Even–odd rule, vectorised over points."""
+    x, y = pts[:, 0:1], pts[:, 1:2]
+    x0, y0 = poly[:, 0], poly[:, 1]
+    x1, y1 = np.roll(x0, -1), np.roll(y0, -1)
+    cross = ((y0 > y) != (y1 > y)) & (
+        x < (x1 - x0) * (y - y0) / np.where(y1 == y0, 1e-12, y1 - y0) + x0
+    )
+    return (cross.sum(axis=1) % 2) == 1
+
+
+def head_frames(
+    skeleton: Skeleton, positions: NDArray, globals_: NDArray
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """Head centres ``(n, 3)`` and gaze frames ``(n, 3, 3)`` (third column = gaze axis).
+
+    The head centre is 40 % of the way from the head joint to the head's end site (the skull's
+    middle), or 8 % of body height above the head joint when there is no end site."""
+    from manipret.body.rotations import quat_to_matrix
+
+    head = skeleton.role("head")
+    if "head_end" in skeleton.roles:
+        end = skeleton.role("head_end")
+        centre = positions[:, head] + 0.4 * (positions[:, end] - positions[:, head])
+    else:
+        up = (skeleton.height or 1.75) * 0.08
+        centre = positions[:, head] + np.array([0.0, up, 0.0])
+    m = quat_to_matrix(globals_[:, head])
+    z = GAZE_LOCAL
+    # Gaze frame: columns x', y', z' with z' = head's rotation applied to GAZE_LOCAL.
+    x_l = np.array([1.0, 0.0, 0.0])
+    y_l = np.cross(z, x_l)
+    local = np.stack([x_l, y_l, z], axis=1)
+    frames = m @ local
+    return centre.astype(np.float32), frames.astype(np.float32)
+
+
+def manipulation_features(
+    poses: Motion | NDArray,
+    scene: Scene,
+    *,
+    skeleton: Skeleton | None = None,
+    rotations: NDArray | None = None,
+    params: FeatureParams | None = None,
+    backend: str = "core",
+) -> NDArray[np.float32]:
+    """The three features ``(n, 3)`` float32 of each pose in ``scene``.
+
+    poses : a :class:`Motion`, or world joint positions ``(n, J, 3)`` with ``skeleton`` and the
+    world rotations ``rotations (n, J, 4)`` (the head's orientation gives the gaze).
+    backend : ``"core"`` (Rust) or ``"reference"`` (NumPy twin, slow; for tests).
+    Columns: :data:`FEATURE_NAMES`.
+    """
+    params = params or FeatureParams()
+    if isinstance(poses, Motion):
+        skeleton = poses.skeleton
+        positions, globals_ = skeleton.forward(
+            poses.rotations, poses.root_positions, with_globals=True
+        )
+    else:
+        if skeleton is None or rotations is None:
+            raise InputError(
+                "manipulation_features: positions need skeleton= and rotations= (world)"
+            )
+        positions = np.asarray(poses, dtype=np.float32)
+        globals_ = np.asarray(rotations, dtype=np.float32)
+        if (
+            positions.ndim != 3
+            or positions.shape[1:] != (len(skeleton), 3)
+            or globals_.shape != positions.shape[:2] + (4,)
+        ):
+            raise InputError(
+                f"manipulation_features: positions {positions.shape} and rotations {globals_.shape}; "
+                f"expected (n, {len(skeleton)}, 3) and (n, {len(skeleton)}, 4)"
+            )
+    task = np.asarray(scene.parts_with_role("task"), dtype=np.int32)
+    if task.size == 0:
+        raise InputError(
+            f"scene {scene.name!r}: no part with role 'task'; the features need a desk"
+        )
+    heads, axes = head_frames(skeleton, positions, globals_)
+    cone = view_cone(params.rays, params.half_angle_deg)
+    bones, radii = body_capsules(skeleton)
+    cells, cell_area = scene_task_cells(scene, params.cell)
+    if backend == "reference":
+        from manipret.twins.features import manipulation_features as ref
+
+        def cast(o: NDArray, d: NDArray) -> tuple[NDArray, NDArray]:
+            hits = scene.raycast(o, d, max_distance=params.max_distance)
+            return hits.distance, hits.part
+
+        return ref(
+            heads, axes, positions, cone=cone, cast=cast, task_parts=task, bones=bones, radii=radii,
+            cells=cells, cell_area=cell_area, no_hit_distance=params.no_hit_distance,
+        ).astype(np.float32)  # fmt: skip
+    if backend != "core":
+        raise InputError(
+            f"manipulation_features: backend must be 'core' or 'reference', got {backend!r}"
+        )
+    out: NDArray[np.float32] = _core.manipulation_features(
+        scene.core,
+        np.ascontiguousarray(heads),
+        np.ascontiguousarray(axes),
+        np.ascontiguousarray(positions),
+        np.ascontiguousarray(cone),
+        task,
+        bones,
+        radii,
+        cells,
+        float(cell_area),
+        float(params.max_distance),
+        float(params.no_hit_distance),
+    )
+    return out
+
+
+def scene_task_cells(scene: Scene, cell: float) -> tuple[NDArray[np.float32], float]:
+    """:func:`task_cells`, cached on the scene (it is the same for every pose)."""
+    cache: dict = scene._extra.setdefault("task_cells", {})  # type: ignore[assignment]
+    if cell not in cache:
+        cache[cell] = task_cells(scene, cell)
+    return cache[cell]

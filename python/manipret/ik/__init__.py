@@ -1,0 +1,1 @@
+"""Step 4: the prioritised IK and the push-out from furniture."""

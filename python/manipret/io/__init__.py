@@ -1,0 +1,1 @@
+"""Files: BVH, glTF/GLB, model files, atomic writes."""

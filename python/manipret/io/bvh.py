@@ -1,0 +1,679 @@
+"""BVH (Biovision Hierarchy) files: :func:`load_bvh` and :func:`save_bvh`.
+
+What is read and how it maps onto :class:`~manipret.Motion`:
+
+* **Joints** in file order (a depth-first pre-order, parents before children). Every
+  ``End Site`` becomes a joint of its own with ``skeleton.end_sites[j] = True`` and no channels,
+  named ``"<Parent>_End"`` (``"<Parent>_End2"``… if that name is taken); BVH stores no name for
+  it, so a saved skeleton's end-site names come back in this form.
+* **Channels**: any subset and order of ``Xposition Yposition Zposition Xrotation Yrotation
+  Zrotation`` per joint. Rotation channels compose left to right in file order
+  (``Zrotation Yrotation Xrotation`` means ``R = Rz · Ry · Rx``, see :mod:`manipret.body.rotations`),
+  angles in degrees. Each joint's channel list is kept in ``skeleton.channels`` so that
+  :func:`save_bvh` writes the same layout back.
+* **Position channels replace the joint's OFFSET** for that frame (components that have no
+  channel keep the OFFSET value). For the root this gives ``motion.root_positions`` and the
+  root's skeleton offset is then zero; for any other joint the per-frame local offsets go to
+  ``motion.joint_offsets`` ``(F, J, 3)`` (``None`` when no non-root joint has position
+  channels), while ``skeleton.offsets`` keeps the file's OFFSET as the rest offset.
+  ``skeleton.forward`` uses the rest offsets; :meth:`Motion.positions` uses ``joint_offsets``.
+* **Units**: every length is multiplied by ``scale``. ``scale=None`` means 1.0, i.e. the file is
+  taken to be in metres; a :class:`UserWarning` says so when the rest skeleton is then taller
+  than 3 m or shorter than 0.3 m. CMU files need ``scale=0.056444``; centimetre files ``0.01``.
+* **Frame rate**: ``fps = 1 / Frame Time``, snapped to the nearest integer when within 1e-4
+  relative (CMU's ``.0083333`` is 120 fps).
+* Line endings LF, CRLF or CR; tabs, blank lines and trailing spaces anywhere; braces on their
+  own line or at the end of a ``ROOT``/``JOINT``/``End Site`` line.
+
+Anything else raises :class:`~manipret.BvhError` naming the file, the line and the problem;
+no partial Motion is ever returned.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import warnings
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manipret.body.motion import Motion
+from manipret.body.roles import REQUIRED_ROLES, find_roles
+from manipret.body.rotations import quat_multiply, quat_normalize, quat_to_matrix
+from manipret.body.skeleton import Skeleton
+from manipret.errors import BvhError, SkeletonError
+from manipret.io.atomic import atomic_write
+
+__all__ = ["load_bvh", "save_bvh", "CHANNEL_NAMES", "MAX_FRAMES"]
+
+#: The six channel names BVH knows (case as written; matched case-insensitively on read).
+CHANNEL_NAMES: tuple[str, ...] = (
+    "Xposition",
+    "Yposition",
+    "Zposition",
+    "Xrotation",
+    "Yrotation",
+    "Zrotation",
+)
+_CANON = {c.lower(): c for c in CHANNEL_NAMES}
+_AXIS = {"X": 0, "Y": 1, "Z": 2}
+
+#: A Frames count above this is refused before anything is allocated (about 2.3 days at 120 fps).
+MAX_FRAMES = 24_000_000
+
+_DEFAULT_ROOT = ("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")
+_DEFAULT_JOINT = ("Zrotation", "Yrotation", "Xrotation")
+_NUM_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
+
+
+@dataclass
+class _Node:
+    name: str
+    parent: int
+    line: int
+    end_site: bool
+    offset: tuple[float, float, float] | None = None
+    channels: tuple[str, ...] | None = None
+    children: list[int] = field(default_factory=list)
+
+
+class _Parser:
+    """Line-based reader of the HIERARCHY section; every error names ``file:line``."""
+
+    def __init__(self, source: str, lines: list[str]) -> None:
+        self.source = source
+        self.lines = lines
+
+    def fail(self, line: int, problem: str) -> BvhError:
+        return BvhError(f"{self.source}:{line}: {problem}")
+
+    def number(self, tok: str, line: int, what: str) -> float:
+        if not _NUM_RE.match(tok) or not np.isfinite(float(tok)):
+            raise self.fail(line, f"{what}: {tok!r} is not a (finite) number")
+        return float(tok)
+
+    def statements(self) -> tuple[list[tuple[int, list[str]]], int]:
+        """Statements of the hierarchy (braces split lines) and the index of the MOTION line."""
+        out: list[tuple[int, list[str]]] = []
+        for i, raw in enumerate(self.lines):
+            toks = raw.split()
+            if not toks:
+                continue
+            if toks[0].upper() == "MOTION":
+                if len(toks) > 1:
+                    raise self.fail(i + 1, f"unexpected {' '.join(toks[1:])!r} after MOTION")
+                return out, i
+            cur: list[str] = []
+            for t in toks:
+                if t in ("{", "}"):
+                    if cur:
+                        out.append((i + 1, cur))
+                    out.append((i + 1, [t]))
+                    cur = []
+                else:
+                    cur.append(t)
+            if cur:
+                out.append((i + 1, cur))
+        last = out[-1][0] if out else 1
+        raise self.fail(last, "no MOTION section (file ends inside or after the HIERARCHY)")
+
+    def hierarchy(self) -> tuple[list[_Node], int]:
+        stmts, motion_index = self.statements()
+        if not stmts or stmts[0][1][0].upper() != "HIERARCHY" or len(stmts[0][1]) != 1:
+            line = stmts[0][0] if stmts else 1
+            raise self.fail(line, "the file must start with HIERARCHY")
+        nodes: list[_Node] = []
+        stack: list[int] = []  # open nodes (their "{" was read)
+        pending: int | None = None  # node declared, waiting for its "{"
+        root_closed = False
+        for line, st in stmts[1:]:
+            key = st[0]
+            ukey = key.upper()
+            if pending is not None:
+                if st != ["{"]:
+                    raise self.fail(
+                        line, f"expected '{{' after {nodes[pending].name!r}, got {key!r}"
+                    )
+                stack.append(pending)
+                pending = None
+                continue
+            if root_closed:
+                if ukey == "ROOT":
+                    raise self.fail(line, "a second ROOT: only one skeleton per file is supported")
+                raise self.fail(line, f"unexpected {key!r} after the root joint was closed")
+            if ukey in ("ROOT", "JOINT"):
+                if ukey == "ROOT" and (nodes or stack):
+                    raise self.fail(line, "ROOT inside a joint (missing '}'?)")
+                if ukey == "JOINT" and not stack:
+                    raise self.fail(line, "JOINT outside the ROOT (missing ROOT or extra '}')")
+                if stack and nodes[stack[-1]].end_site:
+                    raise self.fail(line, "an End Site cannot have child joints (missing '}'?)")
+                if len(st) < 2:
+                    raise self.fail(line, f"{key} without a joint name")
+                parent = stack[-1] if stack else -1
+                self._add(nodes, _Node(" ".join(st[1:]), parent, line, False))
+                pending = len(nodes) - 1
+            elif ukey == "END":
+                if len(st) != 2 or st[1].upper() != "SITE":
+                    raise self.fail(line, f"expected 'End Site', got {' '.join(st)!r}")
+                if not stack:
+                    raise self.fail(line, "End Site outside the ROOT")
+                parent = stack[-1]
+                if nodes[parent].end_site:
+                    raise self.fail(line, "an End Site inside an End Site (missing '}'?)")
+                self._add(nodes, _Node(self._end_name(nodes, parent), parent, line, True))
+                pending = len(nodes) - 1
+            elif ukey == "OFFSET":
+                node = self._open(stack, nodes, line, key)
+                if node.offset is not None:
+                    raise self.fail(line, f"a second OFFSET for {node.name!r}")
+                if len(st) != 4:
+                    raise self.fail(line, f"OFFSET needs 3 numbers, got {len(st) - 1}")
+                x, y, z = (self.number(t, line, "OFFSET") for t in st[1:])
+                node.offset = (x, y, z)
+            elif ukey == "CHANNELS":
+                node = self._open(stack, nodes, line, key)
+                node.channels = self._channels(node, st, line)
+            elif key == "}":
+                if not stack:
+                    raise self.fail(line, "'}' without a matching '{'")
+                node = nodes[stack.pop()]
+                if node.offset is None:
+                    raise self.fail(line, f"joint {node.name!r} (line {node.line}) has no OFFSET")
+                if not stack:
+                    root_closed = True
+            elif key == "{":
+                raise self.fail(line, "'{' without a ROOT, JOINT or End Site before it")
+            else:
+                raise self.fail(line, f"unexpected {' '.join(st)!r} in the HIERARCHY")
+        if pending is not None or stack:
+            name = nodes[pending if pending is not None else stack[-1]].name
+            raise self.fail(
+                motion_index + 1, f"MOTION before joint {name!r} was closed (missing '}}')"
+            )
+        if not nodes:
+            raise self.fail(motion_index + 1, "the HIERARCHY has no ROOT")
+        return nodes, motion_index
+
+    def _open(self, stack: list[int], nodes: list[_Node], line: int, key: str) -> _Node:
+        if not stack:
+            raise self.fail(line, f"{key} outside any joint")
+        return nodes[stack[-1]]
+
+    def _add(self, nodes: list[_Node], node: _Node) -> None:
+        if any(n.name == node.name for n in nodes):
+            raise self.fail(node.line, f"duplicate joint name {node.name!r}")
+        if node.parent >= 0:
+            nodes[node.parent].children.append(len(nodes))
+        nodes.append(node)
+
+    @staticmethod
+    def _end_name(nodes: list[_Node], parent: int) -> str:
+        taken = {n.name for n in nodes}
+        base = f"{nodes[parent].name}_End"
+        name, k = base, 1
+        while name in taken:
+            k += 1
+            name = f"{base}{k}"
+        return name
+
+    def _channels(self, node: _Node, st: list[str], line: int) -> tuple[str, ...]:
+        if node.end_site:
+            raise self.fail(line, "an End Site has no CHANNELS")
+        if node.channels is not None:
+            raise self.fail(line, f"a second CHANNELS line for {node.name!r}")
+        if len(st) < 2 or not st[1].isdigit():
+            got = st[1] if len(st) > 1 else "nothing"
+            raise self.fail(line, f"CHANNELS must be followed by a count, got {got!r}")
+        n = int(st[1])
+        names = st[2:]
+        if n > 6 or len(names) != n:
+            raise self.fail(
+                line, f"CHANNELS {n} for {node.name!r} lists {len(names)} channel names"
+            )
+        out = []
+        for c in names:
+            if c.lower() not in _CANON:
+                raise self.fail(
+                    line, f"unknown channel name {c!r} (known: {', '.join(CHANNEL_NAMES)})"
+                )
+            out.append(_CANON[c.lower()])
+        if len(set(out)) != len(out):
+            raise self.fail(line, f"a channel is listed twice for {node.name!r}: {' '.join(names)}")
+        return tuple(out)
+
+
+def _header(parser: _Parser, lines: list[str], start: int) -> tuple[int, float, int]:
+    """``(frames, frame_time, first_data_line_index)`` after the MOTION line."""
+    i = start + 1
+    found: dict[str, tuple[str, int]] = {}
+    patterns = {
+        "frames": re.compile(r"^\s*Frames\s*:\s*(.*?)\s*$", re.I),
+        "time": re.compile(r"^\s*Frame\s+Time\s*:\s*(.*?)\s*$", re.I),
+    }
+    for key in ("frames", "time"):
+        while i < len(lines) and not lines[i].strip():
+            i += 1
+        if i >= len(lines):
+            raise parser.fail(len(lines), "file ends before 'Frames:' and 'Frame Time:'")
+        m = patterns[key].match(lines[i])
+        if not m:
+            want = "Frames: <count>" if key == "frames" else "Frame Time: <seconds>"
+            raise parser.fail(i + 1, f"expected {want!r}, got {lines[i].strip()!r}")
+        found[key] = (m.group(1), i + 1)
+        i += 1
+    tok, line = found["frames"]
+    if not re.fullmatch(r"\+?\d+", tok):
+        raise parser.fail(line, f"Frames: {tok!r} is not a whole number of frames")
+    frames = int(tok)
+    if frames < 1:
+        raise parser.fail(line, f"Frames: {frames}: a motion needs at least one frame")
+    if frames > MAX_FRAMES:
+        raise parser.fail(line, f"Frames: {frames} is absurd (more than {MAX_FRAMES})")
+    tok, line = found["time"]
+    ft = parser.number(tok, line, "Frame Time")
+    if not (ft > 0 and np.isfinite(ft)):
+        raise parser.fail(line, f"Frame Time: {tok} must be a positive number of seconds")
+    return frames, ft, i
+
+
+def _data(
+    parser: _Parser, lines: list[str], start: int, frames: int, n_channels: int
+) -> NDArray[np.float64]:
+    """The ``(frames, n_channels)`` table of channel values, parsed by NumPy in one go."""
+    rows: list[list[str]] = []
+    numbers: list[int] = []
+    for i in range(start, len(lines)):
+        toks = lines[i].split()
+        if toks:
+            if len(toks) != n_channels:
+                if len(rows) == frames:
+                    raise parser.fail(
+                        i + 1, f"more frame lines than 'Frames: {frames}' (extra data)"
+                    )
+                raise parser.fail(
+                    i + 1,
+                    f"frame {len(rows)} has {len(toks)} values, expected {n_channels} "
+                    "(the channel count of the HIERARCHY)",
+                )
+            rows.append(toks)
+            numbers.append(i + 1)
+    if n_channels == 0:
+        return np.zeros((frames, 0))
+    if len(rows) < frames:
+        raise parser.fail(
+            len(lines), f"truncated MOTION: 'Frames: {frames}' but only {len(rows)} frame lines"
+        )
+    if len(rows) > frames:
+        raise parser.fail(numbers[frames], f"more frame lines than 'Frames: {frames}' (extra data)")
+    flat = [t for r in rows for t in r]
+    try:
+        values = np.array(flat, dtype=np.float64).reshape(frames, n_channels)
+    except ValueError:
+        values = None
+    if values is None or not np.isfinite(values).all():
+        for r, toks in enumerate(rows):  # slow path, only to name the culprit
+            for t in toks:
+                if not _NUM_RE.match(t) or not np.isfinite(float(t)):
+                    raise parser.fail(
+                        numbers[r], f"frame {r}: {t!r} is not a (finite) number"
+                    ) from None
+        raise parser.fail(numbers[0], "frame values are not all finite numbers")
+    return values
+
+
+def _compose(degrees: NDArray[np.float64], axes: str) -> NDArray[np.float32]:
+    """float32 unit quaternions (``w >= 0``) of Euler ``degrees (F, n)`` about ``axes`` (left
+    to right). The reader and the writer's read-back check share it, so they agree bit for bit."""
+    q = None
+    for i, a in enumerate(axes):
+        half = 0.5 * np.deg2rad(degrees[:, i])
+        r = np.zeros((len(half), 4))
+        r[:, _AXIS[a]] = np.sin(half)
+        r[:, 3] = np.cos(half)
+        q = r if q is None else quat_multiply(q, r)
+    assert q is not None
+    return quat_normalize(q).astype(np.float32)
+
+
+def load_bvh(
+    path: str | os.PathLike[str],
+    scale: float | None = None,
+    *,
+    roles: Mapping[str, str] | None = None,
+    require_roles: bool = True,
+) -> Motion:
+    """Read a BVH file into a :class:`~manipret.Motion` (metres, xyzw; see the module doc).
+
+    Parameters
+    ----------
+    path : the ``.bvh`` file.
+    scale : metres per file unit (CMU: ``0.056444``, centimetres: ``0.01``); ``None`` = 1.0.
+    roles : ``{role: joint_name}`` overrides for :func:`manipret.body.roles.find_roles`.
+    require_roles : when true (default) a skeleton lacking a role the method needs raises
+        :class:`~manipret.SkeletonError` listing them; false keeps whatever roles were found
+        (for non-human rigs).
+
+    Returns a Motion: ``rotations (F, J, 4) float32`` (identity for end sites),
+    ``root_positions (F, 3) float32`` metres, ``fps``, and ``joint_offsets (F, J, 3)`` when
+    non-root joints carry position channels.
+
+    Raises :class:`~manipret.BvhError` for an unreadable or malformed file (the message names
+    the file, the line and the problem) and :class:`~manipret.SkeletonError` for missing roles.
+    """
+    source = os.fspath(path)
+    if scale is not None and not (np.isfinite(scale) and scale > 0):
+        raise BvhError(f"{source}: scale must be a positive number, got {scale!r}")
+    try:
+        raw = Path(source).read_bytes()
+    except OSError as e:
+        raise BvhError(f"{source}: cannot read the file: {e.strerror or e}") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError:
+        text = raw.decode("latin-1")
+    lines = text.splitlines()
+    parser = _Parser(source, lines)
+    nodes, motion_index = parser.hierarchy()
+    frames, frame_time, data_start = _header(parser, lines, motion_index)
+    n_channels = sum(len(n.channels or ()) for n in nodes)
+    values = _data(parser, lines, data_start, frames, n_channels)
+
+    s = 1.0 if scale is None else float(scale)
+    j = len(nodes)
+    offsets = np.array([n.offset for n in nodes], dtype=np.float64) * s
+    quats = np.zeros((frames, j, 4))
+    quats[..., 3] = 1.0
+    local = np.broadcast_to(offsets, (frames, j, 3)).copy()
+    moved = np.zeros(j, dtype=bool)
+    col = 0
+    for k, node in enumerate(nodes):
+        axes, cols = "", []
+        for c in node.channels or ():
+            if c.endswith("position"):
+                local[:, k, _AXIS[c[0]]] = values[:, col] * s
+                moved[k] = True
+            else:
+                axes += c[0]
+                cols.append(col)
+            col += 1
+        if axes:
+            quats[:, k] = _compose(values[:, cols], axes)
+    root_positions = local[:, 0].copy() if moved[0] else np.zeros((frames, 3))
+    if moved[0]:
+        offsets[0] = 0.0
+        local[:, 0] = 0.0
+    joint_offsets = local if moved[1:].any() else None
+
+    names = [n.name for n in nodes]
+    try:
+        found = find_roles(names, roles, required=REQUIRED_ROLES if require_roles else ())
+    except SkeletonError as e:
+        raise SkeletonError(f"{source}: {e}") from None
+    skeleton = Skeleton(
+        names,
+        [n.parent for n in nodes],
+        offsets,
+        end_sites=[n.end_site for n in nodes],
+        roles=found,
+        channels=[n.channels or () for n in nodes],
+        find=False,
+    )
+    fps = 1.0 / frame_time
+    if abs(fps - round(fps)) <= 1e-4 * fps:
+        fps = float(round(fps))
+    height = _rest_height(skeleton)
+    if scale is None and not (0.3 <= height <= 3.0):
+        warnings.warn(
+            f"{source}: the rest skeleton is {height:.3g} units tall; load_bvh took them as "
+            "metres (scale=None). Pass scale= (CMU: 0.056444, centimetres: 0.01) if not.",
+            UserWarning,
+            stacklevel=2,
+        )
+    return Motion(
+        skeleton,
+        quats.astype(np.float32),
+        root_positions.astype(np.float32),
+        fps,
+        joint_offsets=None if joint_offsets is None else joint_offsets.astype(np.float32),
+    )
+
+
+def _rest_height(skeleton: Skeleton) -> float:
+    pos = skeleton.forward(skeleton.rest_rotations(), np.zeros(3, dtype=np.float32))
+    return float(pos[:, 1].max() - pos[:, 1].min())
+
+
+# --------------------------------------------------------------------------------- writing
+
+
+def _unit_near(q32: NDArray[np.float32]) -> NDArray[np.float64]:
+    """Unit quaternions (float64) that round back to ``q32`` where one exists nearby.
+
+    ``q32`` came from rounding a unit quaternion, so a unit quaternion lies in the box of
+    values that round to it; plain normalisation can land just outside that box (one float32
+    step, ~7e-6 degrees). Alternating projections onto the box and the sphere fix that, so
+    that save → load gives bit-identical float32 rotations.
+    """
+    a = q32.astype(np.float64)
+    up = np.nextafter(q32, np.float32(np.inf)).astype(np.float64)
+    down = np.nextafter(q32, np.float32(-np.inf)).astype(np.float64)
+    lo = a - 0.45 * (a - down)
+    hi = a + 0.45 * (up - a)
+    q = a / np.linalg.norm(a, axis=-1, keepdims=True)
+    for _ in range(8):
+        bad = (q.astype(np.float32) != q32).any(axis=-1)
+        if not bad.any():
+            break
+        c = np.clip(q[bad], lo[bad], hi[bad])
+        q[bad] = c / np.linalg.norm(c, axis=-1, keepdims=True)
+    return q
+
+
+def _euler_degrees(q: NDArray[np.float64], order: str) -> NDArray[np.float64]:
+    """Angles ``(F, 3)`` in degrees with ``R = R[order[0]] · R[order[1]] · R[order[2]]``.
+
+    atan2 for the middle angle too, so that the angles recompose the rotation to float64
+    precision even near gimbal lock (where the last angle is set to zero).
+    """
+    m = quat_to_matrix(q)
+    i, j, k = (_AXIS[c] for c in order)
+    sign = 1.0 if (j - i) % 3 == 1 else -1.0
+    cb = np.hypot(m[..., i, i], m[..., i, j])
+    b = np.arctan2(sign * m[..., i, k], cb)
+    a = np.arctan2(-sign * m[..., j, k], m[..., k, k])
+    c = np.arctan2(-sign * m[..., i, j], m[..., i, i])
+    lock = cb < 1e-12
+    if lock.any():  # R = Ri(a)·Rj(b) with c = 0
+        a = np.where(lock, np.arctan2(sign * m[..., k, j], m[..., j, j]), a)
+        c = np.where(lock, 0.0, c)
+    return np.rad2deg(np.stack([a, b, c], axis=-1))
+
+
+def _layout(motion: Motion) -> tuple[list[tuple[str, ...]], list[bool], list[list[int]], list[int]]:
+    """Per joint: channels to write, whether it is written as an End Site; children; DFS order."""
+    sk = motion.skeleton
+    j = len(sk)
+    children: list[list[int]] = [[] for _ in range(j)]
+    for k in range(1, j):
+        children[int(sk.parents[k])].append(k)
+    chans: list[tuple[str, ...]] = []
+    as_end: list[bool] = []
+    for k in range(j):
+        stored = sk.channels[k] if sk.channels is not None and len(sk.channels) == j else None
+        end = bool(sk.end_sites[k]) and not children[k] and k > 0
+        as_end.append(end)
+        if end:
+            chans.append(())
+            continue
+        if stored is None:
+            stored = _DEFAULT_ROOT if k == 0 else _DEFAULT_JOINT
+        pos = [c for c in stored if c.endswith("position")]
+        rot = [c for c in stored if c.endswith("rotation")]
+        if k == 0:
+            needs_pos = bool(np.any(motion.root_positions != 0.0))  # else OFFSET places it
+        else:
+            jo = motion.joint_offsets
+            needs_pos = jo is not None and bool(np.any(jo[:, k] != sk.offsets[k]))
+        if pos or needs_pos:  # always all three, so OFFSET never matters for a moved joint
+            pos += [f"{a}position" for a in "XYZ" if f"{a}position" not in pos]
+        if len(rot) < 3:
+            full = rot + [f"{a}rotation" for a in "XYZ" if f"{a}rotation" not in rot]
+            ang = _euler_degrees(
+                motion.rotations[:, k].astype(np.float64), "".join(c[0] for c in full)
+            )
+            if np.abs(ang[:, len(rot) :]).max(initial=0.0) > 1e-4:
+                rot = full
+        # Keep the stored interleaving when nothing was added; otherwise positions first.
+        out = tuple(stored) if sorted(pos + rot) == sorted(stored) else tuple(pos + rot)
+        chans.append(out)
+    order: list[int] = []
+    todo = [0]
+    while todo:
+        k = todo.pop()
+        order.append(k)
+        todo.extend(reversed(children[k]))
+    return chans, as_end, children, order
+
+
+_DIGITS = (6, 9, 12, 15, 17)
+
+
+def _clean(strings: NDArray[np.str_]) -> NDArray[np.str_]:
+    return np.where(
+        np.char.startswith(strings, "-0") & (strings.astype(np.float64) == 0), "0", strings
+    )
+
+
+def _length_strings(
+    values: NDArray[np.float64], metres: NDArray[np.float64], scale: float
+) -> list[str]:
+    """The shortest of 6/9/… significant digits that reads back (× ``scale``) to the same
+    float32 as ``metres``; ``values`` are in file units."""
+    want = np.asarray(metres).astype(np.float32)
+    out = np.full(len(values), "", dtype=object)
+    todo = np.ones(len(values), dtype=bool)
+    for p in _DIGITS:
+        strs = np.char.mod(f"%.{p}g", values[todo])
+        ok = (strs.astype(np.float64) * scale).astype(np.float32) == want[todo]
+        if p == _DIGITS[-1]:
+            ok[:] = True
+        idx = np.flatnonzero(todo)[ok]
+        out[idx] = _clean(strs[ok])
+        todo[idx] = False
+        if not todo.any():
+            break
+    return [str(v) for v in out]
+
+
+def _angle_strings(q32: NDArray[np.float32], axes: str) -> list[list[str]]:
+    """Per rotation channel, the angles (degrees) of ``q32 (F, 4)`` as the shortest decimals
+    whose read-back (:func:`_compose`) is the same float32 quaternion, frame by frame."""
+    f, n = len(q32), len(axes)
+    full = axes + "".join(a for a in "XYZ" if a not in axes)
+    ang = _euler_degrees(_unit_near(q32), full)[:, :n]
+    want = np.where(q32[:, 3:4] < 0, -q32, q32)  # the reader gives w >= 0
+    out = np.full((f, n), "", dtype=object)
+    todo = np.ones(f, dtype=bool)
+    for p in _DIGITS:
+        strs = np.char.mod(f"%.{p}g", ang[todo])
+        back = _compose(strs.astype(np.float64), axes)
+        ok = (back == want[todo]).all(axis=1)
+        if p == _DIGITS[-1]:
+            ok[:] = True  # fewer than 3 channels or w == 0: the best we have
+        idx = np.flatnonzero(todo)[ok]
+        out[idx] = _clean(strs[ok])
+        todo[idx] = False
+        if not todo.any():
+            break
+    return [[str(v) for v in out[:, i]] for i in range(n)]
+
+
+def save_bvh(
+    motion: Motion,
+    path: str | os.PathLike[str],
+    *,
+    scale: float = 1.0,
+) -> None:
+    """Write ``motion`` as a BVH file, atomically (a temporary file in the same folder, then
+    :func:`os.replace`; a failure leaves any previous file untouched and no partial file).
+
+    Parameters
+    ----------
+    motion : the Motion; ``skeleton.channels`` (as :func:`load_bvh` sets it) gives each joint's
+        channel layout, otherwise the root gets ``Xposition Yposition Zposition Zrotation
+        Yrotation Xrotation`` and other joints ``Zrotation Yrotation Xrotation``. End sites
+        without children are written as ``End Site``. Joints are written in depth-first order.
+    path : the file to write.
+    scale : metres per file unit, as in :func:`load_bvh` (``0.01`` writes centimetres).
+
+    Every number is written with the fewest significant digits (6, 9, 12, 15 or 17) that read
+    back to the same float32 value (angles: the same float32 quaternion), so a file read,
+    written and read again gives bit-identical rotations and positions, and a file that came
+    with short numbers keeps them. Position channels are written with all three
+    axes and the root's OFFSET as zero, so readers that add OFFSET and readers that replace it
+    agree.
+    """
+    if not (np.isfinite(scale) and scale > 0):
+        raise BvhError(f"{os.fspath(path)}: scale must be a positive number, got {scale!r}")
+    sk = motion.skeleton
+    chans, as_end, children, order = _layout(motion)
+    inv = 1.0 / float(scale)
+    offs = sk.offsets.astype(np.float64) * inv
+    out = ["HIERARCHY"]
+
+    def write(k: int, depth: int) -> None:
+        pad = "\t" * depth
+        if as_end[k]:
+            out.append(f"{pad}End Site")
+        else:
+            out.append(f"{pad}{'ROOT' if k == 0 else 'JOINT'} {sk.names[k]}")
+        out.append(f"{pad}{{")
+        zero = k == 0 and any(c.endswith("position") for c in chans[0])
+        off = np.zeros(3) if zero else offs[k]
+        target = np.zeros(3) if zero else sk.offsets[k].astype(np.float64)
+        out.append(f"{pad}\tOFFSET {' '.join(_length_strings(off, target, float(scale)))}")
+        if not as_end[k]:
+            out.append(f"{pad}\tCHANNELS {len(chans[k])} {' '.join(chans[k])}".rstrip())
+        for c in children[k]:
+            write(c, depth + 1)
+        out.append(f"{pad}}}")
+
+    write(0, 0)
+    f = len(motion)
+    columns: list[list[str]] = []
+    root_world = (motion.root_positions.astype(np.float64) + sk.offsets[0]) * inv
+    for k in order:
+        if not chans[k]:
+            continue
+        rot = [c for c in chans[k] if c.endswith("rotation")]
+        angles: list[list[str]] = []
+        if rot:
+            angles = _angle_strings(motion.rotations[:, k], "".join(c[0] for c in rot))
+        if k == 0:
+            target = motion.root_positions.astype(np.float64) + sk.offsets[0]
+            trans = root_world
+        elif motion.joint_offsets is not None:
+            target = motion.joint_offsets[:, k].astype(np.float64)
+            trans = target * inv
+        else:
+            target = np.broadcast_to(sk.offsets[k].astype(np.float64), (f, 3))
+            trans = np.broadcast_to(offs[k], (f, 3))
+        for c in chans[k]:
+            if c.endswith("position"):
+                a = _AXIS[c[0]]
+                columns.append(_length_strings(trans[:, a], target[:, a], float(scale)))
+            else:
+                columns.append(angles[rot.index(c)])
+    out.append("MOTION")
+    out.append(f"Frames: {f}")
+    out.append(f"Frame Time: {1.0 / motion.fps:.10g}")
+    if columns:
+        out.extend(" ".join(row) for row in zip(*columns, strict=True))
+    text = "\n".join(out) + "\n"
+    with atomic_write(path, "wb") as fh:  # bytes: "\n" line ends on every platform
+        fh.write(text.encode("utf-8"))

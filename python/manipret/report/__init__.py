@@ -1,0 +1,1 @@
+"""Step 5: quality metrics, pictures, the report file."""

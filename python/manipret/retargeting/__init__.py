@@ -1,0 +1,1 @@
+"""The method's steps strung together: retarget() and its options."""

@@ -1,0 +1,1 @@
+"""The furniture: scenes of parts, task plane and support regions, sample points."""

@@ -1,0 +1,714 @@
+"""Furniture scenes: named parts, each a triangle mesh with a role, and the geometric queries.
+
+Roles: ``task`` (desk, table: where manipulation happens), ``support`` (chair, stool, sofa,
+floor: what carries the body), ``other``. All geometry is in metres, Y up, in world space.
+
+Queries (ray casting, closest points) run in the Rust core on one BVH per part; the BVHs are
+built lazily on the first query and rebuilt when the list of parts (or a part's arrays) is
+replaced. Part arrays are read-only so that they cannot change under a built BVH.
+
+Scene files (JSON)::
+
+    {"name": "office", "units": "cm", "up": "y", "floor": 0.0,
+     "parts": [
+       {"name": "desk", "role": "task", "mesh": "lbDesk/lbDesk.obj",
+        "position": [0, 0, 75], "yaw_deg": 180, "scale": 1,
+        "task_plane": {"point": [0, 72.1, 75], "normal": [0, 1, 0]}}]}
+
+``units`` m, cm, mm or in (default m) applies to meshes, positions, floor and task-plane
+points; ``up`` y or z (default y); ``floor`` the floor height in scene units, or null for no
+floor. Per part, the mesh (any format trimesh reads; a path relative to the JSON file) is
+scaled (a number or three per-axis factors), turned by ``yaw_deg`` about the up axis
+(counter-clockwise seen from above) and moved to ``position``. A ``task_plane`` override is
+given in scene coordinates (units and up axis of the file).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from manipret.errors import InputError, SceneError
+from manipret.io.atomic import atomic_write
+
+if TYPE_CHECKING:  # surfaces imports this module; import it lazily at run time
+    from manipret.scene.regions import SamplePoints, SupportRegions, TaskPlane
+
+__all__ = [
+    "ROLES",
+    "UNITS",
+    "SCENE_CHECKS",
+    "Part",
+    "Scene",
+    "RayHits",
+    "ClosestPoints",
+    "data_path",
+    "bundled_scene",
+    "bundled_scene_names",
+]
+
+#: The roles a part can have.
+ROLES: tuple[str, ...] = ("task", "support", "other")
+
+#: Scene units and their length in metres.
+UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
+
+#: Side of the automatic floor quad, metres, centred under the scene.
+FLOOR_SIZE = 20.0
+
+#: Extra scene checks run by :meth:`Scene.validate` and :meth:`Scene.from_file`, e.g. "a task
+#: part has an upward surface" (registered by :mod:`manipret.scene.regions` on import). Each raises
+#: SceneError naming the part and the field; ``from_file`` prefixes the file.
+SCENE_CHECKS: list[Callable[[Scene], None]] = []
+
+_DATA = Path(__file__).resolve().parents[1] / "data"
+
+
+def data_path(*parts: str) -> Path:
+    """Path of a file shipped in ``manipret/data`` (e.g. ``data_path("scenes", "office.json")``)."""
+    return _DATA.joinpath(*parts)
+
+
+def bundled_scene_names() -> list[str]:
+    """Names of the scenes shipped with the package (``office``, ``drafting``, …)."""
+    return sorted(p.stem for p in data_path("scenes").glob("*.json"))
+
+
+def bundled_scene(name: str) -> Scene:
+    """Load a bundled scene by name (see :func:`bundled_scene_names`)."""
+    path = data_path("scenes", f"{name}.json")
+    if not path.is_file():
+        raise SceneError(f"no bundled scene {name!r}; available: {bundled_scene_names()}")
+    return Scene.from_file(path)
+
+
+def _frozen(a: NDArray[Any]) -> NDArray[Any]:
+    a.flags.writeable = False
+    return a
+
+
+class Part:
+    """One named piece of furniture: a triangle mesh in world space (metres, Y up).
+
+    ``Part(name, role, vertices, faces)`` or ``Part(name, role, mesh)`` where ``mesh`` is a
+    ``trimesh.Trimesh`` or a ``(vertices, faces)`` pair. ``transform`` (4, 4), if given, is
+    applied once to the vertices (column vectors, metres); the part then stores world
+    coordinates and ``transform`` is not kept.
+
+    Attributes
+    ----------
+    name : unique within the scene (``"floor"`` is the floor plane).
+    role : one of :data:`ROLES`.
+    vertices : (V, 3) float32, world coordinates, metres; read-only.
+    faces : (T, 3) int32, indices into ``vertices``, counter-clockwise seen from outside; read-only.
+    task_plane : optional ``{"point": (3,), "normal": (3,)}`` override of task-plane detection
+        (float64, metres, unit normal).
+    """
+
+    name: str
+    role: str
+    vertices: NDArray[np.float32]
+    faces: NDArray[np.int32]
+    task_plane: dict[str, NDArray[np.float64]] | None
+
+    def __init__(
+        self,
+        name: str,
+        role: str,
+        vertices: ArrayLike | Any,
+        faces: ArrayLike | None = None,
+        task_plane: dict[str, ArrayLike] | None = None,
+        transform: ArrayLike | None = None,
+    ) -> None:
+        if not isinstance(name, str) or not name:
+            raise SceneError(f"part {name!r}: field 'name': expected a non-empty string")
+        self.name = name
+        if role not in ROLES:
+            raise SceneError(
+                f"part {name!r}: field 'role': unknown role {role!r}; expected one of {ROLES}"
+            )
+        self.role = role
+        if faces is None:
+            vertices, faces = _unpack_mesh(name, vertices)
+        where = f"part {name!r}: field 'mesh'"
+        try:
+            v = np.array(vertices, dtype=np.float64)
+            f = np.array(faces)
+        except (TypeError, ValueError) as e:
+            raise SceneError(f"{where}: not numeric arrays ({e})") from None
+        if v.ndim != 2 or v.shape[1] != 3 or len(v) == 0:
+            raise SceneError(f"{where}: vertices must be (V, 3) with V > 0, got {v.shape}")
+        if f.ndim != 2 or f.shape[1] != 3 or len(f) == 0:
+            raise SceneError(
+                f"{where}: faces must be (T, 3) with T > 0 (empty mesh?), got {f.shape}"
+            )
+        if not np.issubdtype(f.dtype, np.integer):
+            raise SceneError(f"{where}: faces must be integers, got {f.dtype}")
+        if transform is not None:
+            m = np.asarray(transform, dtype=np.float64)
+            if m.shape != (4, 4) or not np.all(np.isfinite(m)):
+                raise SceneError(
+                    f"part {name!r}: field 'transform': expected a finite (4, 4) matrix"
+                )
+            v = v @ m[:3, :3].T + m[:3, 3]
+        bad = ~np.all(np.isfinite(v), axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise SceneError(
+                f"{where}: {int(bad.sum())} vertices are NaN or infinite (first: {i}: {v[i]})"
+            )
+        if f.min() < 0 or f.max() >= len(v):
+            raise SceneError(f"{where}: face indices out of range 0..{len(v) - 1}")
+        v32 = np.ascontiguousarray(v, dtype=np.float32)
+        f32 = np.ascontiguousarray(f, dtype=np.int32)
+        tri = v32[f32].astype(np.float64)
+        area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        if not np.any(area2 > 0):
+            raise SceneError(f"{where}: degenerate mesh: all {len(f32)} triangles have zero area")
+        self.vertices = _frozen(v32)
+        self.faces = _frozen(f32)
+        self.task_plane = _task_plane(name, task_plane)
+
+    @classmethod
+    def from_mesh(
+        cls,
+        name: str,
+        role: str,
+        mesh: Any,
+        transform: ArrayLike | None = None,
+        task_plane: dict[str, ArrayLike] | None = None,
+    ) -> Part:
+        """A part from a ``trimesh.Trimesh`` or a ``(vertices, faces)`` pair."""
+        return cls(name, role, mesh, None, task_plane=task_plane, transform=transform)
+
+    def to_trimesh(self) -> Any:
+        """The part as a ``trimesh.Trimesh`` (float64 copy, not processed)."""
+        import trimesh
+
+        return trimesh.Trimesh(self.vertices.astype(np.float64), self.faces, process=False)
+
+    @property
+    def bounds(self) -> NDArray[np.float32]:
+        """(2, 3) float32: minimum and maximum corner, metres."""
+        return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    def __repr__(self) -> str:
+        return (
+            f"Part({self.name!r}, {self.role!r}, {len(self.vertices)} vertices, "
+            f"{len(self.faces)} faces{', task_plane' if self.task_plane else ''})"
+        )
+
+
+def _unpack_mesh(name: str, mesh: Any) -> tuple[Any, Any]:
+    if hasattr(mesh, "vertices") and hasattr(mesh, "faces"):
+        return mesh.vertices, mesh.faces
+    if isinstance(mesh, tuple | list) and len(mesh) == 2:
+        return mesh[0], mesh[1]
+    raise SceneError(
+        f"part {name!r}: field 'mesh': expected a trimesh.Trimesh or a (vertices, faces) pair, "
+        f"got {type(mesh).__name__}"
+    )
+
+
+def _task_plane(
+    name: str, tp: dict[str, ArrayLike] | None
+) -> dict[str, NDArray[np.float64]] | None:
+    if tp is None:
+        return None
+    where = f"part {name!r}: field 'task_plane'"
+    if not isinstance(tp, dict) or set(tp) != {"point", "normal"}:
+        raise SceneError(f"{where}: expected {{'point': [x, y, z], 'normal': [x, y, z]}}")
+    point = np.asarray(tp["point"], dtype=np.float64)
+    normal = np.asarray(tp["normal"], dtype=np.float64)
+    if point.shape != (3,) or normal.shape != (3,):
+        raise SceneError(f"{where}: point and normal must have 3 components")
+    length = float(np.linalg.norm(normal))
+    if not (np.all(np.isfinite(point)) and math.isfinite(length) and length > 0):
+        raise SceneError(f"{where}: point and normal must be finite, normal non-zero")
+    return {"point": point, "normal": normal / length}
+
+
+@dataclass(frozen=True)
+class RayHits:
+    """First hit of each ray. Misses: ``distance`` inf, ``part`` and ``triangle`` -1, ``point`` NaN.
+
+    Attributes
+    ----------
+    distance : (n,) float32, metres along the normalised direction.
+    part : (n,) int32, index into ``Scene.parts``.
+    triangle : (n,) int32, face index within the part.
+    point : (n, 3) float32, metres.
+    """
+
+    distance: NDArray[np.float32]
+    part: NDArray[np.int32]
+    triangle: NDArray[np.int32]
+    point: NDArray[np.float32]
+
+    @property
+    def hit(self) -> NDArray[np.bool_]:
+        """(n,) bool: the ray hit something within ``max_distance``."""
+        return self.part >= 0
+
+    def __len__(self) -> int:
+        return len(self.distance)
+
+
+@dataclass(frozen=True)
+class ClosestPoints:
+    """Nearest surface point of each query point over all parts.
+
+    Attributes
+    ----------
+    distance : (n,) float32, metres.
+    part : (n,) int32, index into ``Scene.parts``.
+    triangle : (n,) int32, face index within the part.
+    point : (n, 3) float32, metres.
+    normal : (n, 3) float32, unit face normal of ``triangle``.
+    signed_distance : (n,) float32, metres; negative inside. The sign comes from the
+        angle-weighted pseudonormal of the nearest face, edge or vertex: exact inside/outside
+        for a closed part, and for an open part (most real furniture) the side of the nearest
+        surface (negative behind its face normals).
+    """
+
+    distance: NDArray[np.float32]
+    part: NDArray[np.int32]
+    triangle: NDArray[np.int32]
+    point: NDArray[np.float32]
+    normal: NDArray[np.float32]
+    signed_distance: NDArray[np.float32]
+
+    def __len__(self) -> int:
+        return len(self.distance)
+
+
+def _vec3s(name: str, a: ArrayLike) -> NDArray[np.float32]:
+    arr = np.asarray(a, dtype=np.float32)
+    if arr.ndim == 1 and arr.shape == (3,):
+        arr = arr[None]
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise InputError(f"{name}: expected shape (n, 3), got {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+@dataclass(eq=False)
+class Scene:
+    """A set of parts. ``floor`` is the floor height in metres (``None``: no floor).
+
+    With a floor and no part named ``"floor"``, a support part ``"floor"`` is appended: a
+    :data:`FLOOR_SIZE` square quad at that height centred under the other parts, normal +Y.
+    """
+
+    parts: Sequence[Part]
+    floor: float | None = 0.0
+    name: str = "scene"
+    _extra: dict[str, object] = field(default_factory=dict, repr=False)
+    _core: Any = field(default=None, init=False, repr=False)
+    _core_key: list[tuple[object, ...]] = field(default_factory=list, init=False, repr=False)
+    # Scene analysis (task plane, support regions) cached with the key it was computed for.
+    _surface_cache: dict[str, tuple[object, Any]] = field(
+        default_factory=dict, init=False, repr=False
+    )
+
+    def __post_init__(self) -> None:
+        self.parts = list(self.parts)
+        for p in self.parts:
+            if not isinstance(p, Part):
+                raise SceneError(f"scene {self.name!r}: parts must be Part, got {type(p).__name__}")
+        names = [p.name for p in self.parts]
+        if len(set(names)) != len(names):
+            raise SceneError(f"scene {self.name!r}: duplicate part names {names}")
+        if self.floor is not None:
+            if not isinstance(self.floor, int | float) or not math.isfinite(self.floor):
+                raise SceneError(
+                    f"scene {self.name!r}: field 'floor': expected a finite number or None"
+                )
+            self.floor = float(self.floor)
+            if "floor" not in names:
+                self.parts.append(self._floor_part(self.floor))
+                self._extra["auto_floor"] = True
+
+    def _floor_part(self, height: float) -> Part:
+        if self.parts:
+            lo = np.min([p.vertices.min(axis=0) for p in self.parts], axis=0)
+            hi = np.max([p.vertices.max(axis=0) for p in self.parts], axis=0)
+            cx, cz = float(lo[0] + hi[0]) / 2, float(lo[2] + hi[2]) / 2
+        else:
+            cx = cz = 0.0
+        h = FLOOR_SIZE / 2
+        v = np.array(
+            [
+                [cx - h, height, cz - h],
+                [cx + h, height, cz - h],
+                [cx + h, height, cz + h],
+                [cx - h, height, cz + h],
+            ]
+        )
+        return Part("floor", "support", v, np.array([[0, 2, 1], [0, 3, 2]]))
+
+    @property
+    def has_auto_floor(self) -> bool:
+        """The ``floor`` part was generated from :attr:`floor` (and is not written by to_file)."""
+        return bool(self._extra.get("auto_floor")) and any(p.name == "floor" for p in self.parts)
+
+    # -- lookup -------------------------------------------------------------------------
+
+    def part_index(self, name: str) -> int:
+        """Index of part ``name`` in ``parts``."""
+        for i, p in enumerate(self.parts):
+            if p.name == name:
+                return i
+        raise SceneError(f"scene {self.name!r}: no part named {name!r}")
+
+    def parts_with_role(self, role: str) -> list[int]:
+        """Indices of the parts that have ``role``."""
+        return [i for i, p in enumerate(self.parts) if p.role == role]
+
+    def validate(self) -> None:
+        """Run the registered :data:`SCENE_CHECKS`; each raises SceneError on a bad scene."""
+        for check in SCENE_CHECKS:
+            check(self)
+
+    @property
+    def bounds(self) -> NDArray[np.float32]:
+        """(2, 3) float32 bounds of all parts except an automatic floor, metres."""
+        ps = [p for p in self.parts if not (self.has_auto_floor and p.name == "floor")] or list(
+            self.parts
+        )
+        return np.stack(
+            [np.min([p.vertices.min(0) for p in ps], 0), np.max([p.vertices.max(0) for p in ps], 0)]
+        )
+
+    # -- geometry core ------------------------------------------------------------------
+
+    @property
+    def core(self) -> Any:
+        """The built :class:`manipret._core.CoreScene` (one BVH per part), built on first use
+        and rebuilt when ``parts`` or a part's arrays are replaced."""
+        key: list[tuple[object, ...]] = [(p, p.vertices, p.faces) for p in self.parts]
+        same = len(key) == len(self._core_key) and all(
+            all(a is b for a, b in zip(k1, k2, strict=True))
+            for k1, k2 in zip(key, self._core_key, strict=True)
+        )
+        if self._core is None or not same:
+            from manipret._core import CoreScene
+
+            if not self.parts:
+                raise SceneError(f"scene {self.name!r}: no parts to query")
+            self._core = CoreScene([(p.name, p.vertices, p.faces) for p in self.parts])
+            self._core_key = key
+        return self._core
+
+    def invalidate(self) -> None:
+        """Drop the built BVHs and the cached task plane (the next query rebuilds them)."""
+        self._core = None
+        self._core_key = []
+        self._surface_cache = {}
+
+    def _surface_key(self) -> tuple[object, ...]:
+        # What the task plane depends on: the parts and their arrays (as for the BVHs), each
+        # part's role and override (plain attributes, so compared by value), and the floor.
+        parts = tuple(
+            (
+                p,
+                p.vertices,
+                p.faces,
+                p.role,
+                None
+                if p.task_plane is None
+                else tuple(tuple(float(x) for x in p.task_plane[k]) for k in ("point", "normal")),
+            )
+            for p in self.parts
+        )
+        return (parts, self.floor)
+
+    def _same_key(self, a: tuple[object, ...], b: tuple[object, ...]) -> bool:
+        pa, pb = a[0], b[0]
+        assert isinstance(pa, tuple) and isinstance(pb, tuple)
+        return (
+            a[1] == b[1]
+            and len(pa) == len(pb)
+            and all(
+                x[0] is y[0] and x[1] is y[1] and x[2] is y[2] and x[3:] == y[3:]
+                for x, y in zip(pa, pb, strict=True)
+            )
+        )
+
+    def task_plane(self, *, _meshes_cache: Any = None) -> TaskPlane:
+        """The work surface (see :func:`manipret.scene.regions.task_plane`): ``center``, ``normal``,
+        ``polygon``, ``area``. Computed once and cached on the scene; recomputed when the
+        parts, their arrays, roles or ``task_plane`` overrides, or the floor change, or after
+        :meth:`invalidate`.
+
+        Raises
+        ------
+        SceneError
+            no task part, or a task part with no usable upward surface.
+        """
+        from manipret.scene.regions import task_plane
+
+        return self._cached("task_plane", lambda: task_plane(self, _meshes_cache=_meshes_cache))
+
+    def support_regions(self) -> SupportRegions:
+        """Seats, backrests and floor (see :func:`manipret.scene.regions.support_regions`), cached
+        on the scene like :meth:`task_plane`."""
+        from manipret.scene.regions import support_regions
+
+        return self._cached("support_regions", lambda: support_regions(self))
+
+    def _cached(self, what: str, compute: Callable[[], Any]) -> Any:
+        key = self._surface_key()
+        hit = self._surface_cache.get(what)
+        if hit is not None and isinstance(hit[0], tuple) and self._same_key(hit[0], key):
+            return hit[1]
+        value = compute()
+        self._surface_cache[what] = (key, value)
+        return value
+
+    def sample_points(self, count: int, seed: int = 0) -> SamplePoints:
+        """``count`` seeded, area-even sample points on every part, with normal, tangent frame,
+        part and region (see :func:`manipret.scene.regions.sample_points`)."""
+        from manipret.scene.regions import sample_points
+
+        return sample_points(self, count, seed)
+
+    def closed_parts(self) -> list[bool]:
+        """Per part: a closed, consistently oriented surface (vertices welded by position)."""
+        return list(self.core.closed())
+
+    def raycast(
+        self, origins: ArrayLike, directions: ArrayLike, max_distance: float = math.inf
+    ) -> RayHits:
+        """First hit of each ray over all parts (watertight: no ray slips through a shared
+        edge or vertex).
+
+        Parameters
+        ----------
+        origins : (n, 3), metres.
+        directions : (n, 3), need not be unit; zero or non-finite rays miss.
+        max_distance : hits farther than this (metres, along the unit direction) are misses.
+        """
+        o = _vec3s("origins", origins)
+        d = _vec3s("directions", directions)
+        if len(o) != len(d):
+            raise InputError(f"raycast: {len(o)} origins but {len(d)} directions")
+        md = float(max_distance)
+        if math.isnan(md) or md < 0:
+            raise InputError(f"raycast: max_distance must be >= 0, got {max_distance}")
+        t, part, tri, pt = self.core.raycast(o, d, md)
+        return RayHits(t, part, tri, pt)
+
+    def closest_points(self, points: ArrayLike) -> ClosestPoints:
+        """Nearest surface point of each point over all parts; see :class:`ClosestPoints`.
+
+        Parameters
+        ----------
+        points : (n, 3), metres. Non-finite points get part -1 and infinite distance.
+        """
+        p = _vec3s("points", points)
+        dist, part, tri, pt, nrm, sd = self.core.closest_points(p)
+        return ClosestPoints(dist, part, tri, pt, nrm, sd)
+
+    # -- files --------------------------------------------------------------------------
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike[str]) -> Scene:
+        """Read a scene JSON file (schema in the module docstring); meshes relative to it."""
+        return _read_scene(Path(path))
+
+    def to_file(self, path: str | os.PathLike[str]) -> None:
+        """Write the scene as JSON, atomically, with every part's world-space mesh as binary
+        PLY in ``<stem>_meshes/`` next to it (units m, up y, position 0, yaw 0, scale 1), so
+        that :meth:`from_file` gives back the same vertices and faces bit for bit. An automatic
+        floor is written as the ``floor`` height, not as a mesh."""
+        _write_scene(self, Path(path))
+
+
+# -- reading ---------------------------------------------------------------------------------
+
+_TOP_KEYS = {"name", "units", "up", "floor", "parts", "description"}
+_PART_KEYS = {"name", "role", "mesh", "position", "yaw_deg", "scale", "task_plane", "description"}
+
+
+def _is_num(x: object) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+
+
+def _read_scene(path: Path) -> Scene:
+    src = f"scene file '{path}'"
+
+    def fail(msg: str, part: str | None = None, fld: str | None = None) -> SceneError:
+        where = src + (f": part {part!r}" if part is not None else "")
+        where += f": field {fld!r}" if fld is not None else ""
+        return SceneError(f"{where}: {msg}")
+
+    if not path.is_file():
+        raise fail("file not found")
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise fail(f"not valid JSON: {e}") from None
+    if not isinstance(doc, dict):
+        raise fail(f"expected a JSON object at the top, got {type(doc).__name__}")
+    extra = set(doc) - _TOP_KEYS
+    if extra:
+        raise fail(f"unknown keys {sorted(extra)}; expected some of {sorted(_TOP_KEYS)}")
+    units = doc.get("units", "m")
+    if units not in UNITS:
+        raise fail(f"unknown unit {units!r}; expected one of {list(UNITS)}", fld="units")
+    scale_m = UNITS[units]
+    up = doc.get("up", "y")
+    if up not in ("y", "z"):
+        raise fail(f"unknown up axis {up!r}; expected 'y' or 'z'", fld="up")
+    floor = doc.get("floor", 0.0)
+    if floor is not None and not _is_num(floor):
+        raise fail(f"expected a number or null, got {floor!r}", fld="floor")
+    name = doc.get("name", path.stem)
+    if not isinstance(name, str):
+        raise fail(f"expected a string, got {name!r}", fld="name")
+    plist = doc.get("parts")
+    if not isinstance(plist, list) or not plist:
+        raise fail(f"expected a non-empty list of parts, got {plist!r}", fld="parts")
+
+    def to_y_up(a: NDArray[np.float64]) -> NDArray[np.float64]:
+        # Z up (x right, y forward) → Y up: (x, y, z) ↦ (x, z, -y); a rotation, so yaw keeps its sign.
+        return a if up == "y" else np.stack([a[..., 0], a[..., 2], -a[..., 1]], axis=-1)
+
+    parts: list[Part] = []
+    for k, spec in enumerate(plist):
+        if not isinstance(spec, dict):
+            raise fail(f"parts[{k}] must be an object, got {spec!r}", fld="parts")
+        pname = spec.get("name")
+        if not isinstance(pname, str) or not pname:
+            raise fail(f"expected a non-empty string, got {pname!r}", part=f"#{k}", fld="name")
+        extra = set(spec) - _PART_KEYS
+        if extra:
+            raise fail(
+                f"unknown keys {sorted(extra)}; expected some of {sorted(_PART_KEYS)}", part=pname
+            )
+        role = spec.get("role")
+        if role not in ROLES:
+            raise fail(f"unknown role {role!r}; expected one of {ROLES}", part=pname, fld="role")
+        pos = spec.get("position", [0, 0, 0])
+        if not (isinstance(pos, list) and len(pos) == 3 and all(_is_num(x) for x in pos)):
+            raise fail(f"expected 3 finite numbers, got {pos!r}", part=pname, fld="position")
+        yaw = spec.get("yaw_deg", 0.0)
+        if not _is_num(yaw):
+            raise fail(f"expected a finite number, got {yaw!r}", part=pname, fld="yaw_deg")
+        sc = spec.get("scale", 1.0)
+        if _is_num(sc):
+            scale3 = np.full(3, float(sc))
+        elif isinstance(sc, list) and len(sc) == 3 and all(_is_num(x) for x in sc):
+            scale3 = np.array(sc, dtype=np.float64)
+        else:
+            raise fail(f"expected a number or 3 numbers, got {sc!r}", part=pname, fld="scale")
+        if np.any(scale3 == 0):
+            raise fail(f"scale must be non-zero, got {sc!r}", part=pname, fld="scale")
+        mrel = spec.get("mesh")
+        if not isinstance(mrel, str) or not mrel:
+            raise fail(f"expected a mesh file path, got {mrel!r}", part=pname, fld="mesh")
+        mpath = (path.parent / mrel).resolve()
+        if not mpath.is_file():
+            raise fail(f"mesh file not found: {mpath}", part=pname, fld="mesh")
+        v, f = _load_mesh(mpath, pname, fail)
+        if not np.all(np.isfinite(v)):
+            n_bad = int((~np.all(np.isfinite(v), axis=1)).sum())
+            raise fail(
+                f"{mpath.name}: {n_bad} vertices are NaN or infinite", part=pname, fld="mesh"
+            )
+        if np.any(scale3 < 0) and np.prod(np.sign(scale3)) < 0:
+            f = f[:, ::-1]  # a mirror flips the winding; keep normals outward
+        c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
+        rot_y = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
+        world = (to_y_up(v * scale3) @ rot_y.T + to_y_up(np.array(pos, dtype=np.float64))) * scale_m
+        tp = spec.get("task_plane")
+        tp_m: dict[str, ArrayLike] | None = None
+        if tp is not None:
+            if not isinstance(tp, dict) or set(tp) != {"point", "normal"}:
+                raise fail(
+                    "expected {'point': [x, y, z], 'normal': [x, y, z]}",
+                    part=pname,
+                    fld="task_plane",
+                )
+            for key in ("point", "normal"):
+                val = tp[key]
+                if not (isinstance(val, list) and len(val) == 3 and all(_is_num(x) for x in val)):
+                    raise fail(
+                        f"{key}: expected 3 finite numbers, got {val!r}",
+                        part=pname,
+                        fld="task_plane",
+                    )
+            tp_m = {
+                "point": to_y_up(np.array(tp["point"], dtype=np.float64)) * scale_m,
+                "normal": to_y_up(np.array(tp["normal"], dtype=np.float64)),
+            }
+        try:
+            parts.append(Part(pname, role, world, f, task_plane=tp_m))
+        except SceneError as e:
+            raise SceneError(f"{src}: {e}") from None
+    try:
+        scene = Scene(parts, floor=None if floor is None else float(floor) * scale_m, name=name)
+        scene._extra["source"] = str(path)
+        scene.validate()
+    except SceneError as e:
+        raise SceneError(f"{src}: {e}") from None
+    return scene
+
+
+def _load_mesh(
+    path: Path, part: str, fail_: Callable[..., SceneError]
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    import trimesh
+
+    def fail(msg: str) -> SceneError:
+        return fail_(msg, part=part, fld="mesh")
+
+    kwargs: dict[str, Any] = {"force": "mesh", "process": False}
+    if path.suffix.lower() == ".obj":
+        kwargs["skip_materials"] = True  # geometry only: no texture decoding
+    try:
+        mesh = trimesh.load(str(path), **kwargs)
+    except Exception as e:  # trimesh raises many kinds on a bad file
+        raise fail(f"{path.name}: cannot read mesh: {type(e).__name__}: {e}") from None
+    v = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    f = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
+    if len(v) == 0 or len(f) == 0:
+        raise fail(f"{path.name}: empty mesh ({len(v)} vertices, {len(f)} faces)")
+    return v, f.reshape(-1, 3)
+
+
+# -- writing ---------------------------------------------------------------------------------
+
+
+def _write_scene(scene: Scene, path: Path) -> None:
+    import trimesh
+
+    mesh_dir = f"{path.stem}_meshes"
+    entries = []
+    for i, p in enumerate(scene.parts):
+        if scene.has_auto_floor and p.name == "floor":
+            continue
+        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", p.name)[:40]
+        rel = f"{mesh_dir}/{i:02d}_{safe}.ply"
+        tm = trimesh.Trimesh(p.vertices.astype(np.float64), p.faces, process=False)
+        blob = tm.export(file_type="ply", encoding="binary")
+        assert isinstance(blob, bytes)
+        (path.parent / rel).parent.mkdir(parents=True, exist_ok=True)
+        with atomic_write(path.parent / rel, "wb") as fh:
+            fh.write(blob)
+        e: dict[str, Any] = {"name": p.name, "role": p.role, "mesh": rel}
+        if p.task_plane is not None:
+            e["task_plane"] = {k: [float(x) for x in p.task_plane[k]] for k in ("point", "normal")}
+        entries.append(e)
+    doc = {"name": scene.name, "units": "m", "up": "y", "floor": scene.floor, "parts": entries}
+    with atomic_write(path, "wb") as fh:
+        fh.write((json.dumps(doc, indent=1) + "\n").encode("utf-8"))

@@ -1,0 +1,1 @@
+"""Synthetic labelled poses and clips for training and tests (12 interaction types)."""

@@ -1,0 +1,1 @@
+"""Step 3: source-to-target correspondence and relationship descriptors."""

@@ -1,0 +1,85 @@
+"""Manipulation features: the Rust kernel against the NumPy twin, and what they mean."""
+
+import manipret
+import numpy as np
+import pytest
+from manipret.classify.features import (
+    FEATURE_NAMES,
+    FeatureParams,
+    manipulation_features,
+    view_cone,
+)
+from manipret.synth.poses import participants, synthesize_poses, synthetic_workplace
+
+
+@pytest.fixture(scope="module")
+def poses():
+    wp = synthetic_workplace(0.74, 15.0, "chair")
+    people = participants(3, seed=1)
+    p = synthesize_poses(
+        ["typing", "writing", "leaning_back", "stretching"], [wp], people[:1], 6, seed=2
+    )
+    sk = p.skeletons[0]
+    _, glob = sk.forward(p.rotations, p.root_positions, with_globals=True)
+    return wp, sk, p, glob
+
+
+def test_core_matches_reference(poses):
+    wp, sk, p, glob = poses
+    core = manipulation_features(p.positions, wp.scene, skeleton=sk, rotations=glob)
+    ref = manipulation_features(
+        p.positions, wp.scene, skeleton=sk, rotations=glob, backend="reference"
+    )
+    assert core.shape == (len(p), 3) and core.dtype == np.float32
+    np.testing.assert_allclose(core[:, 0], ref[:, 0], atol=1e-6)
+    np.testing.assert_allclose(core[:, 1], ref[:, 1], atol=1e-4)
+    np.testing.assert_allclose(core[:, 2], ref[:, 2], atol=1e-6)
+
+
+def test_features_separate_work_from_rest(poses):
+    wp, sk, p, glob = poses
+    x = manipulation_features(p.positions, wp.scene, skeleton=sk, rotations=glob)
+    work = np.isin(p.kind, ["typing", "writing"])
+    # Looking at the desk, arms over it, versus leaning back or stretching.
+    assert x[work, 0].mean() > 0.25 > x[~work, 0].mean()
+    assert x[work, 2].mean() > 0.02 > x[~work, 2].mean()
+    assert x[~work, 1].mean() > x[work, 1].mean()
+
+
+def test_a_motion_gives_the_same_features(poses):
+    wp, sk, p, glob = poses
+    m = manipret.Motion(sk, p.rotations, p.root_positions, 30.0)
+    np.testing.assert_array_equal(
+        manipulation_features(m, wp.scene),
+        manipulation_features(p.positions, wp.scene, skeleton=sk, rotations=glob),
+    )
+
+
+def test_fewer_rays_are_a_coarser_estimate(poses):
+    wp, sk, p, glob = poses
+    fine = manipulation_features(p.positions, wp.scene, skeleton=sk, rotations=glob)
+    coarse = manipulation_features(
+        p.positions, wp.scene, skeleton=sk, rotations=glob, params=FeatureParams(rays=64, cell=0.04)
+    )
+    assert np.abs(fine[:, 0] - coarse[:, 0]).max() < 0.1
+    assert np.abs(fine[:, 2] - coarse[:, 2]).max() < 0.02
+
+
+def test_view_cone_is_even_and_inside_the_angle():
+    c = view_cone(500, 40.0)
+    np.testing.assert_allclose(np.linalg.norm(c, axis=1), 1.0, atol=1e-6)
+    assert np.degrees(np.arccos(c[:, 2].min())) <= 40.0 + 1e-3
+    with pytest.raises(manipret.InputError):
+        view_cone(0, 40.0)
+
+
+def test_bad_input(poses):
+    wp, sk, p, glob = poses
+    with pytest.raises(manipret.InputError, match="expected"):
+        manipulation_features(p.positions[:, :5], wp.scene, skeleton=sk, rotations=glob)
+    with pytest.raises(manipret.InputError, match="skeleton"):
+        manipulation_features(p.positions, wp.scene)
+    no_desk = manipret.Scene([p_ for p_ in wp.scene.parts if p_.role != "task"], floor=0.0)
+    with pytest.raises(manipret.InputError, match="task"):
+        manipulation_features(p.positions, no_desk, skeleton=sk, rotations=glob)
+    assert FEATURE_NAMES == manipret.ManipulationClassifier.feature_names

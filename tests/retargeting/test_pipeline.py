@@ -1,0 +1,231 @@
+"""The retargeting pipeline: both branches of DESIGN.md §1, label smoothing, transitions."""
+
+import manipret
+import numpy as np
+import pytest
+from manipret.retargeting.pipeline import RetargetOptions, retarget, smooth_labels
+from manipret.scene.scene import bundled_scene
+from manipret.synth.poses import synthesize_clip, workplace_of
+
+
+@pytest.fixture(scope="module")
+def scenes():
+    return bundled_scene("office"), bundled_scene("drafting")
+
+
+@pytest.fixture(scope="module")
+def models():
+    return manipret.ManipulationClassifier.default(), manipret.ReferencePoseGenerator.default()
+
+
+def clip(scenes, kinds, frames=40, seed=0):
+    source, _ = scenes
+    return synthesize_clip(kinds, workplace_of(source), frames=frames, fps=30.0, seed=seed)
+
+
+def run(scenes, models, motion, **kw):
+    source, target = scenes
+    clf, gen = models
+    return retarget(motion, source, target, classifier=clf, generator=gen, **kw)
+
+
+def test_manipulating_keeps_hands_on_the_task_plane_and_sacrifices_the_backrest(scenes, models):
+    motion, _ = clip(scenes, ["typing"])
+    res = run(scenes, models, motion)
+    assert res.labels.all()
+    kept = [c for c in res.contacts if c.kind == "manipulation"]
+    assert kept and all(c.status == "kept" for c in kept)
+    assert max(c.error for c in kept) <= 0.005
+    assert res.report.contact_error_manipulation_max <= 0.005
+    # The stool has no backrest: back contacts cannot be kept.
+    back = [c for c in res.contacts if c.joint in ("chest", "spine") and c.kind == "support"]
+    assert back and all(c.status == "sacrificed" for c in back)
+    # The output keeps the input skeleton.
+    assert res.motion.skeleton is motion.skeleton and len(res.motion) == len(motion)
+    assert res.report.bone_length_error < 1e-5 and res.report.limit_violations == 0
+
+
+def test_not_manipulating_keeps_support_and_ignores_auxiliary(scenes, models):
+    motion, _ = clip(scenes, ["elbow_rest"], seed=2)
+    res = run(scenes, models, motion)
+    assert not res.labels.any()
+    sup = [
+        c
+        for c in res.contacts
+        if c.kind == "support" and c.joint in ("pelvis", "left_foot", "right_foot")
+    ]
+    assert sup and all(c.status == "kept" for c in sup)
+    aux = [c for c in res.contacts if c.kind == "auxiliary"]
+    assert aux and all(c.status == "ignored" for c in aux)
+    feet = [c.error for c in sup if c.joint.endswith("foot")]
+    assert max(feet) <= 0.01
+
+
+def test_transition_blends_and_feet_do_not_slide(scenes, models):
+    motion, kinds = clip(scenes, ["leaning_back", "typing"], frames=60, seed=3)
+    res = run(scenes, models, motion)
+    truth = np.array([k == "typing" for k in kinds])
+    assert np.mean(res.labels == truth) > 0.9
+    assert np.count_nonzero(np.diff(res.labels.astype(int))) == 1  # one change, no flicker
+    assert res.report.foot_sliding_ratio <= 0.05
+    # Planted feet stay pinned through the change of branch.
+    assert res.report.stance_frames > 0 and res.report.foot_slide_mean < 1e-3
+
+
+def test_contact_easing_slides_in_before_and_out_after():
+    from manipret.retargeting.pipeline import _ease_contacts
+
+    p = np.array([1.0, 2.0, 3.0])
+    on = range(5, 8)
+    ft = [
+        ({"left_hand": p} if f in on else {}, {"left_hand": 0} if f in on else {})
+        for f in range(12)
+    ]
+    ease = _ease_contacts(ft, ["left_hand"], 3)
+    assert [f for f in range(12) if ease[f]] == [2, 3, 4, 8, 9, 10]
+    free = np.zeros(3)
+    gap = [np.linalg.norm(ease[f]["left_hand"].target(free) - p) for f in (2, 3, 4, 8, 9, 10)]
+    assert gap[0] > gap[1] > gap[2] > 0 and 0 < gap[3] < gap[4] < gap[5] < np.linalg.norm(p)
+    assert all(e["left_hand"].priority == 0 for e in ease if e)
+    # Runs closer than twice the easing share the gap: midway, the mean of the two points.
+    q = np.array([-1.0, 0.0, 1.0])
+    ft = [({"left_hand": p if f < 3 else q}, {"left_hand": 0}) if f < 3 or f > 5 else ({}, {})
+          for f in range(9)]  # fmt: skip
+    mid = _ease_contacts(ft, ["left_hand"], 3)[4]["left_hand"].target(np.full(3, 9.0))
+    np.testing.assert_allclose(mid, 0.5 * (p + q))
+    assert _ease_contacts(ft, ["left_hand"], 0) == [{} for _ in range(9)]
+
+
+def test_hands_glide_onto_the_task_plane(scenes, models):
+    """Hands landing on the desk mid-motion are eased in before the contact starts: a smaller
+    largest step per frame than without easing, and the kept contacts stay exact."""
+    motion, _ = clip(scenes, ["leaning_back", "typing"], frames=60, seed=3)
+    sk = motion.skeleton
+    hands = [sk.role("left_hand"), sk.role("right_hand")]
+
+    def largest_step(res):
+        p = res.motion.positions()[:, hands]
+        return float(np.linalg.norm(np.diff(p, axis=0), axis=-1).max())
+
+    eased = run(scenes, models, motion)
+    abrupt = run(scenes, models, motion, options=RetargetOptions(contact_ease=0.0))
+    assert largest_step(eased) < 0.8 * largest_step(abrupt)
+    assert eased.report.jerk_ratio < abrupt.report.jerk_ratio
+    assert eased.report.passed and eased.report.contact_error_manipulation_max <= 0.005
+
+
+def test_smooth_labels_removes_short_segments():
+    raw = np.array([0, 0, 0, 1, 0, 0, 1, 1, 1, 1, 0, 1, 1, 1], dtype=bool)
+    out = smooth_labels(raw, 3)
+    assert out.tolist() == [0, 0, 0, 0, 0, 0, 1, 1, 1, 1, 1, 1, 1, 1]
+    assert smooth_labels(raw, 1).tolist() == raw.tolist()
+
+
+def test_same_input_same_output(scenes, models):
+    motion, _ = clip(scenes, ["writing"], frames=12, seed=4)
+    a = run(scenes, models, motion, options=RetargetOptions(seed=1))
+    b = run(scenes, models, motion, options=RetargetOptions(seed=1))
+    np.testing.assert_array_equal(a.motion.rotations, b.motion.rotations)
+
+
+# ----------------------------------------------------------------------------- penetration
+
+
+def test_push_out_lifts_a_bone_axis_out_of_a_box_and_keeps_held_targets():
+    import trimesh
+    from manipret.body.skeleton import Skeleton
+    from manipret.ik.penetration import resolve_penetration
+    from manipret.report.metrics import body_points
+    from manipret.scene.scene import Part, Scene
+
+    sk = Skeleton.default()
+    rot = sk.rest_rotations(1)
+    root = np.array([[0.0, 1.0, 0.0]], dtype=np.float32)
+    pos = sk.forward(rot, root)[0]
+    # A thin slab through the middle of the left forearm (the bone axis, no capsule radius),
+    # its top 1.5 cm above the axis: the forearm must come out over the top.
+    elbow, wrist = pos[sk.role("left_forearm")], pos[sk.role("left_hand")]
+    mid = 0.5 * (elbow + wrist)
+    box = trimesh.creation.box(extents=(0.12, 0.05, 0.3))
+    box.apply_translation(mid + np.array([0.0, -0.01, 0.0]))
+    scene = Scene([Part("slab", "task", box)], floor=None)
+    before = scene.closest_points(body_points(sk, pos)).signed_distance
+    assert before.min() < -0.005
+    held = {"Hips": root[0].astype(np.float64)}
+    r, t = resolve_penetration(
+        sk, rot, root, scene, held, {"Hips": 0}, (rot, root), passes=4, margin=0.02
+    )
+    after_pos = sk.forward(r, t)[0]
+    after = scene.closest_points(body_points(sk, after_pos)).signed_distance
+    assert after.min() > -1e-3
+    np.testing.assert_allclose(after_pos[0], root[0], atol=1e-4)
+    # The rest of the body stays put (limb-local push-out): the head does not drift.
+    assert np.linalg.norm(after_pos[sk.role("head")] - pos[sk.role("head")]) < 5e-3
+
+
+def test_foot_length_pin_is_reachable():
+    from manipret.retargeting.pipeline import _foot_length_pin
+
+    ankle = np.array([0.1, 0.07, 0.0])
+    toe = np.array([0.12, -0.02, 0.25])  # source toe below the floor, too far from the ankle
+    p = _foot_length_pin(ankle, toe, 0.18)
+    assert abs(np.linalg.norm(p - ankle) - 0.18) < 1e-9
+    assert p[1] == pytest.approx(ankle[1] + (toe[1] - ankle[1]))
+
+
+def test_high_stool_seated_clip_clears_the_seat_and_keeps_supports(scenes, models):
+    """Office chair → bar stool (seat 0.75 m): the pelvis perches toward the front edge so
+    the thighs clear the seat rim with the feet on the floor where they landed."""
+    motion, _ = clip(scenes, ["leaning_back"], frames=30, seed=5)
+    res = run(scenes, models, motion)
+    rep = res.report
+    assert rep.penetration_max_depth <= 0.01 and rep.penetration_frame_ratio <= 0.01
+    assert rep.contact_error_support_max <= 0.01
+    assert rep.foot_sliding_ratio <= 0.05
+    sup = [c for c in res.contacts if c.kind == "support" and c.joint.endswith("foot")]
+    assert sup and all(c.status == "kept" for c in sup)
+    # Without the perch the thighs pass through the stool.
+    flat = run(scenes, models, motion, options=RetargetOptions(perch=0.0, penetration_passes=0))
+    assert flat.report.penetration_max_depth > 0.01
+
+
+def test_refinement_reduces_jerk(scenes, models):
+    motion, _ = clip(scenes, ["leaning_back", "typing"], frames=60, seed=3)
+    raw = run(scenes, models, motion, options=RetargetOptions(smoothing=0.0))
+    smooth = run(scenes, models, motion)
+    assert smooth.report.jerk_ratio < raw.report.jerk_ratio
+    assert smooth.report.contact_error_manipulation_max <= 0.005
+    assert smooth.report.penetration_max_depth <= 0.01
+
+
+def test_warm_start_from_the_previous_frame_keeps_the_contacts(scenes, models):
+    motion, _ = clip(scenes, ["typing"], frames=12, seed=6)
+    res = run(scenes, models, motion, options=RetargetOptions(warm_start="previous"))
+    assert res.labels.all()
+    assert res.report.contact_error_manipulation_max <= 0.005
+    assert res.report.foot_sliding_ratio <= 0.05
+
+
+def test_bad_options_are_input_errors(scenes, models):
+    motion, _ = clip(scenes, ["typing"], frames=2, seed=7)
+    with pytest.raises(manipret.InputError, match="warm_start"):
+        run(scenes, models, motion, options=RetargetOptions(warm_start="sometimes"))
+
+
+def test_a_single_pose_is_a_one_frame_motion(scenes, models):
+    from manipret.retargeting.pipeline import retarget_pose
+
+    motion, _ = clip(scenes, ["writing"], frames=4, seed=8)
+    clf, gen = models
+    res = retarget_pose(
+        motion.rotations[1],
+        motion.root_positions[1],
+        motion.skeleton,
+        *scenes,
+        classifier=clf,
+        generator=gen,
+    )
+    assert len(res.motion) == 1 and res.labels.tolist() == [True]
+    assert res.report.contact_error_manipulation_max <= 0.005
+    with pytest.raises(manipret.InputError, match="rotations"):
+        retarget_pose(motion.rotations, motion.root_positions[1], motion.skeleton, *scenes)
