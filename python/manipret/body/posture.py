@@ -22,10 +22,10 @@ from numpy.typing import NDArray
 
 from manipret.body.rotations import quat_conjugate, quat_from_axis_angle, quat_multiply
 from manipret.body.skeleton import Skeleton
+from manipret.constants import DEFAULT_HEIGHT, UP
 
 __all__ = ["turn_bone", "hang_arms", "elbow_hints", "ARM_SIDES"]
 
-UP = np.array([0.0, 1.0, 0.0])
 
 #: (side sign along the body's left axis, upper-arm role, forearm role, hand role).
 ARM_SIDES: tuple[tuple[float, str, str, str], ...] = (
@@ -106,7 +106,7 @@ def elbow_hints(
     ``{hand joint or role name: (n, 3)}`` hand targets (other keys are ignored); the hand
     key returned is the one of ``hands`` the elbow follows. Each elbow goes 14 cm (for a
     1.75 m body) below the middle of the shoulder–hand line and 5 cm outward."""
-    scale = (sk.height or 1.75) / 1.75
+    scale = sk.stature / DEFAULT_HEIGHT
     left = _left_of(sk, positions)
     out: dict[str, tuple[str, NDArray[np.float64]]] = {}
     for side, upper, fore, hand in ARM_SIDES:

@@ -252,6 +252,15 @@ class Skeleton:
     rest_root: NDArray[np.float32] | None = None
     height: float | None = None
 
+    @cached_property
+    def stature(self) -> float:
+        """Standing height, metres: ``height`` when known (the default skeleton), else the
+        rest pose's vertical extent (root to head end) × 1.06, for the sole and the scalp."""
+        if self.height is not None:
+            return float(self.height)
+        pos = self.forward(self.rest_rotations(), np.zeros(3, dtype=np.float32))
+        return float(np.ptp(pos[:, 1]) * 1.06)
+
     def __len__(self) -> int:
         return len(self.names)
 

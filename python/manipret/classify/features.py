@@ -7,7 +7,7 @@
 2. **mean head distance** — the mean hit distance of those rays, m (``no_hit_distance``
    when none hits the desk);
 3. **projected area** — the area of the task surface covered by the vertical projection of the
-   body, m²: the body is a set of capsules around its bones (radii in :data:`CAPSULE_RADII`,
+   body, m²: the body is a set of capsules around its bones (radii in :data:`manipret.body.capsules.CAPSULE_RADII`,
    scaled by body height), the task surface a grid of ``cell`` m cells over the task-plane
    polygon; a cell counts when a capsule covers it seen from above and passes above it.
 
@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret import _core
+from manipret.body.capsules import body_capsules
 from manipret.body.gaze import GAZE_LOCAL
 from manipret.body.motion import Motion
 from manipret.body.skeleton import Skeleton
@@ -31,41 +32,14 @@ from manipret.scene.scene import Scene
 
 __all__ = [
     "FEATURE_NAMES",
-    "CAPSULE_RADII",
     "FeatureParams",
     "manipulation_features",
     "view_cone",
-    "body_capsules",
     "task_cells",
     "head_frames",
 ]
 
 FEATURE_NAMES: tuple[str, ...] = ("visual_field_ratio", "head_distance", "projected_area")
-
-#: Capsule radius (m, for a body 1.75 m tall) of the bone that starts at a joint of each role;
-#: bones from joints without a listed role get ``"default"``.
-CAPSULE_RADII: dict[str, float] = {
-    "pelvis": 0.12,
-    "spine": 0.12,
-    "chest": 0.12,
-    "neck": 0.05,
-    "head": 0.09,
-    "left_shoulder": 0.05,
-    "right_shoulder": 0.05,
-    "left_upper_arm": 0.045,
-    "right_upper_arm": 0.045,
-    "left_forearm": 0.04,
-    "right_forearm": 0.04,
-    "left_hand": 0.035,
-    "right_hand": 0.035,
-    "left_thigh": 0.075,
-    "right_thigh": 0.075,
-    "left_shin": 0.05,
-    "right_shin": 0.05,
-    "left_foot": 0.04,
-    "right_foot": 0.04,
-    "default": 0.06,
-}
 
 
 @dataclass(frozen=True)
@@ -91,20 +65,6 @@ def view_cone(rays: int, half_angle_deg: float) -> NDArray[np.float32]:
     sz = np.sqrt(np.maximum(0.0, 1.0 - cz * cz))
     phi = k * np.pi * (3.0 - np.sqrt(5.0))
     return np.stack([sz * np.cos(phi), sz * np.sin(phi), cz], axis=1).astype(np.float32)
-
-
-def body_capsules(skeleton: Skeleton) -> tuple[NDArray[np.int32], NDArray[np.float32]]:
-    """Bones ``(B, 2)`` int32 (parent, child) and capsule radii ``(B,)`` float32 in metres."""
-    by_joint = {skeleton.index(j): r for r, j in skeleton.roles.items()}
-    h = skeleton.height or 1.75
-    bones, radii = [], []
-    for c, p in enumerate(skeleton.parents):
-        if p < 0 or np.linalg.norm(skeleton.offsets[c]) < 1e-4:
-            continue
-        role = by_joint.get(int(p), "default")
-        bones.append((int(p), c))
-        radii.append(CAPSULE_RADII.get(role, CAPSULE_RADII["default"]) * h / 1.75)
-    return np.asarray(bones, dtype=np.int32), np.asarray(radii, dtype=np.float32)
 
 
 def task_cells(scene: Scene, cell: float) -> tuple[NDArray[np.float32], float]:
@@ -157,7 +117,7 @@ def head_frames(
         end = skeleton.role("head_end")
         centre = positions[:, head] + 0.4 * (positions[:, end] - positions[:, head])
     else:
-        up = (skeleton.height or 1.75) * 0.08
+        up = skeleton.stature * 0.08
         centre = positions[:, head] + np.array([0.0, up, 0.0])
     m = quat_to_matrix(globals_[:, head])
     z = GAZE_LOCAL

@@ -28,14 +28,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.body.skeleton import Skeleton
+from manipret.constants import PENETRATION_TOLERANCE
 from manipret.ik.solve import solve_ik
 from manipret.report.metrics import body_point_joints, body_points
 from manipret.scene.scene import Scene
 
-__all__ = ["resolve_penetration", "PENETRATION_TOLERANCE"]
+__all__ = ["resolve_penetration"]
 
 #: Points deeper than this (m) are pushed out.
-PENETRATION_TOLERANCE = 1e-3
 
 
 def resolve_penetration(

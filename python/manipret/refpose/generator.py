@@ -39,6 +39,7 @@ from manipret.body.gaze import aim_head
 from manipret.body.posture import elbow_hints, hang_arms, turn_bone
 from manipret.body.rotations import quat_from_axis_angle, quat_rotate
 from manipret.body.skeleton import Skeleton
+from manipret.constants import UP
 from manipret.errors import InputError, ModelError
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import solve_ik
@@ -53,7 +54,6 @@ __all__ = [
     "ReferencePoseGenerator",
 ]
 
-UP = np.array([0.0, 1.0, 0.0])
 GENERATOR_INPUTS: tuple[str, ...] = (
     "task_height",
     "normal_forward",
@@ -114,7 +114,7 @@ def pose_features(
     positions : (n, J, 3) world joints (m); globals_ : (n, J, 4) world rotations; edge,
     forward, normal : (3,) the workplace frame (see :class:`manipret.synth.poses.Workplace`)."""
     sk = skeleton
-    h = _body_height(sk)
+    h = sk.stature
     n = positions.shape[0]
     f = forward / np.linalg.norm(forward)
     task_h = np.full(n, edge[1] - floor)
@@ -134,14 +134,6 @@ def pose_features(
     cols.append(_forward_of(positions, sk.role("pelvis"), neck, f))
     cols.append(_forward_of(positions, neck, sk.role("head"), f))
     return x, np.stack(cols, axis=1)
-
-
-def _body_height(sk: Skeleton) -> float:
-    if sk.height is not None:
-        return float(sk.height)
-    # A skeleton read from a file: standing height from the rest pose.
-    pos = sk.forward(sk.rest_rotations(), np.zeros(3, dtype=np.float32))
-    return float(np.ptp(pos[:, 1]) * 1.06)
 
 
 def _residuals(
@@ -274,7 +266,7 @@ class ReferencePoseGenerator:
         Returns ``(rotations (n, J, 4), root_positions (n, 3), residuals)``.
         """
         sk = skeleton
-        h = _body_height(sk)
+        h = sk.stature
         pts = {k: np.atleast_2d(np.asarray(v, dtype=np.float64)) for k, v in hands.items()}
         if not pts:
             raise InputError("generate: at least one hand contact point is needed")

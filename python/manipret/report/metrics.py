@@ -13,7 +13,7 @@ Thresholds (all keyword arguments, defaults here):
   :data:`SLIDE_SPEED` = 0.3 m/s, i.e. 1 cm per frame at 30 fps (``SLIDE_SPEED / fps`` metres
   per frame at other rates);
 * penetration: a frame penetrates when some body point is deeper than
-  :data:`PENETRATION_DEPTH` = 1 mm inside the furniture;
+  :data:`manipret.constants.PENETRATION_TOLERANCE` = 1 mm inside the furniture;
 * joint limits: an Euler angle violates its box when it is more than
   :data:`LIMIT_TOLERANCE` = 1e-4 rad outside (float32 round-off stays far below).
 
@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from manipret.body.rotations import limits_euler
 from manipret.body.skeleton import Skeleton
+from manipret.constants import PENETRATION_TOLERANCE
 from manipret.errors import InputError
 from manipret.io.atomic import atomic_write
 
@@ -41,7 +42,6 @@ __all__ = [
     "STANCE_HEIGHT",
     "STANCE_SPEED",
     "SLIDE_SPEED",
-    "PENETRATION_DEPTH",
     "LIMIT_TOLERANCE",
     "GOALS",
     "bone_length_errors",
@@ -67,7 +67,6 @@ __all__ = [
 STANCE_HEIGHT = 0.05  # m above the floor
 STANCE_SPEED = 0.5  # m/s, horizontal
 SLIDE_SPEED = 0.3  # m/s horizontal = 1 cm/frame at 30 fps
-PENETRATION_DEPTH = 0.001  # m
 LIMIT_TOLERANCE = 1e-4  # rad
 
 #: Goals of issue 5: name → (report field, upper bound, unit).
@@ -434,7 +433,7 @@ class Penetration:
     threshold: float
 
 
-def penetration(signed_distance: ArrayLike, *, depth: float = PENETRATION_DEPTH) -> Penetration:
+def penetration(signed_distance: ArrayLike, *, depth: float = PENETRATION_TOLERANCE) -> Penetration:
     """Penetration from signed distances.
 
     Parameters

@@ -50,10 +50,11 @@ from manipret.body.rotations import quat_from_axis_angle, quat_multiply, quat_sl
 from manipret.body.skeleton import Skeleton
 from manipret.classify.classifier import ManipulationClassifier
 from manipret.classify.features import manipulation_features
+from manipret.constants import PENETRATION_TOLERANCE, UP
 from manipret.errors import InputError
-from manipret.ik.penetration import PENETRATION_TOLERANCE, resolve_penetration
+from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import solve_ik
-from manipret.refpose.generator import ReferencePoseGenerator, _body_height, hand_normal_angle
+from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
 from manipret.report.metrics import QualityReport, body_points, foot_contacts
 from manipret.scene.regions import sample_points
 from manipret.scene.scene import Scene
@@ -70,7 +71,6 @@ __all__ = [
     "CONTACT_KINDS",
 ]
 
-UP = np.array([0.0, 1.0, 0.0])
 CONTACT_KINDS = ("manipulation", "support", "auxiliary")
 
 
@@ -385,7 +385,7 @@ def retarget(
     gen = generator or ReferencePoseGenerator.default()
     sk = motion.skeleton
     n_frames = len(motion)
-    h = _body_height(sk)
+    h = sk.stature
     scale = h / 1.75
 
     src_pos, src_glob = sk.forward(motion.rotations, motion.root_positions, with_globals=True)

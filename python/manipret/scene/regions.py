@@ -32,6 +32,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError
 
+from manipret.constants import UP
 from manipret.errors import SceneError
 from manipret.scene.scene import SCENE_CHECKS, Part, Scene
 
@@ -51,7 +52,6 @@ __all__ = [
 #: Region labels of sample points; ``SamplePoints.region`` indexes this tuple.
 REGION_NAMES: tuple[str, ...] = ("task_plane", "seat", "backrest", "floor", "other")
 
-UP = np.array([0.0, 1.0, 0.0])
 
 #: Task plane: reachable height band above the floor (m) and the largest tilt from up (deg).
 TASK_HEIGHT = (0.4, 1.4)

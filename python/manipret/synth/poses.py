@@ -34,6 +34,7 @@ from manipret.body.rotations import (
     quat_multiply,
 )
 from manipret.body.skeleton import Skeleton
+from manipret.constants import UP
 from manipret.errors import InputError
 from manipret.ik.solve import solve_ik
 from manipret.scene.scene import Part, Scene
@@ -68,8 +69,6 @@ INTERACTION_TYPES: dict[str, bool] = {
     "head_rest": False,
 }
 MANIPULATING = tuple(k for k, v in INTERACTION_TYPES.items() if v)
-
-UP = np.array([0.0, 1.0, 0.0])
 
 
 @dataclass

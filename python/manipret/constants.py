@@ -1,0 +1,19 @@
+"""Constants shared across the pipeline: one place for the up axis, the default body height
+and the contact/penetration tolerance (Y up, metres)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["UP", "DEFAULT_HEIGHT", "PENETRATION_TOLERANCE"]
+
+#: The world's up axis, (3,) float64 (Y up, DESIGN.md §2).
+UP = np.array([0.0, 1.0, 0.0])
+UP.setflags(write=False)
+
+#: Standing height (m) of the default skeleton; sizes "for a 1.75 m body" scale from it.
+DEFAULT_HEIGHT = 1.75
+
+#: Depth (m) below which a body point counts as inside furniture: the push-out's trigger and
+#: the penetration metric's threshold.
+PENETRATION_TOLERANCE = 1e-3
