@@ -15,6 +15,8 @@ from manipret.scene.scene import Scene, data_path
 
 EVAL = data_path("scenes", "eval")
 DOC = data_path("furniture", "EVAL_FURNITURE.md")
+MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "mocap"
+CMU_SCALE = 0.056444
 
 
 @dataclass(frozen=True)
@@ -56,11 +58,12 @@ def test_every_eval_scene_is_checked() -> None:
     targets = {n for n in on_disk if not n.startswith("source_")}
     assert targets == set(TARGETS), "eval scenes and TARGETS differ"
     assert len(targets) >= 8
+    assert on_disk - targets == {*SITS, "source_12_01_walk_desk"}
 
 
 def test_documented() -> None:
     doc = DOC.read_text(encoding="utf-8")
-    for name in TARGETS:
+    for name in [*TARGETS, *SITS, "source_12_01_walk_desk"]:
         assert f"`{name}`" in doc, f"{name} not described in EVAL_FURNITURE.md"
     for folder in sorted(p.parent.name for p in data_path("furniture").glob("*/*.obj")):
         if folder != "synthetic":
@@ -128,3 +131,95 @@ def test_broken_placement_fails(tmp_path: Path, field: str, change: float) -> No
     check_target(src, TARGETS[name])  # the original passes
     with pytest.raises(AssertionError):
         check_target(path, TARGETS[name])
+
+
+# -- source scenes of the real captures ------------------------------------------------------
+
+#: Seat top (m) documented per capture: where the thighs rest in the seated frames.
+SITS: dict[str, tuple[float, float]] = {
+    "source_75_17": (0.23, 0.26),
+    "source_75_18": (0.35, 0.39),
+}
+
+
+def _seat_top(scene: Scene) -> tuple[float, np.ndarray, np.ndarray]:
+    """Top height, XZ min and XZ max of the scene's one seat part."""
+    (k,) = [i for i in scene.parts_with_role("support") if scene.parts[i].name != "floor"]
+    v = scene.parts[k].vertices.astype(np.float64)
+    return float(v[:, 1].max()), v[:, [0, 2]].min(0), v[:, [0, 2]].max(0)
+
+
+def _bvh(take: str) -> Path:
+    path = MOCAP / f"{take}.bvh"
+    if not path.is_file():
+        pytest.skip(f"the shared CMU mocap file {path} is not there (it is never committed)")
+    return path
+
+
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(
+            "source_75_17",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="regions.SEAT_HEIGHT starts at 0.3 m: a 25 cm seat is not found yet "
+                "(issue 10 section 3: seats down to 25 cm count as seats)",
+            ),
+        ),
+        "source_75_18",
+    ],
+)
+def test_sit_seat_is_found(name: str) -> None:
+    scene = Scene.from_file(EVAL / f"{name}.json")
+    seats = scene.support_regions().seats
+    assert seats, f"{name}: support_regions found no seat"
+    top, _, _ = _seat_top(scene)
+    assert abs(seats[0].center[1] - top) < 0.02
+
+
+@pytest.mark.parametrize("name", sorted(SITS))
+def test_sit_seat_under_the_seated_pelvis(name: str) -> None:
+    import manipret as mp
+    from manipret.body.capsules import body_capsules
+
+    scene = Scene.from_file(EVAL / f"{name}.json")
+    top, lo, hi = _seat_top(scene)
+    assert SITS[name][0] <= top <= SITS[name][1], f"seat top at {top:.3f} m"
+    assert len(scene.parts_with_role("task")) == 0
+    motion = mp.load_bvh(_bvh(name.removeprefix("source_")), scale=CMU_SCALE)
+    pos = motion.positions().astype(np.float64)
+    names = list(motion.skeleton.names)
+    hips = pos[:, names.index("Hips"), 1]
+    seated = np.abs(hips - np.median(hips[hips < hips.min() + 0.03])) <= 0.01
+    assert seated.sum() >= 20
+    hip_mid = (pos[:, names.index("LeftUpLeg")] + pos[:, names.index("RightUpLeg")]) / 2
+    c = np.median(hip_mid[seated][:, [0, 2]], axis=0)
+    assert np.all(c > lo + 0.05) and np.all(c < hi - 0.05), "hip joints not above the seat"
+    # The thighs rest on the top: their capsules' lowest point is at the top, within 1 cm.
+    bones, radii = body_capsules(motion.skeleton)
+    r = float(radii[[k for k, (_, b) in enumerate(bones) if names[b] == "LeftLeg"][0]])
+    legs = ["LeftUpLeg", "LeftLeg", "RightUpLeg", "RightLeg"]
+    thigh_low = np.minimum.reduce([pos[:, names.index(n), 1] for n in legs]) - r
+    assert abs(float(np.median(thigh_low[seated])) - top) < 0.01
+    # Standing frames are well above and in front of the seat, not on it.
+    standing = hips > hips.max() - 0.05
+    assert np.all(hips[standing] > top + 0.5)
+
+
+def test_walk_scene_desk_beside_the_path() -> None:
+    import manipret as mp
+
+    scene = Scene.from_file(EVAL / "source_12_01_walk_desk.json")
+    tp = scene.task_plane()
+    assert 0.70 <= tp.center[1] <= 0.74
+    assert [scene.parts[i].name for i in scene.parts_with_role("support")] == ["floor"]
+    motion = mp.load_bvh(_bvh("cmu_12_01_walk"), scale=CMU_SCALE)
+    pos = motion.positions().reshape(-1, 3)
+    desk = Scene([scene.parts[scene.part_index(tp.part)]], floor=None)
+    d = desk.closest_points(pos).distance
+    assert float(d.min()) > 0.25, f"a joint comes within {float(d.min()):.2f} m of the desk"
+    # Beside the path, not across it: the walk's root passes the desk along its length.
+    root = motion.root_positions
+    z0, z1 = tp.polygon[:, 2].min(), tp.polygon[:, 2].max()
+    assert root[:, 2].min() < z0 and root[:, 2].max() > z1
