@@ -132,7 +132,7 @@ def test_default_generator_keeps_the_seat_and_stays_out_of_the_furniture(height,
     """Shipped model, unseen heights and tilts: hands on their points, a seated pelvis on the
     seat (the IK may not drag it toward the hands), no bone deeper than 1 cm in the furniture.
     These cases once put a thigh 2.5 cm into a stool and a forearm 1.3 cm into a desk."""
-    from manipret.report.metrics import body_points
+    from manipret.body.points import body_points
     from manipret.training import _seat_for
 
     wp = synthetic_workplace(height, tilt, _seat_for(height))

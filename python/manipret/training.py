@@ -254,7 +254,7 @@ def train_generator(
 def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[float, float]:
     """Worst hand contact error (m) and deepest penetration (m) of generated poses on unseen
     workplaces (desk heights between the training ones, tilts 7.5° and 22.5°)."""
-    from manipret.report.metrics import body_points
+    from manipret.body.points import body_points
 
     people = participants(10, seed=seed)
     rng = np.random.default_rng(seed + 7)

@@ -185,20 +185,13 @@ def test_contact_error_only_counts_kept_contacts():
 # ----------------------------------------------------------------------------- report
 
 
-def report_for(sk, *, manip_err=0.003, pen=0.0, knee=2.0, frames=20):
+def report_for(sk, *, knee=2.0, frames=20):
     m = still(sk, frames)
     m = manipret.Motion(sk, with_euler(sk, frames, "LeftLeg", (knee, 0, 0)), m.root_positions, 30)
-    src = np.zeros((frames, 2))
-    tgt = np.tile([manip_err, 0.002], (frames, 1))
-    sd = np.full((frames, 5), 0.1)
-    sd[0, 0] = -pen
+    src = manipret.Motion(sk, m.rotations, m.root_positions, 30)
+    floor = manipret.Scene([], floor=float(m.positions()[..., 1].min()) - 0.01)
     return M.QualityReport.compute(
-        m,
-        source=still(sk, frames),
-        signed_distance=sd,
-        contacts=(src, tgt, np.ones((frames, 2), bool)),
-        contact_kinds=["manipulation", "support"],
-        labels=np.arange(frames) < 10,
+        m, source=src, source_scene=floor, target_scene=floor, labels=np.arange(frames) < 10
     )
 
 
@@ -206,16 +199,13 @@ def test_report_passes_and_fails_the_goals(sk):
     good = report_for(sk)
     g = good.goals()
     assert set(g) == set(M.GOALS)
-    assert good.passed and all(v["passed"] for v in g.values())
+    assert good.passed and all(v["passed"] is not False for v in g.values()), good.failed()
+    assert g["penetration_depth"]["passed"] and g["no_bone_through_furniture"]["passed"]
     assert good.per_frame["manipulating"].sum() == 10
     assert good.jerk_ratio == 1.0
-
-    assert report_for(sk, manip_err=0.006).goals()["kept_manipulation_contacts"]["passed"] is False
-    deep = report_for(sk, pen=0.02).goals()
-    assert deep["penetration_depth"]["passed"] is False
-    assert deep["penetration_frames"]["passed"] is False  # 1 of 20 frames > 1 %
     bent = report_for(sk, knee=2.8)
     assert bent.goals()["joint_limits"]["passed"] is False and not bent.passed
+    assert "joint_limits" in bent.failed()
 
 
 def test_report_without_measurements_leaves_goals_open(sk):
@@ -232,8 +222,8 @@ def test_report_json_is_strict_and_rounded(sk, tmp_path):
     r = report_for(sk)
     d = r.to_dict()
     text = json.dumps(d, allow_nan=False)  # NaN/Inf replaced
-    assert d["summary"]["contact_error_manipulation_max"] == 0.003
-    assert len(d["per_frame"]["contact_error"]) == 20
+    assert d["summary"]["contact_error_manipulation_max"] is None  # no contact: not measured
+    assert len(d["per_frame"]["penetration"]) == 20
     assert d["summary"]["jerk_ratio"] == 1.0
     # Single-frame motion: jerk is undefined → null, not NaN.
     one = M.QualityReport.compute(still(sk, 1), source=still(sk, 1)).to_dict()

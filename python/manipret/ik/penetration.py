@@ -1,6 +1,6 @@
 """Taking the body out of furniture: push-out rounds of the prioritised IK.
 
-Body points along the bones (:func:`manipret.report.metrics.body_points`, the bone axes: no capsule
+Body points along the bones (:func:`manipret.body.points.body_points`, the bone axes: no capsule
 radius) that lie inside the furniture, or within a few millimetres of it, get an IK target
 ``margin`` outside, one priority level below the contacts:
 
@@ -27,10 +27,10 @@ from collections.abc import Mapping
 import numpy as np
 from numpy.typing import NDArray
 
+from manipret.body.points import body_point_joints, body_points
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
 from manipret.ik.solve import solve_ik
-from manipret.report.metrics import body_point_joints, body_points
 from manipret.scene.scene import Scene
 
 __all__ = ["resolve_penetration"]

@@ -46,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.body.motion import Motion
+from manipret.body.points import body_points, foot_contacts
 from manipret.body.rotations import quat_from_axis_angle, quat_multiply, quat_slerp
 from manipret.body.skeleton import Skeleton
 from manipret.classify.classifier import ManipulationClassifier
@@ -55,7 +56,7 @@ from manipret.errors import InputError
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import solve_ik
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
-from manipret.report.metrics import QualityReport, body_points, foot_contacts
+from manipret.report.metrics import QualityReport
 from manipret.scene.regions import sample_points
 from manipret.scene.scene import Scene
 from manipret.synth.poses import workplace_of
@@ -696,7 +697,7 @@ def retarget(
 
     # Contacts and the quality report.
     out_pos = result_motion.positions()
-    contacts, c_src, c_tgt, c_kept, c_kind = _contact_table(
+    contacts, *_ = _contact_table(
         out_pos,
         src_dist,
         src_part,
@@ -709,16 +710,14 @@ def retarget(
         labels,
         kind_of,
     )
-    pts = body_points(sk, out_pos)
-    sd = target.closest_points(pts.reshape(-1, 3)).signed_distance.reshape(n_frames, -1)
+    # The report measures the poses against the furniture itself (capsules, surfaces): it
+    # takes from the run only which contacts were kept.
     report = QualityReport.compute(
         result_motion,
         source=motion,
-        floor=target.floor,
-        source_floor=source.floor,
-        signed_distance=sd,
-        contacts=(c_src, c_tgt, c_kept),
-        contact_kinds=c_kind,
+        source_scene=source,
+        target_scene=target,
+        contacts=contacts,
         labels=labels,
     )
     return RetargetResult(result_motion, labels, scores, raw, contacts, report, corr, src_pos)
