@@ -45,10 +45,19 @@ from manipret.body.motion import Motion
 from manipret.body.roles import REQUIRED_ROLES, find_roles
 from manipret.body.rotations import quat_multiply, quat_normalize, quat_to_matrix
 from manipret.body.skeleton import Skeleton
-from manipret.errors import BvhError, SkeletonError
+from manipret.errors import BvhError, InputError
 from manipret.io.atomic import atomic_write
 
-__all__ = ["load_bvh", "save_bvh", "CHANNEL_NAMES", "MAX_FRAMES"]
+__all__ = [
+    "load_bvh",
+    "save_bvh",
+    "CHANNEL_NAMES",
+    "MAX_FRAMES",
+    "MAX_JOINTS",
+    "MAX_DEPTH",
+    "MAX_SAMPLES",
+    "MAX_LENGTH",
+]
 
 #: The six channel names BVH knows (case as written; matched case-insensitively on read).
 CHANNEL_NAMES: tuple[str, ...] = (
@@ -65,6 +74,22 @@ _AXIS = {"X": 0, "Y": 1, "Z": 2}
 #: A Frames count above this is refused before anything is allocated (about 2.3 days at 120 fps).
 MAX_FRAMES = 24_000_000
 
+#: More joints (End Sites included) than this are refused while the HIERARCHY is read.
+MAX_JOINTS = 10_000
+
+#: A joint nested deeper than this (the root is at depth 0) is refused.
+MAX_DEPTH = 1_000
+
+#: ``Frames × joints`` above this is refused before the motion arrays are allocated (the
+#: float32 rotations then stay under 512 MiB: 2 hours at 120 fps for a 38-joint CMU rig).
+MAX_SAMPLES = 2**25
+
+#: Largest length (metres, after ``scale``) an OFFSET or a position channel may have.
+MAX_LENGTH = 1e5
+
+#: Frame rates outside this range (frames per second) are refused.
+FPS_RANGE = (1e-3, 1e5)
+
 _DEFAULT_ROOT = ("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")
 _DEFAULT_JOINT = ("Zrotation", "Yrotation", "Xrotation")
 _NUM_RE = re.compile(r"^[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
@@ -77,6 +102,7 @@ class _Node:
     line: int
     end_site: bool
     offset: tuple[float, float, float] | None = None
+    offset_line: int = 0
     channels: tuple[str, ...] | None = None
     children: list[int] = field(default_factory=list)
 
@@ -87,6 +113,8 @@ class _Parser:
     def __init__(self, source: str, lines: list[str]) -> None:
         self.source = source
         self.lines = lines
+        self.names: set[str] = set()
+        self.depth: list[int] = []  # per node, 0 for the root
 
     def fail(self, line: int, problem: str) -> BvhError:
         return BvhError(f"{self.source}:{line}: {problem}")
@@ -94,6 +122,8 @@ class _Parser:
     def number(self, tok: str, line: int, what: str) -> float:
         if not _NUM_RE.match(tok) or not np.isfinite(float(tok)):
             raise self.fail(line, f"{what}: {tok!r} is not a (finite) number")
+        if abs(float(tok)) > 1e30:
+            raise self.fail(line, f"{what}: {tok!r} is out of range (|x| > 1e30)")
         return float(tok)
 
     def statements(self) -> tuple[list[tuple[int, list[str]]], int]:
@@ -175,6 +205,7 @@ class _Parser:
                     raise self.fail(line, f"OFFSET needs 3 numbers, got {len(st) - 1}")
                 x, y, z = (self.number(t, line, "OFFSET") for t in st[1:])
                 node.offset = (x, y, z)
+                node.offset_line = line
             elif ukey == "CHANNELS":
                 node = self._open(stack, nodes, line, key)
                 node.channels = self._channels(node, st, line)
@@ -205,18 +236,23 @@ class _Parser:
         return nodes[stack[-1]]
 
     def _add(self, nodes: list[_Node], node: _Node) -> None:
-        if any(n.name == node.name for n in nodes):
+        if node.name in self.names:
             raise self.fail(node.line, f"duplicate joint name {node.name!r}")
+        if len(nodes) >= MAX_JOINTS:
+            raise self.fail(node.line, f"more than {MAX_JOINTS} joints (End Sites included)")
+        depth = self.depth[node.parent] + 1 if node.parent >= 0 else 0
+        if depth > MAX_DEPTH:
+            raise self.fail(node.line, f"joints nested more than {MAX_DEPTH} deep")
         if node.parent >= 0:
             nodes[node.parent].children.append(len(nodes))
         nodes.append(node)
+        self.names.add(node.name)
+        self.depth.append(depth)
 
-    @staticmethod
-    def _end_name(nodes: list[_Node], parent: int) -> str:
-        taken = {n.name for n in nodes}
+    def _end_name(self, nodes: list[_Node], parent: int) -> str:
         base = f"{nodes[parent].name}_End"
         name, k = base, 1
-        while name in taken:
+        while name in self.names:
             k += 1
             name = f"{base}{k}"
         return name
@@ -226,7 +262,7 @@ class _Parser:
             raise self.fail(line, "an End Site has no CHANNELS")
         if node.channels is not None:
             raise self.fail(line, f"a second CHANNELS line for {node.name!r}")
-        if len(st) < 2 or not st[1].isdigit():
+        if len(st) < 2 or not re.fullmatch(r"[0-9]+", st[1]):
             got = st[1] if len(st) > 1 else "nothing"
             raise self.fail(line, f"CHANNELS must be followed by a count, got {got!r}")
         n = int(st[1])
@@ -276,8 +312,13 @@ def _header(parser: _Parser, lines: list[str], start: int) -> tuple[int, float, 
         raise parser.fail(line, f"Frames: {frames} is absurd (more than {MAX_FRAMES})")
     tok, line = found["time"]
     ft = parser.number(tok, line, "Frame Time")
-    if not (ft > 0 and np.isfinite(ft)):
-        raise parser.fail(line, f"Frame Time: {tok} must be a positive number of seconds")
+    lo, hi = FPS_RANGE
+    if not (1.0 / hi <= ft <= 1.0 / lo):
+        raise parser.fail(
+            line,
+            f"Frame Time: {tok} must be a positive number of seconds, {1.0 / hi:g} to {1.0 / lo:g} "
+            f"({lo:g} to {hi:g} frames per second)",
+        )
     return frames, ft, i
 
 
@@ -381,39 +422,107 @@ def load_bvh(
     nodes, motion_index = parser.hierarchy()
     frames, frame_time, data_start = _header(parser, lines, motion_index)
     n_channels = sum(len(n.channels or ()) for n in nodes)
+    if n_channels == 0:
+        raise parser.fail(
+            motion_index + 1, "no joint has CHANNELS: the file holds no motion to read"
+        )
+    if frames * len(nodes) > MAX_SAMPLES:
+        raise parser.fail(
+            motion_index + 2,
+            f"Frames: {frames} × {len(nodes)} joints is more than {MAX_SAMPLES} joint samples",
+        )
     values = _data(parser, lines, data_start, frames, n_channels)
+    s = 1.0 if scale is None else float(scale)
+    _check_lengths(parser, nodes, values, s, data_start, lines)
+    try:
+        return _build(source, nodes, values, frames, frame_time, scale, roles, require_roles)
+    except InputError as e:  # Skeleton/Motion checks: say which file
+        raise type(e)(f"{source}: {e}") from None
 
+
+def _check_lengths(
+    parser: _Parser,
+    nodes: list[_Node],
+    values: NDArray[np.float64],
+    s: float,
+    data_start: int,
+    lines: list[str],
+) -> None:
+    """Refuse OFFSETs and position channels longer than :data:`MAX_LENGTH` metres."""
+    for n in nodes:
+        assert n.offset is not None
+        if max(abs(x) for x in n.offset) * s > MAX_LENGTH:
+            raise parser.fail(
+                n.offset_line, f"OFFSET of {n.name!r} is over {MAX_LENGTH:g} m (× scale {s:g})"
+            )
+    cols = [c.endswith("position") for n in nodes for c in (n.channels or ())]
+    if any(cols):
+        big = np.abs(values[:, np.array(cols)]).max(axis=1) * s > MAX_LENGTH
+        if big.any():
+            r = int(np.flatnonzero(big)[0])
+            raise parser.fail(
+                _frame_line(lines, data_start, r),
+                f"frame {r}: a position channel is over {MAX_LENGTH:g} m (× scale {s:g})",
+            )
+
+
+def _frame_line(lines: list[str], start: int, frame: int) -> int:
+    """1-based line number of data frame ``frame`` (blank lines skipped)."""
+    seen = -1
+    for i in range(start, len(lines)):
+        if lines[i].strip():
+            seen += 1
+            if seen == frame:
+                return i + 1
+    return len(lines)
+
+
+def _build(
+    source: str,
+    nodes: list[_Node],
+    values: NDArray[np.float64],
+    frames: int,
+    frame_time: float,
+    scale: float | None,
+    roles: Mapping[str, str] | None,
+    require_roles: bool,
+) -> Motion:
     s = 1.0 if scale is None else float(scale)
     j = len(nodes)
     offsets = np.array([n.offset for n in nodes], dtype=np.float64) * s
-    quats = np.zeros((frames, j, 4))
+    quats = np.zeros((frames, j, 4), dtype=np.float32)
     quats[..., 3] = 1.0
-    local = np.broadcast_to(offsets, (frames, j, 3)).copy()
-    moved = np.zeros(j, dtype=bool)
+    root_positions = np.zeros((frames, 3), dtype=np.float32)
+    moved = [any(c.endswith("position") for c in (n.channels or ())) for n in nodes]
+    joint_offsets = None
+    if any(moved[1:]):
+        joint_offsets = np.empty((frames, j, 3), dtype=np.float32)
+        joint_offsets[:] = offsets.astype(np.float32)
     col = 0
     for k, node in enumerate(nodes):
         axes, cols = "", []
+        local = np.broadcast_to(offsets[k], (frames, 3)).copy() if moved[k] else None
         for c in node.channels or ():
             if c.endswith("position"):
-                local[:, k, _AXIS[c[0]]] = values[:, col] * s
-                moved[k] = True
+                assert local is not None
+                local[:, _AXIS[c[0]]] = values[:, col] * s
             else:
                 axes += c[0]
                 cols.append(col)
             col += 1
         if axes:
             quats[:, k] = _compose(values[:, cols], axes)
-    root_positions = local[:, 0].copy() if moved[0] else np.zeros((frames, 3))
+        if local is not None and k == 0:
+            root_positions[:] = local
+        elif local is not None and joint_offsets is not None:
+            joint_offsets[:, k] = local
     if moved[0]:
         offsets[0] = 0.0
-        local[:, 0] = 0.0
-    joint_offsets = local if moved[1:].any() else None
+        if joint_offsets is not None:
+            joint_offsets[:, 0] = 0.0
 
     names = [n.name for n in nodes]
-    try:
-        found = find_roles(names, roles, required=REQUIRED_ROLES if require_roles else ())
-    except SkeletonError as e:
-        raise SkeletonError(f"{source}: {e}") from None
+    found = find_roles(names, roles, required=REQUIRED_ROLES if require_roles else ())
     skeleton = Skeleton(
         names,
         [n.parent for n in nodes],
@@ -432,15 +541,9 @@ def load_bvh(
             f"{source}: the rest skeleton is {height:.3g} units tall; load_bvh took them as "
             "metres (scale=None). Pass scale= (CMU: 0.056444, centimetres: 0.01) if not.",
             UserWarning,
-            stacklevel=2,
+            stacklevel=3,
         )
-    return Motion(
-        skeleton,
-        quats.astype(np.float32),
-        root_positions.astype(np.float32),
-        fps,
-        joint_offsets=None if joint_offsets is None else joint_offsets.astype(np.float32),
-    )
+    return Motion(skeleton, quats, root_positions, fps, joint_offsets=joint_offsets)
 
 
 def _rest_height(skeleton: Skeleton) -> float:
@@ -626,8 +729,17 @@ def save_bvh(
     offs = sk.offsets.astype(np.float64) * inv
     out = ["HIERARCHY"]
 
-    def write(k: int, depth: int) -> None:
-        pad = "\t" * depth
+    depth = np.zeros(len(sk), dtype=np.int64)
+    for k in order[1:]:
+        depth[k] = depth[int(sk.parents[k])] + 1
+    # Iterative pre-order with explicit closing braces (deep rigs overflow a recursive writer).
+    todo: list[tuple[int, bool]] = [(0, False)]
+    while todo:
+        k, closing = todo.pop()
+        pad = "\t" * int(depth[k])
+        if closing:
+            out.append(f"{pad}}}")
+            continue
         if as_end[k]:
             out.append(f"{pad}End Site")
         else:
@@ -639,11 +751,9 @@ def save_bvh(
         out.append(f"{pad}\tOFFSET {' '.join(_length_strings(off, target, float(scale)))}")
         if not as_end[k]:
             out.append(f"{pad}\tCHANNELS {len(chans[k])} {' '.join(chans[k])}".rstrip())
-        for c in children[k]:
-            write(c, depth + 1)
-        out.append(f"{pad}}}")
+        todo.append((k, True))
+        todo.extend((c, False) for c in reversed(children[k]))
 
-    write(0, 0)
     f = len(motion)
     columns: list[list[str]] = []
     root_world = (motion.root_positions.astype(np.float64) + sk.offsets[0]) * inv
