@@ -19,8 +19,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
+import struct
+import tokenize
 import zipfile
+import zlib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -31,6 +35,7 @@ from numpy.typing import NDArray
 
 from manipret.errors import ModelError
 from manipret.io.atomic import atomic_write
+from manipret.io.jsonfile import read_json
 
 __all__ = [
     "FORMAT_NAME",
@@ -40,12 +45,33 @@ __all__ = [
     "default_model_path",
     "save_model",
     "load_model",
+    "MAX_ARRAY_BYTES",
 ]
 
 FORMAT_NAME = "manipret-model"
 FORMAT_VERSION = 1
 # Only plain numeric arrays are stored.
 _DTYPES = ("float64", "float32", "int64", "int32", "bool")
+
+#: The arrays of one model may hold at most this many bytes (decompressed), checked against
+#: the manifest before the NPZ is decompressed.
+MAX_ARRAY_BYTES = 256 * 2**20
+_MAX_NPY_HEADER = 10_000
+# What a damaged NPZ can raise from zipfile, zlib and numpy's header parser.
+_NPZ_ERRORS = (
+    OSError,
+    ValueError,
+    EOFError,
+    KeyError,
+    zipfile.BadZipFile,
+    zlib.error,
+    NotImplementedError,
+    RuntimeError,
+    SyntaxError,
+    tokenize.TokenError,
+    struct.error,
+    OverflowError,
+)
 
 
 @dataclass
@@ -161,16 +187,7 @@ def load_model(path: str | os.PathLike[str], kind: str | None = None) -> ModelFi
     Raises ModelError (naming the file and the field) on any inconsistency.
     """
     jpath, npath = model_paths(path)
-    try:
-        text = jpath.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ModelError(f"{jpath}: model file not found") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ModelError(f"{jpath}: cannot read the model file: {e}") from e
-    try:
-        doc = json.loads(text)
-    except json.JSONDecodeError as e:
-        raise ModelError(f"{jpath}: not valid JSON (truncated?): {e}") from e
+    doc = read_json(jpath, ModelError, str(jpath), "model file")
     if not isinstance(doc, dict):
         raise ModelError(f"{jpath}: the top level is not a JSON object")
     fmt = _field(doc, "format", str, jpath)
@@ -188,39 +205,8 @@ def load_model(path: str | os.PathLike[str], kind: str | None = None) -> ModelFi
     manifest = _field(doc, "arrays", dict, jpath)
     hyper = _field(doc, "hyperparameters", dict, jpath)
     meta = _field(doc, "metadata", dict, jpath)
-
-    try:
-        with np.load(npath, allow_pickle=False) as z:
-            raw = {name: z[name] for name in z.files}
-    except FileNotFoundError:
-        raise ModelError(f"{npath}: array file not found (it goes with {jpath.name})") from None
-    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as e:
-        raise ModelError(f"{npath}: cannot read the arrays (truncated or not an NPZ?): {e}") from e
-
-    missing = sorted(set(manifest) - set(raw))
-    extra = sorted(set(raw) - set(manifest))
-    if missing:
-        raise ModelError(f"{npath}: array {missing[0]!r} listed in {jpath.name} is missing")
-    if extra:
-        raise ModelError(f"{npath}: array {extra[0]!r} is not listed in {jpath.name}")
-    arrays: dict[str, NDArray[Any]] = {}
-    for name, entry in manifest.items():
-        a = raw[name]
-        where = f"{jpath}: arrays.{name}"
-        if not isinstance(entry, dict):
-            raise ModelError(f"{where}: manifest entry is not an object")
-        shape, dtype, sha = entry.get("shape"), entry.get("dtype"), entry.get("sha256")
-        if not isinstance(shape, list) or not isinstance(dtype, str) or not isinstance(sha, str):
-            raise ModelError(f"{where}: manifest entry needs shape, dtype and sha256")
-        if dtype not in _DTYPES or a.dtype.name != dtype:
-            raise ModelError(f"{where}: dtype is {a.dtype.name} in {npath.name}, manifest {dtype}")
-        if list(a.shape) != shape:
-            raise ModelError(f"{where}: shape is {list(a.shape)} in {npath.name}, manifest {shape}")
-        if _digest(a) != sha:
-            raise ModelError(f"{where}: SHA-256 mismatch, {npath.name} was modified or corrupted")
-        if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
-            raise ModelError(f"{where}: holds NaN or infinite values")
-        arrays[name] = a
+    specs = _manifest(manifest, jpath)
+    arrays = _read_arrays(npath, jpath, specs)
     sk = doc.get("sklearn_version")
     mv = doc.get("manipret_version")
     return ModelFile(
@@ -232,3 +218,103 @@ def load_model(path: str | os.PathLike[str], kind: str | None = None) -> ModelFi
         manipret_version=mv if isinstance(mv, str) else None,
         path=jpath,
     )
+
+
+def _manifest(
+    manifest: Mapping[str, Any], jpath: Path
+) -> dict[str, tuple[tuple[int, ...], str, str]]:
+    """``name → (shape, dtype, sha256)`` from the manifest, checked, with the total size capped
+    at :data:`MAX_ARRAY_BYTES` before anything is decompressed."""
+    out: dict[str, tuple[tuple[int, ...], str, str]] = {}
+    total = 0
+    for name, entry in manifest.items():
+        where = f"{jpath}: arrays.{name}"
+        if not isinstance(entry, dict):
+            raise ModelError(f"{where}: manifest entry is not an object")
+        shape, dtype, sha = entry.get("shape"), entry.get("dtype"), entry.get("sha256")
+        if not isinstance(shape, list) or not isinstance(dtype, str) or not isinstance(sha, str):
+            raise ModelError(f"{where}: manifest entry needs shape, dtype and sha256")
+        if len(shape) > 8 or not all(
+            isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= MAX_ARRAY_BYTES
+            for n in shape
+        ):
+            raise ModelError(f"{where}: shape {shape!r} is not a list of at most 8 sizes")
+        if dtype not in _DTYPES:
+            raise ModelError(f"{where}: dtype {dtype!r} is not one of {_DTYPES}")
+        total += math.prod(shape) * np.dtype(dtype).itemsize
+        if total > MAX_ARRAY_BYTES:
+            raise ModelError(
+                f"{where}: the arrays add up to more than {MAX_ARRAY_BYTES} bytes, the limit"
+            )
+        out[name] = (tuple(shape), dtype, sha)
+    return out
+
+
+def _read_arrays(
+    npath: Path, jpath: Path, specs: Mapping[str, tuple[tuple[int, ...], str, str]]
+) -> dict[str, NDArray[Any]]:
+    """The arrays of the NPZ, each checked against its manifest entry (declared size and NPY
+    header before its data is decompressed, then the SHA-256 and finiteness)."""
+    try:
+        with zipfile.ZipFile(npath) as z:
+            infos = {i.filename: i for i in z.infolist()}
+            names = {n[: -len(".npy")] for n in infos if n.endswith(".npy")}
+            if len(names) != len(infos):
+                odd = sorted(n for n in infos if not n.endswith(".npy"))[0]
+                raise ModelError(f"{npath}: member {odd!r} is not an .npy array")
+            missing, extra = sorted(set(specs) - names), sorted(names - set(specs))
+            if missing:
+                raise ModelError(f"{npath}: array {missing[0]!r} listed in {jpath.name} is missing")
+            if extra:
+                raise ModelError(f"{npath}: array {extra[0]!r} is not listed in {jpath.name}")
+            return {
+                name: _read_array(z, infos[name + ".npy"], spec, npath, f"{jpath}: arrays.{name}")
+                for name, spec in specs.items()
+            }
+    except FileNotFoundError:
+        raise ModelError(f"{npath}: array file not found (it goes with {jpath.name})") from None
+    except _NPZ_ERRORS as e:
+        raise ModelError(
+            f"{npath}: cannot read the arrays (truncated or not an NPZ?): {type(e).__name__}: {e}"
+        ) from None
+
+
+def _read_array(
+    z: zipfile.ZipFile,
+    info: zipfile.ZipInfo,
+    spec: tuple[tuple[int, ...], str, str],
+    npath: Path,
+    where: str,
+) -> NDArray[Any]:
+    shape, dtype, sha = spec
+    nbytes = math.prod(shape) * np.dtype(dtype).itemsize
+    if info.file_size > nbytes + _MAX_NPY_HEADER:
+        raise ModelError(
+            f"{where}: {info.file_size} bytes in {npath.name}, the manifest's {shape} {dtype} "
+            f"needs {nbytes}"
+        )
+    with z.open(info) as f:
+        version = np.lib.format.read_magic(f)
+        if version == (1, 0):
+            header = np.lib.format.read_array_header_1_0
+        elif version == (2, 0):
+            header = np.lib.format.read_array_header_2_0
+        else:
+            raise ModelError(f"{where}: unknown NPY format version {version}")
+        hshape, fortran, hdtype = header(f, max_header_size=_MAX_NPY_HEADER)
+        if hdtype.hasobject or hdtype.name != dtype or hdtype.byteorder == ">":
+            raise ModelError(f"{where}: dtype is {hdtype} in {npath.name}, manifest {dtype}")
+        if tuple(hshape) != shape:
+            raise ModelError(
+                f"{where}: shape is {list(hshape)} in {npath.name}, manifest {list(shape)}"
+            )
+        data = f.read(nbytes + 1)
+    if len(data) != nbytes:
+        raise ModelError(f"{where}: {len(data)} data bytes in {npath.name}, expected {nbytes}")
+    a = np.frombuffer(data, dtype=hdtype).reshape(shape, order="F" if fortran else "C")
+    a = np.ascontiguousarray(a).copy()
+    if _digest(a) != sha:
+        raise ModelError(f"{where}: SHA-256 mismatch, {npath.name} was modified or corrupted")
+    if a.dtype.kind == "f" and not np.all(np.isfinite(a)):
+        raise ModelError(f"{where}: holds NaN or infinite values")
+    return a
