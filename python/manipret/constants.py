@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["UP", "DEFAULT_HEIGHT", "PENETRATION_TOLERANCE"]
+__all__ = ["UP", "DEFAULT_HEIGHT", "PENETRATION_TOLERANCE", "MAX_COORDINATE"]
 
 #: The world's up axis, (3,) float64 (Y up, DESIGN.md §2).
 UP = np.array([0.0, 1.0, 0.0])
@@ -17,3 +17,7 @@ DEFAULT_HEIGHT = 1.75
 #: Depth (m) below which a body point counts as inside furniture: the push-out's trigger and
 #: the penetration metric's threshold.
 PENETRATION_TOLERANCE = 1e-3
+
+#: Largest coordinate or length (m) a file may give (BVH offsets and positions, scene
+#: vertices after units and scale): far beyond any room, far below float32 overflow.
+MAX_COORDINATE = 1e5

@@ -117,7 +117,7 @@ def test_unsupported_compression_is_a_model_error(model):
     [
         ("[" * 100_000 + "]" * 100_000, "not valid JSON: nested more than"),
         ('{"format": ' + "9" * 5000 + "}", "not valid JSON"),
-        ('{"format": NaN}', "not valid JSON"),
+        ('{"format": NaN}', "field 'format' has the wrong type"),
         (b"\xff\xfe{}", "not UTF-8"),
     ],
 )

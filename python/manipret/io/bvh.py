@@ -45,6 +45,7 @@ from manipret.body.motion import Motion
 from manipret.body.roles import REQUIRED_ROLES, find_roles
 from manipret.body.rotations import quat_multiply, quat_normalize, quat_to_matrix
 from manipret.body.skeleton import Skeleton
+from manipret.constants import MAX_COORDINATE
 from manipret.errors import BvhError, InputError
 from manipret.io.atomic import atomic_write
 
@@ -85,7 +86,7 @@ MAX_DEPTH = 1_000
 MAX_SAMPLES = 2**25
 
 #: Largest length (metres, after ``scale``) an OFFSET or a position channel may have.
-MAX_LENGTH = 1e5
+MAX_LENGTH = MAX_COORDINATE
 
 #: Frame rates outside this range (frames per second) are refused.
 FPS_RANGE = (1e-3, 1e5)

@@ -34,7 +34,7 @@ def read_json(path: Path, error: type[InputError], where: str, what: str = "file
     """The parsed JSON document of ``path``; ``error(f"{where}: …")`` on any problem.
 
     Refuses files over :data:`MAX_JSON_BYTES`, nesting deeper than :data:`MAX_JSON_DEPTH`,
-    text that is not UTF-8, invalid JSON, NaN/Infinity and integers too long for Python to
+    text that is not UTF-8, invalid JSON and integers too long for Python to
     convert (all as ``error``, never ``RecursionError`` or a bare ``ValueError``). ``what``
     names the file in "… not found".
     """
@@ -54,12 +54,9 @@ def read_json(path: Path, error: type[InputError], where: str, what: str = "file
     if _depth(text) > MAX_JSON_DEPTH:
         raise error(f"{where}: not valid JSON: nested more than {MAX_JSON_DEPTH} deep")
 
-    def no_constant(name: str) -> Any:
-        raise ValueError(f"{name} is not a JSON number")
-
     try:
-        return json.loads(text, parse_constant=no_constant)
+        return json.loads(text)
     except json.JSONDecodeError as e:
         raise error(f"{where}: not valid JSON (truncated?): {e}") from None
-    except (ValueError, RecursionError) as e:  # int digit limit, NaN, ...
+    except (ValueError, RecursionError) as e:  # the int digit limit
         raise error(f"{where}: not valid JSON: {e}") from None

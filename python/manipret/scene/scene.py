@@ -25,10 +25,8 @@ given in scene coordinates (units and up axis of the file).
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,7 +36,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from manipret.errors import InputError, SceneError
-from manipret.io.atomic import atomic_write
 
 if TYPE_CHECKING:  # surfaces imports this module; import it lazily at run time
     from manipret.scene.regions import SamplePoints, SupportRegions, TaskPlane
@@ -160,7 +157,7 @@ class Part:
                     f"part {name!r}: field 'transform': expected a finite (4, 4) matrix"
                 )
             v = v @ m[:3, :3].T + m[:3, 3]
-        bad = ~np.all(np.isfinite(v), axis=1)
+        bad = ~(np.abs(v) <= np.finfo(np.float32).max).all(axis=1)  # NaN, Inf, float32 overflow
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise SceneError(
@@ -521,194 +518,24 @@ class Scene:
     # -- files --------------------------------------------------------------------------
 
     @classmethod
-    def from_file(cls, path: str | os.PathLike[str]) -> Scene:
-        """Read a scene JSON file (schema in the module docstring); meshes relative to it."""
-        return _read_scene(Path(path))
+    def from_file(
+        cls, path: str | os.PathLike[str], *, mesh_root: str | os.PathLike[str] | None = None
+    ) -> Scene:
+        """Read a scene JSON file (schema in the module docstring); meshes relative to it.
+
+        mesh_root : the folder mesh paths must resolve into (``None``: the scene file's own
+            folder; the package's data folder for the bundled scenes). See
+            :func:`manipret.io.scenefile.read_scene`.
+        """
+        from manipret.io.scenefile import read_scene  # io.scenefile builds Scenes
+
+        return read_scene(Path(path), mesh_root)
 
     def to_file(self, path: str | os.PathLike[str]) -> None:
         """Write the scene as JSON, atomically, with every part's world-space mesh as binary
         PLY in ``<stem>_meshes/`` next to it (units m, up y, position 0, yaw 0, scale 1), so
         that :meth:`from_file` gives back the same vertices and faces bit for bit. An automatic
         floor is written as the ``floor`` height, not as a mesh."""
-        _write_scene(self, Path(path))
+        from manipret.io.scenefile import write_scene
 
-
-# -- reading ---------------------------------------------------------------------------------
-
-_TOP_KEYS = {"name", "units", "up", "floor", "parts", "description"}
-_PART_KEYS = {"name", "role", "mesh", "position", "yaw_deg", "scale", "task_plane", "description"}
-
-
-def _is_num(x: object) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _read_scene(path: Path) -> Scene:
-    src = f"scene file '{path}'"
-
-    def fail(msg: str, part: str | None = None, fld: str | None = None) -> SceneError:
-        where = src + (f": part {part!r}" if part is not None else "")
-        where += f": field {fld!r}" if fld is not None else ""
-        return SceneError(f"{where}: {msg}")
-
-    if not path.is_file():
-        raise fail("file not found")
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise fail(f"not valid JSON: {e}") from None
-    if not isinstance(doc, dict):
-        raise fail(f"expected a JSON object at the top, got {type(doc).__name__}")
-    extra = set(doc) - _TOP_KEYS
-    if extra:
-        raise fail(f"unknown keys {sorted(extra)}; expected some of {sorted(_TOP_KEYS)}")
-    units = doc.get("units", "m")
-    if units not in UNITS:
-        raise fail(f"unknown unit {units!r}; expected one of {list(UNITS)}", fld="units")
-    scale_m = UNITS[units]
-    up = doc.get("up", "y")
-    if up not in ("y", "z"):
-        raise fail(f"unknown up axis {up!r}; expected 'y' or 'z'", fld="up")
-    floor = doc.get("floor", 0.0)
-    if floor is not None and not _is_num(floor):
-        raise fail(f"expected a number or null, got {floor!r}", fld="floor")
-    name = doc.get("name", path.stem)
-    if not isinstance(name, str):
-        raise fail(f"expected a string, got {name!r}", fld="name")
-    plist = doc.get("parts")
-    if not isinstance(plist, list) or not plist:
-        raise fail(f"expected a non-empty list of parts, got {plist!r}", fld="parts")
-
-    def to_y_up(a: NDArray[np.float64]) -> NDArray[np.float64]:
-        # Z up (x right, y forward) → Y up: (x, y, z) ↦ (x, z, -y); a rotation, so yaw keeps its sign.
-        return a if up == "y" else np.stack([a[..., 0], a[..., 2], -a[..., 1]], axis=-1)
-
-    parts: list[Part] = []
-    for k, spec in enumerate(plist):
-        if not isinstance(spec, dict):
-            raise fail(f"parts[{k}] must be an object, got {spec!r}", fld="parts")
-        pname = spec.get("name")
-        if not isinstance(pname, str) or not pname:
-            raise fail(f"expected a non-empty string, got {pname!r}", part=f"#{k}", fld="name")
-        extra = set(spec) - _PART_KEYS
-        if extra:
-            raise fail(
-                f"unknown keys {sorted(extra)}; expected some of {sorted(_PART_KEYS)}", part=pname
-            )
-        role = spec.get("role")
-        if role not in ROLES:
-            raise fail(f"unknown role {role!r}; expected one of {ROLES}", part=pname, fld="role")
-        pos = spec.get("position", [0, 0, 0])
-        if not (isinstance(pos, list) and len(pos) == 3 and all(_is_num(x) for x in pos)):
-            raise fail(f"expected 3 finite numbers, got {pos!r}", part=pname, fld="position")
-        yaw = spec.get("yaw_deg", 0.0)
-        if not _is_num(yaw):
-            raise fail(f"expected a finite number, got {yaw!r}", part=pname, fld="yaw_deg")
-        sc = spec.get("scale", 1.0)
-        if _is_num(sc):
-            scale3 = np.full(3, float(sc))
-        elif isinstance(sc, list) and len(sc) == 3 and all(_is_num(x) for x in sc):
-            scale3 = np.array(sc, dtype=np.float64)
-        else:
-            raise fail(f"expected a number or 3 numbers, got {sc!r}", part=pname, fld="scale")
-        if np.any(scale3 == 0):
-            raise fail(f"scale must be non-zero, got {sc!r}", part=pname, fld="scale")
-        mrel = spec.get("mesh")
-        if not isinstance(mrel, str) or not mrel:
-            raise fail(f"expected a mesh file path, got {mrel!r}", part=pname, fld="mesh")
-        mpath = (path.parent / mrel).resolve()
-        if not mpath.is_file():
-            raise fail(f"mesh file not found: {mpath}", part=pname, fld="mesh")
-        v, f = _load_mesh(mpath, pname, fail)
-        if not np.all(np.isfinite(v)):
-            n_bad = int((~np.all(np.isfinite(v), axis=1)).sum())
-            raise fail(
-                f"{mpath.name}: {n_bad} vertices are NaN or infinite", part=pname, fld="mesh"
-            )
-        if np.any(scale3 < 0) and np.prod(np.sign(scale3)) < 0:
-            f = f[:, ::-1]  # a mirror flips the winding; keep normals outward
-        c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
-        rot_y = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-        world = (to_y_up(v * scale3) @ rot_y.T + to_y_up(np.array(pos, dtype=np.float64))) * scale_m
-        tp = spec.get("task_plane")
-        tp_m: dict[str, ArrayLike] | None = None
-        if tp is not None:
-            if not isinstance(tp, dict) or set(tp) != {"point", "normal"}:
-                raise fail(
-                    "expected {'point': [x, y, z], 'normal': [x, y, z]}",
-                    part=pname,
-                    fld="task_plane",
-                )
-            for key in ("point", "normal"):
-                val = tp[key]
-                if not (isinstance(val, list) and len(val) == 3 and all(_is_num(x) for x in val)):
-                    raise fail(
-                        f"{key}: expected 3 finite numbers, got {val!r}",
-                        part=pname,
-                        fld="task_plane",
-                    )
-            tp_m = {
-                "point": to_y_up(np.array(tp["point"], dtype=np.float64)) * scale_m,
-                "normal": to_y_up(np.array(tp["normal"], dtype=np.float64)),
-            }
-        try:
-            parts.append(Part(pname, role, world, f, task_plane=tp_m))
-        except SceneError as e:
-            raise SceneError(f"{src}: {e}") from None
-    try:
-        scene = Scene(parts, floor=None if floor is None else float(floor) * scale_m, name=name)
-        scene._extra["source"] = str(path)
-        scene.validate()
-    except SceneError as e:
-        raise SceneError(f"{src}: {e}") from None
-    return scene
-
-
-def _load_mesh(
-    path: Path, part: str, fail_: Callable[..., SceneError]
-) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    import trimesh
-
-    def fail(msg: str) -> SceneError:
-        return fail_(msg, part=part, fld="mesh")
-
-    kwargs: dict[str, Any] = {"force": "mesh", "process": False}
-    if path.suffix.lower() == ".obj":
-        kwargs["skip_materials"] = True  # geometry only: no texture decoding
-    try:
-        mesh = trimesh.load(str(path), **kwargs)
-    except Exception as e:  # trimesh raises many kinds on a bad file
-        raise fail(f"{path.name}: cannot read mesh: {type(e).__name__}: {e}") from None
-    v = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
-    f = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
-    if len(v) == 0 or len(f) == 0:
-        raise fail(f"{path.name}: empty mesh ({len(v)} vertices, {len(f)} faces)")
-    return v, f.reshape(-1, 3)
-
-
-# -- writing ---------------------------------------------------------------------------------
-
-
-def _write_scene(scene: Scene, path: Path) -> None:
-    import trimesh
-
-    mesh_dir = f"{path.stem}_meshes"
-    entries = []
-    for i, p in enumerate(scene.parts):
-        if scene.has_auto_floor and p.name == "floor":
-            continue
-        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", p.name)[:40]
-        rel = f"{mesh_dir}/{i:02d}_{safe}.ply"
-        tm = trimesh.Trimesh(p.vertices.astype(np.float64), p.faces, process=False)
-        blob = tm.export(file_type="ply", encoding="binary")
-        assert isinstance(blob, bytes)
-        (path.parent / rel).parent.mkdir(parents=True, exist_ok=True)
-        with atomic_write(path.parent / rel, "wb") as fh:
-            fh.write(blob)
-        e: dict[str, Any] = {"name": p.name, "role": p.role, "mesh": rel}
-        if p.task_plane is not None:
-            e["task_plane"] = {k: [float(x) for x in p.task_plane[k]] for k in ("point", "normal")}
-        entries.append(e)
-    doc = {"name": scene.name, "units": "m", "up": "y", "floor": scene.floor, "parts": entries}
-    with atomic_write(path, "wb") as fh:
-        fh.write((json.dumps(doc, indent=1) + "\n").encode("utf-8"))
+        write_scene(self, Path(path))
