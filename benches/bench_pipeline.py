@@ -37,7 +37,8 @@ import manipret
 import numpy as np
 import pytest
 from manipret.scene.scene import Scene
-from manipret.synth.poses import participants, synthesize_clip, workplace_of
+from manipret.scene.workplace import workplace_of
+from manipret.synth.poses import participants, synthesize_clip
 from manipret.transfer.descriptors import RelationshipDescriptors
 
 # The module (``manipret.retargeting.pipeline`` the attribute is the function).

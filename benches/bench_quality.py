@@ -19,7 +19,8 @@ from __future__ import annotations
 import manipret
 import numpy as np
 import pytest
-from manipret.synth.poses import synthesize_clip, workplace_of
+from manipret.scene.workplace import workplace_of
+from manipret.synth.poses import synthesize_clip
 
 #: (interaction types, seed) of the clips.
 CLIPS: list[tuple[list[str], int]] = [

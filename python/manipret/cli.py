@@ -217,7 +217,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from manipret.io.bvh import save_bvh
     from manipret.retargeting.pipeline import retarget
     from manipret.scene.scene import bundled_scene
-    from manipret.synth.poses import synthesize_clip, workplace_of
+    from manipret.scene.workplace import workplace_of
+    from manipret.synth.poses import synthesize_clip
 
     t0 = time.perf_counter()
     out = Path(args.out)
@@ -254,7 +255,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 def _cmd_synth(args: argparse.Namespace) -> int:
     from manipret.io.atomic import atomic_write
     from manipret.io.bvh import load_bvh, save_bvh
-    from manipret.synth.poses import INTERACTION_TYPES, Participant, synthesize_clip, workplace_of
+    from manipret.scene.workplace import workplace_of
+    from manipret.synth.poses import INTERACTION_TYPES, Participant, synthesize_clip
 
     kinds = args.kind.split(",")
     bad = [k for k in kinds if k not in INTERACTION_TYPES]

@@ -22,10 +22,10 @@ from numpy.typing import NDArray
 from manipret.classify.classifier import ManipulationClassifier
 from manipret.classify.features import FEATURE_NAMES, FeatureParams, manipulation_features
 from manipret.refpose.generator import ReferencePoseGenerator, pose_features
+from manipret.scene.workplace import Workplace
 from manipret.synth.poses import (
     INTERACTION_TYPES,
     Poses,
-    Workplace,
     participants,
     synthesize_poses,
     synthetic_workplace,

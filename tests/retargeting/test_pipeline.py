@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from manipret.retargeting.pipeline import RetargetOptions, retarget, smooth_labels
 from manipret.scene.scene import bundled_scene
-from manipret.synth.poses import synthesize_clip, workplace_of
+from manipret.scene.workplace import workplace_of
+from manipret.synth.poses import synthesize_clip
 
 
 @pytest.fixture(scope="module")

@@ -45,6 +45,7 @@ from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import solve_ik
 from manipret.refpose.regressor import ReferencePoseRegressor
 from manipret.scene.scene import Scene
+from manipret.scene.workplace import workplace_of
 
 __all__ = [
     "GENERATOR_INPUTS",
@@ -112,7 +113,7 @@ def pose_features(
     """Generator inputs ``(n, 4)`` and outputs ``(n, 8)`` of poses at one workplace.
 
     positions : (n, J, 3) world joints (m); globals_ : (n, J, 4) world rotations; edge,
-    forward, normal : (3,) the workplace frame (see :class:`manipret.synth.poses.Workplace`)."""
+    forward, normal : (3,) the workplace frame (see :class:`manipret.scene.workplace.Workplace`)."""
     sk = skeleton
     h = sk.stature
     n = positions.shape[0]
@@ -150,7 +151,6 @@ def _residuals(
 
 def _seat_of(scene: Scene) -> NDArray[np.float64] | None:
     """Top centre of the scene's primary seat (m), or ``None`` (standing)."""
-    from manipret.synth.poses import workplace_of
 
     seat = workplace_of(scene).seat
     return None if seat is None else np.asarray(seat, dtype=np.float64)

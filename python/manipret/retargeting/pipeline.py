@@ -58,7 +58,7 @@ from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
 from manipret.report.metrics import QualityReport, body_points, foot_contacts
 from manipret.scene.regions import sample_points
 from manipret.scene.scene import Scene
-from manipret.synth.poses import workplace_of
+from manipret.scene.workplace import workplace_of
 from manipret.transfer.correspond import Correspondence, correspond
 from manipret.transfer.descriptors import RelationshipDescriptors
 

@@ -1,6 +1,6 @@
 """Procedural furniture (synthetic): desks, drafting tables, chairs and stools built from boxes.
 
-Used by :mod:`manipret.synth.poses` to vary furniture at will (desk heights at equal intervals,
+Used by the synthetic data (:mod:`manipret.synth.poses`) to vary furniture at will (desk heights at equal intervals,
 tilted tops, stools) and by tests. Every builder returns :class:`~manipret.scene.scene.Part` objects
 in world metres, Y up, placed by ``position`` (floor point under the piece's centre) and
 ``yaw`` (radians about +Y; at yaw 0 a desk's front edge faces -Z, i.e. a user stands at -Z
@@ -15,9 +15,12 @@ import numpy as np
 import trimesh
 from numpy.typing import ArrayLike
 
-from manipret.scene.scene import Part
+from manipret.constants import UP
+from manipret.errors import InputError
+from manipret.scene.scene import Part, Scene
+from manipret.scene.workplace import Workplace
 
-__all__ = ["desk", "chair", "stool", "yaw_matrix"]
+__all__ = ["desk", "chair", "stool", "yaw_matrix", "synthetic_workplace"]
 
 
 def yaw_matrix(yaw: float) -> np.ndarray:
@@ -120,3 +123,47 @@ def stool(
     foot.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0]))
     foot.apply_translation((0.0, 0.015, 0.0))
     return _part(name, "support", [seat, post, foot], position, 0.0)
+
+
+def synthetic_workplace(
+    desk_height: float = 0.72,
+    tilt_deg: float = 0.0,
+    seat: str = "chair",
+    seat_height: float | None = None,
+    width: float = 1.4,
+    depth: float = 0.7,
+    yaw: float = 0.0,
+    offset: Sequence[float] = (0.0, 0.0, 0.0),
+    seat_distance: float = 0.34,
+) -> Workplace:
+    """A procedural desk and seat (the builders above) and their workplace.
+
+    seat : ``"chair"``, ``"stool"`` or ``"none"`` (standing). ``seat_height`` defaults to
+    ``desk_height - 0.27`` m. ``seat_distance`` is from the desk's front edge back to the seat
+    centre, m. ``yaw`` turns the whole workplace about +Y.
+    """
+    off = np.asarray(offset, dtype=np.float64)
+    rot = yaw_matrix(yaw)
+    parts: list[Part] = [desk(desk_height, width, depth, tilt_deg, position=off, yaw=yaw)]
+    forward = rot @ np.array([0.0, 0.0, 1.0])
+    edge = off + rot @ np.array([0.0, desk_height, -depth / 2])
+    seat_pos = None
+    if seat != "none":
+        sh = desk_height - 0.27 if seat_height is None else seat_height
+        centre = edge - forward * seat_distance
+        centre[1] = off[1]
+        if seat == "chair":
+            parts.append(chair(sh, position=centre, yaw=yaw))
+        elif seat == "stool":
+            parts.append(stool(sh, position=centre))
+        else:
+            raise InputError(
+                f"synthetic_workplace: seat must be chair, stool or none, got {seat!r}"
+            )
+        seat_pos = centre + UP * sh
+    t = np.radians(tilt_deg)
+    normal = np.cos(t) * UP - np.sin(t) * forward
+    scene = Scene(
+        parts, floor=float(off[1]), name=f"desk{desk_height:.2f}-tilt{tilt_deg:.0f}-{seat}"
+    )
+    return Workplace(edge, forward, normal, width, depth, float(off[1]), seat_pos, scene)
