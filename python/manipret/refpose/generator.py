@@ -191,6 +191,103 @@ def _feet_clear_of_seat(
     return out
 
 
+def _inputs(
+    edge: NDArray, f: NDArray, normal: NDArray, floor: float, angle: NDArray | float, n: int
+) -> NDArray[np.float64]:
+    """Generator inputs ``(n, len(GENERATOR_INPUTS))`` of ``n`` problems at one workplace
+    (``f``: unit horizontal forward; ``angle``: hand–plane normal angle, rad)."""
+    return np.column_stack(
+        [
+            np.full(n, edge[1] - floor),
+            np.full(n, normal @ f),
+            np.full(n, normal[1]),
+            np.broadcast_to(np.asarray(angle, dtype=np.float64), (n,)),
+        ]
+    )
+
+
+def _trunk(
+    sk: Skeleton, y: NDArray, pelvis: NDArray, f: NDArray
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The start pose ``(rotations (n, J, 4), positions (n, J, 3))`` float32: facing ``f``,
+    the spine joints share the chest's flexion evenly (each swings its share of the remaining
+    arc), the neck takes the head's, the arms hang at the sides."""
+    n = pelvis.shape[0]
+    yaw = np.arctan2(f[0], f[2])
+    rot = np.asarray(sk.rest_rotations(n), dtype=np.float64)
+    pel, neck, head = sk.role("pelvis"), sk.role("neck"), sk.role("head")
+    rot[:, pel] = quat_from_axis_angle(np.broadcast_to(UP, (n, 3)), np.full(n, yaw))
+    spine = _spine_joints(sk)
+    for joints, (a, b), col in (
+        (spine, (pel, neck), 6),
+        ([neck], (neck, head), 7),
+    ):
+        fk = np.clip(y[:, col, None], -0.99, 0.99)
+        want = fk * f + np.sqrt(1.0 - fk * fk) * UP
+        for k, j in enumerate(joints):
+            rot = turn_bone(sk, rot, pelvis, j, a, b, want, share=1.0 / (len(joints) - k))
+    rot = hang_arms(sk, rot, pelvis, f)
+    rot32 = rot.astype(np.float32)
+    return rot32, sk.forward(rot32, pelvis.astype(np.float32))
+
+
+def _leg_targets(
+    sk: Skeleton,
+    y: NDArray,
+    pelvis: NDArray,
+    pos: NDArray,
+    f: NDArray,
+    floor: float,
+    seat: NDArray | None,
+    targets: dict[str, NDArray],
+    priorities: dict[str, int],
+) -> None:
+    """Ankles where the outputs put them (kept clear of a seat), toes on the floor ahead of
+    them: soft targets (priority 1) added to ``targets``/``priorities``. ``pos`` (n, J, 3) is
+    the hanging-arms start pose; lengths in m."""
+    n, h = pelvis.shape[0], sk.stature
+    left = np.cross(UP, f)
+    hip_w = abs(float(sk.offsets[sk.role("left_thigh"), 0]))
+    ankle = float(pos[0, sk.role("left_foot"), 1] - pos[0, :, 1].min()) if n else 0.0
+    for k, (foot, side) in enumerate((("left_foot", 1.0), ("right_foot", -1.0))):
+        ft = pelvis + np.outer(y[:, 2 + 2 * k] * h, f) + side * (hip_w * 1.6) * left
+        ft[:, 1] = floor + max(ankle, 0.02)
+        if seat is not None:
+            ft = _feet_clear_of_seat(sk, foot, pelvis, ft, f, float(seat[1]))
+        targets[foot] = ft
+        priorities[foot] = 1
+    # Toes on the floor ahead of the ankles keep the feet flat.
+    for foot, toe in (("left_foot", "left_toe"), ("right_foot", "right_toe")):
+        if toe in sk.roles:
+            reach = float(np.linalg.norm(sk.offsets[sk.role(toe)]))
+            tt = targets[foot] + reach * 0.97 * f
+            tt[:, 1] = targets[foot][:, 1] - max(ankle, 0.02) + 0.015  # a dangling foot too
+            targets[toe], priorities[toe] = tt, 1
+
+
+def _fingertip_targets(
+    sk: Skeleton,
+    pts: Mapping[str, NDArray],
+    edge: NDArray,
+    f: NDArray,
+    normal: NDArray,
+    n: int,
+    targets: dict[str, NDArray],
+    priorities: dict[str, int],
+) -> None:
+    """Fingertips just above the work surface, ahead of each hand's contact point: soft
+    targets (priority 1) that keep the fingers out of the desk."""
+    depth_axis = f - (f @ normal) * normal
+    depth_axis /= np.linalg.norm(depth_axis)
+    for hand, end in (("left_hand", "left_hand_end"), ("right_hand", "right_hand_end")):
+        if hand in pts and end in sk.roles:
+            reach = float(np.linalg.norm(sk.offsets[sk.role(end)]))
+            base = np.broadcast_to(pts[hand], (n, 3))
+            lift = (base - edge) @ normal  # the hand's height above the surface
+            tip = base + reach * 0.95 * depth_axis - np.outer(lift - 0.015, normal)
+            targets[end], priorities[end] = tip, 1
+
+
 class ReferencePoseGenerator:
     """MLP (one hidden layer of five cells) + FK/IK: a natural pose for a target task plane."""
 
@@ -276,15 +373,7 @@ class ReferencePoseGenerator:
         f /= np.linalg.norm(f)
         left = np.cross(UP, f)
         normal = np.asarray(normal, dtype=np.float64)
-        x = np.column_stack(
-            [
-                np.full(n, edge[1] - floor),
-                np.full(n, normal @ f),
-                np.full(n, normal[1]),
-                np.broadcast_to(np.asarray(hand_normal_angle, dtype=np.float64), (n,)),
-            ]
-        )
-        y = self.predict(x)
+        y = self.predict(_inputs(edge, f, normal, floor, hand_normal_angle, n))
         mid = np.mean([np.broadcast_to(v, (n, 3)) for v in pts.values()], axis=0)
         lat = (
             (mid - edge) @ left
@@ -300,53 +389,11 @@ class ReferencePoseGenerator:
             # sizes and would sink a short person into the seat or float a tall one above it.
             pelvis[:, 1] = seat[1] + 0.085 * h / 1.75
 
-        # Trunk, facing forward: the spine joints share the chest's flexion evenly (each
-        # swings its share of the remaining arc), then the neck takes the head's.
-        yaw = np.arctan2(f[0], f[2])
-        rot = np.asarray(sk.rest_rotations(n), dtype=np.float64)
-        pel, neck, head = sk.role("pelvis"), sk.role("neck"), sk.role("head")
-        rot[:, pel] = quat_from_axis_angle(np.broadcast_to(UP, (n, 3)), np.full(n, yaw))
-        spine = _spine_joints(sk)
-        for joints, (a, b), col in (
-            (spine, (pel, neck), 6),
-            ([neck], (neck, head), 7),
-        ):
-            fk = np.clip(y[:, col, None], -0.99, 0.99)
-            want = fk * f + np.sqrt(1.0 - fk * fk) * UP
-            for k, j in enumerate(joints):
-                rot = turn_bone(sk, rot, pelvis, j, a, b, want, share=1.0 / (len(joints) - k))
-        rot = hang_arms(sk, rot, pelvis, f)
-        rot32 = rot.astype(np.float32)
-        pos = sk.forward(rot32, pelvis.astype(np.float32))
-
+        rot32, pos = _trunk(sk, y, pelvis, f)
         targets: dict[str, NDArray] = {"pelvis": pelvis}
         priorities: dict[str, int] = {"pelvis": 1}
-        hip_w = abs(float(sk.offsets[sk.role("left_thigh"), 0]))
-        ankle = float(pos[0, sk.role("left_foot"), 1] - pos[0, :, 1].min()) if n else 0.0
-        for k, (foot, side) in enumerate((("left_foot", 1.0), ("right_foot", -1.0))):
-            ft = pelvis + np.outer(y[:, 2 + 2 * k] * h, f) + side * (hip_w * 1.6) * left
-            ft[:, 1] = floor + max(ankle, 0.02)
-            if seat is not None:
-                ft = _feet_clear_of_seat(sk, foot, pelvis, ft, f, float(seat[1]))
-            targets[foot] = ft
-            priorities[foot] = 1
-        # Toes on the floor ahead of the ankles, fingertips just above the work surface:
-        # soft targets that keep the feet flat and the fingers out of the desk.
-        for foot, toe in (("left_foot", "left_toe"), ("right_foot", "right_toe")):
-            if toe in sk.roles:
-                reach = float(np.linalg.norm(sk.offsets[sk.role(toe)]))
-                tt = targets[foot] + reach * 0.97 * f
-                tt[:, 1] = targets[foot][:, 1] - max(ankle, 0.02) + 0.015  # a dangling foot too
-                targets[toe], priorities[toe] = tt, 1
-        depth_axis = f - (f @ normal) * normal
-        depth_axis /= np.linalg.norm(depth_axis)
-        for hand, end in (("left_hand", "left_hand_end"), ("right_hand", "right_hand_end")):
-            if hand in pts and end in sk.roles:
-                reach = float(np.linalg.norm(sk.offsets[sk.role(end)]))
-                base = np.broadcast_to(pts[hand], (n, 3))
-                lift = (base - edge) @ normal  # the hand's height above the surface
-                tip = base + reach * 0.95 * depth_axis - np.outer(lift - 0.015, normal)
-                targets[end], priorities[end] = tip, 1
+        _leg_targets(sk, y, pelvis, pos, f, floor, seat, targets, priorities)
+        _fingertip_targets(sk, pts, edge, f, normal, n, targets, priorities)
         for role in ("chest", "neck"):
             targets[role] = pos[:, sk.role(role)]
             priorities[role] = 2
