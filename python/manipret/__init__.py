@@ -20,7 +20,7 @@ from manipret.errors import (
     SceneError,
     SkeletonError,
 )
-from manipret.ik.solve import IKResult, solve_ik
+from manipret.ik.solve import IkOptions, IKResult, solve_ik
 from manipret.io.bvh import load_bvh, save_bvh
 from manipret.refpose.generator import ReferencePoseGenerator
 from manipret.refpose.regressor import ReferencePoseRegressor
@@ -72,6 +72,7 @@ __all__ = [
     "bundled_scene",
     "data_path",
     "IKResult",
+    "IkOptions",
     "solve_ik",
     "reference",
     "rotations",

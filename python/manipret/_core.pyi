@@ -2,7 +2,7 @@
 # `python -m mypy.stubtest manipret._core` in CI. Arrays are C-contiguous float32 (geometry)
 # or int32 (indices); shapes are in the docstrings of the Python wrappers that call these.
 
-from typing import TypeAlias, final
+from typing import Protocol, TypeAlias, final
 
 import numpy as np
 from numpy.typing import NDArray
@@ -121,25 +121,29 @@ class CoreScene:
     ) -> tuple[_F32, _I32, _I32, _F32]: ...
     def closest_points(self, points: _F32) -> tuple[_F32, _I32, _I32, _F32, _F32, _F32]: ...
 
+class _IkBatch(Protocol):
+    """What ``solve_ik_batch`` reads (``manipret.ik.solve.IkBatch``)."""
+
+    pos_joints: _I32
+    pos_prio: _I32
+    positions: _F32
+    pos_weights: _F32
+    ori_joints: _I32
+    ori_prio: _I32
+    orientations: _F32
+    ori_weights: _F32
+    ref_rot: _F32
+    ref_root: _F32
+    init_rot: _F32
+    init_root: _F32
+    limbs: _I32
+    fixed: NDArray[np.bool_]
+    posture_weight: float
+    iterations: int
+    tolerance: float
+
 def solve_ik_batch(
-    skeleton: CoreSkeleton,
-    position_joints: _I32,
-    position_priorities: _I32,
-    positions: _F32,
-    position_weights: _F32,
-    orientation_joints: _I32,
-    orientation_priorities: _I32,
-    orientations: _F32,
-    orientation_weights: _F32,
-    reference_rotations: _F32,
-    reference_roots: _F32,
-    init_rotations: _F32,
-    init_roots: _F32,
-    limbs: _I32,
-    fixed: NDArray[np.bool_],
-    posture_weight: float,
-    iterations: int,
-    tolerance: float,
+    skeleton: CoreSkeleton, batch: _IkBatch
 ) -> tuple[_F32, _F32, _F32, _F32, NDArray[np.uint32]]: ...
 def manipulation_features(
     scene: CoreScene,

@@ -252,8 +252,26 @@ def test_matches_numpy_reference_on_reachable_problems():
 def test_reference_respects_priorities():
     sk = manipret.Skeleton.default()
     pinned = {"left_hand": [0.45, 1.2, 0.35], "LeftForeArm": [1.5, 2.5, -1.0]}
-    ref = twins.solve_ik(sk, pinned, priorities={"LeftForeArm": 1}, iterations=60)
+    ref = twins.solve_ik(
+        sk, pinned, priorities={"LeftForeArm": 1}, options=manipret.IkOptions(iterations=60)
+    )
     assert ref.residuals["left_hand"][0] < 1e-4
+
+
+def test_fixed_joints_keep_their_start_rotation_in_core_and_twin():
+    # One IkOptions type for both: the twin honours `fixed` as the core does.
+    sk = manipret.Skeleton.default()
+    rot, root, pos = random_poses(sk, 2, seed=5, spread=0.3)
+    fixed = ("spine", "chest", "LeftShoulder")
+    opts = manipret.IkOptions(fixed=fixed)
+    targets = {"left_hand": pos[:, sk.role("left_hand")] + [0.05, 0.0, 0.0]}
+    for solve in (manipret.solve_ik, twins.solve_ik):
+        res = solve(sk, targets, init=(rot, root), options=opts)
+        for name in fixed:
+            j = sk.lookup(name)
+            dot = np.abs(np.sum(res.rotations[:, j] * rot[:, j], axis=-1))
+            np.testing.assert_allclose(dot, 1.0, atol=1e-5, err_msg=f"{solve.__module__} {name}")
+        assert (res.residuals["left_hand"] < 1e-3).all(), solve.__module__
 
 
 def test_same_result_at_any_thread_count(tmp_path):

@@ -29,7 +29,7 @@ from numpy.typing import NDArray
 
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
-from manipret.ik.solve import solve_ik
+from manipret.ik.solve import DEFAULT_POSTURE_WEIGHT, IkOptions, solve_ik
 from manipret.report.metrics import body_point_joints, body_points
 from manipret.scene.scene import Scene
 
@@ -50,7 +50,7 @@ def resolve_penetration(
     weights: Mapping[str, NDArray] | None = None,
     passes: int = 2,
     margin: float = 0.01,
-    posture_weight: float = 0.1,
+    posture_weight: float = DEFAULT_POSTURE_WEIGHT,
     hold_weight: float = 1.0,
     soft_targets: Mapping[str, NDArray] | None = None,
     iterations: int = 30,
@@ -231,7 +231,7 @@ def resolve_penetration(
             w[name] = np.where(hit, act[ar, worst], 0.0)
             pr[name] = push_prio
         pushed = [sk.names.index(nm) for nm, lv in pr.items() if lv == push_prio]
-        fixed: list[str] = []
+        fixed: tuple[str, ...] = ()
         if pushed:
             # The limb that may move: the pushed joint's grandparent (its parent when the
             # grandparent is the root) and everything below it, so a wrist swings about the
@@ -256,7 +256,7 @@ def resolve_penetration(
                 free[:] = True
             if not free[0] or from_root:
                 held_now.append(0)
-            fixed = [sk.names[j] for j in np.flatnonzero(~free)]
+            fixed = tuple(sk.names[j] for j in np.flatnonzero(~free))
             # Joints pushed in an earlier round stay where that round put them.
             was_pushed.update(pushed)
             for j in held_now:
@@ -276,9 +276,7 @@ def resolve_penetration(
             weights=w,
             reference=reference,
             init=(rot, root),
-            posture_weight=posture_weight,
-            fixed=fixed,
-            iterations=iterations,
+            options=IkOptions(posture_weight=posture_weight, iterations=iterations, fixed=fixed),
         )
         rot, root = res.rotations, res.root_positions
     return rot, root

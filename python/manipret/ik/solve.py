@@ -21,7 +21,15 @@ from manipret.body.motion import Motion
 from manipret.body.skeleton import Skeleton
 from manipret.errors import InputError
 
-__all__ = ["IKResult", "solve_ik", "PoseLike", "limb_chains"]
+__all__ = [
+    "IKResult",
+    "IkOptions",
+    "IkBatch",
+    "solve_ik",
+    "PoseLike",
+    "limb_chains",
+    "DEFAULT_POSTURE_WEIGHT",
+]
 
 #: A pose source: a :class:`Motion`, or ``(rotations (n, J, 4) | (J, 4), root_positions (n, 3) | (3,))``.
 PoseLike = Union[Motion, tuple[ArrayLike, ArrayLike]]  # noqa: UP007 (a runtime alias on 3.10)
@@ -71,25 +79,62 @@ def limb_chains(skeleton: Skeleton) -> NDArray[np.int32]:
     return np.asarray(chains, dtype=np.int32).reshape(-1, 3)
 
 
+#: Strength of the IK's pull toward the reference pose: the one default of every solve.
+DEFAULT_POSTURE_WEIGHT = 0.1
+
+
+@dataclass(frozen=True)
+class IkOptions:
+    """Settings of :func:`solve_ik` and of its NumPy twin :func:`manipret.twins.ik.solve_ik`.
+
+    posture_weight : strength of the posture term (0 disables it). The posture step acts in
+        the null space of every target once the top-priority targets are met, as a fraction
+        ``w / (w + λ²)`` of the way to the reference (``λ`` the LM damping), so it never trades
+        accuracy of a target for posture.
+    iterations : maximum Levenberg–Marquardt iterations per problem.
+    tolerance : a target is met within this error (metres; radians for orientations).
+    fixed : joints or roles whose local rotations stay as in ``init`` in every problem
+        (the root position still moves): fewer unknowns, and everything hanging only from
+        fixed joints keeps its place relative to the root.
+    """
+
+    posture_weight: float = DEFAULT_POSTURE_WEIGHT
+    iterations: int = 100
+    tolerance: float = 1e-4
+    fixed: tuple[str, ...] = ()
+
+    def check(self) -> None:
+        """Raise :class:`InputError` for a negative weight, a tolerance <= 0 or iterations < 0."""
+        if not (np.isfinite(self.posture_weight) and self.posture_weight >= 0):
+            raise InputError(f"solve_ik: posture_weight must be >= 0, got {self.posture_weight}")
+        if not (np.isfinite(self.tolerance) and self.tolerance > 0):
+            raise InputError(f"solve_ik: tolerance must be > 0, got {self.tolerance}")
+        if int(self.iterations) < 0:
+            raise InputError(f"solve_ik: iterations must be >= 0, got {self.iterations}")
+
+
 @dataclass
-class _Prepared:
-    """Every input of one ``solve_ik`` call, validated and broadcast to ``n`` problems."""
+class IkBatch:
+    """Every input of one ``solve_ik`` call, validated and broadcast to ``n`` problems (the
+    attributes the Rust binding ``solve_ik_batch`` reads; float32 and int32, C-contiguous)."""
 
     n: int
     pos_names: list[str]
-    pos_joints: NDArray[np.int32]
-    pos_prio: NDArray[np.int32]
+    pos_joints: NDArray[np.int32]  # (P,)
+    pos_prio: NDArray[np.int32]  # (P,)
     positions: NDArray[np.float32]  # (n, P, 3)
     pos_weights: NDArray[np.float32]  # (n, P)
     ori_names: list[str]
-    ori_joints: NDArray[np.int32]
-    ori_prio: NDArray[np.int32]
+    ori_joints: NDArray[np.int32]  # (O,)
+    ori_prio: NDArray[np.int32]  # (O,)
     orientations: NDArray[np.float32]  # (n, O, 4)
     ori_weights: NDArray[np.float32]  # (n, O)
     ref_rot: NDArray[np.float32]  # (n, J, 4)
     ref_root: NDArray[np.float32]  # (n, 3)
-    init_rot: NDArray[np.float32]
-    init_root: NDArray[np.float32]
+    init_rot: NDArray[np.float32]  # (n, J, 4)
+    init_root: NDArray[np.float32]  # (n, 3)
+    limbs: NDArray[np.int32]  # (L, 3)
+    fixed: NDArray[np.bool_]  # (J,) end sites and IkOptions.fixed
     posture_weight: float
     iterations: int
     tolerance: float
@@ -140,6 +185,60 @@ def _pose(skeleton: Skeleton, pose: PoseLike, what: str) -> tuple[NDArray[Any], 
     return rot, root
 
 
+def _target_arrays(
+    table: Mapping[str, ArrayLike], tail: tuple[int, ...], what: str, counts: list[int]
+) -> list[NDArray[Any]]:
+    """The targets of ``table`` as float64 arrays (quaternions normalised), their problem
+    counts appended to ``counts``."""
+    out = []
+    for name, t in table.items():
+        a = np.asarray(t, dtype=np.float64)
+        if not np.isfinite(a).all():
+            raise InputError(f"solve_ik: {what} {name!r} contains NaN or Inf")
+        c = _leading(a, tail, f"{what} {name!r}")
+        counts += [] if c is None else [c]
+        if tail == (4,):
+            norm = np.linalg.norm(a, axis=-1)
+            if (norm < 1e-6).any():
+                raise InputError(f"solve_ik: {what} {name!r} has a zero quaternion")
+            a = a / norm[..., None]
+        out.append(a)
+    return out
+
+
+def _weight_arrays(weights: Mapping[str, ArrayLike], counts: list[int]) -> dict[str, NDArray]:
+    out: dict[str, NDArray[Any]] = {}
+    for name, w in weights.items():
+        a = np.asarray(w, dtype=np.float64)
+        if not np.isfinite(a).all() or (a < 0).any():
+            raise InputError(f"solve_ik: weight of target {name!r} must be finite and >= 0")
+        if a.ndim == 1:
+            counts.append(int(a.shape[0]))
+        elif a.ndim != 0:
+            raise InputError(f"solve_ik: weight of target {name!r} must be a number or (n,)")
+        out[name] = a
+    return out
+
+
+def _priority(priorities: Mapping[str, int], *keys: str) -> int:
+    for k in keys:
+        if k in priorities:
+            p = priorities[k]
+            if isinstance(p, bool) or int(p) != p or p < 0:
+                raise InputError(f"solve_ik: priority of {k!r} must be an int >= 0, got {p!r}")
+            return int(p)
+    return 0
+
+
+def _stack(arrays: list[NDArray[Any]], n: int, tail: tuple[int, ...]) -> NDArray[np.float32]:
+    """``(n, len(arrays), *tail)`` float32 of broadcast arrays."""
+    if not arrays:
+        return np.zeros((n, 0, *tail), np.float32)
+    return np.ascontiguousarray(
+        np.stack([np.broadcast_to(a, (n, *tail)) for a in arrays], axis=1), dtype=np.float32
+    )
+
+
 def prepare(
     skeleton: Skeleton,
     targets: Mapping[str, ArrayLike],
@@ -149,52 +248,24 @@ def prepare(
     weights: Mapping[str, ArrayLike] | None = None,
     reference: PoseLike | None = None,
     init: PoseLike | None = None,
-    posture_weight: float = 0.05,
-    iterations: int = 100,
-    tolerance: float = 1e-4,
-) -> _Prepared:
-    """Validate and broadcast the arguments of :func:`solve_ik` (shared with the reference)."""
+    options: IkOptions | None = None,
+) -> IkBatch:
+    """Validate and broadcast the arguments of :func:`solve_ik` (shared with its twin)."""
     if not isinstance(skeleton, Skeleton):
         raise InputError(f"solve_ik: skeleton must be a Skeleton, got {type(skeleton).__name__}")
+    opt = options or IkOptions()
     orientations = orientations or {}
     priorities = dict(priorities or {})
-    weights = dict(weights or {})
     j = len(skeleton)
     counts: list[int] = []
-    pos_arrays: list[NDArray[Any]] = []
-    for name, t in targets.items():
-        a = np.asarray(t, dtype=np.float64)
-        if not np.isfinite(a).all():
-            raise InputError(f"solve_ik: target {name!r} contains NaN or Inf")
-        c = _leading(a, (3,), f"target {name!r}")
-        counts += [] if c is None else [c]
-        pos_arrays.append(a)
-    ori_arrays: list[NDArray[Any]] = []
-    for name, q in orientations.items():
-        a = np.asarray(q, dtype=np.float64)
-        if not np.isfinite(a).all():
-            raise InputError(f"solve_ik: orientation target {name!r} contains NaN or Inf")
-        c = _leading(a, (4,), f"orientation target {name!r}")
-        counts += [] if c is None else [c]
-        norm = np.linalg.norm(a, axis=-1)
-        if (norm < 1e-6).any():
-            raise InputError(f"solve_ik: orientation target {name!r} has a zero quaternion")
-        ori_arrays.append(a / norm[..., None])
+    pos_arrays = _target_arrays(targets, (3,), "target", counts)
+    ori_arrays = _target_arrays(orientations, (4,), "orientation target", counts)
     keys = set(targets) | {n + _ORI for n in orientations} | set(orientations)
-    for what, table in (("priorities", priorities), ("weights", weights)):
+    for what, table in (("priorities", priorities), ("weights", weights or {})):
         unknown = sorted(set(table) - keys)
         if unknown:
             raise InputError(f"solve_ik: {what} given for unknown targets {unknown}")
-    w_arrays: dict[str, NDArray[Any]] = {}
-    for name, w in weights.items():
-        a = np.asarray(w, dtype=np.float64)
-        if not np.isfinite(a).all() or (a < 0).any():
-            raise InputError(f"solve_ik: weight of target {name!r} must be finite and >= 0")
-        if a.ndim == 1:
-            counts.append(int(a.shape[0]))
-        elif a.ndim != 0:
-            raise InputError(f"solve_ik: weight of target {name!r} must be a number or (n,)")
-        w_arrays[name] = a
+    w_arrays = _weight_arrays(weights or {}, counts)
     poses = {}
     for what, pose in (("reference", reference), ("init", init)):
         if pose is not None:
@@ -206,80 +277,47 @@ def prepare(
     n = max(counts) if counts else 1
     if any(c != n for c in counts):
         raise InputError(f"solve_ik: inconsistent problem counts {sorted(set(counts))}")
-
-    def bcast(a: NDArray[Any], tail: tuple[int, ...]) -> NDArray[np.float32]:
-        return np.ascontiguousarray(np.broadcast_to(a, (n, *tail)), dtype=np.float32)
-
+    if not targets and not orientations:
+        raise InputError("solve_ik: no targets given")
+    opt.check()
     rest_root = skeleton.rest_root if skeleton.rest_root is not None else np.zeros(3)
     rest = (skeleton.rest_rotations(), np.asarray(rest_root, dtype=np.float64))
     init_pose = poses.get("init", poses.get("reference", rest))
     ref_pose = poses.get("reference", poses.get("init", rest))
 
-    def prio(name: str, *alt: str) -> int:
-        for k in (name, *alt):
-            if k in priorities:
-                p = priorities[k]
-                if isinstance(p, bool) or int(p) != p or p < 0:
-                    raise InputError(f"solve_ik: priority of {k!r} must be an int >= 0, got {p!r}")
-                return int(p)
-        return 0
+    def weight(*keys: str) -> NDArray[Any]:
+        return next((w_arrays[k] for k in keys if k in w_arrays), np.ones(()))
 
-    def weight(name: str, *alt: str) -> NDArray[np.float32]:
-        for k in (name, *alt):
-            if k in w_arrays:
-                return bcast(w_arrays[k], ())
-        return np.ones(n, dtype=np.float32)
+    def bcast(a: NDArray[Any], tail: tuple[int, ...]) -> NDArray[np.float32]:
+        return np.ascontiguousarray(np.broadcast_to(a, (n, *tail)), dtype=np.float32)
 
-    pos_names = list(targets)
-    ori_names = list(orientations)
-    if not pos_names and not ori_names:
-        raise InputError("solve_ik: no targets given")
-    if not (np.isfinite(posture_weight) and posture_weight >= 0):
-        raise InputError(f"solve_ik: posture_weight must be >= 0, got {posture_weight}")
-    if not (np.isfinite(tolerance) and tolerance > 0):
-        raise InputError(f"solve_ik: tolerance must be > 0, got {tolerance}")
-    if int(iterations) < 0:
-        raise InputError(f"solve_ik: iterations must be >= 0, got {iterations}")
-    return _Prepared(
+    pos_names, ori_names = list(targets), list(orientations)
+    return IkBatch(
         n=n,
         pos_names=pos_names,
         pos_joints=np.array([_joint(skeleton, k) for k in pos_names], dtype=np.int32),
-        pos_prio=np.array([prio(k) for k in pos_names], dtype=np.int32),
-        positions=(
-            np.stack([bcast(a, (3,)) for a in pos_arrays], axis=1)
-            if pos_arrays
-            else np.zeros((n, 0, 3), np.float32)
-        ),
-        pos_weights=(
-            np.stack([weight(k) for k in pos_names], axis=1)
-            if pos_names
-            else np.zeros((n, 0), np.float32)
-        ),
+        pos_prio=np.array([_priority(priorities, k) for k in pos_names], dtype=np.int32),
+        positions=_stack(pos_arrays, n, (3,)),
+        pos_weights=_stack([weight(k) for k in pos_names], n, ()),
         ori_names=ori_names,
         ori_joints=np.array([_joint(skeleton, k) for k in ori_names], dtype=np.int32),
-        ori_prio=np.array([prio(k + _ORI, k) for k in ori_names], dtype=np.int32),
-        orientations=(
-            np.stack([bcast(a, (4,)) for a in ori_arrays], axis=1)
-            if ori_arrays
-            else np.zeros((n, 0, 4), np.float32)
-        ),
-        ori_weights=(
-            np.stack([weight(k + _ORI, k) for k in ori_names], axis=1)
-            if ori_names
-            else np.zeros((n, 0), np.float32)
-        ),
+        ori_prio=np.array([_priority(priorities, k + _ORI, k) for k in ori_names], np.int32),
+        orientations=_stack(ori_arrays, n, (4,)),
+        ori_weights=_stack([weight(k + _ORI, k) for k in ori_names], n, ()),
         ref_rot=bcast(ref_pose[0], (j, 4)),
         ref_root=bcast(ref_pose[1], (3,)),
         init_rot=bcast(init_pose[0], (j, 4)),
         init_root=bcast(init_pose[1], (3,)),
-        posture_weight=float(posture_weight),
-        iterations=int(iterations),
-        tolerance=float(tolerance),
+        limbs=limb_chains(skeleton),
+        fixed=_fixed_mask(skeleton, opt.fixed),
+        posture_weight=float(opt.posture_weight),
+        iterations=int(opt.iterations),
+        tolerance=float(opt.tolerance),
     )
 
 
 def result(
-    p: _Prepared,
+    p: IkBatch,
     rotations: NDArray[Any],
     roots: NDArray[Any],
     pos_res: NDArray[Any],
@@ -316,10 +354,7 @@ def solve_ik(
     weights: Mapping[str, ArrayLike] | None = None,
     reference: PoseLike | None = None,
     init: PoseLike | None = None,
-    posture_weight: float = 0.05,
-    iterations: int = 100,
-    tolerance: float = 1e-4,
-    fixed: Sequence[str] = (),
+    options: IkOptions | None = None,
 ) -> IKResult:
     """Prioritised multi-target IK over ``n`` independent problems (Rust core).
 
@@ -340,15 +375,7 @@ def solve_ik(
         root_positions (n, 3) | (3,))``. Default: ``init``, else the rest pose.
     init : the start pose, same forms (default: ``reference``, else the rest pose at
         ``skeleton.rest_root``).
-    posture_weight : strength of the posture term (0 disables it). The posture step acts in
-        the null space of every target once the top-priority targets are met, as a fraction
-        ``w / (w + λ²)`` of the way to the reference (``λ`` the LM damping), so it never trades
-        accuracy of a target for posture.
-    iterations : maximum Levenberg–Marquardt iterations per problem.
-    tolerance : a target is met within this error (metres; radians for orientations).
-    fixed : joints or roles whose local rotations stay as in ``init`` in every problem
-        (the root position still moves): fewer unknowns, and everything hanging only from
-        fixed joints keeps its place relative to the root.
+    options : :class:`IkOptions` (posture weight, iterations, tolerance, fixed joints).
 
     Returns an :class:`IKResult`.
 
@@ -363,28 +390,7 @@ def solve_ik(
         weights=weights,
         reference=reference,
         init=init,
-        posture_weight=posture_weight,
-        iterations=iterations,
-        tolerance=tolerance,
+        options=options,
     )
-    rot, roots, pres, ores, its = _core.solve_ik_batch(
-        skeleton._core,
-        p.pos_joints,
-        p.pos_prio,
-        p.positions,
-        p.pos_weights,
-        p.ori_joints,
-        p.ori_prio,
-        p.orientations,
-        p.ori_weights,
-        p.ref_rot,
-        p.ref_root,
-        p.init_rot,
-        p.init_root,
-        limb_chains(skeleton),
-        _fixed_mask(skeleton, fixed),
-        p.posture_weight,
-        p.iterations,
-        p.tolerance,
-    )
+    rot, roots, pres, ores, its = _core.solve_ik_batch(skeleton._core, p)
     return result(p, rot, roots, pres, ores, its)

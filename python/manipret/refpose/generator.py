@@ -365,7 +365,6 @@ class ReferencePoseGenerator:
             weights=weights,
             reference=(rot32, pelvis.astype(np.float32)),
             init=init if init is not None else (rot32, pelvis.astype(np.float32)),
-            posture_weight=0.1,
         )
         rot_out, root_out = res.rotations, res.root_positions
         if scene is not None:

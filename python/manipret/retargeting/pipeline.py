@@ -53,7 +53,7 @@ from manipret.classify.features import manipulation_features
 from manipret.constants import PENETRATION_TOLERANCE, UP
 from manipret.errors import InputError
 from manipret.ik.penetration import resolve_penetration
-from manipret.ik.solve import solve_ik
+from manipret.ik.solve import DEFAULT_POSTURE_WEIGHT, IkOptions, solve_ik
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
 from manipret.report.metrics import QualityReport, body_points, foot_contacts
 from manipret.scene.regions import sample_points
@@ -115,7 +115,7 @@ class RetargetOptions:
     penetration_margin: float = 0.02
     penetration_passes: int = 4
     perch: float = 0.3
-    posture_weight: float = 0.1
+    posture_weight: float = DEFAULT_POSTURE_WEIGHT
     reference_smoothing: float = 0.15
     warm_start: str = "reference"
     smoothing: float = 0.05
@@ -825,8 +825,9 @@ def _solve_batch(
     named in ``soft`` (eased contacts) yield to the push-out: the straight path of an easing
     may cross the furniture."""
     res = solve_ik(
-        sk, tg, priorities=prio, reference=ref, init=init, posture_weight=opt.posture_weight
-    )
+        sk, tg, priorities=prio, reference=ref, init=init,
+        options=IkOptions(posture_weight=opt.posture_weight),
+    )  # fmt: skip
     hard = {k: v for k, v in tg.items() if k not in soft}
     return resolve_penetration(
         sk, res.rotations, res.root_positions, scene, hard,

@@ -578,7 +578,6 @@ def _solve(
         weights=weights,
         reference=(ref, b.pelvis),
         init=warm if warm is not None else (ref, b.pelvis),
-        posture_weight=0.1,
     )
     rot = aim_head(
         sk, res.rotations, res.root_positions, b.gaze if b.gaze is not None else b.pelvis

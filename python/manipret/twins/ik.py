@@ -26,7 +26,7 @@ from manipret.body.rotations import (
     quat_to_axis_angle,
 )
 from manipret.body.skeleton import Skeleton
-from manipret.ik.solve import IKResult, PoseLike, prepare, result
+from manipret.ik.solve import IkOptions, IKResult, PoseLike, prepare, result
 
 __all__ = ["solve_ik"]
 
@@ -48,14 +48,17 @@ def _rotvec(q: NDArray[np.float64]) -> NDArray[np.float64]:
 class _Body:
     """The skeleton as unknowns: root position (3), then 3 per rotating joint."""
 
-    def __init__(self, sk: Skeleton) -> None:
+    def __init__(self, sk: Skeleton, fixed: NDArray[np.bool_] | None = None) -> None:
         self.parents = sk.parents.astype(int)
         self.offsets = sk.offsets.astype(np.float64)
         self.lo = sk.lower.astype(np.float64)
         self.hi = sk.upper.astype(np.float64)
         width = self.hi - self.lo
         j = len(sk)
-        self.fixed = np.asarray(sk.end_sites, bool) | (width.max(axis=1) < 1e-7)
+        # End sites and zero-width joints come out at their (zero) box; joints fixed on
+        # request keep their start rotation.
+        self.reset = np.asarray(sk.end_sites, bool) | (width.max(axis=1) < 1e-7)
+        self.fixed = self.reset | (np.zeros(j, bool) if fixed is None else fixed)
         self.free = (self.lo.max(axis=1) <= -_PI + 1e-6) & (self.hi.min(axis=1) >= _PI - 1e-6)
         # Euler y stays off gimbal lock (the limit box is checked on the |y| <= pi/2 angles).
         cap = _PI / 2 - _GIMBAL_MARGIN
@@ -299,11 +302,10 @@ def solve_ik(
     weights: Mapping[str, ArrayLike] | None = None,
     reference: PoseLike | None = None,
     init: PoseLike | None = None,
-    posture_weight: float = 0.05,
-    iterations: int = 100,
-    tolerance: float = 1e-4,
+    options: IkOptions | None = None,
 ) -> IKResult:
-    """NumPy twin of :func:`manipret.solve_ik` (same arguments and result)."""
+    """NumPy twin of :func:`manipret.solve_ik` (same arguments, :class:`IkOptions` and
+    result, ``fixed`` joints included)."""
     p = prepare(
         skeleton,
         targets,
@@ -312,11 +314,9 @@ def solve_ik(
         weights=weights,
         reference=reference,
         init=init,
-        posture_weight=posture_weight,
-        iterations=iterations,
-        tolerance=tolerance,
+        options=options,
     )
-    body = _Body(skeleton)
+    body = _Body(skeleton, p.fixed)
     j = len(skeleton)
     prios = sorted(set(p.pos_prio.tolist()) | set(p.ori_prio.tolist()))
     rots = np.zeros((p.n, j, 4))
@@ -343,8 +343,8 @@ def solve_ik(
         )  # fmt: skip
         rots[k], roots[k], its[k] = rot, root, it
     # Output: fixed joints at their (zero) box, signs with w >= 0; residuals from the output.
-    rots[:, body.fixed] = _euler_quat(
-        np.broadcast_to(body.lo[body.fixed], (p.n, int(body.fixed.sum()), 3))
+    rots[:, body.reset] = _euler_quat(
+        np.broadcast_to(body.lo[body.reset], (p.n, int(body.reset.sum()), 3))
     )
     rots = quat_normalize(rots)
     pos = np.zeros((p.n, j, 3))

@@ -64,102 +64,111 @@ type IkOut<'py> = (
     Bound<'py, PyArray1<u32>>,
 );
 
-/// Batched prioritised IK (see `manipret.solve_ik` for the meaning of every array).
-#[pyfunction]
-#[allow(clippy::too_many_arguments)]
-#[pyo3(signature = (skeleton, position_joints, position_priorities, positions, position_weights,
-    orientation_joints, orientation_priorities, orientations, orientation_weights,
-    reference_rotations, reference_roots, init_rotations, init_roots, limbs, fixed,
-    posture_weight, iterations, tolerance))]
-fn solve_ik_batch<'py>(
-    py: Python<'py>,
-    skeleton: &PySkeleton,
-    position_joints: PyReadonlyArray1<'py, i32>,
-    position_priorities: PyReadonlyArray1<'py, i32>,
+/// Every array and setting of one batch of `n` problems, read from the attributes of a Python
+/// object (`manipret.ik.solve.IkBatch`): `P` position and `O` orientation targets over `J` joints.
+#[derive(FromPyObject)]
+struct IkBatch<'py> {
+    /// (P,) int32 joint index and priority of each position target.
+    #[pyo3(attribute)]
+    pos_joints: PyReadonlyArray1<'py, i32>,
+    #[pyo3(attribute)]
+    pos_prio: PyReadonlyArray1<'py, i32>,
+    /// (n, P, 3) float32 metres; (n, P) float32 weights.
+    #[pyo3(attribute)]
     positions: PyReadonlyArray3<'py, f32>,
-    position_weights: PyReadonlyArray2<'py, f32>,
-    orientation_joints: PyReadonlyArray1<'py, i32>,
-    orientation_priorities: PyReadonlyArray1<'py, i32>,
+    #[pyo3(attribute)]
+    pos_weights: PyReadonlyArray2<'py, f32>,
+    /// (O,) int32 joints and priorities; (n, O, 4) xyzw; (n, O) weights.
+    #[pyo3(attribute)]
+    ori_joints: PyReadonlyArray1<'py, i32>,
+    #[pyo3(attribute)]
+    ori_prio: PyReadonlyArray1<'py, i32>,
+    #[pyo3(attribute)]
     orientations: PyReadonlyArray3<'py, f32>,
-    orientation_weights: PyReadonlyArray2<'py, f32>,
-    reference_rotations: PyReadonlyArray3<'py, f32>,
-    reference_roots: PyReadonlyArray2<'py, f32>,
-    init_rotations: PyReadonlyArray3<'py, f32>,
-    init_roots: PyReadonlyArray2<'py, f32>,
+    #[pyo3(attribute)]
+    ori_weights: PyReadonlyArray2<'py, f32>,
+    /// (n, J, 4) and (n, 3): the posture reference and the start pose.
+    #[pyo3(attribute)]
+    ref_rot: PyReadonlyArray3<'py, f32>,
+    #[pyo3(attribute)]
+    ref_root: PyReadonlyArray2<'py, f32>,
+    #[pyo3(attribute)]
+    init_rot: PyReadonlyArray3<'py, f32>,
+    #[pyo3(attribute)]
+    init_root: PyReadonlyArray2<'py, f32>,
+    /// (L, 3) int32 limb chains; (J,) bool joints kept at their start rotation.
+    #[pyo3(attribute)]
     limbs: PyReadonlyArray2<'py, i32>,
+    #[pyo3(attribute)]
     fixed: PyReadonlyArray1<'py, bool>,
+    #[pyo3(attribute)]
     posture_weight: f32,
+    #[pyo3(attribute)]
     iterations: u32,
+    #[pyo3(attribute)]
     tolerance: f32,
-) -> PyResult<IkOut<'py>> {
-    let skel = &skeleton.inner;
-    let j = skel.len();
-    let n = init_roots.shape()[0];
-    let np = position_joints.len();
-    let no = orientation_joints.len();
-    let pos = vecs3(
-        py,
-        "positions",
-        slice(py, "positions", &positions)?,
-        positions.shape()[2],
-    )?;
-    let ori = quats(
-        py,
-        "orientations",
-        slice(py, "orientations", &orientations)?,
-        orientations.shape()[2],
-    )?;
-    let ref_rot = quats(
-        py,
-        "reference rotations",
-        slice(py, "reference", &reference_rotations)?,
-        reference_rotations.shape()[2],
-    )?;
-    let ref_root = vecs3(
-        py,
-        "reference roots",
-        slice(py, "reference roots", &reference_roots)?,
-        reference_roots.shape()[1],
-    )?;
-    let init_rot = quats(
-        py,
-        "init rotations",
-        slice(py, "init", &init_rotations)?,
-        init_rotations.shape()[2],
-    )?;
-    let init_root = vecs3(
-        py,
-        "init roots",
-        slice(py, "init roots", &init_roots)?,
-        init_roots.shape()[1],
-    )?;
-    let pw = slice(py, "position weights", &position_weights)?.to_vec();
-    let ow = slice(py, "orientation weights", &orientation_weights)?.to_vec();
+}
+
+/// The targets' joints, priorities and limbs of a batch, checked.
+fn spec_of(py: Python<'_>, b: &IkBatch<'_>) -> PyResult<IkSpec> {
     let prio = |a: &PyReadonlyArray1<'_, i32>, name: &str| -> PyResult<Vec<u32>> {
         indices(py, name, a).map(|v| v.into_iter().map(|x| x as u32).collect())
     };
-    let limbs_v = slice(py, "limbs", &limbs)?;
-    if limbs.shape()[1] != 3 || limbs_v.iter().any(|&x| x < 0) {
+    let limbs_v = slice(py, "limbs", &b.limbs)?;
+    if b.limbs.shape()[1] != 3 || limbs_v.iter().any(|&x| x < 0) {
         return Err(err(
             py,
             "solve_ik: limbs must be (L, 3) joint indices".into(),
         ));
     }
-    let spec = IkSpec {
-        position_joints: indices(py, "position joints", &position_joints)?,
-        position_priorities: prio(&position_priorities, "priorities")?,
-        orientation_joints: indices(py, "orientation joints", &orientation_joints)?,
-        orientation_priorities: prio(&orientation_priorities, "priorities")?,
+    Ok(IkSpec {
+        position_joints: indices(py, "position joints", &b.pos_joints)?,
+        position_priorities: prio(&b.pos_prio, "priorities")?,
+        orientation_joints: indices(py, "orientation joints", &b.ori_joints)?,
+        orientation_priorities: prio(&b.ori_prio, "priorities")?,
         limbs: limbs_v
             .chunks_exact(3)
             .map(|c| [c[0] as usize, c[1] as usize, c[2] as usize])
             .collect(),
-        fixed: fixed.as_array().to_vec(),
+        fixed: b.fixed.as_array().to_vec(),
+    })
+}
+
+/// Batched prioritised IK (see `manipret.solve_ik` for the meaning of every array).
+#[pyfunction]
+fn solve_ik_batch<'py>(
+    py: Python<'py>,
+    skeleton: &PySkeleton,
+    batch: IkBatch<'py>,
+) -> PyResult<IkOut<'py>> {
+    let b = &batch;
+    let skel = &skeleton.inner;
+    let j = skel.len();
+    let n = b.init_root.shape()[0];
+    let np = b.pos_joints.len();
+    let no = b.ori_joints.len();
+    let v3 = |name: &str, a: &PyReadonlyArray2<'py, f32>| {
+        vecs3(py, name, slice(py, name, a)?, a.shape()[1])
     };
+    let v3r = |name: &str, a: &PyReadonlyArray3<'py, f32>| {
+        vecs3(py, name, slice(py, name, a)?, a.shape()[2])
+    };
+    let q4 = |name: &str, a: &PyReadonlyArray3<'py, f32>| {
+        quats(py, name, slice(py, name, a)?, a.shape()[2])
+    };
+    let pos = v3r("positions", &b.positions)?;
+    let ori = q4("orientations", &b.orientations)?;
+    let ref_rot = q4("reference rotations", &b.ref_rot)?;
+    let ref_root = v3("reference roots", &b.ref_root)?;
+    let init_rot = q4("init rotations", &b.init_rot)?;
+    let init_root = v3("init roots", &b.init_root)?;
+    let pw = slice(py, "position weights", &b.pos_weights)?.to_vec();
+    let ow = slice(py, "orientation weights", &b.ori_weights)?.to_vec();
+    let spec = spec_of(py, b)?;
     let opts = IkOptions {
-        posture_weight,
-        iterations,
-        tolerance,
+        posture_weight: b.posture_weight,
+        iterations: b.iterations,
+        tolerance: b.tolerance,
     };
     let sol = run(py, || {
         let problems = IkProblems {
