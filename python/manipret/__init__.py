@@ -26,13 +26,8 @@ from manipret.refpose.generator import ReferencePoseGenerator
 from manipret.refpose.regressor import ReferencePoseRegressor
 from manipret.report.metrics import QualityReport
 from manipret.retargeting.pipeline import Contact, RetargetOptions, RetargetResult, retarget
-from manipret.scene.regions import (
-    SamplePoints,
-    TaskPlane,
-    sample_points,
-    support_regions,
-    task_plane,
-)
+from manipret.scene.regions import TaskPlane, support_regions, task_plane
+from manipret.scene.samples import SamplePoints, sample_points
 from manipret.scene.scene import ClosestPoints, Part, RayHits, Scene, bundled_scene, data_path
 from manipret.transfer.correspond import Correspondence, correspond
 from manipret.transfer.descriptors import DescriptorTransfer, RelationshipDescriptors
@@ -73,10 +68,7 @@ __all__ = [
     "data_path",
     "IKResult",
     "solve_ik",
-    "reference",
-    "rotations",
     "QualityReport",
-    "metrics",
     "synth",
     "FeatureParams",
     "manipulation_features",

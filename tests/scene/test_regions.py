@@ -6,7 +6,8 @@ import manipret
 import numpy as np
 import pytest
 import trimesh
-from manipret.scene.regions import REGION_NAMES, sample_points, support_regions, task_plane
+from manipret.scene.regions import REGION_NAMES, support_regions, task_plane
+from manipret.scene.samples import sample_points
 from manipret.scene.scene import Part, Scene
 
 FURNITURE = Path(manipret.__file__).parent / "data" / "furniture"

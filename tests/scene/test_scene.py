@@ -10,8 +10,9 @@ import manipret as mp
 import numpy as np
 import pytest
 import trimesh
+from manipret.scene import regions, samples
 from manipret.scene import scene as scene_mod
-from manipret.scene.scene import SCENE_CHECKS, Part, Scene
+from manipret.scene.scene import Part, Scene
 
 BOX_OBJ = """v 0 0 0
 v 2 0 0
@@ -339,20 +340,24 @@ def test_bad_parts(vertices, faces, fragment):
     assert fragment in str(info.value)
 
 
-def test_scene_checks_hook_runs_on_load(tmp_path):
+def test_validate_errors_name_the_file_on_load(tmp_path, monkeypatch):
     def no_task_up(scene: Scene) -> None:
         raise mp.SceneError(
             f"part {scene.parts[0].name!r}: field 'mesh': task part has no upward surface"
         )
 
-    SCENE_CHECKS.append(no_task_up)
-    try:
-        path = _write(tmp_path, _one())
-        with pytest.raises(mp.SceneError, match="no upward surface") as info:
-            Scene.from_file(path)
-        assert str(path) in str(info.value)
-    finally:
-        SCENE_CHECKS.remove(no_task_up)
+    monkeypatch.setattr(regions, "check_task_surface", no_task_up)
+    path = _write(tmp_path, _one())
+    with pytest.raises(mp.SceneError, match="no upward surface") as info:
+        Scene.from_file(path)
+    assert str(path) in str(info.value)
+
+
+def test_validate_checks_the_task_surface_of_a_scene_in_memory():
+    board = Part("board", "task", np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0.0]]), [[0, 1, 2]])
+    with pytest.raises(mp.SceneError, match="part 'board': field 'mesh': no upward-facing"):
+        Scene([board]).validate()
+    Scene([Part("board", "other", board.vertices, board.faces)]).validate()
 
 
 @pytest.mark.parametrize(
@@ -386,17 +391,15 @@ def _desk_scene() -> Scene:
 
 
 def test_task_plane_is_cached_and_invalidated(monkeypatch):
-    from manipret.scene import regions as surfaces
-
     s = _desk_scene()
     calls = []
-    real = surfaces.task_plane
+    real = regions.task_plane
 
     def counting(scene, **kw):
         calls.append(scene.name)
         return real(scene, **kw)
 
-    monkeypatch.setattr(surfaces, "task_plane", counting)
+    monkeypatch.setattr(regions, "task_plane", counting)
     tp = s.task_plane()
     assert tp.center[1] == pytest.approx(0.75) and tp.area == pytest.approx(0.72)
     assert s.task_plane() is tp and len(calls) == 1
@@ -417,23 +420,71 @@ def test_task_plane_is_cached_and_invalidated(monkeypatch):
 
 
 def test_from_file_computes_the_task_plane_once(tmp_path, monkeypatch):
-    from manipret.scene import regions as surfaces
-
     s = mp.bundled_scene("office")
-    monkeypatch.setattr(surfaces, "task_plane", lambda *a, **k: pytest.fail("recomputed"))
+    monkeypatch.setattr(regions, "task_plane", lambda *a, **k: pytest.fail("recomputed"))
     assert s.task_plane().center[1] == pytest.approx(0.721, abs=0.02)  # cached by the check
-    surfaces.sample_points(s, 10, seed=0)  # the analysis reuses the cached plane too
+    samples.sample_points(s, 10, seed=0)  # the analysis reuses the cached plane too
 
 
 def test_scene_sample_points_delegates_and_is_seeded():
-    from manipret.scene import regions as surfaces
-
     s = _desk_scene()
     a, b, c = s.sample_points(200, seed=3), s.sample_points(200, seed=3), s.sample_points(200, 4)
-    ref = surfaces.sample_points(s, 200, seed=3)
+    ref = samples.sample_points(s, 200, seed=3)
     assert len(a) == 200 and a.seed == 3
     np.testing.assert_array_equal(a.positions, b.positions)
     np.testing.assert_array_equal(a.positions, ref.positions)
     np.testing.assert_array_equal(a.frames, ref.frames)
     assert not np.array_equal(a.positions, c.positions)
     assert a.count_by_region["task_plane"] > 0
+
+
+# -- part-level queries and the analysis cache ---------------------------------------------
+
+
+def test_part_queries_match_the_scene_of_that_part_alone():
+    office = mp.bundled_scene("office")
+    desk = office.parts[office.part_index("desk")]
+    rng = np.random.default_rng(0)
+    lo, hi = desk.bounds
+    points = rng.uniform(lo - 0.3, hi + 0.3, size=(300, 3))
+    alone = Scene([desk], floor=None, name="desk only")
+    got, want = desk.closest_points(points), alone.closest_points(points)
+    for name in ("distance", "part", "triangle", "point", "normal", "signed_distance"):
+        np.testing.assert_array_equal(getattr(got, name), getattr(want, name), err_msg=name)
+    # The other parts of the office are not seen: the chair is nearer to some points.
+    assert (office.closest_points(points).part != office.part_index("desk")).any()
+    assert set(np.unique(got.part)) == {0}
+    origins = np.column_stack([points[:, 0], np.full(300, 2.0), points[:, 2]])
+    down = np.tile([0.0, -1.0, 0.0], (300, 1))
+    hits, want_hits = desk.raycast(origins, down), alone.raycast(origins, down)
+    np.testing.assert_array_equal(hits.distance, want_hits.distance)
+    np.testing.assert_array_equal(hits.triangle, want_hits.triangle)
+    assert hits.hit.any() and not hits.hit.all()
+    with pytest.raises(mp.InputError, match="origins but"):
+        desk.raycast(origins[:2], down[:3])
+
+
+def test_part_core_is_built_once_and_rebuilt_for_new_arrays():
+    p = Part("t", "task", trimesh.creation.box((1.0, 0.1, 1.0)))
+    core = p.core
+    assert p.core is core
+    p.vertices = scene_mod._frozen(p.vertices + np.float32(1.0))
+    assert p.core is not core
+    assert p.closest_points([1.0, 2.0, 1.0]).distance[0] == pytest.approx(0.95, abs=1e-6)
+
+
+def test_cached_derived_data_follows_the_geometry():
+    s = _desk_scene()
+    calls: list[int] = []
+
+    def grid() -> int:
+        calls.append(1)
+        return len(calls)
+
+    assert s.cached(("grid", 0.02), grid) == 1
+    assert s.cached(("grid", 0.02), grid) == 1 and len(calls) == 1
+    assert s.cached(("grid", 0.05), grid) == 2  # another key, another value
+    s.floor = 0.2
+    assert s.cached(("grid", 0.02), grid) == 3
+    s.invalidate()
+    assert s.cached(("grid", 0.02), grid) == 4

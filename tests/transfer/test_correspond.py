@@ -7,7 +7,8 @@ import manipret
 import numpy as np
 import pytest
 import trimesh
-from manipret.scene.regions import REGION_NAMES, sample_points, support_regions, task_plane
+from manipret.scene.regions import REGION_NAMES, support_regions, task_plane
+from manipret.scene.samples import sample_points
 from manipret.scene.scene import Part, Scene
 from manipret.transfer.correspond import correspond, snap_to_surface, snap_to_surface_reference
 

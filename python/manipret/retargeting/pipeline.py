@@ -56,7 +56,7 @@ from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import solve_ik
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
 from manipret.report.metrics import QualityReport, body_points, foot_contacts
-from manipret.scene.regions import sample_points
+from manipret.scene.samples import sample_points
 from manipret.scene.scene import Scene
 from manipret.synth.poses import workplace_of
 from manipret.transfer.correspond import Correspondence, correspond

@@ -3,9 +3,13 @@
 Roles: ``task`` (desk, table: where manipulation happens), ``support`` (chair, stool, sofa,
 floor: what carries the body), ``other``. All geometry is in metres, Y up, in world space.
 
-Queries (ray casting, closest points) run in the Rust core on one BVH per part; the BVHs are
-built lazily on the first query and rebuilt when the list of parts (or a part's arrays) is
-replaced. Part arrays are read-only so that they cannot change under a built BVH.
+Queries (ray casting, closest points; :mod:`manipret.scene.queries`) run in the Rust core on
+one BVH per part, over the whole scene (:meth:`Scene.raycast`) or one part alone
+(:meth:`Part.raycast`); the BVHs are built lazily on the first query and rebuilt when the list
+of parts (or a part's arrays) is replaced. Part arrays are read-only so that they cannot change
+under a built BVH. The analysis (task plane, support regions: :mod:`manipret.scene.regions`;
+sample points: :mod:`manipret.scene.samples`) is offered as cached methods; it imports this
+module for annotations only.
 
 Scene files (JSON)::
 
@@ -29,24 +33,25 @@ import json
 import math
 import os
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from manipret.errors import InputError, SceneError
+from manipret._core import CoreScene
+from manipret.errors import SceneError
 from manipret.io.atomic import atomic_write
-
-if TYPE_CHECKING:  # surfaces imports this module; import it lazily at run time
-    from manipret.scene.regions import SamplePoints, SupportRegions, TaskPlane
+from manipret.scene import regions, samples
+from manipret.scene.queries import ClosestPoints, RayHits, closest_points, raycast
+from manipret.scene.regions import SupportRegions, TaskPlane
+from manipret.scene.samples import SamplePoints
 
 __all__ = [
     "ROLES",
     "UNITS",
-    "SCENE_CHECKS",
     "Part",
     "Scene",
     "RayHits",
@@ -65,10 +70,7 @@ UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 #: Side of the automatic floor quad, metres, centred under the scene.
 FLOOR_SIZE = 20.0
 
-#: Extra scene checks run by :meth:`Scene.validate` and :meth:`Scene.from_file`, e.g. "a task
-#: part has an upward surface" (registered by :mod:`manipret.scene.regions` on import). Each raises
-#: SceneError naming the part and the field; ``from_file`` prefixes the file.
-SCENE_CHECKS: list[Callable[[Scene], None]] = []
+_T = TypeVar("_T")
 
 _DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -177,6 +179,8 @@ class Part:
         self.vertices = _frozen(v32)
         self.faces = _frozen(f32)
         self.task_plane = _task_plane(name, task_plane)
+        self._core: Any = None
+        self._core_key: tuple[object, ...] = ()
 
     @classmethod
     def from_mesh(
@@ -200,6 +204,31 @@ class Part:
     def bounds(self) -> NDArray[np.float32]:
         """(2, 3) float32: minimum and maximum corner, metres."""
         return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    # -- part-level queries -------------------------------------------------------------
+
+    @property
+    def core(self) -> Any:
+        """A :class:`manipret._core.CoreScene` of this part alone (its own BVH), built on the
+        first part-level query and rebuilt when ``vertices`` or ``faces`` are replaced."""
+        if self._core is None or not (
+            self._core_key[0] is self.vertices and self._core_key[1] is self.faces
+        ):
+            self._core = CoreScene([(self.name, self.vertices, self.faces)])
+            self._core_key = (self.vertices, self.faces)
+        return self._core
+
+    def raycast(
+        self, origins: ArrayLike, directions: ArrayLike, max_distance: float = math.inf
+    ) -> RayHits:
+        """First hit of each ray on this part alone, as :meth:`Scene.raycast` (``part`` is 0
+        on a hit, -1 on a miss)."""
+        return raycast(self.core, origins, directions, max_distance)
+
+    def closest_points(self, points: ArrayLike) -> ClosestPoints:
+        """Nearest point of this part's surface to each point, as :meth:`Scene.closest_points`
+        (``part`` is 0, or -1 for a non-finite point)."""
+        return closest_points(self.core, points)
 
     def __repr__(self) -> str:
         return (
@@ -237,69 +266,6 @@ def _task_plane(
     return {"point": point, "normal": normal / length}
 
 
-@dataclass(frozen=True)
-class RayHits:
-    """First hit of each ray. Misses: ``distance`` inf, ``part`` and ``triangle`` -1, ``point`` NaN.
-
-    Attributes
-    ----------
-    distance : (n,) float32, metres along the normalised direction.
-    part : (n,) int32, index into ``Scene.parts``.
-    triangle : (n,) int32, face index within the part.
-    point : (n, 3) float32, metres.
-    """
-
-    distance: NDArray[np.float32]
-    part: NDArray[np.int32]
-    triangle: NDArray[np.int32]
-    point: NDArray[np.float32]
-
-    @property
-    def hit(self) -> NDArray[np.bool_]:
-        """(n,) bool: the ray hit something within ``max_distance``."""
-        return self.part >= 0
-
-    def __len__(self) -> int:
-        return len(self.distance)
-
-
-@dataclass(frozen=True)
-class ClosestPoints:
-    """Nearest surface point of each query point over all parts.
-
-    Attributes
-    ----------
-    distance : (n,) float32, metres.
-    part : (n,) int32, index into ``Scene.parts``.
-    triangle : (n,) int32, face index within the part.
-    point : (n, 3) float32, metres.
-    normal : (n, 3) float32, unit face normal of ``triangle``.
-    signed_distance : (n,) float32, metres; negative inside. The sign comes from the
-        angle-weighted pseudonormal of the nearest face, edge or vertex: exact inside/outside
-        for a closed part, and for an open part (most real furniture) the side of the nearest
-        surface (negative behind its face normals).
-    """
-
-    distance: NDArray[np.float32]
-    part: NDArray[np.int32]
-    triangle: NDArray[np.int32]
-    point: NDArray[np.float32]
-    normal: NDArray[np.float32]
-    signed_distance: NDArray[np.float32]
-
-    def __len__(self) -> int:
-        return len(self.distance)
-
-
-def _vec3s(name: str, a: ArrayLike) -> NDArray[np.float32]:
-    arr = np.asarray(a, dtype=np.float32)
-    if arr.ndim == 1 and arr.shape == (3,):
-        arr = arr[None]
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise InputError(f"{name}: expected shape (n, 3), got {arr.shape}")
-    return np.ascontiguousarray(arr)
-
-
 @dataclass(eq=False)
 class Scene:
     """A set of parts. ``floor`` is the floor height in metres (``None``: no floor).
@@ -314,8 +280,8 @@ class Scene:
     _extra: dict[str, object] = field(default_factory=dict, repr=False)
     _core: Any = field(default=None, init=False, repr=False)
     _core_key: list[tuple[object, ...]] = field(default_factory=list, init=False, repr=False)
-    # Scene analysis (task plane, support regions) cached with the key it was computed for.
-    _surface_cache: dict[str, tuple[object, Any]] = field(
+    # Derived data (task plane, support regions, …; see cached()) with the key it was computed for.
+    _surface_cache: dict[Hashable, tuple[object, Any]] = field(
         default_factory=dict, init=False, repr=False
     )
 
@@ -374,9 +340,15 @@ class Scene:
         return [i for i, p in enumerate(self.parts) if p.role == role]
 
     def validate(self) -> None:
-        """Run the registered :data:`SCENE_CHECKS`; each raises SceneError on a bad scene."""
-        for check in SCENE_CHECKS:
-            check(self)
+        """Check that the scene can be analysed: a scene with a task part has a usable task
+        plane (:func:`manipret.scene.regions.check_task_surface`; the plane found is cached).
+
+        Raises
+        ------
+        SceneError
+            naming the part and the field.
+        """
+        regions.check_task_surface(self)
 
     @property
     def bounds(self) -> NDArray[np.float32]:
@@ -400,8 +372,6 @@ class Scene:
             for k1, k2 in zip(key, self._core_key, strict=True)
         )
         if self._core is None or not same:
-            from manipret._core import CoreScene
-
             if not self.parts:
                 raise SceneError(f"scene {self.name!r}: no parts to query")
             self._core = CoreScene([(p.name, p.vertices, p.faces) for p in self.parts])
@@ -409,13 +379,13 @@ class Scene:
         return self._core
 
     def invalidate(self) -> None:
-        """Drop the built BVHs and the cached task plane (the next query rebuilds them)."""
+        """Drop the built BVHs and everything :meth:`cached` (the next query rebuilds them)."""
         self._core = None
         self._core_key = []
         self._surface_cache = {}
 
     def _surface_key(self) -> tuple[object, ...]:
-        # What the task plane depends on: the parts and their arrays (as for the BVHs), each
+        # What derived data depends on: the parts and their arrays (as for the BVHs), each
         # part's role and override (plain attributes, so compared by value), and the floor.
         parts = tuple(
             (
@@ -443,43 +413,42 @@ class Scene:
             )
         )
 
+    def cached(self, what: Hashable, compute: Callable[[], _T]) -> _T:
+        """``compute()``, computed once per ``what`` and kept on the scene: derived data of
+        its geometry (the task plane, support regions, a feature grid of the task surface…).
+        Recomputed when the parts, their arrays, roles or ``task_plane`` overrides, or the
+        floor change, or after :meth:`invalidate`."""
+        key = self._surface_key()
+        hit = self._surface_cache.get(what)
+        if hit is not None and isinstance(hit[0], tuple) and self._same_key(hit[0], key):
+            value: _T = hit[1]
+            return value
+        value = compute()
+        self._surface_cache[what] = (key, value)
+        return value
+
     def task_plane(self, *, _meshes_cache: Any = None) -> TaskPlane:
         """The work surface (see :func:`manipret.scene.regions.task_plane`): ``center``, ``normal``,
-        ``polygon``, ``area``. Computed once and cached on the scene; recomputed when the
-        parts, their arrays, roles or ``task_plane`` overrides, or the floor change, or after
-        :meth:`invalidate`.
+        ``polygon``, ``area``; :meth:`cached` on the scene.
 
         Raises
         ------
         SceneError
             no task part, or a task part with no usable upward surface.
         """
-        from manipret.scene.regions import task_plane
-
-        return self._cached("task_plane", lambda: task_plane(self, _meshes_cache=_meshes_cache))
+        return self.cached(
+            "task_plane", lambda: regions.task_plane(self, _meshes_cache=_meshes_cache)
+        )
 
     def support_regions(self) -> SupportRegions:
-        """Seats, backrests and floor (see :func:`manipret.scene.regions.support_regions`), cached
-        on the scene like :meth:`task_plane`."""
-        from manipret.scene.regions import support_regions
-
-        return self._cached("support_regions", lambda: support_regions(self))
-
-    def _cached(self, what: str, compute: Callable[[], Any]) -> Any:
-        key = self._surface_key()
-        hit = self._surface_cache.get(what)
-        if hit is not None and isinstance(hit[0], tuple) and self._same_key(hit[0], key):
-            return hit[1]
-        value = compute()
-        self._surface_cache[what] = (key, value)
-        return value
+        """Seats, backrests and floor (see :func:`manipret.scene.regions.support_regions`),
+        :meth:`cached` on the scene."""
+        return self.cached("support_regions", lambda: regions.support_regions(self))
 
     def sample_points(self, count: int, seed: int = 0) -> SamplePoints:
         """``count`` seeded, area-even sample points on every part, with normal, tangent frame,
-        part and region (see :func:`manipret.scene.regions.sample_points`)."""
-        from manipret.scene.regions import sample_points
-
-        return sample_points(self, count, seed)
+        part and region (see :func:`manipret.scene.samples.sample_points`)."""
+        return samples.sample_points(self, count, seed)
 
     def closed_parts(self) -> list[bool]:
         """Per part: a closed, consistently oriented surface (vertices welded by position)."""
@@ -497,15 +466,7 @@ class Scene:
         directions : (n, 3), need not be unit; zero or non-finite rays miss.
         max_distance : hits farther than this (metres, along the unit direction) are misses.
         """
-        o = _vec3s("origins", origins)
-        d = _vec3s("directions", directions)
-        if len(o) != len(d):
-            raise InputError(f"raycast: {len(o)} origins but {len(d)} directions")
-        md = float(max_distance)
-        if math.isnan(md) or md < 0:
-            raise InputError(f"raycast: max_distance must be >= 0, got {max_distance}")
-        t, part, tri, pt = self.core.raycast(o, d, md)
-        return RayHits(t, part, tri, pt)
+        return raycast(self.core, origins, directions, max_distance)
 
     def closest_points(self, points: ArrayLike) -> ClosestPoints:
         """Nearest surface point of each point over all parts; see :class:`ClosestPoints`.
@@ -514,9 +475,7 @@ class Scene:
         ----------
         points : (n, 3), metres. Non-finite points get part -1 and infinite distance.
         """
-        p = _vec3s("points", points)
-        dist, part, tri, pt, nrm, sd = self.core.closest_points(p)
-        return ClosestPoints(dist, part, tri, pt, nrm, sd)
+        return closest_points(self.core, points)
 
     # -- files --------------------------------------------------------------------------
 

@@ -28,18 +28,12 @@ import trimesh
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial import cKDTree
 
-from manipret.errors import InputError
-from manipret.scene.regions import (
-    REGION_NAMES,
-    UP,
-    PartFrame,
-    Region,
-    SamplePoints,
-    _SceneRegions,
-    analyse,
-    tangent_frames,
-)
-from manipret.scene.scene import Scene
+from manipret.constants import UP
+from manipret.errors import InputError, SceneError
+from manipret.scene.mesh import PartFrame
+from manipret.scene.regions import REGION_NAMES, Region
+from manipret.scene.samples import SamplePoints, SceneRegions, analyse, tangent_frames
+from manipret.scene.scene import Part, Scene
 
 __all__ = [
     "RegionReport",
@@ -113,7 +107,7 @@ def snap_to_surface(
     normals : optional (n, 3) expected normals: among triangles equally close (same µm:
         back-to-back duplicates, shared edges and vertices) the one whose normal agrees best
         wins, then the lowest index.
-    method : ``"core"`` (Rust BVH closest-point query on a one-part sub-scene), ``"numpy"``
+    method : ``"core"`` (Rust BVH closest-point query on the soup as one part, :meth:`Part.closest_points`), ``"numpy"``
         (:func:`snap_to_surface_reference`) or ``"auto"``: the core from ``CORE_MIN_POINTS``
         points and ``CORE_MIN_PAIRS`` point × triangle pairs on, where it is faster.
 
@@ -155,17 +149,14 @@ def _snap_core(
     sees only the few triangles within that bound: the same answer as the reference, ties
     (duplicates, shared edges, back-to-back sheets) broken the same way.
     """
-    from manipret.errors import SceneError
-    from manipret.scene.scene import Part, Scene
-
     m = len(tri)
     v32 = np.ascontiguousarray(tri.reshape(-1, 3), dtype=np.float32)
     faces = np.arange(3 * m, dtype=np.int32).reshape(m, 3)
     try:
-        sub = Scene([Part("snap", "other", v32, faces)], floor=None, name="snap")
+        soup = Part("snap", "other", v32, faces)
     except SceneError:
         return None
-    k = sub.closest_points(p).triangle.astype(np.int64)
+    k = soup.closest_points(p).triangle.astype(np.int64)
     bound = np.linalg.norm(trimesh.triangles.closest_point(tri[k], p) - p, axis=1)
     # Slack: the tie bucket (1 µm) plus rounding of the float64 distance.
     return _snap_within(p, tri, bound * (1 + 1e-9) + 2 * TIE_DISTANCE, want)
@@ -321,7 +312,7 @@ def _map_normalised(
 
 
 def _region_targets(
-    an: _SceneRegions, part: int, kind: str
+    an: SceneRegions, part: int, kind: str
 ) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
     """(m, 3, 3) triangles and their indices for snapping onto ``kind`` of ``part``."""
     m = an.meshes[part]
@@ -334,7 +325,7 @@ def _region_targets(
     return m.tri[tris], tris
 
 
-def _anchor(an: _SceneRegions) -> tuple[str, NDArray[np.float64], NDArray[np.float64]] | None:
+def _anchor(an: SceneRegions) -> tuple[str, NDArray[np.float64], NDArray[np.float64]] | None:
     """Horizontal anchor frame for floor points: (kind, origin, axes (u, v, up))."""
     for kind, reg in (
         ("seat", an.support.seats[0] if an.support.seats else None),
