@@ -57,7 +57,7 @@ from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import DEFAULT_POSTURE_WEIGHT, IkOptions, solve_ik
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
 from manipret.report.metrics import QualityReport
-from manipret.scene.regions import sample_points
+from manipret.scene.samples import sample_points
 from manipret.scene.scene import Scene
 from manipret.scene.workplace import workplace_of
 from manipret.transfer.correspond import Correspondence, correspond
