@@ -9,7 +9,7 @@ use glam::{Mat3, Vec2, Vec3};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::geometry::SceneGeometry;
+use crate::scene::SceneGeometry;
 
 /// Inputs shared by every pose of a batch.
 pub struct FeatureSetup<'a> {

@@ -7,9 +7,9 @@
 pub mod descriptors;
 pub mod error;
 pub mod features;
-pub mod geometry;
 pub mod ik;
 pub mod models;
+pub mod scene;
 pub mod skeleton;
 
 pub use error::{Error, Result};

@@ -9,7 +9,7 @@ use numpy::{
 use pyo3::prelude::*;
 
 use crate::convert::{run, to_pyerr, vec3s};
-use crate::geometry::PyScene;
+use crate::scene::PyScene;
 
 /// `(n, 3)` features of `n` poses: visual-field ratio, mean head distance (m), projected
 /// area (m²). `heads (n, 3)`, `gaze_frames (n, 3, 3)` (columns x, y, gaze axis),

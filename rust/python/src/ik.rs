@@ -9,7 +9,7 @@ use numpy::{
 use pyo3::prelude::*;
 
 use crate::convert::{flat3, flat4, run, to_pyerr};
-use crate::kinematics::PySkeleton;
+use crate::skeleton::PySkeleton;
 
 fn err(py: Python<'_>, msg: String) -> PyErr {
     to_pyerr(py, manipret_core::Error::input(msg))

@@ -6,18 +6,18 @@ use pyo3::prelude::*;
 mod convert;
 mod descriptors;
 mod features;
-mod geometry;
 mod ik;
-mod kinematics;
 mod models;
+mod scene;
+mod skeleton;
 
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-    kinematics::register(m)?;
+    skeleton::register(m)?;
     models::register(m)?;
     descriptors::register(m)?;
-    geometry::register(m)?;
+    scene::register(m)?;
     ik::register(m)?;
     features::register(m)?;
     Ok(())

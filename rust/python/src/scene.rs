@@ -1,6 +1,6 @@
 //! Scene geometry bindings: one BVH per part, ray casting and closest points.
 
-use manipret_core::geometry::SceneGeometry;
+use manipret_core::scene::SceneGeometry;
 use manipret_core::Error;
 use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2};
 use pyo3::prelude::*;

@@ -1,4 +1,4 @@
-//! Scene geometry: one BVH per part (built with obvhs), watertight ray casting and closest
+//! Scene: one BVH per part (built with obvhs), watertight ray casting and closest
 //! points with a signed distance. Built once per scene, queried for every pose.
 //!
 //! The BVH2 topology comes from obvhs' PLOC builder; the nodes are copied into a compact array
