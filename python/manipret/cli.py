@@ -1,7 +1,7 @@
 """The ``manipret`` command line.
 
-Commands: ``demo``, ``retarget``, ``synth``, ``dataset``, ``train``. ``manipret CMD --help``
-tells each one's options. Exit codes: 0 success, 1 the work failed (bad file, failed
+Commands: ``demo``, ``retarget``, ``synth``, ``dataset``, ``train``, ``batch``. ``manipret CMD
+--help`` tells each one's options. Exit codes: 0 success, 1 the work failed (bad file, failed
 computation), 2 bad usage. Errors are one line that says what to fix. Every output file is
 written atomically (a temporary file, then a rename): a failure never leaves half a file.
 """
@@ -363,6 +363,23 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_batch(args: argparse.Namespace) -> int:
+    from manipret.batch import run, table
+
+    result = run(
+        args.clips, args.out, source=args.source, target=args.target, bvh_scale=args.bvh_scale,
+        classifier=args.classifier, generator=args.generator, scheduler=args.scheduler,
+        workers=args.workers, threads_per_worker=args.threads_per_worker, progress=not args.quiet,
+    )  # fmt: skip
+    print(table(result.summary))
+    rate = len(result.ran) / result.seconds if result.seconds > 0 else 0.0
+    print(
+        f"{len(result.ran)} clips in {result.seconds:.1f} s ({rate:.2f} clips/s) on {result.workers} worker(s)"
+    )
+    print(f"wrote {args.out}/summary.json and {args.out}/manifest.json")
+    return 1 if result.failed else 0
+
+
 # ------------------------------------------------------------------------------ parser
 
 
@@ -455,6 +472,27 @@ def _parser() -> argparse.ArgumentParser:
         "--data", help="train the classifier on your captures: a manifest JSON (see README)"
     )
     t.set_defaults(run=_cmd_train)
+
+    b = sub.add_parser(
+        "batch", help="retarget a folder (or a manifest) of clips on Dask, resumably"
+    )
+    b.add_argument(
+        "clips", help="folder of BVH files, or a manifest JSON pairing clips with scenes"
+    )
+    b.add_argument("--source", help="source scene JSON (required for a folder)")
+    b.add_argument("--target", help="target scene JSON (required for a folder)")
+    b.add_argument("--out", required=True, help="output folder (outputs, manifest, summary)")
+    b.add_argument("--scheduler", help="join a running Dask scheduler, e.g. tcp://host:8786")
+    b.add_argument(
+        "--workers", type=int, default=None,
+        help="local worker processes (default: CPU count; 0: one after another in this process)",
+    )  # fmt: skip
+    b.add_argument("--threads-per-worker", type=int, default=1, help="(default: %(default)s)")
+    b.add_argument(
+        "--bvh-scale", type=float, default=None, help="metres per BVH unit (CMU: 0.056444)"
+    )
+    models(b)
+    b.set_defaults(run=_cmd_batch)
     return p
 
 

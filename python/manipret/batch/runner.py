@@ -1,0 +1,419 @@
+"""Retarget many clips on ``dask.distributed``, resumably: :func:`run`.
+
+One task per clip. With no scheduler :func:`run` starts a local cluster of worker processes
+(each pinned to ``threads_per_worker`` threads, for the Rust core's pool and BLAS alike); with
+``scheduler="tcp://host:port"`` it joins an existing cluster, and with ``client=`` it uses a
+:class:`distributed.Client` the caller made. ``workers=0`` runs every clip in this process,
+one after the other, through the same task function (no Dask).
+
+Tasks are submitted in a bounded window (a few per worker thread), so that a library of tens of
+thousands of clips never sits in the scheduler's memory at once. Each result is written to
+OUT_DIR (outputs atomically, then its record; :mod:`manipret.batch.state`) as it arrives, so an
+interrupted batch loses only the clips in flight; a rerun skips what is done. A worker that dies
+mid-task loses that task only: the scheduler runs it again on another worker (up to Dask's
+``distributed.scheduler.allowed-failures`` times, then the clip is reported as failed).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import sys
+import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from manipret.batch.jobs import (
+    ClipJob,
+    ModelPayload,
+    ScenePayload,
+    file_sha256,
+    input_hash,
+    jobs_from_dir,
+    jobs_from_manifest,
+    model_payload,
+    options_dict,
+    scene_payload,
+)
+from manipret.batch.state import SUMMARY, BatchState
+from manipret.batch.summary import summarize
+from manipret.batch.task import retarget_clip
+from manipret.errors import InputError, ManipretError
+from manipret.io.atomic import atomic_write
+
+__all__ = ["run", "BatchResult", "thread_env"]
+
+Handler = Callable[[dict[str, Any]], None]
+
+
+@dataclass
+class BatchResult:
+    """What :func:`run` returns.
+
+    out : OUT_DIR. records : ``{clip name: record}`` of this batch's clips (see
+    :mod:`manipret.batch.state`). ran / skipped : names retargeted in this run / already done.
+    summary : the aggregated report (:func:`manipret.batch.summary.summarize`), also in
+    ``OUT_DIR/summary.json``. seconds : wall time of this run. dashboard : the Dask
+    dashboard's address, when one was up.
+    """
+
+    out: Path
+    records: dict[str, dict[str, Any]]
+    ran: list[str]
+    skipped: list[str]
+    summary: dict[str, Any]
+    seconds: float
+    dashboard: str | None = None
+    workers: int = 0
+
+    @property
+    def failed(self) -> list[str]:
+        """Names of the clips that failed (their errors are in ``records``)."""
+        return [n for n, r in self.records.items() if r.get("status") != "done"]
+
+
+def thread_env(threads: int) -> dict[str, str]:
+    """Environment that pins a worker process to ``threads`` threads (Rust core and BLAS)."""
+    t = str(threads)
+    return {
+        "RAYON_NUM_THREADS": t,
+        "OMP_NUM_THREADS": t,
+        "MKL_NUM_THREADS": t,
+        "OPENBLAS_NUM_THREADS": t,
+    }
+
+
+class _Bar:
+    """A one-line progress bar on stderr (only when stderr is a terminal)."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.total, self.enabled = total, enabled and sys.stderr.isatty()
+        self.done = self.failed = 0
+        self.t0 = time.perf_counter()
+
+    def __call__(self, rec: dict[str, Any]) -> None:
+        self.done += 1
+        self.failed += rec.get("status") != "done"
+        if not self.enabled:
+            return
+        n = max(1, self.total)
+        fill = int(25 * self.done / n)
+        el = time.perf_counter() - self.t0
+        sys.stderr.write(
+            f"\rbatch [{'#' * fill}{'-' * (25 - fill)}] {self.done}/{self.total}"
+            f" ({self.failed} failed) {self.done / max(el, 1e-9):.2f} clips/s"
+        )
+        if self.done >= self.total:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+
+
+def _jobs(
+    clips: Any, source: Any, target: Any, bvh_scale: float | None, out: Path
+) -> list[ClipJob]:
+    if isinstance(clips, str | os.PathLike):
+        p = Path(clips)
+        if p.is_file() and p.suffix.lower() == ".json":
+            return jobs_from_manifest(p, source, target, bvh_scale)
+        if source is None or target is None:
+            raise InputError(f"clips folder '{p}': --source and --target are required")
+        jobs = jobs_from_dir(p, source, target, bvh_scale)
+        o = out.resolve()
+        return [j for j in jobs if o not in j.bvh.resolve().parents]  # never our own outputs
+    jobs = list(clips)
+    if not all(isinstance(j, ClipJob) for j in jobs):
+        raise InputError("clips: expected a folder, a manifest JSON or a list of ClipJob")
+    names = [j.name for j in jobs]
+    if len(set(names)) != len(names):
+        raise InputError("clips: two jobs have the same name")
+    return jobs
+
+
+def _scenes(jobs: list[ClipJob], given: set[Path]) -> dict[Path, ScenePayload | str]:
+    """Each distinct scene file loaded once; a scene given as an argument must load, one named
+    by a manifest entry fails that entry's clips only."""
+    from manipret.scene.scene import Scene
+
+    out: dict[Path, ScenePayload | str] = {}
+    for path in dict.fromkeys(p for j in jobs for p in (j.source, j.target)):
+        try:
+            out[path] = scene_payload(Scene.from_file(path))
+        except ManipretError as e:
+            if path in given:
+                raise
+            out[path] = str(e)
+    return out
+
+
+@dataclass
+class _Plan:
+    specs: list[tuple[dict[str, Any], ScenePayload, ScenePayload]] = field(default_factory=list)
+    failures: list[dict[str, Any]] = field(default_factory=list)
+    skipped: list[str] = field(default_factory=list)
+
+
+def _plan(
+    jobs: list[ClipJob],
+    scenes: dict[Path, ScenePayload | str],
+    models: tuple[ModelPayload, ModelPayload],
+    opts: dict[str, Any],
+    state: BatchState,
+) -> _Plan:
+    from manipret import __version__
+
+    plan = _Plan()
+    for j in jobs:
+        s, t = scenes[j.source], scenes[j.target]
+        rec = {"name": j.name, "status": "failed", "input_hash": None}
+        if isinstance(s, str) or isinstance(t, str):
+            plan.failures.append(dict(rec, error=s if isinstance(s, str) else t))
+            continue
+        try:
+            sha = file_sha256(j.bvh)
+        except OSError as e:
+            plan.failures.append(
+                dict(rec, error=f"{j.bvh}: cannot read the file: {e.strerror or e}")
+            )
+            continue
+        h = input_hash(sha, [s.key, t.key], [m.key for m in models], opts, j.bvh_scale)
+        if state.is_done(j.name, h):
+            plan.skipped.append(j.name)
+            continue
+        spec = {
+            "name": j.name, "bvh": str(j.bvh), "sha256": sha, "bvh_scale": j.bvh_scale,
+            "input_hash": h, "version": __version__,
+        }  # fmt: skip
+        plan.specs.append((spec, s, t))
+    return plan
+
+
+def _with_data(spec: dict[str, Any]) -> dict[str, Any]:
+    """The spec with the clip's bytes (read now, not when planning: a window at a time), or a
+    failed result when the file cannot be read or changed since it was hashed."""
+    import hashlib
+
+    try:
+        data = Path(spec["bvh"]).read_bytes()
+    except OSError as e:
+        return {"name": spec["name"], "status": "failed", "input_hash": spec["input_hash"],
+                "error": f"{spec['bvh']}: cannot read the file: {e.strerror or e}"}  # fmt: skip
+    if hashlib.sha256(data).hexdigest() != spec["sha256"]:
+        return {"name": spec["name"], "status": "failed", "input_hash": spec["input_hash"],
+                "error": f"{spec['bvh']}: the file changed while the batch ran; run again"}  # fmt: skip
+    return dict(spec, data=data)
+
+
+def _serial(
+    plan: _Plan, models: tuple[ModelPayload, ModelPayload], opts: dict[str, Any], handle: Handler
+) -> None:
+    for spec, s, t in plan.specs:
+        full = _with_data(spec)
+        handle(retarget_clip(full, s, t, models, opts) if "data" in full else full)
+
+
+def _dashboard(client: Any) -> str | None:
+    try:
+        info = client.scheduler_info()
+        port = info.get("services", {}).get("dashboard")
+        if port is None:
+            return None
+        host = client.scheduler.address.split("://")[-1].rsplit(":", 1)[0]
+        return f"http://{host}:{port}/status"
+    except Exception:  # noqa: BLE001 - the address is a courtesy, never a failure
+        return None
+
+
+def _client(scheduler: str | None, workers: int, threads: int) -> tuple[Any, Any]:
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError as e:
+        raise ManipretError(
+            f"manipret batch needs dask.distributed ({e}): pip install 'dask[distributed]'"
+        ) from None
+    if scheduler:
+        return Client(scheduler), None
+    cluster = LocalCluster(
+        n_workers=workers,
+        threads_per_worker=threads,
+        processes=True,
+        host="127.0.0.1",
+        dashboard_address="127.0.0.1:0",
+        silence_logs=logging.ERROR,
+        env=thread_env(threads),
+    )
+    return Client(cluster), cluster
+
+
+def _submit_all(
+    client: Any,
+    plan: _Plan,
+    models: tuple[ModelPayload, ModelPayload],
+    opts: dict[str, Any],
+    handle: Handler,
+    window: int | None,
+) -> None:
+    """Submit the plan's tasks a window at a time and hand each result to ``handle``."""
+    from distributed import as_completed
+
+    ident = _identity
+    scene_futs: dict[str, Any] = {}
+    for _, s, t in plan.specs:
+        for p in (s, t):
+            if p.key not in scene_futs:
+                scene_futs[p.key] = client.submit(
+                    ident, p, key=f"manipret-scene-{p.key[:16]}", pure=False
+                )
+    model_fut = client.submit(
+        ident, models, key=f"manipret-models-{models[0].key[:8]}{models[1].key[:8]}", pure=False
+    )
+    if window is None:
+        client.wait_for_workers(1)
+        window = max(8, 4 * sum(client.nthreads().values()))
+    todo: Iterator[tuple[int, tuple[dict[str, Any], ScenePayload, ScenePayload]]] = enumerate(
+        plan.specs
+    )
+    futures = as_completed()
+    names: dict[str, dict[str, Any]] = {}
+
+    def submit_next() -> None:
+        for i, (spec, s, t) in todo:
+            full = _with_data(spec)
+            if "data" not in full:
+                handle(full)
+                continue
+            key = f"retarget-{i:06d}-{spec['input_hash'][:12]}"
+            names[key] = spec
+            futures.add(
+                client.submit(
+                    retarget_clip,
+                    full,
+                    scene_futs[s.key],
+                    scene_futs[t.key],
+                    model_fut,
+                    opts,
+                    key=key,
+                    pure=False,
+                )
+            )
+            return
+
+    for _ in range(window):
+        submit_next()
+    for fut in futures:
+        spec = names.pop(fut.key)
+        try:
+            res = fut.result()
+        except Exception as e:  # noqa: BLE001 - KilledWorker and the like: that clip fails
+            res = {"name": spec["name"], "status": "failed", "input_hash": spec["input_hash"],
+                   "error": f"{type(e).__name__}: {e}".splitlines()[0]}  # fmt: skip
+        fut.release()
+        handle(res)
+        submit_next()
+
+
+def _identity(x: Any) -> Any:
+    return x
+
+
+def run(
+    clips: str | os.PathLike[str] | Sequence[ClipJob],
+    out: str | os.PathLike[str],
+    *,
+    source: str | os.PathLike[str] | None = None,
+    target: str | os.PathLike[str] | None = None,
+    bvh_scale: float | None = None,
+    options: Any = None,
+    classifier: str | os.PathLike[str] | None = None,
+    generator: str | os.PathLike[str] | None = None,
+    scheduler: str | None = None,
+    client: Any = None,
+    workers: int | None = None,
+    threads_per_worker: int = 1,
+    window: int | None = None,
+    progress: bool = True,
+    on_result: Handler | None = None,
+) -> BatchResult:
+    """Retarget every clip of ``clips`` into ``out``, resuming what a previous run left.
+
+    Parameters
+    ----------
+    clips : a folder of ``.bvh`` files (recursively; then ``source`` and ``target`` are
+        required), a manifest JSON pairing each clip with its own scenes (see
+        :func:`manipret.batch.jobs.jobs_from_manifest`; ``source``/``target`` are defaults),
+        or a list of :class:`~manipret.batch.jobs.ClipJob`.
+    out : OUT_DIR: ``<name>.bvh`` and ``<name>.report.json`` per clip, ``manifest.json``,
+        ``summary.json``.
+    bvh_scale : metres per BVH unit (CMU: 0.056444); outputs are written in the same units.
+    options : a :class:`~manipret.RetargetOptions` (default: the defaults).
+    classifier, generator : model files (default: the shipped models).
+    scheduler : address of a running Dask scheduler (``tcp://host:8786``) to join.
+    client : a :class:`distributed.Client` to use instead (left open).
+    workers : local worker processes when no scheduler is given (default: the CPU count);
+        0 runs the clips one after another in this process, without Dask.
+    threads_per_worker : threads of each local worker (and of its Rust and BLAS pools).
+    window : tasks in flight at once (default: 4 per worker thread, at least 8).
+    progress : a progress bar and the dashboard address on stderr (a terminal only).
+    on_result : called with each clip's record as it is written (in this process).
+
+    Returns a :class:`BatchResult`. Raises :class:`~manipret.InputError` for unusable
+    arguments (no clips, an unreadable manifest, a bad ``source``/``target`` scene); a clip's
+    own failure is in its record and in the summary, never raised.
+    """
+    t0 = time.perf_counter()
+    outp = Path(out)
+    jobs = _jobs(clips, source, target, bvh_scale, outp)
+    given = {Path(p) for p in (source, target) if p is not None}
+    scenes = _scenes(jobs, given)
+    models = (model_payload("classifier", classifier), model_payload("generator", generator))
+    opts = options_dict(options)
+    n_workers = (os.cpu_count() or 1) if workers is None else int(workers)
+    if n_workers < 0 or threads_per_worker < 1:
+        raise InputError(
+            f"workers: {workers!r} and threads_per_worker: {threads_per_worker!r} must be ≥ 0 and ≥ 1"
+        )
+    dashboard = None
+    with BatchState(outp) as state:
+        plan = _plan(jobs, scenes, models, opts, state)
+        bar = _Bar(len(plan.specs) + len(plan.failures), progress)
+        ran: list[str] = []
+
+        def handle(res: dict[str, Any]) -> None:
+            rec = state.record(res)
+            ran.append(rec["name"])
+            bar(rec)
+            if on_result is not None:
+                on_result(rec)
+
+        for f in plan.failures:
+            handle(f)
+        if plan.specs and (client is not None or scheduler or n_workers > 0):
+            own_client, cluster = (
+                (client, None)
+                if client is not None
+                else _client(scheduler, n_workers, threads_per_worker)
+            )
+            try:
+                dashboard = _dashboard(own_client)
+                if progress and dashboard:
+                    print(f"dask dashboard: {dashboard}", file=sys.stderr)
+                _submit_all(own_client, plan, models, opts, handle, window)
+                n_workers = len(own_client.nthreads())
+            finally:
+                if client is None:
+                    own_client.close()
+                    if cluster is not None:
+                        cluster.close()
+        elif plan.specs:
+            _serial(plan, models, opts, handle)
+        records = {j.name: state.records[j.name] for j in jobs if j.name in state.records}
+    seconds = time.perf_counter() - t0
+    run_info = {"ran": len(ran), "skipped": len(plan.skipped), "seconds": round(seconds, 3),
+                "workers": n_workers, "dashboard": dashboard}  # fmt: skip
+    summary = summarize(records.values(), run=run_info)
+    with atomic_write(outp / SUMMARY, "w") as fh:
+        json.dump(summary, fh, indent=1, allow_nan=False)
+        fh.write("\n")
+    return BatchResult(outp, records, ran, plan.skipped, summary, seconds, dashboard, n_workers)
