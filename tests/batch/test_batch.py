@@ -132,7 +132,7 @@ def test_cluster_run_with_a_killed_worker_is_complete_and_identical(serial, libr
             threads_per_worker=1,
             processes=True,
             host="127.0.0.1",
-            dashboard_address=None,
+            dashboard_address="127.0.0.1:0",
             env=batch.runner.thread_env(1),
         ) as cluster,  # fmt: skip
         Client(cluster) as client,
@@ -149,7 +149,8 @@ def test_cluster_run_with_a_killed_worker_is_complete_and_identical(serial, libr
                     killed.update(addr=addr, pid=pids[addr], keys=clip_keys)
                     return
 
-        res = batch.run(library, tmp_path, source=OFFICE, target=DRAFTING, client=client,
+        # run() joins the cluster by its address, as `manipret batch --scheduler` does.
+        res = batch.run(library, tmp_path, source=OFFICE, target=DRAFTING, scheduler=cluster.scheduler_address,
                         window=16, progress=False, on_result=kill_one)  # fmt: skip
         builds = client.run(build_counts)
     assert killed, "no worker was busy with a clip when the first result came"
@@ -163,9 +164,11 @@ def test_cluster_run_with_a_killed_worker_is_complete_and_identical(serial, libr
     assert lost and all(res.records[n]["status"] == "done" or n == BAD for n in lost)
     assert all(not res.records[n]["worker"].endswith(f":{killed['pid']}") for n in lost)
     _assert_same_outputs(tmp_path, serial)
-    # Scenes, models and correspondences were built at most once per worker process.
-    for counts in builds.values():
-        assert counts and max(counts.values()) == 1
+    # Scenes, models and correspondences were built at most once per worker process (the
+    # worker started in place of the killed one may have had nothing left to do).
+    used = [counts for counts in builds.values() if counts]
+    assert used and all(max(counts.values()) == 1 for counts in used)
+    assert all(sum(k.startswith("scene:") for k in counts) == 2 for counts in used)
 
 
 def _journal_done(out: Path) -> int:

@@ -377,6 +377,12 @@ def run(
     dashboard = None
     with BatchState(outp) as state:
         plan = _plan(jobs, scenes, models, opts, state)
+        if progress:
+            print(
+                f"batch: {len(jobs)} clips, {len(plan.skipped)} already done, "
+                f"{len(plan.specs) + len(plan.failures)} to run",
+                file=sys.stderr,
+            )
         bar = _Bar(len(plan.specs) + len(plan.failures), progress)
         ran: list[str] = []
 
