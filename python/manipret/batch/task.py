@@ -76,7 +76,7 @@ def _model(p: ModelPayload) -> Any:
 def _correspondence(src: ScenePayload, tgt: ScenePayload, samples: int, seed: int) -> Any:
     k = ("corr", src.key, tgt.key, samples, seed)
     if k not in _CACHE:
-        from manipret.scene.regions import sample_points
+        from manipret.scene.samples import sample_points
         from manipret.transfer.correspond import correspond
 
         source, target = _scene(src), _scene(tgt)
