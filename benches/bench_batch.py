@@ -39,7 +39,8 @@ import pytest
 from manipret import batch
 from manipret.batch.runner import thread_env
 from manipret.scene.scene import data_path
-from manipret.synth.poses import synthesize_clip, workplace_of
+from manipret.scene.workplace import workplace_of
+from manipret.synth.poses import synthesize_clip
 
 OFFICE = data_path("scenes", "office.json")
 DRAFTING = data_path("scenes", "drafting.json")

@@ -24,7 +24,8 @@ from manipret.batch.jobs import build_scene, jobs_from_manifest, scene_payload
 from manipret.batch.state import JOURNAL, MANIFEST, BatchState
 from manipret.cli import main
 from manipret.scene.scene import data_path
-from manipret.synth.poses import synthesize_clip, workplace_of
+from manipret.scene.workplace import workplace_of
+from manipret.synth.poses import synthesize_clip
 
 OFFICE = data_path("scenes", "office.json")
 DRAFTING = data_path("scenes", "drafting.json")
