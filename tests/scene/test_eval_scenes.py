@@ -133,6 +133,31 @@ def test_broken_placement_fails(tmp_path: Path, field: str, change: float) -> No
         check_target(path, TARGETS[name])
 
 
+@pytest.mark.parametrize(
+    "name",
+    [
+        pytest.param(
+            n,
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="regions._make_region snaps the seat front (here the backrest normal, "
+                "right) to the seat outline's minimum bounding rectangle axes, which are "
+                "arbitrary on a round seat: 38 deg off on this bar stool",
+            ),
+        )
+        if n == "tilted_table_bar_stool"
+        else n
+        for n in sorted(n for n, e in TARGETS.items() if e.seat_y is not None)
+    ],
+)
+def test_detected_seat_front_faces_the_table(name: str) -> None:
+    """The seat front that support_regions reports points at the table (+Z) within 10 deg."""
+    sr = Scene.from_file(EVAL / f"{name}.json").support_regions()
+    v = sr.seats[0].axes[:, 1]
+    yaw = float(np.degrees(np.arctan2(v[0], v[2])))
+    assert abs(yaw) < 10.0, f"seat front {yaw:.0f} deg off the table direction"
+
+
 # -- source scenes of the real captures ------------------------------------------------------
 
 #: Seat top (m) documented per capture: where the thighs rest in the seated frames.
