@@ -72,7 +72,7 @@ def test_documented() -> None:
 
 def check_target(path: Path, exp: Expect) -> None:
     """Assert the documented placement of the target scene at ``path``."""
-    scene = Scene.from_file(path)
+    scene = Scene.from_file(path, mesh_root=data_path())
     tp = scene.task_plane()
     assert scene.parts[scene.part_index(tp.part)].role == "task"
     assert exp.task_y[0] <= tp.center[1] <= exp.task_y[1], f"task plane at {tp.center[1]:.3f} m"
@@ -162,8 +162,8 @@ def test_detected_seat_front_faces_the_table(name: str) -> None:
 
 #: Seat top (m) documented per capture: where the thighs rest in the seated frames.
 SITS: dict[str, tuple[float, float]] = {
-    "source_75_17": (0.23, 0.26),
-    "source_75_18": (0.35, 0.39),
+    "source_75_17": (0.25, 0.28),
+    "source_75_18": (0.37, 0.41),
 }
 
 

@@ -30,6 +30,7 @@ import manipret as mp
 import numpy as np
 import trimesh
 from manipret.body.capsules import body_capsules
+from manipret.report.volume import capsule_penetration
 from manipret.scene.scene import Scene
 from manipret.synth.furniture import chair
 
@@ -49,25 +50,6 @@ SEAT_WIDTH, SEAT_DEPTH, SEAT_FORWARD = 0.44, 0.30, -0.01
 WALK_GAP = 0.30
 
 SITS = {"75_17": "a CMU sit-down / stand-up on a very low seat", "75_18": "a CMU sit on a low seat"}
-
-
-def _capsule_penetration(
-    positions: np.ndarray, motion: Any, scene: Scene
-) -> tuple[np.ndarray, list[str]]:
-    """Per frame, the deepest capsule overlap with ``scene`` (m) and the bone's child joint."""
-    names = list(motion.skeleton.names)
-    bones, radii = body_capsules(motion.skeleton)
-    worst = np.zeros(len(positions))
-    who = [""] * len(positions)
-    for (a, b), r in zip(bones, radii, strict=True):
-        n = max(2, math.ceil(float(np.linalg.norm(motion.skeleton.offsets[b])) / 0.01) + 1)
-        t = np.linspace(0.0, 1.0, n)[None, :, None]
-        pts = positions[:, a, None, :] * (1 - t) + positions[:, b, None, :] * t
-        sd = scene.closest_points(pts.reshape(-1, 3)).signed_distance.reshape(len(positions), -1)
-        pen = np.maximum(0.0, float(r) - sd).max(axis=1)
-        for i in np.nonzero(pen > worst)[0]:
-            worst[i], who[i] = pen[i], names[b]
-    return worst, who
 
 
 def sit_scene(mocap: Path, take: str) -> dict[str, Any]:
@@ -123,15 +105,17 @@ def sit_scene(mocap: Path, take: str) -> dict[str, Any]:
     }
     placed = Scene.from_file(_write(doc))
     scene = Scene([p for p in placed.parts if p.name != "floor"], floor=None)
-    pen, who = _capsule_penetration(pos, motion, scene)
-    bad = np.nonzero(pen > 0.01)[0]
+    cp = capsule_penetration(motion.skeleton, pos, scene, floor=False)
+    pen = cp.depth
+    bad = np.nonzero(pen > cp.threshold)[0]
     print(
         f"{take}: {motion.n_frames} frames, seated {seated.min()}-{seated.max()} "
         f"({len(seated)}), pelvis {np.median(hips[seated]):.3f} m, hip joints "
         f"{np.median(hip_mid[seated, 1]):.3f} m, seat top {top} m, centre {centre.tolist()}, "
         f"yaw {yaw}; capsule overlap median {np.median(pen[seated]) * 100:.1f} cm on the seated "
-        f"frames, max {pen.max() * 100:.1f} cm (frame {int(pen.argmax())}, "
-        f"{who[int(pen.argmax())]}), > 1 cm on frames {bad.tolist()}"
+        f"frames, max {cp.max_depth * 100:.1f} cm (frame {cp.worst_frame}, {cp.worst_bone}), "
+        f"> {cp.threshold * 100:g} cm on frames {bad.tolist()} ({cp.per_bone}), > 1 cm on "
+        f"{np.nonzero(pen > 0.01)[0].tolist()}"
     )
     return doc
 
