@@ -49,9 +49,10 @@ PAIRS: tuple[Pair, ...] = (
         "pedestal_desk_office_armchair",
         "raziDesk",
         "officeArmchair",
-        "a desk with a drawer pedestal and a side tower with shelves (narrow 57 cm knee space, a "
-        "rail at 37 cm at its back); an office chair whose armrests (top ~66 cm) reach the "
-        "desk top's underside",
+        "a desk with a drawer pedestal and a side tower with shelves (narrow 54 cm knee space "
+        "under a drawer whose underside is at 65 cm, a 31 cm deep shelf board at 37 cm in the "
+        "back of the knee space, its front 20 cm behind the desk edge); an office chair whose "
+        "armrests (top ~66 cm) stop at that drawer",
         knee_x_cm=11.5,
     ),
     Pair(
