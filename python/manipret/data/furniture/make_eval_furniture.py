@@ -46,8 +46,12 @@ class Item:
 
 ITEMS: tuple[Item, ...] = (
     # Tables and desks.
-    Item("raziDesk", "desk", "desk with a drawer pedestal (left), a side tower with shelves, a shelf in the knee space"),
-    Item("trestleTable", "table", "long (2.35 m) trestle table with a low stretcher (foot bar)"),
+    Item(
+        "raziDesk",
+        "desk",
+        "desk with a drawer pedestal (left), a side tower with shelves, a shelf in the knee space",
+    ),
+    Item("trestleTable", "table", "long (2.35 m) trestle table, a low stretcher (foot rest)"),
     Item("technicalTable", "technicalTable1", "wide technical table on T-legs, flat top"),
     Item(
         "technicalTableTilted",

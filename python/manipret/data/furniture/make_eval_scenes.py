@@ -67,8 +67,9 @@ PAIRS: tuple[Pair, ...] = (
         "trestle_table_stacking_chair",
         "trestleTable",
         "stackingChair",
-        "a long (2.35 m) trestle table whose low stretcher (35 cm) is a foot bar in the knee "
-        "space; a plain stacking chair",
+        "a long (2.35 m) trestle table: a stretcher at 29-37 cm and V braces up to the top, "
+        "all in its middle plane 50 cm behind the edge (a foot rest within reach of the feet); "
+        "a plain stacking chair",
     ),
     Pair(
         "trestle_table_folding_stool",
