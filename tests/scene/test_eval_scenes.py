@@ -45,6 +45,7 @@ TARGETS: dict[str, Expect] = {
     "round_table_piano_bench": Expect((0.72, 0.76), (0.47, 0.54)),
     "island_counter_swivel_stool": Expect((0.86, 0.90), (0.53, 0.62)),
     "lb_desk_club_armchair": Expect((0.70, 0.74), (0.34, 0.42)),
+    "foot_bar_desk_osaka_chair": Expect((0.70, 0.74), (0.42, 0.47)),
 }
 
 

@@ -14,8 +14,9 @@ licence, next to a copy of the model's own licence file. Deterministic; the outp
 so this is only needed to change the set. All models come from the archive's CC0 (public domain)
 collection; the archive's LICENSE.TXT is ``LICENSE.TXT`` in this folder.
 
-One model is modified: ``technicalTableTilted`` is ``technicalTable1`` with its board turned
-about its front edge (the hinge of a drafting table) so that the back rises.
+Two models are modified: ``technicalTableTilted`` is ``technicalTable1`` with its board turned
+about its front edge (the hinge of a drafting table) so that the back rises; ``footBarDesk`` is
+``lbDesk`` with a round foot bar (and two posts carrying it) added in the knee space.
 """
 
 from __future__ import annotations
@@ -42,6 +43,8 @@ class Item:
     source: str
     what: str
     tilt_board_deg: float = 0.0
+    #: Add a round foot bar: (height above the floor, distance behind the front edge), cm.
+    foot_bar_cm: tuple[float, float] | None = None
 
 
 ITEMS: tuple[Item, ...] = (
@@ -60,6 +63,12 @@ ITEMS: tuple[Item, ...] = (
         tilt_board_deg=15.0,
     ),
     Item("standingTable", "technicalTable2", "standing-height technical table, cross bar"),
+    Item(
+        "footBarDesk",
+        "lbDesk",
+        "lbDesk with a 3 cm round foot bar between its legs, 10 cm high, 25 cm behind the edge",
+        foot_bar_cm=(10.0, 25.0),
+    ),
     Item("oakTable", "oakTable", "round dining table on a central pedestal"),
     Item("islandCounter", "islandExtension", "kitchen island: shelves below, counter overhang"),
     # Seats.
@@ -102,7 +111,7 @@ def licence_file(z: zipfile.ZipFile, folder: str) -> tuple[str, str, str]:
     ]
     obj_head = z.read(f"blendswap-cc-0/{folder}/{folder}.obj")[:2000].decode("utf-8", "replace")
     if not names:  # no licence file: the OBJ header names the page; the archive is all CC0
-        m = re.search(r"https?://(?:www\.)?blendswap\.com/blends?/view/(\d+)", obj_head)
+        m = re.search(r"https?://(?:www\.)?blendswap\.com/blends?/(?:view/)?(\d+)", obj_head)
         url = f"https://www.blendswap.com/blends/view/{m.group(1)}" if m else ""
         return "", url, "CC0 1.0 (archive LICENSE.TXT)"
     path = names[0]
@@ -173,6 +182,31 @@ def tilt_board(v: np.ndarray, f: np.ndarray, deg: float) -> np.ndarray:
     return out
 
 
+def add_foot_bar(
+    v: np.ndarray, f: np.ndarray, height: float, behind: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Append a 3 cm round bar along X between the legs (the X extent of the vertices below
+    30 cm), its axis ``height`` above the floor and ``behind`` the front (+Z) edge, with a
+    3 × 3 cm post from the floor to it at each end (cm)."""
+    low = v[v[:, 1] < 30.0]
+    x0, x1 = float(low[:, 0].min()), float(low[:, 0].max())
+    z = float(v[:, 2].max()) - behind
+    bar = trimesh.creation.cylinder(radius=1.5, height=x1 - x0, sections=16)
+    bar.apply_transform(trimesh.transformations.rotation_matrix(math.pi / 2, [0, 1, 0]))
+    bar.apply_translation([(x0 + x1) / 2, height, z])
+    parts = [bar]
+    for x in (x0 + 1.5, x1 - 1.5):
+        parts.append(trimesh.creation.box(extents=[3.0, height, 3.0]))
+        parts[-1].apply_translation([x, height / 2, z])
+    out_v, out_f = [v], [f]
+    n = len(v)
+    for p in parts:
+        out_v.append(np.asarray(p.vertices))
+        out_f.append(np.asarray(p.faces) + n)
+        n += len(p.vertices)
+    return np.vstack(out_v), np.vstack(out_f)
+
+
 def write_obj(path: Path, v: np.ndarray, f: np.ndarray, header: list[str]) -> None:
     lines = [f"# {h}".rstrip() for h in header]
     lines += [f"v {x:.4f} {y:.4f} {z:.4f}" for x, y, z in v]
@@ -189,6 +223,8 @@ def main(sh3f: str) -> None:
             v, scale = place(v, entry)
             if it.tilt_board_deg:
                 v = tilt_board(v, f, it.tilt_board_deg)
+            if it.foot_bar_cm is not None:
+                v, f = add_foot_bar(v, f, *it.foot_bar_cm)
             lic_path, url, lic = licence_file(z, it.source)
             out = HERE / it.name
             out.mkdir(exist_ok=True)
@@ -199,7 +235,8 @@ def main(sh3f: str) -> None:
                 f"Created by {entry.get('creator')}" + (f", {url}" if url else ""),
                 "As packaged for Sweet Home 3D by eTeks; for manipret placed as",
                 f"  Sweet Home 3D places it (scale {scale.round(4).tolist()}), geometry only"
-                + (f", board tilted {it.tilt_board_deg:g} deg" if it.tilt_board_deg else ""),
+                + (f", board tilted {it.tilt_board_deg:g} deg" if it.tilt_board_deg else "")
+                + (", foot bar added" if it.foot_bar_cm else ""),
                 "Units: cm, Y up, user side toward +Z.",
                 "",
                 "This file is distributed under CC-0 Creative Commons Zero (Public Domain) license:",

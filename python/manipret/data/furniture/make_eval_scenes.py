@@ -125,6 +125,13 @@ PAIRS: tuple[Pair, ...] = (
         "knee space; the swivel stool",
     ),
     Pair(
+        "foot_bar_desk_osaka_chair",
+        "footBarDesk",
+        "osakaChair",
+        "the source scene's own desk and chair (office), with a 3 cm foot bar added 10 cm above "
+        "the floor and 25 cm behind the desk edge, where the feet go",
+    ),
+    Pair(
         "lb_desk_club_armchair",
         "lbDesk",
         "clubArmchair",
