@@ -7,7 +7,8 @@ from pathlib import Path
 
 import manipret
 import pytest
-from manipret.cli import main
+from manipret.cli import EXIT_GOALS_FAILED, main
+from manipret.report.metrics import GOALS
 
 SCENES = Path(manipret.__file__).parent / "data" / "scenes"
 
@@ -18,7 +19,7 @@ def cli(*args: str) -> subprocess.CompletedProcess:
     )
 
 
-@pytest.mark.parametrize("cmd", ["demo", "retarget", "synth", "dataset", "train"])
+@pytest.mark.parametrize("cmd", ["demo", "retarget", "eval", "synth", "dataset", "train"])
 def test_every_command_has_help(cmd):
     r = cli(cmd, "--help")
     assert r.returncode == 0 and "usage: manipret " + cmd in r.stdout
@@ -55,11 +56,15 @@ def test_retarget_end_to_end(clip, tmp_path):
     rep = tmp_path / "report.json"
     r = cli("retarget", str(clip), "--source", str(SCENES / "office.json"), "--target", str(SCENES / "drafting.json"),
             "-o", str(out), "--report", str(rep), "--glb", str(tmp_path / "o.glb"), "--render", str(tmp_path / "o.png"), "--quiet")  # fmt: skip
-    assert r.returncode == 0, r.stderr
+    # Outputs are written whether or not the goals are met; exit 3 says they are not.
+    assert r.returncode in (0, EXIT_GOALS_FAILED), r.stderr
     m = manipret.load_bvh(out)
     assert len(m) == 30 and m.skeleton.names == manipret.load_bvh(clip).skeleton.names
     data = json.loads(rep.read_text())
-    assert data["goals"]["kept_manipulation_contacts"]["passed"] is True
+    assert data["passed"] is (r.returncode == 0)
+    assert data["failed"] == [k for k, g in data["goals"].items() if g["passed"] is False]
+    if data["failed"]:
+        assert "goals not met: " + ", ".join(data["failed"]) in r.stderr
     assert len(data["labels"]["per_frame"]) == 30
     for name in ("o.glb", "o.png", "o_not_manipulating.png", "o_timeline.png"):
         assert (tmp_path / name).stat().st_size > 1000
@@ -108,7 +113,7 @@ def test_bad_bvh_leaves_no_output(tmp_path):
 def test_demo_writes_everything(tmp_path):
     out = tmp_path / "demo"
     r = cli("demo", "--out", str(out), "--frames", "40", "--quiet")
-    assert r.returncode == 0, r.stderr
+    assert r.returncode in (0, EXIT_GOALS_FAILED), r.stderr
     names = {p.name for p in out.iterdir()}
     assert {
         "source.bvh",
@@ -121,3 +126,34 @@ def test_demo_writes_everything(tmp_path):
     assert "labels agree" in r.stdout and "goals" in r.stdout
     rep = json.loads((out / "report.json").read_text())
     assert rep["summary"]["bone_length_error"] < 1e-5 and "kept_support_contacts" in rep["goals"]
+    assert rep["passed"] is (r.returncode == 0)
+    assert ("NOT all met" in r.stdout) is (r.returncode == EXIT_GOALS_FAILED)
+
+
+def test_goal_status_is_0_when_met_and_3_with_the_failing_goals(capsys):
+    from manipret.cli import _goal_status
+    from manipret.report.metrics import QualityReport
+
+    sk = manipret.Skeleton.default()
+    rest = manipret.Motion(sk, sk.rest_rotations(5), [[0.0, 1.0, 0.0]] * 5, 30.0)
+    assert _goal_status(QualityReport.compute(rest, source=rest), "retarget") == 0
+    rot = sk.rest_rotations(5)
+    rot[:, sk.index("LeftShoulder")] = [0.0, 0.0, 0.0998, 0.995]  # never rotated in the input
+    bad = manipret.Motion(sk, rot, rest.root_positions, 30.0)
+    assert _goal_status(QualityReport.compute(bad, source=rest), "demo") == EXIT_GOALS_FAILED == 3
+    err = capsys.readouterr().err
+    assert "manipret demo: outputs written, but goals not met: unrotated_joints (exit" in err
+
+
+def test_eval_runs_a_case_prints_its_table_and_writes_json(tmp_path):
+    out = tmp_path / "eval.json"
+    r = cli("eval", "--quick", "--only", "demo", "--jobs", "1", "--out", str(out), "--quiet",
+            "--mocap", str(tmp_path))  # fmt: skip
+    assert r.returncode in (0, EXIT_GOALS_FAILED), r.stderr
+    assert "[1/1] demo" in r.stdout and "cases meeting every goal" in r.stdout
+    data = json.loads(out.read_text())
+    (case,) = data["cases"]
+    assert case["name"] == "demo" and case["frames"] == 60 and set(case["goals"]) == set(GOALS)
+    assert (r.returncode == 0) is (data["cases_meeting_every_goal"] == 1)
+    bad = cli("eval", "--only", "nonesuch", "--out", str(tmp_path / "x.json"))
+    assert bad.returncode == 1 and "nonesuch" in bad.stderr

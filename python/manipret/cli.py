@@ -1,9 +1,11 @@
 """The ``manipret`` command line.
 
-Commands: ``demo``, ``retarget``, ``synth``, ``dataset``, ``train``. ``manipret CMD --help``
-tells each one's options. Exit codes: 0 success, 1 the work failed (bad file, failed
-computation), 2 bad usage. Errors are one line that says what to fix. Every output file is
-written atomically (a temporary file, then a rename): a failure never leaves half a file.
+Commands: ``demo``, ``retarget``, ``eval``, ``synth``, ``dataset``, ``train``. ``manipret CMD
+--help`` tells each one's options. Exit codes: 0 success, 1 the work failed (bad file, failed
+computation), 2 bad usage, 3 (:data:`EXIT_GOALS_FAILED`) the outputs are written but a quality
+goal is not met (``retarget``, ``demo``: the failing goals are printed; ``eval``: some case
+misses a goal). Errors are one line that says what to fix. Every output file is written
+atomically (a temporary file, then a rename): a failure never leaves half a file.
 """
 
 from __future__ import annotations
@@ -19,7 +21,10 @@ import numpy as np
 
 from manipret.errors import ManipretError
 
-__all__ = ["main"]
+__all__ = ["main", "EXIT_GOALS_FAILED"]
+
+#: Exit status when the outputs are written but a quality goal is not met.
+EXIT_GOALS_FAILED = 3
 
 Command = Callable[[argparse.Namespace], int]
 
@@ -76,13 +81,14 @@ def _write_outputs(
 ) -> list[str]:
     """BVH, report, GLB and pictures of a retargeting result; returns the paths written."""
     from manipret.io.bvh import save_bvh
+    from manipret.report.files import save_pictures, save_report
 
     written = []
     if out_bvh is not None:
         save_bvh(result.motion, out_bvh, scale=getattr(args, "bvh_scale_out", 1.0) or 1.0)
         written.append(str(out_bvh))
     if getattr(args, "report", None):
-        _save_report(result, Path(args.report))
+        save_report(result, Path(args.report))
         written.append(args.report)
     if getattr(args, "glb", None):
         from manipret.io.gltf import save_glb
@@ -90,98 +96,22 @@ def _write_outputs(
         save_glb(args.glb, result.motion, target)
         written.append(args.glb)
     if getattr(args, "render", None):
-        written += _render(result, source, target, Path(args.render))
+        written += save_pictures(result, source, target, Path(args.render))
     return written
 
 
-def _save_report(result, path: Path) -> None:
-    from manipret.io.atomic import atomic_write
-
-    data = result.report.to_dict(per_frame=True)  # summary, goals, passed, per_frame
-    data["labels"] = {
-        "manipulating_frames": int(result.labels.sum()),
-        "frames": int(result.labels.size),
-        "per_frame": result.labels.astype(int).tolist(),
-        "scores": np.round(result.scores.astype(float), 4).tolist(),
-    }
-    data["contacts"] = _contact_summary(result)
-    with atomic_write(path, "w") as fh:
-        json.dump(data, fh, indent=1, allow_nan=False, default=_json_default)
-
-
-def _json_default(o: object) -> object:
-    if isinstance(o, np.generic):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    raise TypeError(type(o).__name__)
-
-
-def _contact_summary(result) -> list[dict]:
-    """Contacts grouped by (joint, source part, kind, status) with frame counts and errors."""
-    groups: dict[tuple, list] = {}
-    for c in result.contacts:
-        groups.setdefault((c.joint, c.source_part, c.part, c.kind, c.status), []).append(c)
-    out = []
-    for (joint, sp, tp, kind, status), cs in sorted(
-        groups.items(), key=lambda kv: (kv[0][0], kv[0][3], kv[0][4])
-    ):
-        errs = np.array([c.error for c in cs], dtype=float)
-        errs = errs[np.isfinite(errs)]
-        out.append(
-            {
-                "joint": joint,
-                "source_part": sp,
-                "target_part": tp,
-                "kind": kind,
-                "status": status,
-                "frames": len(cs),
-                "error_max_m": round(float(errs.max()), 6) if errs.size else None,
-                "error_mean_m": round(float(errs.mean()), 6) if errs.size else None,
-            }
-        )
-    return out
-
-
-def _render(result, source, target, path: Path) -> list[str]:
-    """Figure-1-style PNGs: one manipulating and one non-manipulating frame (when present),
-    and the timeline plot. ``path`` names the first; the others get suffixes."""
-    from manipret.report import render
-
-    sk = result.motion.skeleton
-    out_pos = result.motion.positions()
-    written = []
-    frames = []
-    lab = result.labels
-    if lab.any():
-        idx = np.flatnonzero(lab)
-        frames.append(("manipulating", int(idx[len(idx) // 2])))
-    if (~lab).any():
-        idx = np.flatnonzero(~lab)
-        frames.append(("not_manipulating", int(idx[len(idx) // 2])))
-    for k, (name, f) in enumerate(frames):
-        p = path if k == 0 else path.with_name(f"{path.stem}_{name}{path.suffix}")
-        contacts = [
-            {
-                "joint": c.joint if c.joint in sk.names else sk.roles[c.joint],
-                "status": c.status,
-                "kind": c.kind,
-            }
-            for c in result.contacts_of(f)
-        ]
-        render.render_comparison(
-            p, source, result.source_positions[f], target, out_pos[f], sk, contacts,
-            title=f"frame {f} of {len(lab)}", manipulating=bool(lab[f]),
-        )  # fmt: skip
-        written.append(str(p))
-    err = result.report.per_frame.get("contact_error")
-    if err is not None:
-        tl = path.with_name(f"{path.stem}_timeline{path.suffix}")
-        render.plot_timeline(
-            tl, {"largest kept contact error": np.asarray(err, dtype=float)}, lab, result.motion.fps
-        )
-        written.append(str(tl))
-    return written
+def _goal_status(report, command: str) -> int:
+    """0 when every measured goal is met; else print the failing goals on stderr and return
+    :data:`EXIT_GOALS_FAILED`."""
+    failed = report.failed()
+    if not failed:
+        return 0
+    print(
+        f"manipret {command}: outputs written, but goals not met: {', '.join(failed)} "
+        f"(exit status {EXIT_GOALS_FAILED})",
+        file=sys.stderr,
+    )
+    return EXIT_GOALS_FAILED
 
 
 # ------------------------------------------------------------------------------ commands
@@ -201,7 +131,7 @@ def _cmd_retarget(args: argparse.Namespace) -> int:
     written = _write_outputs(result, source, target, args, Path(args.output))
     _print_summary(result)
     print("wrote " + ", ".join(written))
-    return 0
+    return _goal_status(result.report, "retarget")
 
 
 def _print_summary(result) -> None:
@@ -248,6 +178,42 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print("goals: " + ("all met" if result.report.passed else "NOT all met (see report.json)"))
     print("wrote source.bvh, " + ", ".join(Path(w).name for w in written) + f" in {out}/")
     print(f"done in {time.perf_counter() - t0:.1f} s")
+    return _goal_status(result.report, "demo")
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from manipret.report import evaluation as ev
+
+    t0 = time.perf_counter()
+    mocap = ev.find_mocap(args.mocap)
+    cases = ev.default_cases(quick=args.quick)
+    if args.only:
+        want = set(args.only.split(","))
+        unknown = want - {c.name for c in cases}
+        if unknown:
+            raise ManipretError(f"--only: unknown case(s) {', '.join(sorted(unknown))}; "
+                                f"known: {', '.join(c.name for c in cases)}")  # fmt: skip
+        cases = [c for c in cases if c.name in want]
+    n_cap = sum(c.capture is not None for c in cases)
+    if mocap is None and n_cap:
+        print(f"note: the CMU captures are not in ../shared/data/mocap (pass --mocap DIR); "
+              f"their {n_cap} cases are skipped")  # fmt: skip
+    print(f"{len(cases)} cases{' (quick set)' if args.quick else ''}, {args.jobs} worker(s)")
+    results = ev.evaluate(
+        cases, mocap=mocap, scenes=Path(args.scenes) if args.scenes else None,
+        models=(args.classifier, args.generator), jobs=args.jobs, progress=not args.quiet,
+    )  # fmt: skip
+    print()
+    for line in ev.format_summary(results):
+        print(line)
+    seconds = time.perf_counter() - t0
+    ev.save_results(results, args.out, seconds=seconds, quick=args.quick, jobs=args.jobs)
+    print(f"wrote {args.out} in {seconds:.0f} s")
+    failed = [r.case.name for r in results if r.failed]
+    if failed:
+        print(f"manipret eval: {len(failed)} case(s) miss a goal (exit status {EXIT_GOALS_FAILED})",
+              file=sys.stderr)  # fmt: skip
+        return EXIT_GOALS_FAILED
     return 0
 
 
@@ -413,6 +379,22 @@ def _parser() -> argparse.ArgumentParser:
     )
     models(r)
     r.set_defaults(run=_cmd_retarget)
+
+    e = sub.add_parser(
+        "eval",
+        help="run the fixed evaluation set (demo, synthetic clips of all 12 types, CMU "
+        "captures) into real furniture and print the goals per case",
+    )
+    e.add_argument("--quick", action="store_true", help="a small subset (about a minute)")
+    e.add_argument(
+        "--out", default="manipret-eval.json", help="JSON results (default: %(default)s)"
+    )
+    e.add_argument("--jobs", type=int, default=2, help="worker processes (default: %(default)s)")
+    e.add_argument("--mocap", help="folder of the CMU BVH files (default: ../shared/data/mocap)")
+    e.add_argument("--scenes", help="folder of the eval/ scenes (default: the package's)")
+    e.add_argument("--only", help="comma-separated case names to run")
+    models(e)
+    e.set_defaults(run=_cmd_eval)
 
     s = sub.add_parser(
         "synth", help="write a synthetic interaction clip (BVH + per-frame labels CSV)"

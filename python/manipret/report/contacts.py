@@ -60,7 +60,8 @@ class ContactError:
     errors : (F, C) float64 metres where kept, NaN elsewhere.
     max, mean : over kept contacts (NaN when none); per_contact_max : (C,); per_frame_max : (F,)
     (NaN where nothing is kept); by_kind : ``{kind: {"max", "mean", "count"}}``;
-    columns : the C contact names (joint roles) when known; wrong_side : (F, C) bool.
+    columns : the C contact names (joint roles) when known; wrong_side : (F, C) bool;
+    kinds : (F, C) str kind of each measured entry ("" elsewhere), when known.
     """
 
     errors: F64
@@ -71,6 +72,7 @@ class ContactError:
     by_kind: dict[str, dict[str, float]] = field(default_factory=dict)
     columns: list[str] = field(default_factory=list)
     wrong_side: NDArray[np.bool_] | None = None
+    kinds: NDArray[np.str_] | None = None
 
 
 def _nanmax(a: F64, axis: int) -> F64:
@@ -213,5 +215,5 @@ def measure_contacts(
         err[fr, k], kind_of[fr, k], wrong[fr, k] = e, kind, flip
     mask = np.isfinite(err)
     out = _summary(err, mask, kind_of.astype(str))
-    out.columns, out.wrong_side = cols, wrong
+    out.columns, out.wrong_side, out.kinds = cols, wrong, kind_of.astype(str)
     return out

@@ -125,6 +125,14 @@ def _clean(x: Any, digits: int = 6) -> Any:
 _NAN = math.nan
 
 
+def _row_nanmax(a: F64) -> F64:
+    """(F,) max of each row ignoring NaN; NaN for a row of NaN only."""
+    if a.shape[1] == 0:
+        return np.full(len(a), np.nan)
+    m = np.where(np.isnan(a), -np.inf, a).max(axis=1)
+    return np.where(np.isneginf(m), np.nan, m)
+
+
 @dataclass
 class QualityReport:
     """Quality of one retargeting run: summaries, and per-frame arrays for plots.
@@ -150,7 +158,8 @@ class QualityReport:
     * sitting_source_frames, sitting_kept_ratio (output sits on the source's sitting frames;
       NaN when the source never sits or the target has no seat).
 
-    ``per_frame`` holds (F,) arrays: ``contact_error``, ``penetration``, ``crossings``,
+    ``per_frame`` holds (F,) arrays: ``contact_error`` (largest kept error, any kind),
+    ``contact_error_manipulation`` / ``_support``, ``penetration``, ``crossings``,
     ``foot_slide``, ``joint_jump``, ``source_joint_jump``, ``bone_length_error``,
     ``limit_violations``, ``sitting`` / ``source_sitting``, ``manipulating`` when labels were given.
     """
@@ -249,6 +258,10 @@ class QualityReport:
             r.contact_error_support_max = ce.by_kind.get("support", {}).get("max", _NAN)
             r.contact_wrong_side = int(ce.wrong_side.sum()) if ce.wrong_side is not None else 0
             r.per_frame["contact_error"] = ce.per_frame_max
+            kinds = ce.kinds if ce.kinds is not None else np.zeros(ce.errors.shape, dtype=str)
+            for kind in ("manipulation", "support"):
+                e = np.where(kinds == kind, ce.errors, np.nan)
+                r.per_frame[f"contact_error_{kind}"] = _row_nanmax(e)
         if labels is not None:
             lab = np.asarray(labels, dtype=bool)
             if lab.shape != (len(pos),):

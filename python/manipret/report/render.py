@@ -22,7 +22,15 @@ from numpy.typing import ArrayLike, NDArray
 from manipret.errors import InputError
 from manipret.io.atomic import atomic_write
 
-__all__ = ["PART_COLOURS", "CONTACT_COLOURS", "render_comparison", "plot_timeline", "decimate"]
+__all__ = [
+    "PART_COLOURS",
+    "CONTACT_COLOURS",
+    "render_comparison",
+    "render_volume",
+    "capsule_triangles",
+    "plot_timeline",
+    "decimate",
+]
 
 #: Face colours of parts by role (RGB).
 PART_COLOURS: dict[str, tuple[float, float, float]] = {
@@ -383,3 +391,116 @@ def plot_timeline(
     strip.set_xlabel("time (s)")
     fig.subplots_adjust(left=0.11, right=0.98, top=0.92, bottom=0.12)
     _save(fig, path, dpi)
+
+
+# ----------------------------------------------------------------------------- body volume
+
+
+def capsule_triangles(
+    skeleton: Any, positions: ArrayLike, *, sides: int = 12
+) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
+    """The body volume of :mod:`manipret.body.capsules` as triangles, for drawing.
+
+    positions : (J, 3) world joint positions, metres. Returns ``(T, 3, 3)`` float64 triangle
+    corners (scene coordinates, metres) and ``(T,)`` int64 bone index (into
+    :func:`~manipret.body.capsules.body_capsules`) of each triangle.
+    """
+    import trimesh
+
+    from manipret.body.capsules import body_capsules
+
+    p = _check_pose("positions", positions, skeleton)
+    bones, radii = body_capsules(skeleton)
+    tris, owner = [], []
+    for k, ((a, b), r) in enumerate(zip(bones, radii, strict=True)):
+        d = p[b] - p[a]
+        length = float(np.linalg.norm(d))
+        cap = trimesh.creation.capsule(height=max(length, 1e-6), radius=float(r),
+                                       count=[sides, sides])  # fmt: skip
+        # trimesh's capsule runs along +Z from z = 0 to z = height (caps beyond).
+        m = np.eye(4)
+        if length > 1e-9:
+            m = trimesh.geometry.align_vectors([0.0, 0.0, 1.0], d / length)
+        m[:3, 3] = p[a]
+        v = trimesh.transform_points(cap.vertices, m)
+        tris.append(v[cap.faces])
+        owner.append(np.full(len(cap.faces), k))
+    if not tris:
+        return np.zeros((0, 3, 3)), np.zeros(0, dtype=np.int64)
+    return np.concatenate(tris), np.concatenate(owner)
+
+
+_VIEW_NAMES = {(0.0, 0.0): "from the left", (0.0, 90.0): "from behind", (89.0, 90.0): "from above",
+               (0.0, -90.0): "from the front"}  # fmt: skip
+
+
+def render_volume(
+    path: str | os.PathLike[str],
+    scene: Any,
+    positions: ArrayLike,
+    skeleton: Any,
+    *,
+    title: str | None = None,
+    focus: ArrayLike | None = None,
+    half: float = 0.45,
+    highlight: Sequence[str] = (),
+    views: Sequence[tuple[float, float]] = ((0.0, 0.0), (0.0, 90.0), (89.0, 90.0)),
+    size: tuple[int, int] = (1500, 560),
+    dpi: float = 100.0,
+) -> None:
+    """One pose in its scene with its capsules, from several views, depth-sorted together with
+    the furniture (a capsule inside a part is hidden by it), PNG.
+
+    focus : (3,) point (m) the views centre on, ``half`` metres each way (default: the whole
+    scene and body). highlight : bones ``"Parent>Child"`` drawn red (e.g. the penetrating
+    ones), the others light grey. views : ``(elevation, azimuth)`` degrees per panel
+    (default: from the body's left side, from behind, from above, for a body facing +Z).
+    """
+    from manipret.body.capsules import body_capsules
+
+    pose = _check_pose("positions", positions, skeleton)
+    w, h = _size(size)
+    tri_b, owner = capsule_triangles(skeleton, pose)
+    bones, _ = body_capsules(skeleton)
+    names = [f"{skeleton.names[a]}>{skeleton.names[b]}" for a, b in bones]
+    red = np.array([n in set(highlight) for n in names])
+    body_rgb = np.where(red[owner][:, None], [[0.85, 0.15, 0.1]], [[0.82, 0.82, 0.78]])
+    tris, cols = [_plot(tri_b)], [_shaded_rgb(_plot(tri_b), body_rgb)]
+    for part in _furniture(scene):
+        v, f = decimate(part.vertices, part.faces)
+        t = _plot(v)[f]
+        rgb = np.tile(PART_COLOURS.get(part.role, PART_COLOURS["other"]), (len(t), 1))
+        tris.append(t)
+        cols.append(_shaded_rgb(t, rgb, alpha=0.6))
+    allt, allc = np.concatenate(tris), np.concatenate(cols)
+    if focus is None:
+        centre, extent = _extent(scene, pose)
+    else:
+        centre, extent = _plot(np.asarray(focus, dtype=np.float64)), float(half)
+    fig = Figure(figsize=(w / dpi, h / dpi), dpi=dpi)
+    if title:
+        fig.suptitle(title, fontsize=12)
+    for k, (elev, azim) in enumerate(views):
+        ax = fig.add_subplot(1, len(views), k + 1, projection="3d")
+        ax.view_init(elev=elev, azim=azim)
+        ax.add_collection3d(Poly3DCollection(allt, facecolors=allc, edgecolors="none"))
+        lo, hi = centre - extent, centre + extent
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_zlim(lo[2], hi[2])
+        ax.set_box_aspect((1, 1, 1), zoom=1.2)
+        ax.set_axis_off()
+        ax.set_title(_VIEW_NAMES.get((elev, azim), f"elev {elev:g}°, azim {azim:g}°"), fontsize=9)
+    fig.subplots_adjust(left=0.0, right=1.0, bottom=0.0, top=0.9, wspace=0.0)
+    _save(fig, path, dpi)
+
+
+def _shaded_rgb(tris: NDArray[np.float64], rgb: NDArray[Any], alpha: float = 1.0) -> NDArray:
+    """Per-face RGBA of per-face colours ``rgb (T, 3)``, two-sided Lambert shading."""
+    n = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
+    shade = 0.45 + 0.55 * np.abs(n @ _LIGHT)
+    out = np.empty((len(tris), 4))
+    out[:, :3] = np.clip(np.asarray(rgb, dtype=np.float64) * shade[:, None], 0, 1)
+    out[:, 3] = alpha
+    return out
