@@ -202,6 +202,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     results = ev.evaluate(
         cases, mocap=mocap, scenes=Path(args.scenes) if args.scenes else None,
         models=(args.classifier, args.generator), jobs=args.jobs, progress=not args.quiet,
+        pictures=Path(args.pictures) if args.pictures else None,
     )  # fmt: skip
     print()
     for line in ev.format_summary(results):
@@ -393,6 +394,7 @@ def _parser() -> argparse.ArgumentParser:
     e.add_argument("--mocap", help="folder of the CMU BVH files (default: ../shared/data/mocap)")
     e.add_argument("--scenes", help="folder of the eval/ scenes (default: the package's)")
     e.add_argument("--only", help="comma-separated case names to run")
+    e.add_argument("--pictures", help="write every case's pictures into this folder")
     models(e)
     e.set_defaults(run=_cmd_eval)
 

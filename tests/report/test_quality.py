@@ -290,6 +290,11 @@ def test_a_sitter_must_sit_where_there_is_a_seat(sk):
     assert r.sitting_kept_ratio == 0.0 and r.goals()["sits_where_source_sits"]["passed"] is False
     r = M.QualityReport.compute(m, source=m, source_scene=scene, target_scene=scene)
     assert r.goals()["sits_where_source_sits"]["passed"] is True
+    low = pose(sk, 4, root=(0.0, 0.335, 0.0))  # a 25 cm seat (CMU 75_17) is a seat too
+    stool = box(
+        "stool", "support", [pel[0] - 0.2, 0.0, pel[2] - 0.2], [pel[0] + 0.2, 0.245, pel[2] + 0.2]
+    )
+    assert fidelity.sitting_frames(sk, low.positions(), Scene([stool], floor=0.0)).all()
     bare = Scene([], floor=0.0)  # no seat in the target: n/a
     r = M.QualityReport.compute(up, source=m, source_scene=scene, target_scene=bare)
     assert r.goals()["sits_where_source_sits"]["passed"] is None

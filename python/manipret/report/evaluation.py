@@ -15,7 +15,8 @@ minute):
   table with no seat) and retargeted to other ones;
 * **real captures** (CMU, ``--bvh-scale 0.056444``) from ``../shared/data/mocap`` when the
   files are there: the sits ``75_17`` and ``75_18`` into three targets each and the walk
-  ``cmu_12_01_walk`` (every 4th frame: 30 fps) into two, each from its source scene (:data:`CAPTURE_SOURCES`). A missing
+  ``cmu_12_01_walk`` (every 4th frame: 30 fps) into two (their furniture moved beside the path
+  like the source's desk: :data:`WALK_TARGET_OFFSET`), each from its source scene (:data:`CAPTURE_SOURCES`). A missing
   file or scene skips its cases with a printed note.
 
 Scenes are named ``office`` / ``drafting`` (bundled) or ``eval/NAME`` (the evaluation scenes
@@ -50,6 +51,7 @@ __all__ = [
     "evaluate",
     "format_case",
     "format_summary",
+    "case_pictures",
     "results_dict",
     "save_results",
 ]
@@ -94,6 +96,10 @@ CAPTURE_SOURCES: dict[str, tuple[str, tuple[str, ...]]] = {
     ),
 }
 
+#: Where the walk's target furniture is moved (m): beside the path, where its source desk
+#: stands (``eval/source_12_01_walk_desk``: 1.4 m to the side), not on the path.
+WALK_TARGET_OFFSET = (1.4, 0.0, 0.49)
+
 #: Metres per unit of the CMU BVH files.
 CMU_SCALE = 0.056444
 
@@ -108,7 +114,9 @@ class Case:
     ``eval/NAME``); capture : BVH file name in the mocap folder (real capture), or ``None``
     for a synthetic clip of ``kinds`` (``frames`` at 30 fps, ``seed``, ``participant`` index,
     synthesised in the source scene); max_frames : use only the first frames of a capture;
-    step : keep every ``step``-th frame of a capture (the 120 fps walk at 30 fps).
+    step : keep every ``step``-th frame of a capture (the 120 fps walk at 30 fps);
+    target_offset : (3,) metres the target's furniture is moved by (the walk's targets stand
+    beside its path, where its source desk stands, not on it).
     """
 
     name: str
@@ -121,6 +129,7 @@ class Case:
     participant: int | None = None
     max_frames: int | None = None
     step: int = 1
+    target_offset: tuple[float, float, float] | None = None
 
     @property
     def description(self) -> str:
@@ -160,9 +169,10 @@ def default_cases(quick: bool = False) -> list[Case]:
         if quick and cap == "75_17":
             continue
         for t in use:
-            step = 4 if cap == "cmu_12_01_walk" else 1  # 120 fps → 30 fps
+            walk = cap == "cmu_12_01_walk"
             out.append(Case(f"{cap}_to_{t.split('/')[-1]}", src, t, capture=cap,
-                            max_frames=60 if quick else None, step=step))  # fmt: skip
+                            max_frames=60 if quick else None, step=4 if walk else 1,
+                            target_offset=WALK_TARGET_OFFSET if walk else None))  # fmt: skip
     return out
 
 
@@ -237,7 +247,7 @@ def _load_case(case: Case, mocap: Path | None, scenes: Path | None) -> tuple[Any
     """(motion, source scene, target scene) of a case, or the reason it is skipped."""
     from manipret.body.motion import Motion
     from manipret.io.bvh import load_bvh
-    from manipret.scene.scene import Scene
+    from manipret.scene.scene import Part, Scene
     from manipret.synth.poses import participants, synthesize_clip, workplace_of
 
     paths = {}
@@ -248,6 +258,17 @@ def _load_case(case: Case, mocap: Path | None, scenes: Path | None) -> tuple[Any
             return f"{role} scene {name} is not there ({where})"
         paths[role] = p
     src, tgt = Scene.from_file(paths["source"]), Scene.from_file(paths["target"])
+    if case.target_offset is not None:
+        off = np.asarray(case.target_offset, dtype=np.float64)
+        moved = []
+        for part in tgt.parts:
+            if tgt.has_auto_floor and part.name == "floor":
+                continue
+            tp: dict[str, Any] | None = None
+            if part.task_plane is not None:
+                tp = {"point": part.task_plane["point"] + off, "normal": part.task_plane["normal"]}
+            moved.append(Part(part.name, part.role, part.vertices + off, part.faces, tp))
+        tgt = Scene(moved, floor=tgt.floor, name=f"{tgt.name} (moved by {off.round(2).tolist()} m)")
     if case.capture:
         if mocap is None or not (mocap / f"{case.capture}.bvh").exists():
             where = mocap or "../shared/data/mocap"
@@ -275,8 +296,12 @@ def run_case(
     generator: Any = None,
     progress: Callable[[int, int], None] | None = None,
     keep_result: bool = False,
+    pictures: Path | None = None,
 ) -> CaseResult:
-    """Run one case through :func:`manipret.retarget` and its quality report."""
+    """Run one case through :func:`manipret.retarget` and its quality report.
+
+    pictures : a folder; when given, :func:`case_pictures` writes the case's pictures there.
+    """
     from manipret.retargeting.pipeline import retarget
 
     t0 = time.perf_counter()
@@ -298,11 +323,42 @@ def run_case(
             v = np.asarray(s, dtype=float)
             v = v[np.isfinite(v)]
             med[goal] = float(np.median(v)) if v.size else math.nan
+    if pictures is not None:
+        case_pictures(case.name, res, src, tgt, Path(pictures))
     return CaseResult(
         case, frames=len(motion), seconds=time.perf_counter() - t0, goals=rep.goals(),
         medians=med, summary=rep.summary(), failed=rep.failed(),
         result=res if keep_result else None,
     )  # fmt: skip
+
+
+def case_pictures(name: str, result: Any, source: Any, target: Any, folder: Path) -> list[str]:
+    """Pictures of one case in ``folder``: ``NAME.png`` (+ ``_not_manipulating``,
+    ``_timeline``: :func:`manipret.report.files.save_pictures`) and, when something penetrates,
+    ``NAME_deepest.png``: the frame of the deepest capsule overlap from three sides, the
+    overlapping and crossing bones red (:func:`manipret.report.render.render_volume`)."""
+    from manipret.report import render, volume
+    from manipret.report.files import save_pictures
+
+    folder.mkdir(parents=True, exist_ok=True)
+    written = save_pictures(result, source, target, folder / f"{name}.png")
+    sk, pos = result.motion.skeleton, result.motion.positions()
+    depth = np.asarray(result.report.per_frame.get("penetration", np.zeros(len(pos))))
+    if len(depth) and depth.max() > 0:
+        f = int(np.argmax(depth))
+        pen = volume.capsule_penetration(sk, pos[f : f + 1], target)
+        cr = volume.bone_crossings(sk, pos[f : f + 1], target)
+        a, b = (pen.worst_bone or f"{sk.names[0]}>{sk.names[0]}").split(">")
+        focus = 0.5 * (pos[f, sk.index(a)] + pos[f, sk.index(b)])
+        path = folder / f"{name}_deepest.png"
+        render.render_volume(
+            path, target, pos[f], sk, focus=focus, half=0.4,
+            highlight=[*pen.per_bone, *cr.per_bone],
+            title=f"{name}, frame {f}: {100 * pen.max_depth:.1f} cm, {pen.worst_bone} in "
+            f"{pen.worst_part} (red: bones overlapping or through furniture)",
+        )  # fmt: skip
+        written.append(str(path))
+    return written
 
 
 def _fmt(value: float, unit: str) -> str:
@@ -443,7 +499,7 @@ def _init_worker(queue: Any) -> None:
 
 
 def _work(index: int, case: Case, mocap: Path | None, scenes: Path | None,
-          models: tuple[str | None, str | None]) -> CaseResult:  # fmt: skip
+          models: tuple[str | None, str | None], pictures: Path | None) -> CaseResult:  # fmt: skip
     """One case in a worker process; progress goes to the parent through the queue."""
     clf, gen = _models(models)
 
@@ -452,7 +508,7 @@ def _work(index: int, case: Case, mocap: Path | None, scenes: Path | None,
             _QUEUE.put((index, done))
 
     return run_case(case, mocap=mocap, scenes=scenes, classifier=clf, generator=gen,
-                    progress=progress)  # fmt: skip
+                    progress=progress, pictures=pictures)  # fmt: skip
 
 
 def _models(paths: tuple[str | None, str | None]) -> tuple[Any, Any]:
@@ -474,12 +530,14 @@ def evaluate(
     jobs: int = 1,
     progress: bool = True,
     echo: Callable[[str], None] | None = print,
+    pictures: Path | None = None,
 ) -> list[CaseResult]:
     """Run ``cases`` (``jobs`` worker processes; 1: in this process) and print each case's
     table through ``echo`` in case order as soon as it and all before it are done (a progress
     bar over all frames on stderr meanwhile, when ``progress`` and stderr is a terminal).
 
     models : paths of the classifier and generator JSON (``None``: the shipped ones).
+    pictures : a folder for every case's pictures (:func:`case_pictures`), or ``None``.
     """
     sizes = [_expected_frames(c) for c in cases]
     bar = _Bar(sum(sizes), progress)
@@ -502,18 +560,21 @@ def evaluate(
             bar.label = case.name
             base = sum(sizes[:k])
             results[k] = run_case(case, mocap=mocap, scenes=scenes, classifier=clf,
-                                  generator=gen, progress=bar.frame(base))  # fmt: skip
+                                  generator=gen, progress=bar.frame(base),
+                                  pictures=pictures)  # fmt: skip
             flush()
     else:
-        _run_parallel(cases, sizes, mocap, scenes, models, jobs, bar, results, done_frames, flush)
+        _run_parallel(cases, sizes, (mocap, scenes, models, pictures), jobs, bar, results,
+                      done_frames, flush)  # fmt: skip
     bar.clear()
     return [results[k] for k in range(len(cases))]
 
 
-def _run_parallel(cases: Sequence[Case], sizes: list[int], mocap: Path | None,
-                  scenes: Path | None, models: tuple[str | None, str | None], jobs: int,
+def _run_parallel(cases: Sequence[Case], sizes: list[int], where: tuple[Any, ...], jobs: int,
                   bar: _Bar, results: dict[int, CaseResult], done_frames: list[int],
                   flush: Callable[[], None]) -> None:  # fmt: skip
+    """Cases in ``jobs`` spawned worker processes; ``where`` is (mocap, scenes, models,
+    pictures) as for :func:`evaluate`."""
     import multiprocessing as mp
     import queue as queue_mod
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -523,7 +584,7 @@ def _run_parallel(cases: Sequence[Case], sizes: list[int], mocap: Path | None,
     # Longest cases first, so that the two workers finish together.
     order = sorted(range(len(cases)), key=lambda k: -sizes[k])
     with ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker, initargs=(q,)) as ex:
-        pending = {ex.submit(_work, k, cases[k], mocap, scenes, models): k for k in order}
+        pending = {ex.submit(_work, k, cases[k], *where): k for k in order}
         while pending:
             finished, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
             try:

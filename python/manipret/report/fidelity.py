@@ -7,7 +7,9 @@ targets). Units: metres, radians; ``F`` frames, ``J`` joints.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -27,7 +29,7 @@ __all__ = [
     "path_change",
     "sitting_frames",
     "SEAT_HEIGHT",
-    "SEAT_MARGIN",
+    "seats_of",
     "no_interaction",
 ]
 
@@ -38,10 +40,10 @@ STILL_JUMP_SPEED = 0.15
 #: A joint is "never rotated" by the input when its local rotation stays within this angle
 #: (rad) of the identity on every frame; the output must keep it within the same angle.
 UNROTATED_TOLERANCE = 1e-3
-#: A pelvis sits on a seat when it is at most this high (m, for a 1.75 m body) above the
-#: seat's plane and above the seat region (grown by :data:`SEAT_MARGIN`).
-SEAT_HEIGHT = 0.2
-SEAT_MARGIN = 0.05
+#: A pelvis sits when a support surface (not the floor) is at most this far (m, for a 1.75 m
+#: body) straight below the pelvis joint: a seated pelvis joint is 8–10 cm above the seat, a
+#: standing one 20 cm or more above the top of a bar stool it stands beside.
+SEAT_HEIGHT = 0.16
 
 F64 = NDArray[np.float64]
 
@@ -201,21 +203,41 @@ def path_change(
     )
 
 
-def sitting_frames(skeleton: Skeleton, positions: ArrayLike, scene: Scene) -> NDArray[np.bool_]:
-    """(F,) bool: the pelvis sits on one of the scene's seats (its height above the seat's
-    plane is in ``[0, SEAT_HEIGHT]`` scaled by stature, and it is over the seat region grown by
-    :data:`SEAT_MARGIN`). All False when the scene has no seat."""
-    p = _pos(positions, "positions")
-    pel = p[:, skeleton.role("pelvis")]
-    out = np.zeros(len(p), dtype=bool)
-    scale = skeleton.stature / 1.75
-    for seat in scene.support_regions().seats:
-        rel = (pel - seat.center) @ seat.axes  # (F, 3) in (u, v, n)
-        over = (np.abs(rel[:, 0]) <= seat.half_extent[0] + SEAT_MARGIN) & (
-            np.abs(rel[:, 1]) <= seat.half_extent[1] + SEAT_MARGIN
-        )
-        out |= over & (rel[:, 2] >= 0.0) & (rel[:, 2] <= SEAT_HEIGHT * scale)
+_SEATS: weakref.WeakKeyDictionary[Scene, tuple[list[Any], Scene | None]] = (
+    weakref.WeakKeyDictionary()
+)
+
+
+def seats_of(scene: Scene) -> Scene | None:
+    """The scene's support parts other than the floor (chairs, stools, benches…) as a scene
+    without floor, or ``None`` when it has none; cached per scene object."""
+    parts = [p for p in scene.parts if p.role == "support" and p.name != "floor"]
+    hit = _SEATS.get(scene)
+    if (
+        hit is not None
+        and len(hit[0]) == len(parts)
+        and all(a is b for a, b in zip(hit[0], parts, strict=True))
+    ):
+        return hit[1]
+    out = Scene(parts, floor=None, name=f"{scene.name}/seats") if parts else None
+    _SEATS[scene] = (parts, out)
     return out
+
+
+def sitting_frames(skeleton: Skeleton, positions: ArrayLike, scene: Scene) -> NDArray[np.bool_]:
+    """(F,) bool: the pelvis sits, i.e. straight below the pelvis joint, at most
+    :data:`SEAT_HEIGHT` (scaled by stature) down, is the surface of a support part that is not
+    the floor (a seat of any height, a bench, an armchair's cushion). All False when the scene
+    has no such part."""
+    p = _pos(positions, "positions")
+    seats = seats_of(scene)
+    if seats is None or len(p) == 0:
+        return np.zeros(len(p), dtype=bool)
+    pel = p[:, skeleton.role("pelvis")]
+    reach = SEAT_HEIGHT * skeleton.stature / 1.75
+    down = np.tile([0.0, -1.0, 0.0], (len(p), 1))
+    hits = seats.raycast(pel.astype(np.float32), down.astype(np.float32), max_distance=reach)
+    return np.asarray(hits.part) >= 0
 
 
 def no_interaction(

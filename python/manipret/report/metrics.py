@@ -337,7 +337,7 @@ class QualityReport:
         if t_scene is not None:
             o_sit = fidelity.sitting_frames(sk, pos, t_scene)
             pf["sitting"] = o_sit
-            if s_sit.any() and t_scene.support_regions().seats:
+            if s_sit.any() and fidelity.seats_of(t_scene) is not None:
                 self.sitting_kept_ratio = float(o_sit[s_sit].mean())
 
     def goals(self) -> dict[str, dict[str, Any]]:
