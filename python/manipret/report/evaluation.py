@@ -248,7 +248,8 @@ def _load_case(case: Case, mocap: Path | None, scenes: Path | None) -> tuple[Any
     from manipret.body.motion import Motion
     from manipret.io.bvh import load_bvh
     from manipret.scene.scene import Part, Scene
-    from manipret.synth.poses import participants, synthesize_clip, workplace_of
+    from manipret.scene.workplace import workplace_of
+    from manipret.synth.poses import participants, synthesize_clip
 
     paths = {}
     for role, name in (("source", case.source), ("target", case.target)):
