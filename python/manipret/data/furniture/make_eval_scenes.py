@@ -49,9 +49,10 @@ PAIRS: tuple[Pair, ...] = (
         "pedestal_desk_office_armchair",
         "raziDesk",
         "officeArmchair",
-        "a desk with a drawer pedestal and a side tower with shelves (narrow 57 cm knee space, a "
-        "rail at 37 cm at its back); an office chair whose armrests (top ~66 cm) reach the "
-        "desk top's underside",
+        "a desk with a drawer pedestal and a side tower with shelves (narrow 54 cm knee space "
+        "under a drawer whose underside is at 65 cm, a 31 cm deep shelf board at 37 cm in the "
+        "back of the knee space, its front 20 cm behind the desk edge); an office chair whose "
+        "armrests (top ~66 cm) stop at that drawer",
         knee_x_cm=11.5,
     ),
     Pair(
@@ -66,8 +67,9 @@ PAIRS: tuple[Pair, ...] = (
         "trestle_table_stacking_chair",
         "trestleTable",
         "stackingChair",
-        "a long (2.35 m) trestle table whose low stretcher (35 cm) is a foot bar in the knee "
-        "space; a plain stacking chair",
+        "a long (2.35 m) trestle table: a stretcher at 29-37 cm and V braces up to the top, "
+        "all in its middle plane 50 cm behind the edge (a foot rest within reach of the feet); "
+        "a plain stacking chair",
     ),
     Pair(
         "trestle_table_folding_stool",
@@ -121,6 +123,13 @@ PAIRS: tuple[Pair, ...] = (
         "swivelStool",
         "a kitchen island (88.5 cm) with shelves below and only a 30 cm counter overhang as "
         "knee space; the swivel stool",
+    ),
+    Pair(
+        "foot_bar_desk_osaka_chair",
+        "footBarDesk",
+        "osakaChair",
+        "the source scene's own desk and chair (office), with a 3 cm foot bar added 10 cm above "
+        "the floor and 25 cm behind the desk edge, where the feet go",
     ),
     Pair(
         "lb_desk_club_armchair",
