@@ -11,8 +11,9 @@ minute):
   clip mixes types; manipulating and not), seed ``i + 1``, 45/60/90 frames in turn,
   participant ``i`` of :func:`~manipret.synth.poses.participants` (1.52–1.92 m), synthesised
   at the bundled office and retargeted to the real furniture pairs of :data:`TARGETS` in turn;
-  two more are synthesised at real scenes (a pedestal desk with an armchair, and a standing
-  table with no seat) and retargeted to other ones;
+  one more goes to the office desk with only a foot bar added, and two are synthesised at real
+  scenes (a pedestal desk with an armchair, and a standing table with no seat) and retargeted
+  to other ones;
 * **real captures** (CMU, ``--bvh-scale 0.056444``) from ``../shared/data/mocap`` when the
   files are there: the sits ``75_17`` and ``75_18`` into three targets each and the walk
   ``cmu_12_01_walk`` (every 4th frame: 30 fps) into two (their furniture moved beside the path
@@ -162,6 +163,8 @@ def default_cases(quick: bool = False) -> list[Case]:
         out.append(Case("synth_at_pedestal_desk", "eval/pedestal_desk_office_armchair",
                         "eval/tilted_table_bar_stool", kinds=("typing", "leaning_back"),
                         frames=60, seed=21, participant=3))  # fmt: skip
+        out.append(Case("synth_foot_bar", "office", "eval/foot_bar_desk_osaka_chair",
+                        kinds=("typing", "leaning_back"), frames=60, seed=23, participant=8))  # fmt: skip
         out.append(Case("synth_standing", "eval/standing_table", "eval/lb_desk_club_armchair",
                         kinds=("writing", "phone_call"), frames=60, seed=22, participant=6))  # fmt: skip
     for cap, (src, targets) in CAPTURE_SOURCES.items():
