@@ -352,6 +352,26 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 # ------------------------------------------------------------------------------ parser
 
 
+def _eval_parser(sub, models: Callable[[argparse.ArgumentParser], None]) -> None:
+    """The ``eval`` subcommand's options."""
+    e = sub.add_parser(
+        "eval",
+        help="run the fixed evaluation set (demo, synthetic clips of all 12 types, CMU "
+        "captures) into real furniture and print the goals per case",
+    )
+    e.add_argument("--quick", action="store_true", help="a small subset (about a minute)")
+    e.add_argument(
+        "--out", default="manipret-eval.json", help="JSON results (default: %(default)s)"
+    )
+    e.add_argument("--jobs", type=int, default=2, help="worker processes (default: %(default)s)")
+    e.add_argument("--mocap", help="folder of the CMU BVH files (default: ../shared/data/mocap)")
+    e.add_argument("--scenes", help="folder of the eval/ scenes (default: the package's)")
+    e.add_argument("--only", help="comma-separated case names to run")
+    e.add_argument("--pictures", help="write every case's pictures into this folder")
+    models(e)
+    e.set_defaults(run=_cmd_eval)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="manipret",
@@ -400,22 +420,7 @@ def _parser() -> argparse.ArgumentParser:
     models(r)
     r.set_defaults(run=_cmd_retarget)
 
-    e = sub.add_parser(
-        "eval",
-        help="run the fixed evaluation set (demo, synthetic clips of all 12 types, CMU "
-        "captures) into real furniture and print the goals per case",
-    )
-    e.add_argument("--quick", action="store_true", help="a small subset (about a minute)")
-    e.add_argument(
-        "--out", default="manipret-eval.json", help="JSON results (default: %(default)s)"
-    )
-    e.add_argument("--jobs", type=int, default=2, help="worker processes (default: %(default)s)")
-    e.add_argument("--mocap", help="folder of the CMU BVH files (default: ../shared/data/mocap)")
-    e.add_argument("--scenes", help="folder of the eval/ scenes (default: the package's)")
-    e.add_argument("--only", help="comma-separated case names to run")
-    e.add_argument("--pictures", help="write every case's pictures into this folder")
-    models(e)
-    e.set_defaults(run=_cmd_eval)
+    _eval_parser(sub, models)
 
     s = sub.add_parser(
         "synth", help="write a synthetic interaction clip (BVH + per-frame labels CSV)"

@@ -3,6 +3,7 @@
 import json
 
 import pytest
+from manipret.report import eval_tables
 from manipret.report import evaluation as ev
 from manipret.report.metrics import GOALS
 from manipret.synth.poses import INTERACTION_TYPES
@@ -58,4 +59,4 @@ def test_find_mocap_takes_an_explicit_folder(tmp_path, monkeypatch):
 @pytest.mark.parametrize(("value", "unit", "text"), [(0.0123, "m", "12.3 mm"), (0.25, "m", "25.0 cm"),
                          (0.5, "ratio", "50.0 %"), (2.0, "× source", "×2.00")])  # fmt: skip
 def test_figures_are_shown_in_readable_units(value, unit, text):
-    assert ev._fmt(value, unit) == text
+    assert eval_tables._fmt(value, unit) == text
