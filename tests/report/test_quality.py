@@ -272,6 +272,18 @@ def test_a_hand_under_the_board_is_on_the_wrong_side(sk):
     assert ce.max == pytest.approx(0.08, abs=1e-3)  # 4 cm under + 4 cm it should be above
 
 
+def test_a_source_inside_its_desk_counts_as_touching_it(sk):
+    src, scene = hand_on_desk(sk, -0.01)  # the source wrist 1 cm inside the desk top
+    above, _ = hand_on_desk(sk, 0.01)
+    recs = [Rec(0, "left_hand", "desk", "desk", "manipulation")]
+    ce = measure_contacts(sk, src.positions()[:1], above.positions()[:1], scene, scene, recs)
+    assert ce.max == pytest.approx(0.01, abs=1e-3) and not ce.wrong_side.any()
+    on, _ = hand_on_desk(sk, 0.0)
+    assert (
+        measure_contacts(sk, src.positions()[:1], on.positions()[:1], scene, scene, recs).max < 1e-3
+    )
+
+
 # ----------------------------------------------------------------------------- sitting
 
 

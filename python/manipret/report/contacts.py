@@ -8,7 +8,8 @@ both distances itself (closest points on that one part, signed as in
 joint must point the same way relative to the surface's "up" (the task plane's normal for a
 manipulation contact, the world up for a seat or the floor) in both scenes. A hand that ends
 up 4 cm *under* a board it should rest 4 cm above is on the wrong side; its error is then the
-way around, ``|d_out| + |d_src|``.
+way around, ``d_out + d_src``. A source joint inside its part counts as touching it
+(``d_src = 0``): the output is not asked to copy a penetration of the input.
 """
 
 from __future__ import annotations
@@ -209,8 +210,12 @@ def measure_contacts(
         j = skeleton.role(joint) if joint in skeleton.roles else skeleton.index(joint)
         ds, cs = _distance_and_side(source, s_part, sp[fr, j], _up_of(source, kind))
         dt, ct = _distance_and_side(target, t_part, op[fr, j], _up_of(target, kind))
-        flip = (cs * ct < 0) & (np.abs(cs) > 0.5) & (np.abs(ct) > 0.5)
-        e = np.where(flip, np.abs(dt) + np.abs(ds), np.abs(dt - ds))
+        # A source joint inside its part (synthetic wrists dip into desk tops) touches it: the
+        # output is not asked to copy the penetration. The side is compared only when both
+        # joints are outside their parts.
+        ds = np.maximum(ds, 0.0)
+        flip = (cs * ct < 0) & (np.abs(cs) > 0.5) & (np.abs(ct) > 0.5) & (ds > 0) & (dt > 0)
+        e = np.where(flip, dt + ds, np.abs(dt - ds))
         k = col[joint]
         err[fr, k], kind_of[fr, k], wrong[fr, k] = e, kind, flip
     mask = np.isfinite(err)
