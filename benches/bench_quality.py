@@ -57,7 +57,7 @@ def test_quality_over_clips(request, benchmark):
         rep = res.report
         assert rep.bone_length_error < 1e-5
         assert not (rep.contact_error_manipulation_max > 0.005)  # NaN: none measured
-        missed = [name for name, g in rep.to_dict()["goals"].items() if not g["passed"]]
+        missed = rep.failed()  # measured and out of bounds (n/a goals are not misses)
         passed += not missed
         jerks.append(rep.jerk_ratio)
         rows.append(
