@@ -272,6 +272,18 @@ def test_a_hand_under_the_board_is_on_the_wrong_side(sk):
     assert ce.max == pytest.approx(0.08, abs=1e-3)  # 4 cm under + 4 cm it should be above
 
 
+def test_a_source_inside_its_desk_counts_as_touching_it(sk):
+    src, scene = hand_on_desk(sk, -0.01)  # the source wrist 1 cm inside the desk top
+    above, _ = hand_on_desk(sk, 0.01)
+    recs = [Rec(0, "left_hand", "desk", "desk", "manipulation")]
+    ce = measure_contacts(sk, src.positions()[:1], above.positions()[:1], scene, scene, recs)
+    assert ce.max == pytest.approx(0.01, abs=1e-3) and not ce.wrong_side.any()
+    on, _ = hand_on_desk(sk, 0.0)
+    assert (
+        measure_contacts(sk, src.positions()[:1], on.positions()[:1], scene, scene, recs).max < 1e-3
+    )
+
+
 # ----------------------------------------------------------------------------- sitting
 
 
@@ -290,6 +302,11 @@ def test_a_sitter_must_sit_where_there_is_a_seat(sk):
     assert r.sitting_kept_ratio == 0.0 and r.goals()["sits_where_source_sits"]["passed"] is False
     r = M.QualityReport.compute(m, source=m, source_scene=scene, target_scene=scene)
     assert r.goals()["sits_where_source_sits"]["passed"] is True
+    low = pose(sk, 4, root=(0.0, 0.335, 0.0))  # a 25 cm seat (CMU 75_17) is a seat too
+    stool = box(
+        "stool", "support", [pel[0] - 0.2, 0.0, pel[2] - 0.2], [pel[0] + 0.2, 0.245, pel[2] + 0.2]
+    )
+    assert fidelity.sitting_frames(sk, low.positions(), Scene([stool], floor=0.0)).all()
     bare = Scene([], floor=0.0)  # no seat in the target: n/a
     r = M.QualityReport.compute(up, source=m, source_scene=scene, target_scene=bare)
     assert r.goals()["sits_where_source_sits"]["passed"] is None

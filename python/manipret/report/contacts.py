@@ -8,7 +8,8 @@ both distances itself (closest points on that one part, signed as in
 joint must point the same way relative to the surface's "up" (the task plane's normal for a
 manipulation contact, the world up for a seat or the floor) in both scenes. A hand that ends
 up 4 cm *under* a board it should rest 4 cm above is on the wrong side; its error is then the
-way around, ``|d_out| + |d_src|``.
+way around, ``d_out + d_src``. A source joint inside its part counts as touching it
+(``d_src = 0``): the output is not asked to copy a penetration of the input.
 """
 
 from __future__ import annotations
@@ -60,7 +61,8 @@ class ContactError:
     errors : (F, C) float64 metres where kept, NaN elsewhere.
     max, mean : over kept contacts (NaN when none); per_contact_max : (C,); per_frame_max : (F,)
     (NaN where nothing is kept); by_kind : ``{kind: {"max", "mean", "count"}}``;
-    columns : the C contact names (joint roles) when known; wrong_side : (F, C) bool.
+    columns : the C contact names (joint roles) when known; wrong_side : (F, C) bool;
+    kinds : (F, C) str kind of each measured entry ("" elsewhere), when known.
     """
 
     errors: F64
@@ -71,6 +73,7 @@ class ContactError:
     by_kind: dict[str, dict[str, float]] = field(default_factory=dict)
     columns: list[str] = field(default_factory=list)
     wrong_side: NDArray[np.bool_] | None = None
+    kinds: NDArray[np.str_] | None = None
 
 
 def _nanmax(a: F64, axis: int) -> F64:
@@ -207,11 +210,15 @@ def measure_contacts(
         j = skeleton.role(joint) if joint in skeleton.roles else skeleton.index(joint)
         ds, cs = _distance_and_side(source, s_part, sp[fr, j], _up_of(source, kind))
         dt, ct = _distance_and_side(target, t_part, op[fr, j], _up_of(target, kind))
-        flip = (cs * ct < 0) & (np.abs(cs) > 0.5) & (np.abs(ct) > 0.5)
-        e = np.where(flip, np.abs(dt) + np.abs(ds), np.abs(dt - ds))
+        # A source joint inside its part (synthetic wrists dip into desk tops) touches it: the
+        # output is not asked to copy the penetration. The side is compared only when both
+        # joints are outside their parts.
+        ds = np.maximum(ds, 0.0)
+        flip = (cs * ct < 0) & (np.abs(cs) > 0.5) & (np.abs(ct) > 0.5) & (ds > 0) & (dt > 0)
+        e = np.where(flip, dt + ds, np.abs(dt - ds))
         k = col[joint]
         err[fr, k], kind_of[fr, k], wrong[fr, k] = e, kind, flip
     mask = np.isfinite(err)
     out = _summary(err, mask, kind_of.astype(str))
-    out.columns, out.wrong_side = cols, wrong
+    out.columns, out.wrong_side, out.kinds = cols, wrong, kind_of.astype(str)
     return out
