@@ -42,6 +42,8 @@ from manipret.transfer.descriptors import RelationshipDescriptors
 
 # The module (``manipret.retargeting.pipeline`` the attribute is the function).
 rt = importlib.import_module("manipret.retargeting.pipeline")
+rt_contacts = importlib.import_module("manipret.retargeting.contacts")
+rt_solve = importlib.import_module("manipret.retargeting.solve")
 
 KINDS = ["typing", "leaning_back"]
 FPS = 30.0
@@ -148,9 +150,9 @@ def _instrumented(clf: Any, gen: Any) -> Iterator[_Stages]:
         # The scene caches its analysis: only the first call of each scene costs time.
         (Scene, "support_regions", st.wrap(STAGES[5], Scene.support_regions)),
         (Scene, "task_plane", st.wrap(STAGES[5], Scene.task_plane)),
-        (rt, "_part_map", st.wrap(STAGES[5], rt._part_map)),
-        (rt, "_solve_frame", st.span("ik0", "ik1", rt._solve_frame)),
-        (rt, "_contact_table", st.span("report0", "_", rt._contact_table)),
+        (rt_contacts, "part_map", st.wrap(STAGES[5], rt_contacts.part_map)),
+        (rt_solve, "_solve_frame", st.span("ik0", "ik1", rt_solve._solve_frame)),
+        (rt, "contact_table", st.span("report0", "_", rt.contact_table)),
     ]
     saved = [(obj, name, obj.__dict__.get(name)) for obj, name, _ in patches]
     try:

@@ -73,7 +73,7 @@ def test_transition_blends_and_feet_do_not_slide(scenes, models):
 
 
 def test_contact_easing_slides_in_before_and_out_after():
-    from manipret.retargeting.pipeline import _ease_contacts
+    from manipret.retargeting.timing import _ease_contacts
 
     p = np.array([1.0, 2.0, 3.0])
     on = range(5, 8)
@@ -164,7 +164,7 @@ def test_push_out_lifts_a_bone_axis_out_of_a_box_and_keeps_held_targets():
 
 
 def test_foot_length_pin_is_reachable():
-    from manipret.retargeting.pipeline import _foot_length_pin
+    from manipret.retargeting.feet import _foot_length_pin
 
     ankle = np.array([0.1, 0.07, 0.0])
     toe = np.array([0.12, -0.02, 0.25])  # source toe below the floor, too far from the ankle

@@ -1,0 +1,281 @@
+"""Contacts: which source joints touch which part, what kind of contact that is, where each
+contact joint goes in the target, the per-frame contact targets of the solve, and the
+contact table of the result."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manipret.body.skeleton import Skeleton
+from manipret.retargeting.options import (
+    CONTACT_CLEARANCE,
+    ContactKind,
+    ContactStatus,
+    RetargetOptions,
+)
+from manipret.scene.scene import Scene
+
+__all__ = ["Contact", "SourceContacts", "source_contacts", "part_map", "contact_table"]
+
+
+@dataclass
+class Contact:
+    """One contact of one frame.
+
+    frame, joint (name), part (target part name, or ``None`` when the target has no
+    counterpart), kind (``manipulation``/``support``/``auxiliary``), status (``kept``,
+    ``sacrificed`` or ``ignored``), error (m: change of the joint's distance to the
+    corresponding surface from source to target; NaN without a counterpart).
+    """
+
+    frame: int
+    joint: str
+    source_part: str
+    part: str | None
+    kind: ContactKind
+    status: ContactStatus
+    error: float
+
+
+def part_map(source: Scene, target: Scene) -> dict[int, int | None]:
+    """Source part → corresponding target part, by role: task → task plane part, seat →
+    primary seat, floor → floor; ``None`` where the target has none."""
+    out: dict[int, int | None] = {}
+    tgt_task = (
+        target.part_index(target.task_plane().part) if target.parts_with_role("task") else None
+    )
+    tgt_sup = target.support_regions()
+    tgt_seat = tgt_sup.seats[0].part if tgt_sup.seats else None
+    tgt_floor = tgt_sup.floor.part if tgt_sup.floor is not None else None
+    src_sup = source.support_regions()
+    src_seats = {r.part for r in src_sup.seats}
+    for i, p in enumerate(source.parts):
+        if p.role == "task":
+            out[i] = tgt_task
+        elif p.name == "floor":
+            out[i] = tgt_floor
+        elif i in src_seats:
+            out[i] = tgt_seat
+        else:
+            out[i] = None
+    return out
+
+
+@dataclass
+class SourceContacts:
+    """The contact joints of every source frame and where they go in the target.
+
+    roles : contact roles present in the skeleton (keys of :data:`CONTACT_CLEARANCE`), C of
+    them; joints : (C,) their joint indices; distance : (F, C) source distance to the nearest
+    source part (m); part : (F, C) that part's index; near : (F, C) bool, in contact;
+    snapped : (F, C, 3) float64 target positions (transferred, then moved along the
+    corresponding target surface's normal to the source distance); part_map : source part →
+    target part; seats / backrests : source seat and backrest parts; target_backrests :
+    the target's backrest parts.
+    """
+
+    roles: list[str]
+    joints: NDArray[np.intp]
+    distance: NDArray
+    part: NDArray
+    near: NDArray[np.bool_]
+    snapped: NDArray[np.float64]
+    part_map: dict[int, int | None]
+    seats: set[int]
+    backrests: set[int]
+    target_backrests: set[int]
+    source: Scene
+
+    def kind_of(self, role: str, part: int, manip: bool) -> ContactKind:
+        """The kind of a contact of joint ``role`` with source part ``part`` in a frame whose
+        label is ``manip``."""
+        prole = self.source.parts[part].role
+        if role.endswith("_hand") and prole == "task":
+            return "manipulation" if manip else "auxiliary"
+        if role == "pelvis" and part in self.seats:
+            return "support"
+        if role.endswith("_foot") and self.source.parts[part].name == "floor":
+            return "support"
+        if role in ("chest", "spine") and part in self.backrests:
+            return "support"
+        return "auxiliary"
+
+    def index(self, role: str) -> int:
+        """Column of ``role`` (-1 when the skeleton has no such contact joint)."""
+        return self.roles.index(role) if role in self.roles else -1
+
+
+def source_contacts(
+    sk: Skeleton,
+    src_pos: NDArray,
+    moved: NDArray,
+    source: Scene,
+    target: Scene,
+    opt: RetargetOptions,
+) -> SourceContacts:
+    """Contacts of the source motion (``src_pos (F, J, 3)``) and their target positions, from
+    the transferred joints ``moved (F, J, 3)``."""
+    n_frames = src_pos.shape[0]
+    scale = sk.stature / 1.75
+    pm = part_map(source, target)
+    contact_roles = [r for r in CONTACT_CLEARANCE if r in sk.roles]
+    cj = np.array([sk.role(r) for r in contact_roles])
+    cp = source.closest_points(src_pos[:, cj].reshape(-1, 3))
+    src_dist = cp.distance.reshape(n_frames, len(cj))
+    src_part = cp.part.reshape(n_frames, len(cj))
+    near = src_dist < (
+        np.array([CONTACT_CLEARANCE[r] for r in contact_roles]) * scale + opt.contact_distance
+    )
+    # Where each contact joint goes in the target: the transferred position, moved along the
+    # corresponding surface's normal so that its distance to that surface is the source's
+    # (descriptors blend many samples; this keeps a contact exact on a tilted or curved part).
+    snapped = moved[:, cj].astype(np.float64).copy()
+    for sp, tp in pm.items():
+        if tp is None:
+            continue
+        m = src_part == sp
+        if not m.any():
+            continue
+        q = closest_on_part(target, tp, snapped[m])
+        # The nearest source surface may be another piece of the part (a backrest behind the
+        # pelvis): never seat the pelvis closer to the target than the flesh under it allows.
+        clear = np.array(
+            [CONTACT_CLEARANCE[r] * scale if r == "pelvis" else 0.0 for r in contact_roles]
+        )
+        keep = np.maximum(src_dist[m], np.broadcast_to(clear, m.shape)[m])
+        snapped[m] = q.point + q.normal * keep[:, None]
+    return SourceContacts(
+        roles=contact_roles,
+        joints=cj,
+        distance=src_dist,
+        part=src_part,
+        near=near,
+        snapped=snapped,
+        part_map=pm,
+        seats={r.part for r in source.support_regions().seats},
+        backrests=set(source.support_regions().backrests),
+        target_backrests=set(target.support_regions().backrests),
+        source=source,
+    )
+
+
+def contact_targets(
+    sc: SourceContacts,
+    f: int,
+    manipulating: bool,
+    manip_w: bool,
+    seat_in_reach: bool,
+    targets: dict[str, NDArray],
+    prio: dict[str, int],
+) -> list[tuple[int, ContactStatus]]:
+    """Add frame ``f``'s contact targets to ``targets``/``prio`` (keyed by role) and return
+    the status of each of its contacts as ``(column, status)``.
+
+    manipulating : the frame's label; manip_w : the blend leans to the manipulating branch;
+    seat_in_reach : the transferred pelvis is within ``seat_reach`` of the generated one, so
+    a frame leaning to the manipulating branch keeps the seat.
+    """
+    frame_status: list[tuple[int, ContactStatus]] = []
+    for k, r in enumerate(sc.roles):
+        if not sc.near[f, k]:
+            continue
+        part = int(sc.part[f, k])
+        kind = sc.kind_of(r, part, manipulating)
+        status: ContactStatus = "ignored"
+        if kind == "manipulation":
+            targets[r] = sc.snapped[f, k]
+            prio[r] = 0
+            status = "kept"
+        elif kind == "support":
+            if r.endswith("_foot"):
+                if r not in targets:  # on the floor but not planted: follow it there
+                    targets[r] = sc.snapped[f, k]
+                    prio[r] = 0
+                status = "kept"
+            elif r in ("chest", "spine") and not sc.target_backrests:
+                status = "sacrificed"
+            elif sc.part_map.get(part) is None:
+                status = "sacrificed"
+            elif manip_w and r == "pelvis":
+                if seat_in_reach:
+                    targets[r] = sc.snapped[f, k]
+                    prio[r] = 1
+                    status = "kept"
+                else:
+                    status = "sacrificed"
+            elif manip_w:
+                status = "sacrificed"
+            else:
+                targets[r] = sc.snapped[f, k]
+                prio[r] = 0
+                status = "kept"
+        frame_status.append((k, status))
+    return frame_status
+
+
+def contact_table(
+    out_pos: NDArray,
+    sc: SourceContacts,
+    statuses: list[list[tuple[int, ContactStatus]]],
+    target: Scene,
+    labels: NDArray[np.bool_],
+):
+    """The :class:`Contact` list of the result and the report's contact arrays ``(F, C)``:
+    source distances, target distances, kept, kinds."""
+    n_frames = out_pos.shape[0]
+    roles, src_dist, src_part, source = sc.roles, sc.distance, sc.part, sc.source
+    c = len(roles)
+    c_src = np.full((n_frames, c), np.nan)
+    c_tgt = np.full((n_frames, c), np.nan)
+    c_kept = np.zeros((n_frames, c), dtype=bool)
+    c_kind = np.empty((n_frames, c), dtype=object)
+    c_kind[:] = "auxiliary"
+    contacts: list[Contact] = []
+    # Distance of each output joint to every target part: one query per target part.
+    tgt_d = {}
+    for tq in {v for v in sc.part_map.values() if v is not None}:
+        tgt_d[tq] = distance_to_part(target, tq, out_pos[:, sc.joints].reshape(-1, 3)).reshape(
+            n_frames, c
+        )
+    for f in range(n_frames):
+        for k, status in statuses[f]:
+            part = int(src_part[f, k])
+            tp = sc.part_map.get(part)
+            kind = sc.kind_of(roles[k], part, bool(labels[f]))
+            err = float("nan")
+            c_src[f, k] = src_dist[f, k]
+            c_kind[f, k] = kind
+            if tp is not None:
+                c_tgt[f, k] = tgt_d[tp][f, k]
+                err = abs(float(c_tgt[f, k] - c_src[f, k]))
+            c_kept[f, k] = status == "kept" and tp is not None
+            contacts.append(
+                Contact(
+                    f,
+                    roles[k],
+                    source.parts[part].name,
+                    None if tp is None else target.parts[tp].name,
+                    kind,
+                    status,
+                    err,
+                )
+            )
+    return contacts, np.nan_to_num(c_src, nan=0.0), np.nan_to_num(c_tgt, nan=0.0), c_kept, c_kind
+
+
+def closest_on_part(scene: Scene, part: int, points: NDArray):
+    """Closest points of ``points (n, 3)`` on one part of ``scene`` (a cached one-part scene)."""
+    cache: dict = scene._extra.setdefault("part_scenes", {})  # type: ignore[assignment]
+    if part not in cache:
+        cache[part] = Scene(
+            [scene.parts[part]], floor=None, name=f"{scene.name}/{scene.parts[part].name}"
+        )
+    return cache[part].closest_points(np.asarray(points, dtype=np.float32))
+
+
+def distance_to_part(scene: Scene, part: int, points: NDArray) -> NDArray:
+    """Unsigned distance of ``points (n, 3)`` to one part of ``scene``."""
+    return np.asarray(closest_on_part(scene, part, points).distance, dtype=np.float64)

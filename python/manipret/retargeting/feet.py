@@ -1,0 +1,219 @@
+"""Feet and legs: heights of the pinned feet, stance pins (a stance foot stays where it
+landed, out of the furniture), and the perch of a seated pelvis on a seat much higher than
+the source's."""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manipret.body.skeleton import Skeleton
+from manipret.constants import PENETRATION_TOLERANCE
+from manipret.retargeting.contacts import SourceContacts, distance_to_part
+from manipret.retargeting.options import TOE_CLEARANCE, RetargetOptions
+from manipret.retargeting.timing import _smooth_rows
+from manipret.scene.scene import Scene
+
+__all__ = ["pin_heights", "StancePins", "perch"]
+
+
+def pin_heights(sk: Skeleton, src_pos: NDArray, source_floor: float | None) -> NDArray:
+    """(F, J) heights (m) at which joints land above the target floor: their source heights
+    above the source floor, toes never below :data:`TOE_CLEARANCE` (a source toe dipping into
+    its floor would pin the target toe inside the floor)."""
+    pin_h = src_pos[..., 1] - (source_floor or 0.0)
+    scale = sk.stature / 1.75
+    for r in ("left_toe", "right_toe"):
+        if r in sk.roles:
+            pin_h[:, sk.role(r)] = np.maximum(pin_h[:, sk.role(r)], TOE_CLEARANCE * scale)
+    return pin_h
+
+
+class StancePins:
+    """Stance feet pinned where they land in the target, frame by frame (in order).
+
+    stance : (F, 2) bool stance of the left and right foot (source); moved : (F, J, 3)
+    transferred joints; pin_h : (F, J) landing heights; floor : target floor height; margin :
+    how far out of the furniture a landing foot is moved.
+    """
+
+    def __init__(self, sk: Skeleton, stance: NDArray, moved: NDArray, pin_h: NDArray,
+                 floor: float, scene: Scene, margin: float) -> None:  # fmt: skip
+        self.sk, self.stance, self.moved, self.pin_h = sk, stance, moved, pin_h
+        self.floor, self.scene, self.margin = floor, scene, margin
+        self.pin: dict[str, NDArray | None] = {"left_foot": None, "right_foot": None}
+        # Ankle-to-toe distance of each foot: pins must be reachable, or the IK's top level is
+        # never met and no lower level (push-out) can move the body.
+        self.foot_len: dict[str, float] = {
+            r: float(sk.bone_lengths()[sk.role(r)])
+            for r in ("left_toe", "right_toe")
+            if r in sk.roles
+        }
+        self.roles: list[str] = [r for r in ("left_foot", "right_foot") if r in sk.roles]
+
+    def add(self, f: int, targets: dict[str, NDArray], prio: dict[str, int]) -> None:
+        """Add frame ``f``'s pins (ankle and toe of each stance foot, priority 0)."""
+        sk = self.sk
+        for k, r in enumerate(self.roles):
+            planted = bool(self.stance[f, k]) if self.stance.ndim == 2 else False
+            toe = r.replace("foot", "toe")
+            pinned = [r] + ([toe] if toe in sk.roles else [])
+            if planted:
+                if self.pin[r] is None:
+                    # Ankle and toe land at their source heights above the target floor.
+                    pin = self.moved[f, [sk.role(j) for j in pinned]].astype(np.float64).copy()
+                    pin[:, 1] = self.floor + self.pin_h[f, [sk.role(j) for j in pinned]]
+                    if len(pinned) == 2:
+                        pin[1] = _foot_length_pin(pin[0], pin[1], self.foot_len[toe])
+                        pin = _clear_foot_pin(pin, self.scene, self.margin)
+                    self.pin[r] = pin
+                pin_now = self.pin[r]
+                assert pin_now is not None
+                for j, p in zip(pinned, pin_now, strict=True):
+                    targets[j] = p
+                    prio[j] = 0
+            else:
+                self.pin[r] = None
+
+
+def perch(
+    sk: Skeleton,
+    sc: SourceContacts,
+    ref_rot: NDArray,
+    ref_root: NDArray,
+    moved: NDArray,
+    pin_h: NDArray,
+    forward: NDArray,
+    floor: float,
+    target: Scene,
+    opt: RetargetOptions,
+    fps: float,
+) -> None:
+    """A seat much higher than the source's: slide the seated pelvis (its contact target in
+    ``sc.snapped`` and ``ref_root (F, 3)``, in place) toward the seat's front edge until the
+    thighs can reach the feet on the floor without passing through the seat. The pelvis keeps
+    its distance to the seat (the support contact's measure), the feet stay where the
+    descriptors put them."""
+    kp = sc.index("pelvis")
+    if kp < 0 or opt.perch <= 0:
+        return
+    n_frames = ref_root.shape[0]
+    seated = sc.near[:, kp] & np.isin(sc.part[:, kp], list(sc.seats))
+    tgt_seat = sc.part_map.get(int(sc.part[seated, kp][0])) if seated.any() else None
+    if tgt_seat is None:
+        return
+    fwd = np.asarray(forward, dtype=np.float64) * np.array([1.0, 0.0, 1.0])
+    fwd /= np.linalg.norm(fwd)
+    s = _perch_shift(
+        sk, ref_rot[seated], sc.snapped[seated, kp], moved[seated], pin_h[seated],
+        floor, target, tgt_seat, fwd, opt.perch,
+    )  # fmt: skip
+    if s > 0:
+        # Ramp in and out of seated runs so the pelvis never jumps.
+        sig = max(1.0, 0.5 * opt.transition * fps)
+        ramp = _smooth_rows(seated.astype(np.float64), np.arange(n_frames), sig)
+        shift = s * np.minimum(1.0, 2.0 * ramp[:, 0])
+        shift[seated] = s
+        sc.snapped[:, kp] += shift[:, None] * fwd
+        ref_root += shift[:, None] * fwd
+
+
+def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
+    """The toe pin moved to ``length`` from the ankle pin, keeping its height above the ankle
+    (within the foot's length) and its horizontal direction."""
+    d = toe - ankle
+    dy = float(np.clip(d[1], -length, length))
+    flat = np.array([d[0], 0.0, d[2]])
+    nf = np.linalg.norm(flat)
+    flat = flat / nf if nf > 1e-9 else np.array([0.0, 0.0, 1.0])
+    return ankle + flat * np.sqrt(max(length * length - dy * dy, 0.0)) + np.array([0.0, dy, 0.0])
+
+
+def _clear_foot_pin(pin: NDArray, scene: Scene, margin: float) -> NDArray:
+    """Ankle and toe pins ``(2, 3)`` moved together, horizontally, out of the furniture (a
+    foot landing where the descriptors put it may be inside a table's foot bar): the foot
+    then lands next to it and stays pinned there."""
+    t = np.linspace(0.0, 1.0, 5)[:, None]
+    pin = pin.copy()
+    for _ in range(3):
+        seg = pin[0] + (pin[1] - pin[0]) * t
+        cp = scene.closest_points(seg.astype(np.float32))
+        sd = np.asarray(cp.signed_distance, dtype=np.float64)
+        k = int(np.argmin(sd))
+        if sd[k] >= -PENETRATION_TOLERANCE:
+            break
+        n = np.asarray(cp.normal[k], dtype=np.float64) * np.array([1.0, 0.0, 1.0])
+        nn = np.linalg.norm(n)
+        if nn < 0.3:  # an upward face (the floor): heights are handled by the pins
+            break
+        pin += (n / nn) * ((-sd[k] + margin) / nn)
+    return pin
+
+
+def _two_bone_knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDArray) -> NDArray:
+    """Knee of a leg from ``hip`` to ``ankle`` (``(..., 3)``), bent toward ``bend`` (3,)."""
+    d_vec = ankle - hip
+    d = np.linalg.norm(d_vec, axis=-1, keepdims=True)
+    u = d_vec / np.maximum(d, 1e-9)
+    d = np.clip(d, abs(l1 - l2) + 1e-6, l1 + l2 - 1e-6)
+    a = (l1 * l1 - l2 * l2 + d * d) / (2 * d)
+    h = np.sqrt(np.maximum(l1 * l1 - a * a, 0.0))
+    b = bend - np.sum(bend * u, axis=-1, keepdims=True) * u
+    b /= np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-9)
+    return hip + a * u + h * b
+
+
+def _perch_shift(
+    sk, rot, pelvis, moved, pin_h, floor, scene: Scene, seat: int, fwd: NDArray, longest: float
+) -> float:
+    """How far (m) to slide seated pelvis targets along ``fwd`` so that the legs, from the hip
+    joints to the feet where they land, clear the target furniture.
+
+    rot : (n, J, 4) reference rotations of the seated frames; pelvis : (n, 3) pelvis targets;
+    moved : (n, J, 3) transferred joints (the feet's horizontal landing points); pin_h :
+    (n, J) the feet's heights above the floor. The legs are modelled as two bones bent
+    forward. Returns the smallest slide in 1 cm steps up to ``longest`` whose deepest leg
+    point is outside (or above the tolerance), the least deep one if none is, 0 when the
+    legs already clear or the slide would lift the pelvis off the seat by more than 5 mm.
+    """
+    legs = [
+        (sk.role(t), sk.role(s), sk.role(f))
+        for t, s, f in (
+            ("left_thigh", "left_shin", "left_foot"),
+            ("right_thigh", "right_shin", "right_foot"),
+        )
+        if t in sk.roles and s in sk.roles and f in sk.roles
+    ]
+    if not legs or len(pelvis) == 0:
+        return 0.0
+    # The pelvis is the root joint (offset 0): its target is the root position.
+    pos = sk.forward(rot.astype(np.float32), np.asarray(pelvis, dtype=np.float32))
+    lengths = sk.bone_lengths()
+    t = np.array([0.25, 0.5, 0.75])[:, None]
+    base = distance_to_part(scene, seat, pelvis)
+    # Use a subset of frames: the legs of a seated clip change slowly.
+    step = max(1, len(pelvis) // 40)
+    sel = np.arange(0, len(pelvis), step)
+    best, best_depth = 0.0, np.inf
+    for s in np.arange(0.0, longest + 1e-9, 0.01):
+        off = s * fwd
+        if s > 0:
+            lift = distance_to_part(scene, seat, pelvis[sel] + off) - base[sel]
+            if np.max(np.abs(lift)) > 0.005:
+                break
+        pts = []
+        for tj, sj, fj in legs:
+            hip = pos[sel, tj].astype(np.float64) + off
+            ankle = moved[sel, fj].astype(np.float64).copy()
+            ankle[:, 1] = floor + pin_h[sel, fj]
+            knee = _two_bone_knee(hip, ankle, float(lengths[sj]), float(lengths[fj]), fwd)
+            for a, b in ((hip, knee), (knee, ankle)):
+                pts.append(a[:, None] + (b - a)[:, None] * t[None])
+            pts.append(knee[:, None])
+        p = np.concatenate(pts, axis=1).reshape(-1, 3)
+        depth = -float(np.min(scene.closest_points(p.astype(np.float32)).signed_distance))
+        if depth < best_depth - 1e-4:
+            best, best_depth = float(s), depth
+        if depth <= 0.0:
+            break
+    return best

@@ -1,0 +1,171 @@
+"""The solves of the pipeline: every frame through the prioritised IK and the push-out, in
+order, then the refinement pass (smoothed over time and solved again in batches)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manipret.body.skeleton import Skeleton
+from manipret.constants import PENETRATION_TOLERANCE
+from manipret.ik.penetration import resolve_penetration
+from manipret.ik.solve import IkOptions, solve_ik
+from manipret.report.metrics import body_points
+from manipret.retargeting.options import RetargetOptions
+from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
+from manipret.scene.scene import Scene
+
+__all__ = ["solve_motion"]
+
+FrameTargets = tuple[dict[str, NDArray], dict[str, int]]
+
+
+def solve_motion(
+    sk: Skeleton,
+    frame_targets: list[FrameTargets],
+    frame_refs: list[tuple[NDArray, NDArray]],
+    easing: list[dict[str, _Ease]],
+    target: Scene,
+    opt: RetargetOptions,
+    fps: float,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[NDArray, NDArray]:
+    """Solve every frame in order (targets keyed by joint name, posture references
+    ``((J, 4), (3,))``), eased contacts solved a second time with their targets, then the
+    refinement pass. Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
+    n_frames = len(frame_targets)
+    out_rot = np.zeros((n_frames, len(sk), 4), dtype=np.float32)
+    out_root = np.zeros((n_frames, 3), dtype=np.float32)
+    warm: tuple[NDArray, NDArray] | None = None
+    frame_soft: list[frozenset[str]] = []
+    for f, ((targets, prio), (r_rot, r_root)) in enumerate(
+        zip(frame_targets, frame_refs, strict=True)
+    ):
+        init = (r_rot, r_root) if opt.warm_start == "reference" or warm is None else warm
+        rot_f, root_f = _solve_frame(sk, targets, prio, r_rot, r_root, init, target, opt)
+        soft = frozenset(sk.roles[r] for r in easing[f])
+        if soft:
+            # Eased contacts: where the joints go without them, then solved again with them
+            # (the refinement keeps these targets).
+            free = sk.forward(rot_f, root_f)
+            for role, e in easing[f].items():
+                name = sk.roles[role]
+                targets[name] = e.target(free[sk.index(name)])
+                prio[name] = e.priority
+            rot_f, root_f = _solve_frame(
+                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft
+            )
+        frame_soft.append(soft)
+        if warm is None and opt.warm_start == "previous":
+            # Settle the first frame as every later one is solved: from a solved pose.
+            rot_f, root_f = _solve_frame(
+                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft
+            )
+        out_rot[f], out_root[f] = rot_f, root_f
+        warm = (rot_f, root_f)
+        if progress is not None:
+            progress(f + 1, n_frames)
+    if opt.smoothing > 0 and n_frames > 1:
+        out_rot, out_root = _refine(
+            sk, out_rot, out_root, frame_targets, frame_soft, target, opt, opt.smoothing * fps
+        )
+    return out_rot, out_root
+
+
+def _solve_frame(
+    sk,
+    targets: dict,
+    prio: dict,
+    ref_rot: NDArray,
+    ref_root: NDArray,
+    init: tuple,
+    scene: Scene,
+    opt: RetargetOptions,
+    soft: frozenset[str] = frozenset(),
+) -> tuple[NDArray, NDArray]:
+    """One frame through :func:`_solve_batch`."""
+    rot, root = _solve_batch(
+        sk,
+        {k: np.asarray(v, dtype=np.float64)[None] for k, v in targets.items()},
+        prio,
+        (ref_rot[None].astype(np.float32), ref_root[None].astype(np.float32)),
+        (np.asarray(init[0])[None], np.asarray(init[1])[None]),
+        scene,
+        opt,
+        soft,
+    )
+    return rot[0], root[0]
+
+
+def _solve_batch(
+    sk,
+    tg: dict[str, NDArray],
+    prio: dict[str, int],
+    ref: tuple[NDArray, NDArray],
+    init: tuple[NDArray, NDArray],
+    scene: Scene,
+    opt: RetargetOptions,
+    soft: frozenset[str],
+) -> tuple[NDArray, NDArray]:
+    """One prioritised IK solve of ``n`` poses (targets ``(n, 3)``, reference and start
+    ``((n, J, 4), (n, 3))``), then push-out rounds for body points inside furniture. Targets
+    named in ``soft`` (eased contacts) yield to the push-out: the straight path of an easing
+    may cross the furniture."""
+    res = solve_ik(
+        sk, tg, priorities=prio, reference=ref, init=init,
+        options=IkOptions(posture_weight=opt.posture_weight),
+    )  # fmt: skip
+    hard = {k: v for k, v in tg.items() if k not in soft}
+    return resolve_penetration(
+        sk, res.rotations, res.root_positions, scene, hard,
+        {k: v for k, v in prio.items() if k in hard}, ref,
+        passes=opt.penetration_passes, margin=opt.penetration_margin,
+        posture_weight=opt.posture_weight, soft_targets={k: tg[k] for k in soft},
+    )  # fmt: skip
+
+
+def _refine(
+    sk,
+    rot: NDArray,
+    root: NDArray,
+    frame_targets: list[tuple[dict[str, NDArray], dict[str, int]]],
+    frame_soft: list[frozenset[str]],
+    scene: Scene,
+    opt: RetargetOptions,
+    sigma: float,
+) -> tuple[NDArray, NDArray]:
+    """Smooth the solved motion over time, then solve every frame again from and toward its
+    smoothed pose with the same targets and push-out. Frames with the same targets and
+    priorities are solved as one batch (a target missing from a frame gets weight 0); eased
+    contacts (``frame_soft``) yield to the push-out, as in the first solve."""
+    idx = np.arange(len(rot))
+    sm_rot = _smooth_quats(rot, idx, sigma).astype(np.float32)
+    sm_root = _smooth_rows(root, idx, sigma).astype(np.float32)
+    out_rot, out_root = rot.copy(), root.copy()
+    groups: dict[tuple, list[int]] = {}
+    for f, (_, prio) in enumerate(frame_targets):
+        groups.setdefault((tuple(sorted(prio.items())), frame_soft[f]), []).append(f)
+    for (key, soft), frames in groups.items():
+        fr = np.array(frames)
+        prio = dict(key)
+        tg = {
+            name: np.stack([np.asarray(frame_targets[f][0][name], dtype=np.float64) for f in fr])
+            for name in prio
+        }
+        ref = (sm_rot[fr], sm_root[fr])
+        out_rot[fr], out_root[fr] = _solve_batch(sk, tg, prio, ref, ref, scene, opt, soft)
+    # Where the smoothed solve ends up deeper in the furniture than the first solve (the
+    # push-out from a shallow start can stall), keep the first solve's frame.
+    deep = [_depth(sk, a, b, scene) for a, b in ((out_rot, out_root), (rot, root))]
+    back = deep[0] > np.maximum(deep[1], PENETRATION_TOLERANCE)
+    out_rot[back], out_root[back] = rot[back], root[back]
+    return out_rot, out_root
+
+
+def _depth(sk, rot: NDArray, root: NDArray, scene: Scene) -> NDArray:
+    """(F,) deepest body point of each frame inside ``scene``, metres (0 when outside)."""
+    pts = body_points(sk, sk.forward(rot, root))
+    sd = scene.closest_points(pts.reshape(-1, 3)).signed_distance.reshape(len(rot), -1)
+    return np.maximum(-sd.min(axis=1), 0.0)

@@ -1,0 +1,135 @@
+"""Time in the pipeline: label smoothing, Gaussian smoothing over frames (banded, O(F)), the
+blend weight at label changes and the easing of contacts that start or end mid-motion."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["smooth_labels", "blend_weight", "label_changes"]
+
+
+def _gauss_weights(idx: NDArray, sigma: float) -> NDArray[np.float64]:
+    """Row-normalised Gaussian weights between frames ``idx``, only within runs of
+    consecutive frames (a segment never borrows from the next one)."""
+    idx = np.asarray(idx)
+    run = np.concatenate([[0], np.cumsum(np.diff(idx) != 1)])
+    d = idx[:, None] - idx[None, :]
+    w = np.exp(-0.5 * (d / sigma) ** 2) * (run[:, None] == run[None, :])
+    return w / w.sum(axis=1, keepdims=True)
+
+
+def _smooth_rows(x: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
+    return _gauss_weights(idx, sigma) @ np.asarray(x, dtype=np.float64).reshape(len(idx), -1)
+
+
+def _smooth_quats(q: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
+    """Quaternions ``(n, J, 4)`` averaged over nearby frames (signs aligned, renormalised)."""
+    q = np.asarray(q, dtype=np.float64).copy()
+    for i in range(1, len(q)):
+        flip = np.sum(q[i] * q[i - 1], axis=-1) < 0
+        q[i, flip] *= -1.0
+    out = (_gauss_weights(idx, sigma) @ q.reshape(len(q), -1)).reshape(q.shape)
+    return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def smooth_labels(raw: NDArray[np.bool_], min_frames: int) -> NDArray[np.bool_]:
+    """Remove label segments shorter than ``min_frames`` (they join the previous segment, or
+    the next one at the start), so a label never flickers for a frame."""
+    lab = np.asarray(raw, dtype=bool).copy()
+    if min_frames <= 1 or lab.size == 0:
+        return lab
+    changed = True
+    while changed:
+        changed = False
+        edges = np.flatnonzero(np.diff(lab.astype(np.int8))) + 1
+        starts = np.concatenate([[0], edges])
+        ends = np.concatenate([edges, [lab.size]])
+        lengths = ends - starts
+        if len(lengths) <= 1:
+            break
+        k = int(np.argmin(lengths))
+        if lengths[k] < min_frames:
+            lab[starts[k] : ends[k]] = ~lab[starts[k]]
+            changed = True
+    return lab
+
+
+def label_changes(labels: NDArray[np.bool_]) -> NDArray[np.intp]:
+    """Frames where the label differs from the previous frame's."""
+    return np.flatnonzero(np.diff(labels.astype(np.int8))) + 1
+
+
+def blend_weight(f: int, labels: NDArray[np.bool_], change: NDArray, win: int) -> float:
+    """Blend weight of frame ``f`` toward the manipulating branch: 0/1 away from label
+    changes, a smoothstep over ``win`` frames centred on each change."""
+    alpha = float(labels[f])
+    for c in change:
+        d = (f - c + 0.5) / win + 0.5  # 0 at c - win/2, 1 at c + win/2
+        if 0.0 < d < 1.0:
+            s = d * d * (3 - 2 * d)
+            alpha = s if labels[c] else 1.0 - s
+    return alpha
+
+
+@dataclass
+class _Ease:
+    """A contact eased in or out at one frame: the target is
+    ``(pulled + free_weight * free) / (weight + free_weight)`` where ``free`` is where the
+    joint goes without it."""
+
+    pulled: NDArray  # (3,) sum of the weighted contact points
+    weight: float
+    free_weight: float
+    priority: int
+
+    def target(self, free: NDArray) -> NDArray[np.float64]:
+        total = self.weight + self.free_weight
+        return np.asarray((self.pulled + self.free_weight * free) / total, dtype=np.float64)
+
+
+def _ease_contacts(
+    frame_targets: list[tuple[dict[str, NDArray], dict[str, int]]],
+    roles: list[str],
+    frames: int,
+) -> list[dict[str, _Ease]]:
+    """Per frame, the contacts to ease in before they start and out after they end.
+
+    frame_targets : per frame ``({role: (3,) target}, {role: priority})``; roles : the eased
+    contact roles; frames : easing length. In the ``frames`` frames before a run of targets of
+    a role, the role's target slides (smoothstep) from where the joint goes without it to
+    the run's first target, and after the run from the last target back; two runs closer
+    than twice that share the gap.
+    """
+    n = len(frame_targets)
+    out: list[dict[str, _Ease]] = [{} for _ in range(n)]
+    if frames <= 0 or n < 2:
+        return out
+    for role in roles:
+        has = np.array([role in t for t, _ in frame_targets])
+        if has.all() or not has.any():
+            continue
+        starts = np.flatnonzero(has & ~np.r_[False, has[:-1]])
+        ends = np.flatnonzero(has & ~np.r_[has[1:], False])
+        for f in np.flatnonzero(~has):
+            pull = []  # (frames away, point, priority) of the runs within reach of frame f
+            before, after = ends[ends < f], starts[starts > f]
+            if before.size and f - before[-1] <= frames:
+                e = int(before[-1])
+                pull.append((f - e, frame_targets[e][0][role], frame_targets[e][1][role]))
+            if after.size and after[0] - f <= frames:
+                b = int(after[0])
+                pull.append((b - f, frame_targets[b][0][role], frame_targets[b][1][role]))
+            if not pull:
+                continue
+            u = [1.0 - d / (frames + 1.0) for d, _, _ in pull]
+            w = [x * x * (3.0 - 2.0 * x) for x in u]
+            pulled = sum(
+                wi * np.asarray(p, dtype=np.float64) for wi, (_, p, _) in zip(w, pull, strict=True)
+            )
+            out[f][role] = _Ease(
+                np.asarray(pulled), sum(w), max(0.0, 1.0 - sum(w)), min(pr for _, _, pr in pull)
+            )
+    return out
