@@ -11,18 +11,37 @@ from numpy.typing import NDArray
 __all__ = ["smooth_labels", "blend_weight", "label_changes"]
 
 
-def _gauss_weights(idx: NDArray, sigma: float) -> NDArray[np.float64]:
-    """Row-normalised Gaussian weights between frames ``idx``, only within runs of
-    consecutive frames (a segment never borrows from the next one)."""
+#: Gaussian weights are cut off this many sigmas from the centre (their sum then misses less
+#: than 1e-14 of the weight).
+GAUSS_CUTOFF = 8.0
+
+
+def _gauss_smooth(x: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
+    """Rows of ``x (n, D)`` averaged with normalised Gaussian weights over nearby frames
+    ``idx (n,)``, only within runs of consecutive frames (a segment never borrows from the
+    next one).
+
+    Banded: each row sums at most ``2 · ceil(GAUSS_CUTOFF · sigma) + 1`` neighbours, so time
+    and memory are O(n · sigma · D), never an n × n matrix."""
     idx = np.asarray(idx)
+    x = np.asarray(x, dtype=np.float64)
+    n = len(idx)
     run = np.concatenate([[0], np.cumsum(np.diff(idx) != 1)])
-    d = idx[:, None] - idx[None, :]
-    w = np.exp(-0.5 * (d / sigma) ** 2) * (run[:, None] == run[None, :])
-    return w / w.sum(axis=1, keepdims=True)
+    reach = min(int(np.ceil(GAUSS_CUTOFF * sigma)), max(n - 1, 0))
+    num = np.zeros_like(x)
+    den = np.zeros(n)
+    for d in range(-reach, reach + 1):
+        i = slice(max(0, -d), min(n, n - d))
+        j = slice(max(0, d), min(n, n + d))
+        w = np.exp(-0.5 * ((idx[i] - idx[j]) / sigma) ** 2) * (run[i] == run[j])
+        num[i] += w[:, None] * x[j]
+        den[i] += w
+    return num / den[:, None]
 
 
 def _smooth_rows(x: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
-    return _gauss_weights(idx, sigma) @ np.asarray(x, dtype=np.float64).reshape(len(idx), -1)
+    """``x (n, ...)`` smoothed over frames ``idx``, returned as ``(n, D)`` float64."""
+    return _gauss_smooth(np.asarray(x, dtype=np.float64).reshape(len(idx), -1), idx, sigma)
 
 
 def _smooth_quats(q: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
@@ -31,7 +50,7 @@ def _smooth_quats(q: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]
     for i in range(1, len(q)):
         flip = np.sum(q[i] * q[i - 1], axis=-1) < 0
         q[i, flip] *= -1.0
-    out = (_gauss_weights(idx, sigma) @ q.reshape(len(q), -1)).reshape(q.shape)
+    out = _gauss_smooth(q.reshape(len(q), -1), idx, sigma).reshape(q.shape)
     return out / np.linalg.norm(out, axis=-1, keepdims=True)
 
 
