@@ -82,44 +82,144 @@ def resolve_penetration(
     rot = np.asarray(rotations, dtype=np.float32)
     root = np.asarray(root_positions, dtype=np.float32)
     n = rot.shape[0]
-    owner = body_point_joints(sk)
+    lay = _Layout(sk, targets)
     push_prio = max(priorities.values(), default=0) + 1
-    nj = len(sk)
-    bones = np.nonzero((sk.parents >= 0) & (sk.bone_lengths() > 0))[0]
-    per_bone = (len(owner) - nj) // max(1, len(bones))
-    # Fraction along its bone of every body point (1 for the joints themselves).
-    frac = np.concatenate(
-        [np.ones(nj), np.tile((np.arange(per_bone) + 1.0) / (per_bone + 1.0), len(bones))]
-    )
+    was_pushed: set[int] = set()
+    # Rounds run while any point is within the push band (``ramp / 2`` outside or deeper):
+    # pushes fade in continuously there, so no frame switches them on at once.
+    ramp = max(min(margin, 0.01), 1e-4)
+    for _ in range(passes):
+        pos = sk.forward(rot, root)
+        pts = body_points(sk, pos)
+        sd, normals = lay.surface(scene, pos, pts)
+        if not (sd < 0.5 * ramp).any():
+            break
+        tg = {
+            name: np.broadcast_to(np.asarray(v, dtype=np.float64), (n, 3))
+            for name, v in targets.items()
+        }
+        w = {name: np.ones(n) for name in tg}
+        if weights:
+            w.update(
+                {
+                    name: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))
+                    for name, v in weights.items()
+                }
+            )
+        pr = dict(priorities)
+        hit_any = lay.pushes(pos, sd, normals, ramp, margin, push_prio, tg, w, pr)
+        pushed = [sk.names.index(nm) for nm, lv in pr.items() if lv == push_prio]
+        fixed: tuple[str, ...] = ()
+        if pushed:
+            fixed, held_now = lay.free_limb(pushed, was_pushed)
+            # Joints pushed in an earlier round stay where that round put them.
+            was_pushed.update(pushed)
+            for j in held_now:
+                name = sk.names[j]
+                if name not in tg:
+                    tg[name] = pos[:, j].astype(np.float64)
+                    w[name] = np.where(hit_any, hold_weight, 0.0)
+                    pr[name] = push_prio
+        for name, v in soft.items():
+            if name not in tg:  # neither pushed nor held
+                tg[name] = np.broadcast_to(np.asarray(v, dtype=np.float64), (n, 3))
+                w[name], pr[name] = np.ones(n), push_prio + 1
+        res = solve_ik(
+            sk,
+            tg,
+            priorities=pr,
+            weights=w,
+            reference=reference,
+            init=(rot, root),
+            options=IkOptions(posture_weight=posture_weight, iterations=iterations, fixed=fixed),
+        )
+        rot, root = res.rotations, res.root_positions
+    return rot, root
 
-    def bone_dir(p: NDArray) -> NDArray:
-        v = p[:, bones].astype(np.float64) - p[:, sk.parents[bones]]
+
+class _Layout:
+    """The body points of a skeleton seen by the push-out: which bone each point is on, how
+    far along it, which joint moves it (the bone's child, or its parent when the child is held
+    by a target) and about which anchor, and which joints hang below which."""
+
+    def __init__(self, sk: Skeleton, targets: Mapping[str, NDArray]) -> None:
+        self.sk = sk
+        owner = body_point_joints(sk)
+        self.owner = owner
+        nj = len(sk)
+        self.nj = nj
+        bones = np.nonzero((sk.parents >= 0) & (sk.bone_lengths() > 0))[0]
+        self.bones = bones
+        per_bone = (len(owner) - nj) // max(1, len(bones))
+        self.per_bone = per_bone
+        # Fraction along its bone of every body point (1 for the joints themselves).
+        frac = np.concatenate(
+            [np.ones(nj), np.tile((np.arange(per_bone) + 1.0) / (per_bone + 1.0), len(bones))]
+        )
+        # A point is pushed through the child joint of its bone, or through the parent when
+        # the child is held by a contact (a forearm on the desk under a hand on its target);
+        # the other end is the bone's anchor.
+        held = np.array([sk.names[j] in targets for j in owner])
+        self.mover = np.where(held & (sk.parents[owner] >= 0), sk.parents[owner], owner)
+        self.lever = np.where(held, 1.0 - frac, frac)
+        child_held = np.array([sk.names[c] in targets for c in bones])
+        self.anchor_j = np.where(child_held, bones, sk.parents[bones])
+        self.mover_j = np.where(child_held, sk.parents[bones], bones)
+        # Body points of each bone past its anchor: the bone's inner points, then its mover.
+        bone_pts = nj + np.arange(len(bones))[:, None] * per_bone + np.arange(per_bone)[None]
+        self.bone_pts = np.concatenate([bone_pts, self.mover_j[:, None]], axis=1)
+        bone_t = np.concatenate(
+            [
+                np.broadcast_to(frac[nj : nj + per_bone], (len(bones), per_bone)),
+                np.ones((len(bones), 1)),
+            ],
+            axis=1,
+        )
+        bone_t = np.where(child_held[:, None], 1.0 - bone_t, bone_t)
+        bone_t[:, -1] = 1.0
+        self.bone_t = bone_t
+        self.key_joints = [
+            sk.role(r)
+            for r in ("chest", "neck", "head", "left_hand", "right_hand", "left_foot", "right_foot")
+            if r in sk.roles
+        ]
+        # subtree[a]: joint a and every joint below it.
+        subtree = np.eye(nj, dtype=bool)
+        for c in range(nj):
+            b = int(sk.parents[c])
+            while b >= 0:
+                subtree[b, c] = True
+                b = int(sk.parents[b])
+        self.subtree = subtree
+
+    def bone_dir(self, p: NDArray) -> NDArray:
+        """Unit direction (parent to child) of every bone, ``(n, B, 3)``."""
+        v = p[:, self.bones].astype(np.float64) - p[:, self.sk.parents[self.bones]]
         return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-9)
 
-    # A point is pushed through the child joint of its bone, or through the parent when the
-    # child is held by a contact (a forearm on the desk under a hand on its target); the
-    # other end is the bone's anchor.
-    held = np.array([sk.names[j] in targets for j in owner])
-    mover = np.where(held & (sk.parents[owner] >= 0), sk.parents[owner], owner)
-    lever = np.where(held, 1.0 - frac, frac)
-    child_held = np.array([sk.names[c] in targets for c in bones])
-    anchor_j = np.where(child_held, bones, sk.parents[bones])
-    mover_j = np.where(child_held, sk.parents[bones], bones)
-    # Body points of each bone past its anchor: the bone's inner points, then its mover joint.
-    bone_pts = nj + np.arange(len(bones))[:, None] * per_bone + np.arange(per_bone)[None]
-    bone_pts = np.concatenate([bone_pts, mover_j[:, None]], axis=1)
-    bone_t = np.concatenate(
-        [
-            np.broadcast_to(frac[nj : nj + per_bone], (len(bones), per_bone)),
-            np.ones((len(bones), 1)),
-        ],
-        axis=1,
-    )
-    bone_t = np.where(child_held[:, None], 1.0 - bone_t, bone_t)
-    bone_t[:, -1] = 1.0
+    def surface(self, scene: Scene, pos: NDArray, pts: NDArray) -> tuple[NDArray, NDArray]:
+        """Signed distances ``(n, K)`` and outward normals ``(n, K, 3)`` of the body points
+        ``pts`` as the push-out sees them (far-side and crossing rules applied)."""
+        sk, owner = self.sk, self.owner
+        n, k = pts.shape[:2]
+        cp = scene.closest_points(pts.reshape(-1, 3))
+        sd = cp.signed_distance.reshape(n, k).astype(np.float64)
+        normals = cp.normal.reshape(n, k, 3).astype(np.float64)
+        # Out through the parent joint's side: a bone tip deep in a thin part (fingertips in
+        # a drafting board) has its nearest face on the far side; when the bone's parent joint
+        # is outside, the point goes back out through the face the parent is above, by its
+        # depth under that face's plane.
+        par = np.where(sk.parents[owner] >= 0, sk.parents[owner], owner)
+        p_sd, p_n = sd[:, par], normals[:, par]
+        p_pt = cp.point.reshape(n, k, 3)[:, par].astype(np.float64)
+        below = np.sum((pts.astype(np.float64) - p_pt) * p_n, axis=-1)
+        far = (p_sd > 0) & (np.sum(normals * p_n, axis=-1) < 0) & (sd < 0)
+        normals = np.where(far[..., None], p_n, normals)
+        sd = np.where(far, np.minimum(below, sd), sd)
+        return self.crossings(scene, pos, pts, sd, normals)
 
     def crossings(
-        pos: NDArray, pts: NDArray, sd: NDArray, normals: NDArray
+        self, scene: Scene, pos: NDArray, pts: NDArray, sd: NDArray, normals: NDArray
     ) -> tuple[NDArray, NDArray]:
         """Depths and normals of bones that pass right through a part between their points.
 
@@ -128,8 +228,14 @@ def resolve_penetration(
         than the points' spacing: its points past the entry are put on the entry face's inner
         side (depth below that face's plane, out along its normal). So an upper arm through a
         thin drafting board, elbow just under it, is taken back to the shoulder's side, as it
-        is once the elbow is inside the board (the parent-side rule below), instead of being
+        is once the elbow is inside the board (the parent-side rule), instead of being
         pushed down until the elbow enters the board and then up."""
+        anchor_j, mover_j, bone_pts, bone_t = (
+            self.anchor_j,
+            self.mover_j,
+            self.bone_pts,
+            self.bone_t,
+        )
         cand = sd[:, anchor_j] > PENETRATION_TOLERANCE
         if not cand.any():
             return sd, normals
@@ -150,59 +256,14 @@ def resolve_penetration(
             normals[f, k] = hn[past]
         return sd, normals
 
-    key_joints = [
-        sk.role(r)
-        for r in ("chest", "neck", "head", "left_hand", "right_hand", "left_foot", "right_foot")
-        if r in sk.roles
-    ]
-    # subtree[a]: joint a and every joint below it.
-    subtree = np.eye(nj, dtype=bool)
-    for c in range(nj):
-        b = int(sk.parents[c])
-        while b >= 0:
-            subtree[b, c] = True
-            b = int(sk.parents[b])
-    was_pushed: set[int] = set()
-    # Rounds run while any point is within the push band (``ramp / 2`` outside or deeper):
-    # pushes fade in continuously there, so no frame switches them on at once.
-    ramp = max(min(margin, 0.01), 1e-4)
-    for _ in range(passes):
-        pos = sk.forward(rot, root)
-        pts = body_points(sk, pos)
-        k = pts.shape[1]
-        cp = scene.closest_points(pts.reshape(-1, 3))
-        sd = cp.signed_distance.reshape(n, k).astype(np.float64)
-        normals = cp.normal.reshape(n, k, 3).astype(np.float64)
-        # Out through the parent joint's side: a bone tip deep in a thin part (fingertips in
-        # a drafting board) has its nearest face on the far side; when the bone's parent joint
-        # is outside, the point goes back out through the face the parent is above, by its
-        # depth under that face's plane.
-        par = np.where(sk.parents[owner] >= 0, sk.parents[owner], owner)
-        p_sd, p_n = sd[:, par], normals[:, par]
-        p_pt = cp.point.reshape(n, k, 3)[:, par].astype(np.float64)
-        below = np.sum((pts.astype(np.float64) - p_pt) * p_n, axis=-1)
-        far = (p_sd > 0) & (np.sum(normals * p_n, axis=-1) < 0) & (sd < 0)
-        normals = np.where(far[..., None], p_n, normals)
-        sd = np.where(far, np.minimum(below, sd), sd)
-        sd, normals = crossings(pos, pts, sd, normals)
-        if not (sd < 0.5 * ramp).any():
-            break
+    def pushes(self, pos, sd, normals, ramp, margin, push_prio, tg, w, pr) -> NDArray:
+        """Add a push target (in ``tg``/``w``/``pr``, at ``push_prio``) for every mover joint
+        with a point in the push band; returns ``(n,)`` bool, the problems with any push."""
+        sk, nj, per_bone, lever, mover = self.sk, self.nj, self.per_bone, self.lever, self.mover
+        n, k = sd.shape
         # Unit bone direction (parent to child) of every point's bone; zero for joints.
         along = np.zeros((n, k, 3))
-        along[:, nj:] = np.repeat(bone_dir(pos), per_bone, axis=1)
-        tg = {
-            name: np.broadcast_to(np.asarray(v, dtype=np.float64), (n, 3))
-            for name, v in targets.items()
-        }
-        w = {name: np.ones(n) for name in tg}
-        if weights:
-            w.update(
-                {
-                    name: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))
-                    for name, v in weights.items()
-                }
-            )
-        pr = dict(priorities)
+        along[:, nj:] = np.repeat(self.bone_dir(pos), per_bone, axis=1)
         # Push direction: the face normal without its component along the bone (moving the
         # child joint along the bone does not take a bone point out), so a thigh under a seat
         # rim is lifted over it instead of being driven through the seat's underside.
@@ -230,56 +291,38 @@ def resolve_penetration(
             tg[name] = np.where(hit[:, None], pos[:, j] + push, pos[:, j])
             w[name] = np.where(hit, act[ar, worst], 0.0)
             pr[name] = push_prio
-        pushed = [sk.names.index(nm) for nm, lv in pr.items() if lv == push_prio]
-        fixed: tuple[str, ...] = ()
-        if pushed:
-            # The limb that may move: the pushed joint's grandparent (its parent when the
-            # grandparent is the root) and everything below it, so a wrist swings about the
-            # shoulder, a knee about the hip, a fingertip about the wrist. Every other joint
-            # keeps its rotation in the solve and the root its place, so the rest of the body
-            # does not drift with a push (the IK's posture term alone lets the spine and head
-            # wander by centimetres), and the solve has only the limb's unknowns.
-            free = np.zeros(nj, dtype=bool)
-            from_root = False
-            for j in pushed:
-                a = int(sk.parents[j])
-                if a >= 0 and sk.parents[a] > 0:
-                    a = int(sk.parents[a])
-                free |= subtree[a] if a >= 0 else False
-                from_root |= a >= 0 and sk.parents[a] == 0
-            held_now = [j for j in (was_pushed - set(pushed)) if free[j]]
-            if from_root:
-                # A limb hanging from the pelvis (a thigh over a seat rim) may need the pelvis
-                # to tilt: the whole body is free, and the trunk's and the other limbs' key
-                # joints hold their places instead.
-                held_now += [j for j in key_joints if not free[j]]
-                free[:] = True
-            if not free[0] or from_root:
-                held_now.append(0)
-            fixed = tuple(sk.names[j] for j in np.flatnonzero(~free))
-            # Joints pushed in an earlier round stay where that round put them.
-            was_pushed.update(pushed)
-            for j in held_now:
-                name = sk.names[j]
-                if name not in tg:
-                    tg[name] = pos[:, j].astype(np.float64)
-                    w[name] = np.where(hit_any, hold_weight, 0.0)
-                    pr[name] = push_prio
-        for name, v in soft.items():
-            if name not in tg:  # neither pushed nor held
-                tg[name] = np.broadcast_to(np.asarray(v, dtype=np.float64), (n, 3))
-                w[name], pr[name] = np.ones(n), push_prio + 1
-        res = solve_ik(
-            sk,
-            tg,
-            priorities=pr,
-            weights=w,
-            reference=reference,
-            init=(rot, root),
-            options=IkOptions(posture_weight=posture_weight, iterations=iterations, fixed=fixed),
-        )
-        rot, root = res.rotations, res.root_positions
-    return rot, root
+        return hit_any
+
+    def free_limb(
+        self, pushed: list[int], was_pushed: set[int]
+    ) -> tuple[tuple[str, ...], list[int]]:
+        """The joints kept fixed in a push round and the joints held at their place.
+
+        The limb that may move: the pushed joint's grandparent (its parent when the
+        grandparent is the root) and everything below it, so a wrist swings about the
+        shoulder, a knee about the hip, a fingertip about the wrist. Every other joint keeps
+        its rotation in the solve and the root its place, so the rest of the body does not
+        drift with a push (the IK's posture term alone lets the spine and head wander by
+        centimetres), and the solve has only the limb's unknowns."""
+        sk, nj = self.sk, self.nj
+        free = np.zeros(nj, dtype=bool)
+        from_root = False
+        for j in pushed:
+            a = int(sk.parents[j])
+            if a >= 0 and sk.parents[a] > 0:
+                a = int(sk.parents[a])
+            free |= self.subtree[a] if a >= 0 else False
+            from_root |= a >= 0 and sk.parents[a] == 0
+        held_now = [j for j in (was_pushed - set(pushed)) if free[j]]
+        if from_root:
+            # A limb hanging from the pelvis (a thigh over a seat rim) may need the pelvis to
+            # tilt: the whole body is free, and the trunk's and the other limbs' key joints
+            # hold their places instead.
+            held_now += [j for j in self.key_joints if not free[j]]
+            free[:] = True
+        if not free[0] or from_root:
+            held_now.append(0)
+        return tuple(sk.names[j] for j in np.flatnonzero(~free)), held_now
 
 
 def _entry(
