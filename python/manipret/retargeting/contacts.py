@@ -222,17 +222,12 @@ def contact_table(
     statuses: list[list[tuple[int, ContactStatus]]],
     target: Scene,
     labels: NDArray[np.bool_],
-):
-    """The :class:`Contact` list of the result and the report's contact arrays ``(F, C)``:
-    source distances, target distances, kept, kinds."""
+) -> list[Contact]:
+    """The :class:`Contact` list of the result: every contact of every frame with its status
+    and its change of distance to the corresponding surface (source → target, m)."""
     n_frames = out_pos.shape[0]
     roles, src_dist, src_part, source = sc.roles, sc.distance, sc.part, sc.source
     c = len(roles)
-    c_src = np.full((n_frames, c), np.nan)
-    c_tgt = np.full((n_frames, c), np.nan)
-    c_kept = np.zeros((n_frames, c), dtype=bool)
-    c_kind = np.empty((n_frames, c), dtype=object)
-    c_kind[:] = "auxiliary"
     contacts: list[Contact] = []
     # Distance of each output joint to every target part: one query per target part.
     tgt_d = {}
@@ -244,36 +239,24 @@ def contact_table(
         for k, status in statuses[f]:
             part = int(src_part[f, k])
             tp = sc.part_map.get(part)
-            kind = sc.kind_of(roles[k], part, bool(labels[f]))
-            err = float("nan")
-            c_src[f, k] = src_dist[f, k]
-            c_kind[f, k] = kind
-            if tp is not None:
-                c_tgt[f, k] = tgt_d[tp][f, k]
-                err = abs(float(c_tgt[f, k] - c_src[f, k]))
-            c_kept[f, k] = status == "kept" and tp is not None
+            err = float("nan") if tp is None else abs(float(tgt_d[tp][f, k] - src_dist[f, k]))
             contacts.append(
                 Contact(
                     f,
                     roles[k],
                     source.parts[part].name,
                     None if tp is None else target.parts[tp].name,
-                    kind,
+                    sc.kind_of(roles[k], part, bool(labels[f])),
                     status,
                     err,
                 )
             )
-    return contacts, np.nan_to_num(c_src, nan=0.0), np.nan_to_num(c_tgt, nan=0.0), c_kept, c_kind
+    return contacts
 
 
 def closest_on_part(scene: Scene, part: int, points: NDArray):
-    """Closest points of ``points (n, 3)`` on one part of ``scene`` (a cached one-part scene)."""
-    cache: dict = scene._extra.setdefault("part_scenes", {})  # type: ignore[assignment]
-    if part not in cache:
-        cache[part] = Scene(
-            [scene.parts[part]], floor=None, name=f"{scene.name}/{scene.parts[part].name}"
-        )
-    return cache[part].closest_points(np.asarray(points, dtype=np.float32))
+    """Closest points of ``points (n, 3)`` on one part of ``scene``."""
+    return scene.parts[part].closest_points(np.asarray(points, dtype=np.float32))
 
 
 def distance_to_part(scene: Scene, part: int, points: NDArray) -> NDArray:

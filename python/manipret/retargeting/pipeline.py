@@ -41,11 +41,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
 
 from manipret.body.motion import Motion
+from manipret.body.points import foot_contacts
 from manipret.body.rotations import quat_from_axis_angle, quat_multiply, quat_slerp
 from manipret.body.skeleton import Skeleton
 from manipret.classify.classifier import ManipulationClassifier
@@ -53,7 +55,8 @@ from manipret.classify.features import manipulation_features
 from manipret.constants import UP
 from manipret.errors import InputError
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
-from manipret.report.metrics import QualityReport, body_points, foot_contacts
+from manipret.report.contacts import ContactRecord
+from manipret.report.metrics import QualityReport
 from manipret.retargeting.contacts import (
     Contact,
     SourceContacts,
@@ -72,9 +75,9 @@ from manipret.retargeting.timing import (
     label_changes,
     smooth_labels,
 )
-from manipret.scene.regions import sample_points
+from manipret.scene.samples import sample_points
 from manipret.scene.scene import Scene
-from manipret.synth.poses import Workplace, workplace_of
+from manipret.scene.workplace import Workplace, workplace_of
 from manipret.transfer.correspond import Correspondence, correspond
 from manipret.transfer.descriptors import RelationshipDescriptors
 
@@ -352,20 +355,18 @@ def _report(
     target: Scene,
     labels: NDArray[np.bool_],
 ) -> tuple[list[Contact], QualityReport]:
-    """The contact table and the quality report of a retargeted motion."""
-    sk = result_motion.skeleton
+    """The contact table and the quality report of a retargeted motion. The report measures
+    the poses against the furniture itself (capsules, surfaces): it takes from the run only
+    which contacts were kept."""
     out_pos = result_motion.positions()
-    contacts, c_src, c_tgt, c_kept, c_kind = contact_table(out_pos, sc, statuses, target, labels)
-    pts = body_points(sk, out_pos)
-    sd = target.closest_points(pts.reshape(-1, 3)).signed_distance.reshape(len(out_pos), -1)
+    contacts = contact_table(out_pos, sc, statuses, target, labels)
     report = QualityReport.compute(
         result_motion,
         source=motion,
-        floor=target.floor,
-        source_floor=source.floor,
-        signed_distance=sd,
-        contacts=(c_src, c_tgt, c_kept),
-        contact_kinds=c_kind,
+        source_scene=source,
+        target_scene=target,
+        # A Contact is a ContactRecord (its Literal kind and status are strs).
+        contacts=cast("list[ContactRecord]", contacts),
         labels=labels,
     )
     return contacts, report

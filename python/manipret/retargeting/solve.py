@@ -8,11 +8,11 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from manipret.body.points import body_points
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
-from manipret.report.metrics import body_points
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
 from manipret.scene.scene import Scene
