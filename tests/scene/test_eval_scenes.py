@@ -184,14 +184,7 @@ def _bvh(take: str) -> Path:
 @pytest.mark.parametrize(
     "name",
     [
-        pytest.param(
-            "source_75_17",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="regions.SEAT_HEIGHT starts at 0.3 m: a 25 cm seat is not found yet "
-                "(issue 10 section 3: seats down to 25 cm count as seats)",
-            ),
-        ),
+        "source_75_17",  # a 24.5 cm seat: seats down to 25 cm count (issue 10 section 3)
         "source_75_18",
     ],
 )

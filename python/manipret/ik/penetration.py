@@ -54,6 +54,7 @@ def resolve_penetration(
     hold_weight: float = 1.0,
     soft_targets: Mapping[str, NDArray] | None = None,
     iterations: int = 30,
+    keep: tuple[str, ...] = (),
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Push the body of ``n`` poses out of ``scene``.
 
@@ -65,6 +66,8 @@ def resolve_penetration(
     below them): a contact being eased in, whose straight path may cross the furniture;
     iterations : LM iterations per round: a push target out of reach uses them all, and
         rounds are approximate anyway (the next round corrects).
+    keep : joints whose rotations never change (joints without a role: they keep the
+        input's rotations).
     Returns new ``(rotations, root_positions)``.
     """
     sk = skeleton
@@ -109,9 +112,10 @@ def resolve_penetration(
         pr = dict(priorities)
         hit_any = lay.pushes(pos, sd, normals, ramp, margin, push_prio, tg, w, pr)
         pushed = [sk.names.index(nm) for nm, lv in pr.items() if lv == push_prio]
-        fixed: tuple[str, ...] = ()
+        fixed: tuple[str, ...] = keep
         if pushed:
             fixed, held_now = lay.free_limb(pushed, was_pushed)
+            fixed = tuple(dict.fromkeys(fixed + keep))
             # Joints pushed in an earlier round stay where that round put them.
             was_pushed.update(pushed)
             for j in held_now:

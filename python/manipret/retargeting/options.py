@@ -54,6 +54,10 @@ class RetargetOptions:
         time and every frame solved again (contacts, pins, push-out) from and toward its
         smoothed pose, which removes frame-to-frame jumps of per-frame IK solutions (the
         push-out's above all); 0 disables it.
+    keep_unassigned : joints without a semantic role that the input never rotates (CMU's
+        ``LHipJoint``/``RHipJoint``) keep the input's rotations exactly (see
+        :func:`manipret.retargeting.solve.kept_joints`); False lets the solves move them (the
+        behaviour before, which turned CMU's hip joints by up to 145°).
     """
 
     samples: int = 3000
@@ -70,6 +74,7 @@ class RetargetOptions:
     reference_smoothing: float = 0.15
     warm_start: str = "reference"
     smoothing: float = 0.05
+    keep_unassigned: bool = True
 
 
 #: Distance (m, for a 1.75 m body) from a contact joint to the surface it rests on when the

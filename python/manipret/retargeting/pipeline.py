@@ -66,7 +66,7 @@ from manipret.retargeting.contacts import (
 )
 from manipret.retargeting.feet import StancePins, perch, pin_heights
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
-from manipret.retargeting.solve import FrameTargets, solve_motion
+from manipret.retargeting.solve import FrameTargets, kept_joints, solve_motion
 from manipret.retargeting.timing import (
     _ease_contacts,
     _smooth_quats,
@@ -147,18 +147,25 @@ def retarget(
     gen = generator or ReferencePoseGenerator.default()
     sk = motion.skeleton
     src_pos, src_glob = sk.forward(motion.rotations, motion.root_positions, with_globals=True)
-    # 1. Classify and smooth.
-    scores, raw, labels = _classify(sk, src_pos, src_glob, source, clf, opt, motion.fps)
+    # 1. Classify and smooth (a source without a task part has nothing to manipulate: only
+    # the support / no-interaction branch applies).
+    has_task = bool(source.parts_with_role("task"))
+    if has_task:
+        scores, raw, labels = _classify(sk, src_pos, src_glob, source, clf, opt, motion.fps)
+    else:
+        scores = np.full(len(motion), -1.0, dtype=np.float32)
+        raw = labels = np.zeros(len(motion), dtype=bool)
     # 2. Correspondence and descriptors.
     corr, moved = _transfer(sk, src_pos, source, target, correspondence, opt)
     # 3. Source contacts, stance feet and their landing heights.
-    src_wp, tgt_wp = workplace_of(source), workplace_of(target)
+    src_wp, tgt_wp = (workplace_of(source) if has_task else None), workplace_of(target)
     sc = source_contacts(sk, src_pos, moved, source, target, opt)
     stance = foot_contacts(src_pos, sk, source.floor, motion.fps)
     pin_h = pin_heights(sk, src_pos, source.floor)
     # 4. Reference poses: the source turned to the target workplace, the perch on a high
     # seat, and the generated poses of manipulating frames.
-    ref_rot, ref_root = _source_reference(motion, src_pos, moved, src_wp, tgt_wp)
+    yaw = _yaw_delta(source, target, src_wp, tgt_wp)
+    ref_rot, ref_root = _source_reference(motion, src_pos, moved, yaw)
     perch(sk, sc, ref_rot, ref_root, moved, pin_h, tgt_wp.forward, tgt_wp.floor, target, opt,
           motion.fps)  # fmt: skip
     gen_rot, gen_root = _generated_reference(sk, gen, src_glob, moved, labels, src_wp, tgt_wp, opt,
@@ -177,10 +184,23 @@ def retarget(
         ({sk.roles.get(k, k): v for k, v in t.items()}, {sk.roles.get(k, k): v for k, v in p.items()})
         for t, p in frame_targets
     ]  # fmt: skip
-    # 6.–8. Solve every frame in order, with the push-out, then the refinement.
-    out_rot, out_root = solve_motion(
-        sk, frame_targets, frame_refs, easing, target, opt, motion.fps, progress
-    )
+    # 6.–8. Solve every frame in order, with the push-out, then the refinement. A motion that
+    # never touches the source furniture nor manipulates (a walk past a desk) keeps its
+    # heading, root path and feet: it is the input, on the target's floor.
+    if _interacts(sc, labels):
+        names = kept_joints(sk, motion.rotations) if opt.keep_unassigned else ()
+        keep = [sk.index(n) for n in names]
+        for f, (r_rot, _) in enumerate(frame_refs):
+            r_rot[keep] = motion.rotations[f, keep]
+        out_rot, out_root = solve_motion(
+            sk, frame_targets, frame_refs, easing, target, opt, motion.fps, progress, names
+        )
+        out_rot[:, keep] = motion.rotations[:, keep]
+    else:
+        out_rot, out_root = motion.rotations.copy(), motion.root_positions.copy()
+        out_root[:, 1] += (target.floor or 0.0) - (source.floor or 0.0)
+        if progress is not None:
+            progress(len(motion), len(motion))
     result_motion = Motion(sk, out_rot, out_root, motion.fps)
     contacts, report = _report(result_motion, motion, sc, statuses, source, target, labels)
     return RetargetResult(result_motion, labels, scores, raw, contacts, report, corr, src_pos)
@@ -226,13 +246,43 @@ def _transfer(
     return corr, desc.transfer(corr.positions, corr.frames)
 
 
+def _interacts(sc: SourceContacts, labels: NDArray[np.bool_]) -> bool:
+    """Does the source motion interact with its furniture: a manipulating frame, or a contact
+    joint near a part other than the floor?"""
+    if labels.any():
+        return True
+    not_floor = np.array([p.name != "floor" for p in sc.source.parts], dtype=bool)
+    return bool((sc.near & not_floor[sc.part]).any())
+
+
+def _heading(scene: Scene, wp: Workplace | None) -> NDArray | None:
+    """The direction a user of ``scene`` faces: into the task plane, else out of the primary
+    seat's front; None without either."""
+    if wp is not None:
+        return np.asarray(wp.forward, dtype=np.float64)
+    seats = scene.support_regions().seats
+    if seats:
+        return np.asarray(seats[0].front, dtype=np.float64)
+    return None
+
+
+def _yaw_delta(source: Scene, target: Scene, src_wp: Workplace | None, tgt_wp: Workplace) -> float:
+    """Yaw (rad) that turns the source user's heading into the target's: workplace to
+    workplace, or seat to seat when the source has no task part; 0 without a source heading."""
+    if src_wp is not None:
+        return _yaw_of(tgt_wp.forward) - _yaw_of(src_wp.forward)
+    src = _heading(source, None)
+    tgt_seats = target.support_regions().seats
+    tgt = np.asarray(tgt_seats[0].front, dtype=np.float64) if tgt_seats else tgt_wp.forward
+    return 0.0 if src is None else _yaw_of(tgt) - _yaw_of(src)
+
+
 def _source_reference(
-    motion: Motion, src_pos: NDArray, moved: NDArray, src_wp: Workplace, tgt_wp: Workplace
+    motion: Motion, src_pos: NDArray, moved: NDArray, yaw_delta: float
 ) -> tuple[NDArray, NDArray]:
-    """The source pose turned to face the target workplace, its pelvis at its transferred
-    position: rotations ``(F, J, 4)`` float64, root positions ``(F, 3)``."""
+    """The source pose turned by ``yaw_delta`` (rad, to face the target workplace), its pelvis
+    at its transferred position: rotations ``(F, J, 4)`` float64, root positions ``(F, 3)``."""
     sk = motion.skeleton
-    yaw_delta = _yaw_of(tgt_wp.forward) - _yaw_of(src_wp.forward)
     turn = quat_from_axis_angle(UP, yaw_delta)
     ref_rot = motion.rotations.astype(np.float64).copy()
     root_j = 0
@@ -248,7 +298,7 @@ def _generated_reference(
     src_glob: NDArray,
     moved: NDArray,
     labels: NDArray[np.bool_],
-    src_wp: Workplace,
+    src_wp: Workplace | None,
     tgt_wp: Workplace,
     opt: RetargetOptions,
     fps: float,
@@ -260,6 +310,7 @@ def _generated_reference(
     gen_root = np.zeros((n_frames, 3))
     manip_idx = np.flatnonzero(labels)
     if manip_idx.size:
+        assert src_wp is not None  # manipulating frames need a source task part
         lh, rh = sk.role("left_hand"), sk.role("right_hand")
         angle = 0.5 * (
             hand_normal_angle(src_glob[manip_idx, lh], src_wp.normal)

@@ -17,7 +17,7 @@ from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
 from manipret.scene.scene import Scene
 
-__all__ = ["solve_motion"]
+__all__ = ["solve_motion", "kept_joints"]
 
 FrameTargets = tuple[dict[str, NDArray], dict[str, int]]
 
@@ -31,10 +31,11 @@ def solve_motion(
     opt: RetargetOptions,
     fps: float,
     progress: Callable[[int, int], None] | None = None,
+    keep: tuple[str, ...] = (),
 ) -> tuple[NDArray, NDArray]:
     """Solve every frame in order (targets keyed by joint name, posture references
     ``((J, 4), (3,))``), eased contacts solved a second time with their targets, then the
-    refinement pass. Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
+    refinement pass; ``keep`` names the joints held at their references' rotations. Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
     n_frames = len(frame_targets)
     out_rot = np.zeros((n_frames, len(sk), 4), dtype=np.float32)
     out_root = np.zeros((n_frames, 3), dtype=np.float32)
@@ -44,7 +45,7 @@ def solve_motion(
         zip(frame_targets, frame_refs, strict=True)
     ):
         init = (r_rot, r_root) if opt.warm_start == "reference" or warm is None else warm
-        rot_f, root_f = _solve_frame(sk, targets, prio, r_rot, r_root, init, target, opt)
+        rot_f, root_f = _solve_frame(sk, targets, prio, r_rot, r_root, init, target, opt, keep=keep)
         soft = frozenset(sk.roles[r] for r in easing[f])
         if soft:
             # Eased contacts: where the joints go without them, then solved again with them
@@ -55,13 +56,13 @@ def solve_motion(
                 targets[name] = e.target(free[sk.index(name)])
                 prio[name] = e.priority
             rot_f, root_f = _solve_frame(
-                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft
+                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft, keep
             )
         frame_soft.append(soft)
         if warm is None and opt.warm_start == "previous":
             # Settle the first frame as every later one is solved: from a solved pose.
             rot_f, root_f = _solve_frame(
-                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft
+                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft, keep
             )
         out_rot[f], out_root[f] = rot_f, root_f
         warm = (rot_f, root_f)
@@ -69,7 +70,7 @@ def solve_motion(
             progress(f + 1, n_frames)
     if opt.smoothing > 0 and n_frames > 1:
         out_rot, out_root = _refine(
-            sk, out_rot, out_root, frame_targets, frame_soft, target, opt, opt.smoothing * fps
+            sk, out_rot, out_root, frame_targets, frame_soft, target, opt, opt.smoothing * fps, keep
         )
     return out_rot, out_root
 
@@ -84,6 +85,7 @@ def _solve_frame(
     scene: Scene,
     opt: RetargetOptions,
     soft: frozenset[str] = frozenset(),
+    keep: tuple[str, ...] = (),
 ) -> tuple[NDArray, NDArray]:
     """One frame through :func:`_solve_batch`."""
     rot, root = _solve_batch(
@@ -95,8 +97,33 @@ def _solve_frame(
         scene,
         opt,
         soft,
+        keep,
     )
     return rot[0], root[0]
+
+
+def kept_joints(sk: Skeleton, rotations: NDArray) -> tuple[str, ...]:
+    """Joints whose input rotations the solves keep exactly: joints without a semantic role
+    that the input ``rotations (F, J, 4)`` (F >= 2) never rotate — CMU's ``LHipJoint`` and
+    ``RHipJoint``, constant in every capture, which the solve used to turn by up to 145°.
+    Nothing in the method gives them a target, and the input says they are rigid. Never the
+    root nor end sites.
+
+    Two wider rules were tried and dropped: holding every joint without a role (the default
+    rig's ``Spine1``, which the generated poses bend) stiffens the spine so much that typing
+    hands miss the task plane by 1.1 cm; holding every joint a clip never rotates (synthetic
+    clips never turn wrists or ankles) raised the capsule penetration of a leaning-back clip
+    on the drafting stool from 4.3 to 6.9 cm and its jerk from 7.3 to 57 times the source's."""
+    if len(rotations) < 2:
+        return ()
+    q = np.asarray(rotations, dtype=np.float64)
+    still = (1.0 - np.abs(np.sum(q * q[:1], axis=-1)).min(axis=0)) < 1e-10  # (J,)
+    role_joints = set(sk.roles.values())
+    return tuple(
+        n
+        for j, n in enumerate(sk.names)
+        if j != 0 and not sk.end_sites[j] and n not in role_joints and still[j]
+    )
 
 
 def _solve_batch(
@@ -108,6 +135,7 @@ def _solve_batch(
     scene: Scene,
     opt: RetargetOptions,
     soft: frozenset[str],
+    keep: tuple[str, ...] = (),
 ) -> tuple[NDArray, NDArray]:
     """One prioritised IK solve of ``n`` poses (targets ``(n, 3)``, reference and start
     ``((n, J, 4), (n, 3))``), then push-out rounds for body points inside furniture. Targets
@@ -115,14 +143,14 @@ def _solve_batch(
     may cross the furniture."""
     res = solve_ik(
         sk, tg, priorities=prio, reference=ref, init=init,
-        options=IkOptions(posture_weight=opt.posture_weight),
+        options=IkOptions(posture_weight=opt.posture_weight, fixed=keep),
     )  # fmt: skip
     hard = {k: v for k, v in tg.items() if k not in soft}
     return resolve_penetration(
         sk, res.rotations, res.root_positions, scene, hard,
         {k: v for k, v in prio.items() if k in hard}, ref,
         passes=opt.penetration_passes, margin=opt.penetration_margin,
-        posture_weight=opt.posture_weight, soft_targets={k: tg[k] for k in soft},
+        posture_weight=opt.posture_weight, soft_targets={k: tg[k] for k in soft}, keep=keep,
     )  # fmt: skip
 
 
@@ -135,6 +163,7 @@ def _refine(
     scene: Scene,
     opt: RetargetOptions,
     sigma: float,
+    keep: tuple[str, ...] = (),
 ) -> tuple[NDArray, NDArray]:
     """Smooth the solved motion over time, then solve every frame again from and toward its
     smoothed pose with the same targets and push-out. Frames with the same targets and
@@ -143,6 +172,8 @@ def _refine(
     idx = np.arange(len(rot))
     sm_rot = _smooth_quats(rot, idx, sigma).astype(np.float32)
     sm_root = _smooth_rows(root, idx, sigma).astype(np.float32)
+    held = [sk.index(n) for n in keep]
+    sm_rot[:, held] = rot[:, held]
     out_rot, out_root = rot.copy(), root.copy()
     groups: dict[tuple, list[int]] = {}
     for f, (_, prio) in enumerate(frame_targets):
@@ -155,7 +186,7 @@ def _refine(
             for name in prio
         }
         ref = (sm_rot[fr], sm_root[fr])
-        out_rot[fr], out_root[fr] = _solve_batch(sk, tg, prio, ref, ref, scene, opt, soft)
+        out_rot[fr], out_root[fr] = _solve_batch(sk, tg, prio, ref, ref, scene, opt, soft, keep)
     # Where the smoothed solve ends up deeper in the furniture than the first solve (the
     # push-out from a shallow start can stall), keep the first solve's frame.
     deep = [_depth(sk, a, b, scene) for a, b in ((out_rot, out_root), (rot, root))]

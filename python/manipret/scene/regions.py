@@ -77,7 +77,7 @@ TASK_CLEARANCE = 0.30
 CLEARANCE_RAYS = 64
 #: Seat: height band (m), largest tilt (deg). Backrest: at least this far above the seat (m)
 #: and within this horizontal distance of the seat's outline (m).
-SEAT_HEIGHT = (0.3, 0.9)
+SEAT_HEIGHT = (0.24, 0.9)  # CMU 75_17 sits on a 24.5 cm seat
 SEAT_MAX_TILT_DEG = 35.0
 BACKREST_MIN_RISE = 0.08
 BACKREST_MAX_GAP = 0.15
