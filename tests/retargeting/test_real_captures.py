@@ -51,7 +51,9 @@ def test_joints_without_a_role_keep_the_input_rotations(sit_75_18):
     # 145 degrees. Joints without a role that the input never rotates keep it exactly.
     motion, source, res = sit_75_18
     sk = motion.skeleton
-    for name in ("LHipJoint", "RHipJoint"):
+    # So do the clavicles, which the input holds at the identity and no target acts on.
+    assert res.report.unrotated_max_angle <= 1e-3, res.report.unrotated_worst
+    for name in ("LHipJoint", "RHipJoint", "LeftShoulder", "RightShoulder"):
         j = sk.index(name)
         np.testing.assert_array_equal(res.motion.rotations[:, j], motion.rotations[:, j], name)
     # So the hip-to-hip distance stays the input's (constant 14.3 cm).

@@ -102,28 +102,47 @@ def _solve_frame(
     return rot[0], root[0]
 
 
-def kept_joints(sk: Skeleton, rotations: NDArray) -> tuple[str, ...]:
-    """Joints whose input rotations the solves keep exactly: joints without a semantic role
-    that the input ``rotations (F, J, 4)`` (F >= 2) never rotate — CMU's ``LHipJoint`` and
-    ``RHipJoint``, constant in every capture, which the solve used to turn by up to 145°.
-    Nothing in the method gives them a target, and the input says they are rigid. Never the
-    root nor end sites.
+#: Joints that carry targets of the method (contacts, stance pins): never held.
+TARGET_ROLES = frozenset(
+    ("pelvis", "spine", "chest", "left_hand", "right_hand", "left_forearm", "right_forearm",
+     "left_foot", "right_foot", "left_toe", "right_toe")
+)  # fmt: skip
+#: A joint within this angle (rad) of its rest rotation on every frame is one the input never
+#: rotates (the rig-invariant metric's tolerance).
+STILL_ANGLE = 1e-3
 
+
+def kept_joints(sk: Skeleton, rotations: NDArray) -> tuple[str, ...]:
+    """Joints whose input rotations the solves keep exactly (never the root nor end sites):
+
+    * joints without a semantic role that the input ``rotations (F, J, 4)`` (F >= 2) never
+      rotate — CMU's ``LHipJoint``/``RHipJoint``, constant in every capture, which the solve
+      used to turn by up to 145°;
+    * joints that no target of the method acts on (not in :data:`TARGET_ROLES`) and that the
+      input holds at the identity on every frame — CMU's clavicles (``LeftShoulder``), which
+      the solve turned by up to 120°.
+
+    Nothing in the method asks for these rotations, and the input says the rig holds them.
     Two wider rules were tried and dropped: holding every joint without a role (the default
-    rig's ``Spine1``, which the generated poses bend) stiffens the spine so much that typing
-    hands miss the task plane by 1.1 cm; holding every joint a clip never rotates (synthetic
-    clips never turn wrists or ankles) raised the capsule penetration of a leaning-back clip
-    on the drafting stool from 4.3 to 6.9 cm and its jerk from 7.3 to 57 times the source's."""
+    rig's ``Spine1``, which the generated poses bend) made typing hands miss the task plane by
+    1.1 cm; holding also the target joints a clip never rotates (synthetic clips never turn
+    wrists or ankles) raised the capsule penetration of a leaning-back clip on the drafting
+    stool from 4.3 to 6.9 cm and its jerk from 7.3 to 57 times the source's."""
     if len(rotations) < 2:
         return ()
     q = np.asarray(rotations, dtype=np.float64)
-    still = (1.0 - np.abs(np.sum(q * q[:1], axis=-1)).min(axis=0)) < 1e-10  # (J,)
-    role_joints = set(sk.roles.values())
-    return tuple(
-        n
-        for j, n in enumerate(sk.names)
-        if j != 0 and not sk.end_sites[j] and n not in role_joints and still[j]
-    )
+    constant = (1.0 - np.abs(np.sum(q * q[:1], axis=-1)).min(axis=0)) < 1e-10  # (J,)
+    w = np.abs(q[..., 3]) / np.maximum(np.linalg.norm(q, axis=-1), 1e-12)
+    identity = (2.0 * np.arccos(np.clip(w, 0.0, 1.0)) <= STILL_ANGLE).all(axis=0)
+    role_of = {n: r for r, n in sk.roles.items()}
+    out = []
+    for j, n in enumerate(sk.names):
+        if j == 0 or sk.end_sites[j]:
+            continue
+        role = role_of.get(n)
+        if (role is None and constant[j]) or (role not in TARGET_ROLES and identity[j]):
+            out.append(n)
+    return tuple(out)
 
 
 def _solve_batch(
