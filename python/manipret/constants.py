@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["UP", "DEFAULT_HEIGHT", "PENETRATION_TOLERANCE", "MAX_COORDINATE"]
+__all__ = ["UP", "DEFAULT_HEIGHT", "PENETRATION_TOLERANCE", "MAX_COORDINATE", "FPS_RANGE"]
 
 #: The world's up axis, (3,) float64 (Y up, DESIGN.md §2).
 UP = np.array([0.0, 1.0, 0.0])
@@ -21,3 +21,6 @@ PENETRATION_TOLERANCE = 1e-3
 #: Largest coordinate or length (m) a file may give (BVH offsets and positions, scene
 #: vertices after units and scale): far beyond any room, far below float32 overflow.
 MAX_COORDINATE = 1e5
+
+#: Frame rates (frames per second) a motion may have, inclusive.
+FPS_RANGE = (1e-3, 1e5)

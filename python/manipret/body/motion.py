@@ -9,6 +9,8 @@ from numpy.typing import NDArray
 
 from manipret.body.rotations import quat_rotate
 from manipret.body.skeleton import Skeleton
+from manipret.checks import positive_number, real_array
+from manipret.constants import FPS_RANGE
 from manipret.errors import InputError
 
 __all__ = ["Motion"]
@@ -38,8 +40,14 @@ class Motion:
     joint_offsets: NDArray[np.float32] | None = None
 
     def __post_init__(self) -> None:
-        self.rotations = np.ascontiguousarray(self.rotations, dtype=np.float32)
-        self.root_positions = np.ascontiguousarray(self.root_positions, dtype=np.float32)
+        if not isinstance(self.skeleton, Skeleton):
+            raise InputError(
+                f"Motion: skeleton: expected a Skeleton, got {type(self.skeleton).__name__}"
+            )
+        self.rotations = np.ascontiguousarray(real_array(self.rotations, "Motion: rotations"))
+        self.root_positions = np.ascontiguousarray(
+            real_array(self.root_positions, "Motion: root_positions")
+        )
         j = len(self.skeleton)
         if self.rotations.ndim == 2:
             self.rotations = self.rotations[None]
@@ -54,7 +62,9 @@ class Motion:
         if not (np.isfinite(self.rotations).all() and np.isfinite(self.root_positions).all()):
             raise InputError("Motion: rotations or root_positions contain NaN or Inf")
         if self.joint_offsets is not None:
-            self.joint_offsets = np.ascontiguousarray(self.joint_offsets, dtype=np.float32)
+            self.joint_offsets = np.ascontiguousarray(
+                real_array(self.joint_offsets, "Motion: joint_offsets")
+            )
             if self.joint_offsets.ndim == 2:
                 self.joint_offsets = self.joint_offsets[None]
             if self.joint_offsets.shape != (f, j, 3):
@@ -63,9 +73,8 @@ class Motion:
                 )
             if not np.isfinite(self.joint_offsets).all():
                 raise InputError("Motion: joint_offsets contain NaN or Inf")
-        if not (self.fps > 0 and np.isfinite(self.fps)):
-            raise InputError(f"Motion: fps must be positive, got {self.fps}")
-        self.fps = float(self.fps)
+        lo, hi = FPS_RANGE
+        self.fps = positive_number(self.fps, "Motion: fps", lo, hi, allow_lo=True)
 
     def __len__(self) -> int:
         return int(self.rotations.shape[0])

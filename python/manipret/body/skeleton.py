@@ -15,6 +15,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from manipret import _core
 from manipret.body.roles import find_roles
+from manipret.checks import real_array
 from manipret.errors import SkeletonError
 
 __all__ = ["Skeleton", "SEGMENT_RATIOS"]
@@ -337,8 +338,8 @@ class Skeleton:
         Returns world positions ``(F, J, 3)`` float32 (``(J, 3)`` for a single pose), and
         with ``globals=True`` also world rotations ``(F, J, 4)`` xyzw.
         """
-        rot = np.asarray(rotations, dtype=np.float32)
-        root = np.asarray(root_positions, dtype=np.float32)
+        rot = real_array(rotations, "forward: rotations")
+        root = real_array(root_positions, "forward: root_positions")
         single = rot.ndim == 2
         if single:
             rot, root = rot[None], root.reshape(1, 3)
@@ -346,6 +347,13 @@ class Skeleton:
             raise SkeletonError(
                 f"forward: rotations {np.shape(rotations)} and root_positions {np.shape(root_positions)}; "
                 f"expected (F, {len(self)}, 4) and (F, 3)"
+            )
+        zero = np.einsum("...i,...i->...", rot, rot) < 1e-12
+        if zero.any():
+            f, j = (int(i) for i in np.argwhere(zero)[0])
+            raise SkeletonError(
+                f"forward: rotations: {int(zero.sum())} zero quaternions (first: frame {f}, "
+                f"joint {j} {self.names[j]!r}); a rotation needs a unit quaternion xyzw"
             )
         pos, glob = self._core.forward(np.ascontiguousarray(rot), np.ascontiguousarray(root))
         if single:

@@ -27,6 +27,7 @@ from manipret.body.capsules import body_capsules
 from manipret.body.gaze import GAZE_LOCAL
 from manipret.body.motion import Motion
 from manipret.body.skeleton import Skeleton
+from manipret.checks import real_array
 from manipret.errors import InputError
 from manipret.scene.scene import Scene
 
@@ -156,8 +157,8 @@ def manipulation_features(
             raise InputError(
                 "manipulation_features: positions need skeleton= and rotations= (world)"
             )
-        positions = np.asarray(poses, dtype=np.float32)
-        globals_ = np.asarray(rotations, dtype=np.float32)
+        positions = real_array(poses, "manipulation_features: positions")
+        globals_ = real_array(rotations, "manipulation_features: rotations")
         if (
             positions.ndim != 3
             or positions.shape[1:] != (len(skeleton), 3)

@@ -45,7 +45,7 @@ from manipret.body.motion import Motion
 from manipret.body.roles import REQUIRED_ROLES, find_roles
 from manipret.body.rotations import quat_multiply, quat_normalize, quat_to_matrix
 from manipret.body.skeleton import Skeleton
-from manipret.constants import MAX_COORDINATE
+from manipret.constants import FPS_RANGE, MAX_COORDINATE
 from manipret.errors import BvhError, InputError
 from manipret.io.atomic import atomic_write
 
@@ -88,8 +88,6 @@ MAX_SAMPLES = 2**25
 #: Largest length (metres, after ``scale``) an OFFSET or a position channel may have.
 MAX_LENGTH = MAX_COORDINATE
 
-#: Frame rates outside this range (frames per second) are refused.
-FPS_RANGE = (1e-3, 1e5)
 
 _DEFAULT_ROOT = ("Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation")
 _DEFAULT_JOINT = ("Zrotation", "Yrotation", "Xrotation")

@@ -30,6 +30,9 @@ __all__ = ["ReferencePoseRegressor"]
 KIND = "reference-pose-regressor"
 _ACTIVATIONS = ("identity", "logistic", "tanh", "relu")
 
+#: Largest magnitude of a stored parameter (and inverse of the smallest scale) accepted.
+_MAX_PARAMETER = 1e12
+
 
 def _matrix(a: ArrayLike, name: str, cols: int | None = None) -> NDArray[np.float64]:
     x = np.asarray(a, dtype=np.float64)
@@ -168,6 +171,11 @@ class ReferencePoseRegressor:
 
     def _set_arrays(self, arrays: dict[str, Any], where: str = "model") -> None:
         a = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in arrays.items()}
+        for k, v in a.items():  # a tiny scale or a huge weight turns every output into NaN
+            if not (np.abs(v) <= _MAX_PARAMETER).all():
+                raise ModelError(f"{where}: array {k!r} has values beyond ±{_MAX_PARAMETER:g}")
+            if k in ("x_scale", "y_scale") and not (np.abs(v) >= 1 / _MAX_PARAMETER).all():
+                raise ModelError(f"{where}: array {k!r} has scales below {1 / _MAX_PARAMETER:g}")
         n_layers = len(self.hidden_layer_sizes) + 1
         try:
             coefs = [a[f"coef_{i}"] for i in range(n_layers)]

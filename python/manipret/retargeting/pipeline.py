@@ -56,6 +56,7 @@ from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import solve_ik
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
 from manipret.report.metrics import QualityReport, body_points, foot_contacts
+from manipret.retargeting.checks import check_options, check_retarget_args
 from manipret.scene.regions import sample_points
 from manipret.scene.scene import Scene
 from manipret.synth.poses import workplace_of
@@ -119,6 +120,9 @@ class RetargetOptions:
     reference_smoothing: float = 0.15
     warm_start: str = "reference"
     smoothing: float = 0.05
+
+    def __post_init__(self) -> None:
+        check_options(self)
 
 
 #: Distance (m, for a 1.75 m body) from a contact joint to the surface it rests on when the
@@ -376,11 +380,8 @@ def retarget(
     models that ship with the package; ``correspondence`` defaults to the automatic one.
     ``progress(done, total)`` is called after each frame.
     """
+    check_retarget_args(motion, source, target, options, RetargetOptions)
     opt = options or RetargetOptions()
-    if opt.warm_start not in ("reference", "previous"):
-        raise InputError(
-            f"RetargetOptions.warm_start: {opt.warm_start!r}; expected 'reference' or 'previous'"
-        )
     clf = classifier or ManipulationClassifier.default()
     gen = generator or ReferencePoseGenerator.default()
     sk = motion.skeleton

@@ -1,0 +1,59 @@
+"""Argument checks of :func:`~manipret.retargeting.pipeline.retarget` and its options: every
+bad argument an :class:`~manipret.InputError` naming it."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from manipret.body.motion import Motion
+from manipret.checks import positive_number
+from manipret.errors import InputError
+from manipret.scene.scene import Scene
+
+__all__ = ["OPTION_RANGES", "check_options", "check_retarget_args"]
+
+#: ``field: (low, high, integer)``, inclusive, of every numeric RetargetOptions field.
+OPTION_RANGES: dict[str, tuple[float, float, bool]] = {
+    "samples": (1, 1_000_000, True),
+    "seed": (0, 2**63 - 1, True),
+    "contact_distance": (0.0, 10.0, False),
+    "label_min_duration": (0.0, 3600.0, False),
+    "transition": (0.0, 3600.0, False),
+    "contact_ease": (0.0, 3600.0, False),
+    "seat_reach": (0.0, 10.0, False),
+    "penetration_margin": (0.0, 10.0, False),
+    "penetration_passes": (0, 1000, True),
+    "perch": (0.0, 10.0, False),
+    "posture_weight": (0.0, 1e6, False),
+    "reference_smoothing": (0.0, 3600.0, False),
+    "smoothing": (0.0, 3600.0, False),
+}
+
+
+def check_options(opt: Any) -> None:
+    """Raise InputError ``"RetargetOptions.<field>: …"`` for a value outside :data:`OPTION_RANGES`."""
+    for name, (lo, hi, integer) in OPTION_RANGES.items():
+        positive_number(
+            getattr(opt, name), f"RetargetOptions.{name}", lo, hi, integer=integer, allow_lo=True
+        )
+    if opt.warm_start not in ("reference", "previous"):
+        raise InputError(
+            f"RetargetOptions.warm_start: {opt.warm_start!r}; expected 'reference' or 'previous'"
+        )
+
+
+def check_retarget_args(
+    motion: object, source: object, target: object, options: object, options_type: type
+) -> None:
+    """The types of retarget()'s arguments and a motion of at least one frame."""
+    if not isinstance(motion, Motion):
+        raise InputError(f"retarget: motion: expected a Motion, got {type(motion).__name__}")
+    if len(motion) == 0:
+        raise InputError("retarget: motion: it has no frames (F = 0)")
+    for name, scene in (("source", source), ("target", target)):
+        if not isinstance(scene, Scene):
+            raise InputError(f"retarget: {name}: expected a Scene, got {type(scene).__name__}")
+    if options is not None and not isinstance(options, options_type):
+        raise InputError(
+            f"retarget: options: expected RetargetOptions, got {type(options).__name__}"
+        )
