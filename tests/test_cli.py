@@ -69,17 +69,23 @@ def test_retarget_end_to_end(clip, tmp_path):
     ("args", "message"),
     [
         (
-            ["retarget", "missing.bvh", "--source", "S", "--target", "T", "-o", "x.bvh"],
+            [
+                "retarget",
+                "missing.bvh",
+                "--source",
+                "office",
+                "--target",
+                "drafting",
+                "-o",
+                "x.bvh",
+            ],
             "missing.bvh",
         ),
-        (
-            ["synth", "--scene", str(SCENES / "office.json"), "--kind", "juggling", "-o", "x.bvh"],
-            "juggling",
-        ),
-        (["synth", "--scene", "nowhere.json", "--kind", "typing", "-o", "x.bvh"], "nowhere.json"),
+        (["synth", "--scene", "bad.json", "--kind", "typing", "-o", "x.bvh"], "bad.json"),
     ],
-)
+)  # an unknown --kind or a scene neither file nor bundled name: exit 2, test_cli_safety.py
 def test_failed_work_exits_1_with_one_line(tmp_path, args, message):
+    (tmp_path / "bad.json").write_text("{not json")
     r = subprocess.run(
         [sys.executable, "-m", "manipret", *args],
         capture_output=True,

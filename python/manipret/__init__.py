@@ -37,8 +37,9 @@ from manipret.scene.scene import ClosestPoints, Part, RayHits, Scene, bundled_sc
 from manipret.transfer.correspond import Correspondence, correspond
 from manipret.transfer.descriptors import DescriptorTransfer, RelationshipDescriptors
 
-__version__ = "0.1.0"
-assert _core_version == __version__, "manipret._core and the Python package are out of step"
+#: The version: written once, in the Cargo workspace (Cargo.toml); the Rust core reports it and
+#: maturin gives it to the wheel (pyproject.toml declares the version dynamic).
+__version__: str = _core_version
 
 __all__ = [
     "__version__",

@@ -2,8 +2,10 @@
 
 Commands: ``demo``, ``retarget``, ``synth``, ``dataset``, ``train``. ``manipret CMD --help``
 tells each one's options. Exit codes: 0 success, 1 the work failed (bad file, failed
-computation), 2 bad usage. Errors are one line that says what to fix. Every output file is
-written atomically (a temporary file, then a rename): a failure never leaves half a file.
+computation), 2 bad usage (checked before any work starts: option values, output folders,
+scene names). Errors are one line that says what to fix. A command's outputs are written as a
+set (:class:`manipret.io.atomic.OutputSet`): temporaries beside the targets, all renamed at the
+end, removed on any failure; a rerun removes what a killed run left.
 """
 
 from __future__ import annotations
@@ -17,6 +19,18 @@ from pathlib import Path
 
 import numpy as np
 
+from manipret.cli_args import (
+    Outputs,
+    Progress,
+    UsageError,
+    bundled_names,
+    check_out_folder,
+    check_outputs,
+    check_scene_arg,
+    kinds,
+    number,
+    version,
+)
 from manipret.errors import ManipretError
 
 __all__ = ["main"]
@@ -24,34 +38,17 @@ __all__ = ["main"]
 Command = Callable[[argparse.Namespace], int]
 
 
-class Progress:
-    """A one-line progress bar on stderr (silent when stderr is not a terminal and ``quiet``)."""
+def _load_scene(value: str, what: str, mesh_root: str | None = None):
+    """The scene of option ``what``: a scene JSON file, or the name of a bundled scene."""
+    from manipret.scene.scene import Scene, bundled_scene
 
-    def __init__(self, label: str, total: int, enabled: bool = True) -> None:
-        self.label, self.total, self.enabled = label, max(1, total), enabled and sys.stderr.isatty()
-        self.t0 = time.perf_counter()
-        self._last = -1
-
-    def __call__(self, done: int, total: int | None = None) -> None:
-        if not self.enabled:
-            return
-        total = total or self.total
-        pct = int(100 * done / max(1, total))
-        if pct == self._last and done < total:
-            return
-        self._last = pct
-        bar = "#" * (pct // 4) + "-" * (25 - pct // 4)
-        el = time.perf_counter() - self.t0
-        sys.stderr.write(f"\r{self.label} [{bar}] {done}/{total} {el:5.1f}s")
-        if done >= total:
-            sys.stderr.write("\n")
-        sys.stderr.flush()
-
-
-def _load_scene(path: str, what: str):
-    from manipret.scene.scene import Scene
-
-    return Scene.from_file(path)
+    check_scene_arg(value, what)
+    try:
+        if Path(value).is_file():
+            return Scene.from_file(value, mesh_root=mesh_root)
+        return bundled_scene(value)
+    except ManipretError as e:
+        raise type(e)(f"{what}: {e}") from None
 
 
 def _models(args: argparse.Namespace):
@@ -71,26 +68,25 @@ def _models(args: argparse.Namespace):
     return clf, gen
 
 
-def _write_outputs(
-    result, source, target, args: argparse.Namespace, out_bvh: Path | None
-) -> list[str]:
-    """BVH, report, GLB and pictures of a retargeting result; returns the paths written."""
+def _write_outputs(result, source, target, outs: Outputs, staged) -> list[str]:
+    """BVH, report, GLB and pictures of a retargeting result, each written to
+    ``staged.stage(path)`` (an :class:`~manipret.io.atomic.OutputSet`); returns the targets."""
     from manipret.io.bvh import save_bvh
 
     written = []
-    if out_bvh is not None:
-        save_bvh(result.motion, out_bvh, scale=getattr(args, "bvh_scale_out", 1.0) or 1.0)
-        written.append(str(out_bvh))
-    if getattr(args, "report", None):
-        _save_report(result, Path(args.report))
-        written.append(args.report)
-    if getattr(args, "glb", None):
+    if outs.bvh is not None:
+        save_bvh(result.motion, staged.stage(outs.bvh), scale=outs.bvh_scale)
+        written.append(str(outs.bvh))
+    if outs.report is not None:
+        _save_report(result, staged.stage(outs.report))
+        written.append(str(outs.report))
+    if outs.glb is not None:
         from manipret.io.gltf import save_glb
 
-        save_glb(args.glb, result.motion, target)
-        written.append(args.glb)
-    if getattr(args, "render", None):
-        written += _render(result, source, target, Path(args.render))
+        save_glb(staged.stage(outs.glb), result.motion, target)
+        written.append(str(outs.glb))
+    if outs.render is not None:
+        written += _render(result, source, target, outs.render, staged.stage)
     return written
 
 
@@ -143,9 +139,10 @@ def _contact_summary(result) -> list[dict]:
     return out
 
 
-def _render(result, source, target, path: Path) -> list[str]:
+def _render(result, source, target, path: Path, stage: Callable[[Path], Path]) -> list[str]:
     """Figure-1-style PNGs: one manipulating and one non-manipulating frame (when present),
-    and the timeline plot. ``path`` names the first; the others get suffixes."""
+    and the timeline plot. ``path`` names the first; the others get suffixes. Each is written
+    to ``stage(its path)``."""
     from manipret.report import render
 
     sk = result.motion.skeleton
@@ -170,7 +167,7 @@ def _render(result, source, target, path: Path) -> list[str]:
             for c in result.contacts_of(f)
         ]
         render.render_comparison(
-            p, source, result.source_positions[f], target, out_pos[f], sk, contacts,
+            stage(p), source, result.source_positions[f], target, out_pos[f], sk, contacts,
             title=f"frame {f} of {len(lab)}", manipulating=bool(lab[f]),
         )  # fmt: skip
         written.append(str(p))
@@ -178,7 +175,10 @@ def _render(result, source, target, path: Path) -> list[str]:
     if err is not None:
         tl = path.with_name(f"{path.stem}_timeline{path.suffix}")
         render.plot_timeline(
-            tl, {"largest kept contact error": np.asarray(err, dtype=float)}, lab, result.motion.fps
+            stage(tl),
+            {"largest kept contact error": np.asarray(err, dtype=float)},
+            lab,
+            result.motion.fps,
         )
         written.append(str(tl))
     return written
@@ -188,17 +188,23 @@ def _render(result, source, target, path: Path) -> list[str]:
 
 
 def _cmd_retarget(args: argparse.Namespace) -> int:
+    from manipret.io.atomic import OutputSet
     from manipret.io.bvh import load_bvh
     from manipret.retargeting.pipeline import retarget
 
+    check_outputs(output=args.output, report=args.report, glb=args.glb, render=args.render)
+    check_scene_arg(args.source, "--source")
+    check_scene_arg(args.target, "--target")
+    outs = Outputs.of(args.output, args.report, args.glb, args.render, args.bvh_scale)
     motion = load_bvh(args.input, scale=args.bvh_scale)
-    source = _load_scene(args.source, "--source")
-    target = _load_scene(args.target, "--target")
+    source = _load_scene(args.source, "--source", args.mesh_root)
+    target = _load_scene(args.target, "--target", args.mesh_root)
     clf, gen = _models(args)
     bar = Progress("retarget", len(motion), not args.quiet)
     result = retarget(motion, source, target, classifier=clf, generator=gen, progress=bar)
-    args.bvh_scale_out = 1.0 / args.bvh_scale if args.bvh_scale else 1.0
-    written = _write_outputs(result, source, target, args, Path(args.output))
+    with OutputSet() as staged:
+        written = _write_outputs(result, source, target, outs, staged)
+        staged.commit()
     _print_summary(result)
     print("wrote " + ", ".join(written))
     return 0
@@ -214,6 +220,7 @@ def _print_summary(result) -> None:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
+    from manipret.io.atomic import OutputSet
     from manipret.io.bvh import save_bvh
     from manipret.retargeting.pipeline import retarget
     from manipret.scene.scene import bundled_scene
@@ -221,9 +228,11 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {str(out)!r} is a file, not a folder")
+    check_scene_arg(args.target, "--target")
     source = bundled_scene("office")
-    target = bundled_scene(args.target)
+    target = _load_scene(args.target, "--target", args.mesh_root)
     print(f"source scene: {source.name} ({', '.join(p.name for p in source.parts)})")
     print(f"target scene: {target.name} ({', '.join(p.name for p in target.parts)})")
     kinds = ["leaning_back", "typing", "writing", "phone_call"]
@@ -233,14 +242,16 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     motion, frame_kind = synthesize_clip(
         kinds, workplace_of(source), frames=args.frames, fps=30.0, seed=args.seed
     )
-    save_bvh(motion, out / "source.bvh")
     clf, gen = _models(args)
     bar = Progress("retarget", len(motion), not args.quiet)
     result = retarget(motion, source, target, classifier=clf, generator=gen, progress=bar)
-    args.report = str(out / "report.json")
-    args.glb = str(out / "retargeted.glb")
-    args.render = str(out / "comparison.png")
-    written = _write_outputs(result, source, target, args, out / "retargeted.bvh")
+    outs = Outputs(
+        out / "retargeted.bvh", out / "report.json", out / "retargeted.glb", out / "comparison.png"
+    )
+    with OutputSet(create=out) as staged:
+        save_bvh(motion, staged.stage(out / "source.bvh"))
+        written = _write_outputs(result, source, target, outs, staged)
+        staged.commit()
     truth = np.array([k in ("typing", "writing") for k in frame_kind])
     agree = float(np.mean(truth == result.labels))
     _print_summary(result)
@@ -252,29 +263,35 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
 
 def _cmd_synth(args: argparse.Namespace) -> int:
-    from manipret.io.atomic import atomic_write
+    from manipret.io.atomic import OutputSet
     from manipret.io.bvh import load_bvh, save_bvh
     from manipret.synth.poses import INTERACTION_TYPES, Participant, synthesize_clip, workplace_of
 
-    kinds = args.kind.split(",")
+    check_outputs(output=args.output)
+    check_scene_arg(args.scene, "--scene")
+    kinds = args.kind
     bad = [k for k in kinds if k not in INTERACTION_TYPES]
     if bad:
-        raise ManipretError(
+        raise UsageError(
             f"--kind: unknown interaction type(s) {', '.join(bad)}; known: {', '.join(INTERACTION_TYPES)}"
         )
-    scene = _load_scene(args.scene, "--scene")
+    scene = _load_scene(args.scene, "--scene", args.mesh_root)
     person = None
+    scale = 1.0
     if args.skeleton:
         person = Participant("user", load_bvh(args.skeleton, scale=args.bvh_scale).skeleton)
+        scale = args.bvh_scale if args.bvh_scale is not None else 1.0
     motion, frame_kind = synthesize_clip(
         kinds, workplace_of(scene), person, frames=args.frames, fps=args.fps, seed=args.seed
     )
-    save_bvh(motion, args.output)
     labels = Path(args.output).with_suffix(".labels.csv")
-    with atomic_write(labels, "w") as fh:
-        fh.write("frame,manipulating,kind\n")
-        for i, k in enumerate(frame_kind):
-            fh.write(f"{i},{int(INTERACTION_TYPES[k])},{k}\n")
+    with OutputSet() as staged:
+        save_bvh(motion, staged.stage(args.output), scale=scale)  # in --skeleton's units
+        with open(staged.stage(labels), "w", encoding="utf-8", newline="") as fh:
+            fh.write("frame,manipulating,kind\n")
+            for i, k in enumerate(frame_kind):
+                fh.write(f"{i},{int(INTERACTION_TYPES[k])},{k}\n")
+        staged.commit()
     print(f"wrote {args.output} ({len(motion)} frames at {motion.fps:g} fps) and {labels}")
     return 0
 
@@ -285,7 +302,7 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
     from manipret.training import classifier_workplaces, pose_dataset_features
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_out_folder(out)
     poses = synthesize_poses(
         list(INTERACTION_TYPES),
         classifier_workplaces(),
@@ -294,6 +311,7 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
         args.seed,
     )
     x = pose_dataset_features(poses)
+    out.mkdir(parents=True, exist_ok=True)  # only now: a failure above leaves no empty folder
     with atomic_write(out / "poses.npz", "wb") as fh:
         np.savez_compressed(
             fh, rotations=poses.rotations, root_positions=poses.root_positions, positions=poses.positions,
@@ -321,7 +339,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     )
 
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_out_folder(out)
     t0 = time.perf_counter()
     report = TrainingReport()
     if args.data:
@@ -343,6 +361,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     if report.single_feature_test_error:
         s = ", ".join(f"{k} {v:.4f}" for k, v in report.single_feature_test_error.items())
         print(f"best single-feature test error (separability): {s}")
+    out.mkdir(parents=True, exist_ok=True)  # only now: a failure above leaves no empty folder
     clf.save(out / "classifier.json")
     if not args.data:
         gen, report = train_generator(seed=args.seed, report=report)
@@ -371,75 +390,98 @@ def _parser() -> argparse.ArgumentParser:
         prog="manipret",
         description="Manipulation-aware retargeting of human–furniture interaction motion.",
     )
+    p.add_argument("--version", action="version", version=version())
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    bundled = ", ".join(bundled_names())
+    scene_help = f"scene JSON file or bundled scene name ({bundled})"
+    positive_int, positive = number(int, 0), number(float, 0.0)
+    seed = number(int, 0, strict=False)
 
     def models(sp: argparse.ArgumentParser) -> None:
         sp.add_argument("--classifier", help="classifier model JSON (default: the shipped one)")
         sp.add_argument("--generator", help="generator model JSON (default: the shipped one)")
         sp.add_argument("--quiet", action="store_true", help="no progress bar")
 
+    def mesh_root(sp: argparse.ArgumentParser) -> None:
+        sp.add_argument(
+            "--mesh-root",
+            metavar="DIR",
+            help="let scene files load meshes from anywhere under DIR (default: only from "
+            "the scene file's own folder)",
+        )
+
     d = sub.add_parser(
         "demo", help="retarget a synthetic clip from the bundled office to a very different scene"
     )
     d.add_argument("--out", default="manipret-demo", help="output folder (default: %(default)s)")
-    d.add_argument(
-        "--target", default="drafting", help="bundled target scene (default: %(default)s)"
-    )
+    d.add_argument("--target", default="drafting", help=scene_help + " (default: %(default)s)")
     d.add_argument(
         "--frames",
-        type=int,
+        type=positive_int,
         default=240,
         help="clip length in frames at 30 fps (default: %(default)s)",
     )
-    d.add_argument("--seed", type=int, default=0)
+    d.add_argument("--seed", type=seed, default=0)
     models(d)
+    mesh_root(d)
     d.set_defaults(run=_cmd_demo)
 
     r = sub.add_parser(
         "retarget", help="retarget a BVH motion from a source scene to a target scene"
     )
     r.add_argument("input", help="input BVH file")
-    r.add_argument("--source", required=True, help="source scene JSON")
-    r.add_argument("--target", required=True, help="target scene JSON")
-    r.add_argument("-o", "--output", required=True, help="output BVH file")
+    r.add_argument("--source", required=True, help="source " + scene_help)
+    r.add_argument("--target", required=True, help="target " + scene_help)
+    r.add_argument("-o", "--output", required=True, help="output BVH file (in the input's units)")
     r.add_argument("--report", help="write the quality report (JSON) here")
     r.add_argument("--glb", help="write a GLB with the target furniture and the animated skeleton")
     r.add_argument("--render", help="write Figure-1-style PNGs (this name and suffixed siblings)")
     r.add_argument(
         "--bvh-scale",
-        type=float,
+        type=positive,
         default=None,
-        help="metres per BVH unit (CMU: 0.056444; default 1)",
+        help="metres per BVH unit of the input and the output (CMU: 0.056444; default 1)",
     )
     models(r)
+    mesh_root(r)
     r.set_defaults(run=_cmd_retarget)
 
     s = sub.add_parser(
         "synth", help="write a synthetic interaction clip (BVH + per-frame labels CSV)"
     )
     s.add_argument(
-        "--scene", required=True, help="scene JSON with a desk (and a seat, or none to stand)"
+        "--scene", required=True, help=scene_help + " with a desk (and a seat, or none to stand)"
     )
     s.add_argument(
         "--kind",
         required=True,
+        type=kinds,
         help="interaction type(s), comma-separated, e.g. typing or leaning_back,typing",
     )
-    s.add_argument("--frames", type=int, default=120)
-    s.add_argument("--fps", type=float, default=30.0)
-    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--frames", type=positive_int, default=120)
+    s.add_argument("--fps", type=positive, default=30.0)
+    s.add_argument("--seed", type=seed, default=0)
     s.add_argument("--skeleton", help="BVH whose skeleton to use (default: the default humanoid)")
-    s.add_argument("--bvh-scale", type=float, default=None, help="metres per unit of --skeleton")
-    s.add_argument("-o", "--output", required=True, help="output BVH")
+    s.add_argument(
+        "--bvh-scale",
+        type=positive,
+        default=None,
+        help="metres per unit of --skeleton; the output BVH is written in these units too",
+    )
+    s.add_argument("-o", "--output", required=True, help="output BVH (metres unless --bvh-scale)")
+    mesh_root(s)
     s.set_defaults(run=_cmd_synth)
 
     ds = sub.add_parser(
         "dataset", help="write the whole labelled synthetic pose set (NPZ + CSV of features)"
     )
     ds.add_argument("--out", required=True)
-    ds.add_argument("--seed", type=int, default=0)
+    ds.add_argument("--seed", type=seed, default=0)
     ds.add_argument(
-        "--per-combination", type=int, default=3, help="poses per type × participant × workplace"
+        "--per-combination",
+        type=positive_int,
+        default=3,
+        help="poses per type × participant × workplace",
     )
     ds.set_defaults(run=_cmd_dataset)
 
@@ -450,7 +492,7 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument(
         "--out", default="models", help="folder for the model files (default: %(default)s)"
     )
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=seed, default=0)
     t.add_argument(
         "--data", help="train the classifier on your captures: a manifest JSON (see README)"
     )
@@ -460,10 +502,14 @@ def _parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code."""
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
     run: Command = args.run
     try:
         return run(args)
+    except UsageError as e:
+        print(f"manipret {args.command}: error: {e}", file=sys.stderr)
+        return 2
     except (ManipretError, OSError) as e:
         print(f"manipret {args.command}: error: {e}", file=sys.stderr)
         return 1

@@ -137,8 +137,8 @@ class Participant:
 
     @property
     def height(self) -> float:
-        assert self.skeleton.height is not None
-        return self.skeleton.height
+        """Standing height, metres (:attr:`Skeleton.stature`: also for a BVH rig)."""
+        return self.skeleton.stature
 
 
 def participants(count: int = 10, seed: int = 0) -> list[Participant]:
