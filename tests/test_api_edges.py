@@ -38,7 +38,8 @@ def test_forward_refuses_zero_quaternions(sk):
     rot, root = rest(sk)
     rot[0, 5] = 0.0  # was: every joint at the origin
     with pytest.raises(
-        InputError, match=r"forward: rotations: 1 zero quaternions \(first: frame 0, joint 5"
+        InputError,
+        match=r"forward: rotations: 1 are not unit quaternions, 1 of them zero \(first: frame 0, joint 5",
     ):
         sk.forward(rot, root)
 

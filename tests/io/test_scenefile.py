@@ -62,6 +62,8 @@ def scene_file(folder: Path, part: dict | None = None, top: dict | None = None,
         ({}, {"scale": 1e12}, BOX_OBJ, ["field 'mesh'", "box.obj", "beyond ±100000 m"]),
         ({}, {"position": [1e300, 0, 0]}, BOX_OBJ, ["field 'position'"]),
         ({"floor": 1e300}, {}, BOX_OBJ, ["field 'floor'"]),
+        ({"floor": 10**400}, {}, BOX_OBJ, ["field 'floor'"]),  # was OverflowError (fuzzing)
+        ({}, {"yaw_deg": -(10**400)}, BOX_OBJ, ["field 'yaw_deg'"]),
     ],
 )
 def test_bad_fields_are_scene_errors_naming_file_part_and_field(

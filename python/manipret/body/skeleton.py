@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from manipret import _core
 from manipret.body.roles import find_roles
 from manipret.checks import real_array
+from manipret.constants import MAX_COORDINATE
 from manipret.errors import SkeletonError
 
 __all__ = ["Skeleton", "SEGMENT_RATIOS"]
@@ -78,6 +79,9 @@ _DEFAULT_JOINTS: tuple[tuple[str, str | None, str | None], ...] = (
     ("RightToeEnd", "RightToeBase", None),
 )
 _END_SITES = {"HeadEnd", "LeftHandEnd", "RightHandEnd", "LeftToeEnd", "RightToeEnd"}
+
+#: How far ``|q|²`` of a rotation given to :meth:`Skeleton.forward` may be from 1.
+UNIT_TOLERANCE = 2e-3
 
 
 def _default_limits(name: str) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -150,7 +154,11 @@ class Skeleton:
             dup = sorted({n for n in self.names if self.names.count(n) > 1})
             raise SkeletonError(f"skeleton: duplicate joint names {dup}")
         self.parents: NDArray[np.int32] = np.asarray(parents, dtype=np.int32).reshape(-1)
-        self.offsets: NDArray[np.float32] = np.ascontiguousarray(offsets, dtype=np.float32)
+        self.offsets: NDArray[np.float32] = np.ascontiguousarray(
+            real_array(offsets, "skeleton: offsets")
+        )
+        if not (np.abs(self.offsets) <= MAX_COORDINATE).all():
+            raise SkeletonError(f"skeleton: offsets: an offset is over {MAX_COORDINATE:g} m")
         if self.parents.shape != (j,) or self.offsets.shape != (j, 3):
             raise SkeletonError(
                 f"skeleton: {j} names, parents {self.parents.shape}, offsets {self.offsets.shape}; "
@@ -348,13 +356,18 @@ class Skeleton:
                 f"forward: rotations {np.shape(rotations)} and root_positions {np.shape(root_positions)}; "
                 f"expected (F, {len(self)}, 4) and (F, 3)"
             )
-        zero = np.einsum("...i,...i->...", rot, rot) < 1e-12
-        if zero.any():
-            f, j = (int(i) for i in np.argwhere(zero)[0])
+        norm2 = np.einsum("...i,...i->...", rot.astype(np.float64), rot.astype(np.float64))
+        off = ~(np.abs(norm2 - 1.0) <= UNIT_TOLERANCE)
+        if off.any():
+            f, j = (int(i) for i in np.argwhere(off)[0])
+            zero = int((norm2 < 1e-12).sum())
             raise SkeletonError(
-                f"forward: rotations: {int(zero.sum())} zero quaternions (first: frame {f}, "
-                f"joint {j} {self.names[j]!r}); a rotation needs a unit quaternion xyzw"
+                f"forward: rotations: {int(off.sum())} are not unit quaternions, {zero} of them "
+                f"zero (first: frame {f}, joint {j} {self.names[j]!r}, |q|² = {norm2[f, j]:.3g}); "
+                "give unit quaternions xyzw"
             )
+        if not (np.abs(root) <= MAX_COORDINATE).all():
+            raise SkeletonError(f"forward: root_positions: a value is over {MAX_COORDINATE:g} m")
         pos, glob = self._core.forward(np.ascontiguousarray(rot), np.ascontiguousarray(root))
         if single:
             pos, glob = pos[0], glob[0]

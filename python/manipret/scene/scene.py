@@ -35,6 +35,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from manipret.constants import MAX_COORDINATE
 from manipret.errors import InputError, SceneError
 
 if TYPE_CHECKING:  # surfaces imports this module; import it lazily at run time
@@ -289,11 +290,17 @@ class ClosestPoints:
 
 
 def _vec3s(name: str, a: ArrayLike) -> NDArray[np.float32]:
-    arr = np.asarray(a, dtype=np.float32)
+    arr = np.asarray(a)
+    if arr.dtype.kind not in "biuf":
+        raise InputError(f"{name}: expected real numbers, got dtype {arr.dtype}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        arr = arr.astype(np.float32)
     if arr.ndim == 1 and arr.shape == (3,):
         arr = arr[None]
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise InputError(f"{name}: expected shape (n, 3), got {arr.shape}")
+    if (np.abs(arr[np.isfinite(arr)]) > MAX_COORDINATE).any():  # NaN/Inf keep their meaning
+        raise InputError(f"{name}: a coordinate is over {MAX_COORDINATE:g} m")
     return np.ascontiguousarray(arr)
 
 
