@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from manipret.cli import main
 from manipret.io.atomic import OutputSet, clean_stale
+from manipret.scene.scene import bundled_scene_names
 
 ENV = {**os.environ, "PYTHONPATH": str(Path(manipret.__file__).parents[1])}
 
@@ -66,7 +67,7 @@ def test_bvh_scale_output_comes_back_in_the_input_units(clip_cm, tmp_path):
         (["synth", "--scene", "office", "--kind", "typing,dancing", "-o", "x.bvh"], "dancing; known:"),
         (["synth", "--scene", "office", "--kind", "typing", "--fps", "nan", "-o", "x.bvh"], "--fps"),
         (["retarget", "in.bvh", "--source", "office", "--target", "nowhere", "-o", "o.bvh"],
-         "--target: 'nowhere' is neither a scene file nor a bundled scene (drafting, office)"),
+         f"--target: 'nowhere' is neither a scene file nor a bundled scene ({', '.join(bundled_scene_names())})"),
         (["retarget", "in.bvh", "--source", "office", "--target", "drafting", "-o", "no/such/o.bvh"],
          "--output: the folder 'no/such' does not exist"),
         (["retarget", "in.bvh", "--source", "office", "--target", "drafting", "-o", "."],
@@ -87,10 +88,9 @@ def test_usage_errors_exit_2_before_any_work_and_leave_nothing(tmp_path, args, f
 
 
 def test_bundled_scene_names_work_everywhere_and_are_listed(tmp_path, clip_cm):
+    names = ", ".join(bundled_scene_names())
     for cmd in ("retarget", "synth", "demo"):
-        assert "bundled scene name (drafting, office)" in " ".join(
-            cli(cmd, "--help").stdout.split()
-        )
+        assert f"bundled scene name ({names})" in " ".join(cli(cmd, "--help").stdout.split())
 
 
 def test_synth_with_a_bvh_skeleton_is_one_line_not_a_traceback(tmp_path, clip_cm):
