@@ -6,6 +6,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from manipret.ik.solve import DEFAULT_POSTURE_WEIGHT
+from manipret.retargeting.checks import check_options
 
 __all__ = [
     "RetargetOptions",
@@ -75,6 +76,9 @@ class RetargetOptions:
     warm_start: str = "reference"
     smoothing: float = 0.05
     keep_unassigned: bool = True
+
+    def __post_init__(self) -> None:
+        check_options(self)
 
 
 #: Distance (m, for a 1.75 m body) from a contact joint to the surface it rests on when the

@@ -57,6 +57,7 @@ from manipret.errors import InputError
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
 from manipret.report.contacts import ContactRecord
 from manipret.report.metrics import QualityReport
+from manipret.retargeting.checks import check_retarget_args
 from manipret.retargeting.contacts import (
     Contact,
     SourceContacts,
@@ -138,11 +139,8 @@ def retarget(
     ``progress(done, total)`` is called after each frame. The steps are those of the module's
     docstring.
     """
+    check_retarget_args(motion, source, target, options, RetargetOptions)
     opt = options or RetargetOptions()
-    if opt.warm_start not in ("reference", "previous"):
-        raise InputError(
-            f"RetargetOptions.warm_start: {opt.warm_start!r}; expected 'reference' or 'previous'"
-        )
     clf = classifier or ManipulationClassifier.default()
     gen = generator or ReferencePoseGenerator.default()
     sk = motion.skeleton

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from manipret.constants import MAX_COORDINATE
 from manipret.errors import InputError
 
 __all__ = ["RayHits", "ClosestPoints", "raycast", "closest_points"]
@@ -75,7 +76,13 @@ class ClosestPoints:
 
 
 def _vec3s(name: str, a: ArrayLike) -> NDArray[np.float32]:
-    arr = np.asarray(a, dtype=np.float32)
+    arr = np.asarray(a)
+    if arr.dtype.kind not in "biuf":
+        raise InputError(f"{name}: expected real numbers, got dtype {arr.dtype}")
+    with np.errstate(over="ignore", invalid="ignore"):
+        arr = arr.astype(np.float32)
+    if (np.abs(arr[np.isfinite(arr)]) > MAX_COORDINATE).any():  # NaN/Inf keep their meaning
+        raise InputError(f"{name}: a coordinate is over {MAX_COORDINATE:g} m")
     if arr.ndim == 1 and arr.shape == (3,):
         arr = arr[None]
     if arr.ndim != 2 or arr.shape[1] != 3:
