@@ -187,6 +187,59 @@ impl Skeleton {
         Ok(())
     }
 
+    /// Batched FK on flat float32 buffers, the layout of numpy arrays: `rotations` is
+    /// `(F, J, 4)` xyzw, `roots` `(F, 3)`; fills `positions` `(F, J, 3)` and `globals`
+    /// `(F, J, 4)`. The conversion happens per pose inside the parallel loop, so a caller that
+    /// holds numpy buffers does no serial work. Same values as [`Skeleton::forward_batch`].
+    pub fn forward_batch_flat(
+        &self,
+        rotations: &[f32],
+        roots: &[f32],
+        positions: &mut [f32],
+        globals: &mut [f32],
+    ) -> Result<()> {
+        let j = self.len();
+        let f = roots.len() / 3;
+        if roots.len() != 3 * f
+            || rotations.len() != 4 * f * j
+            || positions.len() != 3 * f * j
+            || globals.len() != 4 * f * j
+        {
+            return Err(Error::input(format!(
+                "forward: {} rotation and {} root floats for {f} poses of {j} joints",
+                rotations.len(),
+                roots.len()
+            )));
+        }
+        positions
+            .par_chunks_mut(3 * j)
+            .zip(globals.par_chunks_mut(4 * j))
+            .zip(rotations.par_chunks(4 * j).zip(roots.par_chunks(3)))
+            .with_min_len(32)
+            .for_each_init(
+                || {
+                    (
+                        vec![Quat::IDENTITY; j],
+                        vec![Vec3::ZERO; j],
+                        vec![Quat::IDENTITY; j],
+                    )
+                },
+                |(rot, pos, glob), ((pos_out, glob_out), (rot_in, root))| {
+                    for (q, c) in rot.iter_mut().zip(rot_in.chunks_exact(4)) {
+                        *q = Quat::from_slice(c);
+                    }
+                    self.forward_into(rot, Vec3::from_slice(root), pos, glob);
+                    for (c, p) in pos_out.chunks_exact_mut(3).zip(pos.iter()) {
+                        c.copy_from_slice(&p.to_array());
+                    }
+                    for (c, q) in glob_out.chunks_exact_mut(4).zip(glob.iter()) {
+                        c.copy_from_slice(&q.to_array());
+                    }
+                },
+            );
+        Ok(())
+    }
+
     /// Index of every joint's children, in order.
     pub fn children(&self) -> Vec<Vec<usize>> {
         let mut c = vec![Vec::new(); self.len()];
@@ -263,5 +316,17 @@ mod tests {
             let (p, _) = s.forward(&rots[f * 3..f * 3 + 3], roots[f]);
             assert_eq!(&pos[f * 3..f * 3 + 3], &p[..]);
         }
+        let flat_rot: Vec<f32> = rots.iter().flat_map(|q| q.to_array()).collect();
+        let flat_root: Vec<f32> = roots.iter().flat_map(|p| p.to_array()).collect();
+        let (mut fp, mut fg) = (vec![0.0; 90], vec![0.0; 120]);
+        s.forward_batch_flat(&flat_rot, &flat_root, &mut fp, &mut fg)
+            .unwrap();
+        let want: Vec<f32> = pos.iter().flat_map(|p| p.to_array()).collect();
+        assert_eq!(fp, want);
+        let want: Vec<f32> = glob.iter().flat_map(|q| q.to_array()).collect();
+        assert_eq!(fg, want);
+        assert!(s
+            .forward_batch_flat(&flat_rot[4..], &flat_root, &mut fp, &mut fg)
+            .is_err());
     }
 }

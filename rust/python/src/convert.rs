@@ -4,11 +4,13 @@
 //! errors and panics into exceptions of `manipret.errors`; a panic never reaches Python as
 //! `PanicException`.
 
+use std::collections::HashMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::{Arc, Mutex, OnceLock};
 
 use glam::{Quat, Vec3};
 use manipret_core::Error;
-use numpy::{PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3};
+use numpy::{PyReadonlyArray1, PyReadonlyArray2};
 use pyo3::prelude::*;
 use pyo3::types::PyString;
 
@@ -61,6 +63,42 @@ where
     }
 }
 
+/// A rayon pool of exactly `n` threads, built once per `n` and kept for the process.
+fn pool(n: usize) -> Result<Arc<rayon::ThreadPool>, Error> {
+    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
+    let mut pools = POOLS
+        .get_or_init(Default::default)
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    if let Some(p) = pools.get(&n) {
+        return Ok(p.clone());
+    }
+    let p = rayon::ThreadPoolBuilder::new()
+        .num_threads(n)
+        .build()
+        .map_err(|e| Error::compute(format!("cannot start {n} threads: {e}")))?;
+    let p = Arc::new(p);
+    pools.insert(n, p.clone());
+    Ok(p)
+}
+
+/// [`run`] on exactly `threads` rayon threads (`None`: the global pool, one per core). The
+/// kernels are deterministic, so the result does not depend on the choice.
+pub fn run_threads<T, F>(py: Python<'_>, threads: Option<usize>, f: F) -> PyResult<T>
+where
+    T: Send,
+    F: FnOnce() -> Result<T, Error> + Send,
+{
+    match threads {
+        None => run(py, f),
+        Some(0) => Err(to_pyerr(py, Error::input("threads must be >= 1, got 0"))),
+        Some(n) => {
+            let p = pool(n).map_err(|e| to_pyerr(py, e))?;
+            run(py, move || p.install(f))
+        }
+    }
+}
+
 fn shape_err(py: Python<'_>, name: &str, want: &str, got: &[usize]) -> PyErr {
     to_pyerr(
         py,
@@ -85,37 +123,6 @@ pub fn vec3s(py: Python<'_>, name: &str, a: &PyReadonlyArray2<'_, f32>) -> PyRes
         .collect())
 }
 
-/// `(f, j, 4)` xyzw float32 → flat `Vec<Quat>` of `f·j`, with `(f, j)`.
-pub fn quats3(
-    py: Python<'_>,
-    name: &str,
-    a: &PyReadonlyArray3<'_, f32>,
-) -> PyResult<(Vec<Quat>, usize, usize)> {
-    let v = a.as_array();
-    let s = v.shape();
-    if s[2] != 4 {
-        return Err(shape_err(py, name, "(f, j, 4)", s));
-    }
-    let (f, j) = (s[0], s[1]);
-    // `as_slice` is `Some` only in standard (C) order, so the chunks are xyzw per joint.
-    if let Some(flat) = v.as_slice() {
-        let out = flat.chunks_exact(4).map(Quat::from_slice).collect();
-        return Ok((out, f, j));
-    }
-    let mut out = Vec::with_capacity(f * j);
-    for fi in 0..f {
-        for ji in 0..j {
-            out.push(Quat::from_xyzw(
-                v[[fi, ji, 0]],
-                v[[fi, ji, 1]],
-                v[[fi, ji, 2]],
-                v[[fi, ji, 3]],
-            ));
-        }
-    }
-    Ok((out, f, j))
-}
-
 /// `(n,)` int32 → `Vec<i32>`.
 pub fn ints(a: &PyReadonlyArray1<'_, i32>) -> Vec<i32> {
     a.as_array().iter().copied().collect()
@@ -129,4 +136,14 @@ pub fn flat3(v: &[Vec3]) -> Vec<f32> {
 /// Flatten `Quat`s into `n·4` xyzw floats.
 pub fn flat4(v: &[Quat]) -> Vec<f32> {
     v.iter().flat_map(|q| q.to_array()).collect()
+}
+
+/// The array's floats in C order: borrowed when it is C-contiguous, else copied.
+pub fn contiguous<'a, D: numpy::ndarray::Dimension>(
+    a: numpy::ndarray::ArrayView<'a, f32, D>,
+) -> std::borrow::Cow<'a, [f32]> {
+    match a.to_slice() {
+        Some(s) => std::borrow::Cow::Borrowed(s),
+        None => std::borrow::Cow::Owned(a.iter().copied().collect()),
+    }
 }

@@ -2,10 +2,10 @@
 
 use manipret_core::scene::SceneGeometry;
 use manipret_core::Error;
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2};
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray2, PyUntypedArrayMethods};
 use pyo3::prelude::*;
 
-use crate::convert::{flat3, run, to_pyerr, vec3s};
+use crate::convert::{contiguous, flat3, run, run_threads, to_pyerr, vec3s};
 
 type F32_1<'py> = Bound<'py, PyArray1<f32>>;
 type I32_1<'py> = Bound<'py, PyArray1<i32>>;
@@ -81,18 +81,35 @@ impl PyScene {
             .collect()
     }
 
-    /// → `(distance (n,), part (n,), triangle (n,), point (n, 3))`.
+    /// → `(distance (n,), part (n,), triangle (n,), point (n, 3))`. `threads`: rayon threads
+    /// (default: one per core); the result does not depend on it.
+    #[pyo3(signature = (origins, directions, max_distance, threads=None))]
     fn raycast<'py>(
         &self,
         py: Python<'py>,
         origins: PyReadonlyArray2<'py, f32>,
         directions: PyReadonlyArray2<'py, f32>,
         max_distance: f32,
+        threads: Option<usize>,
     ) -> PyResult<(F32_1<'py>, I32_1<'py>, I32_1<'py>, F32_2<'py>)> {
-        let o = vec3s(py, "origins", &origins)?;
-        let d = vec3s(py, "directions", &directions)?;
+        for (name, a) in [("origins", &origins), ("directions", &directions)] {
+            if a.shape()[1] != 3 {
+                return Err(to_pyerr(
+                    py,
+                    Error::input(format!(
+                        "{name}: expected shape (n, 3), got {:?}",
+                        a.shape()
+                    )),
+                ));
+            }
+        }
+        let o = contiguous(origins.as_array());
+        let d = contiguous(directions.as_array());
+        let (o, d) = (o.as_ref(), d.as_ref());
         let scene = &self.inner;
-        let (t, part, tri, pt) = run(py, || {
+        let (t, part, tri, pt) = run_threads(py, threads, move || {
+            let o: Vec<glam::Vec3> = o.chunks_exact(3).map(glam::Vec3::from_slice).collect();
+            let d: Vec<glam::Vec3> = d.chunks_exact(3).map(glam::Vec3::from_slice).collect();
             let hits = scene.raycast(&o, &d, max_distance)?;
             let pts: Vec<glam::Vec3> = hits.iter().map(|h| h.point).collect();
             Ok((
@@ -114,10 +131,12 @@ impl PyScene {
     /// → `(distance (n,), part (n,), triangle (n,), point (n, 3), normal (n, 3),
     /// signed_distance (n,))`.
     #[allow(clippy::type_complexity)]
+    #[pyo3(signature = (points, threads=None))]
     fn closest_points<'py>(
         &self,
         py: Python<'py>,
         points: PyReadonlyArray2<'py, f32>,
+        threads: Option<usize>,
     ) -> PyResult<(
         F32_1<'py>,
         I32_1<'py>,
@@ -128,7 +147,7 @@ impl PyScene {
     )> {
         let p = vec3s(py, "points", &points)?;
         let scene = &self.inner;
-        let (dist, part, tri, pt, nrm, sd) = run(py, || {
+        let (dist, part, tri, pt, nrm, sd) = run_threads(py, threads, || {
             let hits = scene.closest_points(&p);
             let pts: Vec<glam::Vec3> = hits.iter().map(|h| h.point).collect();
             let nrm: Vec<glam::Vec3> = hits.iter().map(|h| h.normal).collect();

@@ -2,11 +2,12 @@
 
 use manipret_core::{JointLimits, Skeleton};
 use numpy::{
-    PyArray1, PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
+    PyUntypedArrayMethods,
 };
 use pyo3::prelude::*;
 
-use crate::convert::{flat3, flat4, ints, quats3, run, to_pyerr, vec3s, Arrays2};
+use crate::convert::{contiguous, ints, run_threads, to_pyerr, vec3s, Arrays2};
 
 /// The core skeleton: parents, rest offsets (m) and Euler-box joint limits (rad).
 #[pyclass(name = "CoreSkeleton", module = "manipret._core", frozen)]
@@ -38,31 +39,42 @@ impl PySkeleton {
     }
 
     /// Batched FK. `rotations (F, J, 4)` xyzw, `roots (F, 3)` → `(positions (F, J, 3),
-    /// globals (F, J, 4))`.
+    /// globals (F, J, 4))`, float32. `threads`: rayon threads (default: one per core); the
+    /// result does not depend on it. The arrays are read and written in place inside the
+    /// GIL-free section (no serial conversion).
+    #[pyo3(signature = (rotations, roots, threads=None))]
     fn forward<'py>(
         &self,
         py: Python<'py>,
         rotations: PyReadonlyArray3<'py, f32>,
         roots: PyReadonlyArray2<'py, f32>,
+        threads: Option<usize>,
     ) -> PyResult<Arrays2<'py, PyArray3<f32>, PyArray3<f32>>> {
-        let (rots, f, j) = quats3(py, "rotations", &rotations)?;
-        let roots = vec3s(py, "root_positions", &roots)?;
-        let skel = &self.inner;
-        let (pos, glob) = run(py, || {
-            if j != skel.len() || roots.len() != f {
-                return Err(manipret_core::Error::input(format!(
-                    "forward: rotations are ({f}, {j}, 4) and root_positions ({}, 3) for a skeleton of {} joints",
-                    roots.len(),
-                    skel.len()
-                )));
-            }
-            let mut pos = vec![glam::Vec3::ZERO; f * j];
-            let mut glob = vec![glam::Quat::IDENTITY; f * j];
-            skel.forward_batch(&rots, &roots, &mut pos, &mut glob)?;
-            Ok((flat3(&pos), flat4(&glob)))
-        })?;
-        let pos = PyArray1::from_vec(py, pos).reshape([f, j, 3])?;
-        let glob = PyArray1::from_vec(py, glob).reshape([f, j, 4])?;
+        let (rs, ps) = (rotations.shape(), roots.shape());
+        let (f, j) = (rs[0], rs[1]);
+        if rs[2] != 4 || j != self.inner.len() || ps != [f, 3] {
+            return Err(to_pyerr(
+                py,
+                manipret_core::Error::input(format!(
+                    "forward: rotations are {rs:?} and root_positions {ps:?}; expected \
+                     (F, {}, 4) and (F, 3)",
+                    self.inner.len()
+                )),
+            ));
+        }
+        let rot = contiguous(rotations.as_array());
+        let root = contiguous(roots.as_array());
+        let pos = PyArray3::<f32>::zeros(py, [f, j, 3], false);
+        let glob = PyArray3::<f32>::zeros(py, [f, j, 4], false);
+        {
+            let (mut pw, mut gw) = (pos.readwrite(), glob.readwrite());
+            let (p_out, g_out) = (pw.as_slice_mut()?, gw.as_slice_mut()?);
+            let skel = &self.inner;
+            let (rot, root) = (rot.as_ref(), root.as_ref());
+            run_threads(py, threads, move || {
+                skel.forward_batch_flat(rot, root, p_out, g_out)
+            })?;
+        }
         Ok((pos, glob))
     }
 }

@@ -10,6 +10,7 @@
 mod closest;
 mod mesh;
 mod raycast;
+mod wide;
 
 use std::time::Duration;
 
@@ -44,6 +45,10 @@ pub struct PartGeometry {
     pub(crate) order: Vec<u32>,
     /// Corners of face `order[k]` stored at `3k..3k+3`, in leaf order (cache-friendly leaves).
     pub(crate) tris: Vec<Vec3A>,
+    /// The same BVH collapsed to four children per node, and the leaves' triangles in
+    /// packets of four (what the ray caster traverses).
+    pub(crate) wide: Vec<wide::Node4>,
+    pub(crate) packets: Vec<wide::Tri4>,
 }
 
 impl PartGeometry {
@@ -93,16 +98,19 @@ impl PartGeometry {
                 mesh.faces.len()
             )));
         }
-        let tris = order
+        let tris: Vec<Vec3A> = order
             .iter()
             .flat_map(|&f| mesh.triangle(f as usize).map(Vec3A::from))
             .collect();
+        let (wide, packets) = wide::collapse(&nodes, &tris);
         Ok(PartGeometry {
             name: name.to_string(),
             mesh,
             nodes,
             order,
             tris,
+            wide,
+            packets,
         })
     }
 
@@ -152,13 +160,20 @@ impl SceneGeometry {
             .par_iter()
             .zip(directions.par_iter())
             .with_min_len(256)
-            .map(|(&o, &d)| raycast::cast(self, o, d, max_distance))
+            .map_init(raycast::Stack::new, |st, (&o, &d)| {
+                raycast::cast(self, o, d, max_distance, st)
+            })
             .collect())
     }
 
     /// Closest hit of one ray (for kernels that cast their own rays inside a parallel loop).
     pub fn raycast_one(&self, origin: Vec3, direction: Vec3, max_distance: f32) -> RayHit {
-        raycast::cast(self, origin, direction, max_distance)
+        thread_local! {
+            static STACK: std::cell::RefCell<raycast::Stack> = const {
+                std::cell::RefCell::new(Vec::new())
+            };
+        }
+        STACK.with_borrow_mut(|st| raycast::cast(self, origin, direction, max_distance, st))
     }
 
     /// Closest surface point of every query point over all parts.

@@ -1,8 +1,9 @@
 //! Closest-hit ray casting: padded-box BVH traversal and the watertight ray/triangle test of
 //! Woop, Benthin & Wald, "Watertight Ray/Triangle Intersection", JCGT 2(1), 2013.
 
-use glam::{Vec3, Vec3A};
+use glam::{Vec3, Vec3A, Vec4};
 
+use super::wide::{Node4, Tri4, EMPTY};
 use super::{PartGeometry, SceneGeometry};
 
 /// The first surface a ray meets. `part == -1` (and `t == inf`) on a miss.
@@ -23,15 +24,16 @@ impl RayHit {
     };
 }
 
-/// Per-ray constants of the watertight test: the dominant axis and the shear.
+/// Per-ray constants of the watertight test: the dominant axis and the shear, as scalars and
+/// splat across four lanes (the packet test does exactly the scalar test's operations).
 struct Sheared {
-    o: Vec3A,
     kx: usize,
     ky: usize,
     kz: usize,
-    sx: f32,
-    sy: f32,
-    sz: f32,
+    o4: [Vec4; 3],
+    sx4: Vec4,
+    sy4: Vec4,
+    sz4: Vec4,
 }
 
 impl Sheared {
@@ -50,57 +52,78 @@ impl Sheared {
             std::mem::swap(&mut kx, &mut ky);
         }
         Sheared {
-            o: o.into(),
             kx,
             ky,
             kz,
-            sx: d[kx] / d[kz],
-            sy: d[ky] / d[kz],
-            sz: 1.0 / d[kz],
+            o4: [Vec4::splat(o.x), Vec4::splat(o.y), Vec4::splat(o.z)],
+            sx4: Vec4::splat(d[kx] / d[kz]),
+            sy4: Vec4::splat(d[ky] / d[kz]),
+            sz4: Vec4::splat(1.0 / d[kz]),
         }
     }
 
-    /// `(t, U, V, W, det)` or `None`. U, V, W are the edge functions of BC, CA, AB; a ray
-    /// through an edge gives the same value (up to sign) in both triangles, so it cannot slip.
+    /// The watertight test on the four triangles of `p`: `(t, U, V, W, det)` per lane and
+    /// the lanes that pass (inside all three edges, `det != 0`). U, V, W are the edge
+    /// functions of BC, CA, AB; a ray through an edge gives the same value (up to sign) in
+    /// both triangles, so it cannot slip. Lane for lane the operations of the scalar
+    /// formulation, in the same order: the same bits.
     #[inline]
-    fn intersect(&self, tri: &[Vec3A]) -> Option<(f32, f32, f32, f32, f32)> {
-        // Arrays, not Vec3: indexing a Vec3 by a runtime axis is a branch, an array a load.
-        let (a, b, c) = (
-            (tri[0] - self.o).to_array(),
-            (tri[1] - self.o).to_array(),
-            (tri[2] - self.o).to_array(),
-        );
+    fn intersect4(&self, p: &Tri4) -> ([Vec4; 5], u32) {
         let (kx, ky, kz) = (self.kx, self.ky, self.kz);
-        let ax = a[kx] - self.sx * a[kz];
-        let ay = a[ky] - self.sy * a[kz];
-        let bx = b[kx] - self.sx * b[kz];
-        let by = b[ky] - self.sy * b[kz];
-        let cx = c[kx] - self.sx * c[kz];
-        let cy = c[ky] - self.sy * c[kz];
+        let rel = |c: usize| {
+            [
+                p.v[c][0] - self.o4[0],
+                p.v[c][1] - self.o4[1],
+                p.v[c][2] - self.o4[2],
+            ]
+        };
+        let (a, b, c) = (rel(0), rel(1), rel(2));
+        let ax = a[kx] - self.sx4 * a[kz];
+        let ay = a[ky] - self.sy4 * a[kz];
+        let bx = b[kx] - self.sx4 * b[kz];
+        let by = b[ky] - self.sy4 * b[kz];
+        let cx = c[kx] - self.sx4 * c[kz];
+        let cy = c[ky] - self.sy4 * c[kz];
         let mut u = cx * by - cy * bx;
         let mut v = ax * cy - ay * cx;
         let mut w = bx * ay - by * ax;
-        // Exactly on an edge in single precision: decide in double, as the paper does.
-        if u == 0.0 || v == 0.0 || w == 0.0 {
-            let (ax, ay, bx, by, cx, cy) = (
-                ax as f64, ay as f64, bx as f64, by as f64, cx as f64, cy as f64,
+        let zero = Vec4::ZERO;
+        let on_edge = (u.cmpeq(zero) | v.cmpeq(zero) | w.cmpeq(zero)).bitmask();
+        if on_edge != 0 {
+            // Exactly on an edge in single precision: decide in double, as the paper does.
+            let (mut uu, mut vv, mut ww) = (u.to_array(), v.to_array(), w.to_array());
+            let [ax, ay, bx, by, cx, cy] = [ax, ay, bx, by, cx, cy].map(|x| x.to_array());
+            for l in (0..4).filter(|l| on_edge & (1 << l) != 0) {
+                let (ax, ay, bx, by, cx, cy) = (
+                    ax[l] as f64,
+                    ay[l] as f64,
+                    bx[l] as f64,
+                    by[l] as f64,
+                    cx[l] as f64,
+                    cy[l] as f64,
+                );
+                uu[l] = (cx * by - cy * bx) as f32;
+                vv[l] = (ax * cy - ay * cx) as f32;
+                ww[l] = (bx * ay - by * ax) as f32;
+            }
+            (u, v, w) = (
+                Vec4::from_array(uu),
+                Vec4::from_array(vv),
+                Vec4::from_array(ww),
             );
-            u = (cx * by - cy * bx) as f32;
-            v = (ax * cy - ay * cx) as f32;
-            w = (bx * ay - by * ax) as f32;
         }
-        if (u < 0.0 || v < 0.0 || w < 0.0) && (u > 0.0 || v > 0.0 || w > 0.0) {
-            return None;
-        }
+        let neg = u.cmplt(zero) | v.cmplt(zero) | w.cmplt(zero);
+        let pos = u.cmpgt(zero) | v.cmpgt(zero) | w.cmpgt(zero);
         let det = u + v + w;
-        if det == 0.0 {
-            return None;
+        let pass = !(neg & pos).bitmask() & !det.cmpeq(zero).bitmask() & 0xf;
+        if pass == 0 {
+            return ([zero; 5], 0);
         }
-        let az = self.sz * a[kz];
-        let bz = self.sz * b[kz];
-        let cz = self.sz * c[kz];
+        let az = self.sz4 * a[kz];
+        let bz = self.sz4 * b[kz];
+        let cz = self.sz4 * c[kz];
         let t = (u * az + v * bz + w * cz) / det;
-        Some((t, u, v, w, det))
+        ([t, u, v, w, det], pass)
     }
 }
 
@@ -118,68 +141,136 @@ fn slab(min: Vec3A, max: Vec3A, o: Vec3A, inv: Vec3A, tmax: f32) -> Option<f32> 
     (near <= far.min(tmax)).then_some(near)
 }
 
-/// Closest hit in one part with `t <= best.t` (ties keep the lower triangle index).
-fn cast_part(g: &PartGeometry, pi: i32, s: &Sheared, o: Vec3A, inv: Vec3A, best: &mut RayHit) {
-    let mut stack: [u32; 128] = [0; 128];
-    let mut sp = 0usize;
-    if slab(g.nodes[0].min, g.nodes[0].max, o, inv, best.t).is_none() {
-        return;
-    }
-    stack[sp] = 0;
-    sp += 1;
-    while sp > 0 {
-        sp -= 1;
-        let node = g.nodes[stack[sp] as usize];
-        if node.count > 0 {
-            for k in node.first..node.first + node.count {
-                let k = k as usize;
-                let Some((t, u, v, w, det)) = s.intersect(&g.tris[3 * k..3 * k + 3]) else {
-                    continue;
-                };
-                let face = g.order[k] as i32;
-                let better = t < best.t || (t == best.t && best.part == pi && face < best.triangle);
-                if t >= 0.0 && better {
-                    let tri = &g.tris[3 * k..3 * k + 3];
-                    let inv_det = 1.0 / det;
-                    best.t = t;
-                    best.part = pi;
-                    best.triangle = face;
-                    // Barycentric point: on the triangle's plane, unlike o + t·d.
-                    best.point =
-                        ((u * inv_det) * tri[0] + (v * inv_det) * tri[1] + (w * inv_det) * tri[2])
-                            .into();
-                }
+/// The slab test of one ray against the four boxes of `n`: entry distances and the lanes
+/// hit within `tmax`. Per lane the same arithmetic as [`slab`] (conservative the same way).
+#[inline]
+fn slab4(n: &Node4, o: &[Vec4; 3], inv: &[Vec4; 3], tmax: f32) -> (Vec4, u32) {
+    let t1x = (n.lo[0] - o[0]) * inv[0];
+    let t2x = (n.hi[0] - o[0]) * inv[0];
+    let t1y = (n.lo[1] - o[1]) * inv[1];
+    let t2y = (n.hi[1] - o[1]) * inv[1];
+    let t1z = (n.lo[2] - o[2]) * inv[2];
+    let t2z = (n.hi[2] - o[2]) * inv[2];
+    let near = t1x
+        .min(t2x)
+        .max(t1y.min(t2y))
+        .max(t1z.min(t2z))
+        .max(Vec4::ZERO);
+    let far = t1x.max(t2x).min(t1y.max(t2y)).min(t1z.max(t2z)) * SLAB_GROW;
+    let hit = near.cmple(far.min(Vec4::splat(tmax))).bitmask();
+    (near, hit)
+}
+
+/// A stack entry: a wide node, or a leaf's packets (`LEAF` bit, first packet, count), with
+/// the entry distance of its box.
+const LEAF: u32 = 1 << 31;
+
+/// A traversal stack: (entry, packet count, entry distance). Reused across rays.
+pub(crate) type Stack = Vec<(u32, u32, f32)>;
+
+/// Closest hit in one part with `t <= best.t`, its root box already hit; ties keep the lower
+/// (part, triangle).
+fn cast_part(g: &PartGeometry, pi: i32, s: &Sheared, r: &Ray4, best: &mut RayHit, st: &mut Stack) {
+    st.clear();
+    st.push((0, 0, 0.0));
+    while let Some((entry, count, near)) = st.pop() {
+        if near > best.t {
+            continue;
+        }
+        if entry & LEAF != 0 {
+            let first = (entry & !LEAF) as usize;
+            for p in &g.packets[first..first + count as usize] {
+                leaf_hits(g, pi, s, p, best);
             }
             continue;
         }
-        let (l, r) = (node.first as usize, node.first as usize + 1);
-        let tl = slab(g.nodes[l].min, g.nodes[l].max, o, inv, best.t);
-        let tr = slab(g.nodes[r].min, g.nodes[r].max, o, inv, best.t);
-        // Push the far child first so that the near one is popped next.
-        let mut push = |i: usize| {
-            if sp < stack.len() {
-                stack[sp] = i as u32;
-                sp += 1;
+        let node = &g.wide[entry as usize];
+        let (nears, mut hit) = slab4(node, &r.o, &r.inv, best.t);
+        let nears = nears.to_array();
+        // Hit children sorted far to near, so that the nearest is popped next.
+        let mut order = [(0.0f32, 0usize); 4];
+        let mut k = 0;
+        while hit != 0 {
+            let lane = hit.trailing_zeros() as usize;
+            hit &= hit - 1;
+            if node.count[lane] == EMPTY {
+                continue;
             }
-        };
-        match (tl, tr) {
-            (Some(a), Some(b)) => {
-                if a <= b {
-                    push(r);
-                    push(l);
-                } else {
-                    push(l);
-                    push(r);
-                }
+            let mut i = k;
+            while i > 0 && order[i - 1].0 < nears[lane] {
+                order[i] = order[i - 1];
+                i -= 1;
             }
-            (Some(_), None) => push(l),
-            (None, Some(_)) => push(r),
-            (None, None) => {}
+            order[i] = (nears[lane], lane);
+            k += 1;
+        }
+        for &(t, lane) in &order[..k] {
+            let c = node.count[lane];
+            st.push(if c == 0 {
+                (node.child[lane], 0, t)
+            } else {
+                (node.child[lane] | LEAF, c, t)
+            });
         }
     }
 }
 
-pub(super) fn cast(scene: &SceneGeometry, o: Vec3, d: Vec3, max_distance: f32) -> RayHit {
+/// A ray's origin and inverse direction splat across four lanes.
+struct Ray4 {
+    o: [Vec4; 3],
+    inv: [Vec4; 3],
+}
+
+/// Folds the hits of one packet into `best`, lane by lane in slot order.
+#[inline]
+fn leaf_hits(g: &PartGeometry, pi: i32, s: &Sheared, p: &Tri4, best: &mut RayHit) {
+    let ([t, u, v, w, det], mut pass) = s.intersect4(p);
+    if pass == 0 {
+        return;
+    }
+    let (t, u, v, w, det) = (
+        t.to_array(),
+        u.to_array(),
+        v.to_array(),
+        w.to_array(),
+        det.to_array(),
+    );
+    while pass != 0 {
+        let l = pass.trailing_zeros() as usize;
+        pass &= pass - 1;
+        let k = p.slot[l];
+        if k == EMPTY {
+            continue;
+        }
+        let k = k as usize;
+        let face = g.order[k] as i32;
+        let t = t[l];
+        let better = t < best.t
+            || (t == best.t && (pi < best.part || (pi == best.part && face < best.triangle)));
+        if t >= 0.0 && better {
+            let tri = &g.tris[3 * k..3 * k + 3];
+            let inv_det = 1.0 / det[l];
+            best.t = t;
+            best.part = pi;
+            best.triangle = face;
+            // Barycentric point: on the triangle's plane, unlike o + t·d.
+            best.point =
+                ((u[l] * inv_det) * tri[0] + (v[l] * inv_det) * tri[1] + (w[l] * inv_det) * tri[2])
+                    .into();
+        }
+    }
+}
+
+/// Closest hit of one ray over all parts. Parts are visited nearest root box first and
+/// skipped once their box lies beyond the best hit; the result is the smallest
+/// (t, part, triangle), whatever the visiting order.
+pub(super) fn cast(
+    scene: &SceneGeometry,
+    o: Vec3,
+    d: Vec3,
+    max_distance: f32,
+    st: &mut Stack,
+) -> RayHit {
     let len = d.length();
     if !(o.is_finite() && d.is_finite()) || len == 0.0 || !len.is_finite() {
         return RayHit::MISS;
@@ -188,10 +279,36 @@ pub(super) fn cast(scene: &SceneGeometry, o: Vec3, d: Vec3, max_distance: f32) -
     let s = Sheared::new(o, d);
     let inv = Vec3A::from(d).recip();
     let o = Vec3A::from(o);
+    let r = Ray4 {
+        o: [Vec4::splat(o.x), Vec4::splat(o.y), Vec4::splat(o.z)],
+        inv: [Vec4::splat(inv.x), Vec4::splat(inv.y), Vec4::splat(inv.z)],
+    };
     let mut best = RayHit::MISS;
     best.t = max_distance;
+    // Root boxes hit, sorted by entry distance (few parts: insertion into a small array).
+    let mut roots = [(0.0f32, 0usize); 16];
+    let mut k = 0;
     for (pi, g) in scene.parts.iter().enumerate() {
-        cast_part(g, pi as i32, &s, o, inv, &mut best);
+        let Some(near) = slab(g.nodes[0].min, g.nodes[0].max, o, inv, best.t) else {
+            continue;
+        };
+        if k == roots.len() {
+            // Many parts: no sorting, visit the rest in index order.
+            cast_part(g, pi as i32, &s, &r, &mut best, st);
+            continue;
+        }
+        let mut i = k;
+        while i > 0 && roots[i - 1].0 > near {
+            roots[i] = roots[i - 1];
+            i -= 1;
+        }
+        roots[i] = (near, pi);
+        k += 1;
+    }
+    for &(near, pi) in &roots[..k] {
+        if near <= best.t {
+            cast_part(&scene.parts[pi], pi as i32, &s, &r, &mut best, st);
+        }
     }
     if best.part < 0 {
         RayHit::MISS
