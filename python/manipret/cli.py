@@ -1,6 +1,6 @@
 """The ``manipret`` command line.
 
-Commands: ``demo``, ``retarget``, ``synth``, ``dataset``, ``train``. ``manipret CMD --help``
+Commands: ``demo``, ``retarget``, ``synth``, ``dataset``, ``train``, ``bench``. ``manipret CMD --help``
 tells each one's options. Exit codes: 0 success, 1 the work failed (bad file, failed
 computation), 2 bad usage. Errors are one line that says what to fix. Every output file is
 written atomically (a temporary file, then a rename): a failure never leaves half a file.
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -455,7 +456,23 @@ def _parser() -> argparse.ArgumentParser:
         "--data", help="train the classifier on your captures: a manifest JSON (see README)"
     )
     t.set_defaults(run=_cmd_train)
+
+    b = sub.add_parser("bench", help="print the headline performance table (under two minutes)")
+    b.add_argument("--quick", action="store_true", help="smaller inputs (a smoke test)")
+    b.set_defaults(run=_cmd_bench)
     return p
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from manipret.report.bench import format_table, run_bench
+
+    t0 = time.perf_counter()
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"manipret bench: {os.cpu_count()} CPUs, load average {load}")
+    rows = run_bench(quick=args.quick, progress=lambda m: print(m, file=sys.stderr))
+    print(format_table(rows))
+    print(f"({time.perf_counter() - t0:.0f} s; how each row is measured: manipret.report.bench)")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
