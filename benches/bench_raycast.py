@@ -1,7 +1,10 @@
 """Rays per second on the bundled office scene (desk + chair + floor, 12.8k triangles): the Rust
-core, the NumPy reference and trimesh (embreex when installed, and always trimesh's pure-Python
-ray_triangle). Each contender is first checked against the NumPy reference (the core) or the
-core (trimesh) on the same rays; only then is it timed. Figures are medians over the rounds.
+core at 1 and 2 threads, the NumPy reference, embreex called directly (one thread; not through
+trimesh's wrapper) and trimesh's pure-Python ray_triangle. Each contender is first checked
+against the NumPy reference (the core) or the core (the peers) on the same rays; only then is
+it timed. Figures are medians over the rounds; single-threaded contenders are timed in process
+CPU time (robust on a shared machine), the 2-thread core in wall time. A peer that is not
+installed is named in the table. ``manipret bench`` prints the headline figures.
 
     python -m pytest benches/bench_raycast.py -s            # figures
     python -m pytest benches/bench_raycast.py --benchmark-disable   # CI: correctness only
@@ -16,13 +19,16 @@ import numpy as np
 import pytest
 import trimesh
 from manipret import twins
+from manipret.report.bench import _Embree
 
 N_CORE = 200_000
 N_REF = 300  # brute force: every ray against every triangle
 N_TRIMESH_PY = 300  # trimesh's own ray_triangle is slow too
-CORE = "manipret core (Rust, obvhs BVH2)"
+CORE = "manipret core, 1 thread"
+CORE2 = "manipret core, 2 threads (wall)"
 #: label -> (rays per call, median seconds per call, rounds)
 RESULTS: dict[str, tuple[int, float, int]] = {}
+ABSENT: list[str] = []
 
 
 @pytest.fixture(scope="module")
@@ -40,13 +46,13 @@ def setup():
     return scene, o, d, merged, offsets
 
 
-def _timed(benchmark, fn, n_rays: int, label: str, rounds: int) -> None:
+def _timed(benchmark, fn, n_rays: int, label: str, rounds: int, clock=time.process_time) -> None:
     times: list[float] = []
 
     def run():
-        t = time.perf_counter()
+        t = clock()
         out = fn()
-        times.append(time.perf_counter() - t)
+        times.append(clock() - t)
         return out
 
     benchmark.pedantic(run, rounds=rounds, iterations=1)
@@ -82,7 +88,16 @@ def test_core(benchmark, setup):
     np.testing.assert_allclose(core.distance[core.hit], ref.distance[ref.hit], atol=2e-5)
     hits = scene.raycast(o, d)
     assert 0.3 < hits.hit.mean() < 0.99
-    _timed(benchmark, lambda: scene.raycast(o, d), N_CORE, CORE, 7)
+    one = scene.core.raycast(o, d, np.inf, threads=1)
+    two = scene.core.raycast(o, d, np.inf, threads=2)
+    assert all(np.array_equal(a, b, equal_nan=True) for a, b in zip(one, two, strict=True))
+    _timed(benchmark, lambda: scene.core.raycast(o, d, np.inf, threads=1), N_CORE, CORE, 7)
+
+
+def test_core_two_threads(benchmark, setup):
+    scene, o, d, *_ = setup
+    fn = lambda: scene.core.raycast(o, d, np.inf, threads=2)  # noqa: E731
+    _timed(benchmark, fn, N_CORE, CORE2, 7, time.perf_counter)
 
 
 def test_reference(benchmark, setup):
@@ -95,19 +110,18 @@ def test_reference(benchmark, setup):
     _timed(benchmark, lambda: twins.raycast(scene, o, d), N_REF, "NumPy reference (brute force)", 3)
 
 
-def test_trimesh(benchmark, setup):
-    scene, o, d, merged, offsets = setup
+def test_embreex(benchmark, setup):
+    """embreex's own API (rtcore_scene.run), one geometry per part, one thread."""
+    scene, o, d, *_ = setup
     try:
-        from trimesh.ray.ray_pyembree import RayMeshIntersector
-
-        label, n = "trimesh + embreex", N_CORE
+        peer = _Embree(scene)
     except ImportError:
-        pytest.skip("embreex is not installed (pip install embreex); see test_trimesh_python")
-    intersector = RayMeshIntersector(merged)
-    o, d = o[:n], d[:n]
+        ABSENT.append("embreex (pip install embreex)")
+        pytest.skip("embreex is not installed (pip install embreex)")
     core = scene.raycast(o, d)
-    _check_against_core(core, *_trimesh_hits(intersector, o, d, offsets, len(scene.parts)), 1e-4)
-    _timed(benchmark, lambda: intersector.intersects_id(o, d, multiple_hits=False), n, label, 7)
+    part, dist = peer.hits(o, d, np.inf)
+    _check_against_core(core, part, dist, 1e-4)
+    _timed(benchmark, lambda: peer.cast(o, d, np.inf), N_CORE, "embreex, 1 thread", 7)
 
 
 def test_trimesh_python(benchmark, setup):
@@ -141,5 +155,5 @@ def test_print_table(setup, capsys):
         for label, (n, t, rounds) in RESULTS.items():
             rate = n / t
             print(f"  {label:<36} {n:>8} {rounds:>6} {rate:>14,.0f}   {core / rate:>8,.1f}x")
-        if "trimesh + embreex" not in RESULTS:
-            print("  (trimesh + embreex: not installed)")
+        for name in ABSENT:
+            print(f"  {name}: not installed, not measured")
