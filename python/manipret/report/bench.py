@@ -18,7 +18,9 @@ Rows (each contender is checked against the core on the same input before it is 
 Timing: medians over rounds, the contenders of a row interleaved round by round. Rows at one
 thread report **process CPU time** (for single-threaded work it is the work done, even on a
 busy machine); the 1 → 2 thread rows report **wall time**, the only measure of scaling, and
-the load average is printed with them. Peers that are not installed are named as absent.
+the load average is printed with them. On a shared machine wall-time scaling says little, so
+the FK row also gives the serial share of the call's CPU time (the calling thread's CPU over
+the process's) and the Amdahl bound it implies. Peers that are not installed are named.
 """
 
 from __future__ import annotations
@@ -267,13 +269,28 @@ def fk_table(quick: bool = False) -> list[Row]:
         time.perf_counter,
     )
     how = f"wall time, median of {rounds}, {len(sk)} joints"
+    serial = _serial_share(lambda: core.forward(rot, root, threads=2), rounds)
+    how2 = (
+        f"{how}; serial {100 * serial:.1f} % of CPU: bound {1 / (serial + (1 - serial) / 2):.2f}x"
+    )
     twin = f"NumPy twin {_rate(n_twin, med['twin'], 1e3, 'k poses/s')}"
     return [
         Row(f"FK, {n // 1000}k poses, 1 thread", _rate(n, med["1"], 1e3, "k poses/s"), twin,
             f"{n / med['1'] / (n_twin / med['twin']):,.0f}x", how),
         Row(f"FK, {n // 1000}k poses, 2 threads", _rate(n, med["2"], 1e3, "k poses/s"),
-            "core at 1 thread", f"{med['1'] / med['2']:.2f}x", how),
+            "core at 1 thread", f"{med['1'] / med['2']:.2f}x", how2),
     ]  # fmt: skip
+
+
+def _serial_share(fn: Callable[[], Any], rounds: int) -> float:
+    """The share of a call's CPU time spent in the calling thread (its serial part: the
+    rayon workers do the rest), median over rounds; independent of the machine's load."""
+    shares = []
+    for _ in range(rounds):
+        t, p = time.thread_time(), time.process_time()
+        fn()
+        shares.append((time.thread_time() - t) / max(time.process_time() - p, 1e-9))
+    return float(np.median(shares))
 
 
 def _ik_problems(n: int, seed: int):

@@ -64,8 +64,12 @@ impl PySkeleton {
         }
         let rot = contiguous(rotations.as_array());
         let root = contiguous(roots.as_array());
-        let pos = PyArray3::<f32>::zeros(py, [f, j, 3], false);
-        let glob = PyArray3::<f32>::zeros(py, [f, j, 4], false);
+        // Uninitialised (no serial memset of the outputs in this thread): the kernel writes
+        // every element, and on an error the arrays are dropped unread.
+        // SAFETY: f32 has no invalid bit patterns and nothing reads the arrays before the
+        // kernel has filled them.
+        let pos = unsafe { PyArray3::<f32>::new(py, [f, j, 3], false) };
+        let glob = unsafe { PyArray3::<f32>::new(py, [f, j, 4], false) };
         {
             let (mut pw, mut gw) = (pos.readwrite(), glob.readwrite());
             let (p_out, g_out) = (pw.as_slice_mut()?, gw.as_slice_mut()?);
