@@ -173,44 +173,53 @@ pub(crate) type Stack = Vec<(u32, u32, f32)>;
 fn cast_part(g: &PartGeometry, pi: i32, s: &Sheared, r: &Ray4, best: &mut RayHit, st: &mut Stack) {
     st.clear();
     st.push((0, 0, 0.0));
-    while let Some((entry, count, near)) = st.pop() {
+    'pop: while let Some((mut entry, mut count, near)) = st.pop() {
         if near > best.t {
             continue;
         }
-        if entry & LEAF != 0 {
-            let first = (entry & !LEAF) as usize;
-            for p in &g.packets[first..first + count as usize] {
-                leaf_hits(g, pi, s, p, best);
+        // Descend into the nearest child hit without a round trip through the stack.
+        loop {
+            if entry & LEAF != 0 {
+                let first = (entry & !LEAF) as usize;
+                for p in &g.packets[first..first + count as usize] {
+                    leaf_hits(g, pi, s, p, best);
+                }
+                continue 'pop;
             }
-            continue;
-        }
-        let node = &g.wide[entry as usize];
-        let (nears, mut hit) = slab4(node, &r.o, &r.inv, best.t);
-        let nears = nears.to_array();
-        // Hit children sorted far to near, so that the nearest is popped next.
-        let mut order = [(0.0f32, 0usize); 4];
-        let mut k = 0;
-        while hit != 0 {
-            let lane = hit.trailing_zeros() as usize;
-            hit &= hit - 1;
-            if node.count[lane] == EMPTY {
+            let node = &g.wide[entry as usize];
+            let (nears, hit) = slab4(node, &r.o, &r.inv, best.t);
+            let mut hit = hit & node.valid;
+            if hit == 0 {
+                continue 'pop;
+            }
+            let take = |lane: usize| match node.count[lane] {
+                0 => (node.child[lane], 0),
+                c => (node.child[lane] | LEAF, c),
+            };
+            if hit & (hit - 1) == 0 {
+                (entry, count) = take(hit.trailing_zeros() as usize);
                 continue;
             }
-            let mut i = k;
-            while i > 0 && order[i - 1].0 < nears[lane] {
-                order[i] = order[i - 1];
-                i -= 1;
+            let nears = nears.to_array();
+            // Hit children sorted far to near: all but the nearest go on the stack.
+            let mut order = [(0.0f32, 0usize); 4];
+            let mut k = 0;
+            while hit != 0 {
+                let lane = hit.trailing_zeros() as usize;
+                hit &= hit - 1;
+                let mut i = k;
+                while i > 0 && order[i - 1].0 < nears[lane] {
+                    order[i] = order[i - 1];
+                    i -= 1;
+                }
+                order[i] = (nears[lane], lane);
+                k += 1;
             }
-            order[i] = (nears[lane], lane);
-            k += 1;
-        }
-        for &(t, lane) in &order[..k] {
-            let c = node.count[lane];
-            st.push(if c == 0 {
-                (node.child[lane], 0, t)
-            } else {
-                (node.child[lane] | LEAF, c, t)
-            });
+            for &(t, lane) in &order[..k - 1] {
+                let (e, c) = take(lane);
+                st.push((e, c, t));
+            }
+            (entry, count) = take(order[k - 1].1);
         }
     }
 }

@@ -23,6 +23,8 @@ pub(crate) struct Node4 {
     pub hi: [Vec4; 3],
     pub child: [u32; 4],
     pub count: [u32; 4],
+    /// Bit per lane in use (the others have `count == EMPTY`).
+    pub valid: u32,
 }
 
 /// Four triangles: `v[corner][axis]`, lane = triangle; `slot[lane]` is the triangle's leaf
@@ -75,6 +77,7 @@ fn build(nodes: &[Node], tris: &[Vec3A], n: usize, out: &mut Vec<Node4>, packets
         hi: [Vec4::splat(f32::NEG_INFINITY); 3],
         child: [0; 4],
         count: [EMPTY; 4],
+        valid: 0,
     });
     let (mut lo, mut hi) = ([[f32::INFINITY; 4]; 3], [[f32::NEG_INFINITY; 4]; 3]);
     let (mut child, mut count) = ([0u32; 4], [EMPTY; 4]);
@@ -98,6 +101,7 @@ fn build(nodes: &[Node], tris: &[Vec3A], n: usize, out: &mut Vec<Node4>, packets
         hi: hi.map(Vec4::from_array),
         child,
         count,
+        valid: (1 << kids.len()) - 1,
     };
 }
 
