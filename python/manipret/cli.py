@@ -1,6 +1,7 @@
 """The ``manipret`` command line.
 
-Commands: ``demo``, ``retarget``, ``eval``, ``synth``, ``dataset``, ``train``, ``batch``.
+Commands: ``demo``, ``retarget``, ``eval``, ``synth``, ``dataset``, ``train``, ``batch``,
+``bench``.
 ``manipret CMD --help`` tells each one's options. Exit codes: 0 success, 1 the work failed (bad
 file, failed computation), 2 bad usage (checked before any work starts: option values, output
 folders, scene names), 3 (:data:`EXIT_GOALS_FAILED`) the outputs are written but a quality goal
@@ -14,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -522,7 +524,23 @@ def _parser() -> argparse.ArgumentParser:
     )
     models(b)
     b.set_defaults(run=_cmd_batch)
+
+    k = sub.add_parser("bench", help="print the headline performance table (under two minutes)")
+    k.add_argument("--quick", action="store_true", help="smaller inputs (a smoke test)")
+    k.set_defaults(run=_cmd_bench)
     return p
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from manipret.report.bench import format_table, run_bench
+
+    t0 = time.perf_counter()
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    print(f"manipret bench: {os.cpu_count()} CPUs, load average {load}")
+    rows = run_bench(quick=args.quick, progress=lambda m: print(m, file=sys.stderr))
+    print(format_table(rows))
+    print(f"({time.perf_counter() - t0:.0f} s; how each row is measured: manipret.report.bench)")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
