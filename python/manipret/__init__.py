@@ -6,7 +6,7 @@ Conventions: Y up, metres, radians, quaternions xyzw (see :mod:`manipret.body.ro
 
 from __future__ import annotations
 
-from manipret import synth, twins
+from manipret import batch, synth, twins
 from manipret._core import __version__ as _core_version
 from manipret.body.motion import Motion
 from manipret.body.skeleton import Skeleton
@@ -42,6 +42,7 @@ assert _core_version == __version__, "manipret._core and the Python package are 
 
 __all__ = [
     "__version__",
+    "batch",
     "synth",
     "twins",
     "ManipretError",

@@ -171,6 +171,49 @@ def test_cluster_run_with_a_killed_worker_is_complete_and_identical(serial, libr
     assert all(sum(k.startswith("scene:") for k in counts) == 2 for counts in used)
 
 
+def test_a_clip_whose_worker_always_dies_is_reported_and_the_rest_go_on(serial, library, tmp_path):
+    import dask
+    from distributed import Client, LocalCluster
+
+    jobs = [
+        j for j in batch.jobs_from_dir(library, OFFICE, DRAFTING) if j.name in ("c0", "c1", "c3")
+    ]
+    victims: list[str] = []
+    with (
+        dask.config.set({"distributed.scheduler.allowed-failures": 0}),  # no second try
+        LocalCluster(
+            n_workers=2,
+            threads_per_worker=1,
+            processes=True,
+            host="127.0.0.1",
+            dashboard_address="127.0.0.1:0",
+            env=batch.runner.thread_env(1),
+        ) as cluster,  # fmt: skip
+        Client(cluster) as client,
+    ):
+        pids = _pids(client)
+
+        def kill_one(rec: dict) -> None:
+            for addr, keys in client.processing().items():
+                if not victims and keys and addr in pids:
+                    victims.extend(str(k) for k in keys)
+                    os.kill(pids[addr], signal.SIGKILL)
+
+        res = batch.run(jobs, tmp_path, client=client, window=2, progress=False, on_result=kill_one)
+    assert victims
+    failed = res.failed
+    assert len(failed) == 1 and "KilledWorker" in res.records[failed[0]]["error"]
+    assert res.records[failed[0]]["input_hash"][:12] in victims[0]
+    assert sorted(n for n in res.records if n not in failed) == sorted(
+        set(("c0", "c1", "c3")) - set(failed)
+    )
+    assert res.summary["errors"] == [{"clip": failed[0], "error": res.records[failed[0]]["error"]}]
+    again = batch.run(jobs, tmp_path, workers=0, progress=False)  # the rerun redoes it
+    assert again.ran == failed and not again.failed
+    for n in ("c0", "c1", "c3"):
+        assert (tmp_path / f"{n}.bvh").read_bytes() == (serial.out / f"{n}.bvh").read_bytes()
+
+
 def _journal_done(out: Path) -> int:
     try:
         lines = (out / JOURNAL).read_text().splitlines()

@@ -226,6 +226,15 @@ def _dashboard(client: Any) -> str | None:
         return None
 
 
+def _bokeh_hint(cluster: Any) -> str:
+    """A note when the local dashboard cannot show its pages (Dask needs bokeh for them)."""
+    import importlib.util
+
+    if cluster is None or importlib.util.find_spec("bokeh") is not None:
+        return ""
+    return " (its pages need bokeh: pip install 'bokeh>=3.1')"
+
+
 def _client(scheduler: str | None, workers: int, threads: int) -> tuple[Any, Any]:
     try:
         from distributed import Client, LocalCluster
@@ -318,6 +327,32 @@ def _identity(x: Any) -> Any:
     return x
 
 
+def _on_dask(
+    where: tuple[Any, str | None, int, int],
+    plan: _Plan,
+    models: tuple[ModelPayload, ModelPayload],
+    opts: dict[str, Any],
+    handle: Handler,
+    window: int | None,
+    progress: bool,
+) -> tuple[str | None, int]:
+    """Run the plan on the caller's client, a scheduler's cluster or a new local cluster
+    (``where`` = client, scheduler, workers, threads); returns (dashboard, workers)."""
+    client, scheduler, n_workers, threads = where
+    own, cluster = (client, None) if client is not None else _client(scheduler, n_workers, threads)
+    try:
+        dashboard = _dashboard(own)
+        if progress and dashboard:
+            print(f"dask dashboard: {dashboard}{_bokeh_hint(cluster)}", file=sys.stderr)
+        _submit_all(own, plan, models, opts, handle, window)
+        return dashboard, len(own.nthreads())
+    finally:
+        if client is None:
+            own.close()
+            if cluster is not None:
+                cluster.close()
+
+
 def run(
     clips: str | os.PathLike[str] | Sequence[ClipJob],
     out: str | os.PathLike[str],
@@ -396,22 +431,8 @@ def run(
         for f in plan.failures:
             handle(f)
         if plan.specs and (client is not None or scheduler or n_workers > 0):
-            own_client, cluster = (
-                (client, None)
-                if client is not None
-                else _client(scheduler, n_workers, threads_per_worker)
-            )
-            try:
-                dashboard = _dashboard(own_client)
-                if progress and dashboard:
-                    print(f"dask dashboard: {dashboard}", file=sys.stderr)
-                _submit_all(own_client, plan, models, opts, handle, window)
-                n_workers = len(own_client.nthreads())
-            finally:
-                if client is None:
-                    own_client.close()
-                    if cluster is not None:
-                        cluster.close()
+            where = (client, scheduler, n_workers, threads_per_worker)
+            dashboard, n_workers = _on_dask(where, plan, models, opts, handle, window, progress)
         elif plan.specs:
             _serial(plan, models, opts, handle)
         records = {j.name: state.records[j.name] for j in jobs if j.name in state.records}

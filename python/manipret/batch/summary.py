@@ -100,7 +100,7 @@ def table(summary: dict[str, Any], *, max_listed: int = 20) -> str:
     run = summary.get("run", {})
     head = f"clips: {summary['clips']}, done: {summary['done']}, failed: {summary['failed']}"
     if "skipped" in run:
-        head += f" (this run: {run.get('ran', 0)} retargeted, {run['skipped']} already done)"
+        head += f" (this run: {run.get('ran', 0)} run, {run['skipped']} already done)"
     out = [head, *rows]
     gf = summary["goals_failed"]
     out.append(f"clips with failed goals: {len(gf)}" + (":" if gf else ""))
