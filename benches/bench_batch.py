@@ -13,8 +13,11 @@ on two cores are compared fairly with one:
   round also builds each worker's scene/model/correspondence cache, as any batch does once.
 
 Rounds interleave the three, and the figures are medians over rounds: clips/s (wall clock) and
-CPU seconds per clip (the worker processes' and this process's, or the loop's own), which
-shows what parallel work costs when other load on the machine makes wall-clock ratios noisy. Every output of every
+CPU seconds per clip, of the worker processes (or of the loop's process) and of this process
+(the client, with the local cluster's scheduler). The CPU figures show what the parallel work
+costs when other load makes wall-clock ratios meaningless — e.g. on a Linux machine shared with
+other login sessions, where the scheduler's autogroups give each session an equal share of the
+cores however many processes it runs. Every output of every
 round is checked to be byte-identical to the serial loop's. The goal (issue 14) is 2 workers
 ≥ 1.8× one on 2 cores; the bench prints the ratio and does not assert it (the machine is
 shared, timings are noisy).
@@ -82,9 +85,10 @@ def _cpu_seconds() -> float:
     return time.process_time()
 
 
-def _cluster_cpu(client) -> float:
-    """CPU seconds used so far by this process and every worker process of ``client``."""
-    return time.process_time() + sum(client.run(_cpu_seconds).values())
+def _cluster_cpu(client) -> tuple[float, float]:
+    """CPU seconds used so far by the worker processes of ``client`` (summed) and by this
+    process (the client, and the local cluster's scheduler)."""
+    return sum(client.run(_cpu_seconds).values()), time.process_time()
 
 
 def _warm(client) -> None:
@@ -130,7 +134,8 @@ def test_batch_throughput(request, benchmark, tmp_path, capsys):
         t = time.perf_counter()
     names = ["serial loop", "batch, 1 worker", "batch, 2 workers"]
     rates: dict[str, list[float]] = {n: [] for n in names}
-    cpu: dict[str, list[float]] = {n: [] for n in names}
+    cpu: dict[str, list[float]] = {n: [] for n in names}  # workers' (or the loop's) CPU s/clip
+    client_cpu: dict[str, list[float]] = {n: [0.0] for n in names}  # client + scheduler
     k = iter(range(1000))
 
     def one_round() -> None:
@@ -143,7 +148,9 @@ def test_batch_throughput(request, benchmark, tmp_path, capsys):
             out, client = tmp_path / f"batch{n}_{r}", clusters[n][1]
             c0 = _cluster_cpu(client)
             res = batch.run(lib, out, source=OFFICE, target=DRAFTING, client=client, progress=False)
-            cpu[names[n]].append((_cluster_cpu(client) - c0) / n_clips)
+            c1 = _cluster_cpu(client)
+            cpu[names[n]].append((c1[0] - c0[0]) / n_clips)
+            client_cpu[names[n]].append((c1[1] - c0[1]) / n_clips)
             assert len(res.ran) == n_clips and not res.failed and not res.skipped
             rates[names[n]].append(n_clips / res.seconds)
             _same(out, ref, clips)
@@ -156,13 +163,15 @@ def test_batch_throughput(request, benchmark, tmp_path, capsys):
             cluster.close()
     med = {name: float(np.median(v)) for name, v in rates.items()}
     med_cpu = {name: float(np.median(v)) for name, v in cpu.items()}
+    med_client = {name: float(np.median(v[1:] or v)) for name, v in client_cpu.items()}
     with capsys.disabled():
         print(f"\nbatch throughput: {n_clips} clips × {frames} frames (office → drafting), "
               f"median of {len(rates['serial loop'])} round(s), 1 thread per process")  # fmt: skip
         for name, v in med.items():
             each = ", ".join(f"{x:.3f}" for x in rates[name])
             print(
-                f"  {name:<17} {v:7.3f} clips/s {med_cpu[name]:6.2f} CPU s/clip  (rounds: {each} clips/s)"
+                f"  {name:<17} {v:7.3f} clips/s, CPU s/clip: {med_cpu[name]:5.2f} worker + "
+                f"{med_client[name]:4.2f} client  (rounds: {each} clips/s)"
             )
         print(f"  2 workers / 1 worker: ×{med['batch, 2 workers'] / med['batch, 1 worker']:.2f} (goal ≥ 1.8); "
               f"1 worker / serial loop: ×{med['batch, 1 worker'] / med['serial loop']:.2f}")  # fmt: skip

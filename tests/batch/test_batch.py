@@ -30,6 +30,7 @@ OFFICE = data_path("scenes", "office.json")
 DRAFTING = data_path("scenes", "drafting.json")
 CLIPS = {"c0": ["typing"], "c1": ["leaning_back"], "sub/c2": ["writing"], "c3": ["phone_call"]}
 FRAMES = 8
+LONG = 32  # frames of the clip whose worker is killed
 BAD = "bad"
 
 
@@ -121,49 +122,70 @@ def _pids(client) -> dict[str, int]:
     return client.run(os.getpid)
 
 
-def test_cluster_run_with_a_killed_worker_is_complete_and_identical(serial, library, tmp_path):
-    from distributed import Client, LocalCluster
+@pytest.fixture(scope="module")
+def long_job(tmp_path_factory) -> tuple[batch.ClipJob, dict[str, bytes]]:
+    """A clip several times longer than the others (submitted first, so its task key is
+    ``retarget-000000-…``): still running when a short clip's result comes, so killing its
+    worker then surely kills a task mid-run. Returns the job and its serial outputs."""
+    d = tmp_path_factory.mktemp("long")
+    motion, _ = synthesize_clip(
+        ["typing", "leaning_back"],
+        workplace_of(manipret.bundled_scene("office")),
+        frames=LONG,
+        seed=7,
+    )
+    manipret.save_bvh(motion, d / "long.bvh")
+    job = batch.ClipJob("long", d / "long.bvh", OFFICE, DRAFTING)
+    ref = batch.run([job], d / "serial", workers=0, progress=False)
+    assert not ref.failed
+    return job, _outputs(ref.out)
+
+
+def _cluster():
+    from distributed import LocalCluster
+
+    return LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                        dashboard_address="127.0.0.1:0", env=batch.runner.thread_env(1))  # fmt: skip
+
+
+def _killer(client, killed: dict):
+    """An on_result hook: at the first result, SIGKILL the worker running the long clip."""
+    pids = _pids(client)
+
+    def kill_long(rec: dict) -> None:
+        if killed:
+            return
+        for addr, keys in client.processing().items():
+            if any(str(k).startswith("retarget-000000-") for k in keys) and addr in pids:
+                os.kill(pids[addr], signal.SIGKILL)
+                killed.update(addr=addr, pid=pids[addr], first=rec["name"])
+                return
+
+    return kill_long
+
+
+def test_cluster_run_with_a_killed_worker_is_complete_and_identical(
+    serial, library, long_job, tmp_path
+):
+    from distributed import Client
     from manipret.batch.task import build_counts
 
-    killed: dict[str, object] = {}
-    with (
-        LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-            env=batch.runner.thread_env(1),
-        ) as cluster,  # fmt: skip
-        Client(cluster) as client,
-    ):
-        pids = _pids(client)
-
-        def kill_one(rec: dict) -> None:
-            if killed:
-                return
-            for addr, keys in client.processing().items():
-                clip_keys = [k for k in keys if str(k).startswith("retarget-")]
-                if clip_keys and addr in pids:
-                    os.kill(pids[addr], signal.SIGKILL)
-                    killed.update(addr=addr, pid=pids[addr], keys=clip_keys)
-                    return
-
+    job, long_ref = long_job
+    jobs = [job, *batch.jobs_from_dir(library, OFFICE, DRAFTING)]
+    killed: dict = {}
+    with _cluster() as cluster, Client(cluster) as client:
         # run() joins the cluster by its address, as `manipret batch --scheduler` does.
-        res = batch.run(library, tmp_path, source=OFFICE, target=DRAFTING, scheduler=cluster.scheduler_address,
-                        window=16, progress=False, on_result=kill_one)  # fmt: skip
+        res = batch.run(jobs, tmp_path, scheduler=cluster.scheduler_address, window=16,
+                        progress=False, on_result=_killer(client, killed))  # fmt: skip
         builds = client.run(build_counts)
-    assert killed, "no worker was busy with a clip when the first result came"
-    assert sorted(res.ran) == sorted([*CLIPS, BAD]) and res.failed == [BAD]
-    # The clip the killed worker was running was run again, by another worker process.
-    lost = [
-        n
-        for n, r in res.records.items()
-        if any(r["input_hash"][:12] in str(k) for k in killed["keys"])
-    ]
-    assert lost and all(res.records[n]["status"] == "done" or n == BAD for n in lost)
-    assert all(not res.records[n]["worker"].endswith(f":{killed['pid']}") for n in lost)
-    _assert_same_outputs(tmp_path, serial)
+    assert killed, "the long clip was not running when the first result came"
+    assert sorted(res.ran) == sorted(["long", *CLIPS, BAD]) and res.failed == [BAD]
+    # The long clip's task died with its worker and was run again by another worker process.
+    assert not res.records["long"]["worker"].endswith(f":{killed['pid']}")
+    got = _outputs(tmp_path)
+    assert {k: got.pop(k) for k in list(long_ref)} == long_ref
+    want = _outputs(serial.out)
+    assert sorted(got) == sorted(want) and all(got[k] == want[k] for k in want)
     # Scenes, models and correspondences were built at most once per worker process (the
     # worker started in place of the killed one may have had nothing left to do).
     used = [counts for counts in builds.values() if counts]
@@ -171,46 +193,37 @@ def test_cluster_run_with_a_killed_worker_is_complete_and_identical(serial, libr
     assert all(sum(k.startswith("scene:") for k in counts) == 2 for counts in used)
 
 
-def test_a_clip_whose_worker_always_dies_is_reported_and_the_rest_go_on(serial, library, tmp_path):
+def test_a_clip_whose_worker_always_dies_is_reported_and_the_rest_go_on(
+    serial, library, long_job, tmp_path
+):
     import dask
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
-    jobs = [
-        j for j in batch.jobs_from_dir(library, OFFICE, DRAFTING) if j.name in ("c0", "c1", "c3")
-    ]
-    victims: list[str] = []
+    job, long_ref = long_job
+    short = [j for j in batch.jobs_from_dir(library, OFFICE, DRAFTING) if j.name in ("c0", "c1")]
+    killed: dict = {}
     with (
         dask.config.set({"distributed.scheduler.allowed-failures": 0}),  # no second try
-        LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0",
-            env=batch.runner.thread_env(1),
-        ) as cluster,  # fmt: skip
+        _cluster() as cluster,
         Client(cluster) as client,
     ):
-        pids = _pids(client)
-
-        def kill_one(rec: dict) -> None:
-            for addr, keys in client.processing().items():
-                if not victims and keys and addr in pids:
-                    victims.extend(str(k) for k in keys)
-                    os.kill(pids[addr], signal.SIGKILL)
-
-        res = batch.run(jobs, tmp_path, client=client, window=2, progress=False, on_result=kill_one)
-    assert victims
-    failed = res.failed
-    assert len(failed) == 1 and "KilledWorker" in res.records[failed[0]]["error"]
-    assert res.records[failed[0]]["input_hash"][:12] in victims[0]
-    assert sorted(n for n in res.records if n not in failed) == sorted(
-        set(("c0", "c1", "c3")) - set(failed)
-    )
-    assert res.summary["errors"] == [{"clip": failed[0], "error": res.records[failed[0]]["error"]}]
-    again = batch.run(jobs, tmp_path, workers=0, progress=False)  # the rerun redoes it
-    assert again.ran == failed and not again.failed
-    for n in ("c0", "c1", "c3"):
+        res = batch.run(
+            [job, *short],
+            tmp_path,
+            client=client,
+            window=3,
+            progress=False,
+            on_result=_killer(client, killed),
+        )
+    assert killed
+    assert res.failed == ["long"] and "KilledWorker" in res.records["long"]["error"]
+    assert sorted(res.records) == ["c0", "c1", "long"]
+    assert res.summary["errors"] == [{"clip": "long", "error": res.records["long"]["error"]}]
+    again = batch.run([job, *short], tmp_path, workers=0, progress=False)  # the rerun redoes it
+    assert again.ran == ["long"] and not again.failed and sorted(again.skipped) == ["c0", "c1"]
+    got = _outputs(tmp_path)
+    assert all(got[k] == v for k, v in long_ref.items())
+    for n in ("c0", "c1"):
         assert (tmp_path / f"{n}.bvh").read_bytes() == (serial.out / f"{n}.bvh").read_bytes()
 
 
@@ -349,8 +362,12 @@ def test_journal_survives_a_torn_line_and_folds_into_the_manifest(tmp_path):
     st.record(dict(ok, name="b"))
     st._journal.write('{"name": "c", "sta')  # the client killed mid-line
     st._journal.flush()
+    st._journal.close()
+    st._lock.close()
     again = BatchState(tmp_path)
     assert sorted(again.records) == ["a", "b"]
+    with pytest.raises(manipret.InputError, match="another manipret batch is writing into it"):
+        BatchState(tmp_path)
     again.close()
     assert sorted(json.loads((tmp_path / MANIFEST).read_text())["clips"]) == ["a", "b"]
 

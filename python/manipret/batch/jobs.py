@@ -94,6 +94,10 @@ def jobs_from_dir(
     files = sorted(p for p in root.rglob("*") if p.suffix.lower() == ".bvh" and p.is_file())
     if not files:
         raise InputError(f"clips folder '{root}': no .bvh files in it")
+    names = [p.relative_to(root).with_suffix("").as_posix() for p in files]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise InputError(f"clips folder '{root}': clips {dup} differ only in the suffix's case")
     return [
         ClipJob(
             p.relative_to(root).with_suffix("").as_posix(), p, Path(source), Path(target), scale

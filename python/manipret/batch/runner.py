@@ -280,7 +280,11 @@ def _submit_all(
     )
     if window is None:
         client.wait_for_workers(1)
-        window = max(8, 4 * sum(client.nthreads().values()))
+
+    def wanted() -> int:
+        # Re-read each time: workers may join (or leave) a shared cluster during the run.
+        return window if window is not None else max(8, 4 * sum(client.nthreads().values()))
+
     todo: Iterator[tuple[int, tuple[dict[str, Any], ScenePayload, ScenePayload]]] = enumerate(
         plan.specs
     )
@@ -309,7 +313,7 @@ def _submit_all(
             )
             return
 
-    for _ in range(window):
+    for _ in range(wanted()):
         submit_next()
     for fut in futures:
         spec = names.pop(fut.key)
@@ -320,7 +324,8 @@ def _submit_all(
                    "error": f"{type(e).__name__}: {e}".splitlines()[0]}  # fmt: skip
         fut.release()
         handle(res)
-        submit_next()
+        for _ in range(max(1, wanted() - len(names))):
+            submit_next()
 
 
 def _identity(x: Any) -> Any:
@@ -392,6 +397,9 @@ def run(
     window : tasks in flight at once (default: 4 per worker thread, at least 8).
     progress : a progress bar and the dashboard address on stderr (a terminal only).
     on_result : called with each clip's record as it is written (in this process).
+
+    A script that starts a local cluster must call this under ``if __name__ == "__main__":``
+    (Dask starts worker processes with ``spawn``, which imports the main module again).
 
     Returns a :class:`BatchResult`. Raises :class:`~manipret.InputError` for unusable
     arguments (no clips, an unreadable manifest, a bad ``source``/``target`` scene); a clip's

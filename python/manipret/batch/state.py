@@ -5,7 +5,9 @@
 * ``OUT_DIR/manifest.journal.jsonl`` — one JSON record per finished (or failed) clip, appended
   and fsynced as results arrive; a torn last line (the client killed mid-write) is ignored;
 * ``OUT_DIR/manifest.json`` — the journal folded in, written atomically at the end of a run
-  (then the journal is removed; replaying it again would give the same records).
+  (then the journal is removed; replaying it again would give the same records);
+* ``OUT_DIR/.manipret-batch.lock`` — held (``flock``) while a run writes, so that a second run
+  into the same OUT_DIR stops at once instead of mixing records.
 
 A record: ``name``, ``status`` (``done``/``failed``), ``input_hash`` (see
 :func:`manipret.batch.jobs.input_hash`), ``error``, ``outputs`` (``{"bvh": path, "report":
@@ -22,7 +24,7 @@ import hashlib
 import json
 import os
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 from manipret.errors import InputError
 from manipret.io.atomic import atomic_write
@@ -32,7 +34,24 @@ __all__ = ["BatchState", "MANIFEST", "JOURNAL", "SUMMARY"]
 MANIFEST = "manifest.json"
 JOURNAL = "manifest.journal.jsonl"
 SUMMARY = "summary.json"
+LOCK = ".manipret-batch.lock"
 FORMAT = 1
+
+
+def _lock(path: Path) -> IO[Any]:
+    """An exclusive lock on ``path`` for this process (two runs into one OUT_DIR would mix
+    their journals); InputError when another run holds it."""
+    fh = open(path, "a")  # noqa: SIM115 - held until close()
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: no lock
+        return fh
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.close()
+        raise InputError(f"{path.parent}: another manipret batch is writing into it") from None
+    return fh
 
 
 def _sha(data: bytes) -> str:
@@ -45,6 +64,7 @@ class BatchState:
     def __init__(self, out: str | os.PathLike[str]) -> None:
         self.out = Path(out)
         self.out.mkdir(parents=True, exist_ok=True)
+        self._lock = _lock(self.out / LOCK)
         self.records: dict[str, dict[str, Any]] = {}
         self._load()
         self._journal = open(self.out / JOURNAL, "a", encoding="utf-8")  # noqa: SIM115
@@ -124,6 +144,7 @@ class BatchState:
             fh.write("\n")
         with contextlib.suppress(FileNotFoundError):
             os.unlink(self.out / JOURNAL)
+        self._lock.close()  # releases the lock
 
     def __enter__(self) -> BatchState:
         return self
