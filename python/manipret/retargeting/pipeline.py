@@ -46,6 +46,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.body.motion import Motion
+from manipret.body.points import body_points, foot_contacts
 from manipret.body.rotations import quat_from_axis_angle, quat_multiply, quat_slerp
 from manipret.body.skeleton import Skeleton
 from manipret.classify.classifier import ManipulationClassifier
@@ -53,12 +54,12 @@ from manipret.classify.features import manipulation_features
 from manipret.constants import PENETRATION_TOLERANCE, UP
 from manipret.errors import InputError
 from manipret.ik.penetration import resolve_penetration
-from manipret.ik.solve import solve_ik
+from manipret.ik.solve import DEFAULT_POSTURE_WEIGHT, IkOptions, solve_ik
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
-from manipret.report.metrics import QualityReport, body_points, foot_contacts
-from manipret.scene.regions import sample_points
+from manipret.report.metrics import QualityReport
+from manipret.scene.samples import sample_points
 from manipret.scene.scene import Scene
-from manipret.synth.poses import workplace_of
+from manipret.scene.workplace import workplace_of
 from manipret.transfer.correspond import Correspondence, correspond
 from manipret.transfer.descriptors import RelationshipDescriptors
 
@@ -115,7 +116,7 @@ class RetargetOptions:
     penetration_margin: float = 0.02
     penetration_passes: int = 4
     perch: float = 0.3
-    posture_weight: float = 0.1
+    posture_weight: float = DEFAULT_POSTURE_WEIGHT
     reference_smoothing: float = 0.15
     warm_start: str = "reference"
     smoothing: float = 0.05
@@ -696,7 +697,7 @@ def retarget(
 
     # Contacts and the quality report.
     out_pos = result_motion.positions()
-    contacts, c_src, c_tgt, c_kept, c_kind = _contact_table(
+    contacts, *_ = _contact_table(
         out_pos,
         src_dist,
         src_part,
@@ -709,16 +710,14 @@ def retarget(
         labels,
         kind_of,
     )
-    pts = body_points(sk, out_pos)
-    sd = target.closest_points(pts.reshape(-1, 3)).signed_distance.reshape(n_frames, -1)
+    # The report measures the poses against the furniture itself (capsules, surfaces): it
+    # takes from the run only which contacts were kept.
     report = QualityReport.compute(
         result_motion,
         source=motion,
-        floor=target.floor,
-        source_floor=source.floor,
-        signed_distance=sd,
-        contacts=(c_src, c_tgt, c_kept),
-        contact_kinds=c_kind,
+        source_scene=source,
+        target_scene=target,
+        contacts=contacts,
         labels=labels,
     )
     return RetargetResult(result_motion, labels, scores, raw, contacts, report, corr, src_pos)
@@ -825,8 +824,9 @@ def _solve_batch(
     named in ``soft`` (eased contacts) yield to the push-out: the straight path of an easing
     may cross the furniture."""
     res = solve_ik(
-        sk, tg, priorities=prio, reference=ref, init=init, posture_weight=opt.posture_weight
-    )
+        sk, tg, priorities=prio, reference=ref, init=init,
+        options=IkOptions(posture_weight=opt.posture_weight),
+    )  # fmt: skip
     hard = {k: v for k, v in tg.items() if k not in soft}
     return resolve_penetration(
         sk, res.rotations, res.root_positions, scene, hard,

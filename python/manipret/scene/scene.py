@@ -3,9 +3,13 @@
 Roles: ``task`` (desk, table: where manipulation happens), ``support`` (chair, stool, sofa,
 floor: what carries the body), ``other``. All geometry is in metres, Y up, in world space.
 
-Queries (ray casting, closest points) run in the Rust core on one BVH per part; the BVHs are
-built lazily on the first query and rebuilt when the list of parts (or a part's arrays) is
-replaced. Part arrays are read-only so that they cannot change under a built BVH.
+Queries (ray casting, closest points; :mod:`manipret.scene.queries`) run in the Rust core on
+one BVH per part, over the whole scene (:meth:`Scene.raycast`) or one part alone
+(:meth:`Part.raycast`); the BVHs are built lazily on the first query and rebuilt when the list
+of parts (or a part's arrays) is replaced. Part arrays are read-only so that they cannot change
+under a built BVH. The analysis (task plane, support regions: :mod:`manipret.scene.regions`;
+sample points: :mod:`manipret.scene.samples`) is offered as cached methods; it imports this
+module for annotations only.
 
 Scene files (JSON)::
 
@@ -25,28 +29,26 @@ given in scene coordinates (units and up axis of the file).
 
 from __future__ import annotations
 
-import json
 import math
 import os
-import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Hashable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from manipret.errors import InputError, SceneError
-from manipret.io.atomic import atomic_write
-
-if TYPE_CHECKING:  # surfaces imports this module; import it lazily at run time
-    from manipret.scene.regions import SamplePoints, SupportRegions, TaskPlane
+from manipret._core import CoreScene
+from manipret.errors import SceneError
+from manipret.scene import regions, samples
+from manipret.scene.queries import ClosestPoints, RayHits, closest_points, raycast
+from manipret.scene.regions import SupportRegions, TaskPlane
+from manipret.scene.samples import SamplePoints
 
 __all__ = [
     "ROLES",
     "UNITS",
-    "SCENE_CHECKS",
     "Part",
     "Scene",
     "RayHits",
@@ -65,10 +67,7 @@ UNITS: dict[str, float] = {"m": 1.0, "cm": 0.01, "mm": 0.001, "in": 0.0254}
 #: Side of the automatic floor quad, metres, centred under the scene.
 FLOOR_SIZE = 20.0
 
-#: Extra scene checks run by :meth:`Scene.validate` and :meth:`Scene.from_file`, e.g. "a task
-#: part has an upward surface" (registered by :mod:`manipret.scene.regions` on import). Each raises
-#: SceneError naming the part and the field; ``from_file`` prefixes the file.
-SCENE_CHECKS: list[Callable[[Scene], None]] = []
+_T = TypeVar("_T")
 
 _DATA = Path(__file__).resolve().parents[1] / "data"
 
@@ -160,7 +159,7 @@ class Part:
                     f"part {name!r}: field 'transform': expected a finite (4, 4) matrix"
                 )
             v = v @ m[:3, :3].T + m[:3, 3]
-        bad = ~np.all(np.isfinite(v), axis=1)
+        bad = ~(np.abs(v) <= np.finfo(np.float32).max).all(axis=1)  # NaN, Inf, float32 overflow
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise SceneError(
@@ -177,6 +176,8 @@ class Part:
         self.vertices = _frozen(v32)
         self.faces = _frozen(f32)
         self.task_plane = _task_plane(name, task_plane)
+        self._core: Any = None
+        self._core_key: tuple[object, ...] = ()
 
     @classmethod
     def from_mesh(
@@ -200,6 +201,31 @@ class Part:
     def bounds(self) -> NDArray[np.float32]:
         """(2, 3) float32: minimum and maximum corner, metres."""
         return np.stack([self.vertices.min(axis=0), self.vertices.max(axis=0)])
+
+    # -- part-level queries -------------------------------------------------------------
+
+    @property
+    def core(self) -> Any:
+        """A :class:`manipret._core.CoreScene` of this part alone (its own BVH), built on the
+        first part-level query and rebuilt when ``vertices`` or ``faces`` are replaced."""
+        if self._core is None or not (
+            self._core_key[0] is self.vertices and self._core_key[1] is self.faces
+        ):
+            self._core = CoreScene([(self.name, self.vertices, self.faces)])
+            self._core_key = (self.vertices, self.faces)
+        return self._core
+
+    def raycast(
+        self, origins: ArrayLike, directions: ArrayLike, max_distance: float = math.inf
+    ) -> RayHits:
+        """First hit of each ray on this part alone, as :meth:`Scene.raycast` (``part`` is 0
+        on a hit, -1 on a miss)."""
+        return raycast(self.core, origins, directions, max_distance)
+
+    def closest_points(self, points: ArrayLike) -> ClosestPoints:
+        """Nearest point of this part's surface to each point, as :meth:`Scene.closest_points`
+        (``part`` is 0, or -1 for a non-finite point)."""
+        return closest_points(self.core, points)
 
     def __repr__(self) -> str:
         return (
@@ -237,69 +263,6 @@ def _task_plane(
     return {"point": point, "normal": normal / length}
 
 
-@dataclass(frozen=True)
-class RayHits:
-    """First hit of each ray. Misses: ``distance`` inf, ``part`` and ``triangle`` -1, ``point`` NaN.
-
-    Attributes
-    ----------
-    distance : (n,) float32, metres along the normalised direction.
-    part : (n,) int32, index into ``Scene.parts``.
-    triangle : (n,) int32, face index within the part.
-    point : (n, 3) float32, metres.
-    """
-
-    distance: NDArray[np.float32]
-    part: NDArray[np.int32]
-    triangle: NDArray[np.int32]
-    point: NDArray[np.float32]
-
-    @property
-    def hit(self) -> NDArray[np.bool_]:
-        """(n,) bool: the ray hit something within ``max_distance``."""
-        return self.part >= 0
-
-    def __len__(self) -> int:
-        return len(self.distance)
-
-
-@dataclass(frozen=True)
-class ClosestPoints:
-    """Nearest surface point of each query point over all parts.
-
-    Attributes
-    ----------
-    distance : (n,) float32, metres.
-    part : (n,) int32, index into ``Scene.parts``.
-    triangle : (n,) int32, face index within the part.
-    point : (n, 3) float32, metres.
-    normal : (n, 3) float32, unit face normal of ``triangle``.
-    signed_distance : (n,) float32, metres; negative inside. The sign comes from the
-        angle-weighted pseudonormal of the nearest face, edge or vertex: exact inside/outside
-        for a closed part, and for an open part (most real furniture) the side of the nearest
-        surface (negative behind its face normals).
-    """
-
-    distance: NDArray[np.float32]
-    part: NDArray[np.int32]
-    triangle: NDArray[np.int32]
-    point: NDArray[np.float32]
-    normal: NDArray[np.float32]
-    signed_distance: NDArray[np.float32]
-
-    def __len__(self) -> int:
-        return len(self.distance)
-
-
-def _vec3s(name: str, a: ArrayLike) -> NDArray[np.float32]:
-    arr = np.asarray(a, dtype=np.float32)
-    if arr.ndim == 1 and arr.shape == (3,):
-        arr = arr[None]
-    if arr.ndim != 2 or arr.shape[1] != 3:
-        raise InputError(f"{name}: expected shape (n, 3), got {arr.shape}")
-    return np.ascontiguousarray(arr)
-
-
 @dataclass(eq=False)
 class Scene:
     """A set of parts. ``floor`` is the floor height in metres (``None``: no floor).
@@ -314,8 +277,8 @@ class Scene:
     _extra: dict[str, object] = field(default_factory=dict, repr=False)
     _core: Any = field(default=None, init=False, repr=False)
     _core_key: list[tuple[object, ...]] = field(default_factory=list, init=False, repr=False)
-    # Scene analysis (task plane, support regions) cached with the key it was computed for.
-    _surface_cache: dict[str, tuple[object, Any]] = field(
+    # Derived data (task plane, support regions, …; see cached()) with the key it was computed for.
+    _surface_cache: dict[Hashable, tuple[object, Any]] = field(
         default_factory=dict, init=False, repr=False
     )
 
@@ -374,9 +337,15 @@ class Scene:
         return [i for i, p in enumerate(self.parts) if p.role == role]
 
     def validate(self) -> None:
-        """Run the registered :data:`SCENE_CHECKS`; each raises SceneError on a bad scene."""
-        for check in SCENE_CHECKS:
-            check(self)
+        """Check that the scene can be analysed: a scene with a task part has a usable task
+        plane (:func:`manipret.scene.regions.check_task_surface`; the plane found is cached).
+
+        Raises
+        ------
+        SceneError
+            naming the part and the field.
+        """
+        regions.check_task_surface(self)
 
     @property
     def bounds(self) -> NDArray[np.float32]:
@@ -400,8 +369,6 @@ class Scene:
             for k1, k2 in zip(key, self._core_key, strict=True)
         )
         if self._core is None or not same:
-            from manipret._core import CoreScene
-
             if not self.parts:
                 raise SceneError(f"scene {self.name!r}: no parts to query")
             self._core = CoreScene([(p.name, p.vertices, p.faces) for p in self.parts])
@@ -409,13 +376,13 @@ class Scene:
         return self._core
 
     def invalidate(self) -> None:
-        """Drop the built BVHs and the cached task plane (the next query rebuilds them)."""
+        """Drop the built BVHs and everything :meth:`cached` (the next query rebuilds them)."""
         self._core = None
         self._core_key = []
         self._surface_cache = {}
 
     def _surface_key(self) -> tuple[object, ...]:
-        # What the task plane depends on: the parts and their arrays (as for the BVHs), each
+        # What derived data depends on: the parts and their arrays (as for the BVHs), each
         # part's role and override (plain attributes, so compared by value), and the floor.
         parts = tuple(
             (
@@ -443,43 +410,42 @@ class Scene:
             )
         )
 
+    def cached(self, what: Hashable, compute: Callable[[], _T]) -> _T:
+        """``compute()``, computed once per ``what`` and kept on the scene: derived data of
+        its geometry (the task plane, support regions, a feature grid of the task surface…).
+        Recomputed when the parts, their arrays, roles or ``task_plane`` overrides, or the
+        floor change, or after :meth:`invalidate`."""
+        key = self._surface_key()
+        hit = self._surface_cache.get(what)
+        if hit is not None and isinstance(hit[0], tuple) and self._same_key(hit[0], key):
+            value: _T = hit[1]
+            return value
+        value = compute()
+        self._surface_cache[what] = (key, value)
+        return value
+
     def task_plane(self, *, _meshes_cache: Any = None) -> TaskPlane:
         """The work surface (see :func:`manipret.scene.regions.task_plane`): ``center``, ``normal``,
-        ``polygon``, ``area``. Computed once and cached on the scene; recomputed when the
-        parts, their arrays, roles or ``task_plane`` overrides, or the floor change, or after
-        :meth:`invalidate`.
+        ``polygon``, ``area``; :meth:`cached` on the scene.
 
         Raises
         ------
         SceneError
             no task part, or a task part with no usable upward surface.
         """
-        from manipret.scene.regions import task_plane
-
-        return self._cached("task_plane", lambda: task_plane(self, _meshes_cache=_meshes_cache))
+        return self.cached(
+            "task_plane", lambda: regions.task_plane(self, _meshes_cache=_meshes_cache)
+        )
 
     def support_regions(self) -> SupportRegions:
-        """Seats, backrests and floor (see :func:`manipret.scene.regions.support_regions`), cached
-        on the scene like :meth:`task_plane`."""
-        from manipret.scene.regions import support_regions
-
-        return self._cached("support_regions", lambda: support_regions(self))
-
-    def _cached(self, what: str, compute: Callable[[], Any]) -> Any:
-        key = self._surface_key()
-        hit = self._surface_cache.get(what)
-        if hit is not None and isinstance(hit[0], tuple) and self._same_key(hit[0], key):
-            return hit[1]
-        value = compute()
-        self._surface_cache[what] = (key, value)
-        return value
+        """Seats, backrests and floor (see :func:`manipret.scene.regions.support_regions`),
+        :meth:`cached` on the scene."""
+        return self.cached("support_regions", lambda: regions.support_regions(self))
 
     def sample_points(self, count: int, seed: int = 0) -> SamplePoints:
         """``count`` seeded, area-even sample points on every part, with normal, tangent frame,
-        part and region (see :func:`manipret.scene.regions.sample_points`)."""
-        from manipret.scene.regions import sample_points
-
-        return sample_points(self, count, seed)
+        part and region (see :func:`manipret.scene.samples.sample_points`)."""
+        return samples.sample_points(self, count, seed)
 
     def closed_parts(self) -> list[bool]:
         """Per part: a closed, consistently oriented surface (vertices welded by position)."""
@@ -497,15 +463,7 @@ class Scene:
         directions : (n, 3), need not be unit; zero or non-finite rays miss.
         max_distance : hits farther than this (metres, along the unit direction) are misses.
         """
-        o = _vec3s("origins", origins)
-        d = _vec3s("directions", directions)
-        if len(o) != len(d):
-            raise InputError(f"raycast: {len(o)} origins but {len(d)} directions")
-        md = float(max_distance)
-        if math.isnan(md) or md < 0:
-            raise InputError(f"raycast: max_distance must be >= 0, got {max_distance}")
-        t, part, tri, pt = self.core.raycast(o, d, md)
-        return RayHits(t, part, tri, pt)
+        return raycast(self.core, origins, directions, max_distance)
 
     def closest_points(self, points: ArrayLike) -> ClosestPoints:
         """Nearest surface point of each point over all parts; see :class:`ClosestPoints`.
@@ -514,201 +472,29 @@ class Scene:
         ----------
         points : (n, 3), metres. Non-finite points get part -1 and infinite distance.
         """
-        p = _vec3s("points", points)
-        dist, part, tri, pt, nrm, sd = self.core.closest_points(p)
-        return ClosestPoints(dist, part, tri, pt, nrm, sd)
+        return closest_points(self.core, points)
 
     # -- files --------------------------------------------------------------------------
 
     @classmethod
-    def from_file(cls, path: str | os.PathLike[str]) -> Scene:
-        """Read a scene JSON file (schema in the module docstring); meshes relative to it."""
-        return _read_scene(Path(path))
+    def from_file(
+        cls, path: str | os.PathLike[str], *, mesh_root: str | os.PathLike[str] | None = None
+    ) -> Scene:
+        """Read a scene JSON file (schema in the module docstring); meshes relative to it.
+
+        mesh_root : the folder mesh paths must resolve into (``None``: the scene file's own
+            folder; the package's data folder for the bundled scenes). See
+            :func:`manipret.io.scenefile.read_scene`.
+        """
+        from manipret.io.scenefile import read_scene  # io.scenefile builds Scenes
+
+        return read_scene(Path(path), mesh_root)
 
     def to_file(self, path: str | os.PathLike[str]) -> None:
         """Write the scene as JSON, atomically, with every part's world-space mesh as binary
         PLY in ``<stem>_meshes/`` next to it (units m, up y, position 0, yaw 0, scale 1), so
         that :meth:`from_file` gives back the same vertices and faces bit for bit. An automatic
         floor is written as the ``floor`` height, not as a mesh."""
-        _write_scene(self, Path(path))
+        from manipret.io.scenefile import write_scene
 
-
-# -- reading ---------------------------------------------------------------------------------
-
-_TOP_KEYS = {"name", "units", "up", "floor", "parts", "description"}
-_PART_KEYS = {"name", "role", "mesh", "position", "yaw_deg", "scale", "task_plane", "description"}
-
-
-def _is_num(x: object) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
-
-
-def _read_scene(path: Path) -> Scene:
-    src = f"scene file '{path}'"
-
-    def fail(msg: str, part: str | None = None, fld: str | None = None) -> SceneError:
-        where = src + (f": part {part!r}" if part is not None else "")
-        where += f": field {fld!r}" if fld is not None else ""
-        return SceneError(f"{where}: {msg}")
-
-    if not path.is_file():
-        raise fail("file not found")
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
-        raise fail(f"not valid JSON: {e}") from None
-    if not isinstance(doc, dict):
-        raise fail(f"expected a JSON object at the top, got {type(doc).__name__}")
-    extra = set(doc) - _TOP_KEYS
-    if extra:
-        raise fail(f"unknown keys {sorted(extra)}; expected some of {sorted(_TOP_KEYS)}")
-    units = doc.get("units", "m")
-    if units not in UNITS:
-        raise fail(f"unknown unit {units!r}; expected one of {list(UNITS)}", fld="units")
-    scale_m = UNITS[units]
-    up = doc.get("up", "y")
-    if up not in ("y", "z"):
-        raise fail(f"unknown up axis {up!r}; expected 'y' or 'z'", fld="up")
-    floor = doc.get("floor", 0.0)
-    if floor is not None and not _is_num(floor):
-        raise fail(f"expected a number or null, got {floor!r}", fld="floor")
-    name = doc.get("name", path.stem)
-    if not isinstance(name, str):
-        raise fail(f"expected a string, got {name!r}", fld="name")
-    plist = doc.get("parts")
-    if not isinstance(plist, list) or not plist:
-        raise fail(f"expected a non-empty list of parts, got {plist!r}", fld="parts")
-
-    def to_y_up(a: NDArray[np.float64]) -> NDArray[np.float64]:
-        # Z up (x right, y forward) → Y up: (x, y, z) ↦ (x, z, -y); a rotation, so yaw keeps its sign.
-        return a if up == "y" else np.stack([a[..., 0], a[..., 2], -a[..., 1]], axis=-1)
-
-    parts: list[Part] = []
-    for k, spec in enumerate(plist):
-        if not isinstance(spec, dict):
-            raise fail(f"parts[{k}] must be an object, got {spec!r}", fld="parts")
-        pname = spec.get("name")
-        if not isinstance(pname, str) or not pname:
-            raise fail(f"expected a non-empty string, got {pname!r}", part=f"#{k}", fld="name")
-        extra = set(spec) - _PART_KEYS
-        if extra:
-            raise fail(
-                f"unknown keys {sorted(extra)}; expected some of {sorted(_PART_KEYS)}", part=pname
-            )
-        role = spec.get("role")
-        if role not in ROLES:
-            raise fail(f"unknown role {role!r}; expected one of {ROLES}", part=pname, fld="role")
-        pos = spec.get("position", [0, 0, 0])
-        if not (isinstance(pos, list) and len(pos) == 3 and all(_is_num(x) for x in pos)):
-            raise fail(f"expected 3 finite numbers, got {pos!r}", part=pname, fld="position")
-        yaw = spec.get("yaw_deg", 0.0)
-        if not _is_num(yaw):
-            raise fail(f"expected a finite number, got {yaw!r}", part=pname, fld="yaw_deg")
-        sc = spec.get("scale", 1.0)
-        if _is_num(sc):
-            scale3 = np.full(3, float(sc))
-        elif isinstance(sc, list) and len(sc) == 3 and all(_is_num(x) for x in sc):
-            scale3 = np.array(sc, dtype=np.float64)
-        else:
-            raise fail(f"expected a number or 3 numbers, got {sc!r}", part=pname, fld="scale")
-        if np.any(scale3 == 0):
-            raise fail(f"scale must be non-zero, got {sc!r}", part=pname, fld="scale")
-        mrel = spec.get("mesh")
-        if not isinstance(mrel, str) or not mrel:
-            raise fail(f"expected a mesh file path, got {mrel!r}", part=pname, fld="mesh")
-        mpath = (path.parent / mrel).resolve()
-        if not mpath.is_file():
-            raise fail(f"mesh file not found: {mpath}", part=pname, fld="mesh")
-        v, f = _load_mesh(mpath, pname, fail)
-        if not np.all(np.isfinite(v)):
-            n_bad = int((~np.all(np.isfinite(v), axis=1)).sum())
-            raise fail(
-                f"{mpath.name}: {n_bad} vertices are NaN or infinite", part=pname, fld="mesh"
-            )
-        if np.any(scale3 < 0) and np.prod(np.sign(scale3)) < 0:
-            f = f[:, ::-1]  # a mirror flips the winding; keep normals outward
-        c, s = math.cos(math.radians(yaw)), math.sin(math.radians(yaw))
-        rot_y = np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-        world = (to_y_up(v * scale3) @ rot_y.T + to_y_up(np.array(pos, dtype=np.float64))) * scale_m
-        tp = spec.get("task_plane")
-        tp_m: dict[str, ArrayLike] | None = None
-        if tp is not None:
-            if not isinstance(tp, dict) or set(tp) != {"point", "normal"}:
-                raise fail(
-                    "expected {'point': [x, y, z], 'normal': [x, y, z]}",
-                    part=pname,
-                    fld="task_plane",
-                )
-            for key in ("point", "normal"):
-                val = tp[key]
-                if not (isinstance(val, list) and len(val) == 3 and all(_is_num(x) for x in val)):
-                    raise fail(
-                        f"{key}: expected 3 finite numbers, got {val!r}",
-                        part=pname,
-                        fld="task_plane",
-                    )
-            tp_m = {
-                "point": to_y_up(np.array(tp["point"], dtype=np.float64)) * scale_m,
-                "normal": to_y_up(np.array(tp["normal"], dtype=np.float64)),
-            }
-        try:
-            parts.append(Part(pname, role, world, f, task_plane=tp_m))
-        except SceneError as e:
-            raise SceneError(f"{src}: {e}") from None
-    try:
-        scene = Scene(parts, floor=None if floor is None else float(floor) * scale_m, name=name)
-        scene._extra["source"] = str(path)
-        scene.validate()
-    except SceneError as e:
-        raise SceneError(f"{src}: {e}") from None
-    return scene
-
-
-def _load_mesh(
-    path: Path, part: str, fail_: Callable[..., SceneError]
-) -> tuple[NDArray[np.float64], NDArray[np.int64]]:
-    import trimesh
-
-    def fail(msg: str) -> SceneError:
-        return fail_(msg, part=part, fld="mesh")
-
-    kwargs: dict[str, Any] = {"force": "mesh", "process": False}
-    if path.suffix.lower() == ".obj":
-        kwargs["skip_materials"] = True  # geometry only: no texture decoding
-    try:
-        mesh = trimesh.load(str(path), **kwargs)
-    except Exception as e:  # trimesh raises many kinds on a bad file
-        raise fail(f"{path.name}: cannot read mesh: {type(e).__name__}: {e}") from None
-    v = np.asarray(getattr(mesh, "vertices", np.zeros((0, 3))), dtype=np.float64)
-    f = np.asarray(getattr(mesh, "faces", np.zeros((0, 3))), dtype=np.int64)
-    if len(v) == 0 or len(f) == 0:
-        raise fail(f"{path.name}: empty mesh ({len(v)} vertices, {len(f)} faces)")
-    return v, f.reshape(-1, 3)
-
-
-# -- writing ---------------------------------------------------------------------------------
-
-
-def _write_scene(scene: Scene, path: Path) -> None:
-    import trimesh
-
-    mesh_dir = f"{path.stem}_meshes"
-    entries = []
-    for i, p in enumerate(scene.parts):
-        if scene.has_auto_floor and p.name == "floor":
-            continue
-        safe = re.sub(r"[^A-Za-z0-9_.-]+", "_", p.name)[:40]
-        rel = f"{mesh_dir}/{i:02d}_{safe}.ply"
-        tm = trimesh.Trimesh(p.vertices.astype(np.float64), p.faces, process=False)
-        blob = tm.export(file_type="ply", encoding="binary")
-        assert isinstance(blob, bytes)
-        (path.parent / rel).parent.mkdir(parents=True, exist_ok=True)
-        with atomic_write(path.parent / rel, "wb") as fh:
-            fh.write(blob)
-        e: dict[str, Any] = {"name": p.name, "role": p.role, "mesh": rel}
-        if p.task_plane is not None:
-            e["task_plane"] = {k: [float(x) for x in p.task_plane[k]] for k in ("point", "normal")}
-        entries.append(e)
-    doc = {"name": scene.name, "units": "m", "up": "y", "floor": scene.floor, "parts": entries}
-    with atomic_write(path, "wb") as fh:
-        fh.write((json.dumps(doc, indent=1) + "\n").encode("utf-8"))
+        write_scene(self, Path(path))
