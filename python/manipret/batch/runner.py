@@ -226,6 +226,15 @@ def _dashboard(client: Any) -> str | None:
         return None
 
 
+def _bokeh_hint(cluster: Any) -> str:
+    """A note when the local dashboard cannot show its pages (Dask needs bokeh for them)."""
+    import importlib.util
+
+    if cluster is None or importlib.util.find_spec("bokeh") is not None:
+        return ""
+    return " (its pages need bokeh: pip install 'bokeh>=3.1')"
+
+
 def _client(scheduler: str | None, workers: int, threads: int) -> tuple[Any, Any]:
     try:
         from distributed import Client, LocalCluster
@@ -271,7 +280,11 @@ def _submit_all(
     )
     if window is None:
         client.wait_for_workers(1)
-        window = max(8, 4 * sum(client.nthreads().values()))
+
+    def wanted() -> int:
+        # Re-read each time: workers may join (or leave) a shared cluster during the run.
+        return window if window is not None else max(8, 4 * sum(client.nthreads().values()))
+
     todo: Iterator[tuple[int, tuple[dict[str, Any], ScenePayload, ScenePayload]]] = enumerate(
         plan.specs
     )
@@ -300,7 +313,7 @@ def _submit_all(
             )
             return
 
-    for _ in range(window):
+    for _ in range(wanted()):
         submit_next()
     for fut in futures:
         spec = names.pop(fut.key)
@@ -311,11 +324,38 @@ def _submit_all(
                    "error": f"{type(e).__name__}: {e}".splitlines()[0]}  # fmt: skip
         fut.release()
         handle(res)
-        submit_next()
+        for _ in range(max(1, wanted() - len(names))):
+            submit_next()
 
 
 def _identity(x: Any) -> Any:
     return x
+
+
+def _on_dask(
+    where: tuple[Any, str | None, int, int],
+    plan: _Plan,
+    models: tuple[ModelPayload, ModelPayload],
+    opts: dict[str, Any],
+    handle: Handler,
+    window: int | None,
+    progress: bool,
+) -> tuple[str | None, int]:
+    """Run the plan on the caller's client, a scheduler's cluster or a new local cluster
+    (``where`` = client, scheduler, workers, threads); returns (dashboard, workers)."""
+    client, scheduler, n_workers, threads = where
+    own, cluster = (client, None) if client is not None else _client(scheduler, n_workers, threads)
+    try:
+        dashboard = _dashboard(own)
+        if progress and dashboard:
+            print(f"dask dashboard: {dashboard}{_bokeh_hint(cluster)}", file=sys.stderr)
+        _submit_all(own, plan, models, opts, handle, window)
+        return dashboard, len(own.nthreads())
+    finally:
+        if client is None:
+            own.close()
+            if cluster is not None:
+                cluster.close()
 
 
 def run(
@@ -358,6 +398,9 @@ def run(
     progress : a progress bar and the dashboard address on stderr (a terminal only).
     on_result : called with each clip's record as it is written (in this process).
 
+    A script that starts a local cluster must call this under ``if __name__ == "__main__":``
+    (Dask starts worker processes with ``spawn``, which imports the main module again).
+
     Returns a :class:`BatchResult`. Raises :class:`~manipret.InputError` for unusable
     arguments (no clips, an unreadable manifest, a bad ``source``/``target`` scene); a clip's
     own failure is in its record and in the summary, never raised.
@@ -396,22 +439,8 @@ def run(
         for f in plan.failures:
             handle(f)
         if plan.specs and (client is not None or scheduler or n_workers > 0):
-            own_client, cluster = (
-                (client, None)
-                if client is not None
-                else _client(scheduler, n_workers, threads_per_worker)
-            )
-            try:
-                dashboard = _dashboard(own_client)
-                if progress and dashboard:
-                    print(f"dask dashboard: {dashboard}", file=sys.stderr)
-                _submit_all(own_client, plan, models, opts, handle, window)
-                n_workers = len(own_client.nthreads())
-            finally:
-                if client is None:
-                    own_client.close()
-                    if cluster is not None:
-                        cluster.close()
+            where = (client, scheduler, n_workers, threads_per_worker)
+            dashboard, n_workers = _on_dask(where, plan, models, opts, handle, window, progress)
         elif plan.specs:
             _serial(plan, models, opts, handle)
         records = {j.name: state.records[j.name] for j in jobs if j.name in state.records}
