@@ -254,6 +254,121 @@ fn encode_frame(
     out
 }
 
+/// Check the shapes and parameters of an encode; returns the usable-sample mask and the part
+/// of each sample (both length `S`, defaults filled in).
+fn check_encode(
+    positions: &[Vec3],
+    n_joints: usize,
+    samples: &Samples<'_>,
+    params: &DescriptorParams,
+) -> Result<(Vec<bool>, Vec<u32>)> {
+    let s = samples.positions.len();
+    if samples.frames.len() != s || samples.normals.len() != s {
+        return Err(Error::input(format!(
+            "descriptors: {s} sample positions but {} frames and {} normals",
+            samples.frames.len(),
+            samples.normals.len()
+        )));
+    }
+    if n_joints == 0 || positions.len() % n_joints != 0 {
+        return Err(Error::input(format!(
+            "descriptors: {} joint positions is not a whole number of frames of {n_joints} joints",
+            positions.len()
+        )));
+    }
+    if !(params.body_height.is_finite() && params.body_height > 0.0) {
+        return Err(Error::input(format!(
+            "body_height: {} m is not a positive length",
+            params.body_height
+        )));
+    }
+    if !(params.fade_fraction.is_finite() && params.fade_fraction > 0.0) {
+        return Err(Error::input(format!(
+            "fade_fraction: {} is not a positive number",
+            params.fade_fraction
+        )));
+    }
+    let mask: Vec<bool> = match samples.mask {
+        Some(m) if m.len() != s => {
+            return Err(Error::input(format!(
+                "mask: {} entries for {s} samples",
+                m.len()
+            )))
+        }
+        Some(m) => m.to_vec(),
+        None => vec![true; s],
+    };
+    let parts: Vec<u32> = match samples.parts {
+        Some(p) if p.len() != s => {
+            return Err(Error::input(format!(
+                "parts: {} entries for {s} samples",
+                p.len()
+            )))
+        }
+        Some(p) => p.to_vec(),
+        None => vec![0; s],
+    };
+    check_finite3("positions", positions)?;
+    Ok((mask, parts))
+}
+
+/// Check the usable samples and pack them by part (stable, so sample order is kept within a
+/// part); also returns the transposed frames `R_iᵀ` (`S`; identity for unusable samples).
+fn pack_usable(
+    samples: &Samples<'_>,
+    mask: &[bool],
+    parts: &[u32],
+    n_parts: usize,
+) -> Result<(Packed, Vec<Mat3>)> {
+    let s = samples.positions.len();
+    let mut frames_t = vec![Mat3::IDENTITY; s];
+    let mut usable: Vec<usize> = Vec::new();
+    let mut unit_normals = vec![Vec3::ZERO; s];
+    for i in (0..s).filter(|&i| mask[i]) {
+        if !samples.positions[i].is_finite() {
+            return Err(Error::input(format!("samples_pos: row {i} is not finite")));
+        }
+        check_frame("frames", i, &samples.frames[i])?;
+        let nrm = samples.normals[i];
+        let len = nrm.length();
+        if !(len.is_finite() && len > 1e-6) {
+            return Err(Error::input(format!("normals: row {i} is not a direction")));
+        }
+        unit_normals[i] = nrm / len;
+        frames_t[i] = samples.frames[i].transpose();
+        usable.push(i);
+    }
+    if usable.is_empty() {
+        return Err(Error::input(format!(
+            "descriptors: none of the {s} samples is usable (empty scene or mask all false)"
+        )));
+    }
+    usable.sort_by_key(|&i| parts[i]);
+    let mut pk = Packed {
+        idx: Vec::with_capacity(usable.len()),
+        x: Vec::with_capacity(usable.len()),
+        y: Vec::with_capacity(usable.len()),
+        z: Vec::with_capacity(usable.len()),
+        normal: Vec::with_capacity(usable.len()),
+        part: Vec::with_capacity(usable.len()),
+        part_ranges: vec![0; n_parts + 1],
+    };
+    for &i in &usable {
+        let sp = samples.positions[i];
+        pk.idx.push(i as u32);
+        pk.x.push(sp.x);
+        pk.y.push(sp.y);
+        pk.z.push(sp.z);
+        pk.normal.push(unit_normals[i]);
+        pk.part.push(parts[i]);
+        pk.part_ranges[parts[i] as usize + 1] += 1;
+    }
+    for k in 0..n_parts {
+        pk.part_ranges[k + 1] += pk.part_ranges[k];
+    }
+    Ok((pk, frames_t))
+}
+
 impl Descriptors {
     /// Encode `positions` (`n_frames · n_joints` joints, frame-major, m) against `samples`.
     pub fn encode(
@@ -262,101 +377,9 @@ impl Descriptors {
         samples: Samples<'_>,
         params: DescriptorParams,
     ) -> Result<Descriptors> {
-        let s = samples.positions.len();
-        if samples.frames.len() != s || samples.normals.len() != s {
-            return Err(Error::input(format!(
-                "descriptors: {s} sample positions but {} frames and {} normals",
-                samples.frames.len(),
-                samples.normals.len()
-            )));
-        }
-        if n_joints == 0 || positions.len() % n_joints != 0 {
-            return Err(Error::input(format!(
-                "descriptors: {} joint positions is not a whole number of frames of {n_joints} joints",
-                positions.len()
-            )));
-        }
-        if !(params.body_height.is_finite() && params.body_height > 0.0) {
-            return Err(Error::input(format!(
-                "body_height: {} m is not a positive length",
-                params.body_height
-            )));
-        }
-        if !(params.fade_fraction.is_finite() && params.fade_fraction > 0.0) {
-            return Err(Error::input(format!(
-                "fade_fraction: {} is not a positive number",
-                params.fade_fraction
-            )));
-        }
-        let mask: Vec<bool> = match samples.mask {
-            Some(m) if m.len() != s => {
-                return Err(Error::input(format!(
-                    "mask: {} entries for {s} samples",
-                    m.len()
-                )))
-            }
-            Some(m) => m.to_vec(),
-            None => vec![true; s],
-        };
-        let parts: Vec<u32> = match samples.parts {
-            Some(p) if p.len() != s => {
-                return Err(Error::input(format!(
-                    "parts: {} entries for {s} samples",
-                    p.len()
-                )))
-            }
-            Some(p) => p.to_vec(),
-            None => vec![0; s],
-        };
+        let (mask, parts) = check_encode(positions, n_joints, &samples, &params)?;
         let n_parts = parts.iter().copied().max().map_or(1, |m| m as usize + 1);
-        check_finite3("positions", positions)?;
-        let mut frames_t = vec![Mat3::IDENTITY; s];
-        let mut usable: Vec<usize> = Vec::new();
-        let mut unit_normals = vec![Vec3::ZERO; s];
-        for i in (0..s).filter(|&i| mask[i]) {
-            if !samples.positions[i].is_finite() {
-                return Err(Error::input(format!("samples_pos: row {i} is not finite")));
-            }
-            check_frame("frames", i, &samples.frames[i])?;
-            let nrm = samples.normals[i];
-            let len = nrm.length();
-            if !(len.is_finite() && len > 1e-6) {
-                return Err(Error::input(format!("normals: row {i} is not a direction")));
-            }
-            unit_normals[i] = nrm / len;
-            frames_t[i] = samples.frames[i].transpose();
-            usable.push(i);
-        }
-        if usable.is_empty() {
-            return Err(Error::input(format!(
-                "descriptors: none of the {s} samples is usable (empty scene or mask all false)"
-            )));
-        }
-        // Group by part (stable, so sample order is kept within a part).
-        usable.sort_by_key(|&i| parts[i]);
-        let mut pk = Packed {
-            idx: Vec::with_capacity(usable.len()),
-            x: Vec::with_capacity(usable.len()),
-            y: Vec::with_capacity(usable.len()),
-            z: Vec::with_capacity(usable.len()),
-            normal: Vec::with_capacity(usable.len()),
-            part: Vec::with_capacity(usable.len()),
-            part_ranges: vec![0; n_parts + 1],
-        };
-        for &i in &usable {
-            let sp = samples.positions[i];
-            pk.idx.push(i as u32);
-            pk.x.push(sp.x);
-            pk.y.push(sp.y);
-            pk.z.push(sp.z);
-            pk.normal.push(unit_normals[i]);
-            pk.part.push(parts[i]);
-            pk.part_ranges[parts[i] as usize + 1] += 1;
-        }
-        for k in 0..n_parts {
-            pk.part_ranges[k + 1] += pk.part_ranges[k];
-        }
-        let f = positions.len() / n_joints;
+        let (pk, frames_t) = pack_usable(&samples, &mask, &parts, n_parts)?;
         let width = params.fade_fraction * params.body_height;
         let frames: Vec<FrameOut> = positions
             .par_chunks(n_joints)
@@ -365,42 +388,62 @@ impl Descriptors {
                 |(d2, fades), joints| encode_frame(joints, &pk, width, d2, fades),
             )
             .collect();
+        let mut d = Descriptors::empty(positions, n_joints, &samples, n_parts, mask, frames_t);
+        d.append_frames(frames);
+        Ok(d)
+    }
 
-        let nnz: usize = frames.iter().map(|fo| fo.indices.len()).sum();
-        let mut d = Descriptors {
+    /// Descriptors with no row yet (capacity for every frame of `positions`).
+    fn empty(
+        positions: &[Vec3],
+        n_joints: usize,
+        samples: &Samples<'_>,
+        n_parts: usize,
+        mask: Vec<bool>,
+        frames_t: Vec<Mat3>,
+    ) -> Descriptors {
+        let f = positions.len() / n_joints;
+        let rows = f * n_joints;
+        Descriptors {
             n_frames: f,
             n_joints,
-            n_samples: s,
+            n_samples: samples.positions.len(),
             n_parts,
-            indptr: Vec::with_capacity(f * n_joints + 1),
-            indices: Vec::with_capacity(nnz),
-            weights: Vec::with_capacity(nnz),
-            nearest_distance: Vec::with_capacity(f * n_joints),
-            nearest_index: Vec::with_capacity(f * n_joints),
-            part_share: Vec::with_capacity(f * n_joints * n_parts),
-            part_distance: Vec::with_capacity(f * n_joints * n_parts),
-            fallback: Vec::with_capacity(f * n_joints),
+            indptr: Vec::with_capacity(rows + 1),
+            indices: Vec::new(),
+            weights: Vec::new(),
+            nearest_distance: Vec::with_capacity(rows),
+            nearest_index: Vec::with_capacity(rows),
+            part_share: Vec::with_capacity(rows * n_parts),
+            part_distance: Vec::with_capacity(rows * n_parts),
+            fallback: Vec::with_capacity(rows),
             mask,
             joints: positions.to_vec(),
             samples: samples.positions.to_vec(),
             frames_t,
-        };
-        d.indptr.push(0);
+        }
+    }
+
+    /// Concatenate the per-frame outputs, in frame order, into the CSR rows.
+    fn append_frames(&mut self, frames: Vec<FrameOut>) {
+        let nnz: usize = frames.iter().map(|fo| fo.indices.len()).sum();
+        self.indices.reserve(nnz);
+        self.weights.reserve(nnz);
+        self.indptr.push(0);
         let mut at = 0usize;
         for fo in frames {
             for c in &fo.counts {
                 at += c;
-                d.indptr.push(at);
+                self.indptr.push(at);
             }
-            d.indices.extend(fo.indices);
-            d.weights.extend(fo.weights);
-            d.nearest_distance.extend(fo.nearest_distance);
-            d.nearest_index.extend(fo.nearest_index);
-            d.part_share.extend(fo.part_share);
-            d.part_distance.extend(fo.part_distance);
-            d.fallback.extend(fo.fallback);
+            self.indices.extend(fo.indices);
+            self.weights.extend(fo.weights);
+            self.nearest_distance.extend(fo.nearest_distance);
+            self.nearest_index.extend(fo.nearest_index);
+            self.part_share.extend(fo.part_share);
+            self.part_distance.extend(fo.part_distance);
+            self.fallback.extend(fo.fallback);
         }
-        Ok(d)
     }
 
     /// Number of stored (joint, sample) entries.
