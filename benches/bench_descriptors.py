@@ -82,7 +82,7 @@ def test_descriptors_encode_transfer(benchmark, desc_data):
     t_core, t_ref = _best_of(core), _best_of(ref, 1)
     print(
         f"\ndescriptors encode+transfer, S={S} samples, J={J} joints: "
-        f"core {F_CORE / t_core:,.0f} frames/s, NumPy reference {F_REF / t_ref:,.1f} frames/s "
+        f"core {F_CORE / t_core:,.0f} frames/s, NumPy twin {F_REF / t_ref:,.1f} frames/s "
         f"(x{(F_CORE / t_core) / (F_REF / t_ref):,.0f})"
     )
 

@@ -1,9 +1,9 @@
-"""Manipulation-feature throughput (poses/s): the Rust core vs the NumPy reference.
+"""Manipulation-feature throughput (poses/s): the Rust core vs the NumPy twin.
 
 Both run on the same synthetic poses (every interaction type, several participants, at a
-procedural desk with a chair). The reference casts its rays through the core's BVH too (it is
+procedural desk with a chair). The twin casts its rays through the core's BVH too (it is
 the NumPy twin of the kernel, not of the ray caster), so its figure is an upper bound for a
-pure-NumPy path. Parity is asserted on the reference's poses before anything is timed; the
+pure-NumPy path. Parity is asserted on the twin's poses before anything is timed; the
 figures are medians over the rounds.
 
     python -m pytest benches/bench_features.py -s                      # figures (small)
@@ -30,7 +30,7 @@ from manipret.synth.poses import (
 
 #: label -> (poses per call, median seconds per call, rounds)
 RESULTS: dict[str, tuple[int, float, int]] = {}
-CORE, REF = "manipret core (Rust)", "NumPy reference"
+CORE, REF = "manipret core (Rust)", "NumPy twin"
 
 
 def _full(config: pytest.Config) -> bool:
@@ -83,7 +83,7 @@ def _timed(benchmark, fn: Callable[[], Any], n: int, label: str, rounds: int) ->
     RESULTS[label] = (n, float(np.median(times)), len(times))
 
 
-def test_core_matches_reference_then_time(benchmark, poses):
+def test_core_matches_twin_then_time(benchmark, poses):
     scene, groups, n_ref = poses
     core = _features(scene, groups, "core", n_ref)
     ref = _features(scene, groups, "reference", n_ref)
@@ -97,7 +97,7 @@ def test_core_matches_reference_then_time(benchmark, poses):
     _timed(benchmark, lambda: _features(scene, groups, "core"), n, CORE, 7)
 
 
-def test_reference(benchmark, poses):
+def test_twin(benchmark, poses):
     scene, groups, n_ref = poses
     _timed(benchmark, lambda: _features(scene, groups, "reference", n_ref), n_ref, REF, 3)
 
@@ -111,4 +111,4 @@ def test_print_table(poses, capsys):
         for label, (n, t, rounds) in RESULTS.items():
             print(f"  {label:<24} {n:>6} {rounds:>6} {t:>10.4f} {n / t:>12,.0f}")
         ref = RESULTS[REF][0] / RESULTS[REF][1]
-        print(f"  core speed-up over the reference: x{core / ref:,.1f}")
+        print(f"  core speed-up over the twin: x{core / ref:,.1f}")

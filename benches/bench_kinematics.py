@@ -1,4 +1,4 @@
-"""Throughput of FK and IK: Rust core vs the NumPy reference, and the IK accuracy figure.
+"""Throughput of FK and IK: Rust core vs the NumPy twin, and the IK accuracy figure.
 
 Run: ``python -m pytest benches/bench_kinematics.py -s`` (``-s`` shows the figures).
 Each benchmark checks its result before it times it.
@@ -24,7 +24,7 @@ from manipret.body.rotations import limits_euler, quat_from_euler
 HEIGHTS = (1.55, 1.75, 1.95)
 ROLES = ("left_hand", "right_hand", "left_foot", "right_foot", "pelvis")
 F_FK, F_FK_REF = 20000, 20000
-N_IK, N_IK_REF = 1000, 6  # per height; the reference solves the first N_IK_REF of them
+N_IK, N_IK_REF = 1000, 6  # per height; the twin solves the first N_IK_REF of them
 
 
 def _best_of(fn: Callable[[], Any], repeat: int = 3) -> float:
@@ -68,7 +68,7 @@ def test_fk_throughput(benchmark):
     t_ref = _best_of(lambda: twins.forward(sk.parents, sk.offsets, rot[:F_FK_REF], root[:F_FK_REF]))
     core, ref = F_FK / t_core, F_FK_REF / t_ref
     print(
-        f"\nFK, {len(sk)} joints: core {core:,.0f} poses/s, NumPy reference {ref:,.0f} poses/s "
+        f"\nFK, {len(sk)} joints: core {core:,.0f} poses/s, NumPy twin {ref:,.0f} poses/s "
         f"(x{core / ref:,.1f})"
     )
 
@@ -102,7 +102,7 @@ def test_ik_accuracy_and_throughput(benchmark):
     sk, targets = problems[1]
     benchmark(manipret.solve_ik, sk, targets)
 
-    # The NumPy reference on the first problems of every height (it is slow).
+    # The NumPy twin on the first problems of every height (it is slow).
     t_ref, ref_errs = 0.0, []
     for sk, targets in problems:
         few = {r: v[:N_IK_REF] for r, v in targets.items()}
@@ -119,6 +119,6 @@ def test_ik_accuracy_and_throughput(benchmark):
         f"  core: {core:,.0f} problems/s; {100 * within:.2f} % of {err.size} targets within 1 mm "
         f"({100 * (err.max(1) < 1e-3).mean():.2f} % of {n_core} problems fully), "
         f"median error {np.median(err) * 1e3:.4f} mm, max joint-limit violation {viol:.2e} rad\n"
-        f"  NumPy reference (DLS only): {ref:,.2f} problems/s (x{core / ref:,.0f} slower); "
+        f"  NumPy twin (DLS only): {ref:,.2f} problems/s (x{core / ref:,.0f} slower); "
         f"{100 * (ref_err < 1e-3).mean():.1f} % of {ref_err.size} targets within 1 mm"
     )

@@ -1,6 +1,6 @@
 """Rays per second on the bundled office scene (desk + chair + floor, 12.8k triangles): the Rust
-core, the NumPy reference and trimesh (embreex when installed, and always trimesh's pure-Python
-ray_triangle). Each contender is first checked against the NumPy reference (the core) or the
+core, the NumPy twin and trimesh (embreex when installed, and always trimesh's pure-Python
+ray_triangle). Each contender is first checked against the NumPy twin (the core) or the
 core (trimesh) on the same rays; only then is it timed. Figures are medians over the rounds.
 
     python -m pytest benches/bench_raycast.py -s            # figures
@@ -74,7 +74,7 @@ def _check_against_core(core: mp.RayHits, part: np.ndarray, dist: np.ndarray, to
 
 def test_core(benchmark, setup):
     scene, o, d, *_ = setup
-    # Parity first: the core against the NumPy reference on the first rays.
+    # Parity first: the core against the NumPy twin on the first rays.
     ref = twins.raycast(scene, o[:N_REF], d[:N_REF])
     core = scene.raycast(o[:N_REF], d[:N_REF])
     np.testing.assert_array_equal(core.hit, ref.hit)
@@ -85,14 +85,14 @@ def test_core(benchmark, setup):
     _timed(benchmark, lambda: scene.raycast(o, d), N_CORE, CORE, 7)
 
 
-def test_reference(benchmark, setup):
+def test_twin(benchmark, setup):
     scene, o, d, *_ = setup
     o, d = o[:N_REF], d[:N_REF]
     core = scene.raycast(o, d)
     ref = twins.raycast(scene, o, d)
     np.testing.assert_array_equal(ref.hit, core.hit)
     np.testing.assert_allclose(ref.distance[core.hit], core.distance[core.hit], atol=2e-5)
-    _timed(benchmark, lambda: twins.raycast(scene, o, d), N_REF, "NumPy reference (brute force)", 3)
+    _timed(benchmark, lambda: twins.raycast(scene, o, d), N_REF, "NumPy twin (brute force)", 3)
 
 
 def test_trimesh(benchmark, setup):

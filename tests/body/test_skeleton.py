@@ -1,4 +1,4 @@
-"""Forward kinematics: the Rust core against the NumPy reference, and the default skeleton."""
+"""Forward kinematics: the Rust core against the NumPy twin, and the default skeleton."""
 
 import manipret
 import numpy as np
@@ -15,7 +15,7 @@ def random_pose(sk: manipret.Skeleton, frames: int, seed: int) -> tuple[np.ndarr
     return rot, root
 
 
-def test_forward_matches_reference():
+def test_forward_matches_twin():
     sk = manipret.Skeleton.default()
     rot, root = random_pose(sk, 64, seed=1)
     pos, glob = sk.forward(rot, root, with_globals=True)

@@ -1,4 +1,4 @@
-"""Scene queries: ray casting and closest points against the NumPy reference and trimesh,
+"""Scene queries: ray casting and closest points against the NumPy twin and trimesh,
 watertightness on shared edges and vertices, signed distance, determinism."""
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ def _assert_same_hits(core: mp.RayHits, ref: mp.RayHits, scene: Scene, tol: floa
     np.testing.assert_allclose(core.distance[h], ref.distance[h], atol=tol)
     np.testing.assert_allclose(core.point[h], ref.point[h], atol=tol)
     # A different part or triangle is allowed only for an exact tie (coplanar duplicates,
-    # shared edges): then the reference's triangle is at the same distance along the ray.
+    # shared edges): then the twin's triangle is at the same distance along the ray.
     diff = h & ((core.part != ref.part) | (core.triangle != ref.triangle))
     assert diff.mean() < 0.03
     assert np.all(np.abs(core.distance[diff] - ref.distance[diff]) < tol)
@@ -52,7 +52,7 @@ def _assert_same_hits(core: mp.RayHits, ref: mp.RayHits, scene: Scene, tol: floa
 
 
 @pytest.mark.parametrize(("name", "n"), [("office", 800), ("drafting", 3000)])
-def test_raycast_matches_reference(name, n):
+def test_raycast_matches_twin(name, n):
     scene = mp.bundled_scene(name)
     o, d = _rays_at(scene, n, seed=1)
     core = scene.raycast(o, d)
@@ -65,7 +65,7 @@ def test_raycast_matches_reference(name, n):
     np.testing.assert_allclose(o[h] + core.distance[h, None] * dn, core.point[h], atol=5e-5)
 
 
-def test_raycast_max_distance_matches_reference(drafting):
+def test_raycast_max_distance_matches_twin(drafting):
     o, d = _rays_at(drafting, 2000, seed=2)
     core = drafting.raycast(o, d, max_distance=1.5)
     ref = twins.raycast(drafting, o, d, max_distance=1.5)
@@ -96,7 +96,7 @@ def test_raycast_matches_trimesh_on_real_meshes(office, part):
     np.testing.assert_allclose(core.distance[hit], dist[hit], atol=5e-5)
 
 
-def test_closest_points_match_reference(office, drafting):
+def test_closest_points_match_twin(office, drafting):
     rng = np.random.default_rng(4)
     for scene, n in ((office, 300), (drafting, 1500)):
         lo, hi = scene.bounds
@@ -181,7 +181,6 @@ def test_watertight_closed_meshes_million_rays():
         total += len(targets)
         misses += int((~hits.hit).sum())
         assert np.all(hits.distance[hits.hit] <= reach[hits.hit] * (1 + 1e-5) + 1e-6)
-    print(f"watertight, closed meshes: {misses} misses of {total} rays")
     assert total >= 700_000
     assert misses == 0, f"{misses} of {total} rays slipped through"
 
@@ -270,7 +269,6 @@ def test_watertight_furniture_edges_and_vertices(office, drafting):
         total += len(tgt)
         misses += int((~hits.hit).sum())
         assert np.all(hits.distance[hits.hit] <= reach[hits.hit] * (1 + 1e-5) + 1e-6)
-    print(f"watertight, furniture: {misses} misses of {total} rays")
     assert total >= 300_000
     assert misses == 0, f"{misses} of {total} rays slipped through"
 
