@@ -1,4 +1,4 @@
-"""Throughput of FK and IK: Rust core vs the NumPy reference, and the IK accuracy figure.
+"""Throughput of FK and IK: Rust core vs the NumPy twin, and the IK accuracy figure.
 
 Run: ``python -m pytest benches/bench_kinematics.py -s`` (``-s`` shows the figures).
 Each benchmark checks its result before it times it.
@@ -24,7 +24,7 @@ from manipret.body.rotations import limits_euler, quat_from_euler
 HEIGHTS = (1.55, 1.75, 1.95)
 ROLES = ("left_hand", "right_hand", "left_foot", "right_foot", "pelvis")
 F_FK, F_FK_REF = 20000, 20000
-N_IK, N_IK_REF = 1000, 6  # per height; the reference solves the first N_IK_REF of them
+N_IK, N_IK_REF = 1000, 6  # per height; the twin solves the first N_IK_REF of them
 
 
 def _best_of(fn: Callable[[], Any], repeat: int = 3) -> float:
@@ -72,7 +72,7 @@ def test_fk_throughput(benchmark):
     core, ref = F_FK / t1, F_FK_REF / t_ref
     print(
         f"\nFK, {len(sk)} joints, {F_FK} poses (best of 3, wall time): core {core:,.0f} poses/s "
-        f"at 1 thread, {F_FK / t2:,.0f} at 2 threads (x{t1 / t2:.2f}); NumPy reference "
+        f"at 1 thread, {F_FK / t2:,.0f} at 2 threads (x{t1 / t2:.2f}); NumPy twin "
         f"{ref:,.0f} poses/s (core at 1 thread x{core / ref:,.1f})"
     )
 
@@ -106,7 +106,7 @@ def test_ik_accuracy_and_throughput(benchmark):
     sk, targets = problems[1]
     benchmark(manipret.solve_ik, sk, targets)
 
-    # The NumPy reference on the first problems of every height (it is slow).
+    # The NumPy twin on the first problems of every height (it is slow).
     t_ref, ref_errs = 0.0, []
     for sk, targets in problems:
         few = {r: v[:N_IK_REF] for r, v in targets.items()}
@@ -123,6 +123,6 @@ def test_ik_accuracy_and_throughput(benchmark):
         f"  core: {core:,.0f} problems/s; {100 * within:.2f} % of {err.size} targets within 1 mm "
         f"({100 * (err.max(1) < 1e-3).mean():.2f} % of {n_core} problems fully), "
         f"median error {np.median(err) * 1e3:.4f} mm, max joint-limit violation {viol:.2e} rad\n"
-        f"  NumPy reference (DLS only): {ref:,.2f} problems/s (x{core / ref:,.0f} slower); "
+        f"  NumPy twin (DLS only): {ref:,.2f} problems/s (x{core / ref:,.0f} slower); "
         f"{100 * (ref_err < 1e-3).mean():.1f} % of {ref_err.size} targets within 1 mm"
     )

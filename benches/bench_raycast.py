@@ -1,7 +1,7 @@
 """Rays per second on the bundled office scene (desk + chair + floor, 12.8k triangles): the Rust
-core at 1 and 2 threads, the NumPy reference, embreex called directly (one thread; not through
+core at 1 and 2 threads, the NumPy twin, embreex called directly (one thread; not through
 trimesh's wrapper) and trimesh's pure-Python ray_triangle. Each contender is first checked
-against the NumPy reference (the core) or the core (the peers) on the same rays; only then is
+against the NumPy twin (the core) or the core (the peers) on the same rays; only then is
 it timed. Figures are medians over the rounds; single-threaded contenders are timed in process
 CPU time (robust on a shared machine), the 2-thread core in wall time. A peer that is not
 installed is named in the table. ``manipret bench`` prints the headline figures.
@@ -80,7 +80,7 @@ def _check_against_core(core: mp.RayHits, part: np.ndarray, dist: np.ndarray, to
 
 def test_core(benchmark, setup):
     scene, o, d, *_ = setup
-    # Parity first: the core against the NumPy reference on the first rays.
+    # Parity first: the core against the NumPy twin on the first rays.
     ref = twins.raycast(scene, o[:N_REF], d[:N_REF])
     core = scene.raycast(o[:N_REF], d[:N_REF])
     np.testing.assert_array_equal(core.hit, ref.hit)
@@ -100,14 +100,14 @@ def test_core_two_threads(benchmark, setup):
     _timed(benchmark, fn, N_CORE, CORE2, 7, time.perf_counter)
 
 
-def test_reference(benchmark, setup):
+def test_twin(benchmark, setup):
     scene, o, d, *_ = setup
     o, d = o[:N_REF], d[:N_REF]
     core = scene.raycast(o, d)
     ref = twins.raycast(scene, o, d)
     np.testing.assert_array_equal(ref.hit, core.hit)
     np.testing.assert_allclose(ref.distance[core.hit], core.distance[core.hit], atol=2e-5)
-    _timed(benchmark, lambda: twins.raycast(scene, o, d), N_REF, "NumPy reference (brute force)", 3)
+    _timed(benchmark, lambda: twins.raycast(scene, o, d), N_REF, "NumPy twin (brute force)", 3)
 
 
 def test_embreex(benchmark, setup):
