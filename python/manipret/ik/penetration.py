@@ -97,18 +97,7 @@ def resolve_penetration(
         sd, normals = lay.surface(scene, pos, pts)
         if not (sd < 0.5 * ramp).any():
             break
-        tg = {
-            name: np.broadcast_to(np.asarray(v, dtype=np.float64), (n, 3))
-            for name, v in targets.items()
-        }
-        w = {name: np.ones(n) for name in tg}
-        if weights:
-            w.update(
-                {
-                    name: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))
-                    for name, v in weights.items()
-                }
-            )
+        tg, w = _held_targets(targets, weights, n)
         pr = dict(priorities)
         hit_any = lay.pushes(pos, sd, normals, ramp, margin, push_prio, tg, w, pr)
         pushed = [sk.names.index(nm) for nm, lv in pr.items() if lv == push_prio]
@@ -139,6 +128,26 @@ def resolve_penetration(
         )
         rot, root = res.rotations, res.root_positions
     return rot, root
+
+
+def _held_targets(
+    targets: Mapping[str, NDArray], weights: Mapping[str, NDArray] | None, n: int
+) -> tuple[dict[str, NDArray], dict[str, NDArray]]:
+    """The targets that keep holding in a push round, ``(n, 3)`` each, and their weights
+    ``(n,)`` (1 unless given)."""
+    tg = {
+        name: np.broadcast_to(np.asarray(v, dtype=np.float64), (n, 3))
+        for name, v in targets.items()
+    }
+    w = {name: np.ones(n) for name in tg}
+    if weights:
+        w.update(
+            {
+                name: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))
+                for name, v in weights.items()
+            }
+        )
+    return tg, w
 
 
 class _Layout:
