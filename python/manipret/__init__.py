@@ -72,7 +72,6 @@ __all__ = [
     "IkOptions",
     "solve_ik",
     "QualityReport",
-    "synth",
     "FeatureParams",
     "manipulation_features",
     "ReferencePoseGenerator",
