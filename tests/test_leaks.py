@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from manipret import Skeleton
 from manipret.classify.features import manipulation_features
+from manipret.ik.solve import IkOptions
 from manipret.transfer.descriptors import RelationshipDescriptors
 
 CALLS = 10_000
@@ -50,7 +51,7 @@ def _kernels():
             pos, samples.positions, samples.frames, None, 1.75
         ),
         "transfer": lambda: desc.transfer(samples.positions, samples.frames),
-        "ik": lambda: manipret.solve_ik(sk, {"left_hand": target}, iterations=5),
+        "ik": lambda: manipret.solve_ik(sk, {"left_hand": target}, options=IkOptions(iterations=5)),
     }
     if reg is not None:
         xr = rng.normal(size=(50, reg.n_inputs))

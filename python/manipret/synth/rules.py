@@ -148,10 +148,9 @@ class Ctx:
     def __init__(
         self, wp: Workplace, sk: Skeleton, b: Batch, yaw: NDArray, pitch: NDArray, seated: bool
     ) -> None:
-        assert sk.height is not None
         self.wp, self.sk, self.b, self.seated = wp, sk, b, seated
         self.yaw, self.pitch = yaw, pitch  # (n,) heading and pelvis pitch, rad
-        self.h = sk.height
+        self.h = sk.stature
         self.s = self.h / 1.75
         self.fwd, self.left = wp.forward, wp.left
         self.head_est = b.pelvis + UP * (0.33 * self.h)  # refined after the trunk is posed
@@ -518,8 +517,7 @@ MANIPULATING = tuple(k for k, v in INTERACTION_TYPES.items() if v)
 def _base(wp: Workplace, sk: Skeleton, n: int, rng: Rng) -> Ctx:
     """The part common to every type: heading, pelvis (on the seat, or standing behind the
     edge), pelvis pitch, trunk twist and the feet on the floor."""
-    assert sk.height is not None
-    h = sk.height
+    h = sk.stature
     s = h / 1.75
     fwd, left = wp.forward, wp.left
     seated = wp.seat is not None
