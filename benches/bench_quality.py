@@ -47,7 +47,7 @@ def test_quality_over_clips(request, benchmark):
 
     def run_all():
         return [
-            manipret.retargeting.pipeline(m, source, target, classifier=clf, generator=gen)
+            manipret.retarget(m, source, target, classifier=clf, generator=gen)
             for m in motions
         ]
 
