@@ -15,6 +15,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from manipret import _core
 from manipret.body.roles import find_roles
+from manipret.checks import real_array
+from manipret.constants import MAX_COORDINATE
 from manipret.errors import SkeletonError
 
 __all__ = ["Skeleton", "SEGMENT_RATIOS"]
@@ -77,6 +79,9 @@ _DEFAULT_JOINTS: tuple[tuple[str, str | None, str | None], ...] = (
     ("RightToeEnd", "RightToeBase", None),
 )
 _END_SITES = {"HeadEnd", "LeftHandEnd", "RightHandEnd", "LeftToeEnd", "RightToeEnd"}
+
+#: How far ``|q|²`` of a rotation given to :meth:`Skeleton.forward` may be from 1.
+UNIT_TOLERANCE = 2e-3
 
 
 def _default_limits(name: str) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
@@ -149,7 +154,11 @@ class Skeleton:
             dup = sorted({n for n in self.names if self.names.count(n) > 1})
             raise SkeletonError(f"skeleton: duplicate joint names {dup}")
         self.parents: NDArray[np.int32] = np.asarray(parents, dtype=np.int32).reshape(-1)
-        self.offsets: NDArray[np.float32] = np.ascontiguousarray(offsets, dtype=np.float32)
+        self.offsets: NDArray[np.float32] = np.ascontiguousarray(
+            real_array(offsets, "skeleton: offsets")
+        )
+        if not (np.abs(self.offsets) <= MAX_COORDINATE).all():
+            raise SkeletonError(f"skeleton: offsets: an offset is over {MAX_COORDINATE:g} m")
         if self.parents.shape != (j,) or self.offsets.shape != (j, 3):
             raise SkeletonError(
                 f"skeleton: {j} names, parents {self.parents.shape}, offsets {self.offsets.shape}; "
@@ -337,8 +346,8 @@ class Skeleton:
         Returns world positions ``(F, J, 3)`` float32 (``(J, 3)`` for a single pose), and
         with ``globals=True`` also world rotations ``(F, J, 4)`` xyzw.
         """
-        rot = np.asarray(rotations, dtype=np.float32)
-        root = np.asarray(root_positions, dtype=np.float32)
+        rot = real_array(rotations, "forward: rotations")
+        root = real_array(root_positions, "forward: root_positions")
         single = rot.ndim == 2
         if single:
             rot, root = rot[None], root.reshape(1, 3)
@@ -347,6 +356,18 @@ class Skeleton:
                 f"forward: rotations {np.shape(rotations)} and root_positions {np.shape(root_positions)}; "
                 f"expected (F, {len(self)}, 4) and (F, 3)"
             )
+        norm2 = np.einsum("...i,...i->...", rot.astype(np.float64), rot.astype(np.float64))
+        off = ~(np.abs(norm2 - 1.0) <= UNIT_TOLERANCE)
+        if off.any():
+            f, j = (int(i) for i in np.argwhere(off)[0])
+            zero = int((norm2 < 1e-12).sum())
+            raise SkeletonError(
+                f"forward: rotations: {int(off.sum())} are not unit quaternions, {zero} of them "
+                f"zero (first: frame {f}, joint {j} {self.names[j]!r}, |q|² = {norm2[f, j]:.3g}); "
+                "give unit quaternions xyzw"
+            )
+        if not (np.abs(root) <= MAX_COORDINATE).all():
+            raise SkeletonError(f"forward: root_positions: a value is over {MAX_COORDINATE:g} m")
         pos, glob = self._core.forward(np.ascontiguousarray(rot), np.ascontiguousarray(root))
         if single:
             pos, glob = pos[0], glob[0]

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -71,11 +72,20 @@ def save_report(result: Any, path: str | os.PathLike[str]) -> None:
         fh.write(text + "\n")
 
 
-def save_pictures(result: Any, source: Any, target: Any, path: str | os.PathLike[str]) -> list[str]:
+def save_pictures(
+    result: Any,
+    source: Any,
+    target: Any,
+    path: str | os.PathLike[str],
+    *,
+    stage: Callable[[Path], Path] | None = None,
+) -> list[str]:
     """Figure-1-style PNGs of a result: the middle manipulating frame at ``path``, the middle
     non-manipulating one at ``<stem>_not_manipulating.png`` (when there are such frames) and
     the timeline of the largest kept contact error and the penetration at
-    ``<stem>_timeline.png``. Returns the paths written."""
+    ``<stem>_timeline.png``. Returns the paths written. ``stage(path)`` gives the file each is
+    really written to (e.g. :meth:`manipret.io.atomic.OutputSet.stage`; default: the path)."""
+    put = stage or (lambda q: q)
     from manipret.report import render
 
     path = Path(path)
@@ -101,7 +111,7 @@ def save_pictures(result: Any, source: Any, target: Any, path: str | os.PathLike
             for c in result.contacts_of(f)
         ]
         render.render_comparison(
-            p, source, result.source_positions[f], target, out_pos[f], sk, contacts,
+            put(p), source, result.source_positions[f], target, out_pos[f], sk, contacts,
             title=f"frame {f} of {len(lab)}", manipulating=bool(lab[f]),
         )  # fmt: skip
         written.append(str(p))
@@ -112,6 +122,6 @@ def save_pictures(result: Any, source: Any, target: Any, path: str | os.PathLike
             series[label] = np.asarray(result.report.per_frame[key], dtype=float)
     if series:
         tl = path.with_name(f"{path.stem}_timeline{path.suffix}")
-        render.plot_timeline(tl, series, lab, result.motion.fps)
+        render.plot_timeline(put(tl), series, lab, result.motion.fps)
         written.append(str(tl))
     return written
