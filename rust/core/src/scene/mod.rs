@@ -35,6 +35,46 @@ pub(crate) struct Node {
     pub count: u32,
 }
 
+/// The padded BVH2 of some triangles: nodes (root 0) and leaf slots → triangle index.
+///
+/// Deterministic: obvhs builds single-threaded without its `parallel` feature. Leaves of at
+/// most 4 triangles (one packet of the ray caster): ~1.5x the ray rate of the preset's 8.
+pub(crate) fn padded_bvh(corners: &[[Vec3; 3]]) -> (Vec<Node>, Vec<u32>) {
+    let obvhs_tris: Vec<Triangle> = corners
+        .iter()
+        .map(|[a, b, c]| Triangle {
+            v0: Vec3A::from(*a),
+            v1: Vec3A::from(*b),
+            v2: Vec3A::from(*c),
+        })
+        .collect();
+    let bvh = build_bvh2_from_tris(
+        &obvhs_tris,
+        BvhBuildParams {
+            max_prims_per_leaf: 4,
+            ..BvhBuildParams::medium_build()
+        },
+        &mut Duration::default(),
+    );
+    let extent = corners
+        .iter()
+        .flatten()
+        .fold(0.0f32, |m, v| m.max(v.abs().max_element()));
+    // Padding far above the rounding error of the slab test, far below any real gap.
+    let pad = extent.max(1e-3) * 64.0 * f32::EPSILON;
+    let nodes = bvh
+        .nodes
+        .iter()
+        .map(|n| Node {
+            min: n.aabb.min - Vec3A::splat(pad),
+            max: n.aabb.max + Vec3A::splat(pad),
+            first: n.first_index,
+            count: n.prim_count,
+        })
+        .collect();
+    (nodes, bvh.primitive_indices)
+}
+
 /// One part: its mesh and its BVH.
 #[derive(Debug, Clone)]
 pub struct PartGeometry {
@@ -45,52 +85,13 @@ pub struct PartGeometry {
     pub(crate) order: Vec<u32>,
     /// Corners of face `order[k]` stored at `3k..3k+3`, in leaf order (cache-friendly leaves).
     pub(crate) tris: Vec<Vec3A>,
-    /// The same BVH collapsed to four children per node, and the leaves' triangles in
-    /// packets of four (what the ray caster traverses).
-    pub(crate) wide: Vec<wide::Node4>,
-    pub(crate) packets: Vec<wide::Tri4>,
 }
 
 impl PartGeometry {
     pub fn new(name: &str, vertices: Vec<Vec3>, faces: Vec<[u32; 3]>) -> Result<Self> {
         let mesh = TriMesh::new(name, vertices, faces)?;
-        let obvhs_tris: Vec<Triangle> = (0..mesh.faces.len())
-            .map(|f| {
-                let [a, b, c] = mesh.triangle(f);
-                Triangle {
-                    v0: Vec3A::from(a),
-                    v1: Vec3A::from(b),
-                    v2: Vec3A::from(c),
-                }
-            })
-            .collect();
-        // Deterministic: obvhs builds single-threaded without its `parallel` feature. Leaves of
-        // at most 4 triangles: ~1.5x the ray rate of the preset's 8 on the office scene.
-        let bvh = build_bvh2_from_tris(
-            &obvhs_tris,
-            BvhBuildParams {
-                max_prims_per_leaf: 4,
-                ..BvhBuildParams::medium_build()
-            },
-            &mut Duration::default(),
-        );
-        let extent = mesh
-            .vertices
-            .iter()
-            .fold(0.0f32, |m, v| m.max(v.abs().max_element()));
-        // Padding far above the rounding error of the slab test, far below any real gap.
-        let pad = extent.max(1e-3) * 64.0 * f32::EPSILON;
-        let nodes: Vec<Node> = bvh
-            .nodes
-            .iter()
-            .map(|n| Node {
-                min: n.aabb.min - Vec3A::splat(pad),
-                max: n.aabb.max + Vec3A::splat(pad),
-                first: n.first_index,
-                count: n.prim_count,
-            })
-            .collect();
-        let order = bvh.primitive_indices.clone();
+        let corners: Vec<[Vec3; 3]> = (0..mesh.faces.len()).map(|f| mesh.triangle(f)).collect();
+        let (nodes, order) = padded_bvh(&corners);
         if order.len() != mesh.faces.len() || nodes.is_empty() {
             return Err(Error::compute(format!(
                 "part {name:?}: BVH build returned {} primitives for {} faces",
@@ -98,19 +99,16 @@ impl PartGeometry {
                 mesh.faces.len()
             )));
         }
-        let tris: Vec<Vec3A> = order
+        let tris = order
             .iter()
             .flat_map(|&f| mesh.triangle(f as usize).map(Vec3A::from))
             .collect();
-        let (wide, packets) = wide::collapse(&nodes, &tris);
         Ok(PartGeometry {
             name: name.to_string(),
             mesh,
             nodes,
             order,
             tris,
-            wide,
-            packets,
         })
     }
 
@@ -123,6 +121,8 @@ impl PartGeometry {
 #[derive(Debug, Clone)]
 pub struct SceneGeometry {
     pub parts: Vec<PartGeometry>,
+    /// One 4-wide BVH over the triangles of all parts, for the ray caster.
+    pub(crate) rays: wide::RayBvh,
 }
 
 impl SceneGeometry {
@@ -133,7 +133,8 @@ impl SceneGeometry {
             .into_par_iter()
             .map(|(n, v, f)| PartGeometry::new(&n, v, f))
             .collect::<Result<Vec<_>>>()?;
-        Ok(SceneGeometry { parts })
+        let rays = wide::RayBvh::new(&parts)?;
+        Ok(SceneGeometry { parts, rays })
     }
 
     /// Closest hit of every ray over all parts; rays with `|d| = 0` or non-finite input miss.

@@ -3,8 +3,8 @@
 
 use glam::{Vec3, Vec3A, Vec4};
 
-use super::wide::{Node4, Tri4, EMPTY};
-use super::{PartGeometry, SceneGeometry};
+use super::wide::{Node4, RayBvh, Tri4, EMPTY};
+use super::SceneGeometry;
 
 /// The first surface a ray meets. `part == -1` (and `t == inf`) on a miss.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -168,9 +168,9 @@ const LEAF: u32 = 1 << 31;
 /// A traversal stack: (entry, packet count, entry distance). Reused across rays.
 pub(crate) type Stack = Vec<(u32, u32, f32)>;
 
-/// Closest hit in one part with `t <= best.t`, its root box already hit; ties keep the lower
+/// Closest hit with `t <= best.t`, the root box already hit; ties keep the lower
 /// (part, triangle).
-fn cast_part(g: &PartGeometry, pi: i32, s: &Sheared, r: &Ray4, best: &mut RayHit, st: &mut Stack) {
+fn traverse(g: &RayBvh, s: &Sheared, r: &Ray4, best: &mut RayHit, st: &mut Stack) {
     st.clear();
     st.push((0, 0, 0.0));
     'pop: while let Some((mut entry, mut count, near)) = st.pop() {
@@ -182,7 +182,7 @@ fn cast_part(g: &PartGeometry, pi: i32, s: &Sheared, r: &Ray4, best: &mut RayHit
             if entry & LEAF != 0 {
                 let first = (entry & !LEAF) as usize;
                 for p in &g.packets[first..first + count as usize] {
-                    leaf_hits(g, pi, s, p, best);
+                    leaf_hits(g, s, p, best);
                 }
                 continue 'pop;
             }
@@ -232,7 +232,7 @@ struct Ray4 {
 
 /// Folds the hits of one packet into `best`, lane by lane in slot order.
 #[inline]
-fn leaf_hits(g: &PartGeometry, pi: i32, s: &Sheared, p: &Tri4, best: &mut RayHit) {
+fn leaf_hits(g: &RayBvh, s: &Sheared, p: &Tri4, best: &mut RayHit) {
     let ([t, u, v, w, det], mut pass) = s.intersect4(p);
     if pass == 0 {
         return;
@@ -252,7 +252,7 @@ fn leaf_hits(g: &PartGeometry, pi: i32, s: &Sheared, p: &Tri4, best: &mut RayHit
             continue;
         }
         let k = k as usize;
-        let face = g.order[k] as i32;
+        let (pi, face) = g.ids[k];
         let t = t[l];
         let better = t < best.t
             || (t == best.t && (pi < best.part || (pi == best.part && face < best.triangle)));
@@ -270,9 +270,8 @@ fn leaf_hits(g: &PartGeometry, pi: i32, s: &Sheared, p: &Tri4, best: &mut RayHit
     }
 }
 
-/// Closest hit of one ray over all parts. Parts are visited nearest root box first and
-/// skipped once their box lies beyond the best hit; the result is the smallest
-/// (t, part, triangle), whatever the visiting order.
+/// Closest hit of one ray over all parts (one BVH over all of them): the smallest
+/// (t, part, triangle) of the triangles hit within `max_distance`, whatever the visiting order.
 pub(super) fn cast(
     scene: &SceneGeometry,
     o: Vec3,
@@ -294,30 +293,9 @@ pub(super) fn cast(
     };
     let mut best = RayHit::MISS;
     best.t = max_distance;
-    // Root boxes hit, sorted by entry distance (few parts: insertion into a small array).
-    let mut roots = [(0.0f32, 0usize); 16];
-    let mut k = 0;
-    for (pi, g) in scene.parts.iter().enumerate() {
-        let Some(near) = slab(g.nodes[0].min, g.nodes[0].max, o, inv, best.t) else {
-            continue;
-        };
-        if k == roots.len() {
-            // Many parts: no sorting, visit the rest in index order.
-            cast_part(g, pi as i32, &s, &r, &mut best, st);
-            continue;
-        }
-        let mut i = k;
-        while i > 0 && roots[i - 1].0 > near {
-            roots[i] = roots[i - 1];
-            i -= 1;
-        }
-        roots[i] = (near, pi);
-        k += 1;
-    }
-    for &(near, pi) in &roots[..k] {
-        if near <= best.t {
-            cast_part(&scene.parts[pi], pi as i32, &s, &r, &mut best, st);
-        }
+    let g = &scene.rays;
+    if !g.wide.is_empty() && slab(g.root.min, g.root.max, o, inv, best.t).is_some() {
+        traverse(g, &s, &r, &mut best, st);
     }
     if best.part < 0 {
         RayHit::MISS

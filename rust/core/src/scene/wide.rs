@@ -9,7 +9,8 @@
 
 use glam::{Vec3A, Vec4};
 
-use super::Node;
+use super::{padded_bvh, Node, PartGeometry};
+use crate::error::{Error, Result};
 
 /// Marks an unused child slot (`count`) or a padding lane of a packet (`slot`).
 pub(crate) const EMPTY: u32 = u32::MAX;
@@ -33,6 +34,67 @@ pub(crate) struct Node4 {
 pub(crate) struct Tri4 {
     pub v: [[Vec4; 3]; 3],
     pub slot: [u32; 4],
+}
+
+/// The ray caster's BVH: one tree over the triangles of all parts (a ray walks one tree, not
+/// one per part; parts that overlap, a chair under a desk, cost nothing extra).
+#[derive(Debug, Clone)]
+pub(crate) struct RayBvh {
+    /// The padded box of everything (the BVH2 root).
+    pub root: Node,
+    pub wide: Vec<Node4>,
+    pub packets: Vec<Tri4>,
+    /// Per leaf slot: the triangle's corners at `3k..3k+3`, and its (part, face).
+    pub tris: Vec<Vec3A>,
+    pub ids: Vec<(i32, i32)>,
+}
+
+impl RayBvh {
+    pub fn new(parts: &[PartGeometry]) -> Result<Self> {
+        let mut corners = Vec::new();
+        let mut ids = Vec::new();
+        for (pi, g) in parts.iter().enumerate() {
+            for f in 0..g.mesh.faces.len() {
+                corners.push(g.mesh.triangle(f));
+                ids.push((pi as i32, f as i32));
+            }
+        }
+        if corners.is_empty() {
+            return Ok(RayBvh {
+                root: Node {
+                    min: Vec3A::INFINITY,
+                    max: Vec3A::NEG_INFINITY,
+                    first: 0,
+                    count: 0,
+                },
+                wide: Vec::new(),
+                packets: Vec::new(),
+                tris: Vec::new(),
+                ids: Vec::new(),
+            });
+        }
+        let (nodes, order) = padded_bvh(&corners);
+        if order.len() != corners.len() || nodes.is_empty() {
+            return Err(Error::compute(format!(
+                "scene: BVH build returned {} primitives for {} triangles",
+                order.len(),
+                corners.len()
+            )));
+        }
+        let tris: Vec<Vec3A> = order
+            .iter()
+            .flat_map(|&i| corners[i as usize].map(Vec3A::from))
+            .collect();
+        let ids = order.iter().map(|&i| ids[i as usize]).collect();
+        let (wide, packets) = collapse(&nodes, &tris);
+        Ok(RayBvh {
+            root: nodes[0],
+            wide,
+            packets,
+            tris,
+            ids,
+        })
+    }
 }
 
 fn area(n: &Node) -> f32 {
@@ -131,13 +193,13 @@ fn leaf_packets(tris: &[Vec3A], first: u32, count: u32, packets: &mut Vec<Tri4>)
 #[cfg(test)]
 mod tests {
     use super::super::mesh::tests::cube;
-    use super::super::PartGeometry;
     use super::*;
 
     #[test]
     fn every_triangle_lands_in_one_packet_lane() {
         let (v, f) = cube();
-        let g = PartGeometry::new("cube", v, f).unwrap();
+        let scene = super::super::SceneGeometry::new(vec![("cube".into(), v, f)]).unwrap();
+        let g = &scene.rays;
         let mut seen: Vec<u32> = g
             .packets
             .iter()
