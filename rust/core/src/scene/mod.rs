@@ -1,11 +1,15 @@
-//! Scene: one BVH per part (built with obvhs), watertight ray casting and closest
-//! points with a signed distance. Built once per scene, queried for every pose.
+//! Scene: BVHs built with obvhs, watertight ray casting and closest points with a signed
+//! distance. Built once per scene, queried for every pose.
 //!
-//! The BVH2 topology comes from obvhs' PLOC builder; the nodes are copied into a compact array
-//! whose boxes are padded by a few ulps of the part's extent, and traversed here with a
+//! The BVH2 topologies come from obvhs' PLOC builder; the nodes are copied into a compact
+//! array whose boxes are padded by a few ulps of the extent, and traversed here with a
 //! conservative slab test. That padding is what makes the traversal itself watertight: a ray
 //! through a vertex that sits exactly on a box face is never culled by rounding. The triangle
 //! test is the watertight one of Woop, Benthin & Wald (2013).
+//!
+//! Closest points walk one BVH2 per part. Rays walk one BVH over the triangles of all parts,
+//! collapsed to four children per node with the leaves' triangles in packets of four
+//! (`wide.rs`), so that one ray tests four boxes or four triangles with SSE operations.
 
 mod closest;
 mod mesh;
