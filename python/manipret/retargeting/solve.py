@@ -169,7 +169,7 @@ def _solve_batch(
         sk, res.rotations, res.root_positions, scene, hard,
         {k: v for k, v in prio.items() if k in hard}, ref,
         passes=opt.penetration_passes, margin=opt.penetration_margin,
-        posture_weight=opt.posture_weight, soft_targets={k: tg[k] for k in soft}, keep=keep,
+        posture_weight=opt.posture_weight, soft_targets={k: v for k, v in tg.items() if k in soft}, keep=keep,
     )  # fmt: skip
 
 
