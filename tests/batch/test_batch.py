@@ -404,3 +404,22 @@ def test_summary_is_generic_over_the_goals():
     assert s["metrics"]["x"] == {"clips": 2, "median": 2.0, "mean": 2.0, "max": 3.0}
     assert s["goals_failed"] == [{"clip": "a", "goals": ["new_goal"]}]
     assert s["errors"] == [{"clip": "c", "error": "boom"}] and s["frames"] == 5
+
+
+def test_outputs_do_not_depend_on_the_process_hash_seed(long_job, tmp_path):
+    """Workers are other processes with other string hash seeds: a clip must come out the same
+    in all of them (set iteration order once made the soft push-out targets differ)."""
+    job, long_ref = long_job
+    for seed in ("0", "2"):
+        out = tmp_path / seed
+        args = [sys.executable, "-m", "manipret", "batch", str(job.bvh.parent), "--source", str(OFFICE),
+                "--target", str(DRAFTING), "--out", str(out), "--workers", "0", "--quiet"]  # fmt: skip
+        r = subprocess.run(
+            args,
+            env=dict(os.environ, PYTHONHASHSEED=seed),
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        assert r.returncode == 0, r.stderr
+        assert (out / "long.bvh").read_bytes() == long_ref["long.bvh"], f"PYTHONHASHSEED={seed}"
