@@ -37,7 +37,8 @@ def run_target(target: str, runs: int | None, seconds: int | None, seed: int, ti
     with tempfile.TemporaryDirectory() as td:
         stats = Path(td) / "stats.json"
         flags = [f"-seed={seed}", f"-timeout={timeout}", "-rss_limit_mb=0",
-                 f"-max_len={max_len}", f"-artifact_prefix={findings}/", "-print_final_stats=1"]  # fmt: skip
+                 f"-max_len={max_len}", "-len_control=0", f"-artifact_prefix={findings}/",
+                 "-print_final_stats=1"]  # fmt: skip
         if runs is not None:
             flags.append(f"-runs={runs}")
         if seconds is not None:

@@ -137,7 +137,7 @@ def model() -> tuple[dict[str, bytes], dict[str, bytes]]:
         b = io.BytesIO()
         with zipfile.ZipFile(b, "w", method) as z:
             for k, v in members.items():
-                z.writestr(k + ".npy", v)
+                z.writestr(zipfile.ZipInfo(k + ".npy", date_time=(2026, 1, 1, 0, 0, 0)), v)
         return b.getvalue()
 
     header = io.BytesIO()
@@ -145,7 +145,9 @@ def model() -> tuple[dict[str, bytes], dict[str, bytes]]:
         header, {"descr": "<f8", "fortran_order": False, "shape": tuple(entry["shape"])}
     )
     bomb = io.BytesIO()
-    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z, z.open(name + ".npy", "w") as f:
+    info = zipfile.ZipInfo(name + ".npy", date_time=(2026, 1, 1, 0, 0, 0))
+    info.compress_type = zipfile.ZIP_DEFLATED
+    with zipfile.ZipFile(bomb, "w", zipfile.ZIP_DEFLATED) as z, z.open(info, "w") as f:
         f.write(header.getvalue())
         for _ in range(64):
             f.write(bytes(2**20))  # 64 MiB of zeros, about 64 KB compressed
@@ -217,6 +219,16 @@ def cli() -> tuple[dict[str, bytes], dict[str, bytes]]:
         "output_missing_folder.txt": argv(
             "retarget", "in.bvh", "--source", "office", "--target", "drafting", "-o", "no/o.bvh"
         ),
+        "scene_name_too_long.txt": argv(
+            "retarget",
+            "in.bvh",
+            "--source",
+            "office",
+            "--target",
+            "drafting" + "\ufffd" * 84,
+            "-o",
+            "o.bvh",
+        ),  # fmt: skip
         "fps_nan.txt": argv(
             "synth", "--scene", "office", "--kind", "typing", "--fps", "nan", "-o", "x.bvh"
         ),

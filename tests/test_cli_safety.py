@@ -76,6 +76,9 @@ def test_bvh_scale_output_comes_back_in_the_input_units(clip_cm, tmp_path):
           "--glb", "missing/o.glb"], "--glb: the folder 'missing' does not exist"),
         (["demo", "--out", "made", "--target", "nowhere"], "--target: 'nowhere'"),
         (["train", "--out", "a/b"], "--out: the folder 'a' does not exist"),
+        (["retarget", "in.bvh", "--source", "office", "--target", "é" * 200, "-o", "o.bvh"],
+         "is neither a scene file nor a bundled scene"),  # was: exit 1, raw [Errno 36] (fuzzing)
+        (["demo", "--out", "d" * 300], "--out: a name in the path is over 255 bytes"),
     ],
 )  # fmt: skip
 def test_usage_errors_exit_2_before_any_work_and_leave_nothing(tmp_path, args, fragment):

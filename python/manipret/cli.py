@@ -228,8 +228,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {str(out)!r} is a file, not a folder")
+    check_out_folder(out)
     check_scene_arg(args.target, "--target")
     source = bundled_scene("office")
     target = _load_scene(args.target, "--target", args.mesh_root)

@@ -4,6 +4,7 @@ names, all checked before the work starts; a failure is a :class:`UsageError` (e
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -82,9 +83,26 @@ def bundled_names() -> list[str]:
     return bundled_scene_names()
 
 
+def _is(test: str, path: Path) -> bool:
+    """``path.is_file()``/``is_dir()``, False for names the OS refuses (too long, NUL bytes)."""
+    try:
+        return bool(getattr(path, test)())
+    except (OSError, ValueError):
+        return False
+
+
+def _name_problem(path: Path) -> str | None:
+    """Why the OS would refuse ``path`` as a name (NUL byte, a part over 255 bytes), or None."""
+    if "\0" in str(path):
+        return "a file name cannot hold a NUL byte"
+    if any(len(os.fsencode(part)) > 255 for part in path.parts):
+        return "a name in the path is over 255 bytes"
+    return None
+
+
 def check_scene_arg(value: str, what: str) -> None:
     """A scene option names an existing file or a bundled scene (else UsageError)."""
-    if Path(value).is_file() or value in bundled_names():
+    if _is("is_file", Path(value)) or value in bundled_names():
         return
     raise UsageError(
         f"{what}: {value!r} is neither a scene file nor a bundled scene "
@@ -94,9 +112,12 @@ def check_scene_arg(value: str, what: str) -> None:
 
 def check_out_folder(out: Path) -> None:
     """``--out`` is a folder or can be made in an existing one (UsageError otherwise)."""
-    if out.exists() and not out.is_dir():
+    problem = _name_problem(out)
+    if problem:
+        raise UsageError(f"--out: {problem}")
+    if _is("is_file", out):
         raise UsageError(f"--out: {str(out)!r} is a file, not a folder")
-    if not out.exists() and not out.parent.is_dir():
+    if not _is("is_dir", out) and not _is("is_dir", out.parent):
         raise UsageError(f"--out: the folder {str(out.parent)!r} does not exist")
 
 
@@ -109,9 +130,12 @@ def check_outputs(**paths: str | Path | None) -> None:
         if value is None:
             continue
         p, flag = Path(value), "--" + opt.replace("_", "-")
-        if p.is_dir():
+        problem = _name_problem(p)
+        if problem:
+            raise UsageError(f"{flag}: {problem}")
+        if _is("is_dir", p):
             raise UsageError(f"{flag}: {str(p)!r} is a folder; give a file name")
-        if not p.parent.is_dir():
+        if not _is("is_dir", p.parent):
             raise UsageError(f"{flag}: the folder {str(p.parent)!r} does not exist")
         clean_stale(p.parent)
 
