@@ -323,7 +323,9 @@ def test_save_is_atomic(tmp_path, monkeypatch):
     def broken_euler(q, order):
         raise RuntimeError("failed while formatting")
 
-    monkeypatch.setattr(bvh_module, "_euler_degrees", broken_euler)
+    from manipret.io import bvh_write
+
+    monkeypatch.setattr(bvh_write, "_euler_degrees", broken_euler)
     new = tmp_path / "new.bvh"
     with pytest.raises(RuntimeError):
         manipret.save_bvh(motion, new)
