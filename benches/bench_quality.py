@@ -47,8 +47,7 @@ def test_quality_over_clips(request, benchmark):
 
     def run_all():
         return [
-            manipret.retarget(m, source, target, classifier=clf, generator=gen)
-            for m in motions
+            manipret.retarget(m, source, target, classifier=clf, generator=gen) for m in motions
         ]
 
     results = benchmark.pedantic(run_all, rounds=1, iterations=1)
