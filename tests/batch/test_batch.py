@@ -150,14 +150,16 @@ def _cluster():
 
 
 def _killer(client, killed: dict):
-    """An on_result hook: at the first result, SIGKILL the worker running the long clip."""
+    """An on_result hook: at the first result after which a worker runs the long clip alone,
+    SIGKILL that worker (a short clip queued behind it would die with it)."""
     pids = _pids(client)
 
     def kill_long(rec: dict) -> None:
         if killed:
             return
         for addr, keys in client.processing().items():
-            if any(str(k).startswith("retarget-000000-") for k in keys) and addr in pids:
+            alone = bool(keys) and all(str(k).startswith("retarget-000000-") for k in keys)
+            if alone and addr in pids:
                 os.kill(pids[addr], signal.SIGKILL)
                 killed.update(addr=addr, pid=pids[addr], first=rec["name"])
                 return
