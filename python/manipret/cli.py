@@ -388,6 +388,93 @@ def _eval_parser(sub, models: Callable[[argparse.ArgumentParser], None]) -> None
     e.set_defaults(run=_cmd_eval)
 
 
+def _data_parsers(
+    sub, scene_help: str, mesh_root: Callable[[argparse.ArgumentParser], None]
+) -> None:
+    """The ``synth``, ``dataset`` and ``train`` subcommands' options."""
+    positive_int, positive = number(int, 0), number(float, 0.0)
+    seed = number(int, 0, strict=False)
+    s = sub.add_parser(
+        "synth", help="write a synthetic interaction clip (BVH + per-frame labels CSV)"
+    )
+    s.add_argument(
+        "--scene", required=True, help=scene_help + " with a desk (and a seat, or none to stand)"
+    )
+    s.add_argument(
+        "--kind",
+        required=True,
+        type=kinds,
+        help="interaction type(s), comma-separated, e.g. typing or leaning_back,typing",
+    )
+    s.add_argument("--frames", type=positive_int, default=120)
+    s.add_argument("--fps", type=positive, default=30.0)
+    s.add_argument("--seed", type=seed, default=0)
+    s.add_argument("--skeleton", help="BVH whose skeleton to use (default: the default humanoid)")
+    s.add_argument(
+        "--bvh-scale",
+        type=positive,
+        default=None,
+        help="metres per unit of --skeleton; the output BVH is written in these units too",
+    )
+    s.add_argument("-o", "--output", required=True, help="output BVH (metres unless --bvh-scale)")
+    mesh_root(s)
+    s.set_defaults(run=_cmd_synth)
+
+    ds = sub.add_parser(
+        "dataset", help="write the whole labelled synthetic pose set (NPZ + CSV of features)"
+    )
+    ds.add_argument("--out", required=True)
+    ds.add_argument("--seed", type=seed, default=0)
+    ds.add_argument(
+        "--per-combination",
+        type=positive_int,
+        default=3,
+        help="poses per type × participant × workplace",
+    )
+    ds.set_defaults(run=_cmd_dataset)
+
+    t = sub.add_parser(
+        "train",
+        help="train the classifier and the generator (paper protocol) and print the figures",
+    )
+    t.add_argument(
+        "--out", default="models", help="folder for the model files (default: %(default)s)"
+    )
+    t.add_argument("--seed", type=seed, default=0)
+    t.add_argument(
+        "--data", help="train the classifier on your captures: a manifest JSON (see README)"
+    )
+    t.set_defaults(run=_cmd_train)
+
+
+def _batch_parsers(sub, models: Callable[[argparse.ArgumentParser], None]) -> None:
+    """The ``batch`` and ``bench`` subcommands' options."""
+    b = sub.add_parser(
+        "batch", help="retarget a folder (or a manifest) of clips on Dask, resumably"
+    )
+    b.add_argument(
+        "clips", help="folder of BVH files, or a manifest JSON pairing clips with scenes"
+    )
+    b.add_argument("--source", help="source scene JSON (required for a folder)")
+    b.add_argument("--target", help="target scene JSON (required for a folder)")
+    b.add_argument("--out", required=True, help="output folder (outputs, manifest, summary)")
+    b.add_argument("--scheduler", help="join a running Dask scheduler, e.g. tcp://host:8786")
+    b.add_argument(
+        "--workers", type=int, default=None,
+        help="local worker processes (default: CPU count; 0: one after another in this process)",
+    )  # fmt: skip
+    b.add_argument("--threads-per-worker", type=int, default=1, help="(default: %(default)s)")
+    b.add_argument(
+        "--bvh-scale", type=float, default=None, help="metres per BVH unit (CMU: 0.056444)"
+    )
+    models(b)
+    b.set_defaults(run=_cmd_batch)
+
+    k = sub.add_parser("bench", help="print the headline performance table (under two minutes)")
+    k.add_argument("--quick", action="store_true", help="smaller inputs (a smoke test)")
+    k.set_defaults(run=_cmd_bench)
+
+
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="manipret",
@@ -451,82 +538,9 @@ def _parser() -> argparse.ArgumentParser:
 
     _eval_parser(sub, models)
 
-    s = sub.add_parser(
-        "synth", help="write a synthetic interaction clip (BVH + per-frame labels CSV)"
-    )
-    s.add_argument(
-        "--scene", required=True, help=scene_help + " with a desk (and a seat, or none to stand)"
-    )
-    s.add_argument(
-        "--kind",
-        required=True,
-        type=kinds,
-        help="interaction type(s), comma-separated, e.g. typing or leaning_back,typing",
-    )
-    s.add_argument("--frames", type=positive_int, default=120)
-    s.add_argument("--fps", type=positive, default=30.0)
-    s.add_argument("--seed", type=seed, default=0)
-    s.add_argument("--skeleton", help="BVH whose skeleton to use (default: the default humanoid)")
-    s.add_argument(
-        "--bvh-scale",
-        type=positive,
-        default=None,
-        help="metres per unit of --skeleton; the output BVH is written in these units too",
-    )
-    s.add_argument("-o", "--output", required=True, help="output BVH (metres unless --bvh-scale)")
-    mesh_root(s)
-    s.set_defaults(run=_cmd_synth)
+    _data_parsers(sub, scene_help, mesh_root)
 
-    ds = sub.add_parser(
-        "dataset", help="write the whole labelled synthetic pose set (NPZ + CSV of features)"
-    )
-    ds.add_argument("--out", required=True)
-    ds.add_argument("--seed", type=seed, default=0)
-    ds.add_argument(
-        "--per-combination",
-        type=positive_int,
-        default=3,
-        help="poses per type × participant × workplace",
-    )
-    ds.set_defaults(run=_cmd_dataset)
-
-    t = sub.add_parser(
-        "train",
-        help="train the classifier and the generator (paper protocol) and print the figures",
-    )
-    t.add_argument(
-        "--out", default="models", help="folder for the model files (default: %(default)s)"
-    )
-    t.add_argument("--seed", type=seed, default=0)
-    t.add_argument(
-        "--data", help="train the classifier on your captures: a manifest JSON (see README)"
-    )
-    t.set_defaults(run=_cmd_train)
-
-    b = sub.add_parser(
-        "batch", help="retarget a folder (or a manifest) of clips on Dask, resumably"
-    )
-    b.add_argument(
-        "clips", help="folder of BVH files, or a manifest JSON pairing clips with scenes"
-    )
-    b.add_argument("--source", help="source scene JSON (required for a folder)")
-    b.add_argument("--target", help="target scene JSON (required for a folder)")
-    b.add_argument("--out", required=True, help="output folder (outputs, manifest, summary)")
-    b.add_argument("--scheduler", help="join a running Dask scheduler, e.g. tcp://host:8786")
-    b.add_argument(
-        "--workers", type=int, default=None,
-        help="local worker processes (default: CPU count; 0: one after another in this process)",
-    )  # fmt: skip
-    b.add_argument("--threads-per-worker", type=int, default=1, help="(default: %(default)s)")
-    b.add_argument(
-        "--bvh-scale", type=float, default=None, help="metres per BVH unit (CMU: 0.056444)"
-    )
-    models(b)
-    b.set_defaults(run=_cmd_batch)
-
-    k = sub.add_parser("bench", help="print the headline performance table (under two minutes)")
-    k.add_argument("--quick", action="store_true", help="smaller inputs (a smoke test)")
-    k.set_defaults(run=_cmd_bench)
+    _batch_parsers(sub, models)
     return p
 
 
