@@ -29,6 +29,13 @@ TARGETS = ("bvh", "scene", "mesh", "model", "cli")
 MAX_LEN = {"bvh": 8192, "scene": 4096, "mesh": 8192, "model": 16384, "cli": 1024}
 
 
+def source_tree() -> list[str]:
+    """``[python/]`` when the checkout's package has its Rust extension built in place (an
+    editable install or a developer build); else ``[]``, so the installed package is used."""
+    src = HERE.parent / "python"
+    return [str(src)] if any((src / "manipret").glob("_core*.so")) else []
+
+
 def run_target(target: str, runs: int | None, seconds: int | None, seed: int, timeout: int,
                work: Path, max_len: int, findings: Path) -> dict:  # fmt: skip
     """Fuzz one target; returns its counts (inputs, findings, slowest input, ...)."""
@@ -46,9 +53,7 @@ def run_target(target: str, runs: int | None, seconds: int | None, seed: int, ti
         dirs = [str(work), str(HERE / "corpus" / target), str(HERE / "crashes" / target)]
         env = {**os.environ, "MALLOC_ARENA_MAX": "2", "PYTHONWARNINGS": "ignore"}
         root = str(HERE.parent)
-        env["PYTHONPATH"] = os.pathsep.join(
-            [root, str(HERE.parent / "python"), env.get("PYTHONPATH", "")]
-        )
+        env["PYTHONPATH"] = os.pathsep.join([root, *source_tree(), env.get("PYTHONPATH", "")])
         t0 = time.perf_counter()
         p = subprocess.run(
             [sys.executable, "-m", "fuzz.run", target, str(stats), "--", *flags, *dirs],

@@ -49,7 +49,9 @@ pytest.importorskip("atheris", reason="atheris is in the test extra: pip install
 
 @pytest.mark.parametrize("target", TARGETS)
 def test_short_fuzz_run_finds_nothing(target, tmp_path):
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), str(ROOT / "python")])}
+    from fuzz.__main__ import source_tree
+
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), *source_tree()])}
     r = subprocess.run(
         [sys.executable, "-m", "fuzz", target, "--runs", str(SHORT_RUNS[target]), "--seed", "1",
          "--work", str(tmp_path / "work"), "--findings", str(tmp_path / "findings"), "--json"],

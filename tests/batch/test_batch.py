@@ -149,17 +149,18 @@ def _cluster():
                         dashboard_address="127.0.0.1:0", env=batch.runner.thread_env(1))  # fmt: skip
 
 
-def _killer(client, killed: dict):
-    """An on_result hook: at the first result after which a worker runs the long clip alone,
-    SIGKILL that worker (a short clip queued behind it would die with it)."""
+def _killer(client, killed: dict, *, alone: bool = False):
+    """An on_result hook: at the first result, SIGKILL the worker running the long clip
+    (``alone``: at the first result after which that worker runs the long clip alone, so that
+    no short clip queued behind it dies with it)."""
     pids = _pids(client)
 
     def kill_long(rec: dict) -> None:
         if killed:
             return
         for addr, keys in client.processing().items():
-            alone = bool(keys) and all(str(k).startswith("retarget-000000-") for k in keys)
-            if alone and addr in pids:
+            mine = [str(k).startswith("retarget-000000-") for k in keys]
+            if (all(mine) if alone else any(mine)) and any(mine) and addr in pids:
                 os.kill(pids[addr], signal.SIGKILL)
                 killed.update(addr=addr, pid=pids[addr], first=rec["name"])
                 return
@@ -216,7 +217,7 @@ def test_a_clip_whose_worker_always_dies_is_reported_and_the_rest_go_on(
             client=client,
             window=3,
             progress=False,
-            on_result=_killer(client, killed),
+            on_result=_killer(client, killed, alone=True),
         )
     assert killed
     assert res.failed == ["long"] and "KilledWorker" in res.records["long"]["error"]
