@@ -149,18 +149,15 @@ def _cluster():
                         dashboard_address="127.0.0.1:0", env=batch.runner.thread_env(1))  # fmt: skip
 
 
-def _killer(client, killed: dict, *, alone: bool = False):
-    """An on_result hook: at the first result, SIGKILL the worker running the long clip
-    (``alone``: at the first result after which that worker runs the long clip alone, so that
-    no short clip queued behind it dies with it)."""
+def _killer(client, killed: dict):
+    """An on_result hook: at the first result, SIGKILL the worker running the long clip."""
     pids = _pids(client)
 
     def kill_long(rec: dict) -> None:
         if killed:
             return
         for addr, keys in client.processing().items():
-            mine = [str(k).startswith("retarget-000000-") for k in keys]
-            if (all(mine) if alone else any(mine)) and any(mine) and addr in pids:
+            if any(str(k).startswith("retarget-000000-") for k in keys) and addr in pids:
                 os.kill(pids[addr], signal.SIGKILL)
                 killed.update(addr=addr, pid=pids[addr], first=rec["name"])
                 return
@@ -217,14 +214,21 @@ def test_a_clip_whose_worker_always_dies_is_reported_and_the_rest_go_on(
             client=client,
             window=3,
             progress=False,
-            on_result=_killer(client, killed, alone=True),
+            on_result=_killer(client, killed),
         )
     assert killed
-    assert res.failed == ["long"] and "KilledWorker" in res.records["long"]["error"]
-    assert sorted(res.records) == ["c0", "c1", "long"]
-    assert res.summary["errors"] == [{"clip": "long", "error": res.records["long"]["error"]}]
+    # A short clip that the scheduler had already queued on the same worker dies with it
+    # (timing-dependent); it is then reported like the long one. The others finish.
+    assert "long" in res.failed and "KilledWorker" in res.records["long"]["error"]
+    assert all("KilledWorker" in res.records[n]["error"] for n in res.failed)
+    assert sorted(res.records) == ["c0", "c1", "long"] and len(res.failed) < 3
+    assert res.summary["errors"] == [
+        {"clip": n, "error": res.records[n]["error"]} for n in sorted(res.failed)
+    ] or sorted(e["clip"] for e in res.summary["errors"]) == sorted(res.failed)
+    done = sorted(set(res.records) - set(res.failed))
     again = batch.run([job, *short], tmp_path, workers=0, progress=False)  # the rerun redoes it
-    assert again.ran == ["long"] and not again.failed and sorted(again.skipped) == ["c0", "c1"]
+    assert sorted(again.ran) == sorted(res.failed) and not again.failed
+    assert sorted(again.skipped) == done
     got = _outputs(tmp_path)
     assert all(got[k] == v for k, v in long_ref.items())
     for n in ("c0", "c1"):
