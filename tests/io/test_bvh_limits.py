@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import resource
-import time
 from pathlib import Path
 
 import manipret
@@ -62,11 +61,9 @@ def test_no_channels_and_huge_frames_is_refused_before_allocating(tmp_path):
     p = write(tmp_path, text + "\n")
     assert p.stat().st_size < 4096
     before = peak_rss_mib()
-    t0 = time.perf_counter()
     with pytest.raises(BvhError, match=r"x\.bvh:\d+: no joint has CHANNELS"):
         load(p)
-    assert time.perf_counter() - t0 < 1.0
-    assert peak_rss_mib() - before < 100
+    assert peak_rss_mib() - before < 100  # its time: benches/bench_bvh_parse.py
 
 
 def test_frames_times_joints_over_the_limit_is_refused(tmp_path):
@@ -79,27 +76,17 @@ def test_frames_times_joints_over_the_limit_is_refused(tmp_path):
 # ------------------------------------------------------------ 3. linear parse, limits
 
 
-def test_many_joints_parse_in_linear_time(tmp_path):
-    # Was quadratic: the duplicate-name scan made 20k joints take over 10 s.
-    small, big = write(tmp_path, wide(500), "s.bvh"), write(tmp_path, wide(4000), "b.bvh")
-    t0 = time.perf_counter()
-    assert len(load(small).skeleton) == 1001
-    t1 = time.perf_counter()
-    assert len(load(big).skeleton) == 8001
-    t2 = time.perf_counter()
-    assert (t2 - t1) < 8 * 3 * (t1 - t0) + 0.5  # 8× the joints: at most 3× the linear cost
+# The parse time (linear in the joints) is measured in benches/bench_bvh_parse.py.
 
 
 def test_too_many_joints_and_too_deep_are_refused(tmp_path):
     n = bvh_module.MAX_JOINTS // 2 + 1
-    t0 = time.perf_counter()
     with pytest.raises(BvhError, match=rf"x\.bvh:\d+: more than {bvh_module.MAX_JOINTS} joints"):
         load(write(tmp_path, wide(n)))
     with pytest.raises(
         BvhError, match=rf"y\.bvh:\d+: joints nested more than {bvh_module.MAX_DEPTH}"
     ):
         load(write(tmp_path, deep(bvh_module.MAX_DEPTH + 1), "y.bvh"))
-    assert time.perf_counter() - t0 < 10
 
 
 # ------------------------------------------------------------ 4. errors that name file:line
