@@ -15,6 +15,7 @@ __all__ = [
     "CoreDescriptors",
     "CoreScene",
     "solve_ik_batch",
+    "solve_motion_batch",
     "manipulation_features",
 ]
 
@@ -149,6 +150,35 @@ class _IkBatch(Protocol):
 def solve_ik_batch(
     skeleton: CoreSkeleton, batch: _IkBatch
 ) -> tuple[_F32, _F32, _F32, _F32, NDArray[np.uint32]]: ...
+class _MotionBatch(Protocol):
+    """What ``solve_motion_batch`` reads (``manipret.ik.motion.MotionBatch``)."""
+
+    target_joints: _I32
+    targets: _F32
+    target_weights: _F32
+    ref_rot: _F32
+    ref_root: _F32
+    init_rot: _F32
+    init_root: _F32
+    fixed: NDArray[np.bool_]
+    bones: _I32
+    radii: _F32
+    floor_radii: _F32
+    furniture: CoreScene | None
+    floor: float | None
+    fps: float
+    posture_weight: float
+    root_weight: float
+    acceleration_weight: float
+    velocity_weight: float
+    collision_weight: float
+    margin: float
+    spacing: float
+    iterations: int
+    window: int
+    overlap: int
+
+def solve_motion_batch(skeleton: CoreSkeleton, batch: _MotionBatch) -> tuple[_F32, _F32, int]: ...
 def manipulation_features(
     scene: CoreScene,
     heads: _F32,

@@ -211,7 +211,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     results = ev.evaluate(
         cases, mocap=mocap, scenes=Path(args.scenes) if args.scenes else None,
         models=(args.classifier, args.generator), jobs=args.jobs, progress=not args.quiet,
-        pictures=Path(args.pictures) if args.pictures else None,
+        pictures=Path(args.pictures) if args.pictures else None, solver=args.solver,
     )  # fmt: skip
     print()
     for line in ev.format_summary(results):
@@ -384,6 +384,12 @@ def _eval_parser(sub, models: Callable[[argparse.ArgumentParser], None]) -> None
     e.add_argument("--scenes", help="folder of the eval/ scenes (default: the package's)")
     e.add_argument("--only", help="comma-separated case names to run")
     e.add_argument("--pictures", help="write every case's pictures into this folder")
+    e.add_argument(
+        "--solver",
+        choices=("space-time", "per-frame"),
+        default="space-time",
+        help="the motion solver (default: %(default)s; per-frame: the solver before)",
+    )
     models(e)
     e.set_defaults(run=_cmd_eval)
 

@@ -302,11 +302,14 @@ def run_case(
     progress: Callable[[int, int], None] | None = None,
     keep_result: bool = False,
     pictures: Path | None = None,
+    solver: str = "space-time",
 ) -> CaseResult:
     """Run one case through :func:`manipret.retarget` and its quality report.
 
     pictures : a folder; when given, :func:`case_pictures` writes the case's pictures there.
+    solver : :attr:`RetargetOptions.solver` (``"space-time"`` or ``"per-frame"``).
     """
+    from manipret.retargeting.options import RetargetOptions
     from manipret.retargeting.pipeline import retarget
 
     t0 = time.perf_counter()
@@ -316,7 +319,7 @@ def run_case(
     motion, src, tgt = loaded
     try:
         res = retarget(motion, src, tgt, classifier=classifier, generator=generator,
-                       progress=progress)  # fmt: skip
+                       progress=progress, options=RetargetOptions(solver=solver))  # fmt: skip
     except ManipretError as e:
         return CaseResult(case, frames=len(motion), seconds=time.perf_counter() - t0,
                           failed=list(GOALS), error=f"{type(e).__name__}: {e}")  # fmt: skip
@@ -412,7 +415,8 @@ def _init_worker(queue: Any) -> None:
 
 
 def _work(index: int, case: Case, mocap: Path | None, scenes: Path | None,
-          models: tuple[str | None, str | None], pictures: Path | None) -> CaseResult:  # fmt: skip
+          models: tuple[str | None, str | None], pictures: Path | None,
+          solver: str = "space-time") -> CaseResult:  # fmt: skip
     """One case in a worker process; progress goes to the parent through the queue."""
     clf, gen = _models(models)
 
@@ -421,7 +425,7 @@ def _work(index: int, case: Case, mocap: Path | None, scenes: Path | None,
             _QUEUE.put((index, done))
 
     return run_case(case, mocap=mocap, scenes=scenes, classifier=clf, generator=gen,
-                    progress=progress, pictures=pictures)  # fmt: skip
+                    progress=progress, pictures=pictures, solver=solver)  # fmt: skip
 
 
 def _models(paths: tuple[str | None, str | None]) -> tuple[Any, Any]:
@@ -444,6 +448,7 @@ def evaluate(
     progress: bool = True,
     echo: Callable[[str], None] | None = print,
     pictures: Path | None = None,
+    solver: str = "space-time",
 ) -> list[CaseResult]:
     """Run ``cases`` (``jobs`` worker processes; 1: in this process) and print each case's
     table through ``echo`` in case order as soon as it and all before it are done (a progress
@@ -451,6 +456,7 @@ def evaluate(
 
     models : paths of the classifier and generator JSON (``None``: the shipped ones).
     pictures : a folder for every case's pictures (:func:`case_pictures`), or ``None``.
+    solver : the motion solver of every case (:attr:`RetargetOptions.solver`).
     """
     sizes = [_expected_frames(c) for c in cases]
     bar = _Bar(sum(sizes), progress)
@@ -474,10 +480,10 @@ def evaluate(
             base = sum(sizes[:k])
             results[k] = run_case(case, mocap=mocap, scenes=scenes, classifier=clf,
                                   generator=gen, progress=bar.frame(base),
-                                  pictures=pictures)  # fmt: skip
+                                  pictures=pictures, solver=solver)  # fmt: skip
             flush()
     else:
-        _run_parallel(cases, sizes, (mocap, scenes, models, pictures), jobs, bar, results,
+        _run_parallel(cases, sizes, (mocap, scenes, models, pictures, solver), jobs, bar, results,
                       done_frames, flush)  # fmt: skip
     bar.clear()
     return [results[k] for k in range(len(cases))]
@@ -487,7 +493,7 @@ def _run_parallel(cases: Sequence[Case], sizes: list[int], where: tuple[Any, ...
                   bar: _Bar, results: dict[int, CaseResult], done_frames: list[int],
                   flush: Callable[[], None]) -> None:  # fmt: skip
     """Cases in ``jobs`` spawned worker processes; ``where`` is (mocap, scenes, models,
-    pictures) as for :func:`evaluate`."""
+    pictures, solver) as for :func:`evaluate`."""
     import multiprocessing as mp
     import queue as queue_mod
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait

@@ -30,9 +30,17 @@ from manipret.body.points import as_positions
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
 from manipret.errors import InputError
+from manipret.scene.queries import ClosestPoints
 from manipret.scene.scene import Scene
 
-__all__ = ["CapsulePenetration", "capsule_penetration", "BoneCrossings", "bone_crossings"]
+__all__ = [
+    "CapsulePenetration",
+    "capsule_penetration",
+    "BoneCrossings",
+    "bone_crossings",
+    "furniture_of",
+    "trusted_signed_distance",
+]
 
 F64 = NDArray[np.float64]
 
@@ -125,6 +133,16 @@ def _trusted_sign(scene: Scene, points: NDArray[np.float32], cp, sd: F64) -> F64
     inside = _inside_by_parity(scene, points[idx], part[idx])
     out[idx[~inside]] = np.abs(out[idx[~inside]])
     return out
+
+
+def trusted_signed_distance(scene: Scene, points: ArrayLike) -> tuple[F64, ClosestPoints]:
+    """Signed distances ``(n,)`` float64 (m, negative inside) of ``points (n, 3)`` to
+    ``scene`` with the sign trusted as the metric trusts it (ray parity for open parts), and
+    the closest-point result."""
+    pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 3)
+    cp = scene.closest_points(pts)
+    sd = _trusted_sign(scene, pts, cp, np.asarray(cp.signed_distance, dtype=np.float64))
+    return sd, cp
 
 
 def _depths(

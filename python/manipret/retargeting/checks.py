@@ -40,6 +40,10 @@ def check_options(opt: Any) -> None:
         raise InputError(
             f"RetargetOptions.warm_start: {opt.warm_start!r}; expected 'reference' or 'previous'"
         )
+    if opt.solver not in ("space-time", "per-frame"):
+        raise InputError(
+            f"RetargetOptions.solver: {opt.solver!r}; expected 'space-time' or 'per-frame'"
+        )
 
 
 def check_retarget_args(

@@ -7,8 +7,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from manipret.body.capsules import CAPSULE_RADII
 from manipret.body.skeleton import Skeleton
-from manipret.constants import PENETRATION_TOLERANCE
+from manipret.constants import DEFAULT_HEIGHT, PENETRATION_TOLERANCE
+from manipret.report.volume import furniture_of, trusted_signed_distance
 from manipret.retargeting.contacts import SourceContacts, distance_to_part
 from manipret.retargeting.options import TOE_CLEARANCE, RetargetOptions
 from manipret.retargeting.timing import _smooth_rows
@@ -50,6 +52,7 @@ class StancePins:
             if r in sk.roles
         }
         self.roles: list[str] = [r for r in ("left_foot", "right_foot") if r in sk.roles]
+        self.foot_radius = CAPSULE_RADII["foot"] * sk.stature / DEFAULT_HEIGHT
 
     def add(self, f: int, targets: dict[str, NDArray], prio: dict[str, int]) -> None:
         """Add frame ``f``'s pins (ankle and toe of each stance foot, priority 0)."""
@@ -65,13 +68,14 @@ class StancePins:
                     pin[:, 1] = self.floor + self.pin_h[f, [sk.role(j) for j in pinned]]
                     if len(pinned) == 2:
                         pin[1] = _foot_length_pin(pin[0], pin[1], self.foot_len[toe])
-                        pin = _clear_foot_pin(pin, self.scene, self.margin)
+                        pin = _clear_foot_pin(pin, self.scene, self.margin, self.foot_radius)
                     self.pin[r] = pin
                 pin_now = self.pin[r]
                 assert pin_now is not None
                 for j, p in zip(pinned, pin_now, strict=True):
                     targets[j] = p
                     prio[j] = 0
+
             else:
                 self.pin[r] = None
 
@@ -129,24 +133,34 @@ def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
     return ankle + flat * np.sqrt(max(length * length - dy * dy, 0.0)) + np.array([0.0, dy, 0.0])
 
 
-def _clear_foot_pin(pin: NDArray, scene: Scene, margin: float) -> NDArray:
-    """Ankle and toe pins ``(2, 3)`` moved together, horizontally, out of the furniture (a
-    foot landing where the descriptors put it may be inside a table's foot bar): the foot
-    then lands next to it and stays pinned there."""
-    t = np.linspace(0.0, 1.0, 5)[:, None]
+def _clear_foot_pin(pin: NDArray, scene: Scene, margin: float, radius: float = 0.0) -> NDArray:
+    """Ankle and toe pins ``(2, 3)`` moved together, horizontally, until the foot's capsule
+    (``radius`` m around the ankle-to-toe segment) is ``margin`` clear of the furniture (a foot
+    landing where the descriptors put it may be inside a table's foot bar or an armchair's
+    skirt): the foot then lands next to it and stays pinned there. The floor does not count
+    (heights are the pins')."""
+    furn = furniture_of(scene)
+    if furn is None:
+        return pin
+    t = np.linspace(0.0, 1.0, 7)[:, None]
     pin = pin.copy()
-    for _ in range(3):
+    for _ in range(4):
         seg = pin[0] + (pin[1] - pin[0]) * t
-        cp = scene.closest_points(seg.astype(np.float32))
-        sd = np.asarray(cp.signed_distance, dtype=np.float64)
-        k = int(np.argmin(sd))
-        if sd[k] >= -PENETRATION_TOLERANCE:
+        sd, cp = trusted_signed_distance(furn, seg)
+        gap = sd - radius
+        k = int(np.argmin(gap))
+        if gap[k] >= -PENETRATION_TOLERANCE:
             break
-        n = np.asarray(cp.normal[k], dtype=np.float64) * np.array([1.0, 0.0, 1.0])
+        away = seg[k] - np.asarray(cp.point[k], dtype=np.float64)
+        if sd[k] < 0:
+            away = -away
+        if np.linalg.norm(away) < 1e-6:
+            away = np.asarray(cp.normal[k], dtype=np.float64)
+        n = away * np.array([1.0, 0.0, 1.0])
         nn = np.linalg.norm(n)
-        if nn < 0.3:  # an upward face (the floor): heights are handled by the pins
+        if nn < 0.3 * max(float(np.linalg.norm(away)), 1e-9):  # a foot on a horizontal face
             break
-        pin += (n / nn) * ((-sd[k] + margin) / nn)
+        pin += (n / nn) * (float(-gap[k]) + margin)
     return pin
 
 

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
+from manipret.ik.motion import MotionOptions
 from manipret.ik.solve import DEFAULT_POSTURE_WEIGHT
 from manipret.retargeting.checks import check_options
 
@@ -59,6 +60,11 @@ class RetargetOptions:
         ``LHipJoint``/``RHipJoint``) keep the input's rotations exactly (see
         :func:`manipret.retargeting.solve.kept_joints`); False lets the solves move them (the
         behaviour before, which turned CMU's hip joints by up to 145°).
+    solver : ``"space-time"`` (every frame solved by the per-frame IK without push-out, then
+        the whole motion at once with the capsules as a collision term:
+        :func:`manipret.ik.motion.solve_motion`, settings ``motion``) or ``"per-frame"`` (the
+        per-frame IK with push-out rounds and the refinement pass: the solver before).
+    motion : :class:`~manipret.ik.motion.MotionOptions` of the space-time solve.
     """
 
     samples: int = 3000
@@ -76,6 +82,8 @@ class RetargetOptions:
     warm_start: str = "reference"
     smoothing: float = 0.05
     keep_unassigned: bool = True
+    solver: str = "space-time"
+    motion: MotionOptions = field(default_factory=MotionOptions)
 
     def __post_init__(self) -> None:
         check_options(self)

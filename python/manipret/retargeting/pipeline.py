@@ -190,8 +190,15 @@ def retarget(
         keep = [sk.index(n) for n in names]
         for f, (r_rot, _) in enumerate(frame_refs):
             r_rot[keep] = motion.rotations[f, keep]
+        # Feet on the floor (stance pins and the support contacts of lifting feet) are hard.
+        feet = {
+            sk.roles[r]
+            for r in ("left_foot", "right_foot", "left_toe", "right_toe")
+            if r in sk.roles
+        }
+        hard = [frozenset(feet & t.keys()) for t, _ in frame_targets]
         out_rot, out_root = solve_motion(
-            sk, frame_targets, frame_refs, easing, target, opt, motion.fps, progress, names
+            sk, frame_targets, frame_refs, easing, target, opt, motion.fps, progress, names, hard
         )
         out_rot[:, keep] = motion.rotations[:, keep]
     else:

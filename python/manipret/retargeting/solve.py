@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 from manipret.body.points import body_points
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
+from manipret.ik.motion import solve_motion as solve_whole_motion
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
 from manipret.retargeting.options import RetargetOptions
@@ -32,11 +33,15 @@ def solve_motion(
     fps: float,
     progress: Callable[[int, int], None] | None = None,
     keep: tuple[str, ...] = (),
+    hard: list[frozenset[str]] | None = None,
 ) -> tuple[NDArray, NDArray]:
     """Solve every frame in order (targets keyed by joint name, posture references
     ``((J, 4), (3,))``), eased contacts solved a second time with their targets, then the
-    refinement pass; ``keep`` names the joints held at their references' rotations. Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
+    whole-motion solve (or, with ``solver="per-frame"``, the push-out and the refinement
+    pass); ``keep`` names the joints held at their references' rotations, ``hard`` per frame
+    the joints whose targets the whole-motion solve holds hard (stance pins). Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
     n_frames = len(frame_targets)
+    spacetime = opt.solver == "space-time"
     out_rot = np.zeros((n_frames, len(sk), 4), dtype=np.float32)
     out_root = np.zeros((n_frames, 3), dtype=np.float32)
     warm: tuple[NDArray, NDArray] | None = None
@@ -45,7 +50,9 @@ def solve_motion(
         zip(frame_targets, frame_refs, strict=True)
     ):
         init = (r_rot, r_root) if opt.warm_start == "reference" or warm is None else warm
-        rot_f, root_f = _solve_frame(sk, targets, prio, r_rot, r_root, init, target, opt, keep=keep)
+        rot_f, root_f = _solve_frame(
+            sk, targets, prio, r_rot, r_root, init, target, opt, keep=keep, push=not spacetime
+        )
         soft = frozenset(sk.roles[r] for r in easing[f])
         if soft:
             # Eased contacts: where the joints go without them, then solved again with them
@@ -56,18 +63,26 @@ def solve_motion(
                 targets[name] = e.target(free[sk.index(name)])
                 prio[name] = e.priority
             rot_f, root_f = _solve_frame(
-                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft, keep
-            )
+                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft, keep,
+                push=not spacetime,
+            )  # fmt: skip
         frame_soft.append(soft)
         if warm is None and opt.warm_start == "previous":
             # Settle the first frame as every later one is solved: from a solved pose.
             rot_f, root_f = _solve_frame(
-                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft, keep
-            )
+                sk, targets, prio, r_rot, r_root, (rot_f, root_f), target, opt, soft, keep,
+                push=not spacetime,
+            )  # fmt: skip
         out_rot[f], out_root[f] = rot_f, root_f
         warm = (rot_f, root_f)
         if progress is not None:
             progress(f + 1, n_frames)
+    if spacetime:
+        ref = (np.stack([r for r, _ in frame_refs]), np.stack([t for _, t in frame_refs]))
+        return solve_whole_motion(
+            sk, [t for t, _ in frame_targets], [p for _, p in frame_targets], ref,
+            (out_rot, out_root), target, fps, options=opt.motion, fixed=keep, hard=hard,
+        )  # fmt: skip
     if opt.smoothing > 0 and n_frames > 1:
         out_rot, out_root = _refine(
             sk, out_rot, out_root, frame_targets, frame_soft, target, opt, opt.smoothing * fps, keep
@@ -86,8 +101,9 @@ def _solve_frame(
     opt: RetargetOptions,
     soft: frozenset[str] = frozenset(),
     keep: tuple[str, ...] = (),
+    push: bool = True,
 ) -> tuple[NDArray, NDArray]:
-    """One frame through :func:`_solve_batch`."""
+    """One frame through :func:`_solve_batch` (without the push-out unless ``push``)."""
     rot, root = _solve_batch(
         sk,
         {k: np.asarray(v, dtype=np.float64)[None] for k, v in targets.items()},
@@ -98,6 +114,7 @@ def _solve_frame(
         opt,
         soft,
         keep,
+        push,
     )
     return rot[0], root[0]
 
@@ -155,6 +172,7 @@ def _solve_batch(
     opt: RetargetOptions,
     soft: frozenset[str],
     keep: tuple[str, ...] = (),
+    push: bool = True,
 ) -> tuple[NDArray, NDArray]:
     """One prioritised IK solve of ``n`` poses (targets ``(n, 3)``, reference and start
     ``((n, J, 4), (n, 3))``), then push-out rounds for body points inside furniture. Targets
@@ -164,6 +182,8 @@ def _solve_batch(
         sk, tg, priorities=prio, reference=ref, init=init,
         options=IkOptions(posture_weight=opt.posture_weight, fixed=keep),
     )  # fmt: skip
+    if not push:
+        return res.rotations, res.root_positions
     hard = {k: v for k, v in tg.items() if k not in soft}
     return resolve_penetration(
         sk, res.rotations, res.root_positions, scene, hard,

@@ -9,6 +9,7 @@ pub mod error;
 pub mod features;
 pub mod ik;
 pub mod models;
+pub mod motion;
 pub mod scene;
 pub mod skeleton;
 

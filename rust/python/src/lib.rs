@@ -8,6 +8,7 @@ mod descriptors;
 mod features;
 mod ik;
 mod models;
+mod motion;
 mod scene;
 mod skeleton;
 
@@ -19,6 +20,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     descriptors::register(m)?;
     scene::register(m)?;
     ik::register(m)?;
+    motion::register(m)?;
     features::register(m)?;
     Ok(())
 }

@@ -37,7 +37,7 @@ mod analytic;
 mod eval;
 mod linalg;
 mod lm;
-mod model;
+pub(crate) mod model;
 
 use glam::{DQuat, DVec3, EulerRot, Quat, Vec3};
 use rayon::prelude::*;

@@ -156,6 +156,12 @@ fn closest_in_part(g: &PartGeometry, pi: i32, p: Vec3, best: &mut Best) {
 }
 
 pub(super) fn closest(scene: &SceneGeometry, p: Vec3) -> ClosestHit {
+    closest_within(scene, p, f32::INFINITY)
+}
+
+/// [`closest`] among surfaces within `max_distance` of `p` (a miss beyond): the traversal
+/// prunes every box farther than that.
+pub(super) fn closest_within(scene: &SceneGeometry, p: Vec3, max_distance: f32) -> ClosestHit {
     let miss = ClosestHit {
         distance: f32::INFINITY,
         signed_distance: f32::INFINITY,
@@ -168,7 +174,7 @@ pub(super) fn closest(scene: &SceneGeometry, p: Vec3) -> ClosestHit {
         return miss;
     }
     let mut best = Best {
-        d2: f32::INFINITY,
+        d2: max_distance * max_distance,
         part: -1,
         face: -1,
         point: Vec3::ZERO,

@@ -23,6 +23,8 @@ use obvhs::{bvh2::builder::build_bvh2_from_tris, triangle::Triangle, BvhBuildPar
 use rayon::prelude::*;
 
 pub use closest::ClosestHit;
+#[cfg(test)]
+pub(crate) use mesh::tests::cube as test_cube;
 pub use mesh::TriMesh;
 pub use raycast::RayHit;
 
@@ -179,6 +181,12 @@ impl SceneGeometry {
             };
         }
         STACK.with_borrow_mut(|st| raycast::cast(self, origin, direction, max_distance, st))
+    }
+
+    /// Closest surface point of one query point among surfaces within `max_distance` (a miss,
+    /// `part == -1`, when there is none): for kernels that query inside a parallel loop.
+    pub fn closest_within(&self, point: Vec3, max_distance: f32) -> ClosestHit {
+        closest::closest_within(self, point, max_distance)
     }
 
     /// Closest surface point of every query point over all parts.

@@ -1,0 +1,415 @@
+//! Space-time motion solve: every frame of a motion at once, with the body volume as a
+//! collision constraint inside the solve (DESIGN.md §3.7).
+//!
+//! Unknowns per frame: the root position and the rotation of every joint the IK may move
+//! (the parametrisation of [`crate::ik`]: rotation-vector increments for free joints, Euler
+//! angles within their limit box for limited ones; fixed joints keep their start rotation).
+//! The cost (see [`terms`]) sums position targets (contacts, stance pins; weights carry the
+//! priorities), the posture pull toward each frame's reference pose, one-sided capsule
+//! penetration of the furniture and the floor, and the first and second time differences of the
+//! offset from the reference. Its Gauss–Newton normal equations are block-banded over time, so
+//! a window of `W` frames is solved by a block Cholesky in `O(W · n³)`; Levenberg–Marquardt
+//! damping, re-linearising the collisions at every iteration.
+//!
+//! Long motions are solved in overlapping windows: each window starts where the previous one
+//! left its frames and holds the two solved frames before it fixed (the temporal terms see
+//! them), so the cost is linear in the frame count and the memory bounded by the window.
+//! Deterministic: frames are linearised in parallel but assembled in order.
+
+mod banded;
+mod collide;
+mod terms;
+
+pub use collide::Capsule;
+
+use glam::{DVec3, Quat, Vec3};
+
+use crate::error::{Error, Result};
+use crate::ik::model::{dv, Model, Pose};
+use crate::scene::SceneGeometry;
+use crate::skeleton::Skeleton;
+use banded::Band;
+use terms::{frame_cost, frame_offsets, frame_systems, groups, temporal, Group, Target, Terms};
+
+/// Weights and settings of the solve (residual multipliers: a term's cost is `(w · r)²`).
+#[derive(Debug, Clone, Copy)]
+pub struct MotionOptions {
+    /// Frames per second of the motion (the temporal weights are per 1/30 s).
+    pub fps: f32,
+    /// Pull of every rotation unknown toward the reference pose, per radian.
+    pub posture_weight: f32,
+    /// Pull of the root toward the reference root, per metre.
+    pub root_weight: f32,
+    /// Second differences of the offset from the reference, per metre of lever.
+    pub acceleration_weight: f32,
+    /// First differences of the offset from the reference, per metre of lever.
+    pub velocity_weight: f32,
+    /// Capsule overlap with the furniture or the floor, per metre.
+    pub collision_weight: f32,
+    /// Capsules are kept this far (m) from the furniture.
+    pub margin: f32,
+    /// Largest distance (m) between collision samples along a bone.
+    pub spacing: f32,
+    /// Levenberg–Marquardt iterations per window.
+    pub iterations: u32,
+    /// Frames per window and frames shared by consecutive windows.
+    pub window: u32,
+    pub overlap: u32,
+}
+
+impl Default for MotionOptions {
+    fn default() -> Self {
+        MotionOptions {
+            fps: 30.0,
+            posture_weight: 0.3,
+            root_weight: 0.3,
+            acceleration_weight: 30.0,
+            velocity_weight: 3.0,
+            collision_weight: 300.0,
+            margin: 0.005,
+            spacing: 0.04,
+            iterations: 20,
+            window: 48,
+            overlap: 16,
+        }
+    }
+}
+
+/// The joints that carry targets, the fixed joints and the body volume.
+#[derive(Debug, Clone, Default)]
+pub struct MotionSpec {
+    /// Joint of each target slot (`T` of them).
+    pub target_joints: Vec<usize>,
+    /// Per joint: its rotation stays as in the start pose.
+    pub fixed: Vec<bool>,
+    pub capsules: Vec<Capsule>,
+}
+
+/// A motion of `F` frames, row-major per frame.
+#[derive(Debug, Clone, Copy)]
+pub struct MotionProblem<'a> {
+    /// `F × T` target positions (m) and weights (0 disables the slot in that frame).
+    pub targets: &'a [Vec3],
+    pub target_weights: &'a [f32],
+    /// `F × J` local rotations and `F` roots of the per-frame reference (posture) poses.
+    pub reference_rotations: &'a [Quat],
+    pub reference_roots: &'a [Vec3],
+    /// `F × J` and `F`: the start of the solve (e.g. the per-frame IK solution).
+    pub init_rotations: &'a [Quat],
+    pub init_roots: &'a [Vec3],
+}
+
+/// The solved motion: `F × J` local rotations (within the joint limits), `F` roots.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MotionSolution {
+    pub rotations: Vec<Quat>,
+    pub roots: Vec<Vec3>,
+    /// Total LM iterations over all windows.
+    pub iterations: u32,
+}
+
+/// The furniture the body must stay out of: its geometry without the floor, and the floor's
+/// height (m) when the scene has one.
+#[derive(Debug, Clone, Copy)]
+pub struct Obstacles<'a> {
+    pub furniture: Option<&'a SceneGeometry>,
+    pub floor: Option<f32>,
+}
+
+fn check(
+    spec: &MotionSpec,
+    skel: &Skeleton,
+    pr: &MotionProblem<'_>,
+    o: &MotionOptions,
+) -> Result<usize> {
+    let j = skel.len();
+    let t = spec.target_joints.len();
+    let f = pr.init_roots.len();
+    if spec.fixed.len() != j {
+        return Err(Error::input(format!(
+            "solve_motion: fixed has {} entries for {j} joints",
+            spec.fixed.len()
+        )));
+    }
+    if let Some(&bad) = spec.target_joints.iter().find(|&&x| x >= j) {
+        return Err(Error::input(format!(
+            "solve_motion: target joint {bad} out of range ({j} joints)"
+        )));
+    }
+    for c in &spec.capsules {
+        let ok = c.child < j && skel.parents()[c.child] == c.parent as i32;
+        if !(ok && c.radius >= 0.0 && c.floor_radius >= 0.0) {
+            return Err(Error::input(format!(
+                "solve_motion: capsule {}>{} is not a bone with radii >= 0",
+                c.parent, c.child
+            )));
+        }
+    }
+    let sizes = [
+        (pr.targets.len(), f * t, "targets"),
+        (pr.target_weights.len(), f * t, "target weights"),
+        (pr.reference_rotations.len(), f * j, "reference rotations"),
+        (pr.reference_roots.len(), f, "reference roots"),
+        (pr.init_rotations.len(), f * j, "init rotations"),
+    ];
+    for (got, want, what) in sizes {
+        if got != want {
+            return Err(Error::input(format!(
+                "solve_motion: {got} {what} for {f} frames (expected {want})"
+            )));
+        }
+    }
+    let finite_q = |qs: &[Quat]| qs.iter().all(|q| q.is_finite() && q.length() > 1e-6);
+    let finite_v = |vs: &[Vec3]| vs.iter().all(|v| v.is_finite());
+    if !finite_v(pr.targets) || !pr.target_weights.iter().all(|w| w.is_finite() && *w >= 0.0) {
+        return Err(Error::input(
+            "solve_motion: targets must be finite with weights >= 0",
+        ));
+    }
+    if !finite_q(pr.reference_rotations) || !finite_v(pr.reference_roots) {
+        return Err(Error::input("solve_motion: reference poses are not finite"));
+    }
+    if !finite_q(pr.init_rotations) || !finite_v(pr.init_roots) {
+        return Err(Error::input("solve_motion: init poses are not finite"));
+    }
+    let weights = [
+        o.posture_weight,
+        o.root_weight,
+        o.acceleration_weight,
+        o.velocity_weight,
+        o.collision_weight,
+        o.margin,
+    ];
+    let ok = weights.iter().all(|w| w.is_finite() && *w >= 0.0)
+        && o.fps.is_finite()
+        && o.fps > 0.0
+        && o.spacing.is_finite()
+        && o.spacing > 1e-3
+        && o.window >= 3
+        && o.overlap < o.window;
+    if !ok {
+        return Err(Error::input(
+            "solve_motion: weights must be >= 0, fps > 0, spacing > 1 mm, window >= 3 and overlap < window",
+        ));
+    }
+    Ok(f)
+}
+
+/// Per joint: the farthest any descendant lies from it at rest (m), at least 5 cm.
+fn levers(m: &Model) -> Vec<f64> {
+    let j = m.len();
+    let mut rest = vec![DVec3::ZERO; j];
+    for k in 1..j {
+        rest[k] = rest[m.parents[k] as usize] + m.offsets[k];
+    }
+    let mut lever = vec![0.05f64; j];
+    for (k, anc) in m.ancestors.iter().enumerate() {
+        for &a in anc {
+            lever[a] = lever[a].max((rest[k] - rest[a]).length());
+        }
+    }
+    lever
+}
+
+/// Solve a whole motion (see the module docs).
+pub fn solve_motion(
+    skel: &Skeleton,
+    spec: &MotionSpec,
+    problem: &MotionProblem<'_>,
+    obstacles: Obstacles<'_>,
+    opts: &MotionOptions,
+) -> Result<MotionSolution> {
+    let n_frames = check(spec, skel, problem, opts)?;
+    let m = Model::new(skel, &spec.fixed);
+    let j = skel.len();
+    let closed: Vec<bool> = obstacles
+        .furniture
+        .map(|s| s.parts.iter().map(|p| p.mesh.closed).collect())
+        .unwrap_or_default();
+    let samples = collide::samples(&spec.capsules, &m.offsets, opts.spacing as f64);
+    let terms = Terms {
+        m: &m,
+        samples: &samples,
+        scene: obstacles.furniture.map(|s| (s, closed.as_slice())),
+        floor: obstacles.floor.map(|f| f as f64),
+        opts,
+        lever: levers(&m),
+    };
+    let grp = groups(&m, &terms.lever);
+    let pose_of = |rot: &[Quat], root: Vec3| m.pose(rot, root);
+    let refs: Vec<Pose> = (0..n_frames)
+        .map(|f| {
+            pose_of(
+                &problem.reference_rotations[f * j..(f + 1) * j],
+                problem.reference_roots[f],
+            )
+        })
+        .collect();
+    let mut poses: Vec<Pose> = (0..n_frames)
+        .map(|f| {
+            pose_of(
+                &problem.init_rotations[f * j..(f + 1) * j],
+                problem.init_roots[f],
+            )
+        })
+        .collect();
+    let t = spec.target_joints.len();
+    let targets: Vec<Vec<Target>> = (0..n_frames)
+        .map(|f| {
+            (0..t)
+                .filter(|&i| problem.target_weights[f * t + i] > 0.0)
+                .map(|i| {
+                    (
+                        spec.target_joints[i],
+                        dv(problem.targets[f * t + i]),
+                        problem.target_weights[f * t + i] as f64,
+                    )
+                })
+                .collect()
+        })
+        .collect();
+    let (w, stride) = (opts.window as usize, (opts.window - opts.overlap) as usize);
+    let mut iterations = 0;
+    let mut start = 0;
+    while start < n_frames {
+        let end = (start + w).min(n_frames);
+        let fixed = start.min(2);
+        iterations += solve_window(
+            &terms,
+            &grp,
+            &mut poses,
+            &refs,
+            &targets,
+            (start - fixed, start, end),
+        );
+        if end == n_frames {
+            break;
+        }
+        start += stride;
+    }
+    let mut out = MotionSolution {
+        rotations: Vec::with_capacity(n_frames * j),
+        roots: Vec::with_capacity(n_frames),
+        iterations,
+    };
+    for p in &poses {
+        out.rotations.extend(p.local.iter().map(|q| {
+            let q = q.as_quat().normalize();
+            if q.w < 0.0 {
+                -q
+            } else {
+                q
+            }
+        }));
+        out.roots.push(p.root.as_vec3());
+    }
+    Ok(out)
+}
+
+/// Weights of the temporal terms, per 1/30 s.
+fn temporal_weights(o: &MotionOptions) -> (f64, f64) {
+    let k = o.fps as f64 / 30.0;
+    (
+        o.acceleration_weight as f64 * k * k,
+        o.velocity_weight as f64 * k,
+    )
+}
+
+/// Total cost of the window frames `lo..hi` (unknowns from `start`).
+fn window_cost(
+    t: &Terms<'_>,
+    grp: &[Group],
+    poses: &[Pose],
+    refs: &[Pose],
+    targets: &[Vec<Target>],
+    span: (usize, usize, usize),
+) -> f64 {
+    let (lo, start, hi) = span;
+    let own = frame_cost(t, &poses[start..hi], &refs[start..hi], &targets[start..hi]);
+    let offs: Vec<_> = (lo..hi)
+        .map(|f| frame_offsets(t.m, grp, &poses[f], &refs[f]))
+        .collect();
+    own + temporal(grp, &offs, start - lo, temporal_weights(t.opts), None)
+}
+
+/// Levenberg–Marquardt on the frames `start..hi` of `poses`, frames `lo..start` held; returns
+/// the iterations used.
+fn solve_window(
+    t: &Terms<'_>,
+    grp: &[Group],
+    poses: &mut [Pose],
+    refs: &[Pose],
+    targets: &[Vec<Target>],
+    span: (usize, usize, usize),
+) -> u32 {
+    let (lo, start, hi) = span;
+    let n = t.m.n;
+    let nw = hi - start;
+    let mut cost = window_cost(t, grp, poses, refs, targets, span);
+    let mut lambda = 1e-3;
+    let mut used = 0;
+    for _ in 0..t.opts.iterations {
+        used += 1;
+        let (_, systems) =
+            frame_systems(t, &poses[start..hi], &refs[start..hi], &targets[start..hi]);
+        let offs: Vec<_> = (lo..hi)
+            .map(|f| frame_offsets(t.m, grp, &poses[f], &refs[f]))
+            .collect();
+        let mut band = Band::zeros(nw, n);
+        let mut b = vec![0.0; nw * n];
+        for (f, s) in systems.into_iter().enumerate() {
+            band.diag[f] = s.h;
+            b[f * n..(f + 1) * n].copy_from_slice(&s.b);
+        }
+        temporal(
+            grp,
+            &offs,
+            start - lo,
+            temporal_weights(t.opts),
+            Some((&mut band, &mut b)),
+        );
+        let diag: Vec<f64> = (0..nw * n)
+            .map(|i| band.diag[i / n][(i % n) * n + i % n])
+            .collect();
+        let mut improved = false;
+        while lambda < 1e8 {
+            let mut damped = Band {
+                n,
+                diag: band.diag.clone(),
+                sub1: band.sub1.clone(),
+                sub2: band.sub2.clone(),
+            };
+            for (i, d) in diag.iter().enumerate() {
+                damped.diag[i / n][(i % n) * n + i % n] += lambda * (d + 1e-6);
+            }
+            if !damped.factor() {
+                lambda *= 10.0;
+                continue;
+            }
+            let mut dx = b.clone();
+            damped.solve(&mut dx);
+            let trial: Vec<Pose> = (0..nw)
+                .map(|f| t.m.apply(&poses[start + f], &dx[f * n..(f + 1) * n]))
+                .collect();
+            let old: Vec<Pose> = poses[start..hi].to_vec();
+            poses[start..hi].clone_from_slice(&trial);
+            let c = window_cost(t, grp, poses, refs, targets, span);
+            if c < cost {
+                let gain = (cost - c) / cost.max(1e-12);
+                cost = c;
+                lambda = (lambda / 3.0).max(1e-7);
+                improved = gain > 1e-4;
+                break;
+            }
+            poses[start..hi].clone_from_slice(&old);
+            lambda *= 4.0;
+        }
+        if !improved {
+            break;
+        }
+    }
+    used
+}
+
+#[cfg(test)]
+mod tests;
