@@ -180,17 +180,39 @@ def test_high_stool_seated_clip_clears_the_seat_and_keeps_supports(scenes, model
     motion, _ = clip(scenes, ["leaning_back"], frames=30, seed=5)
     res = run(scenes, models, motion)
     rep = res.report
-    # The push-out's own points (bone axes) clear the stool; the report's capsules, sampled
-    # independently, still overlap it (issue 10), less than without the perch (below).
-    assert _point_depth(res, scenes[1]) <= 0.01
     assert rep.contact_error_support_max <= 0.01
     assert rep.foot_sliding_ratio <= 0.05
     sup = [c for c in res.contacts if c.kind == "support" and c.joint.endswith("foot")]
     assert sup and all(c.status == "kept" for c in sup)
-    # Without the perch the thighs pass through the stool.
-    flat = run(scenes, models, motion, options=RetargetOptions(perch=0.0, penetration_passes=0))
-    assert _point_depth(flat, scenes[1]) > 0.01
-    assert flat.report.penetration_max_depth > rep.penetration_max_depth
+    # Without the perch the thighs pass through the stool: deeper capsules (the report's own
+    # samples), more bones through it.
+    flat = run(scenes, models, motion, options=RetargetOptions(perch=0.0))
+    assert flat.report.penetration_max_depth > rep.penetration_max_depth + 0.01
+    assert flat.report.crossing_frames > rep.crossing_frames
+    # The per-frame solver: its push-out's own points (bone axes) clear the stool; the
+    # report's capsules, sampled independently, still overlap it (issue 10).
+    per = RetargetOptions(solver="per-frame")
+    pf = run(scenes, models, motion, options=per)
+    assert _point_depth(pf, scenes[1]) <= 0.01
+    assert pf.report.contact_error_support_max <= 0.01
+    flat_pf = run(scenes, models, motion, options=RetargetOptions(solver="per-frame", perch=0.0,
+                                                                  penetration_passes=0))  # fmt: skip
+    assert _point_depth(flat_pf, scenes[1]) > 0.01
+
+
+def test_the_whole_motion_solve_beats_the_per_frame_solve(scenes, models):
+    """Leaning back, then typing, office → drafting table: the space-time solve (collisions
+    inside it, time terms) against the per-frame IK with push-out and refinement, both graded
+    by the report's own capsule samples: fewer penetrating frames, no bone through the table,
+    less jerk, the typing hands as exact."""
+    motion, _ = clip(scenes, ["leaning_back", "typing"], frames=60, seed=3)
+    st = run(scenes, models, motion).report
+    pf = run(scenes, models, motion, options=RetargetOptions(solver="per-frame")).report
+    assert st.penetration_frame_ratio < pf.penetration_frame_ratio
+    assert st.penetration_max_depth < pf.penetration_max_depth
+    assert st.crossing_frames < pf.crossing_frames
+    assert st.jerk_ratio < pf.jerk_ratio
+    assert st.contact_error_manipulation_max <= 0.005
 
 
 def _point_depth(res, scene):
@@ -203,9 +225,10 @@ def _point_depth(res, scene):
 
 
 def test_refinement_reduces_jerk(scenes, models):
+    """The per-frame solver's refinement pass (the whole-motion solve has no such pass)."""
     motion, _ = clip(scenes, ["leaning_back", "typing"], frames=60, seed=3)
-    raw = run(scenes, models, motion, options=RetargetOptions(smoothing=0.0))
-    smooth = run(scenes, models, motion)
+    raw = run(scenes, models, motion, options=RetargetOptions(solver="per-frame", smoothing=0.0))
+    smooth = run(scenes, models, motion, options=RetargetOptions(solver="per-frame"))
     assert smooth.report.jerk_ratio < raw.report.jerk_ratio
     assert smooth.report.contact_error_manipulation_max <= 0.005
     assert _point_depth(smooth, scenes[1]) <= 0.01
