@@ -150,6 +150,7 @@ class _IkBatch(Protocol):
 def solve_ik_batch(
     skeleton: CoreSkeleton, batch: _IkBatch
 ) -> tuple[_F32, _F32, _F32, _F32, NDArray[np.uint32]]: ...
+
 class _MotionBatch(Protocol):
     """What ``solve_motion_batch`` reads (``manipret.ik.motion.MotionBatch``)."""
 
