@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal
 
+from manipret.errors import InputError
 from manipret.ik.motion import MotionOptions
 from manipret.ik.solve import DEFAULT_POSTURE_WEIGHT
 from manipret.retargeting.checks import check_options
@@ -86,6 +87,16 @@ class RetargetOptions:
     motion: MotionOptions = field(default_factory=MotionOptions)
 
     def __post_init__(self) -> None:
+        # A dict (options read back from JSON, e.g. a batch manifest) becomes MotionOptions.
+        if isinstance(self.motion, dict):
+            try:
+                object.__setattr__(self, "motion", MotionOptions(**self.motion))
+            except TypeError as e:
+                raise InputError(f"RetargetOptions.motion: {e}") from None
+        if not isinstance(self.motion, MotionOptions):
+            raise InputError(
+                f"RetargetOptions.motion: expected MotionOptions, got {type(self.motion).__name__}"
+            )
         check_options(self)
 
 
