@@ -25,6 +25,7 @@ from manipret.io.bvh import load_bvh, save_bvh
 from manipret.refpose.generator import ReferencePoseGenerator
 from manipret.refpose.regressor import ReferencePoseRegressor
 from manipret.report.metrics import QualityReport
+from manipret.retargeting.crowd import retarget_many
 from manipret.retargeting.pipeline import Contact, RetargetOptions, RetargetResult, retarget
 from manipret.scene.regions import TaskPlane, support_regions, task_plane
 from manipret.scene.samples import SamplePoints, sample_points
@@ -76,6 +77,7 @@ __all__ = [
     "manipulation_features",
     "ReferencePoseGenerator",
     "retarget",
+    "retarget_many",
     "RetargetOptions",
     "RetargetResult",
     "Contact",

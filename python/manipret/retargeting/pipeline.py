@@ -76,7 +76,7 @@ from manipret.retargeting.timing import (
     label_changes,
     smooth_labels,
 )
-from manipret.scene.samples import sample_points
+from manipret.scene.samples import SamplePoints, sample_points
 from manipret.scene.scene import Scene
 from manipret.scene.workplace import Workplace, workplace_of
 from manipret.transfer.correspond import Correspondence, correspond
@@ -231,7 +231,7 @@ def _transfer(
 ) -> tuple[Correspondence, NDArray]:
     """The sample correspondence and every source joint transferred to the target ``(F, J, 3)``
     through the relationship descriptors."""
-    samples = sample_points(source, opt.samples, opt.seed)
+    samples = scene_samples(source, opt)
     corr = correspondence or correspond(source, target, samples)
     desc = RelationshipDescriptors.encode(
         src_pos,
@@ -242,6 +242,20 @@ def _transfer(
         mask=corr.matched,
     )
     return corr, desc.transfer(corr.positions, corr.frames)
+
+
+def scene_samples(scene: Scene, opt: RetargetOptions) -> SamplePoints:
+    """``sample_points(scene, opt.samples, opt.seed)``, computed once per scene and count /
+    seed (:meth:`Scene.cached`; recomputed when the scene changes); its arrays are read-only
+    (shared by every retarget of that scene)."""
+
+    def compute() -> SamplePoints:
+        s = sample_points(scene, opt.samples, opt.seed)
+        for a in (s.positions, s.normals, s.frames, s.part, s.region, s.triangle):
+            a.flags.writeable = False
+        return s
+
+    return scene.cached(("sample_points", opt.samples, opt.seed), compute)
 
 
 def _interacts(sc: SourceContacts, labels: NDArray[np.bool_]) -> bool:

@@ -1,0 +1,170 @@
+"""Crowds: :func:`retarget_many`, many motions retargeted in one call.
+
+A crowd is a list of jobs ``(motion, source_scene, target_scene)``. Scenes are shared by
+identity: a classroom of 500 desks of three models passes three :class:`Scene` objects, and
+each is analysed once — its BVH trees (:attr:`Scene.core`), task plane and support regions
+(:meth:`Scene.cached`), its sample points — and each (source, target) pair gets one sample
+correspondence (cached on the source scene, recomputed when either scene changes). The
+models are loaded once. Every job then runs the same code as :func:`retarget` (the per-job
+work *is* :func:`~manipret.retargeting.pipeline.retarget`, handed the shared
+correspondence), so a crowd's results equal the single calls.
+
+Parallelism: the jobs run on a pool of Python threads. The heavy work of a job is in the
+Rust core, whose calls release the GIL, so threads overlap; the Python glue between the
+calls does not (it holds the GIL), which bounds the speed-up. Results do not depend on the
+thread count: every shared thing is built before the pool starts, each job only reads it,
+and results are returned in job order.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ThreadPoolExecutor
+
+from manipret.body.motion import Motion
+from manipret.classify.classifier import ManipulationClassifier
+from manipret.errors import InputError
+from manipret.refpose.generator import ReferencePoseGenerator
+from manipret.retargeting.checks import check_retarget_args
+from manipret.retargeting.options import RetargetOptions
+from manipret.retargeting.pipeline import RetargetResult, retarget, scene_samples
+from manipret.scene.scene import Scene
+from manipret.scene.workplace import workplace_of
+from manipret.transfer.correspond import Correspondence, correspond
+
+__all__ = ["Job", "retarget_many", "pair_correspondence"]
+
+#: One crowd member: ``(motion, source_scene, target_scene)``.
+Job = tuple[Motion, Scene, Scene]
+
+
+def pair_correspondence(source: Scene, target: Scene, opt: RetargetOptions) -> Correspondence:
+    """The automatic sample correspondence of ``source`` → ``target`` for ``opt.samples`` /
+    ``opt.seed`` (what :func:`retarget` computes when given none), computed once per pair
+    and kept on the source scene (:meth:`Scene.cached`); recomputed when the target's parts,
+    arrays, roles, overrides or floor change, or the source's."""
+    table: dict[int, tuple[Scene, object, Correspondence]] = source.cached(
+        ("pair_correspondence", opt.samples, opt.seed), dict
+    )
+    hit = table.get(id(target))
+    key = target._surface_key()
+    if hit is not None and hit[0] is target and target._same_key(hit[1], key):  # type: ignore[arg-type]
+        return hit[2]
+    corr = correspond(source, target, scene_samples(source, opt))
+    # The entry holds the target: its id cannot be reused while the entry lives.
+    table[id(target)] = (target, key, corr)
+    return corr
+
+
+def _check_jobs(jobs: Iterable[object]) -> list[Job]:
+    out: list[Job] = []
+    for i, job in enumerate(jobs):
+        if not isinstance(job, tuple | list) or len(job) != 3:
+            raise InputError(
+                f"retarget_many: jobs[{i}]: expected (motion, source_scene, target_scene), "
+                f"got {type(job).__name__}"
+                + (f" of length {len(job)}" if isinstance(job, tuple | list) else "")
+            )
+        motion, source, target = job
+        try:
+            check_retarget_args(motion, source, target, None, RetargetOptions)
+        except InputError as exc:
+            raise InputError(f"retarget_many: jobs[{i}]: {exc}") from None
+        out.append((motion, source, target))
+    return out
+
+
+def _thread_count(threads: object, n_jobs: int) -> int:
+    if threads is None:
+        return max(1, min(os.cpu_count() or 1, n_jobs))
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise InputError(
+            f"retarget_many: threads: expected a positive int or None, got {threads!r}"
+        )
+    return max(1, min(threads, n_jobs))
+
+
+def _prepare(jobs: Sequence[Job], opt: RetargetOptions) -> dict[tuple[int, int], Correspondence]:
+    """Build everything the jobs share, once, before any job runs: each distinct scene's
+    BVHs and analysis, each source's samples, each pair's correspondence."""
+    scenes: dict[int, Scene] = {}
+    for _, source, target in jobs:
+        scenes.setdefault(id(source), source)
+        scenes.setdefault(id(target), target)
+    for scene in scenes.values():
+        _ = scene.core
+        scene.support_regions()
+        if scene.parts_with_role("task"):
+            workplace_of(scene)  # the task plane too
+    corrs: dict[tuple[int, int], Correspondence] = {}
+    for _, source, target in jobs:
+        k = (id(source), id(target))
+        if k not in corrs:
+            corrs[k] = pair_correspondence(source, target, opt)
+    return corrs
+
+
+def retarget_many(
+    jobs: Iterable[Job],
+    *,
+    options: RetargetOptions | None = None,
+    threads: int | None = None,
+    classifier: ManipulationClassifier | None = None,
+    generator: ReferencePoseGenerator | None = None,
+) -> list[RetargetResult]:
+    """Retarget every job ``(motion, source_scene, target_scene)``; one result per job, in
+    job order, each equal to ``retarget(motion, source_scene, target_scene, ...)`` with the
+    same options and models.
+
+    Parameters
+    ----------
+    jobs : iterable of ``(Motion, Scene, Scene)``; a motion is ``(F, J, 4)`` float32 xyzw
+        rotations and ``(F, 3)`` float32 root positions in metres (any F ≥ 1, any skeleton
+        with the roles :func:`retarget` needs; clips may differ in length and skeleton).
+        Scenes are shared by identity (pass the same object for the same furniture).
+    options : :class:`RetargetOptions` of every job (default ``RetargetOptions()``).
+    threads : Python threads running jobs concurrently (``None``: ``os.cpu_count()``;
+        never more than the jobs). The result does not depend on it.
+    classifier, generator : the models (default: those that ship with the package).
+
+    Returns
+    -------
+    list of :class:`RetargetResult`, ``len(jobs)`` long; ``result.motion`` has the job's
+    skeleton, frames and fps.
+
+    Raises
+    ------
+    InputError
+        naming the job (``jobs[i]``) and the argument, or ``threads``.
+    """
+    todo = _check_jobs(jobs)
+    if options is not None and not isinstance(options, RetargetOptions):
+        raise InputError(
+            f"retarget_many: options: expected RetargetOptions, got {type(options).__name__}"
+        )
+    n_threads = _thread_count(threads, len(todo))
+    if not todo:
+        return []
+    opt = options or RetargetOptions()
+    clf = classifier or ManipulationClassifier.default()
+    gen = generator or ReferencePoseGenerator.default()
+    corrs = _prepare(todo, opt)
+
+    def run(job: Job) -> RetargetResult:
+        motion, source, target = job
+        corr = corrs[(id(source), id(target))]
+        return retarget(
+            motion,
+            source,
+            target,
+            classifier=clf,
+            generator=gen,
+            correspondence=corr,
+            options=opt,
+        )
+
+    if n_threads == 1:
+        return [run(j) for j in todo]
+    with ThreadPoolExecutor(max_workers=n_threads, thread_name_prefix="manipret-crowd") as pool:
+        return list(pool.map(run, todo))
