@@ -107,24 +107,15 @@ impl PyScene {
         let d = contiguous(directions.as_array());
         let (o, d) = (o.as_ref(), d.as_ref());
         let scene = &self.inner;
-        let (t, part, tri, pt) = run_threads(py, threads, move || {
-            let o: Vec<glam::Vec3> = o.chunks_exact(3).map(glam::Vec3::from_slice).collect();
-            let d: Vec<glam::Vec3> = d.chunks_exact(3).map(glam::Vec3::from_slice).collect();
-            let hits = scene.raycast(&o, &d, max_distance)?;
-            let pts: Vec<glam::Vec3> = hits.iter().map(|h| h.point).collect();
-            Ok((
-                hits.iter().map(|h| h.t).collect::<Vec<_>>(),
-                hits.iter().map(|h| h.part).collect::<Vec<_>>(),
-                hits.iter().map(|h| h.triangle).collect::<Vec<_>>(),
-                flat3(&pts),
-            ))
+        let cols = run_threads(py, threads, move || {
+            scene.raycast_columns(o, d, max_distance)
         })?;
-        let n = t.len();
+        let n = cols.t.len();
         Ok((
-            PyArray1::from_vec(py, t),
-            PyArray1::from_vec(py, part),
-            PyArray1::from_vec(py, tri),
-            PyArray1::from_vec(py, pt).reshape([n, 3])?,
+            PyArray1::from_vec(py, cols.t),
+            PyArray1::from_vec(py, cols.part),
+            PyArray1::from_vec(py, cols.triangle),
+            PyArray1::from_vec(py, cols.point).reshape([n, 3])?,
         ))
     }
 

@@ -121,6 +121,16 @@ impl PartGeometry {
     }
 }
 
+/// Ray hits as columns: `t (n,)`, `part (n,)`, `triangle (n,)`, `point (3n,)` row-major
+/// (see [`RayHit`]; a miss is `inf`, -1, -1, NaN).
+#[derive(Debug, Clone, Default)]
+pub struct RayColumns {
+    pub t: Vec<f32>,
+    pub part: Vec<i32>,
+    pub triangle: Vec<i32>,
+    pub point: Vec<f32>,
+}
+
 /// All parts of a scene, each with its BVH.
 #[derive(Debug, Clone)]
 pub struct SceneGeometry {
@@ -169,6 +179,55 @@ impl SceneGeometry {
                 raycast::cast(self, o, d, max_distance, st)
             })
             .collect())
+    }
+
+    /// [`Self::raycast`] on flat row-major `(n, 3)` origins and directions, the hits as
+    /// columns (what the Python binding returns): no intermediate copies of the rays or hits.
+    pub fn raycast_columns(
+        &self,
+        origins: &[f32],
+        directions: &[f32],
+        max_distance: f32,
+    ) -> Result<RayColumns> {
+        if origins.len() != directions.len() || origins.len() % 3 != 0 {
+            return Err(Error::input(format!(
+                "raycast: {} origin and {} direction coordinates (expected two (n, 3) arrays)",
+                origins.len(),
+                directions.len()
+            )));
+        }
+        if max_distance.is_nan() || max_distance < 0.0 {
+            return Err(Error::input(format!(
+                "raycast: max_distance must be >= 0, got {max_distance}"
+            )));
+        }
+        let n = origins.len() / 3;
+        let mut out = RayColumns {
+            t: vec![0.0; n],
+            part: vec![0; n],
+            triangle: vec![0; n],
+            point: vec![0.0; 3 * n],
+        };
+        out.t
+            .par_iter_mut()
+            .zip(out.part.par_iter_mut())
+            .zip(out.triangle.par_iter_mut())
+            .zip(out.point.par_chunks_exact_mut(3))
+            .zip(origins.par_chunks_exact(3))
+            .zip(directions.par_chunks_exact(3))
+            .with_min_len(256)
+            .for_each_init(raycast::Stack::new, |st, (((((t, p), f), pt), o), d)| {
+                let h = raycast::cast(
+                    self,
+                    Vec3::from_slice(o),
+                    Vec3::from_slice(d),
+                    max_distance,
+                    st,
+                );
+                (*t, *p, *f) = (h.t, h.part, h.triangle);
+                pt.copy_from_slice(&h.point.to_array());
+            });
+        Ok(out)
     }
 
     /// Closest hit of one ray (for kernels that cast their own rays inside a parallel loop).

@@ -67,7 +67,7 @@ impl Sheared {
     /// functions of BC, CA, AB; a ray through an edge gives the same value (up to sign) in
     /// both triangles, so it cannot slip. Lane for lane the operations of the scalar
     /// formulation, in the same order: the same bits.
-    #[inline]
+    #[inline(always)]
     fn intersect4(&self, p: &Tri4) -> ([Vec4; 5], u32) {
         let (kx, ky, kz) = (self.kx, self.ky, self.kz);
         let rel = |c: usize| {
@@ -143,8 +143,9 @@ fn slab(min: Vec3A, max: Vec3A, o: Vec3A, inv: Vec3A, tmax: f32) -> Option<f32> 
 
 /// The slab test of one ray against the four boxes of `n`: entry distances and the lanes
 /// hit within `tmax`. Per lane the same arithmetic as [`slab`] (conservative the same way).
-#[inline]
-fn slab4(n: &Node4, o: &[Vec4; 3], inv: &[Vec4; 3], tmax: f32) -> (Vec4, u32) {
+#[inline(always)]
+fn slab4(n: &Node4, r: &Ray4, tmax: f32) -> (Vec4, u32) {
+    let (o, inv) = (&r.o, &r.inv);
     let t1x = (n.lo[0] - o[0]) * inv[0];
     let t2x = (n.hi[0] - o[0]) * inv[0];
     let t1y = (n.lo[1] - o[1]) * inv[1];
@@ -170,6 +171,7 @@ pub(crate) type Stack = Vec<(u32, u32, f32)>;
 
 /// Closest hit with `t <= best.t`, the root box already hit; ties keep the lower
 /// (part, triangle).
+#[inline(always)]
 fn traverse(g: &RayBvh, s: &Sheared, r: &Ray4, best: &mut RayHit, st: &mut Stack) {
     st.clear();
     st.push((0, 0, 0.0));
@@ -187,7 +189,7 @@ fn traverse(g: &RayBvh, s: &Sheared, r: &Ray4, best: &mut RayHit, st: &mut Stack
                 continue 'pop;
             }
             let node = &g.wide[entry as usize];
-            let (nears, hit) = slab4(node, &r.o, &r.inv, best.t);
+            let (nears, hit) = slab4(node, r, best.t);
             let mut hit = hit & node.valid;
             if hit == 0 {
                 continue 'pop;
@@ -231,7 +233,7 @@ struct Ray4 {
 }
 
 /// Folds the hits of one packet into `best`, lane by lane in slot order.
-#[inline]
+#[inline(always)]
 fn leaf_hits(g: &RayBvh, s: &Sheared, p: &Tri4, best: &mut RayHit) {
     let ([t, u, v, w, det], mut pass) = s.intersect4(p);
     if pass == 0 {
@@ -251,12 +253,15 @@ fn leaf_hits(g: &RayBvh, s: &Sheared, p: &Tri4, best: &mut RayHit) {
         if k == EMPTY {
             continue;
         }
+        let t = t[l];
+        if !(t >= 0.0 && t <= best.t) {
+            continue;
+        }
         let k = k as usize;
         let (pi, face) = g.ids[k];
-        let t = t[l];
         let better = t < best.t
             || (t == best.t && (pi < best.part || (pi == best.part && face < best.triangle)));
-        if t >= 0.0 && better {
+        if better {
             let tri = &g.tris[3 * k..3 * k + 3];
             let inv_det = 1.0 / det[l];
             best.t = t;
@@ -279,6 +284,28 @@ pub(super) fn cast(
     max_distance: f32,
     st: &mut Stack,
 ) -> RayHit {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (the same code in VEX encoding, no FMA: the same bits).
+        return unsafe { cast_avx2(scene, o, d, max_distance, st) };
+    }
+    cast_impl(scene, o, d, max_distance, st)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn cast_avx2(
+    scene: &SceneGeometry,
+    o: Vec3,
+    d: Vec3,
+    max_distance: f32,
+    st: &mut Stack,
+) -> RayHit {
+    cast_impl(scene, o, d, max_distance, st)
+}
+
+#[inline(always)]
+fn cast_impl(scene: &SceneGeometry, o: Vec3, d: Vec3, max_distance: f32, st: &mut Stack) -> RayHit {
     let len = d.length();
     if !(o.is_finite() && d.is_finite()) || len == 0.0 || !len.is_finite() {
         return RayHit::MISS;
@@ -343,6 +370,47 @@ mod tests {
         let h = s.raycast(&o, &d, 1.5).unwrap();
         assert!(h.iter().all(|h| h.part == -1 && h.t.is_infinite()));
         assert!(s.raycast(&o, &d[..1], 1.0).is_err());
+    }
+
+    #[test]
+    fn simd_encodings_give_the_same_bits() {
+        // A soup of random triangles and random rays: the AVX2-encoded traversal and the
+        // baseline one return bit-identical hits (no FMA, same operation order).
+        let mut state = 99u64;
+        let mut rnd = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            ((state >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        };
+        let mut v = Vec::new();
+        let mut f = Vec::new();
+        for i in 0..500u32 {
+            let c = Vec3::new(rnd(), rnd(), rnd()) * 2.0;
+            for _ in 0..3 {
+                v.push(c + Vec3::new(rnd(), rnd(), rnd()) * 0.2);
+            }
+            f.push([3 * i, 3 * i + 1, 3 * i + 2]);
+        }
+        let s = SceneGeometry::new(vec![("soup".into(), v, f)]).unwrap();
+        let mut st = Stack::new();
+        let mut hits = 0;
+        for _ in 0..5000 {
+            let o = Vec3::new(rnd(), rnd(), rnd()) * 3.0;
+            let d = Vec3::new(rnd(), rnd(), rnd());
+            let a = cast_impl(&s, o, d, f32::INFINITY, &mut st);
+            let b = cast(&s, o, d, f32::INFINITY, &mut st);
+            assert_eq!(a.t.to_bits(), b.t.to_bits());
+            assert_eq!((a.part, a.triangle), (b.part, b.triangle));
+            let same_point =
+                a.point.to_array().map(f32::to_bits) == b.point.to_array().map(f32::to_bits);
+            assert!(same_point);
+            hits += (a.part >= 0) as usize;
+        }
+        assert!(
+            hits > 300,
+            "{hits} hits: the test must exercise the triangle test"
+        );
     }
 
     #[test]
