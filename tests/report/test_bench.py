@@ -9,12 +9,41 @@ import pytest
 from manipret.report import bench
 
 
-def test_pending_rows_say_not_measured():
-    rows = bench.pending_rows()
-    assert rows and all(r.manipret == bench.NOT_MEASURED for r in rows)
-    table = bench.format_table(rows)
-    assert table.count("not measured yet") == len(rows)
+def test_crowd_rows_are_measured_and_name_every_quality_miss(monkeypatch):
+    from manipret.report import crowd_bench
+
+    rows = crowd_bench.crowd_table(quick=True)
+    assert [r.figure.split(", ")[-1] for r in rows] == ["1 thread", "2 threads", "quality goals"]
+    for r in rows[:2]:
+        assert float(r.manipret.split()[0].replace(",", "")) > 0
+    assert float(rows[1].ratio.rstrip("x")) > 0
+    ok, total = rows[2].manipret.split()[0].split("/")
+    assert total == "2" and 0 <= int(ok) <= 2
+    # Each member that misses a goal is named in the row, with the goal.
+    assert rows[2].how == "every goal met" if ok == "2" else rows[2].how.count("p0") == 2 - int(ok)
+    table = bench.format_table(rows + [crowd_bench.long_clip_row()])
     assert len({len(line) for line in table.splitlines()}) == 1  # aligned columns
+
+
+def test_crowd_quality_names_the_failing_goal():
+    from types import SimpleNamespace
+
+    from manipret.report import crowd_bench
+
+    class Rep:
+        def __init__(self, depth):
+            self.depth = depth
+
+        def goals(self):
+            return {
+                "penetration_depth": {"value": self.depth, "passed": self.depth <= 0.01},
+                "jerk": {"value": None, "passed": None},
+            }
+
+    people = [SimpleNamespace(name="p00", height=1.5), SimpleNamespace(name="p01", height=1.9)]
+    results = [SimpleNamespace(report=Rep(0.002)), SimpleNamespace(report=Rep(0.025))]
+    ok, misses = crowd_bench._quality(people, results)
+    assert ok == 1 and misses == "p01 (1.90 m): penetration_depth=0.025"
 
 
 def test_ray_rows_time_a_checked_peer():

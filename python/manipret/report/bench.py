@@ -13,7 +13,10 @@ Rows (each contender is checked against the core on the same input before it is 
   the NumPy twin on 2k of them.
 - **IK**: hands, feet and pelvis targets of random poses, from the rest pose; the core in a
   subprocess per thread count (``RAYON_NUM_THREADS``), the NumPy twin on 6 problems.
-- crowd poses/s and long-clip memory: filled by the crowd work ("not measured yet").
+- **crowd**: :func:`manipret.retarget_many` on synthetic people of different heights at 1
+  and 2 threads, and the quality goals of every crowd member
+  (:mod:`manipret.report.crowd_bench`); the long-clip memory figure takes minutes and is
+  measured by ``benches/bench_long_clip.py`` (the row says so).
 
 Timing: medians over rounds, the contenders of a row interleaved round by round. Rows at one
 thread report **process CPU time** (for single-threaded work it is the work done, even on a
@@ -38,8 +41,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = ["Row", "run_bench", "format_table"]
-
-NOT_MEASURED = "not measured yet"
 
 
 @dataclass(frozen=True)
@@ -350,22 +351,21 @@ def ik_table(quick: bool = False) -> list[Row]:
 # -- the table ----------------------------------------------------------------------------
 
 
-def pending_rows() -> list[Row]:
-    """Rows another piece of work fills (the crowd API); printed, never faked."""
-    return [
-        Row("crowd, poses/s, 1 and 2 threads", NOT_MEASURED, "reference pipeline", "-", ""),
-        Row("long clip (100k frames), peak memory", NOT_MEASURED, "goal < 1 GiB", "-", ""),
-    ]
-
-
 def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> list[Row]:
     """Measure every row; ``quick`` uses smaller inputs (for tests)."""
+    from manipret.report.crowd_bench import crowd_table, long_clip_row
+
     say = progress or (lambda _msg: None)
     rows: list[Row] = []
-    for name, part in (("rays", ray_table), ("FK", fk_table), ("IK", ik_table)):
+    for name, part in (
+        ("rays", ray_table),
+        ("FK", fk_table),
+        ("IK", ik_table),
+        ("crowd", crowd_table),
+    ):
         say(f"measuring {name} ...")
         rows += part(quick)
-    return rows + pending_rows()
+    return rows + [long_clip_row()]
 
 
 def format_table(rows: list[Row]) -> str:

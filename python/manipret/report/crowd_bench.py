@@ -1,0 +1,120 @@
+"""The crowd rows of ``manipret bench``: :func:`manipret.retarget_many` at 1 and 2 threads.
+
+The crowd: ``N`` synthetic people of different heights (:func:`manipret.synth.poses.participants`,
+1.52–1.92 m, proportions varied), each with its own synthetic clip
+(:func:`manipret.synth.poses.synthesize_clip`: typing, then leaning back, ``F`` frames at
+30 fps; synthesis is not timed), all retargeted from the bundled office scene to the bundled
+drafting scene (shared scene objects). One untimed call first builds what the scenes share
+(BVHs, analysis, sample points, correspondence), so both thread counts time the same work.
+The runs at 1 and 2 threads are interleaved; figures are **wall time** (the only measure of
+scaling; the load average and the cores used, process CPU over wall, are printed with them)
+and the two runs must give identical results. Every crowd member's
+:class:`~manipret.report.metrics.QualityReport` goals are checked: the row names each member
+that misses one and which (nothing is hidden).
+
+There is no pure-Python reference of the whole pipeline yet, so the peer column gives the
+goal of the issue instead (20,000 poses/s on 2 cores).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+
+import numpy as np
+
+from manipret.report.bench import Row
+
+__all__ = ["crowd_table", "CROWD_KINDS"]
+
+CROWD_KINDS = ("typing", "leaning_back")
+#: poses/s the crowd should reach on 2 cores (issue "Crowds at speed").
+CROWD_GOAL = 20_000
+
+
+def _crowd(n: int, frames: int):
+    from manipret.scene.scene import bundled_scene
+    from manipret.scene.workplace import workplace_of
+    from manipret.synth.poses import participants, synthesize_clip
+
+    office, drafting = bundled_scene("office"), bundled_scene("drafting")
+    wp = workplace_of(office)
+    people = participants(n, seed=4)
+    clips = [
+        synthesize_clip(list(CROWD_KINDS), wp, p, frames=frames, fps=30.0, seed=10 + i)[0]
+        for i, p in enumerate(people)
+    ]
+    return people, [(m, office, drafting) for m in clips]
+
+
+def _same(a, b) -> bool:
+    return all(
+        np.array_equal(x.motion.rotations, y.motion.rotations)
+        and np.array_equal(x.motion.root_positions, y.motion.root_positions)
+        for x, y in zip(a, b, strict=True)
+    )
+
+
+def _quality(people, results) -> tuple[int, str]:
+    """Members meeting every measured goal, and the misses: ``name (height): goal=value``."""
+    misses = []
+    for p, res in zip(people, results, strict=True):
+        goals = res.report.goals()
+        failed = [k for k, g in goals.items() if g["passed"] is False]
+        if failed:
+            vals = ", ".join(f"{k}={goals[k]['value']:.3g}" for k in failed)
+            misses.append(f"{p.name} ({p.height:.2f} m): {vals}")
+    return len(people) - len(misses), "; ".join(misses) or "every goal met"
+
+
+def crowd_table(quick: bool = False) -> list[Row]:
+    """Crowd rows (see the module docstring)."""
+    from manipret.classify.classifier import ManipulationClassifier
+    from manipret.refpose.generator import ReferencePoseGenerator
+    from manipret.retargeting.crowd import retarget_many
+
+    n, frames, rounds = (2, 6, 1) if quick else (6, 20, 1)
+    people, jobs = _crowd(n, frames)
+    clf, gen = ManipulationClassifier.default(), ReferencePoseGenerator.default()
+    retarget_many(jobs[:1], threads=1, classifier=clf, generator=gen)  # shared data, untimed
+    wall: dict[int, list[float]] = {1: [], 2: []}
+    cpu: dict[int, list[float]] = {1: [], 2: []}
+    out: dict[int, list] = {}
+    for _ in range(rounds):
+        for threads in (1, 2):
+            t, c = time.perf_counter(), time.process_time()
+            out[threads] = retarget_many(jobs, threads=threads, classifier=clf, generator=gen)
+            wall[threads].append(time.perf_counter() - t)
+            cpu[threads].append(time.process_time() - c)
+    if not _same(out[1], out[2]):
+        raise RuntimeError("bench: retarget_many differs between 1 and 2 threads")
+    poses = n * frames
+    w1, w2 = float(np.median(wall[1])), float(np.median(wall[2]))
+    used = float(np.median(cpu[2])) / w2
+    ok, misses = _quality(people, out[1])
+    size = f"{n} × {frames} frames"
+    heights = f"heights {people[0].height:.2f}–{people[-1].height:.2f} m"
+    how = f"wall time, median of {rounds}; synthetic clips ({'+'.join(CROWD_KINDS)}), {heights}"
+    load = os.getloadavg()[0]
+    goal = f"goal {CROWD_GOAL:,} poses/s"
+    return [
+        Row(f"crowd, {size}, 1 thread", f"{poses / w1:,.1f} poses/s", goal,
+            f"1/{CROWD_GOAL * w1 / poses:,.0f} of goal", how),
+        Row(f"crowd, {size}, 2 threads", f"{poses / w2:,.1f} poses/s", "crowd at 1 thread",
+            f"{w1 / w2:.2f}x",
+            f"{how}; {used:.2f} cores used (CPU/wall), load average {load:.2f}; same results"),
+        Row(f"crowd, {size}, quality goals", f"{ok}/{n} members meet every goal",
+            "QualityReport goals", "-", misses),
+    ]  # fmt: skip
+
+
+def long_clip_row() -> Row:
+    """The long-clip memory figure is measured by benches/bench_long_clip.py (minutes, not
+    within the two-minute table); this row says so."""
+    return Row(
+        "long clip, peak memory",
+        "not in the 2-minute run",
+        "goal < 1 GiB at 100k frames",
+        "-",
+        "python3 -m pytest benches/bench_long_clip.py -s (5,000 frames, own subprocess)",
+    )
