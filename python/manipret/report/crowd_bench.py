@@ -8,7 +8,10 @@ drafting scene (shared scene objects). One untimed call first builds what the sc
 (BVHs, analysis, sample points, correspondence), so both thread counts time the same work.
 The runs at 1 and 2 threads are interleaved; figures are **wall time** (the only measure of
 scaling; the load average and the cores used, process CPU over wall, are printed with them)
-and the two runs must give identical results. Every crowd member's
+and the two runs must give identical results. On a shared machine wall-time scaling says
+little, so the row also gives the share of the crowd's CPU time spent inside the Rust core's
+calls (which release the GIL; an untimed run with a profile hook on C calls) and the Amdahl
+bound on 2 threads it implies. Every crowd member's
 :class:`~manipret.report.metrics.QualityReport` goals are checked: the row names each member
 that misses one and which (nothing is hidden).
 
@@ -19,6 +22,7 @@ goal of the issue instead (20,000 poses/s on 2 cores).
 from __future__ import annotations
 
 import os
+import sys
 import time
 
 import numpy as np
@@ -56,15 +60,50 @@ def _same(a, b) -> bool:
 
 
 def _quality(people, results) -> tuple[int, str]:
-    """Members meeting every measured goal, and the misses: ``name (height): goal=value``."""
-    misses = []
+    """Members meeting every measured goal, and per missed goal the members that miss it
+    and the worst value: ``"goal: p00, p03 (worst 0.0631); ..."``."""
+    missed: dict[str, list[tuple[str, float]]] = {}
+    ok = 0
     for p, res in zip(people, results, strict=True):
         goals = res.report.goals()
         failed = [k for k, g in goals.items() if g["passed"] is False]
-        if failed:
-            vals = ", ".join(f"{k}={goals[k]['value']:.3g}" for k in failed)
-            misses.append(f"{p.name} ({p.height:.2f} m): {vals}")
-    return len(people) - len(misses), "; ".join(misses) or "every goal met"
+        ok += not failed
+        for k in failed:
+            missed.setdefault(k, []).append((p.name, float(goals[k]["value"])))
+    text = "; ".join(
+        f"{k}: {', '.join(n for n, _ in v)} (worst {max(x for _, x in v):.3g})"
+        for k, v in missed.items()
+    )
+    return ok, text or "every goal met"
+
+
+def _rust_share(jobs, clf, gen) -> float:
+    """The share of the crowd's CPU time spent inside ``manipret._core`` calls (which release
+    the GIL; measured with a profile hook on C calls, process CPU time), the rest being
+    Python that holds it: the parallel part for Amdahl's bound. Untimed run."""
+    from manipret.retargeting.crowd import retarget_many
+
+    inside = [0.0]
+    start: list[float] = []
+
+    def core(fn: object) -> bool:
+        owner = getattr(fn, "__self__", None)
+        module = getattr(fn, "__module__", None) or type(owner).__module__
+        return module == "manipret._core"
+
+    def hook(frame: object, event: str, arg: object) -> None:
+        if event == "c_call" and core(arg):
+            start.append(time.process_time())
+        elif event in ("c_return", "c_exception") and start and core(arg):
+            inside[0] += time.process_time() - start.pop()
+
+    t = time.process_time()
+    sys.setprofile(hook)
+    try:
+        retarget_many(jobs, threads=1, classifier=clf, generator=gen)
+    finally:
+        sys.setprofile(None)
+    return inside[0] / max(time.process_time() - t, 1e-9)
 
 
 def crowd_table(quick: bool = False) -> list[Row]:
@@ -92,6 +131,8 @@ def crowd_table(quick: bool = False) -> list[Row]:
     w1, w2 = float(np.median(wall[1])), float(np.median(wall[2]))
     used = float(np.median(cpu[2])) / w2
     ok, misses = _quality(people, out[1])
+    par = _rust_share(jobs, clf, gen)
+    bound = 1 / ((1 - par) + par / 2)
     size = f"{n} × {frames} frames"
     heights = f"heights {people[0].height:.2f}–{people[-1].height:.2f} m"
     how = f"wall time, median of {rounds}; synthetic clips ({'+'.join(CROWD_KINDS)}), {heights}"
@@ -102,7 +143,8 @@ def crowd_table(quick: bool = False) -> list[Row]:
             f"1/{CROWD_GOAL * w1 / poses:,.0f} of goal", how),
         Row(f"crowd, {size}, 2 threads", f"{poses / w2:,.1f} poses/s", "crowd at 1 thread",
             f"{w1 / w2:.2f}x",
-            f"{how}; {used:.2f} cores used (CPU/wall), load average {load:.2f}; same results"),
+            f"{how}; {used:.2f} cores used (CPU/wall), load average {load:.2f}; same results; "
+            f"{100 * par:.0f} % of the CPU in the core (GIL released, 1 thread): bound {bound:.2f}x"),
         Row(f"crowd, {size}, quality goals", f"{ok}/{n} members meet every goal",
             "QualityReport goals", "-", misses),
     ]  # fmt: skip
