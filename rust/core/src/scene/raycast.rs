@@ -67,9 +67,16 @@ impl Sheared {
     /// functions of BC, CA, AB; a ray through an edge gives the same value (up to sign) in
     /// both triangles, so it cannot slip. Lane for lane the operations of the scalar
     /// formulation, in the same order: the same bits.
+    ///
+    /// The axes are compile-time constants (`KX, KY, KZ` = `self.kx, ky, kz`; one copy of
+    /// the traversal per permutation), so the permuted coordinates stay in registers.
     #[inline(always)]
-    fn intersect4(&self, p: &Tri4) -> ([Vec4; 5], u32) {
-        let (kx, ky, kz) = (self.kx, self.ky, self.kz);
+    fn intersect4<const KX: usize, const KY: usize, const KZ: usize>(
+        &self,
+        p: &Tri4,
+    ) -> ([Vec4; 5], u32) {
+        debug_assert_eq!((KX, KY, KZ), (self.kx, self.ky, self.kz));
+        let (kx, ky, kz) = (KX, KY, KZ);
         let rel = |c: usize| {
             [
                 p.v[c][0] - self.o4[0],
@@ -172,7 +179,13 @@ pub(crate) type Stack = Vec<(u32, u32, f32)>;
 /// Closest hit with `t <= best.t`, the root box already hit; ties keep the lower
 /// (part, triangle).
 #[inline(always)]
-fn traverse(g: &RayBvh, s: &Sheared, r: &Ray4, best: &mut RayHit, st: &mut Stack) {
+fn traverse<const KX: usize, const KY: usize, const KZ: usize>(
+    g: &RayBvh,
+    s: &Sheared,
+    r: &Ray4,
+    best: &mut RayHit,
+    st: &mut Stack,
+) {
     st.clear();
     st.push((0, 0, 0.0));
     'pop: while let Some((mut entry, mut count, near)) = st.pop() {
@@ -184,7 +197,7 @@ fn traverse(g: &RayBvh, s: &Sheared, r: &Ray4, best: &mut RayHit, st: &mut Stack
             if entry & LEAF != 0 {
                 let first = (entry & !LEAF) as usize;
                 for p in &g.packets[first..first + count as usize] {
-                    leaf_hits(g, s, p, best);
+                    leaf_hits::<KX, KY, KZ>(g, s, p, best);
                 }
                 continue 'pop;
             }
@@ -234,8 +247,13 @@ struct Ray4 {
 
 /// Folds the hits of one packet into `best`, lane by lane in slot order.
 #[inline(always)]
-fn leaf_hits(g: &RayBvh, s: &Sheared, p: &Tri4, best: &mut RayHit) {
-    let ([t, u, v, w, det], mut pass) = s.intersect4(p);
+fn leaf_hits<const KX: usize, const KY: usize, const KZ: usize>(
+    g: &RayBvh,
+    s: &Sheared,
+    p: &Tri4,
+    best: &mut RayHit,
+) {
+    let ([t, u, v, w, det], mut pass) = s.intersect4::<KX, KY, KZ>(p);
     if pass == 0 {
         return;
     }
@@ -322,7 +340,14 @@ fn cast_impl(scene: &SceneGeometry, o: Vec3, d: Vec3, max_distance: f32, st: &mu
     best.t = max_distance;
     let g = &scene.rays;
     if !g.wide.is_empty() && slab(g.root.min, g.root.max, o, inv, best.t).is_some() {
-        traverse(g, &s, &r, &mut best, st);
+        match (s.kx, s.ky, s.kz) {
+            (1, 2, 0) => traverse::<1, 2, 0>(g, &s, &r, &mut best, st),
+            (2, 1, 0) => traverse::<2, 1, 0>(g, &s, &r, &mut best, st),
+            (2, 0, 1) => traverse::<2, 0, 1>(g, &s, &r, &mut best, st),
+            (0, 2, 1) => traverse::<0, 2, 1>(g, &s, &r, &mut best, st),
+            (0, 1, 2) => traverse::<0, 1, 2>(g, &s, &r, &mut best, st),
+            _ => traverse::<1, 0, 2>(g, &s, &r, &mut best, st),
+        }
     }
     if best.part < 0 {
         RayHit::MISS
