@@ -39,11 +39,19 @@ pub(crate) struct Node {
     pub count: u32,
 }
 
+/// Leaf size of the per-part BVHs of the closest-point queries.
+pub(crate) const CLOSEST_LEAF: u32 = 4;
+/// Leaf size of the ray caster's BVH (up to 4 packets of 4 triangles, tested in a row): on
+/// the office scene 1.2x the view-cone ray rate of leaves of 4 and 1.1x that of random rays
+/// (no change on the 51k and 205k subdivisions); 24 and 32 are no better.
+pub(crate) const RAY_LEAF: u32 = 16;
+
 /// The padded BVH2 of some triangles: nodes (root 0) and leaf slots → triangle index.
 ///
 /// Deterministic: obvhs builds single-threaded without its `parallel` feature. Leaves of at
-/// most 4 triangles (one packet of the ray caster): ~1.5x the ray rate of the preset's 8.
-pub(crate) fn padded_bvh(corners: &[[Vec3; 3]]) -> (Vec<Node>, Vec<u32>) {
+/// most `max_leaf` triangles (the closest-point queries use [`CLOSEST_LEAF`], the ray
+/// caster [`RAY_LEAF`]).
+pub(crate) fn padded_bvh(corners: &[[Vec3; 3]], max_leaf: u32) -> (Vec<Node>, Vec<u32>) {
     let obvhs_tris: Vec<Triangle> = corners
         .iter()
         .map(|[a, b, c]| Triangle {
@@ -55,7 +63,7 @@ pub(crate) fn padded_bvh(corners: &[[Vec3; 3]]) -> (Vec<Node>, Vec<u32>) {
     let bvh = build_bvh2_from_tris(
         &obvhs_tris,
         BvhBuildParams {
-            max_prims_per_leaf: 4,
+            max_prims_per_leaf: max_leaf,
             ..BvhBuildParams::medium_build()
         },
         &mut Duration::default(),
@@ -95,7 +103,7 @@ impl PartGeometry {
     pub fn new(name: &str, vertices: Vec<Vec3>, faces: Vec<[u32; 3]>) -> Result<Self> {
         let mesh = TriMesh::new(name, vertices, faces)?;
         let corners: Vec<[Vec3; 3]> = (0..mesh.faces.len()).map(|f| mesh.triangle(f)).collect();
-        let (nodes, order) = padded_bvh(&corners);
+        let (nodes, order) = padded_bvh(&corners, CLOSEST_LEAF);
         if order.len() != mesh.faces.len() || nodes.is_empty() {
             return Err(Error::compute(format!(
                 "part {name:?}: BVH build returned {} primitives for {} faces",
