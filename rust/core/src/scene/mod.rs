@@ -39,19 +39,30 @@ pub(crate) struct Node {
     pub count: u32,
 }
 
-/// Leaf size of the per-part BVHs of the closest-point queries.
-pub(crate) const CLOSEST_LEAF: u32 = 4;
-/// Leaf size of the ray caster's BVH (up to 4 packets of 4 triangles, tested in a row): on
-/// the office scene 1.2x the view-cone ray rate of leaves of 4 and 1.1x that of random rays
-/// (no change on the 51k and 205k subdivisions); 24 and 32 are no better.
-pub(crate) const RAY_LEAF: u32 = 16;
+/// Build parameters of the per-part BVHs of the closest-point queries: obvhs' medium preset,
+/// leaves of at most 4 triangles.
+pub(crate) const CLOSEST_BUILD: BvhBuildParams = BvhBuildParams {
+    max_prims_per_leaf: 4,
+    ..BvhBuildParams::medium_build()
+};
+/// Build parameters of the ray caster's BVH: obvhs' slow preset (more PLOC search and
+/// reinsertion; no pre-splitting, which would list a triangle in several leaves), leaves of
+/// up to 16 triangles (up to 4 packets tested in a row). Against the medium preset with
+/// leaves of 4, on the office scene: 1.3x the view-cone ray rate, 1.15x random rays; no
+/// change on the 51k and 205k subdivisions; build 1.8x slower (0.05 s for 12.8k triangles,
+/// 1.2 s for 205k). Leaves of 24 or 32 and the very slow preset gain nothing more that pays.
+pub(crate) const RAY_BUILD: BvhBuildParams = BvhBuildParams {
+    pre_split: false,
+    max_prims_per_leaf: 16,
+    ..BvhBuildParams::slow_build()
+};
 
 /// The padded BVH2 of some triangles: nodes (root 0) and leaf slots → triangle index.
 ///
 /// Deterministic: obvhs builds single-threaded without its `parallel` feature. Leaves of at
-/// most `max_leaf` triangles (the closest-point queries use [`CLOSEST_LEAF`], the ray
-/// caster [`RAY_LEAF`]).
-pub(crate) fn padded_bvh(corners: &[[Vec3; 3]], max_leaf: u32) -> (Vec<Node>, Vec<u32>) {
+/// most `params.max_prims_per_leaf` triangles ([`CLOSEST_BUILD`] for the closest-point
+/// queries, [`RAY_BUILD`] for the ray caster; `pre_split` must be off).
+pub(crate) fn padded_bvh(corners: &[[Vec3; 3]], params: BvhBuildParams) -> (Vec<Node>, Vec<u32>) {
     let obvhs_tris: Vec<Triangle> = corners
         .iter()
         .map(|[a, b, c]| Triangle {
@@ -60,14 +71,7 @@ pub(crate) fn padded_bvh(corners: &[[Vec3; 3]], max_leaf: u32) -> (Vec<Node>, Ve
             v2: Vec3A::from(*c),
         })
         .collect();
-    let bvh = build_bvh2_from_tris(
-        &obvhs_tris,
-        BvhBuildParams {
-            max_prims_per_leaf: max_leaf,
-            ..BvhBuildParams::medium_build()
-        },
-        &mut Duration::default(),
-    );
+    let bvh = build_bvh2_from_tris(&obvhs_tris, params, &mut Duration::default());
     let extent = corners
         .iter()
         .flatten()
@@ -103,7 +107,7 @@ impl PartGeometry {
     pub fn new(name: &str, vertices: Vec<Vec3>, faces: Vec<[u32; 3]>) -> Result<Self> {
         let mesh = TriMesh::new(name, vertices, faces)?;
         let corners: Vec<[Vec3; 3]> = (0..mesh.faces.len()).map(|f| mesh.triangle(f)).collect();
-        let (nodes, order) = padded_bvh(&corners, CLOSEST_LEAF);
+        let (nodes, order) = padded_bvh(&corners, CLOSEST_BUILD);
         if order.len() != mesh.faces.len() || nodes.is_empty() {
             return Err(Error::compute(format!(
                 "part {name:?}: BVH build returned {} primitives for {} faces",

@@ -9,7 +9,7 @@
 
 use glam::{Vec3A, Vec4};
 
-use super::{padded_bvh, Node, PartGeometry, RAY_LEAF};
+use super::{padded_bvh, Node, PartGeometry, RAY_BUILD};
 use crate::error::{Error, Result};
 
 /// Marks an unused child slot (`count`) or a padding lane of a packet (`slot`).
@@ -73,7 +73,7 @@ impl RayBvh {
                 ids: Vec::new(),
             });
         }
-        let (nodes, order) = padded_bvh(&corners, RAY_LEAF);
+        let (nodes, order) = padded_bvh(&corners, RAY_BUILD);
         if order.len() != corners.len() || nodes.is_empty() {
             return Err(Error::compute(format!(
                 "scene: BVH build returned {} primitives for {} triangles",
