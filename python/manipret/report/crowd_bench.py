@@ -112,7 +112,7 @@ def crowd_table(quick: bool = False) -> list[Row]:
     from manipret.refpose.generator import ReferencePoseGenerator
     from manipret.retargeting.crowd import retarget_many
 
-    n, frames, rounds = (2, 6, 1) if quick else (6, 20, 1)
+    n, frames, rounds = (2, 6, 1) if quick else (4, 40, 1)
     people, jobs = _crowd(n, frames)
     clf, gen = ManipulationClassifier.default(), ReferencePoseGenerator.default()
     retarget_many(jobs[:1], threads=1, classifier=clf, generator=gen)  # shared data, untimed
