@@ -49,8 +49,9 @@ pub(crate) const CLOSEST_BUILD: BvhBuildParams = BvhBuildParams {
 /// reinsertion; no pre-splitting, which would list a triangle in several leaves), leaves of
 /// up to 16 triangles (up to 4 packets tested in a row). Against the medium preset with
 /// leaves of 4, on the office scene: 1.3x the view-cone ray rate, 1.15x random rays; no
-/// change on the 51k and 205k subdivisions; build 1.8x slower (0.05 s for 12.8k triangles,
-/// 1.2 s for 205k). Leaves of 24 or 32 and the very slow preset gain nothing more that pays.
+/// change on the 51k and 205k subdivisions; the whole scene build (all BVHs) 1.3x slower
+/// (0.018 s CPU for the 12.8k triangles, 0.44 s for 205k). Leaves of 24 or 32 gain nothing;
+/// the very slow preset 1 % for 2.6x the build time.
 pub(crate) const RAY_BUILD: BvhBuildParams = BvhBuildParams {
     pre_split: false,
     max_prims_per_leaf: 16,
