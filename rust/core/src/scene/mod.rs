@@ -41,11 +41,31 @@ pub(crate) struct Node {
     pub count: u32,
 }
 
+/// Build parameters of the per-part BVHs of the closest-point queries: obvhs' medium preset,
+/// leaves of at most 4 triangles.
+pub(crate) const CLOSEST_BUILD: BvhBuildParams = BvhBuildParams {
+    max_prims_per_leaf: 4,
+    ..BvhBuildParams::medium_build()
+};
+/// Build parameters of the ray caster's BVH: obvhs' slow preset (more PLOC search and
+/// reinsertion; no pre-splitting, which would list a triangle in several leaves), leaves of
+/// up to 16 triangles (up to 4 packets tested in a row). Against the medium preset with
+/// leaves of 4, on the office scene: 1.3x the view-cone ray rate, 1.15x random rays; no
+/// change on the 51k and 205k subdivisions; the whole scene build (all BVHs) 1.3x slower
+/// (0.018 s CPU for the 12.8k triangles, 0.44 s for 205k). Leaves of 24 or 32 gain nothing;
+/// the very slow preset 1 % for 2.6x the build time.
+pub(crate) const RAY_BUILD: BvhBuildParams = BvhBuildParams {
+    pre_split: false,
+    max_prims_per_leaf: 16,
+    ..BvhBuildParams::slow_build()
+};
+
 /// The padded BVH2 of some triangles: nodes (root 0) and leaf slots → triangle index.
 ///
 /// Deterministic: obvhs builds single-threaded without its `parallel` feature. Leaves of at
-/// most 4 triangles (one packet of the ray caster): ~1.5x the ray rate of the preset's 8.
-pub(crate) fn padded_bvh(corners: &[[Vec3; 3]]) -> (Vec<Node>, Vec<u32>) {
+/// most `params.max_prims_per_leaf` triangles ([`CLOSEST_BUILD`] for the closest-point
+/// queries, [`RAY_BUILD`] for the ray caster; `pre_split` must be off).
+pub(crate) fn padded_bvh(corners: &[[Vec3; 3]], params: BvhBuildParams) -> (Vec<Node>, Vec<u32>) {
     let obvhs_tris: Vec<Triangle> = corners
         .iter()
         .map(|[a, b, c]| Triangle {
@@ -54,14 +74,7 @@ pub(crate) fn padded_bvh(corners: &[[Vec3; 3]]) -> (Vec<Node>, Vec<u32>) {
             v2: Vec3A::from(*c),
         })
         .collect();
-    let bvh = build_bvh2_from_tris(
-        &obvhs_tris,
-        BvhBuildParams {
-            max_prims_per_leaf: 4,
-            ..BvhBuildParams::medium_build()
-        },
-        &mut Duration::default(),
-    );
+    let bvh = build_bvh2_from_tris(&obvhs_tris, params, &mut Duration::default());
     let extent = corners
         .iter()
         .flatten()
@@ -97,7 +110,7 @@ impl PartGeometry {
     pub fn new(name: &str, vertices: Vec<Vec3>, faces: Vec<[u32; 3]>) -> Result<Self> {
         let mesh = TriMesh::new(name, vertices, faces)?;
         let corners: Vec<[Vec3; 3]> = (0..mesh.faces.len()).map(|f| mesh.triangle(f)).collect();
-        let (nodes, order) = padded_bvh(&corners);
+        let (nodes, order) = padded_bvh(&corners, CLOSEST_BUILD);
         if order.len() != mesh.faces.len() || nodes.is_empty() {
             return Err(Error::compute(format!(
                 "part {name:?}: BVH build returned {} primitives for {} faces",
@@ -121,6 +134,16 @@ impl PartGeometry {
     pub fn triangle_count(&self) -> usize {
         self.mesh.faces.len()
     }
+}
+
+/// Ray hits as columns: `t (n,)`, `part (n,)`, `triangle (n,)`, `point (3n,)` row-major
+/// (see [`RayHit`]; a miss is `inf`, -1, -1, NaN).
+#[derive(Debug, Clone, Default)]
+pub struct RayColumns {
+    pub t: Vec<f32>,
+    pub part: Vec<i32>,
+    pub triangle: Vec<i32>,
+    pub point: Vec<f32>,
 }
 
 /// All parts of a scene, each with its BVH.
@@ -171,6 +194,55 @@ impl SceneGeometry {
                 raycast::cast(self, o, d, max_distance, st)
             })
             .collect())
+    }
+
+    /// [`Self::raycast`] on flat row-major `(n, 3)` origins and directions, the hits as
+    /// columns (what the Python binding returns): no intermediate copies of the rays or hits.
+    pub fn raycast_columns(
+        &self,
+        origins: &[f32],
+        directions: &[f32],
+        max_distance: f32,
+    ) -> Result<RayColumns> {
+        if origins.len() != directions.len() || origins.len() % 3 != 0 {
+            return Err(Error::input(format!(
+                "raycast: {} origin and {} direction coordinates (expected two (n, 3) arrays)",
+                origins.len(),
+                directions.len()
+            )));
+        }
+        if max_distance.is_nan() || max_distance < 0.0 {
+            return Err(Error::input(format!(
+                "raycast: max_distance must be >= 0, got {max_distance}"
+            )));
+        }
+        let n = origins.len() / 3;
+        let mut out = RayColumns {
+            t: vec![0.0; n],
+            part: vec![0; n],
+            triangle: vec![0; n],
+            point: vec![0.0; 3 * n],
+        };
+        out.t
+            .par_iter_mut()
+            .zip(out.part.par_iter_mut())
+            .zip(out.triangle.par_iter_mut())
+            .zip(out.point.par_chunks_exact_mut(3))
+            .zip(origins.par_chunks_exact(3))
+            .zip(directions.par_chunks_exact(3))
+            .with_min_len(256)
+            .for_each_init(raycast::Stack::new, |st, (((((t, p), f), pt), o), d)| {
+                let h = raycast::cast(
+                    self,
+                    Vec3::from_slice(o),
+                    Vec3::from_slice(d),
+                    max_distance,
+                    st,
+                );
+                (*t, *p, *f) = (h.t, h.part, h.triangle);
+                pt.copy_from_slice(&h.point.to_array());
+            });
+        Ok(out)
     }
 
     /// Closest hit of one ray (for kernels that cast their own rays inside a parallel loop).
