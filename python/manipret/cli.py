@@ -355,6 +355,7 @@ def _cmd_batch(args: argparse.Namespace) -> int:
         args.clips, args.out, source=args.source, target=args.target, bvh_scale=args.bvh_scale,
         classifier=args.classifier, generator=args.generator, scheduler=args.scheduler,
         workers=args.workers, threads_per_worker=args.threads_per_worker, progress=not args.quiet,
+        chunk_frames=args.chunk_frames or None, chunk_overlap=args.chunk_overlap,
     )  # fmt: skip
     print(table(result.summary))
     rate = len(result.ran) / result.seconds if result.seconds > 0 else 0.0
@@ -449,6 +450,8 @@ def _data_parsers(
 
 def _batch_parsers(sub, models: Callable[[argparse.ArgumentParser], None]) -> None:
     """The ``batch`` and ``bench`` subcommands' options."""
+    from manipret.batch.chunks import DEFAULT_CHUNK_FRAMES
+
     b = sub.add_parser(
         "batch", help="retarget a folder (or a manifest) of clips on Dask, resumably"
     )
@@ -467,6 +470,15 @@ def _batch_parsers(sub, models: Callable[[argparse.ArgumentParser], None]) -> No
     b.add_argument(
         "--bvh-scale", type=float, default=None, help="metres per BVH unit (CMU: 0.056444)"
     )
+    b.add_argument(
+        "--chunk-frames", type=number(int, 0, strict=False), default=DEFAULT_CHUNK_FRAMES,
+        help="clips longer than this go as overlapping chunks, one task each, stitched back "
+        "(default: %(default)s; 0: never)",
+    )  # fmt: skip
+    b.add_argument(
+        "--chunk-overlap", type=number(int, 0), default=None,
+        help="frames shared by consecutive chunks (default: one second of frames)",
+    )  # fmt: skip
     models(b)
     b.set_defaults(run=_cmd_batch)
 

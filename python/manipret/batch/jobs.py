@@ -250,12 +250,16 @@ def input_hash(
     model_keys: Sequence[str],
     options: dict[str, Any],
     bvh_scale: float | None,
+    *,
+    chunks: Sequence[tuple[int, int]] | None = None,
 ) -> str:
     """Hex SHA-256 of everything a clip's outputs depend on: the clip's bytes (``clip_sha``),
-    both scenes' and both models' keys, the options, the BVH scale and manipret's version."""
+    both scenes' and both models' keys, the options, the BVH scale, manipret's version and,
+    for a clip retargeted in chunks, their frame ranges (a clip of one task hashes as before
+    chunking existed)."""
     from manipret import __version__
 
-    doc = {
+    doc: dict[str, Any] = {
         "clip": clip_sha,
         "scenes": list(scene_keys),
         "models": list(model_keys),
@@ -263,4 +267,6 @@ def input_hash(
         "bvh_scale": bvh_scale,
         "version": __version__,
     }
+    if chunks is not None and len(chunks) > 1:
+        doc["chunks"] = [[int(a), int(b)] for a, b in chunks]
     return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()

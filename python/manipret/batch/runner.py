@@ -1,6 +1,8 @@
 """Retarget many clips on ``dask.distributed``, resumably: :func:`run`.
 
-One task per clip. With no scheduler :func:`run` starts a local cluster of worker processes
+One task per clip, or per chunk of a clip longer than ``chunk_frames`` (the chunks are
+stitched back into one clip by one more task; see :mod:`manipret.batch.chunks`). With no
+scheduler :func:`run` starts a local cluster of worker processes
 (each pinned to ``threads_per_worker`` threads, for the Rust core's pool and BLAS alike); with
 ``scheduler="tcp://host:port"`` it joins an existing cluster, and with ``client=`` it uses a
 :class:`distributed.Client` the caller made. ``workers=0`` runs every clip in this process,
@@ -10,7 +12,8 @@ Tasks are submitted in a bounded window (a few per worker thread), so that a lib
 thousands of clips never sits in the scheduler's memory at once. Each result is written to
 OUT_DIR (outputs atomically, then its record; :mod:`manipret.batch.state`) as it arrives, so an
 interrupted batch loses only the clips in flight; a rerun skips what is done. A worker that dies
-mid-task loses that task only: the scheduler runs it again on another worker (up to Dask's
+mid-task loses that task only (a chunk, for a long clip: the chunks already finished are kept
+in OUT_DIR): the scheduler runs it again on another worker (up to Dask's
 ``distributed.scheduler.allowed-failures`` times, then the clip is reported as failed).
 """
 
@@ -26,6 +29,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from manipret.batch.chunks import (
+    DEFAULT_CHUNK_FRAMES,
+    LongClip,
+    bvh_frames,
+    chunk_ranges,
+    default_overlap,
+)
 from manipret.batch.jobs import (
     ClipJob,
     ModelPayload,
@@ -40,7 +50,7 @@ from manipret.batch.jobs import (
 )
 from manipret.batch.state import SUMMARY, BatchState
 from manipret.batch.summary import summarize
-from manipret.batch.task import retarget_clip
+from manipret.batch.task import retarget_chunk, retarget_clip, stitch_clip
 from manipret.errors import InputError, ManipretError
 from manipret.io.atomic import atomic_write
 
@@ -148,11 +158,44 @@ def _scenes(jobs: list[ClipJob], given: set[Path]) -> dict[Path, ScenePayload | 
     return out
 
 
+#: A unit of work: ("clip", index, spec, source, target), ("chunk", LongClip, k) or
+#: ("stitch", LongClip).
+Unit = tuple[Any, ...]
+
+
 @dataclass
 class _Plan:
     specs: list[tuple[dict[str, Any], ScenePayload, ScenePayload]] = field(default_factory=list)
     failures: list[dict[str, Any]] = field(default_factory=list)
     skipped: list[str] = field(default_factory=list)
+
+    def units(self, out: Path) -> Iterator[Unit]:
+        """The tasks to run, in order: each short clip, each missing chunk of a long clip (or
+        its stitch, when every chunk is kept already)."""
+        for i, (spec, s, t) in enumerate(self.specs):
+            if "chunks" not in spec:
+                yield ("clip", i, spec, s, t)
+                continue
+            clip = LongClip.start(i, spec, s, t, out)
+            if not clip.missing:
+                yield ("stitch", clip)
+            for k in sorted(clip.missing):
+                yield ("chunk", clip, k)
+
+
+def _chunks_of(
+    job: ClipJob, chunking: tuple[int | None, int | None]
+) -> tuple[int, list[tuple[int, int]]] | None:
+    """(frames, chunk ranges) of a clip longer than the chunk length, else None."""
+    chunk_frames, overlap = chunking
+    if chunk_frames is None:
+        return None
+    head = bvh_frames(job.bvh)
+    if head is None or head[0] <= chunk_frames:
+        return None
+    frames, dt = head
+    ranges = chunk_ranges(frames, chunk_frames, overlap or default_overlap(1.0 / dt))
+    return frames, ranges
 
 
 def _plan(
@@ -161,6 +204,7 @@ def _plan(
     models: tuple[ModelPayload, ModelPayload],
     opts: dict[str, Any],
     state: BatchState,
+    chunking: tuple[int | None, int | None] = (None, None),
 ) -> _Plan:
     from manipret import __version__
 
@@ -178,14 +222,18 @@ def _plan(
                 dict(rec, error=f"{j.bvh}: cannot read the file: {e.strerror or e}")
             )
             continue
-        h = input_hash(sha, [s.key, t.key], [m.key for m in models], opts, j.bvh_scale)
+        chunks = _chunks_of(j, chunking)
+        h = input_hash(sha, [s.key, t.key], [m.key for m in models], opts, j.bvh_scale,
+                       chunks=None if chunks is None else chunks[1])  # fmt: skip
         if state.is_done(j.name, h):
             plan.skipped.append(j.name)
             continue
-        spec = {
+        spec: dict[str, Any] = {
             "name": j.name, "bvh": str(j.bvh), "sha256": sha, "bvh_scale": j.bvh_scale,
             "input_hash": h, "version": __version__,
         }  # fmt: skip
+        if chunks is not None:
+            spec["frames"], spec["chunks"] = chunks[0], [list(r) for r in chunks[1]]
         plan.specs.append((spec, s, t))
     return plan
 
@@ -207,11 +255,43 @@ def _with_data(spec: dict[str, Any]) -> dict[str, Any]:
 
 
 def _serial(
-    plan: _Plan, models: tuple[ModelPayload, ModelPayload], opts: dict[str, Any], handle: Handler
+    plan: _Plan,
+    models: tuple[ModelPayload, ModelPayload],
+    opts: dict[str, Any],
+    handle: Handler,
+    out: Path,
 ) -> None:
-    for spec, s, t in plan.specs:
-        full = _with_data(spec)
-        handle(retarget_clip(full, s, t, models, opts) if "data" in full else full)
+    for unit in plan.units(out):
+        if unit[0] == "clip":
+            _, _, spec, s, t = unit
+            full = _with_data(spec)
+            handle(retarget_clip(full, s, t, models, opts) if "data" in full else full)
+            continue
+        clip: LongClip = unit[1]
+        full = _with_data(clip.spec)
+        if unit[0] == "chunk":
+            k = unit[2]
+            rng = tuple(clip.spec["chunks"][k])
+            res = (retarget_chunk(full, k, rng, clip.source, clip.target, models, opts)
+                   if "data" in full else dict(full, chunk=k))  # fmt: skip
+            if not clip.arrived(res):
+                continue
+            if clip.error is not None:
+                handle(clip.failed())
+                continue
+        if "data" not in full:
+            handle(full)
+            continue
+        res = stitch_clip(full, clip.sorted_parts(), clip.source, clip.target, opts)
+        _finished(clip, res, handle)
+
+
+def _finished(clip: LongClip, res: dict[str, Any], handle: Handler) -> None:
+    """Record a long clip's stitched result; once it is recorded its chunks are dropped."""
+    res = clip.finish(res)
+    handle(res)
+    if res["status"] == "done":
+        clip.store.clear()
 
 
 def _dashboard(client: Any) -> str | None:
@@ -263,8 +343,10 @@ def _submit_all(
     opts: dict[str, Any],
     handle: Handler,
     window: int | None,
+    out: Path,
 ) -> None:
-    """Submit the plan's tasks a window at a time and hand each result to ``handle``."""
+    """Submit the plan's tasks a window at a time and hand each clip's result to ``handle``
+    (a long clip's once its stitch task, submitted when its last chunk arrives, is done)."""
     from distributed import as_completed
 
     ident = _identity
@@ -285,45 +367,75 @@ def _submit_all(
         # Re-read each time: workers may join (or leave) a shared cluster during the run.
         return window if window is not None else max(8, 4 * sum(client.nthreads().values()))
 
-    todo: Iterator[tuple[int, tuple[dict[str, Any], ScenePayload, ScenePayload]]] = enumerate(
-        plan.specs
-    )
+    todo = plan.units(out)
     futures = as_completed()
-    names: dict[str, dict[str, Any]] = {}
+    names: dict[str, Unit] = {}
+
+    def scenes_of(s: ScenePayload, t: ScenePayload) -> tuple[Any, Any]:
+        return scene_futs[s.key], scene_futs[t.key]
+
+    def submit_stitch(clip: LongClip) -> None:
+        full = _with_data(clip.spec)
+        if "data" not in full:
+            handle(full)
+            return
+        key = f"stitch-{clip.index:06d}-{clip.spec['input_hash'][:12]}"
+        names[key] = ("stitch", clip)
+        futures.add(client.submit(stitch_clip, full, clip.sorted_parts(),
+                                  *scenes_of(clip.source, clip.target), opts, key=key,
+                                  pure=False))  # fmt: skip
 
     def submit_next() -> None:
-        for i, (spec, s, t) in todo:
+        for unit in todo:
+            if unit[0] == "stitch":
+                submit_stitch(unit[1])
+                return
+            spec = unit[2] if unit[0] == "clip" else unit[1].spec
             full = _with_data(spec)
-            if "data" not in full:
-                handle(full)
-                continue
-            key = f"retarget-{i:06d}-{spec['input_hash'][:12]}"
-            names[key] = spec
-            futures.add(
-                client.submit(
-                    retarget_clip,
-                    full,
-                    scene_futs[s.key],
-                    scene_futs[t.key],
-                    model_fut,
-                    opts,
-                    key=key,
-                    pure=False,
-                )
-            )
+            if unit[0] == "clip":
+                if "data" not in full:
+                    handle(full)
+                    continue
+                key = f"retarget-{unit[1]:06d}-{spec['input_hash'][:12]}"
+                fut = client.submit(retarget_clip, full, *scenes_of(unit[3], unit[4]), model_fut,
+                                    opts, key=key, pure=False)  # fmt: skip
+            else:
+                clip, k = unit[1], unit[2]
+                if "data" not in full:
+                    _chunk_result(clip, dict(full, chunk=k))
+                    continue
+                key = f"chunk-{clip.index:06d}-{k:04d}-{spec['input_hash'][:12]}"
+                fut = client.submit(retarget_chunk, full, k, tuple(spec["chunks"][k]),
+                                    *scenes_of(clip.source, clip.target), model_fut, opts,
+                                    key=key, pure=False)  # fmt: skip
+            names[key] = unit
+            futures.add(fut)
             return
+
+    def _chunk_result(clip: LongClip, res: dict[str, Any]) -> None:
+        if clip.arrived(res):
+            if clip.error is not None:
+                handle(clip.failed())
+            else:
+                submit_stitch(clip)
 
     for _ in range(wanted()):
         submit_next()
     for fut in futures:
-        spec = names.pop(fut.key)
+        unit = names.pop(fut.key)
+        spec = unit[2] if unit[0] == "clip" else unit[1].spec
         try:
             res = fut.result()
-        except Exception as e:  # noqa: BLE001 - KilledWorker and the like: that clip fails
+        except Exception as e:  # noqa: BLE001 - KilledWorker and the like: that task fails
             res = {"name": spec["name"], "status": "failed", "input_hash": spec["input_hash"],
                    "error": f"{type(e).__name__}: {e}".splitlines()[0]}  # fmt: skip
         fut.release()
-        handle(res)
+        if unit[0] == "clip":
+            handle(res)
+        elif unit[0] == "chunk":
+            _chunk_result(unit[1], dict(res, chunk=unit[2]))
+        else:
+            _finished(unit[1], res, handle)
         for _ in range(max(1, wanted() - len(names))):
             submit_next()
 
@@ -340,6 +452,7 @@ def _on_dask(
     handle: Handler,
     window: int | None,
     progress: bool,
+    out: Path,
 ) -> tuple[str | None, int]:
     """Run the plan on the caller's client, a scheduler's cluster or a new local cluster
     (``where`` = client, scheduler, workers, threads); returns (dashboard, workers)."""
@@ -349,7 +462,7 @@ def _on_dask(
         dashboard = _dashboard(own)
         if progress and dashboard:
             print(f"dask dashboard: {dashboard}{_bokeh_hint(cluster)}", file=sys.stderr)
-        _submit_all(own, plan, models, opts, handle, window)
+        _submit_all(own, plan, models, opts, handle, window, out)
         return dashboard, len(own.nthreads())
     finally:
         if client is None:
@@ -375,6 +488,8 @@ def run(
     window: int | None = None,
     progress: bool = True,
     on_result: Handler | None = None,
+    chunk_frames: int | None = DEFAULT_CHUNK_FRAMES,
+    chunk_overlap: int | None = None,
 ) -> BatchResult:
     """Retarget every clip of ``clips`` into ``out``, resuming what a previous run left.
 
@@ -397,6 +512,9 @@ def run(
     window : tasks in flight at once (default: 4 per worker thread, at least 8).
     progress : a progress bar and the dashboard address on stderr (a terminal only).
     on_result : called with each clip's record as it is written (in this process).
+    chunk_frames : a clip of more frames is retargeted as overlapping chunks, one task each,
+        stitched back into one clip (see :mod:`manipret.batch.chunks`); ``None``: never.
+    chunk_overlap : frames shared by consecutive chunks (default: one second of frames).
 
     A script that starts a local cluster must call this under ``if __name__ == "__main__":``
     (Dask starts worker processes with ``spawn``, which imports the main module again).
@@ -419,7 +537,7 @@ def run(
         )
     dashboard = None
     with BatchState(outp) as state:
-        plan = _plan(jobs, scenes, models, opts, state)
+        plan = _plan(jobs, scenes, models, opts, state, (chunk_frames, chunk_overlap))
         if progress:
             print(
                 f"batch: {len(jobs)} clips, {len(plan.skipped)} already done, "
@@ -440,9 +558,11 @@ def run(
             handle(f)
         if plan.specs and (client is not None or scheduler or n_workers > 0):
             where = (client, scheduler, n_workers, threads_per_worker)
-            dashboard, n_workers = _on_dask(where, plan, models, opts, handle, window, progress)
+            dashboard, n_workers = _on_dask(
+                where, plan, models, opts, handle, window, progress, outp
+            )
         elif plan.specs:
-            _serial(plan, models, opts, handle)
+            _serial(plan, models, opts, handle, outp)
         records = {j.name: state.records[j.name] for j in jobs if j.name in state.records}
     seconds = time.perf_counter() - t0
     run_info = {"ran": len(ran), "skipped": len(plan.skipped), "seconds": round(seconds, 3),

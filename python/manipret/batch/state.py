@@ -12,7 +12,9 @@
 A record: ``name``, ``status`` (``done``/``failed``), ``input_hash`` (see
 :func:`manipret.batch.jobs.input_hash`), ``error``, ``outputs`` (``{"bvh": path, "report":
 path}`` relative to OUT_DIR), ``sha256`` of each output, ``frames``, ``seconds``, ``worker``,
-``summary``, ``goals``, ``passed``. A clip counts as done on a rerun only when its record is
+``summary``, ``goals``, ``passed``; a clip retargeted in chunks (:mod:`manipret.batch.chunks`)
+also has ``chunks`` (their frame ranges), ``chunk_workers`` and ``chunks_resumed`` (chunks a
+previous run had finished). A clip counts as done on a rerun only when its record is
 ``done`` with the same input hash and both outputs are there with the recorded hashes; anything
 else (changed inputs or options, a failure, a deleted or damaged output) is done again.
 """
@@ -126,6 +128,9 @@ class BatchState:
                 hashes[what] = _sha(result[what])
             rec.update(outputs=outs, sha256=hashes)
             rec.update(summary=result["summary"], goals=result["goals"], passed=result["passed"])
+            for k in ("chunks", "chunk_workers", "chunks_resumed"):  # a clip done in chunks
+                if k in result:
+                    rec[k] = result[k]
         line = json.dumps(rec, allow_nan=False, sort_keys=True)
         self._journal.write(line + "\n")
         self._journal.flush()
