@@ -210,8 +210,6 @@ def manipulation_features(
 
 
 def scene_task_cells(scene: Scene, cell: float) -> tuple[NDArray[np.float32], float]:
-    """:func:`task_cells`, cached on the scene (it is the same for every pose)."""
-    cache: dict = scene._extra.setdefault("task_cells", {})  # type: ignore[assignment]
-    if cell not in cache:
-        cache[cell] = task_cells(scene, cell)
-    return cache[cell]
+    """:func:`task_cells`, cached on the scene (:meth:`Scene.cached`: the same for every pose;
+    computed again when the geometry changes)."""
+    return scene.cached(("task_cells", float(cell)), lambda: task_cells(scene, cell))
