@@ -142,3 +142,23 @@ def test_a_symlink_out_of_the_folder_is_refused(tmp_path):
     (tmp_path / "scene" / "box.obj").symlink_to(tmp_path / "secret" / "box.obj")
     with pytest.raises(SceneError, match="leads outside the mesh root"):
         Scene.from_file(path)
+
+
+def test_a_loaded_scene_knows_its_file_and_keeps_its_task_cells_in_its_cache():
+    from manipret.classify.features import scene_task_cells
+    from manipret.scene.scene import data_path
+
+    path = data_path("scenes", "office.json")
+    scene = Scene.from_file(path)
+    assert scene.path == str(path) and scene.has_auto_floor
+    assert Scene(scene.parts[:-1], floor=0.0).path is None
+    cells, area = scene_task_cells(scene, 0.05)
+    again = scene_task_cells(scene, 0.05)
+    assert again[0] is cells and again[1] == area  # computed once for every pose
+    assert scene_task_cells(scene, 0.1)[0].shape[0] < cells.shape[0]
+    # Moving the desk changes the cells (Scene.cached keys on the geometry).
+    k = scene.part_index(next(p.name for p in scene.parts if p.role == "task"))
+    desk = scene.parts[k]
+    scene.parts[k] = Part(desk.name, desk.role, desk.vertices + np.float32(0.5), desk.faces)
+    moved, _ = scene_task_cells(scene, 0.05)
+    assert np.allclose(moved[:, 0], cells[:, 0] + 0.5, atol=1e-5)

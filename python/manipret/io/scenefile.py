@@ -110,8 +110,8 @@ def read_scene(path: Path, mesh_root: str | os.PathLike[str] | None = None) -> S
         raise fail(f"{len(plist)} parts, more than {MAX_PARTS}", fld="parts")
     parts = [_read_part(k, spec, path, root, scale_m, up, fail) for k, spec in enumerate(plist)]
     try:
-        scene = Scene(parts, floor=None if floor is None else float(floor) * scale_m, name=name)
-        scene._extra["source"] = str(path)
+        floor_m = None if floor is None else float(floor) * scale_m
+        scene = Scene(parts, floor=floor_m, name=name, path=str(path))
         scene.validate()
     except SceneError as e:
         raise SceneError(f"{src}: {e}") from None

@@ -269,12 +269,15 @@ class Scene:
 
     With a floor and no part named ``"floor"``, a support part ``"floor"`` is appended: a
     :data:`FLOOR_SIZE` square quad at that height centred under the other parts, normal +Y.
+    ``path``: the scene file it was read from (:meth:`from_file`), ``None`` for a scene made
+    in code; for messages only, nothing is computed from it.
     """
 
     parts: Sequence[Part]
     floor: float | None = 0.0
     name: str = "scene"
-    _extra: dict[str, object] = field(default_factory=dict, repr=False)
+    path: str | None = field(default=None, repr=False)
+    _auto_floor: bool = field(default=False, init=False, repr=False)
     _core: Any = field(default=None, init=False, repr=False)
     _core_key: list[tuple[object, ...]] = field(default_factory=list, init=False, repr=False)
     # Derived data (task plane, support regions, …; see cached()) with the key it was computed for.
@@ -298,7 +301,7 @@ class Scene:
             self.floor = float(self.floor)
             if "floor" not in names:
                 self.parts.append(self._floor_part(self.floor))
-                self._extra["auto_floor"] = True
+                self._auto_floor = True
 
     def _floor_part(self, height: float) -> Part:
         if self.parts:
@@ -321,7 +324,7 @@ class Scene:
     @property
     def has_auto_floor(self) -> bool:
         """The ``floor`` part was generated from :attr:`floor` (and is not written by to_file)."""
-        return bool(self._extra.get("auto_floor")) and any(p.name == "floor" for p in self.parts)
+        return self._auto_floor and any(p.name == "floor" for p in self.parts)
 
     # -- lookup -------------------------------------------------------------------------
 
