@@ -167,55 +167,50 @@ def _bone_shapes(
     return np.concatenate(verts), np.concatenate(faces), np.concatenate(owner)
 
 
-def build_gltf(motion: Any, scene: Any = None) -> g.GLTF2:
-    """The glTF document (with its binary blob set) for :func:`save_glb`.
-
-    Parameters
-    ----------
-    motion : a :class:`manipret.Motion` (F frames, J joints).
-    scene : an optional :class:`manipret.scene.scene.Scene` (parts in metres, Y up).
-    """
-    sk = motion.skeleton
-    rot = np.asarray(motion.rotations, dtype=np.float64)
-    root = np.asarray(motion.root_positions, dtype=np.float64)
-    f, j = rot.shape[:2]
-    if f == 0:
-        raise InputError("save_glb: the motion has no frames")
-    b = _Builder()
+def _furniture(b: _Builder, scene: Any, root: NDArray[np.float64]) -> list[int]:
+    """One node per scene part (a material per role), and a floor quad under the parts and
+    the root's path when the scene has a floor but no part named ``floor``; their nodes."""
     top: list[int] = []
+    mats: dict[str, int] = {}
+    for part in scene.parts:
+        if part.role not in mats:
+            mats[part.role] = b.material(part.role, ROLE_COLOURS[part.role])
+        mesh = b.mesh(part.name, part.vertices, part.faces, mats[part.role])
+        top.append(b.node(name=part.name, mesh=mesh))
+    names = {p.name for p in scene.parts}
+    if scene.floor is not None and "floor" not in names:
+        pts = [root]
+        pts += [p.vertices for p in scene.parts]
+        allp = np.concatenate([np.asarray(p, dtype=np.float64) for p in pts])
+        lo, hi = allp.min(axis=0) - 1.0, allp.max(axis=0) + 1.0
+        y = float(scene.floor)
+        quad = np.array(
+            [[lo[0], y, lo[2]], [hi[0], y, lo[2]], [hi[0], y, hi[2]], [lo[0], y, hi[2]]]
+        )
+        mesh = b.mesh(
+            "floor",
+            quad,
+            np.array([[0, 2, 1], [0, 3, 2]]),
+            b.material("floor", ROLE_COLOURS["floor"]),
+        )
+        top.append(b.node(name="floor", mesh=mesh))
+    return top
 
-    # ---- furniture
-    if scene is not None:
-        mats: dict[str, int] = {}
-        for part in scene.parts:
-            if part.role not in mats:
-                mats[part.role] = b.material(part.role, ROLE_COLOURS[part.role])
-            mesh = b.mesh(part.name, part.vertices, part.faces, mats[part.role])
-            top.append(b.node(name=part.name, mesh=mesh))
-        names = {p.name for p in scene.parts}
-        if scene.floor is not None and "floor" not in names:
-            pts = [root]
-            pts += [p.vertices for p in scene.parts]
-            allp = np.concatenate([np.asarray(p, dtype=np.float64) for p in pts])
-            lo, hi = allp.min(axis=0) - 1.0, allp.max(axis=0) + 1.0
-            y = float(scene.floor)
-            quad = np.array(
-                [[lo[0], y, lo[2]], [hi[0], y, lo[2]], [hi[0], y, hi[2]], [lo[0], y, hi[2]]]
-            )
-            mesh = b.mesh(
-                "floor",
-                quad,
-                np.array([[0, 2, 1], [0, 3, 2]]),
-                b.material("floor", ROLE_COLOURS["floor"]),
-            )
-            top.append(b.node(name="floor", mesh=mesh))
 
-    # ---- skeleton nodes (first frame's pose as the static one)
+def _sign_continuous(rot: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``rot (F, J, 4)`` normalised, each key's sign flipped to the previous key's side (so
+    LINEAR interpolation never takes the long way round)."""
     q = rot / np.linalg.norm(rot, axis=-1, keepdims=True)
-    # Sign-continuous keys: LINEAR interpolation must not take the long way round.
-    for k in range(1, f):
+    for k in range(1, len(q)):
         flip = np.sum(q[k] * q[k - 1], axis=-1) < 0
         q[k, flip] *= -1.0
+    return q
+
+
+def _skeleton_nodes(b: _Builder, sk: Any, q: NDArray[np.float64], root: NDArray[np.float64]) -> int:
+    """One node per joint (the first frame's pose as the static one); the root node's index
+    (joint ``c`` is node ``root + c``)."""
+    j = len(sk.names)
     first = len(b.gltf.nodes)
     children: list[list[int]] = [[] for _ in range(j)]
     for c in range(1, j):
@@ -228,60 +223,86 @@ def build_gltf(motion: Any, scene: Any = None) -> g.GLTF2:
             rotation=[float(x) for x in q[0, c]],
             children=children[c] or None,
         )
-    top.append(first)
+    return first
 
-    # ---- skinned body: octahedral bones bound to their parent joints, bind pose at the origin
+
+def _skinned_body(b: _Builder, sk: Any, first: int) -> int | None:
+    """The ``Body`` mesh: octahedral bones bound to their parent joints, bind pose at the
+    origin, skinned to the joint nodes from ``first``; its node (``None``: no bones)."""
+    j = len(sk.names)
     rest = np.zeros((j, 3))
     for c in range(1, j):
         rest[c] = rest[int(sk.parents[c])] + sk.offsets[c]
     height = float(rest[:, 1].max() - rest[:, 1].min()) or 1.0
     bv, bf, bo = _bone_shapes(rest, sk.parents, height)
-    if len(bv):
-        ibm = np.tile(np.eye(4), (j, 1, 1))
-        ibm[:, :3, 3] = -rest
-        ibm_acc = b.accessor(
-            np.ascontiguousarray(ibm.transpose(0, 2, 1)).astype(np.float32).reshape(-1, 16),
-            "MAT4",
-        )  # column-major
-        b.gltf.skins.append(
-            g.Skin(name="skeleton", joints=list(range(first, first + j)), skeleton=first,
-                   inverseBindMatrices=ibm_acc)
-        )  # fmt: skip
-        joints = np.zeros((len(bv), 4), np.uint16)
-        joints[:, 0] = bo
-        weights = np.zeros((len(bv), 4), np.float32)
-        weights[:, 0] = 1.0
-        extra = {
-            "JOINTS_0": b.accessor(joints, "VEC4", target=_ARRAY),
-            "WEIGHTS_0": b.accessor(weights, "VEC4", target=_ARRAY),
-        }
-        mesh = b.mesh("Body", bv, bf, b.material("body", ROLE_COLOURS["body"]), extra)
-        top.append(b.node(name="Body", mesh=mesh, skin=0))
+    if not len(bv):
+        return None
+    ibm = np.tile(np.eye(4), (j, 1, 1))
+    ibm[:, :3, 3] = -rest
+    ibm_acc = b.accessor(
+        np.ascontiguousarray(ibm.transpose(0, 2, 1)).astype(np.float32).reshape(-1, 16),
+        "MAT4",
+    )  # column-major
+    b.gltf.skins.append(
+        g.Skin(name="skeleton", joints=list(range(first, first + j)), skeleton=first,
+               inverseBindMatrices=ibm_acc)
+    )  # fmt: skip
+    joints = np.zeros((len(bv), 4), np.uint16)
+    joints[:, 0] = bo
+    weights = np.zeros((len(bv), 4), np.float32)
+    weights[:, 0] = 1.0
+    extra = {
+        "JOINTS_0": b.accessor(joints, "VEC4", target=_ARRAY),
+        "WEIGHTS_0": b.accessor(weights, "VEC4", target=_ARRAY),
+    }
+    mesh = b.mesh("Body", bv, bf, b.material("body", ROLE_COLOURS["body"]), extra)
+    return b.node(name="Body", mesh=mesh, skin=0)
 
-    # ---- animation
-    times = (np.arange(f) / float(motion.fps)).astype(np.float32)
+
+def _animation(
+    b: _Builder, sk: Any, q: NDArray[np.float64], root: NDArray[np.float64], fps: float, first: int
+) -> None:
+    """The ``motion`` animation: a rotation channel per joint that has one (not end sites)
+    and the root's translation, keys at ``frame / fps`` s, LINEAR."""
+    times = (np.arange(len(q)) / float(fps)).astype(np.float32)
     t_acc = b.accessor(times, "SCALAR", minmax=True)
     anim = g.Animation(name="motion")
-    animated = [c for c in range(j) if not sk.end_sites[c]]
-    for c in animated:
-        out = b.accessor(q[:, c].astype(np.float32), "VEC4")
+    tracks = [(first + c, "rotation", q[:, c]) for c in range(len(sk.names)) if not sk.end_sites[c]]
+    tracks.append((first, "translation", root))
+    for node, path, keys in tracks:
+        out = b.accessor(keys.astype(np.float32), "VEC4" if path == "rotation" else "VEC3")
         anim.samplers.append(g.AnimationSampler(input=t_acc, output=out, interpolation="LINEAR"))
         anim.channels.append(
             g.AnimationChannel(
                 sampler=len(anim.samplers) - 1,
-                target=g.AnimationChannelTarget(node=first + c, path="rotation"),
+                target=g.AnimationChannelTarget(node=node, path=path),
             )
         )
-    out = b.accessor(root.astype(np.float32), "VEC3")
-    anim.samplers.append(g.AnimationSampler(input=t_acc, output=out, interpolation="LINEAR"))
-    anim.channels.append(
-        g.AnimationChannel(
-            sampler=len(anim.samplers) - 1,
-            target=g.AnimationChannelTarget(node=first, path="translation"),
-        )
-    )
     b.gltf.animations.append(anim)
 
+
+def build_gltf(motion: Any, scene: Any = None) -> g.GLTF2:
+    """The glTF document (with its binary blob set) for :func:`save_glb`.
+
+    Parameters
+    ----------
+    motion : a :class:`manipret.Motion` (F frames, J joints).
+    scene : an optional :class:`manipret.scene.scene.Scene` (parts in metres, Y up).
+    """
+    sk = motion.skeleton
+    rot = np.asarray(motion.rotations, dtype=np.float64)
+    root = np.asarray(motion.root_positions, dtype=np.float64)
+    if rot.shape[0] == 0:
+        raise InputError("save_glb: the motion has no frames")
+    b = _Builder()
+    top = _furniture(b, scene, root) if scene is not None else []
+    q = _sign_continuous(rot)
+    first = _skeleton_nodes(b, sk, q, root)
+    top.append(first)
+    body = _skinned_body(b, sk, first)
+    if body is not None:
+        top.append(body)
+    _animation(b, sk, q, root, motion.fps, first)
     b.gltf.scenes = [g.Scene(name=getattr(scene, "name", "scene"), nodes=top)]
     b.gltf.scene = 0
     b.blob.extend(b"\0" * (-len(b.blob) % 4))
