@@ -336,6 +336,24 @@ def _client(scheduler: str | None, workers: int, threads: int) -> tuple[Any, Any
     return Client(cluster), cluster
 
 
+def _shared(
+    client: Any, plan: _Plan, models: tuple[ModelPayload, ModelPayload]
+) -> tuple[dict[str, Any], Any]:
+    """Each distinct scene payload and the models, shipped once as futures (by key)."""
+    scene_futs: dict[str, Any] = {}
+    for _, s, t in plan.specs:
+        for p in (s, t):
+            if p.key not in scene_futs:
+                scene_futs[p.key] = client.submit(
+                    _identity, p, key=f"manipret-scene-{p.key[:16]}", pure=False
+                )
+    model_fut = client.submit(
+        _identity, models, key=f"manipret-models-{models[0].key[:8]}{models[1].key[:8]}",
+        pure=False,
+    )  # fmt: skip
+    return scene_futs, model_fut
+
+
 def _submit_all(
     client: Any,
     plan: _Plan,
@@ -349,17 +367,7 @@ def _submit_all(
     (a long clip's once its stitch task, submitted when its last chunk arrives, is done)."""
     from distributed import as_completed
 
-    ident = _identity
-    scene_futs: dict[str, Any] = {}
-    for _, s, t in plan.specs:
-        for p in (s, t):
-            if p.key not in scene_futs:
-                scene_futs[p.key] = client.submit(
-                    ident, p, key=f"manipret-scene-{p.key[:16]}", pure=False
-                )
-    model_fut = client.submit(
-        ident, models, key=f"manipret-models-{models[0].key[:8]}{models[1].key[:8]}", pure=False
-    )
+    scene_futs, model_fut = _shared(client, plan, models)
     if window is None:
         client.wait_for_workers(1)
 
@@ -471,6 +479,17 @@ def _on_dask(
                 cluster.close()
 
 
+def _write_summary(
+    out: Path, records: dict[str, dict[str, Any]], run_info: dict[str, Any]
+) -> dict[str, Any]:
+    """The batch's summary, written to ``OUT_DIR/summary.json`` (atomically)."""
+    summary = summarize(records.values(), run=run_info)
+    with atomic_write(out / SUMMARY, "w") as fh:
+        json.dump(summary, fh, indent=1, allow_nan=False)
+        fh.write("\n")
+    return summary
+
+
 def run(
     clips: str | os.PathLike[str] | Sequence[ClipJob],
     out: str | os.PathLike[str],
@@ -523,8 +542,7 @@ def run(
     arguments (no clips, an unreadable manifest, a bad ``source``/``target`` scene); a clip's
     own failure is in its record and in the summary, never raised.
     """
-    t0 = time.perf_counter()
-    outp = Path(out)
+    t0, outp = time.perf_counter(), Path(out)
     jobs = _jobs(clips, source, target, bvh_scale, outp)
     given = {Path(p) for p in (source, target) if p is not None}
     scenes = _scenes(jobs, given)
@@ -567,8 +585,5 @@ def run(
     seconds = time.perf_counter() - t0
     run_info = {"ran": len(ran), "skipped": len(plan.skipped), "seconds": round(seconds, 3),
                 "workers": n_workers, "dashboard": dashboard}  # fmt: skip
-    summary = summarize(records.values(), run=run_info)
-    with atomic_write(outp / SUMMARY, "w") as fh:
-        json.dump(summary, fh, indent=1, allow_nan=False)
-        fh.write("\n")
+    summary = _write_summary(outp, records, run_info)
     return BatchResult(outp, records, ran, plan.skipped, summary, seconds, dashboard, n_workers)
