@@ -12,6 +12,8 @@ report's jerk and joint-jump ratios. Nothing is asserted (tests/batch/test_chunk
 the bounds); it prints figures.
 
     python -m pytest benches/bench_batch_chunks.py -s -p no:logging
+    python -m pytest benches/bench_batch_chunks.py --benchmark-disable  # CI: 120 frames, 2 chunks,
+                                                                        # default options only
 """
 
 from __future__ import annotations
@@ -34,17 +36,20 @@ def _jerk(p: np.ndarray, fps: float) -> float:
     return float(np.linalg.norm(np.diff(p, n=3, axis=0) * fps**3, axis=-1).mean())
 
 
-def test_chunked_against_unchunked(tmp_path, capsys):
+def test_chunked_against_unchunked(request, tmp_path, capsys):
+    smoke = request.config.getoption("benchmark_disable", False)
+    frames = 120 if smoke else FRAMES
     motion, _ = synthesize_clip(
         ["typing", "leaning_back", "writing", "phone_call"],
         workplace_of(manipret.bundled_scene("office")),
-        frames=FRAMES,
+        frames=frames,
         seed=3,
     )
     manipret.save_bvh(motion, tmp_path / "long.bvh")
     job = batch.ClipJob("long", tmp_path / "long.bvh", OFFICE, DRAFTING)
     lines = []
-    for label, opt in (("default options", None), ("perch=0", manipret.RetargetOptions(perch=0))):
+    cases = [("default options", None), ("perch=0", manipret.RetargetOptions(perch=0))]
+    for label, opt in cases[:1] if smoke else cases:
         out = {}
         for how, chunk in (("whole", None), ("chunked", CHUNK)):
             d = tmp_path / f"{label.split()[0]}-{how}"
@@ -77,5 +82,5 @@ def test_chunked_against_unchunked(tmp_path, capsys):
             f"  time: whole {ra.seconds:.1f} s, chunked {rb.seconds:.1f} s (serial, one process)",
         ]
     with capsys.disabled():
-        print("\nchunked vs unchunked, 200-frame synthetic clip, office → drafting")
+        print(f"\nchunked vs unchunked, {frames}-frame synthetic clip, office → drafting")
         print("\n".join(lines))
