@@ -19,7 +19,9 @@ chunk whose weight is larger (:func:`owners`). The stitched motion is then measu
 Chunks are kept in ``OUT_DIR/.chunks/<input hash>/<k>.npz`` (:class:`ChunkStore`, written
 atomically as each result arrives), so that a run killed mid-clip loses only the chunks in
 flight: a rerun retargets only the missing ones. The clip's record in the manifest is written
-when the stitched outputs are, and then its chunk folder is removed.
+when the stitched outputs are, and then its chunk folder is removed. A folder left by a clip
+whose inputs changed before it was finished stays (it is named by the old input hash and
+never read again); ``.chunks/`` can be deleted whenever no batch runs into OUT_DIR.
 """
 
 from __future__ import annotations
