@@ -304,3 +304,23 @@ def test_cluster_run_with_a_worker_killed_mid_chunk_is_complete_and_identical(lo
     assert counts and all(v == 1 for v in counts.values()), counts
     assert sum(k.startswith("scene:") for k in counts) == 2
     assert sum(k.startswith("model:") for k in counts) == 2
+
+
+def test_the_command_takes_the_chunk_options_and_names_bad_ones(long_clip, tmp_path, capsys):
+    from manipret.cli import main
+
+    args = ["batch", str(long_clip["job"].bvh.parent), "--source", str(OFFICE), "--target",
+            str(DRAFTING), "--out", str(tmp_path), "--workers", "0", "--quiet"]  # fmt: skip
+    assert main([*args, "--chunk-frames", "60"]) == 1  # 60 < 3 × the 30-frame overlap
+    assert "chunk_frames 60 and chunk_overlap 30" in capsys.readouterr().err
+    assert main([*args, "--chunk-frames", "60", "--chunk-overlap", "3"]) == 1
+    assert "at least 4 frames" in capsys.readouterr().err
+    models = (batch.jobs.model_payload("classifier", None),
+              batch.jobs.model_payload("generator", None))  # fmt: skip
+    scenes = runner._scenes([long_clip["job"]], set())
+    with batch.state.BatchState(tmp_path) as state:
+        plan = runner._plan([long_clip["job"]], scenes, models, batch.jobs.options_dict(OPTIONS),
+                            state, (60, 20))  # fmt: skip
+    spec = plan.specs[0][0]
+    assert spec["chunks"] == [[0, 56], [36, 92], [72, 128], [108, 164], [144, 200]]
+    assert spec["frames"] == FRAMES
