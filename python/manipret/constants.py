@@ -5,7 +5,13 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["UP", "DEFAULT_HEIGHT", "PENETRATION_TOLERANCE", "MAX_COORDINATE"]
+__all__ = [
+    "UP",
+    "DEFAULT_HEIGHT",
+    "PENETRATION_TOLERANCE",
+    "MAX_COORDINATE",
+    "SEATED_PELVIS_HEIGHT",
+]
 
 #: The world's up axis, (3,) float64 (Y up, DESIGN.md §2).
 UP = np.array([0.0, 1.0, 0.0])
@@ -21,3 +27,8 @@ PENETRATION_TOLERANCE = 1e-3
 #: Largest coordinate or length (m) a file may give (BVH offsets and positions, scene
 #: vertices after units and scale): far beyond any room, far below float32 overflow.
 MAX_COORDINATE = 1e5
+
+#: Height of a seated pelvis joint above the seat's top, m, for a body DEFAULT_HEIGHT tall
+#: (scaled with the body): the synthetic data's and the generator's seated pelvis (the hip
+#: joints 5 cm above the seat).
+SEATED_PELVIS_HEIGHT = 0.085

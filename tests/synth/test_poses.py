@@ -11,39 +11,102 @@ from manipret.synth.poses import (
     synthetic_workplace,
 )
 
+WPS = [synthetic_workplace(0.72, 0.0, "chair"), synthetic_workplace(1.05, 20.0, "none")]
+
+
+@pytest.fixture(scope="module")
+def raw():
+    people = participants(10, seed=0)[::4]
+    return synthesize_poses(list(INTERACTION_TYPES), WPS, people, 3, seed=5, check=False)
+
 
 @pytest.fixture(scope="module")
 def data():
-    wps = [synthetic_workplace(0.72, 0.0, "chair"), synthetic_workplace(1.05, 20.0, "none")]
-    return synthesize_poses(list(INTERACTION_TYPES), wps, participants(10, seed=0)[::4], 3, seed=5)
+    people = participants(10, seed=0)[::4]
+    return synthesize_poses(list(INTERACTION_TYPES), WPS, people, 3, seed=5)
 
 
-def test_every_type_labelled_and_solved(data):
-    assert set(data.kind) == set(INTERACTION_TYPES)
+def test_every_type_labelled_and_solved(raw, data):
+    assert set(raw.kind) == set(INTERACTION_TYPES)
     assert (data.label == np.array([INTERACTION_TYPES[k] for k in data.kind])).all()
     # Hard targets (pelvis, feet, hands, elbows) are met: synthetic but physically consistent.
-    assert np.percentile(data.residual, 90) < 0.02
-    assert np.median(data.residual) < 1e-3
+    assert data.residual.max() <= 0.01
+    assert np.median(raw.residual) < 1e-3
+    made = 12 * 2 * 3 * 3
+    assert len(raw) == made and len(data) + data.n_dropped == made
+    assert set(data.dropped) == set(INTERACTION_TYPES)
+    assert len(data) > made // 4
 
 
-def test_hands_rest_on_the_desk_when_working(data):
-    sk = data.skeletons[0]
+def test_kept_poses_stay_out_of_the_furniture(data):
+    """Measured again with a finer sampling (1 cm along each bone) than the check's 2 cm."""
+    from manipret.report.volume import bone_crossings, capsule_penetration
+
     for wi, wp in enumerate(data.workplaces):
-        m = (data.workplace == wi) & (data.participant == 0)
-        hands = data.positions[m][:, [sk.role("left_hand"), sk.role("right_hand")]]
+        for pi, sk in enumerate(data.skeletons):
+            m = (data.workplace == wi) & (data.participant == pi)
+            if not m.any():
+                continue
+            pen = capsule_penetration(sk, data.positions[m], wp.scene, spacing=0.01)
+            assert pen.max_depth <= 0.0115, (wp.scene.name, pen.worst_bone, pen.worst_part)
+            assert bone_crossings(sk, data.positions[m], wp.scene).frames == 0
+
+
+def test_unchecked_poses_are_all_kept_and_some_fail():
+    """Without the checks nothing is dropped, and the raw rules do make bad poses: the
+    checks are what keeps them out (elbow_rest misses its targets on low desks)."""
+    wp = synthetic_workplace(0.62, 0.0, "chair")
+    people = participants(10, seed=0)[8:]
+    raw = synthesize_poses(["elbow_rest", "typing"], [wp], people, 4, seed=1, check=False)
+    assert len(raw) == 2 * 2 * 4 and raw.n_dropped == 0
+    checked = synthesize_poses(["elbow_rest", "typing"], [wp], people, 4, seed=1)
+    bad = (raw.residual > 0.01) | (raw.penetration > 0.01)
+    assert bad.any()
+    assert len(checked) <= len(raw) - int((raw.residual > 0.01).sum())
+
+
+def test_capture_noise_changes_the_pose_not_the_contacts():
+    wp = synthetic_workplace(0.72, 0.0, "chair")
+    people = participants(2, seed=3)
+    a = synthesize_poses(["typing"], [wp], people, 4, seed=2, check=False)
+    b = synthesize_poses(["typing"], [wp], people, 4, seed=2, noise_deg=1.0, check=False)
+    sk = people[0].skeleton
+    head = sk.index("Head")
+    m = a.participant == 0
+    turned = np.abs(a.rotations[m][:, head] - b.rotations[m][:, head]).max()
+    assert turned > 1e-3  # the head turned by the noise
+    hand = sk.index("LeftHand")
+    d = np.linalg.norm(a.positions[m][:, hand] - b.positions[m][:, hand], axis=1)
+    assert np.median(d) < 0.01  # the contact re-met by the clean-up IK
+
+
+def test_rules_are_a_table_of_the_twelve_types():
+    from manipret.synth.rules import RULES, Bend
+
+    assert list(RULES) == list(INTERACTION_TYPES)
+    assert sum(r.manipulating for r in RULES.values()) == 6
+    assert all(any(isinstance(s, Bend) for s in r.steps) for r in RULES.values())
+
+
+def test_hands_rest_on_the_desk_when_working(raw):
+    sk = raw.skeletons[0]
+    for wi, wp in enumerate(raw.workplaces):
+        m = (raw.workplace == wi) & (raw.participant == 0)
+        hands = raw.positions[m][:, [sk.role("left_hand"), sk.role("right_hand")]]
         d = wp.scene.closest_points(hands.reshape(-1, 3)).distance.reshape(-1, 2)
-        typing = data.kind[m] == "typing"
-        stretching = data.kind[m] == "stretching"
-        assert d[typing].max() < 0.09
+        typing = raw.kind[m] == "typing"
+        stretching = raw.kind[m] == "stretching"
+        # A typing hand may be on its way to the keyboard (the rules' Reach step).
+        assert np.median(d[typing]) < 0.09
         assert d[stretching].min() > 0.2
 
 
 def test_same_seed_same_data():
     wp = synthetic_workplace(0.7)
     people = participants(2, seed=3)
-    a = synthesize_poses(["writing", "phone_call"], [wp], people, 2, seed=11)
-    b = synthesize_poses(["writing", "phone_call"], [wp], people, 2, seed=11)
-    c = synthesize_poses(["writing", "phone_call"], [wp], people, 2, seed=12)
+    a = synthesize_poses(["writing", "phone_call"], [wp], people, 2, seed=11, check=False)
+    b = synthesize_poses(["writing", "phone_call"], [wp], people, 2, seed=11, check=False)
+    c = synthesize_poses(["writing", "phone_call"], [wp], people, 2, seed=12, check=False)
     np.testing.assert_array_equal(a.rotations, b.rotations)
     assert not np.allclose(a.rotations, c.rotations)
 

@@ -12,8 +12,8 @@ Everything is seeded: the same seed gives the same data.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -22,11 +22,19 @@ from numpy.typing import NDArray
 from manipret.body.gaze import aim_head
 from manipret.body.motion import Motion
 from manipret.body.posture import elbow_hints
-from manipret.body.rotations import quat_from_euler
+from manipret.body.rotations import quat_from_axis_angle, quat_from_euler, quat_multiply
 from manipret.body.skeleton import Skeleton
 from manipret.errors import InputError
-from manipret.ik.solve import solve_ik
+from manipret.ik.penetration import resolve_penetration
+from manipret.ik.solve import IkOptions, solve_ik
+from manipret.scene.scene import Scene
 from manipret.scene.workplace import Workplace
+from manipret.synth.checks import (
+    PENETRATION_LIMIT,
+    TARGET_TOLERANCE,
+    capsule_depth,
+    target_error,
+)
 from manipret.synth.furniture import synthetic_workplace
 from manipret.synth.rules import INTERACTION_TYPES, MANIPULATING, Batch, Shrunk, rules
 
@@ -55,13 +63,15 @@ class Participant:
         return self.skeleton.height
 
 
-def participants(count: int = 10, seed: int = 0) -> list[Participant]:
-    """``count`` people, heights spread evenly over 1.52–1.92 m, segment proportions varied
-    by up to ±6 % (legs, arms, trunk) so that no two share a build."""
+def participants(
+    count: int = 10, seed: int = 0, heights: tuple[float, float] = (1.52, 1.92)
+) -> list[Participant]:
+    """``count`` people, heights spread evenly over ``heights`` (m; default 1.52–1.92 m),
+    segment proportions varied by up to ±6 % (legs, arms, trunk) so that no two share a build."""
     rng = np.random.default_rng(seed)
-    heights = np.linspace(1.52, 1.92, count) if count > 1 else np.array([1.75])
+    hs = np.linspace(heights[0], heights[1], count) if count > 1 else np.array([1.75])
     out = []
-    for i, h in enumerate(heights):
+    for i, h in enumerate(hs):
         props = {
             k: float(rng.uniform(0.94, 1.06))
             for k in ("thigh", "shin", "upper_arm", "forearm", "spine1", "spine2", "neck")
@@ -93,7 +103,12 @@ class Poses:
     positions : (n, J, 3) float32 world joint positions, m;
     kind : (n,) interaction type names; label : (n,) bool, manipulating;
     participant : (n,) int, index into ``skeletons``; workplace : (n,) int, index into
-    ``workplaces``; residual : (n,) float32, worst IK residual of the pose, m.
+    ``workplaces``; clip : (n,) int, the batch (one participant, workplace and type) a pose
+    was made in; residual : (n,) float32, worst hard-target error of the final pose (forward
+    kinematics), m; penetration : (n,) float32, deepest capsule overlap with the furniture, m.
+    dropped : interaction type → {"targets": poses dropped for missing a hard target by more
+    than 1 cm, "penetration": poses dropped for entering the furniture} (kept poses only
+    remain in the arrays).
     """
 
     rotations: NDArray[np.float32]
@@ -106,24 +121,74 @@ class Poses:
     residual: NDArray[np.float32]
     skeletons: list[Skeleton]
     workplaces: list[Workplace]
+    clip: NDArray[np.int32] = field(default_factory=lambda: np.zeros(0, dtype=np.int32))
+    penetration: NDArray[np.float32] = field(default_factory=lambda: np.zeros(0, dtype=np.float32))
+    dropped: dict[str, dict[str, int]] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return int(self.rotations.shape[0])
 
+    @property
+    def n_dropped(self) -> int:
+        """Poses dropped by the checks, all types."""
+        return sum(sum(d.values()) for d in self.dropped.values())
+
+
+def _toe_targets(sk: Skeleton, b: Batch, forward: NDArray, floor: float) -> dict[str, NDArray]:
+    """Toe-base targets ``{joint: (n, 3)}`` of a flat foot: ahead of each ankle target by the
+    foot's length, at the height a flat foot holds them above the floor."""
+    out = {}
+    for foot, toe in (("LeftFoot", "LeftToeBase"), ("RightFoot", "RightToeBase")):
+        if foot in b.targets and toe in sk.names:
+            off = sk.offsets[sk.index(toe)]
+            ankle = b.targets[foot]
+            t = ankle + forward * float(np.hypot(off[0], off[2]))
+            t[:, 1] = ankle[:, 1] + float(off[1])
+            out[toe] = np.maximum(t, [-np.inf, floor + 0.005, -np.inf])
+    return out
+
+
+def _above(
+    elbow: NDArray, hand: NDArray, plane: tuple[NDArray, NDArray], sk: Skeleton
+) -> NDArray[np.float64]:
+    """Elbow hints ``(n, 3)`` of hands resting on the work surface (less than 10 cm above
+    its plane) raised to 4.5 cm (for a 1.75 m body) above it: the forearm lies on the desk
+    and clears its front edge instead of cutting through it."""
+    edge, normal = plane
+    assert sk.height is not None
+    want = 0.045 * sk.height / 1.75
+    lift = (elbow - edge) @ normal
+    on = (hand - edge) @ normal < 0.10
+    up = np.where(on, np.maximum(0.0, want - lift), 0.0)
+    return np.asarray(elbow + up[:, None] * normal, dtype=np.float64)
+
 
 def _solve(
-    sk: Skeleton, b: Batch, *, warm: tuple[NDArray, NDArray] | None = None
+    sk: Skeleton,
+    b: Batch,
+    *,
+    warm: tuple[NDArray, NDArray] | None = None,
+    soft: dict[str, NDArray] | None = None,
+    plane: tuple[NDArray, NDArray] | None = None,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
+    """IK of a batch: its targets (hard but the head's), elbow hints and ``soft`` targets
+    (priority 1), then the head aimed at the gaze point. ``plane`` (edge point, normal) keeps
+    the elbow hints of hands on the work surface above it (:func:`_above`). Returns rotations,
+    root positions and the IK's worst hard-target residuals (m)."""
     ref = _reference_pose(sk, b)
     priorities = {k: 0 for k in b.targets}
     if "Head" in priorities:
         priorities["Head"] = 1
     targets, weights = dict(b.targets), dict(b.weights)
+    for name, t in (soft or {}).items():
+        targets[name], weights[name], priorities[name] = t, np.full(b.n, 0.5), 1
     # Elbows hang below the shoulder–hand line and a little outward, as people hold them:
     # a soft target (priority 1) that keeps the arm's swivel natural.
     ref_pos = sk.forward(ref, b.pelvis.astype(np.float32))
     for elbow, (hand, t) in elbow_hints(sk, ref_pos, b.targets).items():
         if elbow not in targets:
+            if plane is not None:
+                t = _above(t, b.targets[hand], plane, sk)
             targets[elbow] = t
             weights[elbow] = weights[hand] * 0.5
             priorities[elbow] = 1
@@ -147,33 +212,129 @@ def _solve(
     return rot, res.root_positions, worst
 
 
+def _hard(b: Batch) -> set[str]:
+    """The batch's hard (priority-0) targets: every one a rule set except the head's."""
+    return {k for k in b.targets if k != "Head"}
+
+
+def capture_noise(
+    sk: Skeleton, b: Batch, rot: NDArray, root: NDArray, sd_deg: float, rng: np.random.Generator
+) -> NDArray[np.float32]:
+    """Rotations ``(n, J, 4)`` float32 with capture-like jitter: every joint turned about a
+    random axis by a normal angle (``sd_deg`` degrees per axis component), then the hard
+    targets re-met by a short IK from the jittered pose (which it keeps where the targets
+    leave it free: the head, the trunk's share of a reach, the wrists)."""
+    n, j = rot.shape[:2]
+    v = rng.normal(0.0, np.radians(sd_deg), (n, j, 3))
+    angle = np.linalg.norm(v, axis=-1)
+    axis = v / np.maximum(angle, 1e-12)[..., None]
+    noisy = quat_multiply(np.asarray(rot, dtype=np.float64), quat_from_axis_angle(axis, angle))
+    noisy32 = noisy.astype(np.float32)
+    hard = sorted(_hard(b))
+    res = solve_ik(
+        sk,
+        {k: b.targets[k] for k in hard},
+        priorities={k: 0 for k in hard},
+        weights={k: b.weights[k] for k in hard},
+        reference=(noisy32, root),
+        init=(noisy32, root),
+        options=IkOptions(iterations=30),
+    )
+    return res.rotations
+
+
+def _push_out(
+    sk: Skeleton, b: Batch, rot: NDArray, root: NDArray, scene: Scene
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The body pushed out of the furniture (:func:`manipret.ik.penetration.resolve_penetration`)
+    with the hard targets holding."""
+    hard = sorted(_hard(b))
+    return resolve_penetration(
+        sk,
+        rot,
+        root,
+        scene,
+        {k: b.targets[k] for k in hard},
+        {k: 0 for k in hard},
+        (np.asarray(rot, dtype=np.float32), np.asarray(root, dtype=np.float32)),
+        weights={k: b.weights[k] for k in hard},
+    )
+
+
 def synthesize_poses(
     kinds: Sequence[str],
     workplaces: Sequence[Workplace],
     people: Sequence[Participant],
-    per_combination: int,
+    per_combination: int | Sequence[int],
     seed: int = 0,
     variation: float = 1.0,
+    *,
+    noise_deg: float = 0.0,
+    check: bool = True,
+    progress: Callable[[int, int], None] | None = None,
 ) -> Poses:
-    """Poses for every (kind, workplace, participant) combination, ``per_combination`` each.
+    """Poses for every (kind, workplace, participant) combination, ``per_combination`` each
+    before the checks (one count, or one per workplace).
 
-    ``variation`` scales the random spread of every rule (1: natural variation)."""
+    ``variation`` scales the random spread of every rule (1: natural variation);
+    ``noise_deg`` adds capture-like rotation jitter (:func:`capture_noise`); with ``check``,
+    poses that miss a hard target by more than 1 cm or enter the furniture
+    (:mod:`manipret.synth.checks`) are dropped and counted in ``Poses.dropped``.
+    ``progress(done, total)`` is called after each batch."""
     base = np.random.default_rng(seed)
+    noise_rng = np.random.default_rng([seed, 7])
     rng: Any = base if variation == 1.0 else Shrunk(base, variation)
-    out: dict[str, list] = {k: [] for k in ("rot", "root", "pos", "kind", "pi", "wi", "res")}
+    keys = ("rot", "root", "pos", "kind", "pi", "wi", "res", "pen", "clip")
+    out: dict[str, list] = {k: [] for k in keys}
+    dropped = {k: {"targets": 0, "penetration": 0} for k in kinds}
+    total, done = len(people) * len(workplaces) * len(kinds), 0
+    counts = (
+        [int(per_combination)] * len(workplaces)
+        if isinstance(per_combination, int)
+        else [int(c) for c in per_combination]
+    )
+    if len(counts) != len(workplaces):
+        raise InputError(f"per_combination: {len(counts)} counts for {len(workplaces)} workplaces")
     for pi, person in enumerate(people):
+        sk = person.skeleton
         for wi, wp in enumerate(workplaces):
             for kind in kinds:
-                b = rules(kind, wp, person.skeleton, per_combination, rng)
-                rot, root, res = _solve(person.skeleton, b)
-                out["rot"].append(rot)
-                out["root"].append(root)
-                out["pos"].append(person.skeleton.forward(rot, root))
-                out["kind"] += [kind] * per_combination
-                out["pi"] += [pi] * per_combination
-                out["wi"] += [wi] * per_combination
-                out["res"].append(res)
-    kind_arr = np.array(out["kind"])
+                b = rules(kind, wp, sk, counts[wi], rng)
+                rot, root, _ = _solve(
+                    sk,
+                    b,
+                    soft=_toe_targets(sk, b, wp.forward, wp.floor),
+                    plane=(wp.edge, wp.normal),
+                )
+                if noise_deg > 0:
+                    rot = capture_noise(sk, b, rot, root, noise_deg, noise_rng)
+                if wp.scene is not None:
+                    rot, root = _push_out(sk, b, rot, root, wp.scene)
+                pos = sk.forward(rot, root)
+                res = target_error(sk, pos, b.targets, b.weights, _hard(b))
+                pen = np.zeros(b.n, dtype=np.float32)
+                through = np.zeros(b.n, dtype=bool)
+                if wp.scene is not None:
+                    pen, through = capsule_depth(sk, pos, wp.scene)
+                keep = np.ones(b.n, dtype=bool)
+                if check:
+                    miss = res > TARGET_TOLERANCE
+                    inside = ~miss & ((pen > PENETRATION_LIMIT) | through)
+                    dropped[kind]["targets"] += int(miss.sum())
+                    dropped[kind]["penetration"] += int(inside.sum())
+                    keep = ~miss & ~inside
+                k = int(keep.sum())
+                for key, v in (("rot", rot), ("root", root), ("pos", pos), ("res", res),
+                               ("pen", pen)):  # fmt: skip
+                    out[key].append(v[keep])
+                out["kind"] += [kind] * k
+                out["pi"] += [pi] * k
+                out["wi"] += [wi] * k
+                out["clip"] += [done] * k
+                done += 1
+                if progress is not None:
+                    progress(done, total)
+    kind_arr = np.array(out["kind"], dtype=str)
     return Poses(
         np.concatenate(out["rot"]),
         np.concatenate(out["root"]),
@@ -185,6 +346,9 @@ def synthesize_poses(
         np.concatenate(out["res"]),
         [p.skeleton for p in people],
         list(workplaces),
+        np.array(out["clip"], dtype=np.int32),
+        np.concatenate(out["pen"]),
+        dropped,
     )
 
 
