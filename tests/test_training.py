@@ -4,6 +4,7 @@ import manipret
 import numpy as np
 import pytest
 from manipret.cli import main
+from manipret.constants import SEATED_PELVIS_HEIGHT
 from manipret.refpose.generator import GENERATOR_INPUTS, GENERATOR_OUTPUTS, ReferencePoseGenerator
 from manipret.synth.poses import (
     INTERACTION_TYPES,
@@ -63,7 +64,7 @@ def test_generator_file_with_another_output_layout_is_refused(tmp_path):
     from manipret.refpose.regressor import ReferencePoseRegressor
 
     rng = np.random.default_rng(0)
-    x, y = rng.normal(size=(40, 4)), rng.normal(size=(40, 11))  # the old 11-output layout
+    x, y = rng.normal(size=(40, 5)), rng.normal(size=(40, 11))  # the old 11-output layout
     ReferencePoseRegressor(seed=0, max_iter=20).fit(x, y, input_names=GENERATOR_INPUTS).save(
         tmp_path / "old.json"
     )
@@ -122,6 +123,11 @@ def test_train_on_own_captures(tmp_path):
     )
     clf = manipret.ManipulationClassifier.load(tmp_path / "models" / "classifier.json")
     assert clf.best_params_ is not None
+    import json as _json
+
+    rep = _json.loads((tmp_path / "models" / "training_report.json").read_text())
+    # Whole clips of 40 frames go to training or test, never frames of one clip to both.
+    assert rep["n_test"] % 40 == 0 and rep["n_train"] % 40 == 0 and rep["n_test"] > 0
 
 
 @pytest.mark.parametrize(
@@ -146,7 +152,71 @@ def test_default_generator_keeps_the_seat_and_stays_out_of_the_furniture(height,
     assert max(res["left_hand"].max(), res["right_hand"].max()) <= 0.005
     pos = sk.forward(rot, root)
     if wp.seat is not None:
-        seat_top = wp.seat[1] + 0.085 * sk.height / 1.75
+        seat_top = wp.seat[1] + SEATED_PELVIS_HEIGHT * sk.height / 1.75
         np.testing.assert_allclose(pos[:, sk.role("pelvis"), 1], seat_top, atol=0.01)
     sd = wp.scene.closest_points(body_points(sk, pos).reshape(-1, 3)).signed_distance
     assert -sd.min() <= 0.01
+
+
+def test_protocols_keep_groups_apart_and_report_baselines():
+    from types import SimpleNamespace
+
+    from manipret.training import GROUP_FURNITURE, GROUP_PEOPLE, N_PROCEDURAL, classifier_protocols
+
+    rng = np.random.default_rng(0)
+    n = 2400
+    kinds = list(INTERACTION_TYPES)
+    kind = np.array([kinds[i] for i in rng.integers(0, 12, n)])
+    label = np.array([INTERACTION_TYPES[k] for k in kind])
+    poses = SimpleNamespace(
+        kind=kind, label=label, participant=rng.integers(0, 12, n),
+        workplace=rng.integers(0, N_PROCEDURAL + 2, n),
+    )  # fmt: skip
+    x = rng.normal(size=(n, 3))
+    x[:, 0] += 3.0 * label  # one informative feature
+    real = poses.workplace >= N_PROCEDURAL
+    res = {r.name: r for r in classifier_protocols(poses, x, real)}
+    assert {"paper", "grouped", "heights", "furniture", "real"} <= set(res)
+    assert {f"type:{k}" for k in kinds} <= set(res)
+    for r in res.values():
+        assert set(r.errors) == {"svm", "tree", "knn"}
+        assert r.errors["svm"] < 0.2  # the informative feature is found
+    g = res["grouped"]
+    test_people = set(GROUP_PEOPLE["test"])
+    assert g.n_test == int(
+        (np.isin(poses.participant, list(test_people))
+         & np.isin(poses.workplace, list(GROUP_FURNITURE["test"]))).sum()
+    )  # fmt: skip
+    # The paper protocol has the paper's proportions when there are fewer poses.
+    p = res["paper"]
+    assert abs(p.n_train / p.n_test - 3136 / 2043) < 0.01
+
+
+def test_run_protocol_refuses_overlapping_rows():
+    from manipret.classify.protocols import run_protocol
+
+    x = np.random.default_rng(0).normal(size=(40, 3))
+    y = np.arange(40) % 2 == 0
+    m = np.ones(40, dtype=bool)
+    with pytest.raises(manipret.InputError, match="overlap"):
+        run_protocol("p", "", x, y, np.array(["a"] * 40), m, ~m, m)
+
+
+def test_classifier_chooses_on_validation_rows():
+    rng = np.random.default_rng(1)
+    x = rng.normal(size=(300, 3))
+    y = x[:, 0] + 0.3 * rng.normal(size=300) > 0
+    clf = manipret.ManipulationClassifier(C_grid=(0.1, 10.0), gamma_grid=(0.1, 1.0)).fit(
+        x[:200], y[:200], validation=(x[200:], y[200:])
+    )
+    errs = {}
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.svm import SVC
+
+    sc = StandardScaler().fit(x[:200])
+    for c in (0.1, 10.0):
+        for g in (0.1, 1.0):
+            m = SVC(C=c, gamma=g).fit(sc.transform(x[:200]), y[:200])
+            errs[(c, g)] = np.mean(m.predict(sc.transform(x[200:])) != y[200:])
+    assert clf.validation_error_ == pytest.approx(min(errs.values()))
+    assert clf.cv_error_ is None

@@ -14,6 +14,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -281,37 +282,59 @@ def _cmd_synth(args: argparse.Namespace) -> int:
     return 0
 
 
+def _print_dropped(dropped: dict[str, dict[str, int]], kept: int) -> None:
+    miss = sum(d["targets"] for d in dropped.values())
+    pen = sum(d["penetration"] for d in dropped.values())
+    print(
+        f"poses kept: {kept}; dropped: {miss} missing a hard target by > 1 cm, "
+        f"{pen} entering the furniture (capsules > 1 cm or a bone through a surface)"
+    )
+    print("  dropped by type: " + ", ".join(f"{k} {sum(d.values())}" for k, d in dropped.items()))
+
+
 def _cmd_dataset(args: argparse.Namespace) -> int:
     from manipret.io.atomic import atomic_write
-    from manipret.synth.poses import INTERACTION_TYPES, participants, synthesize_poses
-    from manipret.training import classifier_workplaces, pose_dataset_features
+    from manipret.training import classifier_dataset
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    poses = synthesize_poses(
-        list(INTERACTION_TYPES),
-        classifier_workplaces(),
-        participants(10, args.seed),
-        args.per_combination,
-        args.seed,
+    bar = Progress("dataset", 1, enabled=not getattr(args, "quiet", False))
+    poses, x, real = classifier_dataset(
+        args.seed, lambda what, d, t: bar(d, t), per_combination=args.per_combination
     )
-    x = pose_dataset_features(poses)
     with atomic_write(out / "poses.npz", "wb") as fh:
         np.savez_compressed(
             fh, rotations=poses.rotations, root_positions=poses.root_positions, positions=poses.positions,
             features=x, label=poses.label, kind=poses.kind.astype("U16"), participant=poses.participant,
-            workplace=poses.workplace,
+            workplace=poses.workplace, clip=poses.clip, real=real,
         )  # fmt: skip
     with atomic_write(out / "features.csv", "w") as fh:
         fh.write(
-            "visual_field_ratio,head_distance,projected_area,manipulating,kind,participant,workplace\n"
+            "visual_field_ratio,head_distance,projected_area,manipulating,kind,participant,workplace,clip,real\n"
         )
-        for row, lab, k, p, w in zip(
-            x, poses.label, poses.kind, poses.participant, poses.workplace, strict=True
-        ):
-            fh.write(f"{row[0]:.6f},{row[1]:.6f},{row[2]:.6f},{int(lab)},{k},{p},{w}\n")
+        for row, lab, k, p, w, c, r in zip(
+            x, poses.label, poses.kind, poses.participant, poses.workplace, poses.clip, real,
+            strict=True,
+        ):  # fmt: skip
+            fh.write(
+                f"{row[0]:.6f},{row[1]:.6f},{row[2]:.6f},{int(lab)},{k},{p},{w},{c},{int(r)}\n"
+            )
+    _print_dropped(poses.dropped, len(poses))
     print(f"wrote {len(poses)} labelled synthetic poses to {out}/poses.npz and {out}/features.csv")
     return 0
+
+
+def _print_protocols(protocols: list[dict]) -> None:
+    print("test error by protocol (hyperparameters chosen on the validation rows):")
+    print(
+        f"  {'protocol':22s} {'train':>6s} {'val':>5s} {'test':>5s}   {'SVM':>6s} {'tree':>6s} {'k-NN':>6s}"
+    )
+    for p in protocols:
+        e = p["errors"]
+        print(
+            f"  {p['name']:22s} {p['n_train']:6d} {p['n_validation']:5d} {p['n_test']:5d}   "
+            f"{e['svm']:6.4f} {e['tree']:6.4f} {e['knn']:6.4f}   {p['description']}"
+        )
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
@@ -326,42 +349,62 @@ def _cmd_train(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     report = TrainingReport()
+    bars: dict[str, Progress] = {}
+
+    def progress(what: str, done: int, total: int) -> None:
+        if what not in bars:
+            bars[what] = Progress(what, total, enabled=not args.quiet)
+        bars[what](done, total)
+
     if args.data:
         clf, report = train_on_captures(args.data, seed=args.seed, report=report)
-    else:
-        clf, report = train_classifier(seed=args.seed, report=report)
-    print(
-        f"poses: {report.n_train} training, {report.n_validation} validation, {report.n_test} test"
-    )
-    print(
-        f"chosen C: {report.C:g}, gamma: {report.gamma:g} (10-fold stratified CV error {report.cv_error:.4f})"
-    )
-    print(f"validation error: {report.validation_error:.4f}")
-    print(f"test error: {report.test_error:.4f}")
-    if report.n_held_out:
         print(
-            f"held-out participants and furniture error: {report.held_out_error:.4f} ({report.n_held_out} poses)"
+            f"frames: {report.n_train} training, {report.n_validation} validation, "
+            f"{report.n_test} test (whole clips)"
         )
-    if report.single_feature_test_error:
+        print(f"chosen C: {report.C:g}, gamma: {report.gamma:g}")
+        print(
+            f"validation error: {report.validation_error:.4f}, test error: {report.test_error:.4f}"
+        )
+    else:
+        clf, report = train_classifier(seed=args.seed, report=report, progress=progress)
+        _print_dropped(report.dropped, report.n_poses)
+        print(f"poses at real CC0 furniture: {report.n_real_poses}")
+        _print_protocols(report.protocols)
+        print(
+            f"shipped classifier: all {report.n_poses} poses, C {report.C:g}, gamma {report.gamma:g} "
+            "(chosen on the grouped validation rows)"
+        )
+        s = ", ".join(f"{k} {v:.4f}" for k, v in report.single_feature_test_error.items())
+        print(f"best single feature alone, grouped split: {s}")
+    if report.single_feature_test_error and args.data:
         s = ", ".join(f"{k} {v:.4f}" for k, v in report.single_feature_test_error.items())
         print(f"best single-feature test error (separability): {s}")
     clf.save(out / "classifier.json")
     if not args.data:
         gen, report = train_generator(seed=args.seed, report=report)
         print(
-            f"generator held-out R2: {report.generator_r2:.4f} (mean over outputs), "
-            f"{report.generator_r2_variance_weighted:.4f} (variance-weighted)"
+            f"generator, grouped split ({report.generator_n_train} train / {report.generator_n_test} "
+            f"test poses; {report.generator_dropped} dropped): R2 {report.generator_r2:.4f} "
+            f"(mean over outputs), {report.generator_r2_variance_weighted:.4f} (variance-weighted)"
         )
         print(
-            f"generated poses on unseen heights/tilts: hand contact error {report.generator_hand_error_mm:.2f} mm, "
-            f"penetration {report.generator_penetration_cm:.2f} cm"
+            "  per output: "
+            + ", ".join(f"{k} {v:.3f}" for k, v in report.generator_r2_per_output.items())
+        )
+        print(
+            f"generated poses at unseen workplaces: hand capsule to task surface "
+            f"{report.generator_hand_gap_median_mm:.1f} mm median, "
+            f"{report.generator_hand_gap_max_mm:.1f} mm worst; capsule penetration "
+            f"{report.generator_penetration_cm:.2f} cm"
         )
         gen.save(out / "regressor.json")
     from manipret.io.atomic import atomic_write
 
+    report.seconds = time.perf_counter() - t0
     with atomic_write(out / "training_report.json", "w") as fh:
         json.dump(report.to_dict(), fh, indent=1)
-    print(f"wrote models to {out}/ in {time.perf_counter() - t0:.0f} s")
+    print(f"wrote models to {out}/ in {report.seconds:.0f} s")
     return 0
 
 
@@ -383,6 +426,37 @@ def _cmd_batch(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------------ parser
+
+
+def _learning_commands(sub: Any) -> None:
+    """The ``dataset`` and ``train`` subcommands."""
+    ds = sub.add_parser(
+        "dataset", help="write the whole labelled synthetic pose set (NPZ + CSV of features)"
+    )
+    ds.add_argument("--out", required=True)
+    ds.add_argument("--seed", type=int, default=0)
+    ds.add_argument(
+        "--per-combination",
+        type=int,
+        default=None,
+        help="poses made per type × participant × workplace before the checks (default: 4)",
+    )
+    ds.add_argument("--quiet", action="store_true", help="no progress bar")
+    ds.set_defaults(run=_cmd_dataset)
+
+    t = sub.add_parser(
+        "train",
+        help="train the classifier and the generator, print every evaluation protocol",
+    )
+    t.add_argument(
+        "--out", default="models", help="folder for the model files (default: %(default)s)"
+    )
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument(
+        "--data", help="train the classifier on your captures: a manifest JSON (see README)"
+    )
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(run=_cmd_train)
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -452,28 +526,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("-o", "--output", required=True, help="output BVH")
     s.set_defaults(run=_cmd_synth)
 
-    ds = sub.add_parser(
-        "dataset", help="write the whole labelled synthetic pose set (NPZ + CSV of features)"
-    )
-    ds.add_argument("--out", required=True)
-    ds.add_argument("--seed", type=int, default=0)
-    ds.add_argument(
-        "--per-combination", type=int, default=3, help="poses per type × participant × workplace"
-    )
-    ds.set_defaults(run=_cmd_dataset)
-
-    t = sub.add_parser(
-        "train",
-        help="train the classifier and the generator (paper protocol) and print the figures",
-    )
-    t.add_argument(
-        "--out", default="models", help="folder for the model files (default: %(default)s)"
-    )
-    t.add_argument("--seed", type=int, default=0)
-    t.add_argument(
-        "--data", help="train the classifier on your captures: a manifest JSON (see README)"
-    )
-    t.set_defaults(run=_cmd_train)
+    _learning_commands(sub)
 
     b = sub.add_parser(
         "batch", help="retarget a folder (or a manifest) of clips on Dask, resumably"

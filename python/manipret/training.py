@@ -1,28 +1,53 @@
-"""Training the two learned parts on synthetic data, with the paper's protocol.
+"""Training the two learned parts on synthetic data, evaluated the way a reviewer would.
 
-* classifier: poses of the 12 interaction types by 10 participants at desks whose height
-  rises at equal intervals (chairs, stools, standing, tilted tops); 3136 training, 784
-  validation and 2043 test poses as in the paper; C and gamma by 10-fold stratified CV.
-  Also evaluated on participants *and* furniture held out of training.
-* generator: manipulating poses of the 10 participants at equal-interval desk heights and
-  tilts; held-out R², and generated poses on unseen heights and tilts checked for hand contact
-  error and penetration.
+**Data** (:mod:`manipret.synth`): the 12 interaction types by :data:`N_PARTICIPANTS` people of
+1.46–1.98 m at :data:`N_PROCEDURAL` procedural workplaces (desk heights at equal intervals,
+flat and tilted tops, chairs, stools, standing; seat heights, widths and depths varied) and at
+the real CC0 furniture scenes (:func:`real_workplaces`), with the spread within each type of
+:mod:`manipret.synth.rules`, capture-like rotation noise (:data:`NOISE_DEG`), and every pose
+that misses its hard targets by more than 1 cm or enters the furniture dropped (counted).
+
+**Classifier protocols** (:func:`classifier_protocols`; SVM, decision tree and k-NN on each,
+hyperparameters chosen on the validation rows, never on the test rows):
+
+* ``paper``: a random split of all poses into the paper's 3136 / 784 / 2043 (rows of the same
+  person, furniture and batch on both sides: the optimistic figure);
+* ``grouped``: no participant, furniture model or batch in both training and test;
+* ``type:<kind>`` (leave one type out): trained on the other 11 types (the grouped split's
+  training rows), tested on that type's poses by the people not in training (any furniture);
+  hyperparameters of ``grouped``;
+* ``heights``: trained on people of 1.55–1.89 m, tested on the shorter and taller ones;
+* ``furniture``: tested on procedural furniture models never seen in training;
+* ``real``: trained on procedural furniture only, tested on the real CC0 furniture.
+
+**Generator** (:func:`train_generator`): typing and writing poses of 10 people at 39
+workplaces; R² (uniform, variance-weighted, per output) on a grouped split (held-out people at
+held-out workplaces); generated poses at unseen workplaces measured against the task plane
+(hand capsule to the surface, from the pose alone) and the furniture (capsule penetration).
 
 Everything is seeded. The figures go into a :class:`TrainingReport`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from manipret.classify.classifier import ManipulationClassifier
 from manipret.classify.features import FEATURE_NAMES, FeatureParams, manipulation_features
-from manipret.refpose.generator import ReferencePoseGenerator, pose_features
-from manipret.scene.workplace import Workplace
+from manipret.classify.protocols import (
+    ProtocolResult,
+    run_protocol,
+)
+from manipret.errors import ManipretError
+from manipret.refpose.generator import GENERATOR_OUTPUTS, ReferencePoseGenerator, pose_features
+from manipret.scene.scene import Scene, data_path
+from manipret.scene.workplace import Workplace, workplace_of
 from manipret.synth.poses import (
     INTERACTION_TYPES,
     Poses,
@@ -34,30 +59,80 @@ from manipret.synth.poses import (
 __all__ = [
     "PAPER_SPLIT",
     "classifier_workplaces",
+    "real_workplaces",
     "generator_workplaces",
+    "classifier_dataset",
     "pose_dataset_features",
     "best_single_feature_error",
+    "classifier_protocols",
     "train_classifier",
     "train_generator",
     "TrainingReport",
 ]
 
+Progress = Callable[[str, int, int], None]
+
 #: The paper's split: training, validation and test poses.
 PAPER_SPLIT = (3136, 784, 2043)
+N_PARTICIPANTS = 12
+PARTICIPANT_HEIGHTS = (1.46, 1.98)
+#: Participants outside the training height range of the ``heights`` protocol (indices).
+OUT_OF_RANGE = (0, 1, 10, 11)
+N_PROCEDURAL = 18
+#: Capture-like rotation noise of the classifier data, degrees per axis component.
+NOISE_DEG = 0.5
+#: Poses made per (participant, workplace, type) before the checks: procedural, real.
+PER_COMBINATION = 3
+PER_COMBINATION_REAL = 1
+#: Grouped split: participant and procedural-workplace indices of validation and test.
+GROUP_PEOPLE = {"validation": (3, 8), "test": (1, 5, 10)}
+GROUP_FURNITURE = {"validation": (4, 13), "test": (2, 7, 11, 16)}
 
 
-def classifier_workplaces() -> list[Workplace]:
-    """18 workplaces: 9 desk heights at equal intervals (0.62–1.10 m) × flat and 20° tops;
-    chairs below 0.82 m, stools below 0.98 m, standing above; yaw varies."""
+def classifier_workplaces(seed: int = 0) -> list[Workplace]:
+    """:data:`N_PROCEDURAL` procedural workplaces: 9 desk heights at equal intervals
+    (0.62–1.10 m) × flat and 20° tops; chairs below 0.82 m, stools below 0.98 m, standing
+    above; seat drop below the desk 0.22–0.32 m, desk width 1.0–1.6 m and depth 0.6–0.8 m,
+    seat distance 0.28–0.40 m (seeded); yaw and position vary."""
+    rng = np.random.default_rng([seed, 11])
     out = []
     for i, h in enumerate(np.linspace(0.62, 1.10, 9)):
         for tilt in (0.0, 20.0):
             seat = "chair" if h < 0.82 else ("stool" if h < 0.98 else "none")
+            drop, width, depth, dist = (
+                rng.uniform(0.22, 0.32), rng.uniform(1.0, 1.6), rng.uniform(0.6, 0.8),
+                rng.uniform(0.28, 0.40),
+            )  # fmt: skip
             out.append(
                 synthetic_workplace(
-                    float(h), tilt, seat, yaw=0.35 * i, offset=(0.3 * i, 0.0, -0.2 * i)
-                )
+                    float(h),
+                    tilt,
+                    seat,
+                    seat_height=float(h - drop),
+                    width=float(width),
+                    depth=float(depth),
+                    yaw=0.35 * i,
+                    offset=(0.3 * i, 0.0, -0.2 * i),
+                    seat_distance=float(dist),
+                )  # fmt: skip
             )
+    return out
+
+
+def real_workplaces() -> list[Workplace]:
+    """Workplaces of the real CC0 furniture: the bundled office scene and every scene in
+    ``manipret/data/scenes/eval/`` (when present) that has a work surface."""
+    paths = [data_path("scenes", "office.json")]
+    ev = data_path("scenes", "eval")
+    if ev.is_dir():  # the source scenes of the real captures are placed for them: not here
+        paths += sorted(p for p in ev.glob("*.json") if not p.name.startswith("source_"))
+    out = []
+    for p in paths:
+        scene = Scene.from_file(p)
+        try:
+            out.append(workplace_of(scene))
+        except ManipretError:  # a scene without a task plane (a seat alone) has no workplace
+            continue
     return out
 
 
@@ -65,14 +140,23 @@ def generator_workplaces(
     heights: NDArray | None = None, tilts: tuple[float, ...] = (0.0, 15.0, 30.0)
 ) -> list[Workplace]:
     """Desk heights at equal intervals (default 0.60–1.20 m, 13 of them) × tilts. The user
-    sits on a chair at desks below 0.86 m, on a stool (seat 0.27 m below the desk) up to
-    1.0 m, and stands at higher ones."""
+    sits on a chair at desks below 0.86 m, on a stool up to 1.0 m (seat 0.22, 0.27 or 0.32 m
+    below the desk, in turn), and stands at higher ones."""
     heights = np.linspace(0.60, 1.20, 13) if heights is None else heights
-    return [synthetic_workplace(float(h), t, _seat_for(float(h))) for h in heights for t in tilts]
+    out = []
+    for i, h in enumerate(heights):
+        for j, t in enumerate(tilts):
+            drop = (0.22, 0.27, 0.32)[(i + j) % 3]
+            out.append(synthetic_workplace(float(h), t, _seat_for(float(h)), float(h) - drop))
+    return out
 
 
 def _seat_for(desk_height: float) -> str:
     return "chair" if desk_height < 0.86 else ("stool" if desk_height <= 1.0 else "none")
+
+
+def _seat_height(wp: Workplace) -> float:
+    return 0.0 if wp.seat is None else float(wp.seat[1] - wp.floor)
 
 
 def pose_dataset_features(poses: Poses, params: FeatureParams | None = None) -> NDArray[np.float32]:
@@ -116,74 +200,154 @@ def best_single_feature_error(
 
 @dataclass
 class TrainingReport:
-    """Figures of a training run (all errors are misclassification rates)."""
+    """Figures of a training run (errors are misclassification rates, lengths in m unless
+    the name says otherwise)."""
 
+    n_poses: int = 0
+    n_real_poses: int = 0
+    dropped: dict[str, dict[str, int]] = field(default_factory=dict)
     n_train: int = 0
     n_validation: int = 0
     n_test: int = 0
     C: float = 0.0
     gamma: float = 0.0
-    cv_error: float = 0.0
+    cv_error: float | None = None
     validation_error: float = 0.0
     test_error: float = 0.0
-    held_out_error: float = 0.0
-    n_held_out: int = 0
     single_feature_test_error: dict[str, float] = field(default_factory=dict)
+    protocols: list[dict[str, Any]] = field(default_factory=list)
     generator_r2: float = 0.0
     generator_r2_variance_weighted: float = 0.0
-    generator_hand_error_mm: float = 0.0
+    generator_r2_per_output: dict[str, float] = field(default_factory=dict)
+    generator_n_train: int = 0
+    generator_n_test: int = 0
+    generator_dropped: int = 0
+    generator_hand_gap_median_mm: float = 0.0
+    generator_hand_gap_max_mm: float = 0.0
     generator_penetration_cm: float = 0.0
     per_type_test_error: dict[str, float] = field(default_factory=dict)
+    seconds: float = 0.0
 
     def to_dict(self) -> dict:
         return asdict(self)
 
 
-def train_classifier(
-    seed: int = 0,
-    per_combination: int = 3,
-    report: TrainingReport | None = None,
-    progress: bool = False,
-) -> tuple[ManipulationClassifier, TrainingReport]:
-    """The paper's protocol on synthetic data; see the module docstring."""
-    report = report or TrainingReport()
-    people = participants(10, seed=seed)
-    wps = classifier_workplaces()
-    poses = synthesize_poses(list(INTERACTION_TYPES), wps, people, per_combination, seed=seed)
+def classifier_dataset(
+    seed: int = 0, progress: Progress | None = None, per_combination: int | None = None
+) -> tuple[Poses, NDArray[np.float32], NDArray[np.bool_]]:
+    """The classifier's poses, their features ``(n, 3)`` and whether each was made at real
+    furniture ``(n,)`` (see the module docstring)."""
+    people = participants(N_PARTICIPANTS, seed=seed, heights=PARTICIPANT_HEIGHTS)
+    proc, real = classifier_workplaces(seed), real_workplaces()
+    per = per_combination or PER_COMBINATION
+    counts = [per] * len(proc) + [per_combination or PER_COMBINATION_REAL] * len(real)
+    poses = synthesize_poses(
+        list(INTERACTION_TYPES), proc + real, people, counts, seed=seed, noise_deg=NOISE_DEG,
+        progress=None if progress is None else (lambda d, t: progress("poses", d, t)),
+    )  # fmt: skip
     x = pose_dataset_features(poses)
-    y = poses.label
-    rng = np.random.default_rng(seed)
-    order = rng.permutation(len(poses))
-    n_tr, n_va, n_te = PAPER_SPLIT
-    if len(order) < n_tr + n_va + n_te:
-        raise ValueError(
-            f"train_classifier: {len(order)} poses are fewer than the paper's {sum(PAPER_SPLIT)}"
-        )
-    tr, va, te = order[:n_tr], order[n_tr : n_tr + n_va], order[n_tr + n_va : n_tr + n_va + n_te]
-    clf = ManipulationClassifier(seed=seed).fit(x[tr], y[tr])
-    report.n_train, report.n_validation, report.n_test = len(tr), len(va), len(te)
-    assert clf.best_params_ is not None and clf.cv_error_ is not None
-    report.C, report.gamma = float(clf.best_params_["C"]), float(clf.best_params_["gamma"])
-    report.cv_error = float(clf.cv_error_)
-    report.validation_error = float(np.mean(clf.predict(x[va]) != y[va]))
-    pred_te = clf.predict(x[te])
-    report.test_error = float(np.mean(pred_te != y[te]))
-    report.per_type_test_error = {
-        k: float(np.mean(pred_te[poses.kind[te] == k] != y[te][poses.kind[te] == k]))
-        for k in INTERACTION_TYPES
-    }
-    report.single_feature_test_error = best_single_feature_error(x[tr], y[tr], x[te], y[te])
+    return poses, x, poses.workplace >= N_PROCEDURAL
 
-    # Held out: two people (the 3rd and 8th of the 10 heights, 1.61 m and 1.79 m) and the
-    # workplaces of two desk heights (0.74 m and 0.98 m, flat and tilted), never seen in training.
-    held_p = np.isin(poses.participant, [2, 7])
-    held_w = np.isin(poses.workplace, [4, 5, 12, 13])
-    train_m = ~held_p & ~held_w
-    test_m = held_p & held_w
-    clf_h = ManipulationClassifier(seed=seed).fit(x[train_m], y[train_m])
-    report.held_out_error = float(np.mean(clf_h.predict(x[test_m]) != y[test_m]))
-    report.n_held_out = int(test_m.sum())
+
+def classifier_protocols(
+    poses: Poses, x: NDArray, real: NDArray, seed: int = 0, progress: Progress | None = None
+) -> list[ProtocolResult]:
+    """Every protocol of the module docstring on one pose set."""
+    y, kind, pi, wi = poses.label, poses.kind, poses.participant, poses.workplace
+    proc = ~real
+    p_va, p_te = np.isin(pi, GROUP_PEOPLE["validation"]), np.isin(pi, GROUP_PEOPLE["test"])
+    w_va, w_te = np.isin(wi, GROUP_FURNITURE["validation"]), np.isin(wi, GROUP_FURNITURE["test"])
+    p_tr, w_tr = ~p_va & ~p_te, proc & ~w_va & ~w_te
+    specs: list[tuple[str, str, NDArray, NDArray, NDArray]] = []
+    order = np.random.default_rng(seed).permutation(len(y))
+    total = len(y)
+    sizes = (
+        PAPER_SPLIT
+        if total >= sum(PAPER_SPLIT)
+        else tuple(int(total * k / sum(PAPER_SPLIT)) for k in PAPER_SPLIT)
+    )
+    rows = [np.zeros(total, dtype=bool) for _ in range(3)]
+    cut = np.cumsum((0,) + sizes)
+    for r, a, b in zip(rows, cut[:-1], cut[1:], strict=True):
+        r[order[a:b]] = True
+    specs.append(
+        (
+            "paper",
+            f"random split {sizes[0]}/{sizes[1]}/{sizes[2]} of all poses",
+            rows[0],
+            rows[1],
+            rows[2],
+        )
+    )
+    grouped = (p_tr & w_tr, p_va & w_va, p_te & w_te)
+    specs.append(("grouped", "people, furniture models and batches disjoint", *grouped))
+    inr = ~np.isin(pi, OUT_OF_RANGE)
+    specs.append(("heights", "trained on 1.55-1.89 m, tested on 1.46-1.51 and 1.93-1.98 m",
+                  inr & proc & ~w_va, inr & w_va, ~inr & proc))  # fmt: skip
+    specs.append(("furniture", "procedural furniture models never seen in training",
+                  w_tr, w_va, w_te))  # fmt: skip
+    if real.any():
+        specs.append(("real", "trained on procedural furniture, tested on real CC0 furniture",
+                      proc & ~w_va, w_va, real))  # fmt: skip
+    steps = len(specs) + len(INTERACTION_TYPES)
+    out: list[ProtocolResult] = []
+    for k, (name, desc, tr, va, te) in enumerate(specs):
+        out.append(run_protocol(name, desc, x, y, kind, tr, va, te, seed=seed))
+        if progress is not None:
+            progress("protocols", k + 1, steps)
+    g = out[1]
+    fixed = {"svm": g.params["svm"], "tree": g.params["tree"], "knn": g.params["knn"]}
+    for k, t in enumerate(INTERACTION_TYPES):
+        other = kind != t
+        res = run_protocol(
+            f"type:{t}", f"trained without {t}, tested on it", x, y, kind,
+            grouped[0] & other, grouped[1] & other, ~p_tr & ~other, seed=seed, fixed=fixed,
+        )  # fmt: skip
+        out.append(res)
+        if progress is not None:
+            progress("protocols", len(specs) + k + 1, steps)
+    return out
+
+
+def train_classifier(
+    seed: int = 0, report: TrainingReport | None = None, progress: Progress | None = None
+) -> tuple[ManipulationClassifier, TrainingReport]:
+    """Build the data, run every protocol, and fit the shipped classifier on all poses with
+    the C and gamma the grouped protocol chose on its validation rows."""
+    report = report or TrainingReport()
+    poses, x, real = classifier_dataset(seed, progress)
+    y = poses.label
+    report.n_poses, report.n_real_poses, report.dropped = len(poses), int(real.sum()), poses.dropped
+    results = classifier_protocols(poses, x, real, seed, progress)
+    report.protocols = [r.to_dict() for r in results]
+    paper, grouped = results[0], results[1]
+    report.n_train, report.n_validation, report.n_test = (
+        paper.n_train, paper.n_validation, paper.n_test,
+    )  # fmt: skip
+    report.test_error = paper.errors["svm"]
+    report.per_type_test_error = grouped.per_type
+    p = grouped.params["svm"]
+    report.C, report.gamma = p["C"], p["gamma"]
+    g_tr = _mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "train")
+    g_va = _mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "validation")
+    g_te = _mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "test")
+    report.single_feature_test_error = best_single_feature_error(x[g_tr], y[g_tr], x[g_te], y[g_te])
+    clf = ManipulationClassifier(C_grid=(p["C"],), gamma_grid=(p["gamma"],), seed=seed)
+    clf.fit(x, y, validation=(x[g_va], y[g_va]))
+    report.validation_error = float(clf.validation_error_ or 0.0)
     return clf, report
+
+
+def _mask(
+    poses: Poses, people: dict, furniture: dict, real: NDArray, which: str
+) -> NDArray[np.bool_]:
+    """Rows of the grouped split's ``which`` part (train, validation or test)."""
+    pi, wi = poses.participant, poses.workplace
+    if which == "train":
+        p = ~np.isin(pi, people["validation"] + people["test"])
+        w = ~np.isin(wi, furniture["validation"] + furniture["test"]) & ~real
+        return np.asarray(p & w, dtype=bool)
+    return np.asarray(np.isin(pi, people[which]) & np.isin(wi, furniture[which]), dtype=bool)
 
 
 #: Interaction types and variation of the generator's training poses: the paper's
@@ -193,10 +357,13 @@ GENERATOR_KINDS = ("typing", "writing")
 GENERATOR_VARIATION = 0.25
 #: Random restarts of the MLP fit (the best on the training data is kept).
 GENERATOR_RESTARTS = 4
+#: Generator grouped split: held-out participants and desk-height indices (all tilts).
+GENERATOR_TEST_PEOPLE = (2, 7)
+GENERATOR_TEST_HEIGHTS = (1, 5, 9)
 
 
 def generator_dataset(
-    seed: int = 0, per_combination: int = 4, workplaces: list[Workplace] | None = None
+    seed: int = 0, per_combination: int = 3, workplaces: list[Workplace] | None = None
 ) -> tuple[NDArray, NDArray, Poses]:
     """Generator inputs and outputs from manipulating poses of the 10 participants."""
     people = participants(10, seed=seed)
@@ -210,58 +377,93 @@ def generator_dataset(
         variation=GENERATOR_VARIATION,
     )
     xs, ys = [], []
+    order = []
     for wi, wp in enumerate(poses.workplaces):
         for pi, sk in enumerate(poses.skeletons):
             m = (poses.workplace == wi) & (poses.participant == pi)
+            if not m.any():
+                continue
             pos, glob = sk.forward(poses.rotations[m], poses.root_positions[m], with_globals=True)
-            xx, yy = pose_features(sk, pos, glob, wp.edge, wp.forward, wp.normal, wp.floor)
+            xx, yy = pose_features(
+                sk, pos, glob, wp.edge, wp.forward, wp.normal, wp.floor, _seat_height(wp)
+            )
             xs.append(xx)
             ys.append(yy)
-    return np.concatenate(xs), np.concatenate(ys), poses
+            order.append(np.flatnonzero(m))
+    idx = np.concatenate(order)
+    x, y = np.empty((len(poses), xs[0].shape[1])), np.empty((len(poses), ys[0].shape[1]))
+    x[idx], y[idx] = np.concatenate(xs), np.concatenate(ys)
+    return x, y, poses
 
 
 def train_generator(
     seed: int = 0, report: TrainingReport | None = None
 ) -> tuple[ReferencePoseGenerator, TrainingReport]:
-    """Fit the generator; report held-out R², and hand error / penetration of generated poses
-    on desk heights and tilts that are not in the training set."""
-    report = report or TrainingReport()
-    x, y, _ = generator_dataset(seed)
-    rng = np.random.default_rng(seed)
-    order = rng.permutation(len(x))
-    cut = int(0.8 * len(x))
-    gen = ReferencePoseGenerator(seed=seed, n_init=GENERATOR_RESTARTS).fit(
-        x[order[:cut]], y[order[:cut]]
-    )
+    """Fit the generator; report R² on a grouped split (held-out people at held-out
+    workplaces), and hand placement / penetration of generated poses at unseen workplaces."""
     from sklearn.metrics import r2_score
 
-    held_x, held_y = x[order[cut:]], y[order[cut:]]
-    report.generator_r2 = gen.score(held_x, held_y)
-    # The same R² with each output weighted by its variance: the share of the pose variation
-    # explained (sit/stand and pelvis height dominate; the uniform mean above weighs every
-    # output alike, including small trunk-direction changes that vary from person to person).
+    report = report or TrainingReport()
+    x, y, poses = generator_dataset(seed)
+    n_tilts = 3
+    held_w = np.isin(poses.workplace // n_tilts, GENERATOR_TEST_HEIGHTS)
+    held_p = np.isin(poses.participant, GENERATOR_TEST_PEOPLE)
+    tr, te = ~held_w & ~held_p, held_w & held_p
+    gen = ReferencePoseGenerator(seed=seed, n_init=GENERATOR_RESTARTS).fit(x[tr], y[tr])
+    pred = gen.predict(x[te])
+    report.generator_n_train, report.generator_n_test = int(tr.sum()), int(te.sum())
+    report.generator_dropped = poses.n_dropped
+    report.generator_r2 = float(r2_score(y[te], pred))
     report.generator_r2_variance_weighted = float(
-        r2_score(held_y, gen.predict(held_x), multioutput="variance_weighted")
+        r2_score(y[te], pred, multioutput="variance_weighted")
     )
-    hand_err, pen = evaluate_generator(gen, seed=seed)
-    report.generator_hand_error_mm = hand_err * 1000.0
+    per = r2_score(y[te], pred, multioutput="raw_values")
+    report.generator_r2_per_output = {
+        k: float(v) for k, v in zip(GENERATOR_OUTPUTS, per, strict=True)
+    }
+    gap_med, gap_max, pen = evaluate_generator(gen, seed=seed)
+    report.generator_hand_gap_median_mm = gap_med * 1000.0
+    report.generator_hand_gap_max_mm = gap_max * 1000.0
     report.generator_penetration_cm = pen * 100.0
     # Refit on everything for the shipped model.
     gen = ReferencePoseGenerator(seed=seed, n_init=GENERATOR_RESTARTS).fit(x, y)
     return gen, report
 
 
-def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[float, float]:
-    """Worst hand contact error (m) and deepest penetration (m) of generated poses on unseen
-    workplaces (desk heights between the training ones, tilts 7.5° and 22.5°)."""
-    from manipret.body.points import body_points
+def hand_gap(skeleton: Any, positions: NDArray, wp: Workplace) -> NDArray[np.float64]:
+    """Gap ``(n, 2)`` (m) between each hand's capsule and the task surface, from the pose
+    alone: the smallest signed distance of the hand bone's axis (hand joint to hand end,
+    9 samples) to the task part, less the hand capsule's radius (0: resting on it; > 0:
+    above it; < 0: in it)."""
+    from manipret.body.capsules import body_capsules
+
+    assert wp.scene is not None
+    task = Scene([p for p in wp.scene.parts if p.role == "task"], floor=None)
+    bones, radii = body_capsules(skeleton)
+    out = np.zeros((positions.shape[0], 2))
+    t = np.linspace(0.0, 1.0, 9)
+    for k, (hand, end) in enumerate((("left_hand", "left_hand_end"),
+                                     ("right_hand", "right_hand_end"))):  # fmt: skip
+        a, b = skeleton.role(hand), skeleton.role(end)
+        r = float(radii[[i for i, (p, c) in enumerate(bones) if p == a and c == b][0]])
+        pts = positions[:, a, None] + (positions[:, b] - positions[:, a])[:, None] * t[:, None]
+        sd = task.closest_points(pts.reshape(-1, 3).astype(np.float32)).signed_distance
+        out[:, k] = np.asarray(sd, dtype=np.float64).reshape(len(pts), -1).min(axis=1) - r
+    return out
+
+
+def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[float, float, float]:
+    """Median and largest |hand gap| to the task surface (:func:`hand_gap`, m) and deepest
+    capsule penetration (m) of generated poses at unseen workplaces (desk heights between
+    the training ones, tilts 7.5° and 22.5°, seats not in the training set)."""
+    from manipret.report.volume import capsule_penetration
 
     people = participants(10, seed=seed)
     rng = np.random.default_rng(seed + 7)
-    worst_hand, worst_pen = 0.0, 0.0
+    gaps, worst_pen = [], 0.0
     for h in (0.655, 0.805, 0.955, 1.105):
         for tilt in (7.5, 22.5):
-            wp = synthetic_workplace(h, tilt, _seat_for(h))
+            wp = synthetic_workplace(h, tilt, _seat_for(h), h - 0.25)
             assert wp.scene is not None
             for person in people[::3]:
                 n = 4
@@ -271,17 +473,15 @@ def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[floa
                     "left_hand": wp.on_plane(lat, dep, 0.04),
                     "right_hand": wp.on_plane(-lat, dep, 0.04),
                 }
-                rot, root, res = gen.generate(
+                rot, root, _ = gen.generate(
                     person.skeleton, wp.edge, wp.forward, wp.normal, wp.floor, hands, scene=wp.scene
                 )
-                worst_hand = max(
-                    worst_hand, float(max(res["left_hand"].max(), res["right_hand"].max()))
-                )
                 pos = person.skeleton.forward(rot, root)
-                pts = body_points(person.skeleton, pos)
-                sd = wp.scene.closest_points(pts.reshape(-1, 3)).signed_distance
-                worst_pen = max(worst_pen, float(max(0.0, -np.min(sd))))
-    return worst_hand, worst_pen
+                gaps.append(np.abs(hand_gap(person.skeleton, pos, wp)).ravel())
+                pen = capsule_penetration(person.skeleton, pos, wp.scene)
+                worst_pen = max(worst_pen, pen.max_depth)
+    g = np.concatenate(gaps)
+    return float(np.median(g)), float(g.max()), worst_pen
 
 
 def read_labels_csv(path: str | Path, frames: int) -> NDArray[np.bool_]:
@@ -329,8 +529,10 @@ def train_on_captures(
 
     ``manifest`` is a JSON file ``{"clips": [{"bvh": "a.bvh", "scene": "office.json",
     "labels": "a.labels.csv", "bvh_scale": 0.01}, ...]}`` (paths relative to the manifest;
-    ``bvh_scale`` optional). Frames are split at random into the paper's proportions
-    (3136 : 784 : 2043) of training, validation and test.
+    ``bvh_scale`` optional). Whole clips go to training, validation or test (seeded, about
+    the paper's proportions 3136 : 784 : 2043 of the clips; at least one clip each for
+    training and test), never frames of one clip to both; C and gamma are chosen on the
+    validation clips (by CV on the training clips when there are none).
     """
     import json
 
@@ -357,23 +559,30 @@ def train_on_captures(
         xs.append(manipulation_features(motion, scene))
         ys.append(read_labels_csv(mp.parent / c["labels"], len(motion)))
     x, y = np.concatenate(xs), np.concatenate(ys)
-    rng = np.random.default_rng(seed)
-    order = rng.permutation(len(x))
+    clip = np.concatenate([np.full(len(v), k) for k, v in enumerate(ys)])
+    n_clips = len(clips)
+    if n_clips < 2:
+        raise InputError(f"{mp}: at least 2 clips are needed (whole clips go to training or test)")
+    order = np.random.default_rng(seed).permutation(n_clips)
     total = sum(PAPER_SPLIT)
-    n_tr = int(round(len(x) * PAPER_SPLIT[0] / total))
-    n_va = int(round(len(x) * PAPER_SPLIT[1] / total))
-    tr, va, te = order[:n_tr], order[n_tr : n_tr + n_va], order[n_tr + n_va :]
-    if len(np.unique(y[tr])) < 2 or len(te) == 0:
-        raise InputError(
-            f"{mp}: the captures need both manipulating and other frames, and enough frames to test"
-        )
-    clf = ManipulationClassifier(seed=seed).fit(x[tr], y[tr])
-    report.n_train, report.n_validation, report.n_test = len(tr), len(va), len(te)
-    assert clf.best_params_ is not None and clf.cv_error_ is not None
+    n_te = max(1, int(round(n_clips * PAPER_SPLIT[2] / total)))
+    n_va = int(round(n_clips * PAPER_SPLIT[1] / total)) if n_clips - n_te >= 2 else 0
+    n_va = min(n_va, n_clips - n_te - 1)
+    te_c, va_c, tr_c = order[:n_te], order[n_te : n_te + n_va], order[n_te + n_va :]
+    tr, va, te = np.isin(clip, tr_c), np.isin(clip, va_c), np.isin(clip, te_c)
+    if len(np.unique(y[tr])) < 2:
+        raise InputError(f"{mp}: the training clips need both manipulating and other frames")
+    clf = ManipulationClassifier(seed=seed)
+    if va.any():
+        clf.fit(x[tr], y[tr], validation=(x[va], y[va]))
+    else:
+        clf.fit(x[tr], y[tr])
+    report.n_train, report.n_validation, report.n_test = int(tr.sum()), int(va.sum()), int(te.sum())
+    assert clf.best_params_ is not None
     report.C, report.gamma = float(clf.best_params_["C"]), float(clf.best_params_["gamma"])
-    report.cv_error = float(clf.cv_error_)
+    report.cv_error = clf.cv_error_
     report.validation_error = (
-        float(np.mean(clf.predict(x[va]) != y[va])) if len(va) else float("nan")
+        float(np.mean(clf.predict(x[va]) != y[va])) if va.any() else float("nan")
     )
     report.test_error = float(np.mean(clf.predict(x[te]) != y[te]))
     report.single_feature_test_error = best_single_feature_error(x[tr], y[tr], x[te], y[te])

@@ -66,7 +66,9 @@ class ManipulationClassifier:
     Attributes (after ``fit`` or ``load``)
     ----------
     best_params_ : {"C": float, "gamma": float}
-    cv_error_ : float, cross-validated error rate of the best parameters.
+    cv_error_ : float, cross-validated error rate of the best parameters (None when they were
+        chosen on a validation set).
+    validation_error_ : float, validation error of the best parameters (None after CV).
     n_support_ : int, number of support vectors.
     pipeline_ : the fitted scikit-learn pipeline (after ``fit`` only; None after ``load``).
     """
@@ -93,6 +95,7 @@ class ManipulationClassifier:
         self.n_jobs = int(n_jobs)
         self.best_params_: dict[str, float] | None = None
         self.cv_error_: float | None = None
+        self.validation_error_: float | None = None
         self.n_support_: int | None = None
         self.pipeline_: Any = None
         self.metadata_: dict[str, Any] = {}
@@ -101,12 +104,23 @@ class ManipulationClassifier:
 
     # -- training -------------------------------------------------------------------------
 
-    def fit(self, X: ArrayLike, y: ArrayLike) -> ManipulationClassifier:
+    def fit(
+        self,
+        X: ArrayLike,
+        y: ArrayLike,
+        *,
+        validation: tuple[ArrayLike, ArrayLike] | None = None,
+    ) -> ManipulationClassifier:
         """Fit on features ``X (n, 3)`` (any real dtype) and labels ``y (n,)`` bool or 0/1.
 
-        The fold count drops to the size of the smaller class when that class is smaller than
-        ``n_splits`` (stratification needs one member per fold); each class needs two members.
+        C and gamma are chosen on ``validation = (X_val, y_val)`` when given (the lowest
+        validation error; the first in grid order on a tie), else by stratified k-fold CV on
+        ``X``. The fold count drops to the size of the smaller class when that class is
+        smaller than ``n_splits`` (stratification needs one member per fold); each class
+        needs two members.
         """
+        if validation is not None:
+            return self._fit_on_validation(X, y, validation)
         from sklearn.model_selection import GridSearchCV, StratifiedKFold
         from sklearn.pipeline import Pipeline
         from sklearn.preprocessing import StandardScaler
@@ -139,6 +153,41 @@ class ManipulationClassifier:
         }
         self.cv_error_ = float(1.0 - search.best_score_)
         self.metadata_ = {"n_train": len(x), "n_folds": folds.get_n_splits()}
+        self._adopt(best)
+        return self
+
+    def _fit_on_validation(
+        self, X: ArrayLike, y: ArrayLike, validation: tuple[ArrayLike, ArrayLike]
+    ) -> ManipulationClassifier:
+        from sklearn.pipeline import Pipeline
+        from sklearn.preprocessing import StandardScaler
+        from sklearn.svm import SVC
+
+        x = _features(X)
+        lab = _labels(y, len(x))
+        xv = _features(validation[0], "X_val")
+        yv = _labels(validation[1], len(xv))
+        if lab.all() or not lab.any():
+            raise InputError("y: both classes are needed to fit")
+        best: Any = None
+        best_err = np.inf
+        for c in self.C_grid:
+            for g in self.gamma_grid:
+                pipe = Pipeline([("scaler", StandardScaler()), ("svc", SVC(C=c, gamma=g))])
+                pipe.fit(x, lab)
+                err = float(np.mean(pipe.predict(xv) != yv))
+                if err < best_err:
+                    best, best_err = pipe, err
+                    self.best_params_ = {"C": float(c), "gamma": float(g)}
+        self.pipeline_ = best
+        self.cv_error_ = None
+        self.validation_error_ = best_err
+        self.metadata_ = {"n_train": len(x), "n_validation": len(xv), "selection": "validation"}
+        self._adopt(best)
+        return self
+
+    def _adopt(self, best: Any) -> None:
+        """Copy a fitted scaler + SVC pipeline into the Rust core."""
         scaler, svc = best.named_steps["scaler"], best.named_steps["svc"]
         if list(svc.classes_) != [False, True]:  # pragma: no cover - guarded by _labels
             raise ModelError(f"fit: unexpected classes {svc.classes_}")
@@ -152,7 +201,6 @@ class ManipulationClassifier:
                 "gamma": np.array([svc._gamma]),
             }
         )
-        return self
 
     def _set_params(self, p: dict[str, Any], where: str = "model") -> None:
         params = {k: np.ascontiguousarray(v, dtype=np.float64) for k, v in p.items()}

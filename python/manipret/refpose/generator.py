@@ -4,9 +4,10 @@ Inputs (per pose), as the paper has them — the task plane's position and norma
 angle between the hand's normal and the plane's normal — expressed in the workplace frame
 (``forward`` from the user into the desk, ``up``):
 
-``task_height`` (front-edge height above the floor, m: the furniture sets it, and one model
-serves people of any size through the outputs below), ``normal_forward``, ``normal_up`` (the
-plane normal's components), ``hand_normal_angle`` (rad).
+``body_height`` (the skeleton's stature, m), ``task_height`` (front-edge height above the
+floor, m), ``task_tilt`` (the plane's angle from horizontal, rad, positive when it rises away
+from the user), ``seat_height`` (top of the seat above the floor, m; 0 when there is none and
+the user stands), ``hand_normal_angle`` (rad): what decides a posture.
 
 Outputs — the pelvis position, the feet relative to the pelvis, and the directions of the
 trunk bones — in the same frame (lateral components are symmetric about zero and left out):
@@ -39,7 +40,7 @@ from manipret.body.gaze import aim_head
 from manipret.body.posture import elbow_hints, hang_arms, turn_bone
 from manipret.body.rotations import quat_from_axis_angle, quat_rotate
 from manipret.body.skeleton import Skeleton
-from manipret.constants import UP
+from manipret.constants import DEFAULT_HEIGHT, SEATED_PELVIS_HEIGHT, UP
 from manipret.errors import InputError, ModelError
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import solve_ik
@@ -56,9 +57,10 @@ __all__ = [
 ]
 
 GENERATOR_INPUTS: tuple[str, ...] = (
+    "body_height",
     "task_height",
-    "normal_forward",
-    "normal_up",
+    "task_tilt",
+    "seat_height",
     "hand_normal_angle",
 )
 GENERATOR_OUTPUTS: tuple[str, ...] = (
@@ -109,21 +111,22 @@ def pose_features(
     forward: NDArray,
     normal: NDArray,
     floor: float,
+    seat_height: float = 0.0,
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Generator inputs ``(n, 4)`` and outputs ``(n, 8)`` of poses at one workplace.
+    """Generator inputs ``(n, 5)`` and outputs ``(n, 8)`` of poses at one workplace.
 
     positions : (n, J, 3) world joints (m); globals_ : (n, J, 4) world rotations; edge,
-    forward, normal : (3,) the workplace frame (see :class:`manipret.scene.workplace.Workplace`)."""
+    forward, normal : (3,) the workplace frame (see :class:`manipret.scene.workplace.Workplace`);
+    seat_height : seat top above the floor, m (0: standing)."""
     sk = skeleton
     h = sk.stature
     n = positions.shape[0]
     f = forward / np.linalg.norm(forward)
-    task_h = np.full(n, edge[1] - floor)
     angle = 0.5 * (
         hand_normal_angle(globals_[:, sk.role("left_hand")], normal)
         + hand_normal_angle(globals_[:, sk.role("right_hand")], normal)
     )
-    x = np.stack([task_h, np.full(n, normal @ f), np.full(n, normal[1]), angle], axis=1)
+    x = _inputs(h, edge, f, normal, floor, seat_height, angle, n)
     pelvis = positions[:, sk.role("pelvis")]
     # The pelvis's distance behind the edge is set by the furniture (where the chair stands,
     # how close one stands), not by body size: it stays in metres.
@@ -192,15 +195,24 @@ def _feet_clear_of_seat(
 
 
 def _inputs(
-    edge: NDArray, f: NDArray, normal: NDArray, floor: float, angle: NDArray | float, n: int
+    body_height: float,
+    edge: NDArray,
+    f: NDArray,
+    normal: NDArray,
+    floor: float,
+    seat_height: float,
+    angle: NDArray | float,
+    n: int,
 ) -> NDArray[np.float64]:
     """Generator inputs ``(n, len(GENERATOR_INPUTS))`` of ``n`` problems at one workplace
     (``f``: unit horizontal forward; ``angle``: hand–plane normal angle, rad)."""
+    tilt = float(np.arctan2(-(normal @ f), normal[1]))  # rises away from the user: > 0
     return np.column_stack(
         [
+            np.full(n, body_height),
             np.full(n, edge[1] - floor),
-            np.full(n, normal @ f),
-            np.full(n, normal[1]),
+            np.full(n, tilt),
+            np.full(n, seat_height),
             np.broadcast_to(np.asarray(angle, dtype=np.float64), (n,)),
         ]
     )
@@ -299,7 +311,7 @@ class ReferencePoseGenerator:
     # ------------------------------------------------------------------ training and files
 
     def fit(self, x: NDArray, y: NDArray) -> ReferencePoseGenerator:
-        """Fit on inputs ``(n, 4)`` and outputs ``(n, 8)`` from :func:`pose_features`."""
+        """Fit on inputs ``(n, 5)`` and outputs ``(n, 8)`` from :func:`pose_features`."""
         self.regressor.fit(x, y, input_names=GENERATOR_INPUTS, output_names=GENERATOR_OUTPUTS)
         return self
 
@@ -333,7 +345,7 @@ class ReferencePoseGenerator:
     # ------------------------------------------------------------------------- generation
 
     def predict(self, x: NDArray) -> NDArray[np.float64]:
-        """Outputs ``(n, 8)`` for inputs ``(n, 4)``."""
+        """Outputs ``(n, 8)`` for inputs ``(n, 5)``."""
         return np.asarray(self.regressor.predict(np.asarray(x, dtype=np.float64)), dtype=np.float64)
 
     def generate(
@@ -350,6 +362,7 @@ class ReferencePoseGenerator:
         lateral: NDArray | float = 0.0,
         init: tuple[NDArray, NDArray] | None = None,
         scene: Scene | None = None,
+        seat_height: float | None = None,
     ) -> tuple[NDArray[np.float32], NDArray[np.float32], dict[str, NDArray[np.float32]]]:
         """Reference poses for ``n`` problems at one target workplace.
 
@@ -360,6 +373,8 @@ class ReferencePoseGenerator:
         (default: under the hands' midpoint).
         scene : the target furniture; when given, the body is pushed out of it
         (:func:`manipret.ik.penetration.resolve_penetration`).
+        seat_height : the seat's top above the floor, m, 0 for none (default: the scene's
+        primary seat, else 0).
         Returns ``(rotations (n, J, 4), root_positions (n, 3), residuals)``.
         """
         sk = skeleton
@@ -373,7 +388,10 @@ class ReferencePoseGenerator:
         f /= np.linalg.norm(f)
         left = np.cross(UP, f)
         normal = np.asarray(normal, dtype=np.float64)
-        y = self.predict(_inputs(edge, f, normal, floor, hand_normal_angle, n))
+        seat = _seat_of(scene) if scene is not None else None
+        if seat_height is None:
+            seat_height = 0.0 if seat is None else float(seat[1] - floor)
+        y = self.predict(_inputs(h, edge, f, normal, floor, seat_height, hand_normal_angle, n))
         mid = np.mean([np.broadcast_to(v, (n, 3)) for v in pts.values()], axis=0)
         lat = (
             (mid - edge) @ left
@@ -382,12 +400,11 @@ class ReferencePoseGenerator:
         )
         pelvis = edge + np.outer(lat, left) - np.outer(y[:, 0], f)
         pelvis[:, 1] = floor + y[:, 1] * h
-        seat = _seat_of(scene) if scene is not None else None
         if seat is not None:
             # Sitting on a real seat: the pelvis rests on its top as in the training data
-            # (8.5 % of a 1.75 m body above it). The predicted height is a mean over body
+            # (SEATED_PELVIS_HEIGHT for a 1.75 m body). The predicted height is a mean over body
             # sizes and would sink a short person into the seat or float a tall one above it.
-            pelvis[:, 1] = seat[1] + 0.085 * h / 1.75
+            pelvis[:, 1] = seat[1] + SEATED_PELVIS_HEIGHT * h / DEFAULT_HEIGHT
 
         rot32, pos = _trunk(sk, y, pelvis, f)
         targets: dict[str, NDArray] = {"pelvis": pelvis}

@@ -516,6 +516,7 @@ def retarget(
             tgt_wp.floor,
             hands,
             hand_normal_angle=angle,
+            seat_height=0.0 if tgt_wp.seat is None else float(tgt_wp.seat[1] - tgt_wp.floor),
         )
         # The references of consecutive frames are generated independently: smooth them over
         # time so the posture they pull toward does not flicker (contacts are IK targets and

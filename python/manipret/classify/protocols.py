@@ -1,0 +1,151 @@
+"""Evaluation protocols of the manipulation classifier, with two baselines beside the SVM.
+
+A protocol is a train / validation / test split of a labelled pose set given as boolean masks.
+On each, three models are fitted on the training rows with their hyperparameters chosen on
+the validation rows (lowest validation error) and scored on the test rows:
+
+* ``svm``: the RBF C-SVM of :class:`~manipret.classify.classifier.ManipulationClassifier`
+  (C and gamma from a grid);
+* ``tree``: a decision tree (depth 1–10);
+* ``knn``: k-nearest neighbours on standardised features (k from 1 to 45).
+
+The baselines show what the SVM adds: on data whose classes a threshold or a lookup separates,
+all three score alike. Errors are misclassification rates on the test rows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manipret.classify.classifier import ManipulationClassifier
+from manipret.errors import InputError
+
+__all__ = [
+    "MODELS",
+    "TREE_DEPTHS",
+    "KNN_NEIGHBOURS",
+    "ProtocolResult",
+    "fit_baseline",
+    "run_protocol",
+]
+
+MODELS = ("svm", "tree", "knn")
+TREE_DEPTHS: tuple[int, ...] = tuple(range(1, 11))
+KNN_NEIGHBOURS: tuple[int, ...] = (1, 3, 5, 9, 15, 25, 45)
+#: The SVM grid the protocols search (smaller than the classifier's default, for time).
+SVM_C_GRID: tuple[float, ...] = (1.0, 10.0, 100.0, 1000.0)
+SVM_GAMMA_GRID: tuple[float, ...] = (0.03, 0.1, 0.3, 1.0, 3.0)
+
+
+@dataclass
+class ProtocolResult:
+    """Test errors of the three models on one protocol.
+
+    name, description : what the protocol holds out; n_train, n_validation, n_test : rows;
+    errors : model → test error; params : model → the chosen hyperparameters;
+    per_type : interaction type → SVM test error on that type's test rows.
+    """
+
+    name: str
+    description: str
+    n_train: int
+    n_validation: int
+    n_test: int
+    errors: dict[str, float] = field(default_factory=dict)
+    params: dict[str, dict[str, float]] = field(default_factory=dict)
+    per_type: dict[str, float] = field(default_factory=dict)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def _baseline(model: str, value: float, seed: int) -> Any:
+    from sklearn.neighbors import KNeighborsClassifier
+    from sklearn.pipeline import Pipeline
+    from sklearn.preprocessing import StandardScaler
+    from sklearn.tree import DecisionTreeClassifier
+
+    if model == "tree":
+        return DecisionTreeClassifier(max_depth=int(value), random_state=seed)
+    return Pipeline(
+        [("scaler", StandardScaler()), ("knn", KNeighborsClassifier(n_neighbors=int(value)))]
+    )
+
+
+def fit_baseline(
+    model: str,
+    x: NDArray,
+    y: NDArray,
+    xv: NDArray | None = None,
+    yv: NDArray | None = None,
+    value: float | None = None,
+    seed: int = 0,
+) -> tuple[Any, float]:
+    """A fitted ``"tree"`` or ``"knn"`` and its hyperparameter (depth or k): ``value`` when
+    given, else the grid value with the lowest error on ``(xv, yv)``."""
+    if model not in ("tree", "knn"):
+        raise InputError(f"fit_baseline: model must be tree or knn, got {model!r}")
+    grid: Sequence[float] = TREE_DEPTHS if model == "tree" else KNN_NEIGHBOURS
+    if value is not None:
+        grid = [value]
+    best: tuple[float, Any, float] | None = None
+    for v in grid:
+        if model == "knn" and v > len(x):
+            continue
+        m = _baseline(model, v, seed).fit(x, y)
+        err = float(np.mean(m.predict(xv) != yv)) if xv is not None and len(grid) > 1 else 0.0
+        if best is None or err < best[0]:
+            best = (err, m, float(v))
+    assert best is not None
+    return best[1], best[2]
+
+
+def run_protocol(
+    name: str,
+    description: str,
+    x: NDArray,
+    y: NDArray,
+    kind: NDArray,
+    train: NDArray,
+    validation: NDArray,
+    test: NDArray,
+    *,
+    seed: int = 0,
+    fixed: dict[str, dict[str, float]] | None = None,
+) -> ProtocolResult:
+    """Fit the three models on ``x[train]`` (hyperparameters on ``validation``, or ``fixed``
+    ``{"svm": {"C", "gamma"}, "tree": {"depth"}, "knn": {"k"}}``) and score them on
+    ``test``. x : (n, 3) features; y : (n,) bool; kind : (n,) type names; masks (n,) bool."""
+    tr, va, te = (np.asarray(m, dtype=bool) for m in (train, validation, test))
+    if (tr & te).any() or (tr & va).any():
+        raise InputError(f"protocol {name}: training rows overlap validation or test rows")
+    if te.sum() == 0 or len(np.unique(y[tr])) < 2:
+        raise InputError(f"protocol {name}: needs test rows and both classes in training")
+    out = ProtocolResult(name, description, int(tr.sum()), int(va.sum()), int(te.sum()))
+    if fixed is None and va.sum() == 0:
+        raise InputError(f"protocol {name}: no validation rows to choose hyperparameters")
+    if fixed is not None:
+        p = fixed["svm"]
+        clf = ManipulationClassifier(C_grid=(p["C"],), gamma_grid=(p["gamma"],), seed=seed)
+        clf.fit(x[tr], y[tr], validation=(x[tr][:1], y[tr][:1]))
+    else:
+        clf = ManipulationClassifier(C_grid=SVM_C_GRID, gamma_grid=SVM_GAMMA_GRID, seed=seed)
+        clf.fit(x[tr], y[tr], validation=(x[va], y[va]))
+    assert clf.best_params_ is not None
+    pred = clf.predict(x[te])
+    out.errors["svm"] = float(np.mean(pred != y[te]))
+    out.params["svm"] = dict(clf.best_params_)
+    for k in np.unique(kind[te]):
+        m = kind[te] == k
+        out.per_type[str(k)] = float(np.mean(pred[m] != y[te][m]))
+    for model, key in (("tree", "depth"), ("knn", "k")):
+        value = fixed[model][key] if fixed is not None else None
+        m, v = fit_baseline(model, x[tr], y[tr], x[va], y[va], value=value, seed=seed)
+        out.errors[model] = float(np.mean(m.predict(x[te]) != y[te]))
+        out.params[model] = {key: v}
+    return out
