@@ -187,6 +187,17 @@ def test_protocols_keep_groups_apart_and_report_baselines():
         (np.isin(poses.participant, list(test_people))
          & np.isin(poses.workplace, list(GROUP_FURNITURE["test"]))).sum()
     )  # fmt: skip
+    # Validation rows: a validation person or furniture model, never a test one, never a
+    # training row (whose person and furniture are both training ones).
+    from manipret.training import _mask
+
+    va = _mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "validation")
+    tr = _mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "train")
+    assert g.n_validation == int(va.sum()) and not (va & tr).any()
+    assert not np.isin(poses.participant[va], GROUP_PEOPLE["test"]).any()
+    assert not np.isin(poses.workplace[va], GROUP_FURNITURE["test"]).any() and not real[va].any()
+    assert (np.isin(poses.participant[va], GROUP_PEOPLE["validation"])
+            | np.isin(poses.workplace[va], GROUP_FURNITURE["validation"])).all()  # fmt: skip
     # The paper protocol has the paper's proportions when there are fewer poses.
     p = res["paper"]
     assert abs(p.n_train / p.n_test - 3136 / 2043) < 0.01

@@ -12,10 +12,11 @@ hyperparameters chosen on the validation rows, never on the test rows):
 
 * ``paper``: a random split of all poses into the paper's 3136 / 784 / 2043 (rows of the same
   person, furniture and batch on both sides: the optimistic figure);
-* ``grouped``: no participant, furniture model or batch in both training and test;
+* ``grouped``: no participant, furniture model or batch in both training and test; the
+  validation rows have a person or a furniture model (or both) never in training;
 * ``type:<kind>`` (leave one type out): trained on the other 11 types (the grouped split's
   training rows), tested on that type's poses by the people not in training (any furniture);
-  hyperparameters of ``grouped``;
+  hyperparameters chosen on the grouped validation rows without that type;
 * ``heights``: trained on people of 1.55–1.89 m, tested on the shorter and taller ones;
 * ``furniture``: tested on procedural furniture models never seen in training;
 * ``real``: trained on procedural furniture only, tested on the real CC0 furniture.
@@ -258,6 +259,9 @@ def classifier_protocols(
     p_va, p_te = np.isin(pi, GROUP_PEOPLE["validation"]), np.isin(pi, GROUP_PEOPLE["test"])
     w_va, w_te = np.isin(wi, GROUP_FURNITURE["validation"]), np.isin(wi, GROUP_FURNITURE["test"])
     p_tr, w_tr = ~p_va & ~p_te, proc & ~w_va & ~w_te
+    # Validation: rows whose person or furniture model (or both) is a validation one and
+    # neither is a test one: unseen in training in at least one factor (the test rows in both).
+    g_va = (p_va | w_va) & (p_va | p_tr) & (w_va | w_tr)
     specs: list[tuple[str, str, NDArray, NDArray, NDArray]] = []
     order = np.random.default_rng(seed).permutation(len(y))
     total = len(y)
@@ -279,7 +283,7 @@ def classifier_protocols(
             rows[2],
         )
     )
-    grouped = (p_tr & w_tr, p_va & w_va, p_te & w_te)
+    grouped = (p_tr & w_tr, g_va, p_te & w_te)
     specs.append(("grouped", "people, furniture models and batches disjoint", *grouped))
     inr = ~np.isin(pi, OUT_OF_RANGE)
     specs.append(("heights", "trained on 1.55-1.89 m, tested on 1.46-1.51 and 1.93-1.98 m",
@@ -295,13 +299,11 @@ def classifier_protocols(
         out.append(run_protocol(name, desc, x, y, kind, tr, va, te, seed=seed))
         if progress is not None:
             progress("protocols", k + 1, steps)
-    g = out[1]
-    fixed = {"svm": g.params["svm"], "tree": g.params["tree"], "knn": g.params["knn"]}
     for k, t in enumerate(INTERACTION_TYPES):
         other = kind != t
         res = run_protocol(
             f"type:{t}", f"trained without {t}, tested on it", x, y, kind,
-            grouped[0] & other, grouped[1] & other, ~p_tr & ~other, seed=seed, fixed=fixed,
+            grouped[0] & other, grouped[1] & other, ~p_tr & ~other, seed=seed,
         )  # fmt: skip
         out.append(res)
         if progress is not None:
@@ -347,12 +349,19 @@ def _mask(
         p = ~np.isin(pi, people["validation"] + people["test"])
         w = ~np.isin(wi, furniture["validation"] + furniture["test"]) & ~real
         return np.asarray(p & w, dtype=bool)
-    return np.asarray(np.isin(pi, people[which]) & np.isin(wi, furniture[which]), dtype=bool)
+    p, w = np.isin(pi, people[which]), np.isin(wi, furniture[which])
+    if which == "test":
+        return np.asarray(p & w, dtype=bool)
+    # Validation: a validation person or furniture model, no test one (see classifier_protocols).
+    p_ok = ~np.isin(pi, people["test"])
+    w_ok = ~np.isin(wi, furniture["test"]) & ~real
+    return np.asarray((p | w) & p_ok & w_ok, dtype=bool)
 
 
 #: Interaction types and variation of the generator's training poses: the paper's
 #: participants worked at each desk height; here they type and write, each settling into
-#: a posture with a quarter of the classifier data's random spread.
+#: a steady posture (no glance away, no hands on their way: not a function of the task plane)
+#: with a quarter of the classifier data's random spread.
 GENERATOR_KINDS = ("typing", "writing")
 GENERATOR_VARIATION = 0.25
 #: Random restarts of the MLP fit (the best on the training data is kept).
@@ -375,6 +384,7 @@ def generator_dataset(
         per_combination,
         seed=seed + 1,
         variation=GENERATOR_VARIATION,
+        transients=False,
     )
     xs, ys = [], []
     order = []

@@ -100,10 +100,10 @@ def test_contact_easing_slides_in_before_and_out_after():
 @pytest.mark.xfail(
     strict=True,
     reason="known failure (issue 10 §3, the frame-by-frame solve): on this clip the hands jump "
-    "15.3 cm in one frame when the contact easing starts (13.1 cm without easing; the source's "
-    "largest hand step is 2.0 cm): the IK flips between branches frame to frame. The margin "
-    "is seed-luck on main too: main's code, models and clips pass on 3 of seeds 0-7 (ratio "
-    "0.65-1.00), this branch on 3 of 8 (0.54-1.17)",
+    "14.1 cm in one frame with the contact easing, 16.7 cm without (ratio 0.85, the test wants "
+    "< 0.8; the source's largest hand step is 2.0 cm): the IK flips between branches frame to "
+    "frame. The margin is seed luck on main too: main's code, models and clips pass on 3 of "
+    "seeds 0-7 (ratio 0.65-1.00)",
 )
 def test_hands_glide_onto_the_task_plane(scenes, models):
     """Hands landing on the desk mid-motion are eased in before the contact starts: a smaller
@@ -222,9 +222,8 @@ def _point_depth(res, scene):
                 strict=True,
                 reason="known failure (issue 10 §3): a synthetic leaning_back slides 6-12 cm "
                 "forward on the seat and the clip holds that pelvis while typing; at the bar "
-                "stool the push-out leaves the left shin 2.4 cm in the furniture and the first "
-                "manipulating frame (hands still on their way) misses the task surface by "
-                "10.5 mm. main's code and models on this clip: shin 1.8 cm deep",
+                "stool the push-out leaves a shin 2.5 cm in the furniture (the push-out's own "
+                "points). main's code and models on this clip: 1.8 cm deep",
             ),
         ),
     ],

@@ -88,6 +88,27 @@ def test_rules_are_a_table_of_the_twelve_types():
     assert all(any(isinstance(s, Bend) for s in r.steps) for r in RULES.values())
 
 
+def test_glances_stay_near_the_work_and_steady_postures_have_none():
+    """A typist's glance stays within 0.5 rad of the work (a screen beside the desk), short of
+    looking_away's 0.7 rad; without transients no gaze leaves the desk."""
+    from manipret.synth.rules import rules
+
+    wp, sk = WPS[0], participants(1)[0].skeleton
+
+    def yaw_off(b):
+        d = b.gaze - b.pelvis
+        d[:, 1] = 0.0
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        return np.arccos(np.clip(d @ wp.forward, -1.0, 1.0))
+
+    moving = yaw_off(rules("typing", wp, sk, 400, np.random.default_rng(1)))
+    steady = yaw_off(rules("typing", wp, sk, 400, np.random.default_rng(1), transients=False))
+    away = yaw_off(rules("looking_away", wp, sk, 400, np.random.default_rng(1)))
+    assert np.mean(moving > steady.max() + 0.05) > 0.05  # some glance
+    assert moving.max() < away.min()
+    assert steady.max() < 0.35
+
+
 def test_hands_rest_on_the_desk_when_working(raw):
     sk = raw.skeletons[0]
     for wi, wp in enumerate(raw.workplaces):

@@ -270,6 +270,7 @@ def synthesize_poses(
     *,
     noise_deg: float = 0.0,
     check: bool = True,
+    transients: bool = True,
     progress: Callable[[int, int], None] | None = None,
 ) -> Poses:
     """Poses for every (kind, workplace, participant) combination, ``per_combination`` each
@@ -278,7 +279,8 @@ def synthesize_poses(
     ``variation`` scales the random spread of every rule (1: natural variation);
     ``noise_deg`` adds capture-like rotation jitter (:func:`capture_noise`); with ``check``,
     poses that miss a hard target by more than 1 cm or enter the furniture
-    (:mod:`manipret.synth.checks`) are dropped and counted in ``Poses.dropped``.
+    (:mod:`manipret.synth.checks`) are dropped and counted in ``Poses.dropped``; without
+    ``transients`` the rules make steady postures (no glance, reach or resting look).
     ``progress(done, total)`` is called after each batch."""
     base = np.random.default_rng(seed)
     noise_rng = np.random.default_rng([seed, 7])
@@ -298,7 +300,7 @@ def synthesize_poses(
         sk = person.skeleton
         for wi, wp in enumerate(workplaces):
             for kind in kinds:
-                b = rules(kind, wp, sk, counts[wi], rng)
+                b = rules(kind, wp, sk, counts[wi], rng, transients=transients)
                 rot, root, _ = _solve(
                     sk,
                     b,

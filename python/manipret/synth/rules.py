@@ -81,7 +81,7 @@ RULES: dict[str, Rule] = {
         Bend(U(0.04, 0.16)),
         HandsOn(U(0.09, 0.17), U(0.09, 0.17, -1), U(0.12, 0.26), U(0.12, 0.26), U(0.04, 0.07), U(0.0, 0.25)),
         GazeDesk(N(0, 0.06), U(0.18, 0.45), U(0.0, 0.2)),
-        Glance(0.2, U(0.3, 1.1), U(-0.15, 0.2)),
+        Glance(0.2, U(0.2, 0.5), U(-0.15, 0.15)),
         Reach(0.1, U(0.4, 0.85)),
         Slouch(N(0.0, 0.06), N(0.0, 0.05)),
     )),
@@ -90,7 +90,7 @@ RULES: dict[str, Rule] = {
         HandsOn(U(0.10, 0.25), U(0.02, 0.14, -1), U(0.10, 0.30), U(0.14, 0.30), U(0.03, 0.05), U(0.4, 0.9),
                 depth_first=True),
         GazeDesk(U(0.0, 0.12, -1), N(0, 0.04), follow_hand=True),
-        Glance(0.2, U(0.3, 1.1), U(-0.15, 0.2)),
+        Glance(0.2, U(0.2, 0.5), U(-0.15, 0.15)),
         Reach(0.1, U(0.4, 0.85)),
         Slouch(N(0.0, 0.06), N(0.0, 0.05)),
     )),
@@ -98,7 +98,7 @@ RULES: dict[str, Rule] = {
         Bend(U(0.06, 0.20)),
         HandsOn(U(0.11, 0.2), U(0.11, 0.2, -1), U(0.08, 0.22), U(0.08, 0.22), U(0.05, 0.10), U(0.3, 1.0)),
         GazeDesk(N(0, 0.05), U(0.18, 0.34), U(0.0, 0.08)),
-        Glance(0.2, U(0.3, 1.1), U(-0.15, 0.2)),
+        Glance(0.2, U(0.2, 0.5), U(-0.15, 0.15)),
         Reach(0.1, U(0.4, 0.85)),
         Slouch(N(0.0, 0.06), N(0.0, 0.05)),
     )),
@@ -108,7 +108,7 @@ RULES: dict[str, Rule] = {
         LapHand(1.0, 0.4),
         Twist(U(-0.15, 0.0)),
         GazeDesk(N(-0.1, 0.1), U(0.2, 0.5), U(0.0, 0.3)),
-        Glance(0.2, U(0.3, 1.1), U(-0.15, 0.2)),
+        Glance(0.2, U(0.2, 0.5), U(-0.15, 0.15)),
         Reach(0.1, U(0.4, 0.85)),
         Slouch(N(0.0, 0.06), N(0.0, 0.05)),
     )),
@@ -116,7 +116,7 @@ RULES: dict[str, Rule] = {
         Bend(U(0.08, 0.2)),
         HandsOn(U(0.04, 0.14), U(0.04, 0.14, -1), U(0.18, 0.36), U(0.18, 0.36), U(0.05, 0.14), U(0.6, 1.3)),
         GazeDesk(N(0, 0.04), U(0.22, 0.36), U(0.03, 0.12)),
-        Glance(0.2, U(0.3, 1.1), U(-0.15, 0.2)),
+        Glance(0.2, U(0.2, 0.5), U(-0.15, 0.15)),
         Reach(0.1, U(0.4, 0.85)),
         Slouch(N(0.0, 0.06), N(0.0, 0.05)),
     )),
@@ -125,7 +125,7 @@ RULES: dict[str, Rule] = {
         HandsOn(U(0.08, 0.2), U(0.05, 0.15, -1), U(0.08, 0.2), U(0.12, 0.25), U(0.03, 0.06), U(0.2, 0.7)),
         ToMouth(0.5, U(0.3, 1.0)),  # half of the time the fork is on its way to the mouth
         GazeDesk(N(0, 0.06), U(0.12, 0.30)),
-        Glance(0.2, U(0.3, 1.1), U(-0.15, 0.2)),
+        Glance(0.2, U(0.2, 0.5), U(-0.15, 0.15)),
         Reach(0.1, U(0.4, 0.85)),
         Slouch(N(0.0, 0.06), N(0.0, 0.05)),
     )),
@@ -224,9 +224,13 @@ def _base(wp: Workplace, sk: Skeleton, n: int, rng: Rng) -> Ctx:
     return Ctx(wp, sk, b, yaw, pitch, seated)
 
 
-def rules(kind: str, wp: Workplace, sk: Skeleton, n: int, rng: Rng) -> Batch:
+def rules(
+    kind: str, wp: Workplace, sk: Skeleton, n: int, rng: Rng, *, transients: bool = True
+) -> Batch:
     """``n`` IK problems of interaction type ``kind`` for skeleton ``sk`` at ``wp``: where
-    pelvis, feet, hands and gaze go (world metres), drawn from ``rng``."""
+    pelvis, feet, hands and gaze go (world metres), drawn from ``rng``. Without
+    ``transients`` the steps that are a moment within the interaction (a glance away, hands
+    on their way, eyes resting on the desk) are left out: the steady posture."""
     rule = RULES.get(kind)
     if rule is None:
         raise InputError(
@@ -235,7 +239,8 @@ def rules(kind: str, wp: Workplace, sk: Skeleton, n: int, rng: Rng) -> Batch:
     c = _base(wp, sk, n, rng)
     b = c.b
     for step in rule.steps:
-        step.apply(c, rng, n)
+        if transients or not getattr(step, "transient", False):
+            step.apply(c, rng, n)
     if rule.manipulating:
         # At a desk below the elbows people bend forward more; above them, less.
         elbow_h = b.pelvis[:, 1] + 0.085 * c.h

@@ -10,7 +10,7 @@ offsets are to the user's left, depths into the work surface from its front edge
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import ClassVar, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -419,6 +419,9 @@ class Glance:
     """With probability ``p`` the eyes leave the work for a moment (a screen, a colleague):
     a yaw to either side and a pitch, rad, as :class:`GazeAway`."""
 
+    #: A moment within the interaction, left out of steady postures (the generator's data).
+    transient: ClassVar[bool] = True
+
     p: float
     yaw: R
     pitch: R
@@ -438,6 +441,9 @@ class LookAtDesk:
     """With probability ``p`` the eyes rest on the work surface without working (thinking,
     a phone or notes lying there): lateral and depth offsets, m."""
 
+    #: A moment within the interaction, left out of steady postures (the generator's data).
+    transient: ClassVar[bool] = True
+
     p: float
     lat: R
     dep: R
@@ -453,6 +459,9 @@ class LookAtDesk:
 class Reach:
     """With probability ``p`` the hands are on their way between the lap and the desk (the
     timing of a motion: a fraction ``part`` of the way from the lap)."""
+
+    #: A moment within the interaction, left out of steady postures (the generator's data).
+    transient: ClassVar[bool] = True
 
     p: float
     part: R
