@@ -5,7 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["UP", "DEFAULT_HEIGHT", "PENETRATION_TOLERANCE", "MAX_COORDINATE", "FPS_RANGE"]
+__all__ = [
+    "UP",
+    "DEFAULT_HEIGHT",
+    "PENETRATION_TOLERANCE",
+    "MAX_COORDINATE",
+    "FPS_RANGE",
+    "SEATED_PELVIS_HEIGHT",
+]
 
 #: The world's up axis, (3,) float64 (Y up, DESIGN.md §2).
 UP = np.array([0.0, 1.0, 0.0])
@@ -24,3 +31,8 @@ MAX_COORDINATE = 1e5
 
 #: Frame rates (frames per second) a motion may have, inclusive.
 FPS_RANGE = (1e-3, 1e5)
+
+#: Height of a seated pelvis joint above the seat's top, m, for a body DEFAULT_HEIGHT tall
+#: (scaled with the body): the synthetic data's and the generator's seated pelvis (the hip
+#: joints 5 cm above the seat).
+SEATED_PELVIS_HEIGHT = 0.085
