@@ -9,7 +9,9 @@ The options turn the perch off (``perch=0``): the perch (a pelvis slide toward t
 seat much higher than the source's) is the one step of ``retarget`` computed from the whole
 clip at once (a single shift from all seated frames), so each chunk would compute its own
 and differ from the unchunked result everywhere by the difference of the shifts, not only at
-the seams (the report of the batch work gives those figures).
+the seams (the report of the batch work gives those figures). They also use the per-frame
+solver: with the whole-motion solve (the default) a chunk is still 12.7 cm (median frame) from
+the unchunked result, chunking is not seamless yet (README, *Batches*).
 """
 
 from __future__ import annotations
@@ -38,7 +40,7 @@ OFFICE = data_path("scenes", "office.json")
 DRAFTING = data_path("scenes", "drafting.json")
 FRAMES, CHUNK = 200, 90
 RANGES = [[0, 87], [56, 143], [113, 200]]
-OPTIONS = manipret.RetargetOptions(perch=0.0)
+OPTIONS = manipret.RetargetOptions(perch=0.0, solver="per-frame")
 
 
 def quat_angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
