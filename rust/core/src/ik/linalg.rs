@@ -54,6 +54,12 @@ pub(crate) fn cholesky(g: &mut [f64], m: usize) -> bool {
 
 /// Solve `L Lᵀ x = b` in place.
 pub(crate) fn chol_solve(l: &[f64], m: usize, b: &mut [f64]) {
+    forward(l, m, b);
+    backward(l, m, b);
+}
+
+/// `L y = b` in place (`L` lower triangular, row-major `m × m`).
+pub(crate) fn forward(l: &[f64], m: usize, b: &mut [f64]) {
     for i in 0..m {
         let mut s = b[i];
         for k in 0..i {
@@ -61,6 +67,10 @@ pub(crate) fn chol_solve(l: &[f64], m: usize, b: &mut [f64]) {
         }
         b[i] = s / l[i * m + i];
     }
+}
+
+/// `Lᵀ x = b` in place.
+pub(crate) fn backward(l: &[f64], m: usize, b: &mut [f64]) {
     for i in (0..m).rev() {
         let mut s = b[i];
         for k in i + 1..m {

@@ -35,7 +35,7 @@
 
 mod analytic;
 mod eval;
-mod linalg;
+pub(crate) mod linalg;
 mod lm;
 pub(crate) mod model;
 

@@ -1,6 +1,9 @@
 //! Block-banded symmetric positive definite systems: `W` blocks of `n` unknowns, coupled to
 //! the two previous blocks (second differences over time). Cholesky in place of the band, so
-//! a window of `W` frames costs `O(W · n³)`, never a `(W·n)²` matrix.
+//! a window of `W` frames costs `O(W · n³)`, never a `(W·n)²` matrix. The dense blocks use the
+//! IK's Cholesky and triangular solves.
+
+use crate::ik::linalg::{backward, cholesky, forward};
 
 /// The lower band of a symmetric block matrix: `diag[f] = H(f, f)`, `sub1[f] = H(f, f−1)`,
 /// `sub2[f] = H(f, f−2)`, each `n × n` row-major (entries of blocks before frame 0 unused).
@@ -98,50 +101,6 @@ impl Band {
             }
             backward(&self.diag[f], n, x);
         }
-    }
-}
-
-/// In-place Cholesky (lower triangle, upper left untouched) of an SPD `n × n` matrix.
-fn cholesky(g: &mut [f64], n: usize) -> bool {
-    for j in 0..n {
-        let (rj, _) = g.split_at(j * n + j);
-        let mut d = g[j * n + j];
-        for k in 0..j {
-            d -= rj[j * n + k] * rj[j * n + k];
-        }
-        if d <= 0.0 || !d.is_finite() {
-            return false;
-        }
-        let d = d.sqrt();
-        g[j * n + j] = d;
-        for i in j + 1..n {
-            let mut s = g[i * n + j];
-            for k in 0..j {
-                s -= g[i * n + k] * g[j * n + k];
-            }
-            g[i * n + j] = s / d;
-        }
-    }
-    true
-}
-
-/// `L y = b` in place (`L` lower, row-major `n × n`).
-fn forward(l: &[f64], n: usize, b: &mut [f64]) {
-    for i in 0..n {
-        let row = &l[i * n..i * n + i];
-        let s: f64 = row.iter().zip(&b[..i]).map(|(a, x)| a * x).sum();
-        b[i] = (b[i] - s) / l[i * n + i];
-    }
-}
-
-/// `Lᵀ x = b` in place.
-fn backward(l: &[f64], n: usize, b: &mut [f64]) {
-    for i in (0..n).rev() {
-        let mut s = b[i];
-        for k in i + 1..n {
-            s -= l[k * n + i] * b[k];
-        }
-        b[i] = s / l[i * n + i];
     }
 }
 
