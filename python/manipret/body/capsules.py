@@ -37,6 +37,7 @@ from manipret.errors import InputError
 __all__ = [
     "CAPSULE_RADII",
     "CAPSULE_SPACING",
+    "FLOOR_AXIS_ONLY",
     "bone_segments",
     "body_capsules",
     "CapsuleSamples",
@@ -61,6 +62,11 @@ CAPSULE_RADII: dict[str, float] = {
     "toe": 0.025,
     "default": 0.05,
 }
+
+#: Body segments whose capsule meets the floor only through its axis: a capture's toe joints
+#: stand 1–2 cm above the floor, thinner than any sole capsule (the penetration metric and the
+#: whole-motion solve both use it).
+FLOOR_AXIS_ONLY = ("thigh", "shin", "foot", "toe")
 
 #: Largest distance (m) between consecutive samples along a bone in :func:`capsule_samples`.
 CAPSULE_SPACING = 0.02

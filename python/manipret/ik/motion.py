@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret import _core
-from manipret.body.capsules import body_capsules, bone_segments
+from manipret.body.capsules import FLOOR_AXIS_ONLY, body_capsules, bone_segments
 from manipret.body.skeleton import Skeleton
 from manipret.errors import InputError
 from manipret.scene.scene import Scene
@@ -33,10 +33,6 @@ PRIORITY_WEIGHTS = (100.0, 30.0, 10.0, 3.0)
 #: Weight of a hard target (a stance foot does not move): 10× the top level, above the
 #: collisions, so a body part pushed out of the furniture never drags a planted foot along.
 HARD_WEIGHT = 1000.0
-
-#: Body segments whose capsule meets the floor only through its axis (a sole is thinner than
-#: its capsule; the penetration metric's rule).
-_FLOOR_AXIS_ONLY = ("thigh", "shin", "foot", "toe")
 
 
 @dataclass(frozen=True)
@@ -158,7 +154,7 @@ def solve_motion(
                 w[f, slot[k]] = HARD_WEIGHT
     bones, radii = body_capsules(sk)
     _, segments = bone_segments(sk)
-    floor_radii = np.where([s in _FLOOR_AXIS_ONLY for s in segments], 0.0, radii)
+    floor_radii = np.where([s in FLOOR_AXIS_ONLY for s in segments], 0.0, radii)
     fixed_mask = np.array(sk.end_sites, dtype=bool) | np.isin(sk.names, list(fixed))
     batch = MotionBatch(
         target_joints=np.array([sk.index(k) for k in names], dtype=np.int32),

@@ -25,7 +25,13 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from manipret.body.capsules import CAPSULE_SPACING, CapsuleSamples, body_capsules, capsule_samples
+from manipret.body.capsules import (
+    CAPSULE_SPACING,
+    FLOOR_AXIS_ONLY,
+    CapsuleSamples,
+    body_capsules,
+    capsule_samples,
+)
 from manipret.body.points import as_positions
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
@@ -44,8 +50,6 @@ __all__ = [
 
 F64 = NDArray[np.float64]
 
-#: Body segments whose capsule meets the floor only through its axis (see the module docstring).
-_FLOOR_AXIS_ONLY = ("thigh", "shin", "foot", "toe")
 
 _FURNITURE: weakref.WeakKeyDictionary[Scene, Scene | None] = weakref.WeakKeyDictionary()
 
@@ -165,7 +169,7 @@ def _depths(
             np.asarray(cp.part).reshape(f, s)
         ).astype(np.int64)
     if floor and scene.floor is not None and s:
-        axis_only = np.array([cs.segments[b] in _FLOOR_AXIS_ONLY for b in cs.bone])
+        axis_only = np.array([cs.segments[b] in FLOOR_AXIS_ONLY for b in cs.bone])
         r = np.where(axis_only, 0.0, cs.radius)
         fd = r[None] - (pts[..., 1] - float(scene.floor))
         deeper = fd > depth
