@@ -128,6 +128,29 @@ pub fn ints(a: &PyReadonlyArray1<'_, i32>) -> Vec<i32> {
     a.as_array().iter().copied().collect()
 }
 
+/// A C-contiguous array's elements, borrowed; an input error naming the binding `call` and
+/// the array `name` otherwise.
+pub fn c_slice<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    call: &str,
+    name: &str,
+    a: &'a numpy::PyReadonlyArray<'_, T, D>,
+) -> Result<&'a [T], Error> {
+    a.as_slice()
+        .map_err(|_| Error::input(format!("{call}: {name} must be C-contiguous")))
+}
+
+/// `n·3` floats as `n` points.
+pub fn vec3s_of(v: &[f32]) -> Vec<Vec3> {
+    v.chunks_exact(3).map(Vec3::from_slice).collect()
+}
+
+/// `n·4` xyzw floats as `n` quaternions.
+pub fn quats_of(v: &[f32]) -> Vec<Quat> {
+    v.chunks_exact(4)
+        .map(|c| Quat::from_xyzw(c[0], c[1], c[2], c[3]))
+        .collect()
+}
+
 /// Flatten `Vec3`s into `n·3` floats (for `(n, 3)` output arrays).
 pub fn flat3(v: &[Vec3]) -> Vec<f32> {
     v.iter().flat_map(|p| p.to_array()).collect()

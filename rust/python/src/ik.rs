@@ -8,7 +8,7 @@ use numpy::{
 };
 use pyo3::prelude::*;
 
-use crate::convert::{flat3, flat4, run, to_pyerr};
+use crate::convert::{c_slice, flat3, flat4, quats_of, run, to_pyerr, vec3s_of};
 use crate::skeleton::PySkeleton;
 
 fn err(py: Python<'_>, msg: String) -> PyErr {
@@ -20,8 +20,7 @@ fn slice<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
     name: &str,
     a: &'a numpy::PyReadonlyArray<'_, T, D>,
 ) -> PyResult<&'a [T]> {
-    a.as_slice()
-        .map_err(|_| err(py, format!("solve_ik: {name} must be C-contiguous")))
+    c_slice("solve_ik", name, a).map_err(|e| to_pyerr(py, e))
 }
 
 fn vecs3(py: Python<'_>, name: &str, v: &[f32], last: usize) -> PyResult<Vec<Vec3>> {
@@ -31,18 +30,14 @@ fn vecs3(py: Python<'_>, name: &str, v: &[f32], last: usize) -> PyResult<Vec<Vec
             format!("solve_ik: {name} must end in 3 coordinates"),
         ));
     }
-    Ok(v.chunks_exact(3)
-        .map(|c| Vec3::new(c[0], c[1], c[2]))
-        .collect())
+    Ok(vec3s_of(v))
 }
 
 fn quats(py: Python<'_>, name: &str, v: &[f32], last: usize) -> PyResult<Vec<Quat>> {
     if last != 4 {
         return Err(err(py, format!("solve_ik: {name} must end in 4 (xyzw)")));
     }
-    Ok(v.chunks_exact(4)
-        .map(|c| Quat::from_xyzw(c[0], c[1], c[2], c[3]))
-        .collect())
+    Ok(quats_of(v))
 }
 
 fn indices(py: Python<'_>, name: &str, a: &PyReadonlyArray1<'_, i32>) -> PyResult<Vec<usize>> {

@@ -1,7 +1,6 @@
 //! Space-time motion solve binding: one whole motion per call, converted and solved with the
 //! GIL released.
 
-use glam::{Quat, Vec3};
 use manipret_core::motion::{
     solve_motion, Capsule, MotionOptions, MotionProblem, MotionSpec, Obstacles,
 };
@@ -12,7 +11,7 @@ use numpy::{
 };
 use pyo3::prelude::*;
 
-use crate::convert::{flat3, flat4, run};
+use crate::convert::{c_slice, flat3, flat4, quats_of, run, vec3s_of};
 use crate::scene::PyScene;
 use crate::skeleton::PySkeleton;
 
@@ -79,18 +78,7 @@ fn slice<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
     name: &str,
     a: &'a numpy::PyReadonlyArray<'_, T, D>,
 ) -> Result<&'a [T], Error> {
-    a.as_slice()
-        .map_err(|_| Error::input(format!("solve_motion: {name} must be C-contiguous")))
-}
-
-fn v3(v: &[f32]) -> Vec<Vec3> {
-    v.chunks_exact(3).map(Vec3::from_slice).collect()
-}
-
-fn q4(v: &[f32]) -> Vec<Quat> {
-    v.chunks_exact(4)
-        .map(|c| Quat::from_xyzw(c[0], c[1], c[2], c[3]))
-        .collect()
+    c_slice("solve_motion", name, a)
 }
 
 fn spec_of(b: &MotionBatch<'_>) -> Result<MotionSpec, Error> {
@@ -171,8 +159,13 @@ fn solve_motion_batch<'py>(
     let spec = spec_of(b).map_err(|e| crate::convert::to_pyerr(py, e))?;
     let sol = run(py, move || {
         let (t, tw, rr, rt, ir, it) = arrays;
-        let (targets, ref_rot, ref_root, init_rot, init_root) =
-            (v3(t?), q4(rr?), v3(rt?), q4(ir?), v3(it?));
+        let (targets, ref_rot, ref_root, init_rot, init_root) = (
+            vec3s_of(t?),
+            quats_of(rr?),
+            vec3s_of(rt?),
+            quats_of(ir?),
+            vec3s_of(it?),
+        );
         let problem = MotionProblem {
             targets: &targets,
             target_weights: tw?,
