@@ -161,6 +161,8 @@ class _MotionBatch(Protocol):
     ref_root: _F32
     init_rot: _F32
     init_root: _F32
+    dyn_rot: _F32
+    dyn_root: _F32
     fixed: NDArray[np.bool_]
     bones: _I32
     radii: _F32

@@ -42,8 +42,11 @@ class MotionOptions:
     posture_weight : pull of each rotation toward the reference, per radian.
     root_weight : pull of the root toward the reference root, per metre.
     acceleration_weight, velocity_weight : second and first differences over time of the
-        offset from the reference, per metre of the joint's lever (its subtree's reach), at
-        30 fps (scaled with the frame rate).
+        offset from the dynamics motion (the source), per metre of the joint's lever (its
+        subtree's reach), at 30 fps (scaled with the frame rate). At 30 and 3 the collisions
+        (300 per metre over many samples) outweighed them and flipped frames between sides
+        of a surface; at 1000 and 100 the eval's joint-jump median went from ×2.6 to ×1.0
+        of the source and the sits kept from 84 % to 99 % (``manipret eval``, 24 cases).
     collision_weight : capsule overlap with the furniture or the floor, per metre.
     margin : capsules are kept this far (m) from the furniture.
     spacing : largest distance (m) between collision samples along a bone (the metric samples
@@ -54,8 +57,8 @@ class MotionOptions:
 
     posture_weight: float = 0.3
     root_weight: float = 0.3
-    acceleration_weight: float = 30.0
-    velocity_weight: float = 3.0
+    acceleration_weight: float = 1000.0
+    velocity_weight: float = 100.0
     collision_weight: float = 300.0
     margin: float = 0.005
     spacing: float = 0.04
@@ -77,6 +80,8 @@ class MotionBatch:
     ref_root: NDArray[np.float32]  # (F, 3) m
     init_rot: NDArray[np.float32]  # (F, J, 4)
     init_root: NDArray[np.float32]  # (F, 3)
+    dyn_rot: NDArray[np.float32]  # (F, J, 4) the motion whose frame-to-frame changes are kept
+    dyn_root: NDArray[np.float32]  # (F, 3)
     fixed: NDArray[np.bool_]  # (J,)
     bones: NDArray[np.int32]  # (C, 2)
     radii: NDArray[np.float32]  # (C,) m
@@ -125,6 +130,7 @@ def solve_motion(
     options: MotionOptions | None = None,
     fixed: Sequence[str] = (),
     hard: Sequence[frozenset[str]] | None = None,
+    dynamics: tuple[NDArray, NDArray] | None = None,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Solve a whole motion of ``F`` frames.
 
@@ -134,7 +140,10 @@ def solve_motion(
         references and the start of the solve (e.g. per-frame IK solutions);
     scene : the furniture the capsules stay out of (its floor plane too), or None;
     fixed : joint names whose rotations stay as in ``init``;
-    hard : per frame, the joint names whose targets weigh :data:`HARD_WEIGHT` (stance pins).
+    hard : per frame, the joint names whose targets weigh :data:`HARD_WEIGHT` (stance pins);
+    dynamics : ``(rotations (F, J, 4), roots (F, 3))``, the motion whose frame-to-frame
+        changes the output keeps (the temporal terms smooth the offset from it; default: the
+        reference): the source motion, so that pops of per-frame references do not pass.
     Returns ``(rotations (F, J, 4) float32, roots (F, 3) float32)``.
     """
     opt = options or MotionOptions()
@@ -156,6 +165,7 @@ def solve_motion(
     _, segments = bone_segments(sk)
     floor_radii = np.where([s in FLOOR_AXIS_ONLY for s in segments], 0.0, radii)
     fixed_mask = np.array(sk.end_sites, dtype=bool) | np.isin(sk.names, list(fixed))
+    dyn = reference if dynamics is None else dynamics
     batch = MotionBatch(
         target_joints=np.array([sk.index(k) for k in names], dtype=np.int32),
         targets=tgt,
@@ -164,6 +174,8 @@ def solve_motion(
         ref_root=_f32(reference[1], (n_frames, 3), "reference roots"),
         init_rot=_f32(init[0], (n_frames, n_joints, 4), "init rotations"),
         init_root=_f32(init[1], (n_frames, 3), "init roots"),
+        dyn_rot=_f32(dyn[0], (n_frames, n_joints, 4), "dynamics rotations"),
+        dyn_root=_f32(dyn[1], (n_frames, 3), "dynamics roots"),
         fixed=fixed_mask,
         bones=np.ascontiguousarray(bones, dtype=np.int32).reshape(-1, 2),
         radii=np.ascontiguousarray(radii, dtype=np.float32),

@@ -192,8 +192,9 @@ def retarget(
             r_rot[keep] = motion.rotations[f, keep]
         hard = _hard_targets(frame_targets)
         out_rot, out_root = solve_motion(
-            sk, frame_targets, frame_refs, easing, target, opt, motion.fps, progress, names, hard
-        )
+            sk, frame_targets, frame_refs, easing, target, opt, motion.fps, progress, names, hard,
+            (motion.rotations, motion.root_positions),
+        )  # fmt: skip
         out_rot[:, keep] = motion.rotations[:, keep]
     else:
         out_rot, out_root = motion.rotations.copy(), motion.root_positions.copy()

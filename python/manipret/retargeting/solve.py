@@ -34,12 +34,15 @@ def solve_motion(
     progress: Callable[[int, int], None] | None = None,
     keep: tuple[str, ...] = (),
     hard: list[frozenset[str]] | None = None,
+    dynamics: tuple[NDArray, NDArray] | None = None,
 ) -> tuple[NDArray, NDArray]:
     """Solve every frame in order (targets keyed by joint name, posture references
     ``((J, 4), (3,))``), eased contacts solved a second time with their targets, then the
     whole-motion solve (or, with ``solver="per-frame"``, the push-out and the refinement
     pass); ``keep`` names the joints held at their references' rotations, ``hard`` per frame
-    the joints whose targets the whole-motion solve holds hard (stance pins). Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
+    the joints whose targets the whole-motion solve holds hard (stance pins), ``dynamics``
+    the motion whose frame-to-frame changes it keeps (the source's rotations and roots).
+    Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
     n_frames = len(frame_targets)
     spacetime = opt.solver == "space-time"
     out_rot = np.zeros((n_frames, len(sk), 4), dtype=np.float32)
@@ -82,6 +85,7 @@ def solve_motion(
         st_rot, st_root = solve_whole_motion(
             sk, [t for t, _ in frame_targets], [p for _, p in frame_targets], ref,
             (out_rot, out_root), target, fps, options=opt.motion, fixed=keep, hard=hard,
+            dynamics=dynamics,
         )  # fmt: skip
         return _hold_exactly(sk, frame_targets, hard, (st_rot, st_root), opt, keep)
     if opt.smoothing > 0 and n_frames > 1:

@@ -361,11 +361,13 @@ def synthesize_clip(
     fps: float = 30.0,
     seed: int = 0,
     keyframe_every: float = 0.8,
+    settle: bool = True,
 ) -> tuple[Motion, NDArray[np.str_]]:
     """A motion clip: ``kinds`` (one or several, each for an equal share of ``frames``) with
     keyframes every ``keyframe_every`` seconds, IK targets interpolated smoothly between them
-    and each frame warm-started from the previous one. Returns the motion and the per-frame
-    interaction type."""
+    and each frame warm-started from the previous one; with ``settle`` and a workplace with
+    furniture, the frames are then solved as one motion out of that furniture (:func:`_settle`).
+    Returns the motion and the per-frame interaction type."""
     if isinstance(kinds, str):
         kinds = [kinds]
     if frames < 2:
@@ -389,8 +391,17 @@ def synthesize_clip(
     keys.orientations = {}
     keys.weights = {k: v for k, v in keys.weights.items() if ":" not in k}
     t_key = np.concatenate(times)
-    # The body stays put on the seat and the feet stay planted within a clip.
-    keys.targets["Hips"][:] = keys.targets["Hips"][0]
+    # The body stays put on the seat within a segment (each type's own place: a leaning-back
+    # segment slides forward on the seat) and the feet stay planted within the clip. Every
+    # keyframe's targets move with its pelvis: hands placed behind the head of a slid pelvis
+    # but reached from the unslid one pulled the trunk back flat through the backrest.
+    first = np.repeat(np.cumsum([0] + [b.n for b in batches[:-1]]), [b.n for b in batches])
+    shift = keys.targets["Hips"][first] - keys.targets["Hips"]
+    for name, v in keys.targets.items():
+        if name not in ("LeftFoot", "RightFoot"):
+            v += shift
+    if keys.gaze is not None:
+        keys.gaze = keys.gaze + shift
     keys.pelvis = keys.targets["Hips"]
     for f in ("LeftFoot", "RightFoot"):
         keys.targets[f][:] = keys.targets[f][0]
@@ -403,12 +414,49 @@ def synthesize_clip(
     roots: list[NDArray] = []
     warm: tuple[NDArray, NDArray] | None = None
     for i in range(frames):
-        rot, root, _ = _solve(sk, _slice_batch(fb, i), warm=warm)
+        b = _slice_batch(fb, i)
+        soft = _toe_targets(sk, b, workplace.forward, workplace.floor)
+        rot, root, _ = _solve(sk, b, warm=warm, soft=soft, plane=(workplace.edge, workplace.normal))
         warm = (rot, root)
         rots.append(rot[0])
         roots.append(root[0])
-    motion = Motion(sk, np.stack(rots), np.stack(roots), fps)
+    rot_all, root_all = np.stack(rots), np.stack(roots)
+    if settle and workplace.scene is not None:
+        rot_all, root_all = _settle(sk, fb, (rot_all, root_all), workplace.scene, fps)
+    motion = Motion(sk, rot_all, root_all, fps)
     return motion, frame_kind.astype(str)
+
+
+def _settle(
+    sk: Skeleton, fb: Batch, motion: tuple[NDArray, NDArray], scene: Scene, fps: float
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The clip's frames solved as one motion in their own furniture
+    (:func:`manipret.ik.motion.solve_motion`): the rules' hard targets held, every capsule
+    out of the furniture, each frame as close as it can to its own IK pose. Without it a rule
+    that leans the back into a backrest or rests a forearm on an armrest puts the body a few
+    centimetres into its own chair on most frames, and a source that is already inside its
+    furniture teaches the retargeting nothing about where the body may go."""
+    from manipret.ik.motion import MotionOptions, solve_motion
+
+    # The body volume above the rules' targets (3000 per metre of overlap against 1000 per
+    # metre of a hard target), so a hand placed behind the head of a body leaning into the
+    # backrest gives way rather than the shoulders staying inside it; and temporal terms 100×
+    # the retargeting's, without which the collisions alone flip frames between sides of a
+    # surface (a writing→leaning-back clip: largest step 32 cm at the default weights, 9 cm
+    # here as before the settle; frames over 1 cm deep 53/60 before, 15/60 after).
+    opts = MotionOptions(collision_weight=3000.0, acceleration_weight=3000.0, velocity_weight=300.0)
+
+    names = sorted(_hard(fb))
+    # A target fading in or out (weight between 0 and 1) is kept one level lower; hard from
+    # half weight on.
+    targets = [{k: fb.targets[k][i] for k in names if fb.weights[k][i] > 0} for i in range(fb.n)]
+    hard = [frozenset(k for k in t if fb.weights[k][i] >= 0.5) for i, t in enumerate(targets)]
+    priorities = [{k: 0 if k in h else 1 for k in t} for t, h in zip(targets, hard, strict=True)]
+    # The temporal terms smooth the motion itself (its offset from one still pose), not its
+    # offset from the per-frame IK poses, whose branch flips would pass through.
+    still = (np.repeat(motion[0][:1], fb.n, axis=0), np.repeat(motion[1][:1], fb.n, axis=0))
+    return solve_motion(sk, targets, priorities, motion, motion, scene, fps, hard=hard,
+                        options=opts, dynamics=still)  # fmt: skip
 
 
 def _concat_batches(batches: Sequence[Batch]) -> Batch:

@@ -35,6 +35,11 @@ struct MotionBatch<'py> {
     init_rot: PyReadonlyArray3<'py, f32>,
     #[pyo3(attribute)]
     init_root: PyReadonlyArray2<'py, f32>,
+    /// (F, J, 4) and (F, 3): the motion whose frame-to-frame changes the output keeps.
+    #[pyo3(attribute)]
+    dyn_rot: PyReadonlyArray3<'py, f32>,
+    #[pyo3(attribute)]
+    dyn_root: PyReadonlyArray2<'py, f32>,
     /// (J,) bool joints kept at their start rotation.
     #[pyo3(attribute)]
     fixed: PyReadonlyArray1<'py, bool>,
@@ -153,12 +158,14 @@ fn solve_motion_batch<'py>(
         slice("ref_root", &b.ref_root),
         slice("init_rot", &b.init_rot),
         slice("init_root", &b.init_root),
+        slice("dyn_rot", &b.dyn_rot),
+        slice("dyn_root", &b.dyn_root),
     );
     let n_frames = b.init_root.shape()[0];
     let floor = b.floor;
     let spec = spec_of(b).map_err(|e| crate::convert::to_pyerr(py, e))?;
     let sol = run(py, move || {
-        let (t, tw, rr, rt, ir, it) = arrays;
+        let (t, tw, rr, rt, ir, it, dr, dt) = arrays;
         let (targets, ref_rot, ref_root, init_rot, init_root) = (
             vec3s_of(t?),
             quats_of(rr?),
@@ -166,6 +173,7 @@ fn solve_motion_batch<'py>(
             quats_of(ir?),
             vec3s_of(it?),
         );
+        let (dyn_rot, dyn_root) = (quats_of(dr?), vec3s_of(dt?));
         let problem = MotionProblem {
             targets: &targets,
             target_weights: tw?,
@@ -173,6 +181,8 @@ fn solve_motion_batch<'py>(
             reference_roots: &ref_root,
             init_rotations: &init_rot,
             init_roots: &init_root,
+            dynamics_rotations: &dyn_rot,
+            dynamics_roots: &dyn_root,
         };
         let obstacles = Obstacles {
             furniture: furniture.map(|s| &s.inner),

@@ -97,6 +97,12 @@ pub struct MotionProblem<'a> {
     /// `F × J` and `F`: the start of the solve (e.g. the per-frame IK solution).
     pub init_rotations: &'a [Quat],
     pub init_roots: &'a [Vec3],
+    /// `F × J` and `F`: the motion whose frame-to-frame changes the output keeps (the temporal
+    /// terms smooth the offset from it): the source motion, whose own dynamics pass through,
+    /// while pops of per-frame references (generated poses, branch flips of a per-frame IK)
+    /// do not. The reference itself when it is smooth.
+    pub dynamics_rotations: &'a [Quat],
+    pub dynamics_roots: &'a [Vec3],
 }
 
 /// The solved motion: `F × J` local rotations (within the joint limits), `F` roots.
@@ -151,6 +157,8 @@ fn check(
         (pr.reference_rotations.len(), f * j, "reference rotations"),
         (pr.reference_roots.len(), f, "reference roots"),
         (pr.init_rotations.len(), f * j, "init rotations"),
+        (pr.dynamics_rotations.len(), f * j, "dynamics rotations"),
+        (pr.dynamics_roots.len(), f, "dynamics roots"),
     ];
     for (got, want, what) in sizes {
         if got != want {
@@ -253,6 +261,14 @@ pub fn solve_motion(
             )
         })
         .collect();
+    let dynamics: Vec<Pose> = (0..n_frames)
+        .map(|f| {
+            pose_of(
+                &problem.dynamics_rotations[f * j..(f + 1) * j],
+                problem.dynamics_roots[f],
+            )
+        })
+        .collect();
     let t = spec.target_joints.len();
     let targets: Vec<Vec<Target>> = (0..n_frames)
         .map(|f| {
@@ -278,7 +294,7 @@ pub fn solve_motion(
             &terms,
             &grp,
             &mut poses,
-            &refs,
+            (&refs, &dynamics),
             &targets,
             (start - fixed, start, end),
         );
@@ -320,14 +336,14 @@ fn window_cost(
     t: &Terms<'_>,
     grp: &[Group],
     poses: &[Pose],
-    refs: &[Pose],
+    (refs, dynamics): (&[Pose], &[Pose]),
     targets: &[Vec<Target>],
     span: (usize, usize, usize),
 ) -> f64 {
     let (lo, start, hi) = span;
     let own = frame_cost(t, &poses[start..hi], &refs[start..hi], &targets[start..hi]);
     let offs: Vec<_> = (lo..hi)
-        .map(|f| frame_offsets(t.m, grp, &poses[f], &refs[f]))
+        .map(|f| frame_offsets(t.m, grp, &poses[f], &dynamics[f]))
         .collect();
     own + temporal(grp, &offs, start - lo, temporal_weights(t.opts), None)
 }
@@ -338,14 +354,14 @@ fn solve_window(
     t: &Terms<'_>,
     grp: &[Group],
     poses: &mut [Pose],
-    refs: &[Pose],
+    (refs, dynamics): (&[Pose], &[Pose]),
     targets: &[Vec<Target>],
     span: (usize, usize, usize),
 ) -> u32 {
     let (lo, start, hi) = span;
     let n = t.m.n;
     let nw = hi - start;
-    let mut cost = window_cost(t, grp, poses, refs, targets, span);
+    let mut cost = window_cost(t, grp, poses, (refs, dynamics), targets, span);
     let mut lambda = 1e-3;
     let mut used = 0;
     for _ in 0..t.opts.iterations {
@@ -353,7 +369,7 @@ fn solve_window(
         let (_, systems) =
             frame_systems(t, &poses[start..hi], &refs[start..hi], &targets[start..hi]);
         let offs: Vec<_> = (lo..hi)
-            .map(|f| frame_offsets(t.m, grp, &poses[f], &refs[f]))
+            .map(|f| frame_offsets(t.m, grp, &poses[f], &dynamics[f]))
             .collect();
         let mut band = Band::zeros(nw, n);
         let mut b = vec![0.0; nw * n];
@@ -393,7 +409,7 @@ fn solve_window(
                 .collect();
             let old: Vec<Pose> = poses[start..hi].to_vec();
             poses[start..hi].clone_from_slice(&trial);
-            let c = window_cost(t, grp, poses, refs, targets, span);
+            let c = window_cost(t, grp, poses, (refs, dynamics), targets, span);
             if c < cost {
                 let gain = (cost - c) / cost.max(1e-12);
                 cost = c;

@@ -116,6 +116,8 @@ impl Case {
             reference_roots: &self.root,
             init_rotations: &self.init,
             init_roots: &self.root,
+            dynamics_rotations: &self.rot,
+            dynamics_roots: &self.root,
         };
         solve_motion(
             &self.sk,
@@ -240,6 +242,8 @@ fn fixed_joints_keep_their_rotation_and_bad_input_is_refused() {
         reference_roots: &c.root,
         init_rotations: &c.rot,
         init_roots: &c.root,
+        dynamics_rotations: &c.rot,
+        dynamics_roots: &c.root,
     };
     let err = solve_motion(
         &c.sk,
@@ -305,11 +309,21 @@ fn gradient_matches_finite_differences() {
     let refs: Vec<Pose> = (0..6)
         .map(|_| m.pose(&[Quat::IDENTITY; 4], Vec3::ZERO))
         .collect();
+    // A dynamics motion other than the reference: the temporal terms follow it.
+    let dynamics: Vec<Pose> = (0..6)
+        .map(|f| {
+            let q = Quat::from_rotation_z(0.1 * f as f32);
+            m.pose(
+                &[q, Quat::IDENTITY, q, Quat::IDENTITY],
+                Vec3::new(0.0, 0.01 * f as f32, 0.0),
+            )
+        })
+        .collect();
     let targets: Vec<Vec<Target>> = (0..6).map(|f| vec![(3, dv(c.targets[f]), 100.0)]).collect();
     let span = (0, 1, 6);
     let (_, systems) = frame_systems(&t, &poses[1..], &refs[1..], &targets[1..]);
     let offs: Vec<_> = (0..6)
-        .map(|f| frame_offsets(&m, &grp, &poses[f], &refs[f]))
+        .map(|f| frame_offsets(&m, &grp, &poses[f], &dynamics[f]))
         .collect();
     let n = m.n;
     let mut band = Band::zeros(5, n);
@@ -325,7 +339,7 @@ fn gradient_matches_finite_differences() {
         temporal_weights(&opts),
         Some((&mut band, &mut b)),
     );
-    let base = window_cost(&t, &grp, &poses, &refs, &targets, span);
+    let base = window_cost(&t, &grp, &poses, (&refs, &dynamics), &targets, span);
     let h = 1e-6;
     for i in 0..5 * n {
         let mut dx = vec![0.0; n];
@@ -335,8 +349,8 @@ fn gradient_matches_finite_differences() {
         dx[i % n] = -h;
         let mut pm = poses.clone();
         pm[1 + i / n] = m.apply(&poses[1 + i / n], &dx);
-        let g = (window_cost(&t, &grp, &pp, &refs, &targets, span)
-            - window_cost(&t, &grp, &pm, &refs, &targets, span))
+        let g = (window_cost(&t, &grp, &pp, (&refs, &dynamics), &targets, span)
+            - window_cost(&t, &grp, &pm, (&refs, &dynamics), &targets, span))
             / (2.0 * h);
         let tol = 1e-3 * (1.0 + g.abs()) + 1e-6 * base;
         assert!(
@@ -345,4 +359,49 @@ fn gradient_matches_finite_differences() {
             -2.0 * b[i]
         );
     }
+}
+
+#[test]
+fn a_pop_in_the_reference_passes_only_when_the_dynamics_motion_has_it() {
+    // Frame 20's reference (posture) pose turns the elbow by 0.8 rad, no target holds the arm.
+    // With the reference as the dynamics motion the pop is kept (the source's own motion);
+    // with a still dynamics motion the output eases in and out of it instead.
+    let mut c = Case::new(40, 0.0, |_| Vec3::ZERO);
+    let popped = {
+        let mut r = c.rot.clone();
+        r[20 * 4 + 1] = Quat::from_rotation_z(0.8);
+        r
+    };
+    c.init = popped.clone();
+    let still = c.rot.clone();
+    let opts = MotionOptions::default();
+    let largest_step = |dynamics: &[Quat]| {
+        let pr = MotionProblem {
+            targets: &c.targets,
+            target_weights: &c.weights,
+            reference_rotations: &popped,
+            reference_roots: &c.root,
+            init_rotations: &popped,
+            init_roots: &c.root,
+            dynamics_rotations: dynamics,
+            dynamics_roots: &c.root,
+        };
+        let obstacles = Obstacles {
+            furniture: None,
+            floor: None,
+        };
+        let s = solve_motion(&c.sk, &c.spec, &pr, obstacles, &opts).unwrap();
+        (1..40)
+            .map(|f| {
+                let (p0, _) =
+                    c.sk.forward(&s.rotations[(f - 1) * 4..f * 4], s.roots[f - 1]);
+                let (p1, _) = c.sk.forward(&s.rotations[f * 4..(f + 1) * 4], s.roots[f]);
+                (p1[3] - p0[3]).length()
+            })
+            .fold(0.0f32, f32::max)
+    };
+    let kept = largest_step(&popped);
+    let eased = largest_step(&still);
+    assert!(kept > 0.15, "the reference's own pop is kept: {kept} m");
+    assert!(eased < 0.5 * kept, "eased {eased} m against {kept} m");
 }
