@@ -38,6 +38,9 @@ from manipret.synth.checks import (
 from manipret.synth.furniture import synthetic_workplace
 from manipret.synth.rules import INTERACTION_TYPES, MANIPULATING, Batch, Shrunk, rules
 
+#: Frames (sigma) over which :func:`_settle` smooths the per-frame poses' motion.
+SETTLE_SIGMA = 3.0
+
 __all__ = [
     "INTERACTION_TYPES",
     "MANIPULATING",
@@ -410,6 +413,7 @@ def synthesize_clip(
     a = ((t - t_key[lo]) / (t_key[lo + 1] - t_key[lo])).clip(0.0, 1.0)
     a = a * a * (3 - 2 * a)  # smoothstep between keyframes
     fb = _interp_batch(keys, lo, a)
+    _over_the_desk(fb, workplace, sk)
     rots: list[NDArray] = []
     roots: list[NDArray] = []
     warm: tuple[NDArray, NDArray] | None = None
@@ -427,6 +431,22 @@ def synthesize_clip(
     return motion, frame_kind.astype(str)
 
 
+def _over_the_desk(b: Batch, wp: Workplace, sk: Skeleton) -> None:
+    """Hand targets blended between keyframes (on the desk, then on the lap) follow a straight
+    line that passes under the desk's top near its front edge; over the surface (past its front
+    edge, within its width) they are raised to the hand's resting height instead, so the hand
+    comes back over the edge rather than through it. In place, on ``b.targets``."""
+    clear = 0.04 * sk.stature / 1.75
+    for name in ("LeftHand", "RightHand"):
+        if name not in b.targets:
+            continue
+        p = b.targets[name]
+        rel = p - wp.edge
+        over = (rel @ wp.depth_axis > -0.02) & (np.abs(rel @ wp.left) < 0.5 * wp.width)
+        lift = np.where(over, np.maximum(0.0, clear - rel @ wp.normal), 0.0)
+        b.targets[name] = p + lift[:, None] * wp.normal
+
+
 def _settle(
     sk: Skeleton, fb: Batch, motion: tuple[NDArray, NDArray], scene: Scene, fps: float
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
@@ -437,26 +457,33 @@ def _settle(
     centimetres into its own chair on most frames, and a source that is already inside its
     furniture teaches the retargeting nothing about where the body may go."""
     from manipret.ik.motion import MotionOptions, solve_motion
+    from manipret.retargeting.timing import _smooth_quats, _smooth_rows
 
     # The body volume above the rules' targets (3000 per metre of overlap against 1000 per
     # metre of a hard target), so a hand placed behind the head of a body leaning into the
-    # backrest gives way rather than the shoulders staying inside it; and temporal terms 100×
-    # the retargeting's, without which the collisions alone flip frames between sides of a
-    # surface (a writing→leaning-back clip: largest step 32 cm at the default weights, 9 cm
-    # here as before the settle; frames over 1 cm deep 53/60 before, 15/60 after).
-    opts = MotionOptions(collision_weight=3000.0, acceleration_weight=3000.0, velocity_weight=300.0)
-
+    # backrest gives way rather than the shoulders staying inside it. The temporal terms keep
+    # the motion of the per-frame poses smoothed over SETTLE_SIGMA frames: the keyframes'
+    # motion passes, the per-frame IK's branch flips (steps up to 0.7 m) do not.
+    opts = MotionOptions(collision_weight=3000.0)
+    idx = np.arange(fb.n)
+    smooth = (
+        _smooth_quats(motion[0], idx, SETTLE_SIGMA),
+        _smooth_rows(motion[1], idx, SETTLE_SIGMA),
+    )
     names = sorted(_hard(fb))
     # A target fading in or out (weight between 0 and 1) is kept one level lower; hard from
     # half weight on.
     targets = [{k: fb.targets[k][i] for k in names if fb.weights[k][i] > 0} for i in range(fb.n)]
     hard = [frozenset(k for k in t if fb.weights[k][i] >= 0.5) for i, t in enumerate(targets)]
     priorities = [{k: 0 if k in h else 1 for k in t} for t, h in zip(targets, hard, strict=True)]
-    # The temporal terms smooth the motion itself (its offset from one still pose), not its
-    # offset from the per-frame IK poses, whose branch flips would pass through.
-    still = (np.repeat(motion[0][:1], fb.n, axis=0), np.repeat(motion[1][:1], fb.n, axis=0))
-    return solve_motion(sk, targets, priorities, motion, motion, scene, fps, hard=hard,
-                        options=opts, dynamics=still)  # fmt: skip
+    rot, root = solve_motion(sk, targets, priorities, motion, motion, scene, fps, hard=hard,
+                             options=opts, dynamics=smooth)  # fmt: skip
+    # The hard targets weigh, they are not exact (a planted foot drifted by 1-2 cm): one batched
+    # IK from the settled frames and toward them meets them exactly, as in the retargeting.
+    w = {k: np.array([k in h for h in hard], dtype=np.float64) for k in names}
+    tg = {k: fb.targets[k] for k in names if w[k].any()}
+    res = solve_ik(sk, tg, weights={k: w[k] for k in tg}, reference=(rot, root), init=(rot, root))
+    return res.rotations, res.root_positions
 
 
 def _concat_batches(batches: Sequence[Batch]) -> Batch:
@@ -511,7 +538,19 @@ def _interp_batch(k: Batch, lo: NDArray, a: NDArray) -> Batch:
         lerp(k.spine),
         lerp(k.twist),
     )
-    out.targets = {n: lerp(v) for n, v in k.targets.items()}
+
+    def held(name: str) -> NDArray:
+        # A target unset (weight 0) at one end of the blend stays where the other end has it
+        # (a lerp toward an unset target's placeholder dragged the joint through the body).
+        x, w = k.targets[name], k.weights.get(name)
+        if w is None:
+            return lerp(x)
+        x0 = np.where((w[lo] > 0)[:, None], x[lo], x[lo + 1])
+        x1 = np.where((w[lo + 1] > 0)[:, None], x[lo + 1], x[lo])
+        aa = a[:, None]
+        return (1 - aa) * x0 + aa * x1
+
+    out.targets = {n: held(n) for n in k.targets}
     out.weights = {n: lerp(v) for n, v in k.weights.items()}
     out.orientations = {n: quat_slerp(v[lo], v[lo + 1], a) for n, v in k.orientations.items()}
     out.gaze = lerp(k.gaze) if k.gaze is not None else None
