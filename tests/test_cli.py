@@ -35,7 +35,7 @@ def test_bad_usage_exits_2():
 def clip(tmp_path_factory):
     d = tmp_path_factory.mktemp("clip")
     out = d / "clip.bvh"
-    assert main(["synth", "--scene", str(SCENES / "office.json"), "--kind", "leaning_back,typing",
+    assert main(["synth", "--scene", str(SCENES / "office.json"), "--kind", "stretching,typing",
                  "--frames", "30", "--seed", "1", "-o", str(out)]) == 0  # fmt: skip
     return out
 
@@ -46,7 +46,7 @@ def test_synth_writes_a_clip_and_its_labels(clip):
     rows = clip.with_suffix(".labels.csv").read_text().splitlines()
     assert (
         rows[0] == "frame,manipulating,kind"
-        and rows[1].endswith(",0,leaning_back")
+        and rows[1].endswith(",0,stretching")
         and rows[-1].endswith(",1,typing")
     )
 

@@ -3,6 +3,7 @@
 import manipret
 import numpy as np
 import pytest
+from manipret.scene.workplace import workplace_of
 from manipret.synth.poses import (
     INTERACTION_TYPES,
     participants,
@@ -154,8 +155,36 @@ def test_clip_is_smooth_and_labelled():
     pos = m.positions()
     speed = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max() * m.fps
     assert speed < 3.0  # m/s: no joint jumps between frames
-    # The pelvis stays on the seat for the whole clip.
-    assert np.ptp(m.root_positions, axis=0).max() < 1e-3
+    # The pelvis stays put on the seat within each segment (leaning back slides it forward:
+    # it moves between the segments' keyframes, not within them).
+    for part in (m.root_positions[:20], m.root_positions[40:]):
+        assert np.ptp(part, axis=0).max() < 1e-3
+
+
+def test_a_clip_is_settled_out_of_its_own_furniture():
+    """With furniture, the clip's frames are solved as one motion out of it: shallower and
+    fewer overlaps of the body's capsules (the metric's own samples) than the per-frame IK
+    alone, with the rules' hard targets (pelvis, feet) still met and no new jumps. The demo's
+    clip (measured: frames over 1 cm 40 % → 0 %, deepest 6.7 → 0.9 cm); the same kinds in 120
+    frames still keep a neck against the backrest top (55 % of frames, 7 cm: issue 10)."""
+    from manipret.report.volume import capsule_penetration
+
+    wp = workplace_of(manipret.bundled_scene("office"))
+    kinds = ["leaning_back", "typing", "writing", "phone_call"]
+    out = {}
+    for settle in (False, True):
+        m, _ = synthesize_clip(kinds, wp, frames=240, fps=30.0, seed=0, settle=settle)
+        pos = m.positions()
+        pen = capsule_penetration(m.skeleton, pos, wp.scene)
+        step = np.linalg.norm(np.diff(pos, axis=0), axis=-1).max()
+        out[settle] = (pen.depth, step, m)
+    (d0, s0, _), (d1, s1, m1) = out[False], out[True]
+    assert (d1 > 0.01).mean() < 0.5 * (d0 > 0.01).mean()
+    assert np.median(d1) < 0.5 * np.median(d0)
+    assert s1 <= s0 + 0.01
+    sk = m1.skeleton
+    feet = m1.positions()[:, [sk.index("LeftFoot"), sk.index("RightFoot")]]
+    assert np.ptp(feet, axis=0).max() < 0.005  # planted for the whole clip
 
 
 def test_unknown_type_is_an_error():

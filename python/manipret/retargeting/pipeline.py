@@ -190,7 +190,7 @@ def retarget(
         keep = [sk.index(n) for n in names]
         for f, (r_rot, _) in enumerate(frame_refs):
             r_rot[keep] = motion.rotations[f, keep]
-        hard = _hard_targets(frame_targets)
+        hard = _hard_targets(sk, frame_targets)
         out_rot, out_root = solve_motion(
             sk, frame_targets, frame_refs, easing, target, opt, motion.fps, progress, names, hard,
             (motion.rotations, motion.root_positions),
@@ -206,13 +206,17 @@ def retarget(
     return RetargetResult(result_motion, labels, scores, raw, contacts, report, corr, src_pos)
 
 
-def _hard_targets(frame_targets: list[FrameTargets]) -> list[frozenset[str]]:
+def _hard_targets(sk: Skeleton, frame_targets: list[FrameTargets]) -> list[frozenset[str]]:
     """Per frame, the joints whose targets the whole-motion solve holds hard, above the
     collisions: the top-priority contacts (the hands on the task plane of a manipulating
     frame, the supports of the other frames, the stance pins): the manipulation contact wins
     and supports hold (DESIGN.md §1); a target that the body volume cannot meet shows as
     penetration, never as a contact quietly let go."""
-    return [frozenset(k for k in t if p.get(k) == 0) for t, p in frame_targets]
+    pelvis = sk.roles.get("pelvis")
+    return [
+        frozenset(k for k in t if p.get(k) == 0 or (k == pelvis and p.get(k) == 1))
+        for t, p in frame_targets
+    ]
 
 
 def _classify(

@@ -433,17 +433,20 @@ def synthesize_clip(
 
 def _over_the_desk(b: Batch, wp: Workplace, sk: Skeleton) -> None:
     """Hand targets blended between keyframes (on the desk, then on the lap) follow a straight
-    line that passes under the desk's top near its front edge; over the surface (past its front
-    edge, within its width) they are raised to the hand's resting height instead, so the hand
-    comes back over the edge rather than through it. In place, on ``b.targets``."""
+    line that passes under the desk's top near its front edge; over the surface (from 2 cm
+    before its front edge, within its width, easing in over the 13 cm before that) they are
+    raised to the hand's resting height instead, so the hand comes back over the edge rather
+    than through it. In place, on ``b.targets``."""
     clear = 0.04 * sk.stature / 1.75
     for name in ("LeftHand", "RightHand"):
         if name not in b.targets:
             continue
         p = b.targets[name]
         rel = p - wp.edge
-        over = (rel @ wp.depth_axis > -0.02) & (np.abs(rel @ wp.left) < 0.5 * wp.width)
-        lift = np.where(over, np.maximum(0.0, clear - rel @ wp.normal), 0.0)
+        # Full lift from 2 cm before the edge on, none 15 cm before it: no step in the path.
+        ramp = np.clip((rel @ wp.depth_axis + 0.15) / 0.13, 0.0, 1.0)
+        ramp = ramp * (np.abs(rel @ wp.left) < 0.5 * wp.width)
+        lift = ramp * np.maximum(0.0, clear - rel @ wp.normal)
         b.targets[name] = p + lift[:, None] * wp.normal
 
 
