@@ -28,8 +28,10 @@ from manipret.synth.poses import synthesize_clip
 
 frames = int(sys.argv[1])
 src, tgt = manipret.bundled_scene("office"), manipret.bundled_scene("drafting")
+# Not settled (settle=False): the settle is a whole-motion solve of the input clip, whose own
+# peak would hide the retargeting's in ru_maxrss; the retargeting's memory is what is measured.
 motion, _ = synthesize_clip(["typing", "leaning_back"], workplace_of(src), frames=frames,
-                            fps=30.0, seed=7)
+                            fps=30.0, seed=7, settle=False)
 clf, gen = manipret.ManipulationClassifier.default(), manipret.ReferencePoseGenerator.default()
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 t = time.perf_counter()
