@@ -244,31 +244,15 @@ pub fn solve_motion(
         lever: levers(&m),
     };
     let grp = groups(&m, &terms.lever);
-    let pose_of = |rot: &[Quat], root: Vec3| m.pose(rot, root);
-    let refs: Vec<Pose> = (0..n_frames)
-        .map(|f| {
-            pose_of(
-                &problem.reference_rotations[f * j..(f + 1) * j],
-                problem.reference_roots[f],
-            )
-        })
-        .collect();
-    let mut poses: Vec<Pose> = (0..n_frames)
-        .map(|f| {
-            pose_of(
-                &problem.init_rotations[f * j..(f + 1) * j],
-                problem.init_roots[f],
-            )
-        })
-        .collect();
-    let dynamics: Vec<Pose> = (0..n_frames)
-        .map(|f| {
-            pose_of(
-                &problem.dynamics_rotations[f * j..(f + 1) * j],
-                problem.dynamics_roots[f],
-            )
-        })
-        .collect();
+    // One pose per frame from `F × J` rotations and `F` roots.
+    let poses_of = |rot: &[Quat], roots: &[Vec3]| -> Vec<Pose> {
+        (0..n_frames)
+            .map(|f| m.pose(&rot[f * j..(f + 1) * j], roots[f]))
+            .collect()
+    };
+    let refs = poses_of(problem.reference_rotations, problem.reference_roots);
+    let mut poses = poses_of(problem.init_rotations, problem.init_roots);
+    let dynamics = poses_of(problem.dynamics_rotations, problem.dynamics_roots);
     let t = spec.target_joints.len();
     let targets: Vec<Vec<Target>> = (0..n_frames)
         .map(|f| {
