@@ -22,9 +22,17 @@ from manipret import _core
 from manipret.body.capsules import FLOOR_AXIS_ONLY, body_capsules, bone_segments
 from manipret.body.skeleton import Skeleton
 from manipret.errors import InputError
+from manipret.ik.solve import IkOptions, solve_ik
 from manipret.scene.scene import Scene
 
-__all__ = ["MotionOptions", "MotionBatch", "solve_motion", "PRIORITY_WEIGHTS", "HARD_WEIGHT"]
+__all__ = [
+    "MotionOptions",
+    "MotionBatch",
+    "solve_motion",
+    "hold_hard_targets",
+    "PRIORITY_WEIGHTS",
+    "HARD_WEIGHT",
+]
 
 #: Residual weight of a target per priority level (0 first): a 3 mm miss of a top-priority
 #: target costs as much as a 1 mm capsule overlap (weight 300 per metre), or as 1 rad of
@@ -196,3 +204,31 @@ def solve_motion(
     )
     rot, root, _ = _core.solve_motion_batch(sk._core, batch)
     return rot, root
+
+
+def hold_hard_targets(
+    skeleton: Skeleton,
+    targets: Sequence[Mapping[str, NDArray]],
+    hard: Sequence[frozenset[str]] | None,
+    motion: tuple[NDArray, NDArray],
+    options: IkOptions | None = None,
+) -> tuple[NDArray, NDArray]:
+    """The whole-motion solve weighs its hard targets (:data:`HARD_WEIGHT`) but does not meet
+    them exactly: every frame of ``motion`` (rotations (F, J, 4), roots (F, 3)) is projected
+    onto ``targets[f][k]`` (m) for the joints ``k`` in ``hard[f]`` by one batched prioritised IK
+    solve from the solved pose and toward it (its posture term acts in the null space of the
+    targets), so planted feet and manipulating hands are exact and the rest moves as little
+    as it can. ``motion`` itself when no frame has a hard target."""
+    rot, root = motion
+    names = sorted(set().union(*hard)) if hard else []
+    if not names:
+        return rot, root
+    n = len(rot)
+    tg = {k: np.zeros((n, 3)) for k in names}
+    w = {k: np.zeros(n) for k in names}
+    for f, t in enumerate(targets):
+        for k in hard[f] if hard else ():
+            tg[k][f], w[k][f] = t[k], 1.0
+    res = solve_ik(skeleton, tg, weights=w, reference=(rot, root), init=(rot, root),
+                   options=options)  # fmt: skip
+    return res.rotations, res.root_positions

@@ -11,6 +11,7 @@ from numpy.typing import NDArray
 from manipret.body.points import body_points
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
+from manipret.ik.motion import hold_hard_targets
 from manipret.ik.motion import solve_motion as solve_whole_motion
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
@@ -87,39 +88,15 @@ def solve_motion(
             (out_rot, out_root), target, fps, options=opt.motion, fixed=keep, hard=hard,
             dynamics=dynamics,
         )  # fmt: skip
-        return _hold_exactly(sk, frame_targets, hard, (st_rot, st_root), opt, keep)
+        return hold_hard_targets(
+            sk, [t for t, _ in frame_targets], hard, (st_rot, st_root),
+            IkOptions(posture_weight=opt.posture_weight, fixed=keep),
+        )  # fmt: skip
     if opt.smoothing > 0 and n_frames > 1:
         out_rot, out_root = _refine(
             sk, out_rot, out_root, frame_targets, frame_soft, target, opt, opt.smoothing * fps, keep
         )
     return out_rot, out_root
-
-
-def _hold_exactly(
-    sk: Skeleton,
-    frame_targets: list[FrameTargets],
-    hard: list[frozenset[str]] | None,
-    motion: tuple[NDArray, NDArray],
-    opt: RetargetOptions,
-    keep: tuple[str, ...],
-) -> tuple[NDArray, NDArray]:
-    """The whole-motion solve weighs its hard targets (10× the top level) but does not meet
-    them exactly: every frame is projected onto them by one batched prioritised IK solve from
-    the solved pose and toward it (its posture term acts in the null space of the targets), so
-    planted feet and manipulating hands are exact and the rest moves as little as it can."""
-    rot, root = motion
-    names = sorted(set().union(*hard)) if hard else []
-    if not names:
-        return rot, root
-    n = len(rot)
-    tg = {k: np.zeros((n, 3)) for k in names}
-    w = {k: np.zeros(n) for k in names}
-    for f, (t, _) in enumerate(frame_targets):
-        for k in hard[f] if hard else ():
-            tg[k][f], w[k][f] = t[k], 1.0
-    res = solve_ik(sk, tg, weights=w, reference=(rot, root), init=(rot, root),
-                   options=IkOptions(posture_weight=opt.posture_weight, fixed=keep))  # fmt: skip
-    return res.rotations, res.root_positions
 
 
 def _solve_frame(

@@ -24,6 +24,7 @@ from manipret.body.motion import Motion
 from manipret.body.posture import elbow_hints
 from manipret.body.rotations import quat_from_axis_angle, quat_from_euler, quat_multiply
 from manipret.body.skeleton import Skeleton
+from manipret.constants import DEFAULT_HEIGHT
 from manipret.errors import InputError
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
@@ -437,7 +438,7 @@ def _over_the_desk(b: Batch, wp: Workplace, sk: Skeleton) -> None:
     before its front edge, within its width, easing in over the 13 cm before that) they are
     raised to the hand's resting height instead, so the hand comes back over the edge rather
     than through it. In place, on ``b.targets``."""
-    clear = 0.04 * sk.stature / 1.75
+    clear = 0.04 * sk.stature / DEFAULT_HEIGHT
     for name in ("LeftHand", "RightHand"):
         if name not in b.targets:
             continue
@@ -459,7 +460,7 @@ def _settle(
     that leans the back into a backrest or rests a forearm on an armrest puts the body a few
     centimetres into its own chair on most frames, and a source that is already inside its
     furniture teaches the retargeting nothing about where the body may go."""
-    from manipret.ik.motion import MotionOptions, solve_motion
+    from manipret.ik.motion import MotionOptions, hold_hard_targets, solve_motion
     from manipret.retargeting.timing import _smooth_quats, _smooth_rows
 
     # The body volume above the rules' targets (3000 per metre of overlap against 1000 per
@@ -481,12 +482,9 @@ def _settle(
     priorities = [{k: 0 if k in h else 1 for k in t} for t, h in zip(targets, hard, strict=True)]
     rot, root = solve_motion(sk, targets, priorities, motion, motion, scene, fps, hard=hard,
                              options=opts, dynamics=smooth)  # fmt: skip
-    # The hard targets weigh, they are not exact (a planted foot drifted by 1-2 cm): one batched
-    # IK from the settled frames and toward them meets them exactly, as in the retargeting.
-    w = {k: np.array([k in h for h in hard], dtype=np.float64) for k in names}
-    tg = {k: fb.targets[k] for k in names if w[k].any()}
-    res = solve_ik(sk, tg, weights={k: w[k] for k in tg}, reference=(rot, root), init=(rot, root))
-    return res.rotations, res.root_positions
+    # The hard targets weigh, they are not exact (a planted foot drifted by 1-2 cm): met
+    # exactly from the settled frames, as in the retargeting.
+    return hold_hard_targets(sk, targets, hard, (rot, root))
 
 
 def _concat_batches(batches: Sequence[Batch]) -> Batch:
