@@ -4,12 +4,13 @@ batch --chunk-frames``) is from the same clip retargeted as one task, and what t
 A synthetic clip (typing, leaning back, writing, a phone call; 200 frames at 30 fps, office →
 drafting stool) goes through ``manipret.batch.run`` serially (``workers=0``) once as one task
 and once in 3 chunks of 87 frames (``chunk_frames=90``, the default overlap of 1 s), with the
-default options and with the perch off (the perch is the one step of ``retarget`` computed
-from the whole clip at once). Printed per case: the largest joint difference per frame
-(median, 95th percentile, max), the largest per-frame step of any joint inside each overlap
-(chunked vs unchunked: the seam jump), the mean joint jerk (chunked / unchunked) and the
-report's jerk and joint-jump ratios. Nothing is asserted (tests/batch/test_chunks.py holds
-the bounds); it prints figures.
+default options (the whole-motion solve) and with the per-frame solver. Printed per case: the
+largest joint difference per frame (median, 95th percentile, max), the largest per-frame step
+of any joint inside each overlap (chunked vs unchunked: the seam jump), the mean joint jerk
+(chunked / unchunked) and the report's jerk and joint-jump ratios; for the whole-motion solve
+also how far the unchunked result itself moves when only its solve's windows change (40
+frames instead of 48): the yardstick of a chunk, whose windows start elsewhere. Nothing is
+asserted (tests/batch/test_chunks.py holds the bounds); it prints figures.
 
     python -m pytest benches/bench_batch_chunks.py -s -p no:logging
     python -m pytest benches/bench_batch_chunks.py --benchmark-disable  # CI: 120 frames, 2 chunks,
@@ -36,6 +37,23 @@ def _jerk(p: np.ndarray, fps: float) -> float:
     return float(np.linalg.norm(np.diff(p, n=3, axis=0) * fps**3, axis=-1).mean())
 
 
+def _window_yardstick(job: batch.ClipJob, tmp_path, a: np.ndarray) -> str:
+    """How far the unchunked result moves when its solve's windows are 40 frames, not 48."""
+    from manipret.ik.motion import MotionOptions
+
+    opt = manipret.RetargetOptions(motion=MotionOptions(window=40))
+    d = tmp_path / "whole-window40"
+    res = batch.run([job], d, workers=0, progress=False, options=opt, chunk_frames=None)
+    assert not res.failed, res.records
+    w = manipret.load_bvh(d / "long.bvh").positions().astype(np.float64)
+    diff = np.linalg.norm(a - w, axis=-1).max(axis=1)
+    return (
+        "unchunked with 40-frame windows against 48 (the solve's own spread): median "
+        f"{100 * np.median(diff):.2f} cm, 95 % {100 * np.percentile(diff, 95):.1f} cm, "
+        f"max {100 * diff.max():.1f} cm"
+    )
+
+
 def test_chunked_against_unchunked(request, tmp_path, capsys):
     smoke = request.config.getoption("benchmark_disable", False)
     frames = 120 if smoke else FRAMES
@@ -48,7 +66,7 @@ def test_chunked_against_unchunked(request, tmp_path, capsys):
     manipret.save_bvh(motion, tmp_path / "long.bvh")
     job = batch.ClipJob("long", tmp_path / "long.bvh", OFFICE, DRAFTING)
     lines = []
-    cases = [("default options", None), ("perch=0", manipret.RetargetOptions(perch=0))]
+    cases = [("default options", None), ("per-frame", manipret.RetargetOptions(solver="per-frame"))]
     for label, opt in cases[:1] if smoke else cases:
         out = {}
         for how, chunk in (("whole", None), ("chunked", CHUNK)):
@@ -81,6 +99,8 @@ def test_chunked_against_unchunked(request, tmp_path, capsys):
             f"joint_jump_ratio {rep['chunked']['joint_jump_ratio']:.2f} vs {rep['whole']['joint_jump_ratio']:.2f}",
             f"  time: whole {ra.seconds:.1f} s, chunked {rb.seconds:.1f} s (serial, one process)",
         ]
+        if opt is None:
+            lines.append("  " + _window_yardstick(job, tmp_path, a))
     with capsys.disabled():
         print(f"\nchunked vs unchunked, {frames}-frame synthetic clip, office → drafting")
         print("\n".join(lines))

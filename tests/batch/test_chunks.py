@@ -4,14 +4,12 @@ itself was stopped.
 
 The long clip is synthetic (typing, leaning back, writing, a phone call; 200 frames at 30 fps,
 office → drafting stool), cut into 3 chunks of 87 frames (``chunk_frames=90``, the default
-overlap of one second = 30 frames). Its reference is the same clip retargeted as one task.
-The options turn the perch off (``perch=0``): the perch (a pelvis slide toward the front of a
-seat much higher than the source's) is the one step of ``retarget`` computed from the whole
-clip at once (a single shift from all seated frames), so each chunk would compute its own
-and differ from the unchunked result everywhere by the difference of the shifts, not only at
-the seams (the report of the batch work gives those figures). They also use the per-frame
-solver: with the whole-motion solve (the default) a chunk is still 12.7 cm (median frame) from
-the unchunked result, chunking is not seamless yet (README, *Batches*).
+overlap of one second = 30 frames), with the default options. Its reference is the same clip
+retargeted as one task. A chunk is retarget's ``frames=(start, end)`` of the whole clip: its
+targets and references are the whole clip's (tests/retargeting/test_frames.py), so with the
+per-frame solver the chunked output is the unchunked one; the whole-motion solve sees only
+its chunk and its windows start elsewhere, so there the chunked output is held to the
+unchunked run's quality and seams, not to its poses (README, *Batches*).
 """
 
 from __future__ import annotations
@@ -40,7 +38,8 @@ OFFICE = data_path("scenes", "office.json")
 DRAFTING = data_path("scenes", "drafting.json")
 FRAMES, CHUNK = 200, 90
 RANGES = [[0, 87], [56, 143], [113, 200]]
-OPTIONS = manipret.RetargetOptions(perch=0.0, solver="per-frame")
+OPTIONS = manipret.RetargetOptions()
+PER_FRAME = manipret.RetargetOptions(solver="per-frame")
 
 
 def quat_angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -144,10 +143,7 @@ def test_bvh_frames_reads_the_header_and_the_store_round_trips(tmp_path):
 # ----------------------------------------------------------------------------- whole path
 
 
-@pytest.fixture(scope="module")
-def long_clip(tmp_path_factory) -> dict:
-    """The long clip, its unchunked and its chunked serial batch outputs."""
-    d = tmp_path_factory.mktemp("chunks")
+def _whole_and_chunked(d: Path, options) -> dict:
     motion, _ = synthesize_clip(
         ["typing", "leaning_back", "writing", "phone_call"],
         workplace_of(manipret.bundled_scene("office")),
@@ -157,7 +153,7 @@ def long_clip(tmp_path_factory) -> dict:
     (d / "lib").mkdir()
     manipret.save_bvh(motion, d / "lib" / "long.bvh")
     job = batch.ClipJob("long", d / "lib" / "long.bvh", OFFICE, DRAFTING)
-    common = dict(workers=0, progress=False, options=OPTIONS)
+    common = dict(workers=0, progress=False, options=options)
     whole = batch.run([job], d / "whole", chunk_frames=None, **common)
     chunked = batch.run([job], d / "chunked", chunk_frames=CHUNK, **common)
     assert not whole.failed and not chunked.failed, (whole.records, chunked.records)
@@ -165,18 +161,43 @@ def long_clip(tmp_path_factory) -> dict:
             "bvh": (d / "chunked" / "long.bvh").read_bytes()}  # fmt: skip
 
 
+@pytest.fixture(scope="module")
+def long_clip(tmp_path_factory) -> dict:
+    """The long clip, its unchunked and its chunked serial batch outputs (default options)."""
+    return _whole_and_chunked(tmp_path_factory.mktemp("chunks"), OPTIONS)
+
+
 def _positions(path: Path) -> np.ndarray:
     return manipret.load_bvh(path).positions().astype(np.float64)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known failure (issue 14): stance pins restart in every chunk; on the settled "
-    "synthetic clip a chunk starting at frame 56 plants the left foot 8 cm from where the "
-    "unchunked run planted it (median frame 8.2 cm off the unchunked run, one seam steps "
-    "5.4 cm against 1.1 cm unchunked); the chunk should inherit the previous chunk's pins",
-)
-def test_long_clip_through_chunks_is_the_unchunked_result_within_tolerance(long_clip):
+def _steps(p: np.ndarray) -> np.ndarray:
+    """(F - 1,) largest joint step between consecutive frames, m."""
+    return np.linalg.norm(np.diff(p, axis=0), axis=-1).max(axis=1)
+
+
+def _jerk(p: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(p, n=3, axis=0) * 30.0**3, axis=-1).mean())
+
+
+def test_long_clip_through_chunks_with_the_per_frame_solver_is_the_unchunked_result(
+    tmp_path,
+):
+    """Per-frame solves see only their frame's targets and references, which a chunk gets
+    exactly: the chunked output is the unchunked one, but for frames whose push-out batch
+    differs (the refinement solves the frames of equal targets together, and a push round
+    frees the same limbs for the whole batch): measured median and 95th percentile frame 0
+    and 0.3 µm, 8 of 200 frames more than 1 mm off, the worst 12.8 cm (before chunks were
+    planned as parts of the whole: median 8.6 mm, 95 % 9.8 cm, the worst 21 cm)."""
+    got = _whole_and_chunked(tmp_path, PER_FRAME)
+    a = _positions(got["whole"].out / "long.bvh")
+    b = _positions(got["chunked"].out / "long.bvh")
+    diff = np.linalg.norm(a - b, axis=-1).max(axis=1)
+    assert np.median(diff) < 1e-4 and np.percentile(diff, 95) < 1e-3
+    assert (diff > 1e-3).sum() <= 0.05 * FRAMES and diff.max() < 0.2
+
+
+def test_long_clip_through_chunks_keeps_the_quality_and_seams_of_the_unchunked_run(long_clip):
     whole, chunked = long_clip["whole"], long_clip["chunked"]
     rec = chunked.records["long"]
     assert rec["chunks"] == RANGES and rec["frames"] == FRAMES and rec["chunks_resumed"] == 0
@@ -185,32 +206,25 @@ def test_long_clip_through_chunks_is_the_unchunked_result_within_tolerance(long_
     assert not (chunked.out / ch.CHUNKS_DIR).exists()  # dropped once the clip is recorded
     a, b = _positions(whole.out / "long.bvh"), _positions(chunked.out / "long.bvh")
     assert a.shape == b.shape == (FRAMES, a.shape[1], 3)
-    diff = np.linalg.norm(a - b, axis=-1).max(axis=1)  # (F,) largest joint difference, m
-    # Tolerance (stated from what this solve gives; it bounds, it does not grade): the median
-    # frame within 1.5 cm of the unchunked result, 95 % within 15 cm, every frame within 30 cm
-    # (measured: 8.6 mm, 9.8 cm, 21 cm; frames 0-70 within 0.1 mm). The per-frame solve looks
-    # at more than the overlap's second of context: a chunk that starts inside a writing
-    # segment (frame 113) is 11 cm off the unchunked run for its first second, then 2-8 cm,
-    # then exact on its last frames; with the unchunked run's own per-frame jumps (up to 33 cm
-    # between two frames) landing elsewhere, differences of a few cm follow.
-    assert np.median(diff) < 0.015 and np.percentile(diff, 95) < 0.15 and diff.max() < 0.3
     # Seams: in every overlap the largest per-frame step of any joint is within 1 cm of the
-    # unchunked run's over the same frames (measured: 2.05 vs 2.05 cm, 4.3 vs 7.2 cm).
-    step_a = np.linalg.norm(np.diff(a, axis=0), axis=-1).max(axis=1)
-    step_b = np.linalg.norm(np.diff(b, axis=0), axis=-1).max(axis=1)
+    # unchunked run's over the same frames (measured: 1.0 vs 0.6 cm, 2.1 vs 1.9 cm).
+    step_a, step_b = _steps(a), _steps(b)
     for (s, _), (_, e) in zip(RANGES[1:], RANGES[:-1], strict=True):
         assert step_b[s - 1 : e].max() <= step_a[s - 1 : e].max() + 0.01, (s, e)
-
-    # Jerk: mean jerk of the joints within 25 % of the unchunked run's (measured: +11 %).
-    def jerk(p: np.ndarray) -> float:
-        return float(np.linalg.norm(np.diff(p, n=3, axis=0) * 30.0**3, axis=-1).mean())
-
-    assert jerk(b) <= 1.25 * jerk(a)
+    # Jerk within 25 % of the unchunked run's (measured: 0.91 of it).
+    assert _jerk(b) <= 1.25 * _jerk(a)
     ra = json.loads((whole.out / "long.report.json").read_text())
     rb = json.loads((chunked.out / "long.report.json").read_text())
     assert rb["summary"]["n_frames"] == FRAMES and len(rb["labels"]["per_frame"]) == FRAMES
-    assert rb["labels"]["per_frame"] == ra["labels"]["per_frame"]  # the classifier is local
+    assert rb["labels"]["per_frame"] == ra["labels"]["per_frame"]
     assert rec["goals"] == json.loads(json.dumps(rb["goals"]))
+    # Quality: every goal the unchunked run meets, the chunked one meets; penetration as deep
+    # and on as many frames within 1 cm and 10 % of the frames.
+    met = {k for k, g in ra["goals"].items() if g["passed"]}
+    assert met <= {k for k, g in rb["goals"].items() if g["passed"]}, (ra["goals"], rb["goals"])
+    sa, sb = ra["summary"], rb["summary"]
+    assert sb["penetration_max_depth"] <= sa["penetration_max_depth"] + 0.01
+    assert sb["crossing_frames"] <= sa["crossing_frames"] + 0.1 * FRAMES
 
 
 def test_a_clip_within_the_chunk_length_is_one_task_as_before(long_clip, tmp_path):

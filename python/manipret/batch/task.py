@@ -257,9 +257,11 @@ def _chunk(
             f"{spec['bvh']}: {len(motion)} frames, but its header says {spec['frames']}"
         )
     start, end = rng
+    # The part of the whole clip: feet planted before the chunk, the perch and the context of
+    # its first and last frames come from the whole clip (retarget's ``frames``).
     res = retarget(
-        motion[start:end], src, tgt, classifier=clf, generator=gen, correspondence=corr,
-        options=opt,
+        motion, src, tgt, classifier=clf, generator=gen, correspondence=corr, options=opt,
+        frames=(start, end),
     )  # fmt: skip
     contacts = [dataclasses.asdict(c) for c in res.contacts]
     return {

@@ -5,12 +5,14 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from manipret.body.motion import Motion
 from manipret.checks import positive_number
 from manipret.errors import InputError
 from manipret.scene.scene import Scene
 
-__all__ = ["OPTION_RANGES", "check_options", "check_retarget_args"]
+__all__ = ["OPTION_RANGES", "check_options", "check_retarget_args", "check_frames"]
 
 #: ``field: (low, high, integer)``, inclusive, of every numeric RetargetOptions field.
 OPTION_RANGES: dict[str, tuple[float, float, bool]] = {
@@ -61,3 +63,21 @@ def check_retarget_args(
         raise InputError(
             f"retarget: options: expected RetargetOptions, got {type(options).__name__}"
         )
+
+
+def check_frames(frames: object, n_frames: int) -> tuple[int, int]:
+    """``(start, end)`` of retarget()'s ``frames`` argument (``None``: every frame), checked:
+    integers with ``0 <= start < end <= n_frames``."""
+    if frames is None:
+        return 0, n_frames
+    pair: tuple[Any, ...] = tuple(frames) if isinstance(frames, (tuple, list)) else ()
+    ints = all(isinstance(v, (int, np.integer)) and not isinstance(v, bool) for v in pair)
+    if len(pair) != 2 or not ints:
+        raise InputError(f"retarget: frames: expected (start, end) integers, got {frames!r}")
+    start, end = int(pair[0]), int(pair[1])
+    if not 0 <= start < end <= n_frames:
+        raise InputError(
+            f"retarget: frames: ({start}, {end}) is not a range of the motion's {n_frames} "
+            "frames (0 <= start < end <= F)"
+        )
+    return int(start), int(end)

@@ -4,6 +4,7 @@ contact table of the result."""
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -102,6 +103,16 @@ class SourceContacts:
         if role in ("chest", "spine") and part in self.backrests:
             return "support"
         return "auxiliary"
+
+    def at(self, frames: NDArray | slice) -> SourceContacts:
+        """The contacts of ``frames`` (an index array or a slice of the frames) only."""
+        return dataclasses.replace(
+            self,
+            distance=self.distance[frames],
+            part=self.part[frames],
+            near=self.near[frames],
+            snapped=self.snapped[frames],
+        )
 
     def index(self, role: str) -> int:
         """Column of ``role`` (-1 when the skeleton has no such contact joint)."""

@@ -16,7 +16,17 @@ from manipret.retargeting.options import TOE_CLEARANCE, RetargetOptions
 from manipret.retargeting.timing import _smooth_rows
 from manipret.scene.scene import Scene
 
-__all__ = ["pin_heights", "StancePins", "perch"]
+__all__ = [
+    "pin_heights",
+    "StancePins",
+    "perch_slide",
+    "apply_perch",
+    "PERCH_PROBES",
+]
+
+#: Frames of the whole clip, on an even grid, from which the perch's slide is found: a
+#: part of a long clip (a chunk) finds the same slide as the whole clip.
+PERCH_PROBES = 64
 
 
 def pin_heights(sk: Skeleton, src_pos: NDArray, source_floor: float | None) -> NDArray:
@@ -36,7 +46,9 @@ class StancePins:
 
     stance : (F, 2) bool stance of the left and right foot (source); moved : (F, J, 3)
     transferred joints; pin_h : (F, J) landing heights; floor : target floor height; margin :
-    how far out of the furniture a landing foot is moved.
+    how far out of the furniture a landing foot is moved. A foot already planted on frame 0
+    (a part of a longer clip whose stance began before it) is pinned where it landed, set
+    with :meth:`landed_before`.
     """
 
     def __init__(self, sk: Skeleton, stance: NDArray, moved: NDArray, pin_h: NDArray,
@@ -56,70 +68,94 @@ class StancePins:
 
     def add(self, f: int, targets: dict[str, NDArray], prio: dict[str, int]) -> None:
         """Add frame ``f``'s pins (ankle and toe of each stance foot, priority 0)."""
-        sk = self.sk
         for k, r in enumerate(self.roles):
             planted = bool(self.stance[f, k]) if self.stance.ndim == 2 else False
-            toe = r.replace("foot", "toe")
-            pinned = [r] + ([toe] if toe in sk.roles else [])
-            if planted:
-                if self.pin[r] is None:
-                    # Ankle and toe land at their source heights above the target floor.
-                    pin = self.moved[f, [sk.role(j) for j in pinned]].astype(np.float64).copy()
-                    pin[:, 1] = self.floor + self.pin_h[f, [sk.role(j) for j in pinned]]
-                    if len(pinned) == 2:
-                        pin[1] = _foot_length_pin(pin[0], pin[1], self.foot_len[toe])
-                        pin = _clear_foot_pin(pin, self.scene, self.margin, self.foot_radius)
-                    self.pin[r] = pin
-                pin_now = self.pin[r]
-                assert pin_now is not None
-                for j, p in zip(pinned, pin_now, strict=True):
-                    targets[j] = p
-                    prio[j] = 0
-
-            else:
+            if not planted:
                 self.pin[r] = None
+                continue
+            if self.pin[r] is None:
+                self.pin[r] = self._landing(r, self.moved[f], self.pin_h[f])
+            pin_now = self.pin[r]
+            assert pin_now is not None
+            for j, p in zip(self._joints(r), pin_now, strict=True):
+                targets[j] = p
+                prio[j] = 0
+
+    def _joints(self, r: str) -> list[str]:
+        toe = r.replace("foot", "toe")
+        return [r] + ([toe] if toe in self.sk.roles else [])
+
+    def _landing(self, r: str, moved: NDArray, pin_h: NDArray) -> NDArray:
+        """Where foot ``r`` lands on a frame with transferred joints ``moved (J, 3)`` and
+        landing heights ``pin_h (J,)``: ankle (and toe) pins ``(1 or 2, 3)`` float64 m at
+        their source heights above the target floor, the toe a foot's length from the ankle,
+        the foot clear of the furniture."""
+        pinned = self._joints(r)
+        idx = [self.sk.role(j) for j in pinned]
+        pin = np.asarray(moved, dtype=np.float64)[idx].copy()
+        pin[:, 1] = self.floor + np.asarray(pin_h, dtype=np.float64)[idx]
+        if len(pinned) == 2:
+            pin[1] = _foot_length_pin(pin[0], pin[1], self.foot_len[pinned[1]])
+            pin = _clear_foot_pin(pin, self.scene, self.margin, self.foot_radius)
+        return pin
+
+    def landed_before(self, r: str, moved: NDArray, pin_h: NDArray) -> None:
+        """Foot ``r`` is planted on frame 0 and landed on an earlier frame of the whole clip,
+        whose transferred joints ``moved (J, 3)`` and landing heights ``pin_h (J,)`` are given:
+        it stays pinned there until it lifts."""
+        self.pin[r] = self._landing(r, moved, pin_h)
 
 
-def perch(
+def perch_slide(
     sk: Skeleton,
-    sc: SourceContacts,
+    probe: SourceContacts,
     ref_rot: NDArray,
-    ref_root: NDArray,
     moved: NDArray,
     pin_h: NDArray,
     forward: NDArray,
     floor: float,
     target: Scene,
     opt: RetargetOptions,
-    fps: float,
-) -> None:
-    """A seat much higher than the source's: slide the seated pelvis (its contact target in
-    ``sc.snapped`` and ``ref_root (F, 3)``, in place) toward the seat's front edge until the
-    thighs can reach the feet on the floor without passing through the seat. The pelvis keeps
-    its distance to the seat (the support contact's measure), the feet stay where the
-    descriptors put them."""
-    kp = sc.index("pelvis")
+) -> NDArray:
+    """A seat much higher than the source's: the slide ``(3,)`` float64 m of the seated pelvis
+    toward the seat's front edge that lets the thighs reach the feet on the floor without
+    passing through the seat (zero when none is needed). Found on probe frames of the whole
+    clip (:data:`PERCH_PROBES` of them, evenly spaced): ``probe`` their source contacts,
+    ``ref_rot (n, J, 4)`` their turned source rotations, ``moved (n, J, 3)`` transferred
+    joints, ``pin_h (n, J)`` landing heights. The pelvis keeps its distance to the seat (the
+    support contact's measure), the feet stay where the descriptors put them."""
+    kp = probe.index("pelvis")
     if kp < 0 or opt.perch <= 0:
-        return
-    n_frames = ref_root.shape[0]
-    seated = sc.near[:, kp] & np.isin(sc.part[:, kp], list(sc.seats))
-    tgt_seat = sc.part_map.get(int(sc.part[seated, kp][0])) if seated.any() else None
+        return np.zeros(3)
+    seated = probe.near[:, kp] & np.isin(probe.part[:, kp], list(probe.seats))
+    tgt_seat = probe.part_map.get(int(probe.part[seated, kp][0])) if seated.any() else None
     if tgt_seat is None:
-        return
+        return np.zeros(3)
     fwd = np.asarray(forward, dtype=np.float64) * np.array([1.0, 0.0, 1.0])
     fwd /= np.linalg.norm(fwd)
     s = _perch_shift(
-        sk, ref_rot[seated], sc.snapped[seated, kp], moved[seated], pin_h[seated],
+        sk, ref_rot[seated], probe.snapped[seated, kp], moved[seated], pin_h[seated],
         floor, target, tgt_seat, fwd, opt.perch,
     )  # fmt: skip
-    if s > 0:
-        # Ramp in and out of seated runs so the pelvis never jumps.
-        sig = max(1.0, 0.5 * opt.transition * fps)
-        ramp = _smooth_rows(seated.astype(np.float64), np.arange(n_frames), sig)
-        shift = s * np.minimum(1.0, 2.0 * ramp[:, 0])
-        shift[seated] = s
-        sc.snapped[:, kp] += shift[:, None] * fwd
-        ref_root += shift[:, None] * fwd
+    return s * fwd
+
+
+def apply_perch(
+    slide: NDArray, sc: SourceContacts, ref_root: NDArray, opt: RetargetOptions, fps: float
+) -> None:
+    """Slide the seated pelvis by ``slide (3,)`` m (:func:`perch_slide`): its contact target in
+    ``sc.snapped`` and the reference roots ``ref_root (F, 3)``, in place, ramped in and out of
+    seated runs so that the pelvis never jumps."""
+    kp = sc.index("pelvis")
+    if kp < 0 or not np.any(slide):
+        return
+    seated = sc.near[:, kp] & np.isin(sc.part[:, kp], list(sc.seats))
+    sig = max(1.0, 0.5 * opt.transition * fps)
+    ramp = _smooth_rows(seated.astype(np.float64), np.arange(len(ref_root)), sig)
+    w = np.minimum(1.0, 2.0 * ramp[:, 0])
+    w[seated] = 1.0
+    sc.snapped[:, kp] += w[:, None] * slide
+    ref_root += w[:, None] * slide
 
 
 def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
@@ -205,21 +241,18 @@ def _perch_shift(
     lengths = sk.bone_lengths()
     t = np.array([0.25, 0.5, 0.75])[:, None]
     base = distance_to_part(scene, seat, pelvis)
-    # Use a subset of frames: the legs of a seated clip change slowly.
-    step = max(1, len(pelvis) // 40)
-    sel = np.arange(0, len(pelvis), step)
     best, best_depth = 0.0, np.inf
     for s in np.arange(0.0, longest + 1e-9, 0.01):
         off = s * fwd
         if s > 0:
-            lift = distance_to_part(scene, seat, pelvis[sel] + off) - base[sel]
+            lift = distance_to_part(scene, seat, pelvis + off) - base
             if np.max(np.abs(lift)) > 0.005:
                 break
         pts = []
         for tj, sj, fj in legs:
-            hip = pos[sel, tj].astype(np.float64) + off
-            ankle = moved[sel, fj].astype(np.float64).copy()
-            ankle[:, 1] = floor + pin_h[sel, fj]
+            hip = pos[:, tj].astype(np.float64) + off
+            ankle = moved[:, fj].astype(np.float64).copy()
+            ankle[:, 1] = floor + pin_h[:, fj]
             knee = _two_bone_knee(hip, ankle, float(lengths[sj]), float(lengths[fj]), fwd)
             for a, b in ((hip, knee), (knee, ankle)):
                 pts.append(a[:, None] + (b - a)[:, None] * t[None])

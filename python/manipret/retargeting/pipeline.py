@@ -57,7 +57,7 @@ from manipret.errors import InputError
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
 from manipret.report.contacts import ContactRecord
 from manipret.report.metrics import QualityReport
-from manipret.retargeting.checks import check_retarget_args
+from manipret.retargeting.checks import check_frames, check_retarget_args
 from manipret.retargeting.contacts import (
     Contact,
     SourceContacts,
@@ -65,7 +65,13 @@ from manipret.retargeting.contacts import (
     contact_targets,
     source_contacts,
 )
-from manipret.retargeting.feet import StancePins, perch, pin_heights
+from manipret.retargeting.feet import (
+    PERCH_PROBES,
+    StancePins,
+    apply_perch,
+    perch_slide,
+    pin_heights,
+)
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
 from manipret.retargeting.solve import FrameTargets, kept_joints, solve_motion
 from manipret.retargeting.timing import (
@@ -73,6 +79,7 @@ from manipret.retargeting.timing import (
     _smooth_quats,
     _smooth_rows,
     blend_weight,
+    context_frames,
     label_changes,
     smooth_labels,
 )
@@ -131,6 +138,7 @@ def retarget(
     correspondence: Correspondence | None = None,
     options: RetargetOptions | None = None,
     progress: Callable[[int, int], None] | None = None,
+    frames: tuple[int, int] | None = None,
 ) -> RetargetResult:
     """Retarget ``motion`` (interacting with ``source``) to the ``target`` scene.
 
@@ -138,72 +146,178 @@ def retarget(
     models that ship with the package; ``correspondence`` defaults to the automatic one.
     ``progress(done, total)`` is called after each frame. The steps are those of the module's
     docstring.
+
+    ``frames=(start, end)`` retargets only those frames of ``motion`` (the result has
+    ``end - start``), as a part of the whole: what the method decides from longer stretches of
+    the clip comes from the whole clip — where a planted foot landed, the perch's slide, the
+    joints the input never rotates — and the steps that look at neighbouring frames (label
+    smoothing, transitions, easing, reference smoothing) see
+    :func:`~manipret.retargeting.timing.context_frames` of context on both sides. So the
+    parts of a long clip (``manipret batch``'s chunks) get the targets and references the
+    whole clip gets; only the solve itself sees the part alone.
     """
     check_retarget_args(motion, source, target, options, RetargetOptions)
+    start, end = check_frames(frames, len(motion))
     opt = options or RetargetOptions()
     clf = classifier or ManipulationClassifier.default()
     gen = generator or ReferencePoseGenerator.default()
     sk = motion.skeleton
+    reach = context_frames(opt, motion.fps)
+    lo, hi = max(0, start - reach), min(len(motion), end + reach)
+    plan = _plan(motion, (lo, hi), source, target, clf, gen, correspondence, opt)
+    plan = plan.at(slice(start - lo, end - lo))
+    part = motion if (start, end) == (0, len(motion)) else motion[start:end]
+    # 6.–8. Solve every frame in order, then the whole motion. A motion that never touches
+    # the source furniture nor manipulates (a walk past a desk) keeps its heading, root path
+    # and feet: it is the input, on the target's floor.
+    if _interacts(plan.sc, plan.labels):
+        names = kept_joints(sk, motion.rotations) if opt.keep_unassigned else ()
+        keep = [sk.index(n) for n in names]
+        for f, (r_rot, _) in enumerate(plan.frame_refs):
+            r_rot[keep] = part.rotations[f, keep]
+        hard = _hard_targets(sk, plan.frame_targets)
+        out_rot, out_root = solve_motion(
+            sk, plan.frame_targets, plan.frame_refs, plan.easing, target, opt, motion.fps,
+            progress, names, hard, (part.rotations, part.root_positions),
+        )  # fmt: skip
+        out_rot[:, keep] = part.rotations[:, keep]
+    else:
+        out_rot, out_root = part.rotations.copy(), part.root_positions.copy()
+        out_root[:, 1] += (target.floor or 0.0) - (source.floor or 0.0)
+        if progress is not None:
+            progress(len(part), len(part))
+    result_motion = Motion(sk, out_rot, out_root, motion.fps)
+    contacts, report = _report(
+        result_motion, part, plan.sc, plan.statuses, source, target, plan.labels
+    )
+    return RetargetResult(result_motion, plan.labels, plan.scores, plan.raw, contacts, report,
+                          plan.corr, plan.src_pos)  # fmt: skip
+
+
+@dataclass
+class _Plan:
+    """What the solve needs, per frame of the frames planned: labels ``(F,)``, classifier
+    scores and raw labels, the correspondence, source joint positions ``(F, J, 3)``, the
+    source contacts, the targets (keyed by joint name), posture references, contact
+    statuses and easings of every frame."""
+
+    labels: NDArray[np.bool_]
+    scores: NDArray[np.float32]
+    raw: NDArray[np.bool_]
+    corr: Correspondence
+    src_pos: NDArray[np.float32]
+    sc: SourceContacts
+    frame_targets: list[FrameTargets]
+    frame_refs: list[tuple[NDArray, NDArray]]
+    statuses: list[list[tuple[int, ContactStatus]]]
+    easing: list[dict]
+
+    def at(self, frames: slice) -> _Plan:
+        """The plan of ``frames`` (a slice of the planned frames) only."""
+        return _Plan(
+            self.labels[frames], self.scores[frames], self.raw[frames], self.corr,
+            self.src_pos[frames], self.sc.at(frames), self.frame_targets[frames],
+            self.frame_refs[frames], self.statuses[frames], self.easing[frames],
+        )  # fmt: skip
+
+
+def _plan(
+    whole: Motion,
+    span: tuple[int, int],
+    source: Scene,
+    target: Scene,
+    clf: ManipulationClassifier,
+    gen: ReferencePoseGenerator,
+    correspondence: Correspondence | None,
+    opt: RetargetOptions,
+) -> _Plan:
+    """Steps 1–5 on the frames ``span = (lo, hi)`` of ``whole``: labels, descriptors, source
+    contacts, references and every frame's targets (a function of the inputs alone)."""
+    lo, hi = span
+    motion = whole if span == (0, len(whole)) else whole[lo:hi]
+    sk, fps = motion.skeleton, motion.fps
     src_pos, src_glob = sk.forward(motion.rotations, motion.root_positions, with_globals=True)
     # 1. Classify and smooth (a source without a task part has nothing to manipulate: only
     # the support / no-interaction branch applies).
     has_task = bool(source.parts_with_role("task"))
     if has_task:
-        scores, raw, labels = _classify(sk, src_pos, src_glob, source, clf, opt, motion.fps)
+        scores, raw, labels = _classify(sk, src_pos, src_glob, source, clf, opt, fps)
     else:
         scores = np.full(len(motion), -1.0, dtype=np.float32)
         raw = labels = np.zeros(len(motion), dtype=bool)
     # 2. Correspondence and descriptors.
     corr, moved = _transfer(sk, src_pos, source, target, correspondence, opt)
-    # 3. Source contacts, stance feet and their landing heights.
+    # 3. Source contacts, stance feet (of the whole clip) and their landing heights.
     src_wp, tgt_wp = (workplace_of(source) if has_task else None), workplace_of(target)
     sc = source_contacts(sk, src_pos, moved, source, target, opt)
-    stance = foot_contacts(src_pos, sk, source.floor, motion.fps)
+    whole_pos = src_pos if motion is whole else sk.forward(whole.rotations, whole.root_positions)
+    stance_all = foot_contacts(whole_pos, sk, source.floor, fps)
     pin_h = pin_heights(sk, src_pos, source.floor)
     # 4. Reference poses: the source turned to the target workplace, the perch on a high
-    # seat, and the generated poses of manipulating frames.
+    # seat (from probe frames of the whole clip), the generated poses of manipulating frames.
     yaw = _yaw_delta(source, target, src_wp, tgt_wp)
     ref_rot, ref_root = _source_reference(motion, src_pos, moved, yaw)
-    perch(sk, sc, ref_rot, ref_root, moved, pin_h, tgt_wp.forward, tgt_wp.floor, target, opt,
-          motion.fps)  # fmt: skip
+    probe = _Probe(whole, whole_pos, span, (src_pos, moved, sc, pin_h, ref_rot), source, target,
+                   corr, opt, yaw)  # fmt: skip
+    slide = np.zeros(3)
+    if opt.perch > 0:
+        grid = np.unique(np.linspace(0, len(whole) - 1, min(len(whole), PERCH_PROBES)).astype(int))
+        slide = perch_slide(sk, *probe.frames(grid), tgt_wp.forward, tgt_wp.floor, target, opt)
+    apply_perch(slide, sc, ref_root, opt, fps)
     gen_rot, gen_root = _generated_reference(sk, gen, src_glob, moved, labels, src_wp, tgt_wp, opt,
-                                             motion.fps)  # fmt: skip
-    # 5. Targets of every frame (a function of the inputs alone).
+                                             fps)  # fmt: skip
+    # 5. Targets of every frame; feet planted before the first frame stay where they landed.
+    stance = stance_all[lo:hi]
     pins = StancePins(sk, stance, moved, pin_h, tgt_wp.floor, target, opt.penetration_margin)
+    for k, r in enumerate(pins.roles):
+        before = np.flatnonzero(~stance_all[:lo, k]) if stance.ndim == 2 and lo > 0 else None
+        if before is not None and stance[0, k]:
+            f0 = int(before[-1]) + 1 if before.size else 0
+            if f0 < lo:
+                _, _, p_moved, p_pin_h = probe.frames(np.array([f0]))
+                pins.landed_before(r, p_moved[0], p_pin_h[0])
     frame_targets, frame_refs, statuses = _frame_targets(
-        sk, sc, pins, moved, labels, (ref_rot, ref_root), (gen_rot, gen_root), opt, motion.fps
+        sk, sc, pins, moved, labels, (ref_rot, ref_root), (gen_rot, gen_root), opt, fps
     )
     # Contacts that start or end mid-motion (hands landing on the task plane) are eased in
     # and out before the onset and after the release, so every kept contact is still exact.
     eased = [r for r in sc.roles if r != "pelvis" and not r.endswith("_foot")]
-    easing = _ease_contacts(frame_targets, eased, max(0, int(round(opt.contact_ease * motion.fps))))
+    easing = _ease_contacts(frame_targets, eased, max(0, int(round(opt.contact_ease * fps))))
     # One key per joint: roles become joint names.
     frame_targets = [
         ({sk.roles.get(k, k): v for k, v in t.items()}, {sk.roles.get(k, k): v for k, v in p.items()})
         for t, p in frame_targets
     ]  # fmt: skip
-    # 6.–8. Solve every frame in order, with the push-out, then the refinement. A motion that
-    # never touches the source furniture nor manipulates (a walk past a desk) keeps its
-    # heading, root path and feet: it is the input, on the target's floor.
-    if _interacts(sc, labels):
-        names = kept_joints(sk, motion.rotations) if opt.keep_unassigned else ()
-        keep = [sk.index(n) for n in names]
-        for f, (r_rot, _) in enumerate(frame_refs):
-            r_rot[keep] = motion.rotations[f, keep]
-        hard = _hard_targets(sk, frame_targets)
-        out_rot, out_root = solve_motion(
-            sk, frame_targets, frame_refs, easing, target, opt, motion.fps, progress, names, hard,
-            (motion.rotations, motion.root_positions),
-        )  # fmt: skip
-        out_rot[:, keep] = motion.rotations[:, keep]
-    else:
-        out_rot, out_root = motion.rotations.copy(), motion.root_positions.copy()
-        out_root[:, 1] += (target.floor or 0.0) - (source.floor or 0.0)
-        if progress is not None:
-            progress(len(motion), len(motion))
-    result_motion = Motion(sk, out_rot, out_root, motion.fps)
-    contacts, report = _report(result_motion, motion, sc, statuses, source, target, labels)
-    return RetargetResult(result_motion, labels, scores, raw, contacts, report, corr, src_pos)
+    return _Plan(labels, scores, raw, corr, src_pos, sc, frame_targets, frame_refs, statuses,
+                 easing)  # fmt: skip
+
+
+class _Probe:
+    """Per-frame inputs of the perch and the stance pins on any frames of the whole clip:
+    taken from the planned frames ``span`` where they lie there, computed otherwise (a part
+    of a long clip asks for frames before it)."""
+
+    def __init__(self, whole: Motion, whole_pos: NDArray, span: tuple[int, int],
+                 planned: tuple, source: Scene, target: Scene, corr: Correspondence,
+                 opt: RetargetOptions, yaw: float) -> None:  # fmt: skip
+        self.whole, self.whole_pos, self.span, self.planned = whole, whole_pos, span, planned
+        self.source, self.target, self.corr, self.opt, self.yaw = source, target, corr, opt, yaw
+
+    def frames(self, idx: NDArray) -> tuple[SourceContacts, NDArray, NDArray, NDArray]:
+        """(source contacts, turned source rotations (n, J, 4), transferred joints (n, J, 3),
+        landing heights (n, J)) of the whole clip's frames ``idx (n,)``."""
+        lo, hi = self.span
+        if idx.min() >= lo and idx.max() < hi:
+            src_pos, moved, sc, pin_h, ref_rot = self.planned
+            i = idx - lo
+            return sc.at(i), ref_rot[i], moved[i], pin_h[i]
+        sk, w = self.whole.skeleton, self.whole
+        pos = self.whole_pos[idx]
+        _, moved = _transfer(sk, pos, self.source, self.target, self.corr, self.opt)
+        sc = source_contacts(sk, pos, moved, self.source, self.target, self.opt)
+        sub = Motion(sk, w.rotations[idx], w.root_positions[idx], w.fps)
+        ref_rot, _ = _source_reference(sub, pos, moved, self.yaw)
+        return sc, ref_rot, moved, pin_heights(sk, pos, self.source.floor)
 
 
 def _hard_targets(sk: Skeleton, frame_targets: list[FrameTargets]) -> list[frozenset[str]]:

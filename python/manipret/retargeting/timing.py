@@ -4,16 +4,28 @@ blend weight at label changes and the easing of contacts that start or end mid-m
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["smooth_labels", "blend_weight", "label_changes"]
+__all__ = ["smooth_labels", "blend_weight", "label_changes", "context_frames"]
 
 
 #: Gaussian weights are cut off this many sigmas from the centre (their sum then misses less
 #: than 1e-14 of the weight).
 GAUSS_CUTOFF = 8.0
+
+
+def context_frames(opt: Any, fps: float) -> int:
+    """How many frames either side of a frame the steps before the solve look at (label
+    smoothing, the blend at a label change, contact easing, the generated references'
+    smoothing and the perch's ramp, each Gaussian to its cut-off): a part of a clip
+    retargeted with this many frames of context on both sides gets the targets and
+    references the whole clip gets. ``opt`` is a RetargetOptions."""
+    sigma = max(opt.reference_smoothing, 0.5 * opt.transition)
+    reach = opt.label_min_duration + opt.transition + opt.contact_ease + GAUSS_CUTOFF * sigma
+    return int(np.ceil(reach * fps)) + 1
 
 
 def _gauss_smooth(x: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
