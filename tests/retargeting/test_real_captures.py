@@ -40,9 +40,10 @@ def sit_75_18():
 
 @pytest.mark.xfail(
     strict=True,
-    reason="known failure (issue 10): the seated pelvis keeps the source's distance to the "
-    "nearest point of the whole chair (the backrest), so with the report's sitting test it sits "
-    "on 3 % of 75_18's seated frames at the office chair; the run itself takes the support branch",
+    reason="known failure (issue 10): a seated pelvis goes over the seat region where its "
+    "nearest-point target is off it (the office chair's backrest was nearest: it sat on 3 % of "
+    "75_18's seated frames, now on 74 %), but getting up and sitting down the pelvis leaves the "
+    "seat before the source's does; the run itself takes the support branch",
 )
 def test_a_seat_only_source_scene_takes_the_support_branch(sit_75_18):
     # The source has a seat and no desk: no error, nothing manipulating, the character sits.

@@ -158,6 +158,7 @@ def source_contacts(
         )
         keep = np.maximum(src_dist[m], np.broadcast_to(clear, m.shape)[m])
         snapped[m] = q.point + q.normal * keep[:, None]
+    _seat_pelvis(sk, src_pos, src_part, snapped, contact_roles, pm, source, target)
     return SourceContacts(
         roles=contact_roles,
         joints=cj,
@@ -263,6 +264,57 @@ def contact_table(
                 )
             )
     return contacts
+
+
+#: How far (m, for a 1.75 m body) inside its seat region's edges a seated pelvis target is kept.
+SEAT_EDGE_MARGIN = 0.05
+#: A nearest-point seated pelvis target more than this (m, for a 1.75 m body) above or below
+#: the source's height over its seat, or off the seat region, is placed over the seat region.
+SEAT_SLACK = 0.03
+
+
+def _seat_pelvis(
+    sk: Skeleton,
+    src_pos: NDArray,
+    src_part: NDArray,
+    snapped: NDArray,
+    roles: list[str],
+    pm: dict[int, int | None],
+    source: Scene,
+    target: Scene,
+) -> None:
+    """A pelvis whose nearest source part is a seat and whose nearest-point target is not over
+    the corresponding target seat's *seat region* at the source pelvis's height above its own
+    seat region (within :data:`SEAT_SLACK`) goes there: the closest point of a one-mesh
+    armchair may be its backrest or an armrest, which left the pelvis 9 cm above the cushion
+    and off the seat (``snapped (F, C, 3)`` is changed in place). Where on the seat comes
+    from the transferred pelvis, kept :data:`SEAT_EDGE_MARGIN` inside the region."""
+    if "pelvis" not in roles:
+        return
+    c, pj = roles.index("pelvis"), sk.role("pelvis")
+    src_regions = {r.part: r for r in source.support_regions().seats}
+    tgt_regions = {r.part: r for r in target.support_regions().seats}
+    scale = sk.stature / 1.75
+    margin = SEAT_EDGE_MARGIN * scale
+    for sp, rs in src_regions.items():
+        tp = pm.get(sp)
+        rt = tgt_regions.get(tp) if tp is not None else None
+        m = src_part[:, c] == sp
+        if rt is None or not m.any():
+            continue
+        height = (np.asarray(src_pos[m, pj], dtype=np.float64) - rs.center) @ rs.normal
+        q = (snapped[m, c] - rt.center) @ rt.axes
+        # Only where the nearest-point target is not over the seat at the source's height.
+        off = (np.abs(q[:, 2] - height) > SEAT_SLACK * scale) | (
+            np.abs(q[:, :2]) > rt.half_extent[:2]
+        ).any(axis=1)
+        if not off.any():
+            continue
+        lim = np.maximum(rt.half_extent[:2] - margin, 0.0)
+        q[:, :2] = np.clip(q[:, :2], -lim, lim)
+        q[:, 2] = height
+        rows = np.flatnonzero(m)[off]
+        snapped[rows, c] = rt.center + q[off] @ rt.axes.T
 
 
 def closest_on_part(scene: Scene, part: int, points: NDArray):
