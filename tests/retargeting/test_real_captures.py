@@ -53,6 +53,26 @@ def test_a_seat_only_source_scene_takes_the_support_branch(sit_75_18):
     assert res.report.contact_error_support_max <= 0.01
 
 
+def test_a_pelvis_whose_nearest_point_is_the_backrest_sits_on_the_cushion(sit_75_18):
+    """The office chair is one mesh: for 75_18's seated pelvis its nearest point is the
+    backrest, and keeping the source's distance to it held the pelvis 9 cm above the cushion
+    (sits on 3 % of the source's seated frames). Over the seat region at the source's height
+    above its seat, it sits on 74 %; the seated frames' pelvis is at that height (within 1 mm
+    on 23 of 28 frames; the first and last frames of the seated run, where the whole-motion
+    solve blends into getting up, within 2.7 cm)."""
+    motion, source, res = sit_75_18
+    assert res.report.sitting_kept_ratio >= 0.7
+    target = bundled_scene("office")
+    rs, rt = source.support_regions().seats[0], target.support_regions().seats[0]
+    pj = motion.skeleton.role("pelvis")
+    seated = [c.frame for c in res.contacts if c.joint == "pelvis" and c.status == "kept"]
+    assert len(seated) >= 20
+    src_h = (motion.positions()[seated, pj] - rs.center) @ rs.normal
+    out_h = (res.motion.positions()[seated, pj] - rt.center) @ rt.normal
+    err = np.abs(out_h - src_h)
+    assert np.median(err) < 1e-3 and (err < 1e-3).mean() >= 0.75 and err.max() < 0.03
+
+
 def test_joints_without_a_role_keep_the_input_rotations(sit_75_18):
     # CMU's LHipJoint/RHipJoint never rotate in the data; the old solve turned them by up to
     # 145 degrees. Joints without a role that the input never rotates keep it exactly.
