@@ -211,7 +211,7 @@ def test_long_clip_through_chunks_keeps_the_quality_and_seams_of_the_unchunked_r
     step_a, step_b = _steps(a), _steps(b)
     for (s, _), (_, e) in zip(RANGES[1:], RANGES[:-1], strict=True):
         assert step_b[s - 1 : e].max() <= step_a[s - 1 : e].max() + 0.01, (s, e)
-    # Jerk within 25 % of the unchunked run's (measured: 0.91 of it).
+    # Jerk within 25 % of the unchunked run's (measured: 1.10 of it).
     assert _jerk(b) <= 1.25 * _jerk(a)
     ra = json.loads((whole.out / "long.report.json").read_text())
     rb = json.loads((chunked.out / "long.report.json").read_text())
