@@ -80,4 +80,4 @@ def check_frames(frames: object, n_frames: int) -> tuple[int, int]:
             f"retarget: frames: ({start}, {end}) is not a range of the motion's {n_frames} "
             "frames (0 <= start < end <= F)"
         )
-    return int(start), int(end)
+    return start, end

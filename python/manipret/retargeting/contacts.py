@@ -11,6 +11,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.body.skeleton import Skeleton
+from manipret.constants import DEFAULT_HEIGHT
 from manipret.retargeting.options import (
     CONTACT_CLEARANCE,
     ContactKind,
@@ -114,6 +115,13 @@ class SourceContacts:
             snapped=self.snapped[frames],
         )
 
+    def seated(self) -> NDArray[np.bool_]:
+        """(F,) bool: the pelvis touches a source seat (all False without a pelvis contact)."""
+        kp = self.index("pelvis")
+        if kp < 0:
+            return np.zeros(self.near.shape[0], dtype=bool)
+        return self.near[:, kp] & np.isin(self.part[:, kp], list(self.seats))
+
     def index(self, role: str) -> int:
         """Column of ``role`` (-1 when the skeleton has no such contact joint)."""
         return self.roles.index(role) if role in self.roles else -1
@@ -130,7 +138,7 @@ def source_contacts(
     """Contacts of the source motion (``src_pos (F, J, 3)``) and their target positions, from
     the transferred joints ``moved (F, J, 3)``."""
     n_frames = src_pos.shape[0]
-    scale = sk.stature / 1.75
+    scale = sk.stature / DEFAULT_HEIGHT
     pm = part_map(source, target)
     contact_roles = [r for r in CONTACT_CLEARANCE if r in sk.roles]
     cj = np.array([sk.role(r) for r in contact_roles])
@@ -294,7 +302,7 @@ def _seat_pelvis(
     c, pj = roles.index("pelvis"), sk.role("pelvis")
     src_regions = {r.part: r for r in source.support_regions().seats}
     tgt_regions = {r.part: r for r in target.support_regions().seats}
-    scale = sk.stature / 1.75
+    scale = sk.stature / DEFAULT_HEIGHT
     margin = SEAT_EDGE_MARGIN * scale
     for sp, rs in src_regions.items():
         tp = pm.get(sp)

@@ -34,7 +34,7 @@ def pin_heights(sk: Skeleton, src_pos: NDArray, source_floor: float | None) -> N
     above the source floor, toes never below :data:`TOE_CLEARANCE` (a source toe dipping into
     its floor would pin the target toe inside the floor)."""
     pin_h = src_pos[..., 1] - (source_floor or 0.0)
-    scale = sk.stature / 1.75
+    scale = sk.stature / DEFAULT_HEIGHT
     for r in ("left_toe", "right_toe"):
         if r in sk.roles:
             pin_h[:, sk.role(r)] = np.maximum(pin_h[:, sk.role(r)], TOE_CLEARANCE * scale)
@@ -127,7 +127,7 @@ def perch_slide(
     kp = probe.index("pelvis")
     if kp < 0 or opt.perch <= 0:
         return np.zeros(3)
-    seated = probe.near[:, kp] & np.isin(probe.part[:, kp], list(probe.seats))
+    seated = probe.seated()
     tgt_seat = probe.part_map.get(int(probe.part[seated, kp][0])) if seated.any() else None
     if tgt_seat is None:
         return np.zeros(3)
@@ -149,7 +149,7 @@ def apply_perch(
     kp = sc.index("pelvis")
     if kp < 0 or not np.any(slide):
         return
-    seated = sc.near[:, kp] & np.isin(sc.part[:, kp], list(sc.seats))
+    seated = sc.seated()
     sig = max(1.0, 0.5 * opt.transition * fps)
     ramp = _smooth_rows(seated.astype(np.float64), np.arange(len(ref_root)), sig)
     w = np.minimum(1.0, 2.0 * ramp[:, 0])

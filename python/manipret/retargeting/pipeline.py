@@ -52,7 +52,7 @@ from manipret.body.rotations import quat_from_axis_angle, quat_multiply, quat_sl
 from manipret.body.skeleton import Skeleton
 from manipret.classify.classifier import ManipulationClassifier
 from manipret.classify.features import manipulation_features
-from manipret.constants import UP
+from manipret.constants import DEFAULT_HEIGHT, UP
 from manipret.errors import InputError
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
 from manipret.report.contacts import ContactRecord
@@ -257,8 +257,8 @@ def _plan(
     # seat (from probe frames of the whole clip), the generated poses of manipulating frames.
     yaw = _yaw_delta(source, target, src_wp, tgt_wp)
     ref_rot, ref_root = _source_reference(motion, src_pos, moved, yaw)
-    probe = _Probe(whole, whole_pos, span, (src_pos, moved, sc, pin_h, ref_rot), source, target,
-                   corr, opt, yaw)  # fmt: skip
+    probe = _Probe(whole, whole_pos, span, (moved, sc, pin_h, ref_rot), source, target, corr,
+                   opt, yaw)  # fmt: skip
     slide = np.zeros(3)
     if opt.perch > 0:
         grid = np.unique(np.linspace(0, len(whole) - 1, min(len(whole), PERCH_PROBES)).astype(int))
@@ -270,12 +270,11 @@ def _plan(
     stance = stance_all[lo:hi]
     pins = StancePins(sk, stance, moved, pin_h, tgt_wp.floor, target, opt.penetration_margin)
     for k, r in enumerate(pins.roles):
-        before = np.flatnonzero(~stance_all[:lo, k]) if stance.ndim == 2 and lo > 0 else None
-        if before is not None and stance[0, k]:
-            f0 = int(before[-1]) + 1 if before.size else 0
-            if f0 < lo:
-                _, _, p_moved, p_pin_h = probe.frames(np.array([f0]))
-                pins.landed_before(r, p_moved[0], p_pin_h[0])
+        if lo > 0 and stance.ndim == 2 and stance_all[lo - 1, k] and stance[0, k]:
+            lifted = np.flatnonzero(~stance_all[:lo, k])
+            f0 = int(lifted[-1]) + 1 if lifted.size else 0  # where the stance began
+            _, _, p_moved, p_pin_h = probe.frames(np.array([f0]))
+            pins.landed_before(r, p_moved[0], p_pin_h[0])
     frame_targets, frame_refs, statuses = _frame_targets(
         sk, sc, pins, moved, labels, (ref_rot, ref_root), (gen_rot, gen_root), opt, fps
     )
@@ -308,7 +307,7 @@ class _Probe:
         landing heights (n, J)) of the whole clip's frames ``idx (n,)``."""
         lo, hi = self.span
         if idx.min() >= lo and idx.max() < hi:
-            src_pos, moved, sc, pin_h, ref_rot = self.planned
+            moved, sc, pin_h, ref_rot = self.planned
             i = idx - lo
             return sc.at(i), ref_rot[i], moved[i], pin_h[i]
         sk, w = self.whole.skeleton, self.whole
@@ -495,7 +494,7 @@ def _frame_targets(
     reference (blend of the two branches near a label change) and the contacts' statuses."""
     ref_rot, ref_root = ref
     gen_rot, gen_root = gen
-    scale = sk.stature / 1.75
+    scale = sk.stature / DEFAULT_HEIGHT
     pelvis_j = sk.role("pelvis")
     win = max(1, int(round(opt.transition * fps)))
     change = label_changes(labels)
