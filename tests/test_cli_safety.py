@@ -63,34 +63,34 @@ def test_bvh_scale_output_comes_back_in_the_input_units(clip_cm, tmp_path):
 # ---------------------------------------------------------------- 9. usage errors
 
 
-@pytest.mark.parametrize(
-    "args, fragment",
-    [
-        (["demo", "--frames", "-5"], "argument --frames: -5: must be > 0"),
-        (["synth", "--scene", "office", "--kind", "typing,,writing", "-o", "x.bvh"], "an empty entry"),
-        (["synth", "--scene", "office", "--kind", "typing,dancing", "-o", "x.bvh"], "dancing; known:"),
-        (["synth", "--scene", "office", "--kind", "typing", "--fps", "nan", "-o", "x.bvh"], "--fps"),
-        (["retarget", "in.bvh", "--source", "office", "--target", "nowhere", "-o", "o.bvh"],
-         f"--target: 'nowhere' is neither a scene file nor a bundled scene ({', '.join(bundled_scene_names())})"),
-        (["retarget", "in.bvh", "--source", "office", "--target", "drafting", "-o", "no/such/o.bvh"],
-         "--output: the folder 'no/such' does not exist"),
-        (["retarget", "in.bvh", "--source", "office", "--target", "drafting", "-o", "."],
-         "--output: '.' is a folder"),
-        (["retarget", "in.bvh", "--source", "office", "--target", "drafting", "-o", "o.bvh",
-          "--glb", "missing/o.glb"], "--glb: the folder 'missing' does not exist"),
-        (["demo", "--out", "made", "--target", "nowhere"], "--target: 'nowhere'"),
-        (["train", "--out", "a/b"], "--out: the folder 'a' does not exist"),
-        (["retarget", "in.bvh", "--source", "office", "--target", "é" * 200, "-o", "o.bvh"],
-         "is neither a scene file nor a bundled scene"),  # was: exit 1, raw [Errno 36] (fuzzing)
-        (["demo", "--out", "d" * 300], "--out: a name in the path is over 255 bytes"),
-    ],
-)  # fmt: skip
+#: (arguments, fragment of the message): usage errors that exit 2 before any work (their time
+#: to refusal is in benches/bench_cli_refusal.py).
+USAGE_ERRORS = [
+    (["demo", "--frames", "-5"], "argument --frames: -5: must be > 0"),
+    (["synth", "--scene", "office", "--kind", "typing,,writing", "-o", "x.bvh"], "an empty entry"),
+    (["synth", "--scene", "office", "--kind", "typing,dancing", "-o", "x.bvh"], "dancing; known:"),
+    (["synth", "--scene", "office", "--kind", "typing", "--fps", "nan", "-o", "x.bvh"], "--fps"),
+    (["retarget", "in.bvh", "--source", "office", "--target", "nowhere", "-o", "o.bvh"],
+     f"--target: 'nowhere' is neither a scene file nor a bundled scene ({', '.join(bundled_scene_names())})"),
+    (["retarget", "in.bvh", "--source", "office", "--target", "drafting", "-o", "no/such/o.bvh"],
+     "--output: the folder 'no/such' does not exist"),
+    (["retarget", "in.bvh", "--source", "office", "--target", "drafting", "-o", "."],
+     "--output: '.' is a folder"),
+    (["retarget", "in.bvh", "--source", "office", "--target", "drafting", "-o", "o.bvh",
+      "--glb", "missing/o.glb"], "--glb: the folder 'missing' does not exist"),
+    (["demo", "--out", "made", "--target", "nowhere"], "--target: 'nowhere'"),
+    (["train", "--out", "a/b"], "--out: the folder 'a' does not exist"),
+    (["retarget", "in.bvh", "--source", "office", "--target", "é" * 200, "-o", "o.bvh"],
+     "is neither a scene file nor a bundled scene"),  # was: exit 1, raw [Errno 36] (fuzzing)
+    (["demo", "--out", "d" * 300], "--out: a name in the path is over 255 bytes"),
+]  # fmt: skip
+
+
+@pytest.mark.parametrize("args, fragment", USAGE_ERRORS)
 def test_usage_errors_exit_2_before_any_work_and_leave_nothing(tmp_path, args, fragment):
-    t0 = time.perf_counter()
     r = cli(*args, cwd=tmp_path)
     assert r.returncode == 2, (r.returncode, r.stderr)
     assert fragment in r.stderr and "Traceback" not in r.stderr, r.stderr
-    assert time.perf_counter() - t0 < 30  # refused up front, not after the work
     assert os.listdir(tmp_path) == []  # no empty output folder, no temporaries
 
 
