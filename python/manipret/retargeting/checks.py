@@ -26,6 +26,7 @@ OPTION_RANGES: dict[str, tuple[float, float, bool]] = {
     "penetration_margin": (0.0, 10.0, False),
     "penetration_passes": (0, 1000, True),
     "perch": (0.0, 10.0, False),
+    "legroom_passes": (0, 100, True),
     "posture_weight": (0.0, 1e6, False),
     "reference_smoothing": (0.0, 3600.0, False),
     "smoothing": (0.0, 3600.0, False),

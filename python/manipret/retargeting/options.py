@@ -47,6 +47,9 @@ class RetargetOptions:
     perch : longest slide (m) of a seated pelvis toward the front of the seat, so that
         thighs clear a seat much higher than the source's (see :func:`_perch_shift`);
         0 disables it.
+    legroom_passes : after the whole-motion solve, stance pins whose legs still overlap the
+        furniture are moved to where the legs fit and the motion solved again, up to this many
+        times (:mod:`manipret.retargeting.legroom`); 0 disables it.
     posture_weight : strength of the IK's pull toward the reference pose.
     reference_smoothing : Gaussian smoothing (s) of the generated reference poses over time.
     warm_start : where each frame's solve starts: ``"reference"`` (its own reference pose:
@@ -78,6 +81,7 @@ class RetargetOptions:
     penetration_margin: float = 0.02
     penetration_passes: int = 4
     perch: float = 0.3
+    legroom_passes: int = 2
     posture_weight: float = DEFAULT_POSTURE_WEIGHT
     reference_smoothing: float = 0.15
     warm_start: str = "reference"

@@ -72,6 +72,7 @@ from manipret.retargeting.feet import (
     perch_slide,
     pin_heights,
 )
+from manipret.retargeting.legroom import make_legroom
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
 from manipret.retargeting.solve import FrameTargets, kept_joints, solve_motion
 from manipret.retargeting.timing import (
@@ -176,10 +177,19 @@ def retarget(
         for f, (r_rot, _) in enumerate(plan.frame_refs):
             r_rot[keep] = part.rotations[f, keep]
         hard = _hard_targets(sk, plan.frame_targets)
-        out_rot, out_root = solve_motion(
-            sk, plan.frame_targets, plan.frame_refs, plan.easing, target, opt, motion.fps,
-            progress, names, hard, (part.rotations, part.root_positions),
-        )  # fmt: skip
+
+        def solve(ft: list[FrameTargets], report=None) -> tuple[NDArray, NDArray]:
+            return solve_motion(
+                sk, [(dict(t), dict(p)) for t, p in ft], plan.frame_refs, plan.easing, target,
+                opt, motion.fps, report, names, hard, (part.rotations, part.root_positions),
+            )  # fmt: skip
+
+        out_rot, out_root = solve(plan.frame_targets, progress)
+        if opt.solver == "space-time" and opt.legroom_passes > 0:
+            out_rot, out_root = make_legroom(
+                sk, plan.frame_targets, hard, solve, (out_rot, out_root), target,
+                workplace_of(target).forward, opt.legroom_passes, opt.penetration_margin, opt.motion.spacing,
+            )  # fmt: skip
         out_rot[:, keep] = part.rotations[:, keep]
     else:
         out_rot, out_root = part.rotations.copy(), part.root_positions.copy()

@@ -1,0 +1,242 @@
+"""Leg room: stance pins moved to where the legs fit.
+
+A stance foot lands where the descriptors put it (:class:`~manipret.retargeting.feet.
+StancePins`) and is held hard by the whole-motion solve. When the target furniture leaves no
+room for the leg above that spot (a foot tucked under a stool lands inside an armchair's
+solid base, a shin meets a desk's foot bar), no collision term can free the leg: the pin
+wins and the shin stays through the furniture. After a solve, each stance run whose leg still
+overlaps the furniture has its pin moved horizontally, away from the overlap, by what frees
+the leg (a sample a fraction ``s`` down the leg moves about ``s`` times the foot's shift), and
+the motion is solved again; the new solve is kept only when it overlaps the furniture less.
+
+The samples are the solver's own (capsules every ``MotionOptions.spacing``), not the metric's.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manipret.body.capsules import CAPSULE_RADII, capsule_samples
+from manipret.body.skeleton import Skeleton
+from manipret.constants import DEFAULT_HEIGHT, PENETRATION_TOLERANCE
+from manipret.report.volume import furniture_of, trusted_signed_distance
+from manipret.scene.scene import Scene
+
+__all__ = [
+    "LEG_SIDES", "StanceRun", "stance_runs", "pin_shifts", "shift_pins", "body_overlap",
+    "make_legroom",
+]  # fmt: skip
+
+#: (foot role, leg roles from hip joint to toe) of each side.
+LEG_SIDES = (
+    ("left_foot", ("left_thigh", "left_shin", "left_foot", "left_toe")),
+    ("right_foot", ("right_thigh", "right_shin", "right_foot", "right_toe")),
+)
+#: Segment names (keys of CAPSULE_RADII) of the leg's bones, hip to toe.
+_LEG_SEGMENTS = ("thigh", "shin", "foot")
+#: A sample this near the hip moves little with the foot: its shift is divided by at least
+#: this fraction of the leg.
+MIN_LEVER = 0.35
+#: Longest pin shift per pass (m, at 1.75 m stature): a leg that needs more is left alone.
+MAX_SHIFT = 0.30
+#: A shift is taken when it leaves at most this share of the leg's overlap (summed over the
+#: run's frames, the deepest sample of each).
+GAIN = 0.5
+#: Pins are kept within this share of the hip-to-ankle reach.
+MAX_REACH = 0.97
+
+
+@dataclass(frozen=True)
+class StanceRun:
+    """Frames ``frames (n,)`` on which the joints ``joints`` (ankle, toe) of one foot are held
+    at one pin (a stance)."""
+
+    side: int
+    frames: NDArray[np.int64]
+    joints: tuple[str, ...]
+
+
+def stance_runs(sk: Skeleton, frame_targets: list, hard: list[frozenset[str]]) -> list[StanceRun]:
+    """The runs of both feet: consecutive frames whose ankle target is held hard (a stance
+    pin, or a foot's support contact). Targets are keyed by joint name."""
+    runs: list[StanceRun] = []
+    for side, (foot, leg) in enumerate(LEG_SIDES):
+        if foot not in sk.roles:
+            continue
+        ankle = sk.roles[foot]
+        joints = tuple(sk.roles[r] for r in leg[2:] if r in sk.roles)
+        held = np.array([ankle in h and ankle in t for (t, _), h in zip(frame_targets, hard, strict=True)])
+        edges = np.flatnonzero(np.diff(np.concatenate([[0], held.astype(int), [0]])))
+        for a, b in zip(edges[::2], edges[1::2], strict=True):
+            runs.append(StanceRun(side, np.arange(a, b), joints))
+    return runs
+
+
+def _leg_samples(sk: Skeleton, side: int, spacing: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """Samples of one leg: parent and child joint indices, interpolation ``t``, radius (m) and
+    lever (the sample's share of the leg's length from the hip) — all ``(S,)``."""
+    leg = [sk.role(r) for r in LEG_SIDES[side][1] if r in sk.roles]
+    lengths = sk.bone_lengths()
+    total = float(sum(lengths[c] for c in leg[1:]))
+    scale = sk.stature / DEFAULT_HEIGHT
+    par, chi, ts, rad, lever = [], [], [], [], []
+    along = 0.0
+    for (a, b), seg in zip(zip(leg, leg[1:]), _LEG_SEGMENTS, strict=False):
+        n = max(2, int(np.ceil(float(lengths[b]) / spacing)) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        par += [a] * n
+        chi += [b] * n
+        ts.append(t)
+        rad += [CAPSULE_RADII[seg] * scale] * n
+        lever.append((along + t * float(lengths[b])) / max(total, 1e-9))
+        along += float(lengths[b])
+    return np.array(par), np.array(chi), np.concatenate(ts), np.array(rad), np.concatenate(lever)
+
+
+def pin_shifts(
+    sk: Skeleton,
+    positions: NDArray,
+    runs: list[StanceRun],
+    scene: Scene,
+    forward: NDArray,
+    margin: float,
+    spacing: float,
+) -> list[NDArray | None]:
+    """Per run, the horizontal shift ``(3,)`` float64 m of its pin that frees the leg, or None
+    when the leg clears the furniture (within the tolerance) or no shift up to
+    :data:`MAX_SHIFT` halves its overlap (:data:`GAIN`). ``positions (F, J, 3)`` are the solved joints; ``forward``
+    the workplace's direction from the user toward the desk: a leg in a seat's base moves
+    forward, a leg in the desk's knee space (a shelf, a foot bar, a pedestal) back toward
+    the seat; the shift is searched in 2 cm steps, each sample moved by its lever times it."""
+    furn = furniture_of(scene)
+    out: list[NDArray | None] = [None] * len(runs)
+    if furn is None:
+        return out
+    fwd = np.asarray(forward, dtype=np.float64) * np.array([1.0, 0.0, 1.0])
+    fwd /= max(float(np.linalg.norm(fwd)), 1e-9)
+    limit = MAX_SHIFT * sk.stature / DEFAULT_HEIGHT
+    for i, run in enumerate(runs):
+        par, chi, t, rad, lever = _leg_samples(sk, run.side, spacing)
+        p = positions[run.frames].astype(np.float64)
+        pts = (p[:, par] + (p[:, chi] - p[:, par]) * t[None, :, None]).reshape(-1, 3)
+        lev = np.tile(lever, len(p))[:, None]
+        r = np.tile(rad, len(p)) + margin
+        sd, cp = trusted_signed_distance(furn, pts)
+        if np.max(r - margin - sd) <= PENETRATION_TOLERANCE:
+            continue
+        deepest = int(np.argmax(r - sd))
+        role = furn.parts[int(cp.part[deepest])].role
+        direction = fwd if role == "support" else -fwd
+        def overlap(sd_: NDArray) -> float:
+            d = np.maximum(r - margin - sd_, 0.0).reshape(len(p), -1)
+            return float(d.max(axis=1).sum())
+
+        best, best_step = overlap(sd), 0.0
+        for step in np.arange(0.02, limit + 1e-9, 0.02):
+            moved_sd, _ = trusted_signed_distance(furn, pts + lev * step * direction)
+            o = overlap(moved_sd)
+            if o < best - 1e-9:
+                best, best_step = o, float(step)
+            if o <= 0.0:
+                break
+        if best_step > 0 and best < GAIN * overlap(sd):
+            out[i] = direction * best_step
+    return out
+
+
+def shift_pins(
+    sk: Skeleton, frame_targets: list, runs: list[StanceRun], shifts: list[NDArray | None], positions: NDArray
+) -> int:
+    """Move each run's pins by its shift, in place; returns how many runs moved. On frames
+    where the shifted ankle would be out of the leg's reach of the solved hip joint (a
+    standing frame of a run that also sits) the shift is scaled down; the scale changes only
+    while the foot moves (:func:`_no_added_slide`)."""
+    moved = 0
+    lengths = sk.bone_lengths()
+    scales = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
+    for run, s in zip(runs, shifts, strict=True):
+        if s is None:
+            continue
+        leg = [sk.role(r) for r in LEG_SIDES[run.side][1][:3]]
+        reach = MAX_REACH * float(lengths[leg[1]] + lengths[leg[2]])
+        hips = positions[run.frames][:, leg[0]].astype(np.float64)
+        ankle = np.array([frame_targets[f][0][run.joints[0]] for f in run.frames], dtype=np.float64)
+        d = np.linalg.norm(hips[:, None] - (ankle[:, None] + scales[None, :, None] * s), axis=2)
+        k = np.argmax(np.concatenate([d <= reach, np.ones((len(d), 1), bool)], axis=1), axis=1)
+        w = np.append(scales, 0.0)[k]
+        w = _no_added_slide(w, ankle, float(np.linalg.norm(s)))
+        if w.max() <= 0.0:
+            continue
+        for f, wf in zip(run.frames, w, strict=True):
+            targets = frame_targets[f][0]
+            for j in (j for j in run.joints if j in targets):
+                targets[j] = np.asarray(targets[j], dtype=np.float64) + wf * s
+        moved += 1
+    return moved
+
+
+def _no_added_slide(w: NDArray, ankle: NDArray, shift: float) -> NDArray:
+    """The largest per-frame scales ``(n,)`` of a shift of length ``shift`` m, at most ``w``,
+    that change from frame to frame by no more than the unshifted ankle target moves
+    horizontally (``ankle (n, 3)``): a planted foot never slides for the shift, the scale
+    changes only while the foot moves."""
+    step = np.linalg.norm(np.diff(ankle[:, [0, 2]], axis=0), axis=1) / max(shift, 1e-9)
+    out = w.copy()
+    for f in range(1, len(out)):
+        out[f] = min(out[f], out[f - 1] + step[f - 1])
+    for f in range(len(out) - 2, -1, -1):
+        out[f] = min(out[f], out[f + 1] + step[f])
+    return out
+
+
+def body_overlap(sk: Skeleton, positions: NDArray, scene: Scene, spacing: float) -> float:
+    """Sum over frames of the deepest capsule overlap (m) with the furniture, on capsule
+    samples every ``spacing`` m (the solver's); ``positions (F, J, 3)``."""
+    furn = furniture_of(scene)
+    if furn is None:
+        return 0.0
+    cs = capsule_samples(sk, spacing)
+    pts = cs.points(positions)
+    sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3))
+    depth = cs.radius[None] - sd.reshape(pts.shape[:2])
+    return float(np.maximum(depth.max(axis=1), 0.0).sum())
+
+
+def make_legroom(
+    sk: Skeleton,
+    frame_targets: list,
+    hard: list[frozenset[str]],
+    solve: Callable[[list], tuple[NDArray, NDArray]],
+    solved: tuple[NDArray, NDArray],
+    scene: Scene,
+    forward: NDArray,
+    passes: int,
+    margin: float,
+    spacing: float,
+) -> tuple[NDArray, NDArray]:
+    """Up to ``passes`` times: move the pins of stance runs whose legs overlap the furniture
+    (:func:`pin_shifts`) and ``solve(frame_targets)`` again; a new solve is kept only when it
+    overlaps the furniture less (:func:`body_overlap`). ``solved`` is the first solve's
+    ``(rotations (F, J, 4), roots (F, 3))``; ``forward`` the workplace's (see
+    :func:`pin_shifts`); returns the kept one."""
+    best = solved
+    pos = sk.forward(*best)
+    best_score = body_overlap(sk, pos, scene, spacing)
+    current = frame_targets
+    for _ in range(passes):
+        runs = stance_runs(sk, current, hard)
+        shifts = pin_shifts(sk, pos, runs, scene, forward, margin, spacing)
+        trial = [(dict(t), dict(p)) for t, p in current]
+        if shift_pins(sk, trial, runs, shifts, pos) == 0:
+            break
+        out = solve(trial)
+        out_pos = sk.forward(*out)
+        score = body_overlap(sk, out_pos, scene, spacing)
+        if score >= best_score:
+            break
+        best, best_score, current, pos = out, score, trial, out_pos
+    return best
