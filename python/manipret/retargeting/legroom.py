@@ -69,14 +69,18 @@ def stance_runs(sk: Skeleton, frame_targets: list, hard: list[frozenset[str]]) -
             continue
         ankle = sk.roles[foot]
         joints = tuple(sk.roles[r] for r in leg[2:] if r in sk.roles)
-        held = np.array([ankle in h and ankle in t for (t, _), h in zip(frame_targets, hard, strict=True)])
+        held = np.array(
+            [ankle in h and ankle in t for (t, _), h in zip(frame_targets, hard, strict=True)]
+        )
         edges = np.flatnonzero(np.diff(np.concatenate([[0], held.astype(int), [0]])))
         for a, b in zip(edges[::2], edges[1::2], strict=True):
             runs.append(StanceRun(side, np.arange(a, b), joints))
     return runs
 
 
-def _leg_samples(sk: Skeleton, side: int, spacing: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+def _leg_samples(
+    sk: Skeleton, side: int, spacing: float
+) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
     """Samples of one leg: parent and child joint indices, interpolation ``t``, radius (m) and
     lever (the sample's share of the leg's length from the hip) — all ``(S,)``."""
     leg = [sk.role(r) for r in LEG_SIDES[side][1] if r in sk.roles]
@@ -85,7 +89,8 @@ def _leg_samples(sk: Skeleton, side: int, spacing: float) -> tuple[NDArray, NDAr
     scale = sk.stature / DEFAULT_HEIGHT
     par, chi, ts, rad, lever = [], [], [], [], []
     along = 0.0
-    for (a, b), seg in zip(zip(leg, leg[1:]), _LEG_SEGMENTS, strict=False):
+    # A leg without a toe joint has two bones: the segments' tail is unused.
+    for (a, b), seg in zip(zip(leg[:-1], leg[1:], strict=True), _LEG_SEGMENTS, strict=False):
         n = max(2, int(np.ceil(float(lengths[b]) / spacing)) + 1)
         t = np.linspace(0.0, 1.0, n)
         par += [a] * n
@@ -131,25 +136,31 @@ def pin_shifts(
         deepest = int(np.argmax(r - sd))
         role = furn.parts[int(cp.part[deepest])].role
         direction = fwd if role == "support" else -fwd
-        def overlap(sd_: NDArray) -> float:
-            d = np.maximum(r - margin - sd_, 0.0).reshape(len(p), -1)
-            return float(d.max(axis=1).sum())
 
-        best, best_step = overlap(sd), 0.0
+        best, best_step = _overlap(r - margin - sd, len(p)), 0.0
         for step in np.arange(0.02, limit + 1e-9, 0.02):
             moved_sd, _ = trusted_signed_distance(furn, pts + lev * step * direction)
-            o = overlap(moved_sd)
+            o = _overlap(r - margin - moved_sd, len(p))
             if o < best - 1e-9:
                 best, best_step = o, float(step)
             if o <= 0.0:
                 break
-        if best_step > 0 and best < GAIN * overlap(sd):
+        if best_step > 0 and best < GAIN * _overlap(r - margin - sd, len(p)):
             out[i] = direction * best_step
     return out
 
 
+def _overlap(depth: NDArray, frames: int) -> float:
+    """Sum over ``frames`` of the deepest of each frame's samples' overlaps ``depth`` (m)."""
+    return float(np.maximum(depth, 0.0).reshape(frames, -1).max(axis=1).sum())
+
+
 def shift_pins(
-    sk: Skeleton, frame_targets: list, runs: list[StanceRun], shifts: list[NDArray | None], positions: NDArray
+    sk: Skeleton,
+    frame_targets: list,
+    runs: list[StanceRun],
+    shifts: list[NDArray | None],
+    positions: NDArray,
 ) -> int:
     """Move each run's pins by its shift, in place; returns how many runs moved. On frames
     where the shifted ankle would be out of the leg's reach of the solved hip joint (a
