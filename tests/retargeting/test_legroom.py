@@ -87,7 +87,11 @@ def test_runs_are_the_frames_whose_ankle_is_held_hard(sk):
     ft = [({"LeftFoot": a}, {"LeftFoot": 0})] * 3 + [({}, {})] * 2 + [({"LeftFoot": b}, {})] * 2
     hard = [frozenset({"LeftFoot"})] * 3 + [frozenset()] * 2 + [frozenset({"LeftFoot"})] * 2
     runs = legroom.stance_runs(sk, ft, hard)
-    assert [(r.side, list(r.frames)) for r in runs] == [(0, [0, 1, 2]), (0, [5, 6])]
+    assert [(r.side, list(r.frames), r.free) for r in runs if r.side == 0] == [
+        (0, [0, 1, 2], False),
+        (0, [3, 4], True),
+        (0, [5, 6], False),
+    ]
 
 
 def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
@@ -103,7 +107,7 @@ def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
     hard = [frozenset({"LeftFoot", "LeftToeBase"})] * len(pos)
     seen = []
 
-    def follows_the_pin(trial):  # a solve that moves the body with the left ankle's pin
+    def follows_the_pin(trial, held):  # a solve that moves the body with the left ankle's pin
         seen.append(trial)
         shift = np.asarray(trial[0][0]["LeftFoot"]) - ankle[0]
         return rot, (root + shift).astype(np.float32)
@@ -115,7 +119,7 @@ def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
     assert leg_depth(sk, sk.forward(out_rot, out_root).astype(np.float64), scene) <= 1e-3
     assert np.array_equal(ft[0][0]["LeftFoot"], ankle[0])  # the caller's targets untouched
 
-    def worse(trial):  # a solve that ends deeper in the box
+    def worse(trial, held):  # a solve that ends deeper in the box
         return rot, (root - np.array([0.0, 0.0, 0.05])).astype(np.float32)
 
     kept = legroom.make_legroom(sk, ft, hard, worse, (rot, root), scene, FORWARD, 2, 0.005, 0.04)

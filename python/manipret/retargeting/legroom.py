@@ -53,16 +53,19 @@ MAX_REACH = 0.97
 @dataclass(frozen=True)
 class StanceRun:
     """Frames ``frames (n,)`` on which the joints ``joints`` (ankle, toe) of one foot are held
-    at one pin (a stance)."""
+    hard (a stance pin, a foot's support contact) or, when ``free``, have no target at all (a
+    foot off the floor: a seated person's feet tucked up or hovering)."""
 
     side: int
     frames: NDArray[np.int64]
     joints: tuple[str, ...]
+    free: bool = False
 
 
 def stance_runs(sk: Skeleton, frame_targets: list, hard: list[frozenset[str]]) -> list[StanceRun]:
     """The runs of both feet: consecutive frames whose ankle target is held hard (a stance
-    pin, or a foot's support contact). Targets are keyed by joint name."""
+    pin, or a foot's support contact), and those whose ankle has no target (free). Targets
+    are keyed by joint name."""
     runs: list[StanceRun] = []
     for side, (foot, leg) in enumerate(LEG_SIDES):
         if foot not in sk.roles:
@@ -72,17 +75,20 @@ def stance_runs(sk: Skeleton, frame_targets: list, hard: list[frozenset[str]]) -
         held = np.array(
             [ankle in h and ankle in t for (t, _), h in zip(frame_targets, hard, strict=True)]
         )
-        edges = np.flatnonzero(np.diff(np.concatenate([[0], held.astype(int), [0]])))
-        for a, b in zip(edges[::2], edges[1::2], strict=True):
-            runs.append(StanceRun(side, np.arange(a, b), joints))
-    return runs
+        free = np.array([ankle not in t for t, _ in frame_targets])
+        for mask, is_free in ((held, False), (free, True)):
+            edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+            for a, b in zip(edges[::2], edges[1::2], strict=True):
+                runs.append(StanceRun(side, np.arange(a, b), joints, is_free))
+    return sorted(runs, key=lambda r: (r.side, int(r.frames[0])))
 
 
 def _leg_samples(
     sk: Skeleton, side: int, spacing: float
 ) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
-    """Samples of one leg: parent and child joint indices, interpolation ``t``, radius (m) and
-    lever (the sample's share of the leg's length from the hip) — all ``(S,)``."""
+    """Samples of one lower leg (shin and foot: the thigh hardly moves with the foot), every
+    ``spacing`` m: parent and child joint indices, interpolation ``t``, radius (m) and lever
+    (the sample's share of the leg's length from the hip) — all ``(S,)``."""
     leg = [sk.role(r) for r in LEG_SIDES[side][1] if r in sk.roles]
     lengths = sk.bone_lengths()
     total = float(sum(lengths[c] for c in leg[1:]))
@@ -91,6 +97,9 @@ def _leg_samples(
     along = 0.0
     # A leg without a toe joint has two bones: the segments' tail is unused.
     for (a, b), seg in zip(zip(leg[:-1], leg[1:], strict=True), _LEG_SEGMENTS, strict=False):
+        if seg == "thigh":
+            along += float(lengths[b])
+            continue
         n = max(2, int(np.ceil(float(lengths[b]) / spacing)) + 1)
         t = np.linspace(0.0, 1.0, n)
         par += [a] * n
@@ -113,10 +122,12 @@ def pin_shifts(
 ) -> list[NDArray | None]:
     """Per run, the horizontal shift ``(3,)`` float64 m of its pin that frees the leg, or None
     when the leg clears the furniture (within the tolerance) or no shift up to
-    :data:`MAX_SHIFT` halves its overlap (:data:`GAIN`). ``positions (F, J, 3)`` are the solved joints; ``forward``
-    the workplace's direction from the user toward the desk: a leg in a seat's base moves
-    forward, a leg in the desk's knee space (a shelf, a foot bar, a pedestal) back toward
-    the seat; the shift is searched in 2 cm steps, each sample moved by its lever times it."""
+    :data:`MAX_SHIFT` halves the lower leg's overlap (:data:`GAIN`). ``positions (F, J, 3)``
+    are the solved joints; ``forward`` the workplace's direction from the user toward the
+    desk. Shifts along it are searched in 2 cm steps (each sample moved by its lever times
+    the step), first forward when the deepest overlap is in a seat (a foot tucked into an
+    armchair's base) and back when it is in the desk (a shelf, a foot bar, a pedestal in
+    the knee space), then the other way; the one that leaves the least overlap wins."""
     furn = furniture_of(scene)
     out: list[NDArray | None] = [None] * len(runs)
     if furn is None:
@@ -134,19 +145,19 @@ def pin_shifts(
         if np.max(r - margin - sd) <= PENETRATION_TOLERANCE:
             continue
         deepest = int(np.argmax(r - sd))
-        role = furn.parts[int(cp.part[deepest])].role
-        direction = fwd if role == "support" else -fwd
-
-        best, best_step = _overlap(r - margin - sd, len(p)), 0.0
-        for step in np.arange(0.02, limit + 1e-9, 0.02):
-            moved_sd, _ = trusted_signed_distance(furn, pts + lev * step * direction)
-            o = _overlap(r - margin - moved_sd, len(p))
-            if o < best - 1e-9:
-                best, best_step = o, float(step)
-            if o <= 0.0:
-                break
-        if best_step > 0 and best < GAIN * _overlap(r - margin - sd, len(p)):
-            out[i] = direction * best_step
+        first = fwd if furn.parts[int(cp.part[deepest])].role == "support" else -fwd
+        before = _overlap(r - margin - sd, len(p))
+        best, best_shift = before, None
+        for direction in (first, -first):
+            for step in np.arange(0.02, limit + 1e-9, 0.02):
+                moved_sd, _ = trusted_signed_distance(furn, pts + lev * step * direction)
+                o = _overlap(r - margin - moved_sd, len(p))
+                if o < best - 1e-9:
+                    best, best_shift = o, direction * float(step)
+                if o <= 0.0:
+                    break
+        if best_shift is not None and best < GAIN * before:
+            out[i] = best_shift
     return out
 
 
@@ -158,11 +169,14 @@ def _overlap(depth: NDArray, frames: int) -> float:
 def shift_pins(
     sk: Skeleton,
     frame_targets: list,
+    hard: list[frozenset[str]],
     runs: list[StanceRun],
     shifts: list[NDArray | None],
     positions: NDArray,
 ) -> int:
-    """Move each run's pins by its shift, in place; returns how many runs moved. On frames
+    """Move each run's pins by its shift, in place (``frame_targets`` and ``hard``); a free
+    run gets pins at its solved ankle and toe plus the shift, held hard. Returns how many
+    runs moved. On frames
     where the shifted ankle would be out of the leg's reach of the solved hip joint (a
     standing frame of a run that also sits) the shift is scaled down; the scale changes only
     while the foot moves (:func:`_no_added_slide`)."""
@@ -175,6 +189,13 @@ def shift_pins(
         leg = [sk.role(r) for r in LEG_SIDES[run.side][1][:3]]
         reach = MAX_REACH * float(lengths[leg[1]] + lengths[leg[2]])
         hips = positions[run.frames][:, leg[0]].astype(np.float64)
+        if run.free:
+            idx = [sk.index(j) for j in run.joints]
+            for f in run.frames:
+                t, p = frame_targets[f]
+                for j, i in zip(run.joints, idx, strict=True):
+                    t[j], p[j] = positions[f, i].astype(np.float64), 0
+                hard[f] = hard[f] | frozenset(run.joints)
         ankle = np.array([frame_targets[f][0][run.joints[0]] for f in run.frames], dtype=np.float64)
         d = np.linalg.norm(hips[:, None] - (ankle[:, None] + scales[None, :, None] * s), axis=2)
         k = np.argmax(np.concatenate([d <= reach, np.ones((len(d), 1), bool)], axis=1), axis=1)
@@ -221,7 +242,7 @@ def make_legroom(
     sk: Skeleton,
     frame_targets: list,
     hard: list[frozenset[str]],
-    solve: Callable[[list], tuple[NDArray, NDArray]],
+    solve: Callable[[list, list], tuple[NDArray, NDArray]],
     solved: tuple[NDArray, NDArray],
     scene: Scene,
     forward: NDArray,
@@ -230,24 +251,24 @@ def make_legroom(
     spacing: float,
 ) -> tuple[NDArray, NDArray]:
     """Up to ``passes`` times: move the pins of stance runs whose legs overlap the furniture
-    (:func:`pin_shifts`) and ``solve(frame_targets)`` again; a new solve is kept only when it
+    (:func:`pin_shifts`) and ``solve(frame_targets, hard)`` again; a new solve is kept only when it
     overlaps the furniture less (:func:`body_overlap`). ``solved`` is the first solve's
     ``(rotations (F, J, 4), roots (F, 3))``; ``forward`` the workplace's (see
     :func:`pin_shifts`); returns the kept one."""
     best = solved
     pos = sk.forward(*best)
     best_score = body_overlap(sk, pos, scene, spacing)
-    current = frame_targets
+    current, held = frame_targets, hard
     for _ in range(passes):
-        runs = stance_runs(sk, current, hard)
+        runs = stance_runs(sk, current, held)
         shifts = pin_shifts(sk, pos, runs, scene, forward, margin, spacing)
-        trial = [(dict(t), dict(p)) for t, p in current]
-        if shift_pins(sk, trial, runs, shifts, pos) == 0:
+        trial, trial_held = [(dict(t), dict(p)) for t, p in current], list(held)
+        if shift_pins(sk, trial, trial_held, runs, shifts, pos) == 0:
             break
-        out = solve(trial)
+        out = solve(trial, trial_held)
         out_pos = sk.forward(*out)
         score = body_overlap(sk, out_pos, scene, spacing)
         if score >= best_score:
             break
-        best, best_score, current, pos = out, score, trial, out_pos
+        best, best_score, current, held, pos = out, score, trial, trial_held, out_pos
     return best

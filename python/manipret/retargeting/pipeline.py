@@ -178,13 +178,13 @@ def retarget(
             r_rot[keep] = part.rotations[f, keep]
         hard = _hard_targets(sk, plan.frame_targets)
 
-        def solve(ft: list[FrameTargets], report=None) -> tuple[NDArray, NDArray]:
+        def solve(ft: list[FrameTargets], held: list, report=None) -> tuple[NDArray, NDArray]:
             return solve_motion(
                 sk, [(dict(t), dict(p)) for t, p in ft], plan.frame_refs, plan.easing, target,
-                opt, motion.fps, report, names, hard, (part.rotations, part.root_positions),
+                opt, motion.fps, report, names, held, (part.rotations, part.root_positions),
             )  # fmt: skip
 
-        out_rot, out_root = solve(plan.frame_targets, progress)
+        out_rot, out_root = solve(plan.frame_targets, hard, progress)
         if opt.solver == "space-time" and opt.legroom_passes > 0:
             out_rot, out_root = make_legroom(
                 sk, plan.frame_targets, hard, solve, (out_rot, out_root), target,
