@@ -72,14 +72,15 @@ def test_a_leg_that_clears_the_furniture_keeps_its_pin(sk):
 
 def test_a_planted_foot_never_slides_for_its_shift():
     ankle = np.zeros((10, 3))
-    ankle[6:, 2] = np.linspace(0.02, 0.2, 4)  # planted on 0-5, then steps forward
+    ankle[6:, 2] = np.linspace(0.15, 0.6, 4)  # planted on 0-5, then steps forward
     w = np.array([0.0] * 3 + [1.0] * 7)
     out = legroom._no_added_slide(w, ankle, 0.1)
     assert np.all(out <= w)
     assert np.all(out[:6] == 0.0)  # planted: the scale cannot grow while the foot stays
     assert out[-1] == pytest.approx(1.0)
     steps = np.abs(np.diff(out)) * 0.1
-    assert np.all(steps <= np.linalg.norm(np.diff(ankle, axis=0), axis=1) + 1e-12)
+    own = np.linalg.norm(np.diff(ankle, axis=0), axis=1)
+    assert np.all(steps <= legroom.SLIDE_SHARE * own + 1e-12)
 
 
 def test_runs_are_the_frames_whose_ankle_is_held_hard(sk):
@@ -123,4 +124,14 @@ def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
         return rot, (root - np.array([0.0, 0.0, 0.05])).astype(np.float32)
 
     kept = legroom.make_legroom(sk, ft, hard, worse, (rot, root), scene, FORWARD, 2, 0.005, 0.04)
+    assert np.array_equal(kept[1], root)
+
+    def frees_but_pops(trial, held):  # frees the leg, but one frame jumps 30 cm
+        out_root = follows_the_pin(trial, held)[1].copy()
+        out_root[2, 0] += 0.3
+        return rot, out_root
+
+    kept = legroom.make_legroom(
+        sk, ft, hard, frees_but_pops, (rot, root), scene, FORWARD, 2, 0.005, 0.04
+    )
     assert np.array_equal(kept[1], root)

@@ -46,6 +46,10 @@ MAX_SHIFT = 0.30
 #: A shift is taken when it leaves at most this share of the leg's overlap (summed over the
 #: run's frames, the deepest sample of each).
 GAIN = 0.5
+#: A shift grows or shrinks by at most this share of the foot's own motion per frame.
+SLIDE_SHARE = 0.25
+#: A new solve may have a largest joint jump at most this much larger than the kept one's.
+POP_GROWTH = 1.1
 #: Pins are kept within this share of the hip-to-ankle reach.
 MAX_REACH = 0.97
 
@@ -213,10 +217,12 @@ def shift_pins(
 
 def _no_added_slide(w: NDArray, ankle: NDArray, shift: float) -> NDArray:
     """The largest per-frame scales ``(n,)`` of a shift of length ``shift`` m, at most ``w``,
-    that change from frame to frame by no more than the unshifted ankle target moves
-    horizontally (``ankle (n, 3)``): a planted foot never slides for the shift, the scale
-    changes only while the foot moves."""
-    step = np.linalg.norm(np.diff(ankle[:, [0, 2]], axis=0), axis=1) / max(shift, 1e-9)
+    that change from frame to frame by no more than :data:`SLIDE_SHARE` of the unshifted
+    ankle target's horizontal motion (``ankle (n, 3)``): a planted foot never slides for the
+    shift, a moving foot speeds up by at most that share."""
+    step = (
+        SLIDE_SHARE * np.linalg.norm(np.diff(ankle[:, [0, 2]], axis=0), axis=1) / max(shift, 1e-9)
+    )
     out = w.copy()
     for f in range(1, len(out)):
         out[f] = min(out[f], out[f - 1] + step[f - 1])
@@ -238,6 +244,13 @@ def body_overlap(sk: Skeleton, positions: NDArray, scene: Scene, spacing: float)
     return float(np.maximum(depth.max(axis=1), 0.0).sum())
 
 
+def _largest_jump(positions: NDArray) -> float:
+    """Largest displacement (m) of a joint between consecutive frames of ``(F, J, 3)``."""
+    if len(positions) < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(positions, axis=0), axis=-1).max())
+
+
 def make_legroom(
     sk: Skeleton,
     frame_targets: list,
@@ -252,7 +265,9 @@ def make_legroom(
 ) -> tuple[NDArray, NDArray]:
     """Up to ``passes`` times: move the pins of stance runs whose legs overlap the furniture
     (:func:`pin_shifts`) and ``solve(frame_targets, hard)`` again; a new solve is kept only when it
-    overlaps the furniture less (:func:`body_overlap`). ``solved`` is the first solve's
+    overlaps the furniture less (:func:`body_overlap`) and its largest joint jump between
+    frames is at most :data:`POP_GROWTH` times the kept one's (a new solve is a new solution
+    of the whole motion, and may pop where the first did not). ``solved`` is the first solve's
     ``(rotations (F, J, 4), roots (F, 3))``; ``forward`` the workplace's (see
     :func:`pin_shifts`); returns the kept one."""
     best = solved
@@ -268,7 +283,7 @@ def make_legroom(
         out = solve(trial, trial_held)
         out_pos = sk.forward(*out)
         score = body_overlap(sk, out_pos, scene, spacing)
-        if score >= best_score:
+        if score >= best_score or _largest_jump(out_pos) > POP_GROWTH * _largest_jump(pos):
             break
         best, best_score, current, held, pos = out, score, trial, trial_held, out_pos
     return best
