@@ -29,6 +29,7 @@ __all__ = [
     "MotionOptions",
     "MotionBatch",
     "solve_motion",
+    "motion_batch",
     "hold_hard_targets",
     "PRIORITY_WEIGHTS",
     "HARD_WEIGHT",
@@ -126,6 +127,71 @@ def _f32(a: Any, shape: tuple[int, ...], what: str) -> NDArray[np.float32]:
     return out
 
 
+def motion_batch(
+    skeleton: Skeleton,
+    targets: Sequence[Mapping[str, NDArray]],
+    priorities: Sequence[Mapping[str, int]],
+    reference: tuple[NDArray, NDArray],
+    init: tuple[NDArray, NDArray],
+    scene: Scene | None,
+    fps: float,
+    *,
+    options: MotionOptions | None = None,
+    fixed: Sequence[str] = (),
+    hard: Sequence[frozenset[str]] | None = None,
+    dynamics: tuple[NDArray, NDArray] | None = None,
+) -> MotionBatch:
+    """The :class:`MotionBatch` that :func:`solve_motion` hands to the core (same arguments)."""
+    opt = options or MotionOptions()
+    sk = skeleton
+    n_frames, n_joints = len(targets), len(sk)
+    if len(priorities) != n_frames:
+        raise InputError(f"solve_motion: {len(priorities)} priority maps for {n_frames} frames")
+    names = sorted({k for t in targets for k in t})
+    slot = {k: i for i, k in enumerate(names)}
+    tgt = np.zeros((n_frames, len(names), 3), dtype=np.float32)
+    w = np.zeros((n_frames, len(names)), dtype=np.float32)
+    for f, (t, p) in enumerate(zip(targets, priorities, strict=True)):
+        for k, v in t.items():
+            tgt[f, slot[k]] = v
+            w[f, slot[k]] = PRIORITY_WEIGHTS[min(int(p.get(k, 0)), len(PRIORITY_WEIGHTS) - 1)]
+            if hard is not None and k in hard[f]:
+                w[f, slot[k]] = HARD_WEIGHT
+    bones, radii = body_capsules(sk)
+    _, segments = bone_segments(sk)
+    floor_radii = np.where([s in FLOOR_AXIS_ONLY for s in segments], 0.0, radii)
+    fixed_mask = np.array(sk.end_sites, dtype=bool) | np.isin(sk.names, list(fixed))
+    dyn = reference if dynamics is None else dynamics
+    return MotionBatch(
+        target_joints=np.array([sk.index(k) for k in names], dtype=np.int32),
+        targets=tgt,
+        target_weights=w,
+        ref_rot=_f32(reference[0], (n_frames, n_joints, 4), "reference rotations"),
+        ref_root=_f32(reference[1], (n_frames, 3), "reference roots"),
+        init_rot=_f32(init[0], (n_frames, n_joints, 4), "init rotations"),
+        init_root=_f32(init[1], (n_frames, 3), "init roots"),
+        dyn_rot=_f32(dyn[0], (n_frames, n_joints, 4), "dynamics rotations"),
+        dyn_root=_f32(dyn[1], (n_frames, 3), "dynamics roots"),
+        fixed=fixed_mask,
+        bones=np.ascontiguousarray(bones, dtype=np.int32).reshape(-1, 2),
+        radii=np.ascontiguousarray(radii, dtype=np.float32),
+        floor_radii=np.ascontiguousarray(floor_radii, dtype=np.float32),
+        furniture=_furniture_core(scene),
+        floor=None if scene is None or scene.floor is None else float(scene.floor),
+        fps=float(fps),
+        posture_weight=opt.posture_weight,
+        root_weight=opt.root_weight,
+        acceleration_weight=opt.acceleration_weight,
+        velocity_weight=opt.velocity_weight,
+        collision_weight=opt.collision_weight,
+        margin=opt.margin,
+        spacing=opt.spacing,
+        iterations=int(opt.iterations),
+        window=int(opt.window),
+        overlap=int(opt.overlap),
+    )
+
+
 def solve_motion(
     skeleton: Skeleton,
     targets: Sequence[Mapping[str, NDArray]],
@@ -154,55 +220,11 @@ def solve_motion(
         reference): the source motion, so that pops of per-frame references do not pass.
     Returns ``(rotations (F, J, 4) float32, roots (F, 3) float32)``.
     """
-    opt = options or MotionOptions()
-    sk = skeleton
-    n_frames, n_joints = len(targets), len(sk)
-    if len(priorities) != n_frames:
-        raise InputError(f"solve_motion: {len(priorities)} priority maps for {n_frames} frames")
-    names = sorted({k for t in targets for k in t})
-    slot = {k: i for i, k in enumerate(names)}
-    tgt = np.zeros((n_frames, len(names), 3), dtype=np.float32)
-    w = np.zeros((n_frames, len(names)), dtype=np.float32)
-    for f, (t, p) in enumerate(zip(targets, priorities, strict=True)):
-        for k, v in t.items():
-            tgt[f, slot[k]] = v
-            w[f, slot[k]] = PRIORITY_WEIGHTS[min(int(p.get(k, 0)), len(PRIORITY_WEIGHTS) - 1)]
-            if hard is not None and k in hard[f]:
-                w[f, slot[k]] = HARD_WEIGHT
-    bones, radii = body_capsules(sk)
-    _, segments = bone_segments(sk)
-    floor_radii = np.where([s in FLOOR_AXIS_ONLY for s in segments], 0.0, radii)
-    fixed_mask = np.array(sk.end_sites, dtype=bool) | np.isin(sk.names, list(fixed))
-    dyn = reference if dynamics is None else dynamics
-    batch = MotionBatch(
-        target_joints=np.array([sk.index(k) for k in names], dtype=np.int32),
-        targets=tgt,
-        target_weights=w,
-        ref_rot=_f32(reference[0], (n_frames, n_joints, 4), "reference rotations"),
-        ref_root=_f32(reference[1], (n_frames, 3), "reference roots"),
-        init_rot=_f32(init[0], (n_frames, n_joints, 4), "init rotations"),
-        init_root=_f32(init[1], (n_frames, 3), "init roots"),
-        dyn_rot=_f32(dyn[0], (n_frames, n_joints, 4), "dynamics rotations"),
-        dyn_root=_f32(dyn[1], (n_frames, 3), "dynamics roots"),
-        fixed=fixed_mask,
-        bones=np.ascontiguousarray(bones, dtype=np.int32).reshape(-1, 2),
-        radii=np.ascontiguousarray(radii, dtype=np.float32),
-        floor_radii=np.ascontiguousarray(floor_radii, dtype=np.float32),
-        furniture=_furniture_core(scene),
-        floor=None if scene is None or scene.floor is None else float(scene.floor),
-        fps=float(fps),
-        posture_weight=opt.posture_weight,
-        root_weight=opt.root_weight,
-        acceleration_weight=opt.acceleration_weight,
-        velocity_weight=opt.velocity_weight,
-        collision_weight=opt.collision_weight,
-        margin=opt.margin,
-        spacing=opt.spacing,
-        iterations=int(opt.iterations),
-        window=int(opt.window),
-        overlap=int(opt.overlap),
-    )
-    rot, root, _ = _core.solve_motion_batch(sk._core, batch)
+    batch = motion_batch(
+        skeleton, targets, priorities, reference, init, scene, fps, options=options,
+        fixed=fixed, hard=hard, dynamics=dynamics,
+    )  # fmt: skip
+    rot, root, _ = _core.solve_motion_batch(skeleton._core, batch)
     return rot, root
 
 
