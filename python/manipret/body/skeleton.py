@@ -13,7 +13,7 @@ from typing import Literal, overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from manipret import _core
+from manipret import _core, kernels
 from manipret.body.roles import find_roles
 from manipret.checks import real_array
 from manipret.constants import MAX_COORDINATE
@@ -368,7 +368,9 @@ class Skeleton:
             )
         if not (np.abs(root) <= MAX_COORDINATE).all():
             raise SkeletonError(f"forward: root_positions: a value is over {MAX_COORDINATE:g} m")
-        pos, glob = self._core.forward(np.ascontiguousarray(rot), np.ascontiguousarray(root))
+        pos, glob = kernels.core_of(self).forward(
+            np.ascontiguousarray(rot), np.ascontiguousarray(root)
+        )
         if single:
             pos, glob = pos[0], glob[0]
         return (pos, glob) if with_globals else pos

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from manipret import kernels
 from manipret._core import CoreSvc
 from manipret.classify.features import FEATURE_NAMES
 from manipret.errors import InputError, ModelError
@@ -236,7 +237,7 @@ class ManipulationClassifier:
 
     def decision_function(self, X: ArrayLike) -> NDArray[np.float64]:
         """Signed distance-like score ``(n,)`` float64; positive means manipulating."""
-        core = self._require()
+        core = kernels.core_of(self, self._require())
         return core.decision_function(_features(X))
 
     def predict(self, X: ArrayLike) -> NDArray[np.bool_]:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from manipret import _core
+from manipret import kernels
 from manipret.body.capsules import body_capsules
 from manipret.body.gaze import GAZE_LOCAL
 from manipret.body.motion import Motion
@@ -192,7 +192,7 @@ def manipulation_features(
         raise InputError(
             f"manipulation_features: backend must be 'core' or 'reference', got {backend!r}"
         )
-    out: NDArray[np.float32] = _core.manipulation_features(
+    out: NDArray[np.float32] = kernels.active().manipulation_features(
         scene.core,
         np.ascontiguousarray(heads),
         np.ascontiguousarray(axes),

@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from manipret import _core
+from manipret import kernels
 from manipret.body.capsules import FLOOR_AXIS_ONLY, body_capsules, bone_segments
 from manipret.body.skeleton import Skeleton
 from manipret.errors import InputError
@@ -224,7 +224,7 @@ def solve_motion(
         skeleton, targets, priorities, reference, init, scene, fps, options=options,
         fixed=fixed, hard=hard, dynamics=dynamics,
     )  # fmt: skip
-    rot, root, _ = _core.solve_motion_batch(skeleton._core, batch)
+    rot, root, _ = kernels.active().solve_motion_batch(kernels.core_of(skeleton), batch)
     return rot, root
 
 

@@ -16,7 +16,7 @@ from typing import Any, Union
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from manipret import _core
+from manipret import kernels
 from manipret.body.motion import Motion
 from manipret.body.skeleton import Skeleton
 from manipret.errors import InputError
@@ -392,5 +392,5 @@ def solve_ik(
         init=init,
         options=options,
     )
-    rot, roots, pres, ores, its = _core.solve_ik_batch(skeleton._core, p)
+    rot, roots, pres, ores, its = kernels.active().solve_ik_batch(kernels.core_of(skeleton), p)
     return result(p, rot, roots, pres, ores, its)

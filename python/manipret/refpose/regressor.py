@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from manipret import kernels
 from manipret._core import CoreMlp
 from manipret.errors import InputError, ModelError
 from manipret.io.models import ModelFile, default_model_path, load_model, save_model
@@ -223,7 +224,7 @@ class ReferencePoseRegressor:
 
     def predict(self, X: ArrayLike) -> NDArray[np.float64]:
         """``X (n, d_in)`` → ``(n, d_out)`` float64, in the units of the training targets."""
-        core = self._require()
+        core = kernels.core_of(self, self._require())
         return core.predict(_matrix(X, "X", core.n_inputs))
 
     def score(self, X: ArrayLike, Y: ArrayLike) -> float:

@@ -39,6 +39,7 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from manipret import kernels
 from manipret._core import CoreScene
 from manipret.errors import SceneError
 from manipret.scene import regions, samples
@@ -208,6 +209,8 @@ class Part:
     def core(self) -> Any:
         """A :class:`manipret._core.CoreScene` of this part alone (its own BVH), built on the
         first part-level query and rebuilt when ``vertices`` or ``faces`` are replaced."""
+        if kernels.is_reference():
+            return kernels.core_of(self)
         if self._core is None or not (
             self._core_key[0] is self.vertices and self._core_key[1] is self.faces
         ):
@@ -366,6 +369,8 @@ class Scene:
     def core(self) -> Any:
         """The built :class:`manipret._core.CoreScene` (one BVH per part), built on first use
         and rebuilt when ``parts`` or a part's arrays are replaced."""
+        if kernels.is_reference():
+            return kernels.core_of(self)
         key: list[tuple[object, ...]] = [(p, p.vertices, p.faces) for p in self.parts]
         same = len(key) == len(self._core_key) and all(
             all(a is b for a, b in zip(k1, k2, strict=True))

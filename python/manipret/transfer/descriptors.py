@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from manipret import kernels
 from manipret._core import CoreDescriptors
 from manipret.errors import InputError
 
@@ -114,7 +115,7 @@ class RelationshipDescriptors:
             if pa_raw.shape != (len(sp),) or not np.issubdtype(pa_raw.dtype, np.integer):
                 raise InputError(f"parts: expected ({len(sp)},) integers, got {pa_raw.shape}")
             pa = np.ascontiguousarray(pa_raw, dtype=np.int32)
-        core = CoreDescriptors.encode(
+        core = kernels.active().CoreDescriptors.encode(
             pos, sp, fr, nr, float(body_height), float(fade_fraction), m, pa
         )
         return cls(core)

@@ -1,9 +1,12 @@
 """Prioritised IK in plain NumPy: the parity oracle and baseline of :func:`manipret.solve_ik`.
 
-Same signature and result as the core; simpler algorithm (no analytic fast path): damped least
-squares iterations where each priority level is solved in the null space of the levels above
-(augmented-Jacobian projector), then a posture step in the null space of every target, then
-the step is clamped into the joint limits and kept only if it improves the levels in order.
+Same signature and result as the core, and the core's algorithm: when a top-priority target
+is off, the fast path (:mod:`manipret.twins.ik_fast`: Horn fit of the root, analytic two-bone
+limbs); then damped least squares iterations where each priority level is solved in the null
+space of the levels above (augmented-Jacobian projector), then a posture step in the null
+space of every target, then the step is clamped into the joint limits and kept only if it
+improves the levels in order; a second descent without the fast path when it left the top
+level off. Dense NumPy solves instead of the core's Cholesky factors.
 Limited joints are parametrised by their Euler angles ``(x, y, z)`` (``R = Rz·Ry·Rx``), free
 joints (full ``±π`` box) by local rotation-vector increments. One problem at a time: slow.
 """
@@ -26,9 +29,10 @@ from manipret.body.rotations import (
     quat_to_axis_angle,
 )
 from manipret.body.skeleton import Skeleton
-from manipret.ik.solve import IkOptions, IKResult, PoseLike, prepare, result
+from manipret.ik.solve import IkBatch, IkOptions, IKResult, PoseLike, prepare, result
+from manipret.twins.ik_fast import fit_root, reach
 
-__all__ = ["solve_ik"]
+__all__ = ["solve_ik", "solve_ik_batch"]
 
 _PI = np.pi
 _EPS = 1e-9
@@ -160,7 +164,25 @@ def _error(is_ori: bool, target: NDArray, pos: NDArray, glob: NDArray, j: int) -
     return target - pos[j]
 
 
-def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol):
+def _compare(new, old, defer: bool) -> bool:
+    """Lexicographic (prioritised) comparison of two evaluations; with ``defer`` a missed level
+    left as it was passes the judgement on to the next level (the analytic stages)."""
+    for cn, mn, co, mo in zip(new[0], new[1], old[0], old[1], strict=True):
+        if mo and mn:
+            continue
+        if mo:
+            return False
+        if mn or cn < co * (1 - 1e-12):
+            return True
+        if not defer or cn > co * (1 + 1e-12):
+            return False
+    return bool(new[2] < old[2])
+
+
+def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol, limbs):
+    """One problem: the fast path when a top-priority target is off, the LM descent, and, if
+    the fast path left the top level off, a second descent from the start without it (the
+    better end is kept)."""
     rot, eul = body.start(rot)
     ref_rot, ref_eul = body.start(ref_rot)
     root = root.astype(np.float64)
@@ -176,16 +198,37 @@ def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol
         post = body.posture(rot, eul, root, ref_rot, ref_eul, ref_root)
         return costs, met, float(post @ post), pos, glob
 
-    def better(new, old) -> bool:
-        for cn, mn, co, mo in zip(new[0], new[1], old[0], old[1], strict=True):
-            if mo and mn:
-                continue
-            if mo:
-                return False
-            return bool(mn or cn < co * (1 - 1e-12))
-        return new[2] < old[2]
+    def descend(pose, ev, fast):
+        if fast:
+            cand = fit_root(body, levels, pose)
+            if cand is not None:
+                e = evaluate(*cand)
+                if _compare(e, ev, False):
+                    pose, ev = cand, e
+            pose, ev = reach(body, levels, limbs, pose, ev, (ref_rot, ref_eul, ref_root),
+                             evaluate, lambda n, o: _compare(n, o, True))  # fmt: skip
+        return _descend_lm(body, levels, pose, ev, evaluate, pw, iters,
+                           (ref_rot, ref_eul, ref_root))  # fmt: skip
 
-    ev = evaluate(rot, eul, root)
+    start = (rot, eul, root)
+    ev0 = evaluate(*start)
+    fast = bool(ev0[1]) and not ev0[1][0]
+    pose, ev, it = descend(start, ev0, fast)
+    if not fast or ev[1][0]:
+        return pose[0], pose[2], it
+    p2, e2, it2 = descend(start, ev0, False)
+    best = p2 if _compare(e2, ev, False) else pose
+    return best[0], best[2], it + it2
+
+
+def _descend_lm(body, levels, pose, ev, evaluate, pw, iters, ref):
+    """Levenberg–Marquardt with strict priorities from ``pose`` (evaluated ``ev``)."""
+    rot, eul, root = pose
+    ref_rot, ref_eul, ref_root = ref
+
+    def better(new, old) -> bool:
+        return _compare(new, old, False)
+
     lam, it = 1e-2, 0
     # Once every target is met, go on only while the posture still improves noticeably.
     improving = pw > 0 and ev[2] > 1e-12
@@ -228,7 +271,7 @@ def _solve_one(body: _Body, levels, rot, root, ref_rot, ref_root, pw, iters, tol
             lam = max(lam * 0.3, 1e-6) if accepted else lam * 10
         if not accepted:
             break
-    return rot, root, it
+    return (rot, eul, root), ev, it
 
 
 def _rows(body, levels, pos, glob, ax):
@@ -316,6 +359,14 @@ def solve_ik(
         init=init,
         options=options,
     )
+    return result(p, *solve_ik_batch(skeleton, p))
+
+
+def solve_ik_batch(skeleton: Skeleton, p: IkBatch) -> tuple[NDArray, ...]:
+    """Twin of ``manipret._core.solve_ik_batch`` on a validated :class:`IkBatch` (limb chains
+    ``p.limbs`` for the fast path): rotations ``(n, J, 4)``, roots
+    ``(n, 3)``, position residuals ``(n, P)`` m, orientation residuals ``(n, O)`` rad,
+    iterations ``(n,)``."""
     body = _Body(skeleton, p.fixed)
     j = len(skeleton)
     prios = sorted(set(p.pos_prio.tolist()) | set(p.ori_prio.tolist()))
@@ -339,7 +390,8 @@ def solve_ik(
         levels = [lvl for lvl in levels if lvl]
         rot, root, it = _solve_one(
             body, levels, p.init_rot[k].astype(np.float64), p.init_root[k],
-            p.ref_rot[k].astype(np.float64), p.ref_root[k], p.posture_weight, p.iterations, p.tolerance,
+            p.ref_rot[k].astype(np.float64), p.ref_root[k], p.posture_weight, p.iterations,
+            p.tolerance, np.asarray(p.limbs).reshape(-1, 3),
         )  # fmt: skip
         rots[k], roots[k], its[k] = rot, root, it
     # Output: fixed joints at their (zero) box, signs with w >= 0; residuals from the output.
@@ -358,4 +410,4 @@ def solve_ik(
         )
     else:
         ang = np.zeros((p.n, 0))
-    return result(p, rots, roots, pres, ang, its)
+    return rots, roots, pres, ang, its
