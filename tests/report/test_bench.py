@@ -13,7 +13,15 @@ def test_crowd_rows_are_measured_and_name_every_quality_miss(monkeypatch):
     from manipret.report import crowd_bench
 
     rows = crowd_bench.crowd_table(quick=True)
-    assert [r.figure.split(", ")[-1] for r in rows] == ["1 thread", "2 threads", "quality goals"]
+    assert [r.figure.split(", ")[-1] for r in rows] == [
+        "1 thread", "2 threads", "quality goals", "1 thread", "vs the reference pipeline"
+    ]  # fmt: skip
+    # The reference pipeline is timed beside the core on the same job, and is slower.
+    assert rows[3].figure.startswith("reference pipeline (NumPy twins)")
+    for r in rows[3:]:
+        assert float(r.manipret.split()[0].replace(",", "")) > 0
+        assert float(r.ratio.rstrip("x").replace(",", "")) > 1
+    assert "labels equal" in rows[3].how
     for r in rows[:2]:
         assert float(r.manipret.split()[0].replace(",", "")) > 0
     assert float(rows[1].ratio.rstrip("x")) > 0

@@ -15,7 +15,9 @@ Rows (each contender is checked against the core on the same input before it is 
   subprocess per thread count (``RAYON_NUM_THREADS``), the NumPy twin on 6 problems.
 - **crowd**: :func:`manipret.retarget_many` on synthetic people of different heights at 1
   and 2 threads, and the quality goals of every crowd member
-  (:mod:`manipret.report.crowd_bench`); the long-clip memory figure takes minutes and is
+  (:mod:`manipret.report.crowd_bench`), and beside the core the pure-NumPy reference
+  pipeline (:func:`manipret.twins.pipeline.retarget_reference`) on the first job's first
+  frames at 1 thread; the long-clip memory figure takes minutes and is
   measured by ``benches/bench_long_clip.py`` (the row says so).
 
 Timing: medians over rounds, the contenders of a row interleaved round by round. Rows at one

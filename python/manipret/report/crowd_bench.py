@@ -15,8 +15,15 @@ bound on 2 threads it implies. Every crowd member's
 :class:`~manipret.report.metrics.QualityReport` goals are checked: the row names each member
 that misses one and which (nothing is hidden).
 
-There is no pure-Python reference of the whole pipeline yet, so the peer column gives the
-goal of the issue instead (20,000 poses/s on 2 cores).
+The peer of the 1-thread row is the goal of the issue (20,000 poses/s on 2 cores). The
+reference rows set the core beside the pure-NumPy pipeline
+(:func:`manipret.twins.pipeline.retarget_reference`: the same pipeline with every core kernel
+replaced by its twin) on the same job cut to its first few frames (the reference takes
+seconds per frame): both on that job at 1 thread, in process CPU time (the core's rayon
+threads count too; the reference's BLAS held to 1 thread), the scenes' shared analysis built
+beforehand as for the crowd; then the crowd's 1-thread rate against the reference's rate (the
+issue's goal: at least 1,000 times). The row prints how far the reference's joints are from
+the core's (float64 twins against the core's float32 kernels: about 0.1 mm).
 """
 
 from __future__ import annotations
@@ -106,6 +113,44 @@ def _rust_share(jobs, clf, gen) -> float:
     return inside[0] / max(time.process_time() - t, 1e-9)
 
 
+def _reference_rows(jobs, clf, gen, frames: int, crowd_rate: float, size: str) -> list[Row]:
+    """The reference pipeline beside the core on the first job's first ``frames`` frames (1
+    thread, process CPU time, median of interleaved rounds for the core, one reference run),
+    and the crowd's 1-thread rate (``crowd_rate``, poses/s) against the reference's."""
+    from threadpoolctl import threadpool_limits
+
+    from manipret.retargeting.crowd import retarget_many
+    from manipret.twins.pipeline import retarget_reference
+
+    motion, src, tgt = jobs[0]
+    part = motion[:frames]
+    core_s, core_out = [], None
+    for _ in range(3):
+        t = time.process_time()
+        core_out = retarget_many([(part, src, tgt)], threads=1, classifier=clf, generator=gen)[0]
+        core_s.append(time.process_time() - t)
+    t = time.process_time()
+    with threadpool_limits(1):
+        ref = retarget_reference(part, src, tgt, classifier=clf, generator=gen)
+    ref_s = time.process_time() - t
+    assert core_out is not None
+    gap = float(np.abs(ref.motion.positions() - core_out.motion.positions()).max())
+    same = bool(np.array_equal(ref.labels, core_out.labels))
+    c_rate, r_rate = frames / float(np.median(core_s)), frames / ref_s
+    how = (
+        f"first {frames} frames of the crowd's first job; process CPU time, 1 thread; "
+        f"labels {'equal' if same else 'DIFFER'}, joints within {gap:.3f} m of the core's"
+    )
+    return [
+        Row(f"reference pipeline (NumPy twins), 1 × {frames} frames, 1 thread",
+            f"{r_rate:,.3f} poses/s", f"core {c_rate:,.1f} poses/s on the same job",
+            f"{c_rate / r_rate:,.0f}x", how),
+        Row(f"crowd, {size}, 1 thread, vs the reference pipeline", f"{crowd_rate:,.1f} poses/s",
+            f"reference {r_rate:,.3f} poses/s", f"{crowd_rate / r_rate:,.0f}x",
+            "goal >= 1,000x (issue); the reference on the row above's job"),
+    ]  # fmt: skip
+
+
 def crowd_table(quick: bool = False) -> list[Row]:
     """Crowd rows (see the module docstring)."""
     from manipret.classify.classifier import ManipulationClassifier
@@ -138,6 +183,7 @@ def crowd_table(quick: bool = False) -> list[Row]:
     how = f"wall time, median of {rounds}; synthetic clips ({'+'.join(CROWD_KINDS)}), {heights}"
     load = os.getloadavg()[0]
     goal = f"goal {CROWD_GOAL:,} poses/s"
+    ref_rows = _reference_rows(jobs, clf, gen, 1 if quick else 2, poses / w1, size)
     return [
         Row(f"crowd, {size}, 1 thread", f"{poses / w1:,.1f} poses/s", goal,
             f"1/{CROWD_GOAL * w1 / poses:,.0f} of goal", how),
@@ -147,6 +193,7 @@ def crowd_table(quick: bool = False) -> list[Row]:
             f"{100 * par:.0f} % of the CPU in the core (GIL released, 1 thread): bound {bound:.2f}x"),
         Row(f"crowd, {size}, quality goals", f"{ok}/{n} members meet every goal",
             "QualityReport goals", "-", misses),
+        *ref_rows,
     ]  # fmt: skip
 
 
