@@ -21,8 +21,8 @@ reference rows set the core beside the pure-NumPy pipeline
 replaced by its twin) on the same job cut to its first few frames (the reference takes
 seconds per frame): both on that job at 1 thread, in process CPU time (the core's rayon
 threads count too; the reference's BLAS held to 1 thread), the scenes' shared analysis built
-beforehand as for the crowd; then the crowd's 1-thread rate against the reference's rate (the
-issue's goal: at least 1,000 times). The row prints how far the reference's joints are from
+beforehand as for the crowd; then the crowd's 1-thread rate in process CPU time against the
+reference's rate (the issue's goal: at least 1,000 times). The row prints how far the reference's joints are from
 the core's (float64 twins against the core's float32 kernels: about 0.1 mm).
 """
 
@@ -115,8 +115,9 @@ def _rust_share(jobs, clf, gen) -> float:
 
 def _reference_rows(jobs, clf, gen, frames: int, crowd_rate: float, size: str) -> list[Row]:
     """The reference pipeline beside the core on the first job's first ``frames`` frames (1
-    thread, process CPU time, median of interleaved rounds for the core, one reference run),
-    and the crowd's 1-thread rate (``crowd_rate``, poses/s) against the reference's."""
+    thread, process CPU time, median of 3 runs for the core, one reference run), and the
+    crowd's 1-thread rate in process CPU time (``crowd_rate``, poses/s) against the
+    reference's."""
     from threadpoolctl import threadpool_limits
 
     from manipret.retargeting.crowd import retarget_many
@@ -147,7 +148,8 @@ def _reference_rows(jobs, clf, gen, frames: int, crowd_rate: float, size: str) -
             f"{c_rate / r_rate:,.0f}x", how),
         Row(f"crowd, {size}, 1 thread, vs the reference pipeline", f"{crowd_rate:,.1f} poses/s",
             f"reference {r_rate:,.3f} poses/s", f"{crowd_rate / r_rate:,.0f}x",
-            "goal >= 1,000x (issue); the reference on the row above's job"),
+            "goal >= 1,000x (issue); process CPU time of both, the crowd's at 1 thread; the "
+            "reference on the row above's job"),
     ]  # fmt: skip
 
 
@@ -183,7 +185,8 @@ def crowd_table(quick: bool = False) -> list[Row]:
     how = f"wall time, median of {rounds}; synthetic clips ({'+'.join(CROWD_KINDS)}), {heights}"
     load = os.getloadavg()[0]
     goal = f"goal {CROWD_GOAL:,} poses/s"
-    ref_rows = _reference_rows(jobs, clf, gen, 1 if quick else 2, poses / w1, size)
+    cpu_rate = poses / float(np.median(cpu[1]))
+    ref_rows = _reference_rows(jobs, clf, gen, 1 if quick else 2, cpu_rate, size)
     return [
         Row(f"crowd, {size}, 1 thread", f"{poses / w1:,.1f} poses/s", goal,
             f"1/{CROWD_GOAL * w1 / poses:,.0f} of goal", how),
