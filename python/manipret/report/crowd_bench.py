@@ -140,7 +140,7 @@ def _reference_rows(jobs, clf, gen, frames: int, crowd_rate: float, size: str) -
     c_rate, r_rate = frames / float(np.median(core_s)), frames / ref_s
     how = (
         f"first {frames} frames of the crowd's first job; process CPU time, 1 thread; "
-        f"labels {'equal' if same else 'DIFFER'}, joints within {gap:.3f} m of the core's"
+        f"labels {'equal' if same else 'DIFFER'}, joints within {gap:.1e} m of the core's"
     )
     return [
         Row(f"reference pipeline (NumPy twins), 1 × {frames} frames, 1 thread",
