@@ -534,6 +534,11 @@ def _batch_parsers(sub, models: Callable[[argparse.ArgumentParser], None]) -> No
 
     k = sub.add_parser("bench", help="print the headline performance table (under two minutes)")
     k.add_argument("--quick", action="store_true", help="smaller inputs (a smoke test)")
+    k.add_argument(
+        "--only",
+        choices=("rays", "FK", "IK", "crowd"),
+        help="measure this group of rows alone (without the long-clip row)",
+    )
     k.set_defaults(run=_cmd_bench)
 
 
@@ -612,7 +617,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(f"manipret bench: {os.cpu_count()} CPUs, load average {load}")
-    rows = run_bench(quick=args.quick, progress=lambda m: print(m, file=sys.stderr))
+    rows = run_bench(quick=args.quick, progress=lambda m: print(m, file=sys.stderr), only=args.only)
     print(format_table(rows))
     print(f"({time.perf_counter() - t0:.0f} s; how each row is measured: manipret.report.bench)")
     return 0

@@ -74,3 +74,8 @@ def test_absent_peers_are_named(monkeypatch):
     monkeypatch.setattr(bench, "_Open3d", missing)
     _, absent = bench._peers(mp.bundled_scene("office"))
     assert "Open3D" in absent
+
+
+def test_only_measures_one_group_of_rows():
+    rows = bench.run_bench(quick=True, only="FK")
+    assert [r.figure.split(",")[0] for r in rows] == ["FK", "FK"]

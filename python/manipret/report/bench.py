@@ -351,8 +351,13 @@ def ik_table(quick: bool = False) -> list[Row]:
 # -- the table ----------------------------------------------------------------------------
 
 
-def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None) -> list[Row]:
-    """Measure every row; ``quick`` uses smaller inputs (for tests)."""
+def run_bench(
+    quick: bool = False,
+    progress: Callable[[str], None] | None = None,
+    only: str | None = None,
+) -> list[Row]:
+    """Measure every row; ``quick`` uses smaller inputs (for tests); ``only`` ("rays", "FK",
+    "IK" or "crowd") measures that group alone, without the long-clip row."""
     from manipret.report.crowd_bench import crowd_table, long_clip_row
 
     say = progress or (lambda _msg: None)
@@ -363,9 +368,11 @@ def run_bench(quick: bool = False, progress: Callable[[str], None] | None = None
         ("IK", ik_table),
         ("crowd", crowd_table),
     ):
+        if only is not None and name != only:
+            continue
         say(f"measuring {name} ...")
         rows += part(quick)
-    return rows + [long_clip_row()]
+    return rows if only is not None else rows + [long_clip_row()]
 
 
 def format_table(rows: list[Row]) -> str:
