@@ -9,7 +9,7 @@ use glam::{Mat3, Vec2, Vec3};
 use rayon::prelude::*;
 
 use crate::error::{Error, Result};
-use crate::scene::SceneGeometry;
+use crate::scene::{RayHit, SceneGeometry};
 
 /// Inputs shared by every pose of a batch.
 pub struct FeatureSetup<'a> {
@@ -35,15 +35,23 @@ pub fn pose_features(
     gaze_frame: Mat3,
     joints: &[Vec3],
 ) -> [f32; 3] {
+    thread_local! {
+        static RAYS: std::cell::RefCell<(Vec<Vec3>, Vec<RayHit>)> = Default::default();
+    }
     let mut hits = 0usize;
     let mut sum = 0.0f64;
-    for &d in setup.cone {
-        let h = scene.raycast_one(head, gaze_frame * d, setup.max_distance);
-        if h.part >= 0 && setup.task_parts.contains(&h.part) {
-            hits += 1;
-            sum += h.t as f64;
+    RAYS.with_borrow_mut(|(dirs, cone_hits)| {
+        dirs.clear();
+        dirs.extend(setup.cone.iter().map(|&d| gaze_frame * d));
+        // One bundle from the head: the hits of one ray at a time, bit for bit.
+        scene.raycast_bundle(head, dirs, setup.max_distance, cone_hits);
+        for h in cone_hits.iter() {
+            if h.part >= 0 && setup.task_parts.contains(&h.part) {
+                hits += 1;
+                sum += h.t as f64;
+            }
         }
-    }
+    });
     let ratio = hits as f32 / setup.cone.len().max(1) as f32;
     let mean = if hits > 0 {
         (sum / hits as f64) as f32

@@ -10,9 +10,15 @@
 //! Closest points walk one BVH2 per part. Rays walk one BVH over the triangles of all parts,
 //! collapsed to four children per node with the leaves' triangles in packets of four
 //! (`wide.rs`), so that one ray tests four boxes or four triangles with SSE operations.
+//! Rays that share an origin (consecutive rays of a batch with the same origin bits, or
+//! [`SceneGeometry::raycast_bundle`]) walk it in packets of eight, one ray per AVX2 lane
+//! (`bundle.rs`, `packet8.rs`), with the same hits, bit for bit.
 
+mod bundle;
 mod closest;
 mod mesh;
+#[cfg(target_arch = "x86_64")]
+mod packet8;
 mod raycast;
 mod wide;
 
@@ -146,6 +152,20 @@ pub struct RayColumns {
     pub point: Vec<f32>,
 }
 
+fn check_max_distance(max_distance: f32) -> Result<()> {
+    if max_distance.is_nan() || max_distance < 0.0 {
+        return Err(Error::input(format!(
+            "raycast: max_distance must be >= 0, got {max_distance}"
+        )));
+    }
+    Ok(())
+}
+
+/// Whether two points are the same bits (a shared origin).
+fn same_bits(a: Vec3, b: Vec3) -> bool {
+    a.to_array().map(f32::to_bits) == b.to_array().map(f32::to_bits)
+}
+
 /// All parts of a scene, each with its BVH.
 #[derive(Debug, Clone)]
 pub struct SceneGeometry {
@@ -167,7 +187,8 @@ impl SceneGeometry {
     }
 
     /// Closest hit of every ray over all parts; rays with `|d| = 0` or non-finite input miss.
-    /// Hits are at distances `t ∈ [0, max_distance]` along the normalised direction.
+    /// Hits are at distances `t ∈ [0, max_distance]` along the normalised direction. Runs of
+    /// consecutive rays with the same origin are traversed as bundles (same hits, bit for bit).
     pub fn raycast(
         &self,
         origins: &[Vec3],
@@ -181,23 +202,35 @@ impl SceneGeometry {
                 directions.len()
             )));
         }
-        if max_distance.is_nan() || max_distance < 0.0 {
-            return Err(Error::input(format!(
-                "raycast: max_distance must be >= 0, got {max_distance}"
-            )));
+        check_max_distance(max_distance)?;
+        let segs = bundle::segments(origins.len(), |i, j| same_bits(origins[i], origins[j]));
+        let mut out = vec![RayHit::MISS; origins.len()];
+        let mut items = Vec::with_capacity(segs.len());
+        let mut rest = &mut out[..];
+        for &seg in &segs {
+            let (item, tail) = rest.split_at_mut(seg.len);
+            items.push((seg, item));
+            rest = tail;
         }
-        Ok(origins
-            .par_iter()
-            .zip(directions.par_iter())
-            .with_min_len(256)
-            .map_init(raycast::Stack::new, |st, (&o, &d)| {
-                raycast::cast(self, o, d, max_distance, st)
-            })
-            .collect())
+        items
+            .into_par_iter()
+            .for_each_init(bundle::RayScratch::default, |sc, (seg, item)| {
+                bundle::cast_segment(
+                    self,
+                    seg,
+                    |i| origins[i],
+                    |i| directions[i],
+                    max_distance,
+                    sc,
+                );
+                item.copy_from_slice(&sc.hits);
+            });
+        Ok(out)
     }
 
     /// [`Self::raycast`] on flat row-major `(n, 3)` origins and directions, the hits as
-    /// columns (what the Python binding returns): no intermediate copies of the rays or hits.
+    /// columns (what the Python binding returns): no intermediate copies of the rays or hits
+    /// beyond one work item's.
     pub fn raycast_columns(
         &self,
         origins: &[f32],
@@ -211,38 +244,71 @@ impl SceneGeometry {
                 directions.len()
             )));
         }
-        if max_distance.is_nan() || max_distance < 0.0 {
-            return Err(Error::input(format!(
-                "raycast: max_distance must be >= 0, got {max_distance}"
-            )));
-        }
+        check_max_distance(max_distance)?;
         let n = origins.len() / 3;
+        let at = |a: &[f32], i: usize| Vec3::from_slice(&a[3 * i..3 * i + 3]);
+        let segs = bundle::segments(n, |i, j| same_bits(at(origins, i), at(origins, j)));
         let mut out = RayColumns {
             t: vec![0.0; n],
             part: vec![0; n],
             triangle: vec![0; n],
             point: vec![0.0; 3 * n],
         };
-        out.t
-            .par_iter_mut()
-            .zip(out.part.par_iter_mut())
-            .zip(out.triangle.par_iter_mut())
-            .zip(out.point.par_chunks_exact_mut(3))
-            .zip(origins.par_chunks_exact(3))
-            .zip(directions.par_chunks_exact(3))
-            .with_min_len(256)
-            .for_each_init(raycast::Stack::new, |st, (((((t, p), f), pt), o), d)| {
-                let h = raycast::cast(
+        let mut items = Vec::with_capacity(segs.len());
+        let (mut t, mut p, mut f, mut pt) = (
+            &mut out.t[..],
+            &mut out.part[..],
+            &mut out.triangle[..],
+            &mut out.point[..],
+        );
+        for &seg in &segs {
+            let (t0, t1) = t.split_at_mut(seg.len);
+            let (p0, p1) = p.split_at_mut(seg.len);
+            let (f0, f1) = f.split_at_mut(seg.len);
+            let (pt0, pt1) = pt.split_at_mut(3 * seg.len);
+            items.push((seg, t0, p0, f0, pt0));
+            (t, p, f, pt) = (t1, p1, f1, pt1);
+        }
+        items.into_par_iter().for_each_init(
+            bundle::RayScratch::default,
+            |sc, (seg, t, p, f, pt)| {
+                bundle::cast_segment(
                     self,
-                    Vec3::from_slice(o),
-                    Vec3::from_slice(d),
+                    seg,
+                    |i| at(origins, i),
+                    |i| at(directions, i),
                     max_distance,
-                    st,
+                    sc,
                 );
-                (*t, *p, *f) = (h.t, h.part, h.triangle);
-                pt.copy_from_slice(&h.point.to_array());
-            });
+                for (k, h) in sc.hits.iter().enumerate() {
+                    (t[k], p[k], f[k]) = (h.t, h.part, h.triangle);
+                    pt[3 * k..3 * k + 3].copy_from_slice(&h.point.to_array());
+                }
+            },
+        );
         Ok(out)
+    }
+
+    /// Closest hits of rays that share one origin, `origin + t·directions[i]`, into `out`
+    /// (cleared first): the hits of [`Self::raycast_one`] on each ray, bit for bit, traversed
+    /// in packets of neighbouring directions (for kernels that cast a cone per pose inside a
+    /// parallel loop).
+    pub fn raycast_bundle(
+        &self,
+        origin: Vec3,
+        directions: &[Vec3],
+        max_distance: f32,
+        out: &mut Vec<RayHit>,
+    ) {
+        thread_local! {
+            static SCRATCH: std::cell::RefCell<bundle::BundleScratch> =
+                std::cell::RefCell::new(bundle::BundleScratch::default());
+        }
+        out.clear();
+        out.resize(directions.len(), RayHit::MISS);
+        SCRATCH.with_borrow_mut(|sc| {
+            bundle::cast_bundle(self, origin, directions, max_distance, sc, out)
+        });
     }
 
     /// Closest hit of one ray (for kernels that cast their own rays inside a parallel loop).

@@ -26,31 +26,37 @@ impl RayHit {
 
 /// Per-ray constants of the watertight test: the dominant axis and the shear, as scalars and
 /// splat across four lanes (the packet test does exactly the scalar test's operations).
-struct Sheared {
-    kx: usize,
-    ky: usize,
-    kz: usize,
+pub(super) struct Sheared {
+    pub(super) kx: usize,
+    pub(super) ky: usize,
+    pub(super) kz: usize,
     o4: [Vec4; 3],
-    sx4: Vec4,
-    sy4: Vec4,
-    sz4: Vec4,
+    pub(super) sx4: Vec4,
+    pub(super) sy4: Vec4,
+    pub(super) sz4: Vec4,
+}
+
+/// The watertight test's axes for direction `d`: `(kx, ky, kz)`, `kz` the dominant axis.
+pub(super) fn axes(d: Vec3) -> (usize, usize, usize) {
+    let a = d.abs();
+    let kz = if a.x >= a.y && a.x >= a.z {
+        0
+    } else if a.y >= a.z {
+        1
+    } else {
+        2
+    };
+    let (mut kx, mut ky) = ((kz + 1) % 3, (kz + 2) % 3);
+    // Keep the winding of the triangle after the permutation.
+    if d[kz] < 0.0 {
+        std::mem::swap(&mut kx, &mut ky);
+    }
+    (kx, ky, kz)
 }
 
 impl Sheared {
-    fn new(o: Vec3, d: Vec3) -> Self {
-        let a = d.abs();
-        let kz = if a.x >= a.y && a.x >= a.z {
-            0
-        } else if a.y >= a.z {
-            1
-        } else {
-            2
-        };
-        let (mut kx, mut ky) = ((kz + 1) % 3, (kz + 2) % 3);
-        // Keep the winding of the triangle after the permutation.
-        if d[kz] < 0.0 {
-            std::mem::swap(&mut kx, &mut ky);
-        }
+    pub(super) fn new(o: Vec3, d: Vec3) -> Self {
+        let (kx, ky, kz) = axes(d);
         Sheared {
             kx,
             ky,
@@ -135,10 +141,11 @@ impl Sheared {
 }
 
 /// Error bound of the slab test (Ize, "Robust BVH Ray Traversal", JCGT 2013): 1 + 2γ₃.
-const SLAB_GROW: f32 = 1.0 + 2.0 * (3.0 * f32::EPSILON * 0.5) / (1.0 - 3.0 * f32::EPSILON * 0.5);
+pub(super) const SLAB_GROW: f32 =
+    1.0 + 2.0 * (3.0 * f32::EPSILON * 0.5) / (1.0 - 3.0 * f32::EPSILON * 0.5);
 
 #[inline]
-fn slab(min: Vec3A, max: Vec3A, o: Vec3A, inv: Vec3A, tmax: f32) -> Option<f32> {
+pub(super) fn slab(min: Vec3A, max: Vec3A, o: Vec3A, inv: Vec3A, tmax: f32) -> Option<f32> {
     let t1 = (min - o) * inv;
     let t2 = (max - o) * inv;
     // A NaN (0·inf) only arises for a ray lying in a padded face plane: nothing inside the box
@@ -171,7 +178,7 @@ fn slab4(n: &Node4, r: &Ray4, tmax: f32) -> (Vec4, u32) {
 
 /// A stack entry: a wide node, or a leaf's packets (`LEAF` bit, first packet, count), with
 /// the entry distance of its box.
-const LEAF: u32 = 1 << 31;
+pub(super) const LEAF: u32 = 1 << 31;
 
 /// A traversal stack: (entry, packet count, entry distance). Reused across rays.
 pub(crate) type Stack = Vec<(u32, u32, f32)>;
@@ -271,25 +278,29 @@ fn leaf_hits<const KX: usize, const KY: usize, const KZ: usize>(
         if k == EMPTY {
             continue;
         }
-        let t = t[l];
-        if !(t >= 0.0 && t <= best.t) {
-            continue;
-        }
-        let k = k as usize;
-        let (pi, face) = g.ids[k];
-        let better = t < best.t
-            || (t == best.t && (pi < best.part || (pi == best.part && face < best.triangle)));
-        if better {
-            let tri = &g.tris[3 * k..3 * k + 3];
-            let inv_det = 1.0 / det[l];
-            best.t = t;
-            best.part = pi;
-            best.triangle = face;
-            // Barycentric point: on the triangle's plane, unlike o + t·d.
-            best.point =
-                ((u[l] * inv_det) * tri[0] + (v[l] * inv_det) * tri[1] + (w[l] * inv_det) * tri[2])
-                    .into();
-        }
+        fold_hit(g, k as usize, [t[l], u[l], v[l], w[l], det[l]], best);
+    }
+}
+
+/// Keeps the triangle at leaf slot `k` in `best` if its hit `[t, U, V, W, det]` (the
+/// watertight test passed) is within `[0, best.t]` and before `best` in (t, part, triangle).
+#[inline(always)]
+pub(super) fn fold_hit(g: &RayBvh, k: usize, [t, u, v, w, det]: [f32; 5], best: &mut RayHit) {
+    if !(t >= 0.0 && t <= best.t) {
+        return;
+    }
+    let (pi, face) = g.ids[k];
+    let better = t < best.t
+        || (t == best.t && (pi < best.part || (pi == best.part && face < best.triangle)));
+    if better {
+        let tri = &g.tris[3 * k..3 * k + 3];
+        let inv_det = 1.0 / det;
+        best.t = t;
+        best.part = pi;
+        best.triangle = face;
+        // Barycentric point: on the triangle's plane, unlike o + t·d.
+        best.point =
+            ((u * inv_det) * tri[0] + (v * inv_det) * tri[1] + (w * inv_det) * tri[2]).into();
     }
 }
 
