@@ -14,9 +14,9 @@
 
 use std::arch::x86_64::*;
 
-use glam::{Vec3, Vec3A, Vec4};
+use glam::{Vec3, Vec4};
 
-use super::raycast::{fold_hit, slab, RayHit, Sheared, LEAF, SLAB_GROW};
+use super::raycast::{axes, fold_hit, RayHit, LEAF, SLAB_GROW};
 use super::wide::{RayBvh, Tri4, EMPTY};
 
 /// Rays per packet.
@@ -52,50 +52,45 @@ pub(super) unsafe fn cast8(
     st: &mut Vec<Entry>,
 ) {
     debug_assert!(!dirs.is_empty() && dirs.len() <= LANES);
-    let (mut inv, mut sx, mut sy, mut sz) = (
-        [[0.0f32; LANES]; 3],
-        [0.0; LANES],
-        [0.0; LANES],
-        [0.0; LANES],
-    );
-    let mut mean = Vec3::ZERO;
-    let mut perm = (0, 0, 0);
-    let mut mask = 0u32;
-    let oa = Vec3A::from(o);
-    for l in 0..LANES {
-        // Lanes past the rays repeat the first ray (masked off everywhere).
-        let d = dirs[if l < dirs.len() { l } else { 0 }];
-        // The single-ray path's per-ray constants (`raycast::cast_impl`), the same bits.
-        let s = Sheared::new(o, d);
-        let r = Vec3A::from(d).recip();
-        // The single-ray path's root test.
-        if l < dirs.len() && slab(g.root.min, g.root.max, oa, r, max_distance).is_some() {
-            mask |= 1 << l;
-        }
-        best[l] = RayHit::MISS;
-        best[l].t = max_distance;
-        (inv[0][l], inv[1][l], inv[2][l]) = (r.x, r.y, r.z);
-        (sx[l], sy[l], sz[l]) = (s.sx4.x, s.sy4.x, s.sz4.x);
-        perm = (s.kx, s.ky, s.kz);
-        mean += d;
-    }
+    // Lanes past the rays repeat the first ray (masked off everywhere).
+    let lane = |l: usize| dirs[if l < dirs.len() { l } else { 0 }];
+    let d = [0, 1, 2].map(|a| {
+        let c: [f32; LANES] = std::array::from_fn(|l| lane(l)[a]);
+        _mm256_loadu_ps(c.as_ptr())
+    });
+    // The single-ray path's per-ray constants (`Sheared::new`, `Vec3A::recip`): correctly
+    // rounded divisions, the same bits lane by lane.
+    let (kx, ky, kz) = axes(dirs[0]);
+    let one = _mm256_set1_ps(1.0);
+    let inv = d.map(|x| _mm256_div_ps(one, x));
+    let mean = dirs.iter().fold(Vec3::ZERO, |m, &d| m + d);
     let p = Packet {
         o4: [Vec4::splat(o.x), Vec4::splat(o.y), Vec4::splat(o.z)],
-        inv: inv.map(|a| _mm256_loadu_ps(a.as_ptr())),
-        sx: _mm256_loadu_ps(sx.as_ptr()),
-        sy: _mm256_loadu_ps(sy.as_ptr()),
-        sz: _mm256_loadu_ps(sz.as_ptr()),
+        inv,
+        sx: _mm256_div_ps(d[kx], d[kz]),
+        sy: _mm256_div_ps(d[ky], d[kz]),
+        sz: inv[kz],
         mean: [
             Vec4::splat(mean.x),
             Vec4::splat(mean.y),
             Vec4::splat(mean.z),
         ],
     };
+    for h in best.iter_mut() {
+        *h = RayHit::MISS;
+        h.t = max_distance;
+    }
+    // The root box (conservative like the single-ray test; see `traverse8`).
+    let root = &g.root;
+    let lo = [0, 1, 2].map(|a| root.min[a] - o[a]);
+    let hi = [0, 1, 2].map(|a| root.max[a] - o[a]);
+    let (_, hit) = slab8(&p.inv, lo, hi, _mm256_set1_ps(max_distance));
+    let mask = hit & ((1u32 << dirs.len()) - 1);
     if mask == 0 {
         best.fill(RayHit::MISS);
         return;
     }
-    match perm {
+    match (kx, ky, kz) {
         (1, 2, 0) => traverse8::<1, 2, 0>(g, &p, mask, best, st),
         (2, 1, 0) => traverse8::<2, 1, 0>(g, &p, mask, best, st),
         (2, 0, 1) => traverse8::<2, 0, 1>(g, &p, mask, best, st),
