@@ -148,13 +148,11 @@ pub(super) struct Segment {
     pub bundle: bool,
 }
 
-/// Cuts `n` rays into work items: runs of at least [`MIN_BUNDLE`] consecutive rays whose
-/// origins are the same bits (`same(i, j)`) become bundles of up to [`BUNDLE_ITEM`] rays, the
-/// other rays single-ray items of up to [`SINGLE_ITEM`].
-pub(super) fn segments(n: usize, same: impl Fn(usize, usize) -> bool) -> Vec<Segment> {
-    let mut out = Vec::new();
-    let mut single = 0; // start of the pending single rays
-    let mut i = 0;
+/// Cuts `n` rays into work items: runs of at least [`MIN_BUNDLE`] consecutive rays with the
+/// same origin (`same_as_previous` yields, for rays 1..n, whether the ray's origin is the
+/// previous ray's, bit for bit) become bundles of up to [`BUNDLE_ITEM`] rays, the other rays
+/// single-ray items of up to [`SINGLE_ITEM`].
+pub(super) fn segments(n: usize, same_as_previous: impl IntoIterator<Item = bool>) -> Vec<Segment> {
     let flush = |out: &mut Vec<Segment>, from: usize, to: usize, bundle: bool| {
         let item = if bundle { BUNDLE_ITEM } else { SINGLE_ITEM };
         let mut s = from;
@@ -168,17 +166,24 @@ pub(super) fn segments(n: usize, same: impl Fn(usize, usize) -> bool) -> Vec<Seg
             s += len;
         }
     };
-    while i < n {
-        let mut j = i + 1;
-        while j < n && same(i, j) {
-            j += 1;
+    let mut out = Vec::new();
+    let mut single = 0; // start of the pending single rays
+    let mut close = |out: &mut Vec<Segment>, run: usize, end: usize| {
+        if end - run >= MIN_BUNDLE {
+            flush(out, single, run, false);
+            flush(out, run, end, true);
+            single = end;
         }
-        if j - i >= MIN_BUNDLE {
-            flush(&mut out, single, i, false);
-            flush(&mut out, i, j, true);
-            single = j;
+    };
+    let mut run = 0; // start of the current run of one origin
+    for (j, same) in (1..n).zip(same_as_previous) {
+        if !same {
+            close(&mut out, run, j);
+            run = j;
         }
-        i = j;
+    }
+    if n > 0 {
+        close(&mut out, run, n);
     }
     flush(&mut out, single, n, false);
     out
@@ -193,7 +198,7 @@ pub(super) struct RayScratch {
     pub hits: Vec<RayHit>,
 }
 
-/// The hits of one work item into `sc.hits` (`seg.len` of them, in order): ray `i` is
+/// The hits of one work item, handed to `write(k, hit)` for its `k`-th ray: ray `i` is
 /// `origin(i) + t·direction(i)`.
 pub(super) fn cast_segment(
     scene: &SceneGeometry,
@@ -202,27 +207,25 @@ pub(super) fn cast_segment(
     direction: impl Fn(usize) -> Vec3,
     max_distance: f32,
     sc: &mut RayScratch,
+    mut write: impl FnMut(usize, &RayHit),
 ) {
     let range = seg.start..seg.start + seg.len;
-    sc.hits.clear();
     if seg.bundle {
         sc.dirs.clear();
         sc.dirs.extend(range.map(direction));
+        sc.hits.clear();
         sc.hits.resize(seg.len, RayHit::MISS);
         let o = origin(seg.start);
-        cast_bundle(
-            scene,
-            o,
-            &sc.dirs,
-            max_distance,
-            &mut sc.bundle,
-            &mut sc.hits,
-        );
+        let (dirs, hits) = (&sc.dirs, &mut sc.hits);
+        cast_bundle(scene, o, dirs, max_distance, &mut sc.bundle, hits);
+        for (k, h) in hits.iter().enumerate() {
+            write(k, h);
+        }
     } else {
-        for i in range {
+        for (k, i) in range.enumerate() {
             let h =
                 super::raycast::cast(scene, origin(i), direction(i), max_distance, &mut sc.stack);
-            sc.hits.push(h);
+            write(k, &h);
         }
     }
 }
@@ -382,17 +385,18 @@ mod tests {
     #[test]
     fn batches_split_into_shared_origin_runs() {
         let o = [0, 0, 1, 1, 1, 1, 1, 1, 1, 1, 2, 3, 3];
-        let segs = segments(o.len(), |i, j| o[i] == o[j]);
+        let segs = segments(o.len(), o.windows(2).map(|w| w[0] == w[1]));
         let seg = |start, len, bundle| Segment { start, len, bundle };
         assert_eq!(
             segs,
             vec![seg(0, 2, false), seg(2, 8, true), seg(10, 3, false)]
         );
-        let segs = segments(2 * BUNDLE_ITEM + 5, |_, _| true);
+        let segs = segments(2 * BUNDLE_ITEM + 5, std::iter::repeat(true));
         assert_eq!(segs.len(), 3);
         assert!(segs.iter().all(|s| s.bundle) && segs[2].len == 5);
-        assert_eq!(segments(0, |_, _| true), vec![]);
-        let segs = segments(SINGLE_ITEM + 1, |_, _| false);
+        assert_eq!(segments(0, std::iter::repeat(true)), vec![]);
+        assert_eq!(segments(1, std::iter::repeat(true)), vec![seg(0, 1, false)]);
+        let segs = segments(SINGLE_ITEM + 1, std::iter::repeat(false));
         assert_eq!(
             segs,
             vec![seg(0, SINGLE_ITEM, false), seg(SINGLE_ITEM, 1, false)]

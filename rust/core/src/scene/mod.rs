@@ -203,7 +203,8 @@ impl SceneGeometry {
             )));
         }
         check_max_distance(max_distance)?;
-        let segs = bundle::segments(origins.len(), |i, j| same_bits(origins[i], origins[j]));
+        let same = origins.windows(2).map(|w| same_bits(w[0], w[1]));
+        let segs = bundle::segments(origins.len(), same);
         let mut out = vec![RayHit::MISS; origins.len()];
         let mut items = Vec::with_capacity(segs.len());
         let mut rest = &mut out[..];
@@ -222,15 +223,15 @@ impl SceneGeometry {
                     |i| directions[i],
                     max_distance,
                     sc,
+                    |k, h| item[k] = *h,
                 );
-                item.copy_from_slice(&sc.hits);
             });
         Ok(out)
     }
 
     /// [`Self::raycast`] on flat row-major `(n, 3)` origins and directions, the hits as
     /// columns (what the Python binding returns): no intermediate copies of the rays or hits
-    /// beyond one work item's.
+    /// (but for a bundle's own buffers).
     pub fn raycast_columns(
         &self,
         origins: &[f32],
@@ -247,7 +248,12 @@ impl SceneGeometry {
         check_max_distance(max_distance)?;
         let n = origins.len() / 3;
         let at = |a: &[f32], i: usize| Vec3::from_slice(&a[3 * i..3 * i + 3]);
-        let segs = bundle::segments(n, |i, j| same_bits(at(origins, i), at(origins, j)));
+        let o3 = origins.chunks_exact(3);
+        let same = o3
+            .clone()
+            .zip(o3.skip(1))
+            .map(|(a, b)| a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits()));
+        let segs = bundle::segments(n, same);
         let mut out = RayColumns {
             t: vec![0.0; n],
             part: vec![0; n],
@@ -279,11 +285,11 @@ impl SceneGeometry {
                     |i| at(directions, i),
                     max_distance,
                     sc,
+                    |k, h| {
+                        (t[k], p[k], f[k]) = (h.t, h.part, h.triangle);
+                        pt[3 * k..3 * k + 3].copy_from_slice(&h.point.to_array());
+                    },
                 );
-                for (k, h) in sc.hits.iter().enumerate() {
-                    (t[k], p[k], f[k]) = (h.t, h.part, h.triangle);
-                    pt[3 * k..3 * k + 3].copy_from_slice(&h.point.to_array());
-                }
             },
         );
         Ok(out)
