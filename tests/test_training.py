@@ -179,7 +179,7 @@ def test_protocols_keep_groups_apart_and_report_baselines():
     assert {"paper", "grouped", "heights", "furniture", "real"} <= set(res)
     assert {f"type:{k}" for k in kinds} <= set(res)
     for r in res.values():
-        assert set(r.errors) == {"svm", "tree", "knn"}
+        assert set(r.errors) == {"svm", "tree", "knn"} == set(r.validation_errors)
         assert r.errors["svm"] < 0.2  # the informative feature is found
     g = res["grouped"]
     test_people = set(GROUP_PEOPLE["test"])
@@ -231,3 +231,12 @@ def test_classifier_chooses_on_validation_rows():
             errs[(c, g)] = np.mean(m.predict(sc.transform(x[200:])) != y[200:])
     assert clf.validation_error_ == pytest.approx(min(errs.values()))
     assert clf.cv_error_ is None
+
+
+def test_cone_choice_moves_only_beyond_one_standard_error():
+    from manipret.training import choose_cone
+
+    # 0.05 on 1000 rows: one standard error is 0.0069.
+    assert choose_cone({30.0: 0.07, 45.0: 0.05, 60.0: 0.046}, 1000, 45.0) == 45.0
+    assert choose_cone({30.0: 0.07, 45.0: 0.05, 60.0: 0.04}, 1000, 45.0) == 60.0
+    assert choose_cone({30.0: 0.07, 45.0: 0.05, 60.0: 0.06}, 1000, 45.0) == 45.0

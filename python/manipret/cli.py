@@ -309,12 +309,14 @@ def _print_protocols(protocols: list[dict]) -> None:
     print("test error by protocol (hyperparameters chosen on the validation rows):")
     print(
         f"  {'protocol':22s} {'train':>6s} {'val':>5s} {'test':>5s}   {'SVM':>6s} {'tree':>6s} {'k-NN':>6s}"
+        "   (SVM validation error)"
     )
     for p in protocols:
         e = p["errors"]
         print(
             f"  {p['name']:22s} {p['n_train']:6d} {p['n_validation']:5d} {p['n_test']:5d}   "
-            f"{e['svm']:6.4f} {e['tree']:6.4f} {e['knn']:6.4f}   {p['description']}"
+            f"{e['svm']:6.4f} {e['tree']:6.4f} {e['knn']:6.4f}   "
+            f"({p.get('validation_errors', {}).get('svm', float('nan')):.4f}) {p['description']}"
         )
 
 
@@ -351,6 +353,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
         clf, report = train_classifier(seed=args.seed, report=report, progress=progress)
         _print_dropped(report.dropped, report.n_poses)
         print(f"poses at real CC0 furniture: {report.n_real_poses}")
+        cones = ", ".join(f"{k}° {v:.4f}" for k, v in report.cone_validation_error.items())
+        print(f"view cone half-angle, grouped validation error: {cones}")
+        if report.cone_chosen_deg != report.cone_default_deg:
+            print(
+                f"  note: the validation rows choose {report.cone_chosen_deg:g}°; the features "
+                f"(and this model) use the default {report.cone_default_deg:g}° (FeatureParams)"
+            )
         _print_protocols(report.protocols)
         print(
             f"shipped classifier: all {report.n_poses} poses, C {report.C:g}, gamma {report.gamma:g} "
@@ -478,7 +487,7 @@ def _data_parsers(
         "--per-combination",
         type=positive_int,
         default=None,
-        help="poses made per type × participant × workplace before the checks (default: 4)",
+        help="poses made per type × participant × workplace before the checks (default: 3 at a procedural workplace, 1 at a real one)",
     )
     ds.add_argument("--quiet", action="store_true", help="no progress bar")
     ds.set_defaults(run=_cmd_dataset)

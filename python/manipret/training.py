@@ -4,8 +4,14 @@
 1.46–1.98 m at :data:`N_PROCEDURAL` procedural workplaces (desk heights at equal intervals,
 flat and tilted tops, chairs, stools, standing; seat heights, widths and depths varied) and at
 the real CC0 furniture scenes (:func:`real_workplaces`), with the spread within each type of
-:mod:`manipret.synth.rules`, capture-like rotation noise (:data:`NOISE_DEG`), and every pose
-that misses its hard targets by more than 1 cm or enters the furniture dropped (counted).
+:data:`manipret.synth.rules.CLASSIFIER_RULES` (the clips' rules, wider within some types),
+capture-like rotation noise (:data:`NOISE_DEG`), and every pose that misses its hard targets
+by more than 1 cm or enters the furniture dropped (counted).
+
+**View cone**: the half-angles of :data:`CONE_GRID` are compared on the grouped validation
+rows (:func:`cone_validation_errors`, :func:`choose_cone`: the features' default cone stays
+unless another is better by more than one standard error); the run says so when it would
+choose another.
 
 **Classifier protocols** (:func:`classifier_protocols`; SVM, decision tree and k-NN on each,
 hyperparameters chosen on the validation rows, never on the test rows):
@@ -39,10 +45,12 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from manipret.classify.captures import read_labels_csv
 from manipret.classify.classifier import ManipulationClassifier
-from manipret.classify.features import FEATURE_NAMES, FeatureParams, manipulation_features
+from manipret.classify.features import FeatureParams, manipulation_features
 from manipret.classify.protocols import (
     ProtocolResult,
+    best_single_feature_error,
     run_protocol,
 )
 from manipret.errors import ManipretError
@@ -56,6 +64,7 @@ from manipret.synth.poses import (
     synthesize_poses,
     synthetic_workplace,
 )
+from manipret.synth.rules import CLASSIFIER_RULES
 
 __all__ = [
     "PAPER_SPLIT",
@@ -69,6 +78,9 @@ __all__ = [
     "train_classifier",
     "train_generator",
     "TrainingReport",
+    "read_labels_csv",
+    "choose_cone",
+    "cone_validation_errors",
 ]
 
 Progress = Callable[[str, int, int], None]
@@ -88,6 +100,10 @@ PER_COMBINATION_REAL = 1
 #: Grouped split: participant and procedural-workplace indices of validation and test.
 GROUP_PEOPLE = {"validation": (3, 8), "test": (1, 5, 10)}
 GROUP_FURNITURE = {"validation": (4, 13), "test": (2, 7, 11, 16)}
+#: Half-angles (degrees) of the view cone compared on the grouped validation rows
+#: (:func:`cone_validation_errors`): the paper models the visual field as rays from the head
+#: and gives no angle.
+CONE_GRID: tuple[float, ...] = (30.0, 45.0, 60.0, 75.0)
 
 
 def classifier_workplaces(seed: int = 0) -> list[Workplace]:
@@ -176,29 +192,6 @@ def pose_dataset_features(poses: Poses, params: FeatureParams | None = None) -> 
     return out
 
 
-def best_single_feature_error(
-    x_train: NDArray, y_train: NDArray, x_test: NDArray, y_test: NDArray
-) -> dict[str, float]:
-    """Test error of the best threshold on each feature alone (fitted on the training set):
-    how separable the data is without combining features."""
-    out = {}
-    for k, name in enumerate(FEATURE_NAMES):
-        v = np.sort(np.unique(x_train[:, k]))
-        cands = np.concatenate([[v[0] - 1], (v[:-1] + v[1:]) / 2, [v[-1] + 1]]) if v.size > 1 else v
-        cands = cands[np.linspace(0, cands.size - 1, min(cands.size, 400)).astype(int)]
-        best = (1.0, 0.0, True)
-        for t in cands:
-            for above in (True, False):
-                pred = x_train[:, k] > t if above else x_train[:, k] <= t
-                err = float(np.mean(pred != y_train))
-                if err < best[0]:
-                    best = (err, float(t), above)
-        _, t, above = best
-        pred = x_test[:, k] > t if above else x_test[:, k] <= t
-        out[name] = float(np.mean(pred != y_test))
-    return out
-
-
 @dataclass
 class TrainingReport:
     """Figures of a training run (errors are misclassification rates, lengths in m unless
@@ -213,6 +206,9 @@ class TrainingReport:
     C: float = 0.0
     gamma: float = 0.0
     cv_error: float | None = None
+    cone_validation_error: dict[str, float] = field(default_factory=dict)
+    cone_chosen_deg: float = 0.0
+    cone_default_deg: float = 0.0
     validation_error: float = 0.0
     test_error: float = 0.0
     single_feature_test_error: dict[str, float] = field(default_factory=dict)
@@ -244,7 +240,7 @@ def classifier_dataset(
     counts = [per] * len(proc) + [per_combination or PER_COMBINATION_REAL] * len(real)
     poses = synthesize_poses(
         list(INTERACTION_TYPES), proc + real, people, counts, seed=seed, noise_deg=NOISE_DEG,
-        progress=None if progress is None else (lambda d, t: progress("poses", d, t)),
+        table=CLASSIFIER_RULES, progress=None if progress is None else (lambda d, t: progress("poses", d, t)),
     )  # fmt: skip
     x = pose_dataset_features(poses)
     return poses, x, poses.workplace >= N_PROCEDURAL
@@ -311,15 +307,54 @@ def classifier_protocols(
     return out
 
 
+def cone_validation_errors(
+    poses: Poses, real: NDArray, seed: int = 0, grid: tuple[float, ...] = CONE_GRID
+) -> dict[float, float]:
+    """Grouped-split validation error of the SVM with the view cone of each half-angle of
+    ``grid`` (degrees): features computed again with that cone, C and gamma chosen on the
+    same validation rows. Never looks at the test rows."""
+    from manipret.classify.protocols import SVM_C_GRID, SVM_GAMMA_GRID
+
+    tr = _mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "train")
+    va = _mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "validation")
+    y = poses.label
+    out = {}
+    for angle in grid:
+        x = pose_dataset_features(poses, FeatureParams(half_angle_deg=angle))
+        clf = ManipulationClassifier(C_grid=SVM_C_GRID, gamma_grid=SVM_GAMMA_GRID, seed=seed)
+        clf.fit(x[tr], y[tr], validation=(x[va], y[va]))
+        out[float(angle)] = float(clf.validation_error_ or 0.0)
+    return out
+
+
+def choose_cone(errors: dict[float, float], n_validation: int, default: float) -> float:
+    """The half-angle (degrees) the validation rows choose: ``default`` unless another angle
+    of ``errors`` (angle → validation error) is lower by more than one standard error of
+    ``default``'s error on ``n_validation`` rows (the one-standard-error rule: a difference
+    smaller than the noise of the estimate does not move the choice)."""
+    e0 = errors[default]
+    se = float(np.sqrt(max(e0 * (1.0 - e0), 1e-12) / max(n_validation, 1)))
+    best = min(errors, key=lambda k: errors[k])
+    return best if errors[best] < e0 - se else default
+
+
 def train_classifier(
     seed: int = 0, report: TrainingReport | None = None, progress: Progress | None = None
 ) -> tuple[ManipulationClassifier, TrainingReport]:
-    """Build the data, run every protocol, and fit the shipped classifier on all poses with
-    the C and gamma the grouped protocol chose on its validation rows."""
+    """Build the data, compare view cones on the grouped validation rows
+    (:func:`cone_validation_errors`, :func:`choose_cone`; the protocols and the shipped model
+    use the features' default cone, which inference uses too), run every protocol, and fit the shipped
+    classifier on all poses with the C and gamma the grouped protocol chose on its
+    validation rows."""
     report = report or TrainingReport()
     poses, x, real = classifier_dataset(seed, progress)
     y = poses.label
     report.n_poses, report.n_real_poses, report.dropped = len(poses), int(real.sum()), poses.dropped
+    cones = cone_validation_errors(poses, real, seed)
+    report.cone_validation_error = {f"{k:g}": v for k, v in cones.items()}
+    report.cone_default_deg = FeatureParams().half_angle_deg
+    n_va = int(_mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "validation").sum())
+    report.cone_chosen_deg = choose_cone(cones, n_va, report.cone_default_deg)
     results = classifier_protocols(poses, x, real, seed, progress)
     report.protocols = [r.to_dict() for r in results]
     paper, grouped = results[0], results[1]
@@ -492,44 +527,6 @@ def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[floa
                 worst_pen = max(worst_pen, pen.max_depth)
     g = np.concatenate(gaps)
     return float(np.median(g)), float(g.max()), worst_pen
-
-
-def read_labels_csv(path: str | Path, frames: int) -> NDArray[np.bool_]:
-    """Per-frame labels from a CSV with a header row and columns ``frame,manipulating[,kind]``
-    (``manipulating`` is 1/0 or true/false); every frame of the clip must be listed once."""
-    from manipret.errors import InputError
-
-    p = Path(path)
-    try:
-        lines = p.read_text().splitlines()
-    except OSError as e:
-        raise InputError(f"{p}: cannot read labels: {e}") from None
-    if not lines or [c.strip() for c in lines[0].split(",")][:2] != ["frame", "manipulating"]:
-        raise InputError(f"{p}:1: header must start with 'frame,manipulating'")
-    out = np.zeros(frames, dtype=bool)
-    seen = np.zeros(frames, dtype=bool)
-    for i, line in enumerate(lines[1:], start=2):
-        if not line.strip():
-            continue
-        cols = [c.strip() for c in line.split(",")]
-        try:
-            f = int(cols[0])
-        except (ValueError, IndexError):
-            raise InputError(
-                f"{p}:{i}: field 'frame': not an integer: {cols[0] if cols else ''!r}"
-            ) from None
-        if not 0 <= f < frames:
-            raise InputError(f"{p}:{i}: field 'frame': {f} outside the clip's 0..{frames - 1}")
-        v = cols[1].lower() if len(cols) > 1 else ""
-        if v not in ("0", "1", "true", "false"):
-            raise InputError(f"{p}:{i}: field 'manipulating': expected 0/1/true/false, got {v!r}")
-        out[f] = v in ("1", "true")
-        seen[f] = True
-    if not seen.all():
-        raise InputError(
-            f"{p}: {int((~seen).sum())} frames have no label (first: {int(np.flatnonzero(~seen)[0])})"
-        )
-    return out
 
 
 def train_on_captures(

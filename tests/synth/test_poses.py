@@ -190,3 +190,36 @@ def test_a_clip_is_settled_out_of_its_own_furniture():
 def test_unknown_type_is_an_error():
     with pytest.raises(manipret.InputError, match="unknown interaction type"):
         synthesize_poses(["juggling"], [synthetic_workplace()], participants(1), 1)
+
+
+def test_classifier_rules_keep_the_elbow_rest_and_the_clip_rules_stay():
+    """The classifier's rule table spreads some types wider and makes elbow rests that pass
+    the checks (the clip rules' elbow rest misses its targets or enters the desk on almost
+    every pose); every other type, and every rule the clips use, is the clip table's."""
+    from manipret.synth.rules import CLASSIFIER_RULES, RULES
+
+    assert list(CLASSIFIER_RULES) == list(RULES)
+    assert all(CLASSIFIER_RULES[k].manipulating == r.manipulating for k, r in RULES.items())
+    wide = {k for k in RULES if CLASSIFIER_RULES[k] is not RULES[k]}
+    assert wide == {"elbow_rest", "looking_away", "head_rest", "leaning_back"}
+    people = participants(10, seed=0)[::4]
+    wps = [synthetic_workplace(0.72, 0.0, "chair"), synthetic_workplace(0.86, 20.0, "stool")]
+    clip_rules = synthesize_poses(["elbow_rest"], wps, people, 6, seed=2)
+    ours = synthesize_poses(["elbow_rest"], wps, people, 6, seed=2, table=CLASSIFIER_RULES)
+    made = 2 * len(people) * 6
+    assert len(clip_rules) <= 0.1 * made
+    assert len(ours) >= 0.3 * made
+
+    # One elbow on the desk top (in front of its edge), its hand raised above it; the other
+    # elbow behind the edge.
+    for i in range(len(ours)):
+        wp, sk = wps[ours.workplace[i]], ours.skeletons[ours.participant[i]]
+        rel = {j: ours.positions[i, sk.index(j)] - wp.edge
+               for j in ("LeftForeArm", "RightForeArm", "LeftHand", "RightHand")}  # fmt: skip
+        depth = {j: float(v @ wp.depth_axis) for j, v in rel.items()}
+        up = {j: float(v @ wp.normal) for j, v in rel.items()}
+        side, other = (
+            ("Left", "Right") if depth["LeftForeArm"] > depth["RightForeArm"] else ("Right", "Left")
+        )
+        assert depth[f"{side}ForeArm"] > 0.0 > depth[f"{other}ForeArm"]
+        assert 0.0 < up[f"{side}ForeArm"] < 0.09 < up[f"{side}Hand"]

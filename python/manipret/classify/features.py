@@ -45,7 +45,11 @@ FEATURE_NAMES: tuple[str, ...] = ("visual_field_ratio", "head_distance", "projec
 
 @dataclass(frozen=True)
 class FeatureParams:
-    """Parameters of the features (defaults used to train the shipped classifier)."""
+    """Parameters of the features (defaults used to train the shipped classifier).
+
+    ``half_angle_deg``: the view cone's half-angle; ``manipret train`` compares 30°, 45°, 60°
+    and 75° on its grouped validation rows (:func:`manipret.training.choose_cone`) and says
+    when they would choose another."""
 
     rays: int = 256
     half_angle_deg: float = 45.0

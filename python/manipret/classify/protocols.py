@@ -23,6 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.classify.classifier import ManipulationClassifier
+from manipret.classify.features import FEATURE_NAMES
 from manipret.errors import InputError
 
 __all__ = [
@@ -32,6 +33,7 @@ __all__ = [
     "ProtocolResult",
     "fit_baseline",
     "run_protocol",
+    "best_single_feature_error",
 ]
 
 MODELS = ("svm", "tree", "knn")
@@ -47,8 +49,10 @@ class ProtocolResult:
     """Test errors of the three models on one protocol.
 
     name, description : what the protocol holds out; n_train, n_validation, n_test : rows;
-    errors : model → test error; params : model → the chosen hyperparameters;
-    per_type : interaction type → SVM test error on that type's test rows.
+    errors : model → test error; validation_errors : model → error on the validation rows
+    (what chose the hyperparameters; absent with ``fixed`` ones); params : model → the
+    chosen hyperparameters; per_type : interaction type → SVM test error on that type's
+    test rows.
     """
 
     name: str
@@ -57,6 +61,7 @@ class ProtocolResult:
     n_validation: int
     n_test: int
     errors: dict[str, float] = field(default_factory=dict)
+    validation_errors: dict[str, float] = field(default_factory=dict)
     params: dict[str, dict[str, float]] = field(default_factory=dict)
     per_type: dict[str, float] = field(default_factory=dict)
 
@@ -139,6 +144,8 @@ def run_protocol(
     assert clf.best_params_ is not None
     pred = clf.predict(x[te])
     out.errors["svm"] = float(np.mean(pred != y[te]))
+    if fixed is None:
+        out.validation_errors["svm"] = float(clf.validation_error_ or 0.0)
     out.params["svm"] = dict(clf.best_params_)
     for k in np.unique(kind[te]):
         m = kind[te] == k
@@ -147,5 +154,30 @@ def run_protocol(
         value = fixed[model][key] if fixed is not None else None
         m, v = fit_baseline(model, x[tr], y[tr], x[va], y[va], value=value, seed=seed)
         out.errors[model] = float(np.mean(m.predict(x[te]) != y[te]))
+        if fixed is None:
+            out.validation_errors[model] = float(np.mean(m.predict(x[va]) != y[va]))
         out.params[model] = {key: v}
+    return out
+
+
+def best_single_feature_error(
+    x_train: NDArray, y_train: NDArray, x_test: NDArray, y_test: NDArray
+) -> dict[str, float]:
+    """Test error of the best threshold on each feature alone (fitted on the training set):
+    how separable the data is without combining features."""
+    out = {}
+    for k, name in enumerate(FEATURE_NAMES):
+        v = np.sort(np.unique(x_train[:, k]))
+        cands = np.concatenate([[v[0] - 1], (v[:-1] + v[1:]) / 2, [v[-1] + 1]]) if v.size > 1 else v
+        cands = cands[np.linspace(0, cands.size - 1, min(cands.size, 400)).astype(int)]
+        best = (1.0, 0.0, True)
+        for t in cands:
+            for above in (True, False):
+                pred = x_train[:, k] > t if above else x_train[:, k] <= t
+                err = float(np.mean(pred != y_train))
+                if err < best[0]:
+                    best = (err, float(t), above)
+        _, t, above = best
+        pred = x_test[:, k] > t if above else x_test[:, k] <= t
+        out[name] = float(np.mean(pred != y_test))
     return out

@@ -275,6 +275,7 @@ def synthesize_poses(
     noise_deg: float = 0.0,
     check: bool = True,
     transients: bool = True,
+    table: dict[str, Any] | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> Poses:
     """Poses for every (kind, workplace, participant) combination, ``per_combination`` each
@@ -284,7 +285,8 @@ def synthesize_poses(
     ``noise_deg`` adds capture-like rotation jitter (:func:`capture_noise`); with ``check``,
     poses that miss a hard target by more than 1 cm or enter the furniture
     (:mod:`manipret.synth.checks`) are dropped and counted in ``Poses.dropped``; without
-    ``transients`` the rules make steady postures (no glance, reach or resting look).
+    ``transients`` the rules make steady postures (no glance, reach or resting look);
+    ``table`` is the rule table (:func:`manipret.synth.rules.rules`).
     ``progress(done, total)`` is called after each batch."""
     base = np.random.default_rng(seed)
     noise_rng = np.random.default_rng([seed, 7])
@@ -304,7 +306,7 @@ def synthesize_poses(
         sk = person.skeleton
         for wi, wp in enumerate(workplaces):
             for kind in kinds:
-                b = rules(kind, wp, sk, counts[wi], rng, transients=transients)
+                b = rules(kind, wp, sk, counts[wi], rng, transients=transients, table=table)
                 rot, root, _ = _solve(
                     sk,
                     b,

@@ -36,9 +36,11 @@ from manipret.synth.steps import (
     Glance,
     HandsBehindHead,
     HandsOn,
+    HandsOnEdge,
     HeadDown,
     LapHand,
     Lean,
+    LeanOnElbow,
     LookAtDesk,
     N,
     PhoneAtEar,
@@ -57,6 +59,7 @@ __all__ = [
     "INTERACTION_TYPES",
     "MANIPULATING",
     "RULES",
+    "CLASSIFIER_RULES",
     "Rule",
     "R",
     "U",
@@ -180,6 +183,59 @@ RULES: dict[str, Rule] = {
     )),
 }  # fmt: skip
 
+#: The rules of the classifier's training data (:func:`manipret.training.classifier_dataset`):
+#: :data:`RULES` with a wider spread within some types, as people vary. The synthetic clips
+#: (:func:`manipret.synth.poses.synthesize_clip`, the eval's sources) keep :data:`RULES`.
+#:
+#: * ``elbow_rest``: :class:`~manipret.synth.steps.LeanOnElbow` (with :data:`RULES`' elbow
+#:   rest 99 % of the poses missed their targets or put the upper arm into the desk and were
+#:   dropped: the type was all but missing from the data);
+#: * ``looking_away``: one hand (or both) on the lap now and then;
+#: * ``leaning_back``: the hands that are not behind the head rest on the desk near its edge
+#:   a third of the time (as in the clips, where a seat close to the desk puts the lap there);
+#: * ``head_rest``: the head turned to one side, the eyes off the desk, a third of the time.
+CLASSIFIER_RULES: dict[str, Rule] = {
+    **RULES,
+    "elbow_rest": Rule(False, (
+        Slide(U(0.04, 0.09)),
+        Bend(U(0.15, 0.30)),
+        Lean(U(0.05, 0.2)),
+        LeanOnElbow(U(0.10, 0.2), U(0.03, 0.10)),
+        GazeAway(N(0, 0.45), U(-0.25, 0.2)),
+        LookAtDesk(0.35, N(0, 0.1), U(0.1, 0.4)),
+        Slouch(N(0.0, 0.06), N(0.0, 0.05)),
+    )),
+    "looking_away": Rule(False, (
+        Bend(U(0.02, 0.14)),
+        HandsOn(U(0.09, 0.2), U(0.09, 0.2, -1), U(0.05, 0.24), U(0.05, 0.24), U(0.04, 0.07), U(0.0, 0.4)),
+        LapHand(1.0, 0.2),
+        LapHand(-1.0, 0.15),
+        GazeAway(U(0.7, 1.35), U(-0.25, 0.15), either_side=True),
+        Reach(0.15, U(0.2, 0.8)),
+        Slouch(N(0.0, 0.06), N(0.0, 0.05)),
+    )),
+    "leaning_back": Rule(False, (
+        Slide(U(0.06, 0.12)),
+        Lean(U(0.08, 0.22, -1)),
+        Bend(U(-0.08, 0.02)),
+        HandsBehindHead(0.4),
+        HandsOnEdge(0.33, U(0.08, 0.22), U(0.08, 0.2)),
+        GazeAway(N(0, 0.3), U(-0.05, 0.35)),
+        LookAtDesk(0.25, N(0, 0.1), U(0.1, 0.4)),
+        Slouch(N(0.0, 0.06), N(0.0, 0.05)),
+    )),
+    "head_rest": Rule(False, (
+        Slide(U(0.08, 0.14)),
+        Bend(U(0.45, 0.6)),
+        Lean(U(0.3, 0.5)),
+        HeadDown((U(0.2, 0.28), U(0.02, 0.10)), U(0.3, 0.9), (N(0, 0.03), U(0.0, 0.1), U(0.12, 0.2))),
+        GazeDesk(N(0, 0.05), U(0.05, 0.2)),
+        Glance(0.3, U(0.2, 0.9), U(-0.3, 0.0)),
+        Glance(0.33, U(0.9, 1.5), U(-0.1, 0.1)),
+        Slouch(N(0.0, 0.04), N(0.0, 0.04)),
+    )),
+}  # fmt: skip
+
 #: Interaction type → whether it is a manipulating interaction.
 INTERACTION_TYPES: dict[str, bool] = {k: r.manipulating for k, r in RULES.items()}
 MANIPULATING = tuple(k for k, v in INTERACTION_TYPES.items() if v)
@@ -225,13 +281,21 @@ def _base(wp: Workplace, sk: Skeleton, n: int, rng: Rng) -> Ctx:
 
 
 def rules(
-    kind: str, wp: Workplace, sk: Skeleton, n: int, rng: Rng, *, transients: bool = True
+    kind: str,
+    wp: Workplace,
+    sk: Skeleton,
+    n: int,
+    rng: Rng,
+    *,
+    transients: bool = True,
+    table: dict[str, Rule] | None = None,
 ) -> Batch:
     """``n`` IK problems of interaction type ``kind`` for skeleton ``sk`` at ``wp``: where
     pelvis, feet, hands and gaze go (world metres), drawn from ``rng``. Without
     ``transients`` the steps that are a moment within the interaction (a glance away, hands
-    on their way, eyes resting on the desk) are left out: the steady posture."""
-    rule = RULES.get(kind)
+    on their way, eyes resting on the desk) are left out: the steady posture. ``table`` is
+    the rule table (default :data:`RULES`; the classifier's data use :data:`CLASSIFIER_RULES`)."""
+    rule = (RULES if table is None else table).get(kind)
     if rule is None:
         raise InputError(
             f"unknown interaction type {kind!r}; known: {', '.join(INTERACTION_TYPES)}"

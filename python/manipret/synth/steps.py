@@ -273,6 +273,7 @@ class HandsBehindHead:
 
     def apply(self, c: Ctx, rng: Rng, n: int) -> None:
         behind = rng.random(n) < self.p
+        c.vars["behind_head"] = behind.astype(np.float64)
         c.lap(1.0, ~behind)
         c.lap(-1.0, ~behind)
         s = c.s
@@ -308,6 +309,55 @@ class ElbowOnDesk:
             c.b.target("Head", hand + UP * (0.05 * s) - fwd * (0.05 * s), m)
         c.lap(1.0, which < 0)
         c.lap(-1.0, which > 0)
+
+
+@dataclass(frozen=True)
+class HandsOnEdge:
+    """With probability ``p`` the hands that are not behind the head (:class:`HandsBehindHead`)
+    rest on the work surface near its front edge (lateral and depth offsets, m): leaning back
+    with the hands on the desk, as the synthetic clips' leaning back often is."""
+
+    p: float
+    lat: R
+    dep: R
+
+    def apply(self, c: Ctx, rng: Rng, n: int) -> None:
+        on = (rng.random(n) < self.p) & (c.vars.get("behind_head", np.zeros(n)) == 0)
+        for name, sgn in (("LeftHand", 1.0), ("RightHand", -1.0)):
+            at = c.on_desk(sgn * self.lat.draw(rng, n), self.dep.draw(rng, n), 0.04)
+            c.b.target(name, at, on)
+
+
+@dataclass(frozen=True)
+class LeanOnElbow:
+    """One elbow (either side) on the desk, its forearm raised toward the face (the chin or
+    cheek near the hand), the other hand on the lap: :class:`ElbowOnDesk` as the checks
+    let it through (the classifier data's elbow rest,
+    :data:`manipret.synth.rules.CLASSIFIER_RULES`). The elbow is held :attr:`ELBOW_LIFT`
+    (m, for a 1.75 m body) above the top so that the upper arm's capsule clears it, the
+    hand exactly a forearm's length from the elbow (reachable), the forearm more upright than
+    :class:`ElbowOnDesk`'s and the head left to the gaze (a head target at the hand pulled the
+    trunk sideways and the shoulder down to the desk)."""
+
+    ELBOW_LIFT: ClassVar[float] = 0.065
+
+    lat: R
+    dep: R
+
+    def apply(self, c: Ctx, rng: Rng, n: int) -> None:
+        which = _sides(rng, n)
+        sk, fwd, left = c.sk, c.fwd, c.left
+        forearm = float(np.linalg.norm(sk.offsets[sk.role("left_hand")]))
+        for name, elbow, sgn in (
+            ("LeftHand", "LeftForeArm", 1.0),
+            ("RightHand", "RightForeArm", -1.0),
+        ):
+            on = which == sgn
+            e = c.on_desk(sgn * self.lat.draw(rng, n), self.dep.draw(rng, n), self.ELBOW_LIFT * c.s)
+            up_dir = UP + 0.45 * (-fwd) - sgn * 0.25 * left
+            c.b.target(elbow, e, on)
+            c.b.target(name, e + forearm * up_dir / np.linalg.norm(up_dir), on)
+            c.lap(sgn, ~on)
 
 
 @dataclass(frozen=True)
