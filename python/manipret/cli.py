@@ -290,9 +290,9 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
             workplace=poses.workplace, clip=poses.clip, real=real,
         )  # fmt: skip
     with atomic_write(out / "features.csv", "w") as fh:
-        fh.write(
-            "visual_field_ratio,head_distance,projected_area,manipulating,kind,participant,workplace,clip,real\n"
-        )
+        from manipret.classify.features import FEATURE_NAMES
+
+        fh.write(",".join(FEATURE_NAMES) + ",manipulating,kind,participant,workplace,clip,real\n")
         for row, lab, k, p, w, c, r in zip(
             x, poses.label, poses.kind, poses.participant, poses.workplace, poses.clip, real,
             strict=True,

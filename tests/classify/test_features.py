@@ -85,3 +85,43 @@ def test_bad_input(poses):
     with pytest.raises(manipret.InputError, match="task"):
         manipulation_features(p.positions, no_desk, skeleton=sk, rotations=glob)
     assert FEATURE_NAMES == manipret.ManipulationClassifier.feature_names
+
+
+def test_a_larger_body_at_larger_furniture_has_the_same_scaled_features():
+    """Body and furniture 1.2 times as large (positions and vertices scaled about the origin,
+    the skeleton 1.2 times as tall): the ratio is unchanged, the measured distance and area
+    grow by 1.2 and 1.44, and the body-scaled features stay as they were (the area up to its
+    cells, which do not scale: 5 mm cells here; with the default 2 cm ones areas differ by up
+    to 11 %)."""
+    from manipret.body.skeleton import Skeleton
+    from manipret.classify.features import body_scaled
+    from manipret.synth.poses import Participant
+
+    wp = synthetic_workplace(0.74, 15.0, "chair")
+    small = Skeleton.default(height=1.6)
+    p = synthesize_poses(["typing", "writing", "reading"], [wp], [Participant("a", small)], 4,
+                         seed=3, check=False)  # fmt: skip
+    _, glob = small.forward(p.rotations, p.root_positions, with_globals=True)
+    f = 1.2
+    big = Skeleton.default(height=1.6 * f)
+    scene = manipret.Scene(
+        [manipret.Part(q.name, q.role, q.vertices * f, q.faces) for q in wp.scene.parts], floor=0.0
+    )
+    fine = FeatureParams(cell=0.005)
+    raw = FeatureParams(cell=0.005, body_scale=False)
+    a = manipulation_features(p.positions, wp.scene, skeleton=small, rotations=glob, params=raw)
+    b = manipulation_features(p.positions * f, scene, skeleton=big, rotations=glob, params=raw)
+    assert (a[:, 0] > 0.1).all() and (a[:, 2] > 0.01).all()  # at work: desk seen, arms over it
+    np.testing.assert_allclose(b[:, 0], a[:, 0], atol=1e-6)
+    np.testing.assert_allclose(b[:, 1], f * a[:, 1], rtol=1e-4)
+    np.testing.assert_allclose(b[:, 2], f * f * a[:, 2], rtol=0.03)
+    sa = manipulation_features(p.positions, wp.scene, skeleton=small, rotations=glob, params=fine)
+    sb = manipulation_features(p.positions * f, scene, skeleton=big, rotations=glob, params=fine)
+    np.testing.assert_array_equal(sa, body_scaled(a, small.stature))
+    np.testing.assert_allclose(sb[:, 1], sa[:, 1], rtol=1e-4)
+    np.testing.assert_allclose(sb[:, 2], sa[:, 2], rtol=0.03)
+    # No ray on the desk: the no-hit distance is not scaled.
+    none = body_scaled(np.array([[0.0, 4.0, 0.0]], dtype=np.float32), 1.5)
+    assert none[0, 1] == 4.0
+    with pytest.raises(manipret.InputError, match="stature"):
+        body_scaled(a, 0.0)

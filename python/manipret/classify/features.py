@@ -11,8 +11,16 @@
    scaled by body height), the task surface a grid of ``cell`` m cells over the task-plane
    polygon; a cell counts when a capsule covers it seen from above and passes above it.
 
+**Scaled by body height** (``FeatureParams.body_scale``, on by default, as the shipped
+classifier was trained): the head distance and the area are given for a body
+:data:`~manipret.constants.DEFAULT_HEIGHT` tall — the distance times ``DEFAULT_HEIGHT /
+stature``, the area times its square (the no-hit distance stays ``no_hit_distance``) — so that
+a short and a tall person in the same posture have the same features
+(:attr:`Skeleton.stature`, also for a BVH rig; the retargeting has the source skeleton).
+
 The kernel runs in the Rust core (batched over poses, GIL released); the same computation in
-NumPy is :func:`manipret.twins.features.manipulation_features`.
+NumPy is :func:`manipret.twins.features.manipulation_features`; the scaling is applied to
+either's output (:func:`body_scaled`).
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ from manipret.body.gaze import GAZE_LOCAL
 from manipret.body.motion import Motion
 from manipret.body.skeleton import Skeleton
 from manipret.checks import real_array
+from manipret.constants import DEFAULT_HEIGHT
 from manipret.errors import InputError
 from manipret.scene.scene import Scene
 
@@ -38,9 +47,16 @@ __all__ = [
     "view_cone",
     "task_cells",
     "head_frames",
+    "body_scaled",
 ]
 
-FEATURE_NAMES: tuple[str, ...] = ("visual_field_ratio", "head_distance", "projected_area")
+#: The feature columns (the distance and the area scaled to a body of DEFAULT_HEIGHT; a model
+#: trained on unscaled features, named ``head_distance`` and ``projected_area``, is refused).
+FEATURE_NAMES: tuple[str, ...] = (
+    "visual_field_ratio",
+    "head_distance_scaled",
+    "projected_area_scaled",
+)
 
 
 @dataclass(frozen=True)
@@ -49,13 +65,16 @@ class FeatureParams:
 
     ``half_angle_deg``: the view cone's half-angle; ``manipret train`` compares 30°, 45°, 60°
     and 75° on its grouped validation rows (:func:`manipret.training.choose_cone`) and says
-    when they would choose another."""
+    when they would choose another. ``body_scale``: the distance and the area scaled to a body
+    :data:`~manipret.constants.DEFAULT_HEIGHT` tall (:func:`body_scaled`); off gives them in
+    m and m² as measured."""
 
     rays: int = 256
     half_angle_deg: float = 45.0
     max_distance: float = 4.0
     no_hit_distance: float = 4.0
     cell: float = 0.02
+    body_scale: bool = True
 
 
 def view_cone(rays: int, half_angle_deg: float) -> NDArray[np.float32]:
@@ -148,7 +167,8 @@ def manipulation_features(
     poses : a :class:`Motion`, or world joint positions ``(n, J, 3)`` with ``skeleton`` and the
     world rotations ``rotations (n, J, 4)`` (the head's orientation gives the gaze).
     backend : ``"core"`` (Rust) or ``"reference"`` (NumPy twin, slow; for tests).
-    Columns: :data:`FEATURE_NAMES`.
+    Columns: :data:`FEATURE_NAMES` (scaled by ``skeleton.stature`` unless
+    ``params.body_scale`` is off: :func:`body_scaled`).
     """
     params = params or FeatureParams()
     if isinstance(poses, Motion):
@@ -188,10 +208,11 @@ def manipulation_features(
             hits = scene.raycast(o, d, max_distance=params.max_distance)
             return hits.distance, hits.part
 
-        return ref(
+        raw = ref(
             heads, axes, positions, cone=cone, cast=cast, task_parts=task, bones=bones, radii=radii,
             cells=cells, cell_area=cell_area, no_hit_distance=params.no_hit_distance,
         ).astype(np.float32)  # fmt: skip
+        return body_scaled(raw, skeleton.stature) if params.body_scale else raw
     if backend != "core":
         raise InputError(
             f"manipulation_features: backend must be 'core' or 'reference', got {backend!r}"
@@ -210,6 +231,21 @@ def manipulation_features(
         float(params.max_distance),
         float(params.no_hit_distance),
     )
+    return body_scaled(out, skeleton.stature) if params.body_scale else out
+
+
+def body_scaled(raw: NDArray, stature: float) -> NDArray[np.float32]:
+    """Features ``(n, 3)`` float32 of a body ``stature`` m tall as for a body
+    :data:`~manipret.constants.DEFAULT_HEIGHT` tall: the head distance (m) times ``k =
+    DEFAULT_HEIGHT / stature`` where a ray hit the desk (ratio > 0; the no-hit distance is
+    kept), the area (m²) times ``k²``; the ratio as it is."""
+    if not (np.isfinite(stature) and stature > 0):
+        raise InputError(f"body_scaled: stature must be a positive number of metres, got {stature}")
+    k = DEFAULT_HEIGHT / float(stature)
+    out = np.array(raw, dtype=np.float32, copy=True)
+    hit = out[:, 0] > 0
+    out[hit, 1] *= np.float32(k)
+    out[:, 2] *= np.float32(k * k)
     return out
 
 
