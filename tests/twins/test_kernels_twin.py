@@ -18,7 +18,11 @@ def test_svm_twin_matches_the_core():
     with kernels.reference():
         twin = clf.decision_function(x)
     assert np.abs(core).max() > 0.1
-    np.testing.assert_allclose(twin, core, rtol=1e-10, atol=1e-10)
+    # A decision value is a sum over the support vectors of terms up to C = 1000 (the shipped
+    # model's) that largely cancel; the core and the twin add them in different orders, so
+    # they agree to about 1e-9 of a value of order 1 (measured: 7.9e-10), not to machine
+    # precision.
+    np.testing.assert_allclose(twin, core, rtol=1e-8, atol=1e-8)
 
 
 def test_mlp_twin_matches_the_core():
