@@ -54,7 +54,7 @@ def test_a_leg_in_a_seat_base_moves_forward_and_one_in_the_knee_space_back(sk):
     for role, behind, sign in (("support", True, 1.0), ("task", False, -1.0)):
         scene = shin_box(sk, pos, role, behind)
         assert leg_depth(sk, pos, scene) > 0.02
-        (s,) = legroom.pin_shifts(sk, pos, [run], scene, FORWARD, 0.005, 0.04)
+        (s,) = legroom.pin_shifts(sk, pos, [run], scene, FORWARD, 0.04)
         assert s is not None, role
         assert s[1] == 0.0 and abs(s[0]) < 1e-9
         assert np.sign(s[2]) == sign
@@ -67,7 +67,7 @@ def test_a_leg_that_clears_the_furniture_keeps_its_pin(sk):
     pos = sk.forward(rot, root).astype(np.float64)
     run = legroom.StanceRun(0, np.arange(len(pos)), ("LeftFoot",))
     scene = box([1.0, 0.0, 1.0], [1.5, 0.5, 1.5], "support")
-    assert legroom.pin_shifts(sk, pos, [run], scene, FORWARD, 0.005, 0.04) == [None]
+    assert legroom.pin_shifts(sk, pos, [run], scene, FORWARD, 0.04) == [None]
 
 
 def test_a_planted_foot_never_slides_for_its_shift():
@@ -114,7 +114,7 @@ def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
         return rot, (root + shift).astype(np.float32)
 
     out_rot, out_root = legroom.make_legroom(
-        sk, ft, hard, follows_the_pin, (rot, root), scene, FORWARD, 2, 0.005, 0.04
+        sk, ft, hard, follows_the_pin, (rot, root), scene, FORWARD, 2, 0.04
     )
     assert seen and out_root[0, 2] > root[0, 2] + 0.02
     assert leg_depth(sk, sk.forward(out_rot, out_root).astype(np.float64), scene) <= 1e-3
@@ -123,7 +123,7 @@ def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
     def worse(trial, held):  # a solve that ends deeper in the box
         return rot, (root - np.array([0.0, 0.0, 0.05])).astype(np.float32)
 
-    kept = legroom.make_legroom(sk, ft, hard, worse, (rot, root), scene, FORWARD, 2, 0.005, 0.04)
+    kept = legroom.make_legroom(sk, ft, hard, worse, (rot, root), scene, FORWARD, 2, 0.04)
     assert np.array_equal(kept[1], root)
 
     def frees_but_pops(trial, held):  # frees the leg, but one frame jumps 30 cm
@@ -131,7 +131,5 @@ def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
         out_root[2, 0] += 0.3
         return rot, out_root
 
-    kept = legroom.make_legroom(
-        sk, ft, hard, frees_but_pops, (rot, root), scene, FORWARD, 2, 0.005, 0.04
-    )
+    kept = legroom.make_legroom(sk, ft, hard, frees_but_pops, (rot, root), scene, FORWARD, 2, 0.04)
     assert np.array_equal(kept[1], root)

@@ -5,9 +5,10 @@ StancePins`) and is held hard by the whole-motion solve. When the target furnitu
 room for the leg above that spot (a foot tucked under a stool lands inside an armchair's
 solid base, a shin meets a desk's foot bar), no collision term can free the leg: the pin
 wins and the shin stays through the furniture. After a solve, each stance run whose leg still
-overlaps the furniture has its pin moved horizontally, away from the overlap, by what frees
-the leg (a sample a fraction ``s`` down the leg moves about ``s`` times the foot's shift), and
-the motion is solved again; the new solve is kept only when it overlaps the furniture less.
+overlaps the furniture has its pin moved horizontally along the workplace's forward axis, by
+what frees the lower leg (a sample a fraction ``s`` down the leg moves about ``s`` times the
+foot's shift), and the motion is solved again; the new solve is kept only when it overlaps the
+furniture less and pops no more.
 
 The samples are the solver's own (capsules every ``MotionOptions.spacing``), not the metric's.
 """
@@ -121,7 +122,6 @@ def pin_shifts(
     runs: list[StanceRun],
     scene: Scene,
     forward: NDArray,
-    margin: float,
     spacing: float,
 ) -> list[NDArray | None]:
     """Per run, the horizontal shift ``(3,)`` float64 m of its pin that frees the leg, or None
@@ -144,18 +144,18 @@ def pin_shifts(
         p = positions[run.frames].astype(np.float64)
         pts = (p[:, par] + (p[:, chi] - p[:, par]) * t[None, :, None]).reshape(-1, 3)
         lev = np.tile(lever, len(p))[:, None]
-        r = np.tile(rad, len(p)) + margin
+        r = np.tile(rad, len(p))
         sd, cp = trusted_signed_distance(furn, pts)
-        if np.max(r - margin - sd) <= PENETRATION_TOLERANCE:
+        if np.max(r - sd) <= PENETRATION_TOLERANCE:
             continue
         deepest = int(np.argmax(r - sd))
         first = fwd if furn.parts[int(cp.part[deepest])].role == "support" else -fwd
-        before = _overlap(r - margin - sd, len(p))
+        before = _overlap(r - sd, len(p))
         best, best_shift = before, None
         for direction in (first, -first):
             for step in np.arange(0.02, limit + 1e-9, 0.02):
                 moved_sd, _ = trusted_signed_distance(furn, pts + lev * step * direction)
-                o = _overlap(r - margin - moved_sd, len(p))
+                o = _overlap(r - moved_sd, len(p))
                 if o < best - 1e-9:
                     best, best_shift = o, direction * float(step)
                 if o <= 0.0:
@@ -180,10 +180,9 @@ def shift_pins(
 ) -> int:
     """Move each run's pins by its shift, in place (``frame_targets`` and ``hard``); a free
     run gets pins at its solved ankle and toe plus the shift, held hard. Returns how many
-    runs moved. On frames
-    where the shifted ankle would be out of the leg's reach of the solved hip joint (a
-    standing frame of a run that also sits) the shift is scaled down; the scale changes only
-    while the foot moves (:func:`_no_added_slide`)."""
+    runs moved. On frames where the shifted ankle would be out of the leg's reach of the
+    solved hip joint (a standing frame of a run that also sits) the shift is scaled down; the
+    scale changes only while the foot moves (:func:`_no_added_slide`)."""
     moved = 0
     lengths = sk.bone_lengths()
     scales = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
@@ -260,7 +259,6 @@ def make_legroom(
     scene: Scene,
     forward: NDArray,
     passes: int,
-    margin: float,
     spacing: float,
 ) -> tuple[NDArray, NDArray]:
     """Up to ``passes`` times: move the pins of stance runs whose legs overlap the furniture
@@ -276,7 +274,7 @@ def make_legroom(
     current, held = frame_targets, hard
     for _ in range(passes):
         runs = stance_runs(sk, current, held)
-        shifts = pin_shifts(sk, pos, runs, scene, forward, margin, spacing)
+        shifts = pin_shifts(sk, pos, runs, scene, forward, spacing)
         trial, trial_held = [(dict(t), dict(p)) for t, p in current], list(held)
         if shift_pins(sk, trial, trial_held, runs, shifts, pos) == 0:
             break

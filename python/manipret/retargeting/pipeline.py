@@ -188,7 +188,7 @@ def retarget(
         if opt.solver == "space-time" and opt.legroom_passes > 0:
             out_rot, out_root = make_legroom(
                 sk, plan.frame_targets, hard, solve, (out_rot, out_root), target,
-                workplace_of(target).forward, opt.legroom_passes, opt.penetration_margin, opt.motion.spacing,
+                workplace_of(target).forward, opt.legroom_passes, opt.motion.spacing,
             )  # fmt: skip
         out_rot[:, keep] = part.rotations[:, keep]
     else:
