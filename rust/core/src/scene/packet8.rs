@@ -308,20 +308,10 @@ unsafe fn edges_in_f64(
         _mm256_storeu_ps(a.as_mut_ptr(), x);
         a
     };
-    let [ax, ay, bx, by, cx, cy] = sheared.map(arr);
+    let sheared = sheared.map(arr);
     let [mut uu, mut vv, mut ww] = uvw.map(arr);
     for l in (0..LANES).filter(|l| lanes & (1 << l) != 0) {
-        let (ax, ay, bx, by, cx, cy) = (
-            ax[l] as f64,
-            ay[l] as f64,
-            bx[l] as f64,
-            by[l] as f64,
-            cx[l] as f64,
-            cy[l] as f64,
-        );
-        uu[l] = (cx * by - cy * bx) as f32;
-        vv[l] = (ax * cy - ay * cx) as f32;
-        ww[l] = (bx * ay - by * ax) as f32;
+        [uu[l], vv[l], ww[l]] = super::raycast::edges_in_double(sheared.map(|x| x[l]));
     }
     (
         _mm256_loadu_ps(uu.as_ptr()),

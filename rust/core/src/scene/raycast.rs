@@ -105,19 +105,9 @@ impl Sheared {
         if on_edge != 0 {
             // Exactly on an edge in single precision: decide in double, as the paper does.
             let (mut uu, mut vv, mut ww) = (u.to_array(), v.to_array(), w.to_array());
-            let [ax, ay, bx, by, cx, cy] = [ax, ay, bx, by, cx, cy].map(|x| x.to_array());
+            let sheared = [ax, ay, bx, by, cx, cy].map(|x| x.to_array());
             for l in (0..4).filter(|l| on_edge & (1 << l) != 0) {
-                let (ax, ay, bx, by, cx, cy) = (
-                    ax[l] as f64,
-                    ay[l] as f64,
-                    bx[l] as f64,
-                    by[l] as f64,
-                    cx[l] as f64,
-                    cy[l] as f64,
-                );
-                uu[l] = (cx * by - cy * bx) as f32;
-                vv[l] = (ax * cy - ay * cx) as f32;
-                ww[l] = (bx * ay - by * ax) as f32;
+                [uu[l], vv[l], ww[l]] = edges_in_double(sheared.map(|x| x[l]));
             }
             (u, v, w) = (
                 Vec4::from_array(uu),
@@ -141,6 +131,20 @@ impl Sheared {
 }
 
 /// Error bound of the slab test (Ize, "Robust BVH Ray Traversal", JCGT 2013): 1 + 2γ₃.
+/// The watertight test's edge functions `(u, v, w)` of one ray and triangle in double
+/// precision, from the sheared vertex coordinates `[ax, ay, bx, by, cx, cy]`: the decision
+/// for a ray exactly on an edge in single precision, as the paper does. Shared by the 4-wide
+/// and the 8-ray packet paths, so both decide edges alike.
+#[inline]
+pub(super) fn edges_in_double([ax, ay, bx, by, cx, cy]: [f32; 6]) -> [f32; 3] {
+    let [ax, ay, bx, by, cx, cy] = [ax, ay, bx, by, cx, cy].map(f64::from);
+    [
+        (cx * by - cy * bx) as f32,
+        (ax * cy - ay * cx) as f32,
+        (bx * ay - by * ax) as f32,
+    ]
+}
+
 pub(super) const SLAB_GROW: f32 =
     1.0 + 2.0 * (3.0 * f32::EPSILON * 0.5) / (1.0 - 3.0 * f32::EPSILON * 0.5);
 
