@@ -18,7 +18,7 @@ from manipret.retargeting.options import (
     ContactStatus,
     RetargetOptions,
 )
-from manipret.scene.scene import Scene
+from manipret.scene.scene import Part, Scene
 
 __all__ = ["Contact", "SourceContacts", "source_contacts", "part_map", "contact_table"]
 
@@ -74,9 +74,12 @@ class SourceContacts:
     them; joints : (C,) their joint indices; distance : (F, C) source distance to the nearest
     source part (m); part : (F, C) that part's index; near : (F, C) bool, in contact;
     snapped : (F, C, 3) float64 target positions (transferred, then moved along the
-    corresponding target surface's normal to the source distance); part_map : source part →
-    target part; seats / backrests : source seat and backrest parts; target_backrests :
-    the target's backrest parts.
+    corresponding target surface's normal to the source distance; a back on a backrest onto
+    the target backrest, :func:`_back_on_backrest`); part_map : source part → target part;
+    seats / backrests : source seat and backrest parts; target_backrests : the target's
+    backrest parts; off_backrest : (F, C) bool, a back contact with a source backrest whose
+    transferred joint is not in front of the target backrest (the contact cannot hold
+    there: it is sacrificed), or None (none).
     """
 
     roles: list[str]
@@ -90,6 +93,7 @@ class SourceContacts:
     backrests: set[int]
     target_backrests: set[int]
     source: Scene
+    off_backrest: NDArray[np.bool_] | None = None
 
     def kind_of(self, role: str, part: int, manip: bool) -> ContactKind:
         """The kind of a contact of joint ``role`` with source part ``part`` in a frame whose
@@ -111,6 +115,7 @@ class SourceContacts:
             self,
             distance=self.distance[frames],
             part=self.part[frames],
+            off_backrest=None if self.off_backrest is None else self.off_backrest[frames],
             near=self.near[frames],
             snapped=self.snapped[frames],
         )
@@ -167,6 +172,15 @@ def source_contacts(
         keep = np.maximum(src_dist[m], np.broadcast_to(clear, m.shape)[m])
         snapped[m] = q.point + q.normal * keep[:, None]
     _seat_pelvis(sk, src_pos, src_part, snapped, contact_roles, pm, source, target)
+    off_back = _back_on_backrest(
+        (src_pos[:, cj], moved[:, cj]),
+        src_part,
+        snapped,
+        contact_roles,
+        pm,
+        (source, target),
+        scale,
+    )
     return SourceContacts(
         roles=contact_roles,
         joints=cj,
@@ -179,6 +193,7 @@ def source_contacts(
         backrests=set(source.support_regions().backrests),
         target_backrests=set(target.support_regions().backrests),
         source=source,
+        off_backrest=off_back,
     )
 
 
@@ -216,6 +231,8 @@ def contact_targets(
                     prio[r] = 0
                 status = "kept"
             elif r in ("chest", "spine") and not sc.target_backrests:
+                status = "sacrificed"
+            elif sc.off_backrest is not None and sc.off_backrest[f, k]:
                 status = "sacrificed"
             elif sc.part_map.get(part) is None:
                 status = "sacrificed"
@@ -323,6 +340,78 @@ def _seat_pelvis(
         q[:, 2] = height
         rows = np.flatnonzero(m)[off]
         snapped[rows, c] = rt.center + q[off] @ rt.axes.T
+
+
+#: A back contact is held on the target backrest only where the transferred joint lies in
+#: front of it: within this far (m, for a 1.75 m body) outside the backrest region's edges.
+BACKREST_SLACK = 0.03
+
+
+def _back_on_backrest(
+    joints: tuple[NDArray, NDArray],
+    src_part: NDArray,
+    snapped: NDArray,
+    roles: list[str],
+    pm: dict[int, int | None],
+    scenes: tuple[Scene, Scene],
+    scale: float,
+) -> NDArray[np.bool_] | None:
+    """A back (``chest``, ``spine``) whose nearest source part has a backrest goes in front of
+    the corresponding target part's *backrest*, at its source distance to the source backrest,
+    nearest its transferred position (``snapped (F, C, 3)`` is changed in place; ``joints``
+    the source and the transferred contact joints, ``(F, C, 3)`` each; ``scenes`` source and
+    target). A joint transferred behind the target backrest (a trunk leaning back further
+    than the target backrest) is held in front of it: the backrest stops it. The nearest
+    point of the whole target part was used before: on a stool with a small backrest it was
+    the underside of the seat or the back of the backrest, which put hard trunk targets
+    10 cm under a bar stool's seat and 13 cm behind its backrest (the trunk then lay back
+    flat through the stool). Returns ``(F, C)`` bool: the back contacts
+    whose transferred joint lies off the target backrest (beyond :data:`BACKREST_SLACK` of
+    its region's edges: above a small backrest's top, under the seat): those cannot hold
+    there; None when there are none."""
+    source, target = scenes
+    src_joints, moved = joints
+    src_backs = source.support_regions().backrests
+    tgt_backs = target.support_regions().backrests
+    cols = [k for k, r in enumerate(roles) if r in ("chest", "spine")]
+    if not src_backs or not cols:
+        return None
+    off = np.zeros(src_part.shape, dtype=bool)
+    slack = BACKREST_SLACK * scale
+    for sp, rs in src_backs.items():
+        tp = pm.get(sp)
+        rt = tgt_backs.get(tp) if tp is not None else None
+        for k in cols:
+            m = src_part[:, k] == sp
+            if not m.any():
+                continue
+            if rt is None:
+                off[m, k] = True
+                continue
+            src_mesh, tgt_mesh = region_mesh(source, rs), region_mesh(target, rt)
+            d_src = src_mesh.closest_points(np.asarray(src_joints[m, k], dtype=np.float32)).distance
+            q = tgt_mesh.closest_points(np.asarray(moved[m, k], dtype=np.float32))
+            loc = (np.asarray(moved[m, k], dtype=np.float64) - rt.center) @ rt.axes
+            off[m, k] = (np.abs(loc[:, :2]) > rt.half_extent[:2] + slack).any(axis=1)
+            normal = np.asarray(q.normal, dtype=np.float64)
+            # Face normals of the region point toward the sitter (its mean normal does).
+            normal *= np.where(normal @ rt.normal < 0.0, -1.0, 1.0)[:, None]
+            snapped[m, k] = (
+                np.asarray(q.point, dtype=np.float64)
+                + normal * np.asarray(d_src, dtype=np.float64)[:, None]
+            )
+    return off if off.any() else None
+
+
+def region_mesh(scene: Scene, region) -> Part:
+    """The triangles of ``region`` (a :class:`~manipret.scene.regions.Region` of ``scene``) as a
+    part of their own, for closest-point queries on the region alone (cached on the scene)."""
+
+    def make() -> Part:
+        p = scene.parts[region.part]
+        return Part(f"{p.name}:{region.kind}", p.role, p.vertices, p.faces[region.triangles])
+
+    return scene.cached(("region_mesh", region.kind, region.part), make)
 
 
 def closest_on_part(scene: Scene, part: int, points: NDArray):

@@ -50,6 +50,10 @@ class RetargetOptions:
     legroom_passes : after the whole-motion solve, stance pins whose legs still overlap the
         furniture are moved to where the legs fit and the motion solved again, up to this many
         times (:mod:`manipret.retargeting.legroom`); 0 disables it.
+    trunk_room : a seated pelvis slides on the seat to where the reference trunk clears the
+        furniture (:func:`manipret.retargeting.trunk.trunk_room`). Off by default: the
+        reference trunk is a poor guess of the solved one, and on the eval it cost goals
+        (75_17 → piano bench: bones through 0 → 15 frames, sits 100 → 52 %).
     posture_weight : strength of the IK's pull toward the reference pose.
     reference_smoothing : Gaussian smoothing (s) of the generated reference poses over time.
     warm_start : where each frame's solve starts: ``"reference"`` (its own reference pose:
@@ -82,6 +86,7 @@ class RetargetOptions:
     penetration_passes: int = 4
     perch: float = 0.3
     legroom_passes: int = 2
+    trunk_room: bool = False
     posture_weight: float = DEFAULT_POSTURE_WEIGHT
     reference_smoothing: float = 0.15
     warm_start: str = "reference"

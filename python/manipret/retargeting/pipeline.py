@@ -84,6 +84,7 @@ from manipret.retargeting.timing import (
     label_changes,
     smooth_labels,
 )
+from manipret.retargeting.trunk import hold_backs, trunk_room
 from manipret.scene.samples import SamplePoints, sample_points
 from manipret.scene.scene import Scene
 from manipret.scene.workplace import Workplace, workplace_of
@@ -274,6 +275,9 @@ def _plan(
         grid = np.unique(np.linspace(0, len(whole) - 1, min(len(whole), PERCH_PROBES)).astype(int))
         slide = perch_slide(sk, *probe.frames(grid), tgt_wp.forward, tgt_wp.floor, target, opt)
     apply_perch(slide, sc, ref_root, opt, fps)
+    if opt.trunk_room:
+        trunk_room(sk, sc, ref_rot, ref_root, target, tgt_wp.forward, fps, opt.motion.spacing)
+    hold_backs(sk, sc, src_pos, target)
     gen_rot, gen_root = _generated_reference(sk, gen, src_glob, moved, labels, src_wp, tgt_wp, opt,
                                              fps)  # fmt: skip
     # 5. Targets of every frame; feet planted before the first frame stay where they landed.
