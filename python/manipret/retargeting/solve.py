@@ -83,15 +83,8 @@ def solve_motion(
             progress(f + 1, n_frames)
     if spacetime:
         ref = (np.stack([r for r, _ in frame_refs]), np.stack([t for _, t in frame_refs]))
-        st_rot, st_root = solve_whole_motion(
-            sk, [t for t, _ in frame_targets], [p for _, p in frame_targets], ref,
-            (out_rot, out_root), target, fps, options=opt.motion, fixed=keep, hard=hard,
-            dynamics=dynamics,
-        )  # fmt: skip
-        return hold_hard_targets(
-            sk, [t for t, _ in frame_targets], hard, (st_rot, st_root),
-            IkOptions(posture_weight=opt.posture_weight, fixed=keep),
-        )  # fmt: skip
+        return _space_time(sk, [t for t, _ in frame_targets], [p for _, p in frame_targets],
+                           ref, (out_rot, out_root), target, opt, fps, keep, hard, dynamics)  # fmt: skip
     if opt.smoothing > 0 and n_frames > 1:
         out_rot, out_root = _refine(
             sk, out_rot, out_root, frame_targets, frame_soft, target, opt, opt.smoothing * fps, keep
@@ -248,3 +241,57 @@ def _depth(sk, rot: NDArray, root: NDArray, scene: Scene) -> NDArray:
     pts = body_points(sk, sk.forward(rot, root))
     sd = scene.closest_points(pts.reshape(-1, 3)).signed_distance.reshape(len(rot), -1)
     return np.maximum(-sd.min(axis=1), 0.0)
+
+
+#: A hard target counts as reachable on a frame when the prioritised IK's projection of the
+#: solved pose meets it within this distance (m).
+REACH_TOLERANCE = 1e-3
+
+
+def _reached(sk: Skeleton, targets: list[dict[str, NDArray]], hard: list[frozenset[str]],
+             motion: tuple[NDArray, NDArray]) -> list[frozenset[str]]:  # fmt: skip
+    """Per frame, the joints of ``hard[f]`` that ``motion`` (rotations (F, J, 4), roots
+    (F, 3)) puts within :data:`REACH_TOLERANCE` of their targets."""
+    pos = sk.forward(np.asarray(motion[0]), np.asarray(motion[1]))
+    return [
+        frozenset(
+            k for k in h if np.linalg.norm(pos[f, sk.index(k)] - targets[f][k]) <= REACH_TOLERANCE
+        )
+        for f, h in enumerate(hard)
+    ]
+
+
+def _space_time(
+    sk: Skeleton,
+    targets: list[dict[str, NDArray]],
+    prios: list[dict[str, int]],
+    ref: tuple[NDArray, NDArray],
+    init: tuple[NDArray, NDArray],
+    scene: Scene,
+    opt: RetargetOptions,
+    fps: float,
+    keep: tuple[str, ...],
+    hard: list[frozenset[str]] | None,
+    dynamics: tuple[NDArray, NDArray] | None,
+) -> tuple[NDArray, NDArray]:
+    """The whole-motion solve of ``targets`` (per frame ``{joint: (3,) m}``) from ``init``
+    ``(rotations (F, J, 4), roots (F, 3))``, then projected per frame onto the hard targets
+    it can reach.
+
+    The per-frame projection (one batched prioritised IK from the solved pose and toward it)
+    makes reachable hard targets exact, but it sees no neighbouring frame: on a frame where a
+    hard target is out of the skeleton's reach (a pelvis target 12 cm from where the planted
+    feet allow, a hand past the arm's length) it chases it and wanders — the eval's worst
+    case moved a hand 1.4 m off the solved pose in one frame, and its jerk rose from ×10 of
+    the source after the whole-motion solve to ×116. So the projection runs once as a probe:
+    the hard targets it meets (within :data:`REACH_TOLERANCE`) are those the frame can reach,
+    and the solved motion is projected again onto those only; an unreachable target keeps
+    the whole-motion solve's compromise. Frames whose hard targets are all reachable get
+    exactly the probe. Returns ``(rotations (F, J, 4), roots (F, 3))``."""
+    st = solve_whole_motion(sk, targets, prios, ref, init, scene, fps, options=opt.motion,
+                            fixed=keep, hard=hard, dynamics=dynamics)  # fmt: skip
+    if not hard or not any(hard):
+        return st
+    ik = IkOptions(posture_weight=opt.posture_weight, fixed=keep)
+    reach = _reached(sk, targets, hard, hold_hard_targets(sk, targets, hard, st, ik))
+    return hold_hard_targets(sk, targets, reach, st, ik)
