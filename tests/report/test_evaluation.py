@@ -60,3 +60,21 @@ def test_find_mocap_takes_an_explicit_folder(tmp_path, monkeypatch):
                          (0.5, "ratio", "50.0 %"), (2.0, "× source", "×2.00")])  # fmt: skip
 def test_figures_are_shown_in_readable_units(value, unit, text):
     assert eval_tables._fmt(value, unit) == text
+
+
+def test_a_captures_calibration_t_pose_is_not_part_of_the_case(tmp_path):
+    """CMU takes open with the calibration T-pose, 0.6-0.7 m from frame 1; as the source's
+    largest joint jump it would let the output pop as much. The case starts at frame 1."""
+    from manipret.io.bvh import load_bvh
+    from manipret.io.bvh_write import save_bvh
+    from manipret.scene.scene import bundled_scene
+    from manipret.scene.workplace import workplace_of
+    from manipret.synth.poses import synthesize_clip
+
+    clip, _ = synthesize_clip(["typing"], workplace_of(bundled_scene("office")), frames=5, seed=0)
+    save_bvh(clip, tmp_path / "75_17.bvh", scale=ev.CMU_SCALE)
+    whole = load_bvh(tmp_path / "75_17.bvh", scale=ev.CMU_SCALE)
+    case = next(c for c in ev.default_cases() if c.capture == "75_17")
+    motion, _, _ = ev._load_case(case, tmp_path, None)
+    assert len(motion) == len(whole) - 1
+    assert abs(motion.positions()[0] - whole.positions()[1]).max() < 1e-6

@@ -278,7 +278,9 @@ def _load_case(case: Case, mocap: Path | None, scenes: Path | None) -> tuple[Any
         if mocap is None or not (mocap / f"{case.capture}.bvh").exists():
             where = mocap or "../shared/data/mocap"
             return f"capture {case.capture}.bvh is not in {where} (CMU data is never committed)"
-        motion = load_bvh(mocap / f"{case.capture}.bvh", scale=CMU_SCALE)
+        # Frame 0 of a CMU take is the calibration T-pose, 0.6-0.7 m from frame 1: kept, it
+        # would be the source's "largest joint jump" and let the output pop 1 m a frame.
+        motion = load_bvh(mocap / f"{case.capture}.bvh", scale=CMU_SCALE)[1:]
         if case.step > 1:
             motion = Motion(motion.skeleton, motion.rotations[:: case.step],
                             motion.root_positions[:: case.step], motion.fps / case.step)  # fmt: skip
