@@ -55,17 +55,17 @@ impl Band {
             if f >= 1 {
                 let mut x = std::mem::take(&mut self.sub1[f]);
                 if f >= 2 {
-                    sub_abt(&mut x, &self.sub2[f], &self.sub1[f - 1], n);
+                    sub_abt(&mut x, &self.sub2[f], &self.sub1[f - 1], n, false);
                 }
                 right_solve_lt(&self.diag[f - 1], n, &mut x);
                 self.sub1[f] = x;
             }
             let mut d = std::mem::take(&mut self.diag[f]);
             if f >= 1 {
-                sub_abt(&mut d, &self.sub1[f], &self.sub1[f], n);
+                sub_abt(&mut d, &self.sub1[f], &self.sub1[f], n, true);
             }
             if f >= 2 {
-                sub_abt(&mut d, &self.sub2[f], &self.sub2[f], n);
+                sub_abt(&mut d, &self.sub2[f], &self.sub2[f], n, true);
             }
             if !cholesky(&mut d, n) {
                 return false;
@@ -104,24 +104,112 @@ impl Band {
     }
 }
 
-/// `X ← X L⁻ᵀ` (each row `x` of `X` becomes the solution of `L y = x`).
+/// `X ← X L⁻ᵀ` (each row `x` of `X` becomes the solution of `L y = x`): every row by the
+/// operations of [`forward`] in its order, eight rows at a time in SIMD lanes (the same bits).
 fn right_solve_lt(l: &[f64], n: usize, x: &mut [f64]) {
-    for r in 0..n {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
+        return unsafe { right_solve_lt_avx2(l, n, x) };
+    }
+    right_solve_lt_impl(l, n, x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn right_solve_lt_avx2(l: &[f64], n: usize, x: &mut [f64]) {
+    right_solve_lt_impl(l, n, x)
+}
+
+/// Rows solved together by [`right_solve_lt`], output columns by [`sub_abt`].
+const LANES: usize = 8;
+
+#[inline(always)]
+fn right_solve_lt_impl(l: &[f64], n: usize, x: &mut [f64]) {
+    let full = n - n % LANES;
+    // `xt[i][lane]`: column `i` of the rows `r0..r0 + LANES`.
+    let mut xt = vec![[0.0f64; LANES]; n];
+    for r0 in (0..full).step_by(LANES) {
+        for (lane, row) in x[r0 * n..(r0 + LANES) * n].chunks_exact(n).enumerate() {
+            for (i, &v) in row.iter().enumerate() {
+                xt[i][lane] = v;
+            }
+        }
+        for i in 0..n {
+            let li = &l[i * n..i * n + i];
+            let mut s = xt[i];
+            for (k, &lik) in li.iter().enumerate() {
+                let yk = xt[k];
+                for lane in 0..LANES {
+                    s[lane] -= lik * yk[lane];
+                }
+            }
+            let d = l[i * n + i];
+            for v in s.iter_mut() {
+                *v /= d;
+            }
+            xt[i] = s;
+        }
+        for (lane, row) in x[r0 * n..(r0 + LANES) * n].chunks_exact_mut(n).enumerate() {
+            for (i, v) in row.iter_mut().enumerate() {
+                *v = xt[i][lane];
+            }
+        }
+    }
+    for r in full..n {
         forward(l, n, &mut x[r * n..(r + 1) * n]);
     }
 }
 
-/// `D ← D − A Bᵀ` for `n × n` row-major blocks.
-fn sub_abt(d: &mut [f64], a: &[f64], b: &[f64], n: usize) {
+/// `D ← D − A Bᵀ` for `n × n` row-major blocks; with `lower`, only the lower triangle
+/// (`c ≤ r`) of `D` (all that [`cholesky`] reads). Each entry's dot product is summed in
+/// index order as a scalar loop would (`Σ_k a[r][k]·b[c][k]` from −0, then subtracted),
+/// `LANES` columns at a time in SIMD lanes: the same bits. All-zero rows of `A` leave their
+/// row of `D` untouched.
+fn sub_abt(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: bool) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
+        return unsafe { sub_abt_avx2(d, a, b, n, lower) };
+    }
+    sub_abt_impl(d, a, b, n, lower)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sub_abt_avx2(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: bool) {
+    sub_abt_impl(d, a, b, n, lower)
+}
+
+#[inline(always)]
+fn sub_abt_impl(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: bool) {
+    // `bt[k][c]` = `b[c][k]`, padded to whole lanes.
+    let blocks = n.div_ceil(LANES);
+    let mut bt = vec![[0.0f64; LANES]; n * blocks];
+    for (c, row) in b.chunks_exact(n).enumerate() {
+        for (k, &v) in row.iter().enumerate() {
+            bt[k * blocks + c / LANES][c % LANES] = v;
+        }
+    }
     for r in 0..n {
         let ar = &a[r * n..(r + 1) * n];
         if ar.iter().all(|&v| v == 0.0) {
             continue;
         }
-        for c in 0..n {
-            let bc = &b[c * n..(c + 1) * n];
-            let s: f64 = ar.iter().zip(bc).map(|(x, y)| x * y).sum();
-            d[r * n + c] -= s;
+        let cols = if lower { r + 1 } else { n };
+        for blk in 0..cols.div_ceil(LANES) {
+            let mut s = [-0.0f64; LANES];
+            for (k, &ark) in ar.iter().enumerate() {
+                let bk = &bt[k * blocks + blk];
+                for lane in 0..LANES {
+                    s[lane] += ark * bk[lane];
+                }
+            }
+            let c0 = blk * LANES;
+            let dr = &mut d[r * n + c0..r * n + cols.min(c0 + LANES)];
+            for (dv, sv) in dr.iter_mut().zip(s) {
+                *dv -= sv;
+            }
         }
     }
 }
@@ -153,6 +241,77 @@ fn sub_atx(y: &mut [f64], a: &[f64], x: &[f64], n: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The scalar kernels the SIMD ones replace, as they were.
+    fn right_solve_lt_scalar(l: &[f64], n: usize, x: &mut [f64]) {
+        for r in 0..n {
+            forward(l, n, &mut x[r * n..(r + 1) * n]);
+        }
+    }
+
+    fn sub_abt_scalar(d: &mut [f64], a: &[f64], b: &[f64], n: usize) {
+        for r in 0..n {
+            let ar = &a[r * n..(r + 1) * n];
+            if ar.iter().all(|&v| v == 0.0) {
+                continue;
+            }
+            for c in 0..n {
+                let bc = &b[c * n..(c + 1) * n];
+                let s: f64 = ar.iter().zip(bc).map(|(x, y)| x * y).sum();
+                d[r * n + c] -= s;
+            }
+        }
+    }
+
+    /// The SIMD kernels give the scalar kernels' bits (sizes around the lane count, zero
+    /// rows and entries, signed zeros), and `lower` only the lower triangle.
+    #[test]
+    fn kernels_match_scalar_bits() {
+        let mut seed = 11u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (seed >> 33) as f64 / (1u64 << 31) as f64;
+            match (seed >> 20) % 7 {
+                0 => 0.0,
+                1 => -0.0,
+                _ => (u - 0.5) * 3.0,
+            }
+        };
+        for n in [1, 3, 7, 8, 9, 16, 17, 66, 69] {
+            let a: Vec<f64> = (0..n * n)
+                .map(|i| if (i / n) % 5 == 2 { 0.0 } else { rnd() })
+                .collect();
+            let b: Vec<f64> = (0..n * n).map(|_| rnd()).collect();
+            let d0: Vec<f64> = (0..n * n).map(|_| rnd()).collect();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let (mut d1, mut d2) = (d0.clone(), d0.clone());
+            sub_abt_scalar(&mut d1, &a, &b, n);
+            sub_abt(&mut d2, &a, &b, n, false);
+            assert_eq!(bits(&d1), bits(&d2), "sub_abt n={n}");
+            let mut d3 = d0.clone();
+            sub_abt(&mut d3, &a, &b, n, true);
+            for r in 0..n {
+                for c in 0..n {
+                    let want = if c <= r { d1[r * n + c] } else { d0[r * n + c] };
+                    assert_eq!(d3[r * n + c].to_bits(), want.to_bits(), "lower n={n}");
+                }
+            }
+            // A well-conditioned lower-triangular L.
+            let mut l = vec![0.0; n * n];
+            for i in 0..n {
+                for k in 0..i {
+                    l[i * n + k] = rnd() * 0.3;
+                }
+                l[i * n + i] = 1.0 + rnd().abs();
+            }
+            let (mut x1, mut x2) = (a.clone(), a.clone());
+            right_solve_lt_scalar(&l, n, &mut x1);
+            right_solve_lt(&l, n, &mut x2);
+            assert_eq!(bits(&x1), bits(&x2), "right_solve_lt n={n}");
+        }
+    }
 
     /// A random SPD block-pentadiagonal matrix, solved by the band and by a dense Cholesky.
     #[test]
