@@ -16,14 +16,69 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     a.iter().zip(b).map(|(x, y)| x * y).sum()
 }
 
-/// `A Aᵀ` of an `m × n` row-major matrix.
+/// Output columns computed together by [`dots_into`] (SIMD lanes).
+pub(crate) const LANES: usize = 8;
+
+/// The rows of a `rows × n` row-major matrix `a` as columns in lanes:
+/// `t[k * blocks + c / LANES][c % LANES] = a[c][k]`, zero padded; returns `(blocks, t)`.
+pub(crate) fn lanes_of(a: &[f64], rows: usize, n: usize) -> (usize, Vec<[f64; LANES]>) {
+    let blocks = rows.div_ceil(LANES);
+    let mut t = vec![[0.0f64; LANES]; n * blocks];
+    for (c, row) in a.chunks_exact(n).take(rows).enumerate() {
+        for (k, &v) in row.iter().enumerate() {
+            t[k * blocks + c / LANES][c % LANES] = v;
+        }
+    }
+    (blocks, t)
+}
+
+/// `out[c] = dot(x, a[c])` for `c < out.len()`, with `(blocks, t)` = [`lanes_of`]`(a)`: each
+/// entry summed in index order from −0 as [`dot`] sums it (`LANES` entries at a time in SIMD
+/// lanes when inlined into AVX2 code): the same bits.
+#[inline(always)]
+pub(crate) fn dots_into(x: &[f64], t: &[[f64; LANES]], blocks: usize, out: &mut [f64]) {
+    for (blk, o) in out.chunks_mut(LANES).enumerate() {
+        let mut s = [-0.0f64; LANES];
+        for (k, &xk) in x.iter().enumerate() {
+            let tk = &t[k * blocks + blk];
+            for lane in 0..LANES {
+                s[lane] += xk * tk[lane];
+            }
+        }
+        o.copy_from_slice(&s[..o.len()]);
+    }
+}
+
+/// `A Aᵀ` of an `m × n` row-major matrix (each entry the [`dot`] of two rows: the same bits
+/// as the scalar loop).
 pub(crate) fn gram(a: &[f64], m: usize, n: usize) -> Vec<f64> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
+        return unsafe { gram_avx2(a, m, n) };
+    }
+    gram_impl(a, m, n)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gram_avx2(a: &[f64], m: usize, n: usize) -> Vec<f64> {
+    gram_impl(a, m, n)
+}
+
+#[inline(always)]
+fn gram_impl(a: &[f64], m: usize, n: usize) -> Vec<f64> {
     let mut g = vec![0.0; m * m];
+    let (blocks, t) = lanes_of(a, m, n);
     for r in 0..m {
-        for c in 0..=r {
-            let v = dot(&a[r * n..(r + 1) * n], &a[c * n..(c + 1) * n]);
-            g[r * m + c] = v;
-            g[c * m + r] = v;
+        dots_into(
+            &a[r * n..(r + 1) * n],
+            &t,
+            blocks,
+            &mut g[r * m..r * m + r + 1],
+        );
+        for c in 0..r {
+            g[c * m + r] = g[r * m + c];
         }
     }
     g
@@ -90,13 +145,41 @@ pub(crate) fn project_rows(
     chol: &[f64],
     n: usize,
 ) -> Vec<f64> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
+        return unsafe { project_rows_avx2(x, m, aug, maug, chol, n) };
+    }
+    project_rows_impl(x, m, aug, maug, chol, n)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn project_rows_avx2(
+    x: &[f64],
+    m: usize,
+    aug: &[f64],
+    maug: usize,
+    chol: &[f64],
+    n: usize,
+) -> Vec<f64> {
+    project_rows_impl(x, m, aug, maug, chol, n)
+}
+
+#[inline(always)]
+fn project_rows_impl(
+    x: &[f64],
+    m: usize,
+    aug: &[f64],
+    maug: usize,
+    chol: &[f64],
+    n: usize,
+) -> Vec<f64> {
     let mut out = x.to_vec();
     let mut y = vec![0.0; maug];
+    let (blocks, t) = lanes_of(aug, maug, n);
     for r in 0..m {
-        let row = &x[r * n..(r + 1) * n];
-        for (k, yk) in y.iter_mut().enumerate() {
-            *yk = dot(row, &aug[k * n..(k + 1) * n]);
-        }
+        dots_into(&x[r * n..(r + 1) * n], &t, blocks, &mut y);
         chol_solve(chol, maug, &mut y);
         let o = &mut out[r * n..(r + 1) * n];
         for (k, yk) in y.iter().enumerate() {
@@ -107,4 +190,85 @@ pub(crate) fn project_rows(
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The scalar kernels as they were.
+    fn gram_scalar(a: &[f64], m: usize, n: usize) -> Vec<f64> {
+        let mut g = vec![0.0; m * m];
+        for r in 0..m {
+            for c in 0..=r {
+                let v = dot(&a[r * n..(r + 1) * n], &a[c * n..(c + 1) * n]);
+                g[r * m + c] = v;
+                g[c * m + r] = v;
+            }
+        }
+        g
+    }
+
+    fn project_rows_scalar(
+        x: &[f64],
+        m: usize,
+        aug: &[f64],
+        maug: usize,
+        chol: &[f64],
+        n: usize,
+    ) -> Vec<f64> {
+        let mut out = x.to_vec();
+        let mut y = vec![0.0; maug];
+        for r in 0..m {
+            let row = &x[r * n..(r + 1) * n];
+            for (k, yk) in y.iter_mut().enumerate() {
+                *yk = dot(row, &aug[k * n..(k + 1) * n]);
+            }
+            chol_solve(chol, maug, &mut y);
+            let o = &mut out[r * n..(r + 1) * n];
+            for (k, yk) in y.iter().enumerate() {
+                let arow = &aug[k * n..(k + 1) * n];
+                for c in 0..n {
+                    o[c] -= yk * arow[c];
+                }
+            }
+        }
+        out
+    }
+
+    /// The lane kernels give the scalar kernels' bits (sizes around the lane count, zero and
+    /// signed-zero entries).
+    #[test]
+    fn lane_kernels_match_scalar_bits() {
+        let mut seed = 5u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (seed >> 33) as f64 / (1u64 << 31) as f64;
+            match (seed >> 20) % 6 {
+                0 => 0.0,
+                1 => -0.0,
+                _ => (u - 0.5) * 3.0,
+            }
+        };
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for (m, n) in [(1, 1), (3, 7), (8, 66), (9, 69), (17, 5), (39, 84)] {
+            let a: Vec<f64> = (0..m * n).map(|_| rnd()).collect();
+            assert_eq!(
+                bits(&gram(&a, m, n)),
+                bits(&gram_scalar(&a, m, n)),
+                "gram {m}x{n}"
+            );
+            let mut chol = gram_scalar(&a, m, n);
+            for r in 0..m {
+                chol[r * m + r] += 1.0;
+            }
+            assert!(cholesky(&mut chol, m));
+            let x: Vec<f64> = (0..2 * n).map(|_| rnd()).collect();
+            let p1 = project_rows(&x, 2, &a, m, &chol, n);
+            let p2 = project_rows_scalar(&x, 2, &a, m, &chol, n);
+            assert_eq!(bits(&p1), bits(&p2), "project_rows {m}x{n}");
+        }
+    }
 }

@@ -3,7 +3,7 @@
 //! a window of `W` frames costs `O(W · n³)`, never a `(W·n)²` matrix. The dense blocks use the
 //! IK's Cholesky and triangular solves.
 
-use crate::ik::linalg::{backward, cholesky, forward};
+use crate::ik::linalg::{backward, cholesky, dots_into, forward, lanes_of, LANES};
 
 /// The lower band of a symmetric block matrix: `diag[f] = H(f, f)`, `sub1[f] = H(f, f−1)`,
 /// `sub2[f] = H(f, f−2)`, each `n × n` row-major (entries of blocks before frame 0 unused).
@@ -121,9 +121,6 @@ unsafe fn right_solve_lt_avx2(l: &[f64], n: usize, x: &mut [f64]) {
     right_solve_lt_impl(l, n, x)
 }
 
-/// Rows solved together by [`right_solve_lt`], output columns by [`sub_abt`].
-const LANES: usize = 8;
-
 #[inline(always)]
 fn right_solve_lt_impl(l: &[f64], n: usize, x: &mut [f64]) {
     let full = n - n % LANES;
@@ -183,33 +180,17 @@ unsafe fn sub_abt_avx2(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: boo
 
 #[inline(always)]
 fn sub_abt_impl(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: bool) {
-    // `bt[k][c]` = `b[c][k]`, padded to whole lanes.
-    let blocks = n.div_ceil(LANES);
-    let mut bt = vec![[0.0f64; LANES]; n * blocks];
-    for (c, row) in b.chunks_exact(n).enumerate() {
-        for (k, &v) in row.iter().enumerate() {
-            bt[k * blocks + c / LANES][c % LANES] = v;
-        }
-    }
+    let (blocks, bt) = lanes_of(b, n, n);
+    let mut s = vec![0.0; n];
     for r in 0..n {
         let ar = &a[r * n..(r + 1) * n];
         if ar.iter().all(|&v| v == 0.0) {
             continue;
         }
         let cols = if lower { r + 1 } else { n };
-        for blk in 0..cols.div_ceil(LANES) {
-            let mut s = [-0.0f64; LANES];
-            for (k, &ark) in ar.iter().enumerate() {
-                let bk = &bt[k * blocks + blk];
-                for lane in 0..LANES {
-                    s[lane] += ark * bk[lane];
-                }
-            }
-            let c0 = blk * LANES;
-            let dr = &mut d[r * n + c0..r * n + cols.min(c0 + LANES)];
-            for (dv, sv) in dr.iter_mut().zip(s) {
-                *dv -= sv;
-            }
+        dots_into(ar, &bt, blocks, &mut s[..cols]);
+        for (dv, sv) in d[r * n..r * n + cols].iter_mut().zip(&s) {
+            *dv -= sv;
         }
     }
 }
