@@ -25,6 +25,27 @@ impl Band {
         }
     }
 
+    /// The band restricted to the unknowns `act` of every block (in that order).
+    pub(crate) fn compact(&self, act: &[usize]) -> Band {
+        let (n, m) = (self.n, act.len());
+        let pick = |blocks: &[Vec<f64>]| -> Vec<Vec<f64>> {
+            blocks
+                .iter()
+                .map(|blk| {
+                    act.iter()
+                        .flat_map(|&r| act.iter().map(move |&c| blk[r * n + c]))
+                        .collect()
+                })
+                .collect()
+        };
+        Band {
+            n: m,
+            diag: pick(&self.diag),
+            sub1: pick(&self.sub1),
+            sub2: pick(&self.sub2),
+        }
+    }
+
     pub(crate) fn frames(&self) -> usize {
         self.diag.len()
     }

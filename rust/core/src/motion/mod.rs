@@ -346,6 +346,7 @@ fn solve_window(
     let n = t.m.n;
     let nw = hi - start;
     let mut cost = window_cost(t, grp, poses, (refs, dynamics), targets, span);
+    let act: Vec<usize> = (0..n).filter(|&v| t.m.movable[v]).collect();
     let mut lambda = 1e-3;
     let mut used = 0;
     for _ in 0..t.opts.iterations {
@@ -368,26 +369,40 @@ fn solve_window(
             temporal_weights(t.opts),
             Some((&mut band, &mut b)),
         );
-        let diag: Vec<f64> = (0..nw * n)
-            .map(|i| band.diag[i / n][(i % n) * n + i % n])
+        // The unknowns that may move: the others have no term but their unit diagonal and a
+        // zero right-hand side (their step is 0), so the system is solved on these alone.
+        let band = band.compact(&act);
+        let b: Vec<f64> = (0..nw)
+            .flat_map(|f| act.iter().map(move |&v| f * n + v))
+            .map(|i| b[i])
+            .collect();
+        let na = act.len();
+        let diag: Vec<f64> = (0..nw * na)
+            .map(|i| band.diag[i / na][(i % na) * na + i % na])
             .collect();
         let mut improved = false;
         while lambda < 1e8 {
             let mut damped = Band {
-                n,
+                n: na,
                 diag: band.diag.clone(),
                 sub1: band.sub1.clone(),
                 sub2: band.sub2.clone(),
             };
             for (i, d) in diag.iter().enumerate() {
-                damped.diag[i / n][(i % n) * n + i % n] += lambda * (d + 1e-6);
+                damped.diag[i / na][(i % na) * na + i % na] += lambda * (d + 1e-6);
             }
             if !damped.factor() {
                 lambda *= 10.0;
                 continue;
             }
-            let mut dx = b.clone();
-            damped.solve(&mut dx);
+            let mut dxa = b.clone();
+            damped.solve(&mut dxa);
+            let mut dx = vec![0.0; nw * n];
+            for f in 0..nw {
+                for (i, &v) in act.iter().enumerate() {
+                    dx[f * n + v] = dxa[f * na + i];
+                }
+            }
             let trial: Vec<Pose> = (0..nw)
                 .map(|f| t.m.apply(&poses[start + f], &dx[f * n..(f + 1) * n]))
                 .collect();
