@@ -3,6 +3,8 @@
 //! a window of `W` frames costs `O(W · n³)`, never a `(W·n)²` matrix. The dense blocks use the
 //! IK's Cholesky and triangular solves.
 
+use rayon::prelude::*;
+
 use crate::ik::linalg::{backward, cholesky, dots_into, forward, lanes_of, LANES};
 
 /// The lower band of a symmetric block matrix: `diag[f] = H(f, f)`, `sub1[f] = H(f, f−1)`,
@@ -125,57 +127,70 @@ impl Band {
     }
 }
 
+/// Blocks of at least this many unknowns are worked on by rayon tasks of `LANES` rows
+/// (each row computed alone, so the bits do not depend on the threads).
+const PAR_MIN: usize = 24;
+
 /// `X ← X L⁻ᵀ` (each row `x` of `X` becomes the solution of `L y = x`): every row by the
 /// operations of [`forward`] in its order, eight rows at a time in SIMD lanes (the same bits).
 fn right_solve_lt(l: &[f64], n: usize, x: &mut [f64]) {
+    let full = n - n % LANES;
+    let (head, tail) = x.split_at_mut(full * n);
+    let run = |rows: &mut [f64]| right_solve_rows(l, n, rows);
+    if n >= PAR_MIN {
+        head.par_chunks_mut(LANES * n).for_each(run);
+    } else {
+        head.chunks_mut(LANES * n).for_each(run);
+    }
+    for row in tail.chunks_exact_mut(n) {
+        forward(l, n, row);
+    }
+}
+
+/// [`right_solve_lt`] of `LANES` rows.
+fn right_solve_rows(l: &[f64], n: usize, x: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
-        return unsafe { right_solve_lt_avx2(l, n, x) };
+        return unsafe { right_solve_rows_avx2(l, n, x) };
     }
-    right_solve_lt_impl(l, n, x)
+    right_solve_rows_impl(l, n, x)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn right_solve_lt_avx2(l: &[f64], n: usize, x: &mut [f64]) {
-    right_solve_lt_impl(l, n, x)
+unsafe fn right_solve_rows_avx2(l: &[f64], n: usize, x: &mut [f64]) {
+    right_solve_rows_impl(l, n, x)
 }
 
 #[inline(always)]
-fn right_solve_lt_impl(l: &[f64], n: usize, x: &mut [f64]) {
-    let full = n - n % LANES;
-    // `xt[i][lane]`: column `i` of the rows `r0..r0 + LANES`.
+fn right_solve_rows_impl(l: &[f64], n: usize, x: &mut [f64]) {
+    // `xt[i][lane]`: column `i` of the rows.
     let mut xt = vec![[0.0f64; LANES]; n];
-    for r0 in (0..full).step_by(LANES) {
-        for (lane, row) in x[r0 * n..(r0 + LANES) * n].chunks_exact(n).enumerate() {
-            for (i, &v) in row.iter().enumerate() {
-                xt[i][lane] = v;
-            }
-        }
-        for i in 0..n {
-            let li = &l[i * n..i * n + i];
-            let mut s = xt[i];
-            for (k, &lik) in li.iter().enumerate() {
-                let yk = xt[k];
-                for lane in 0..LANES {
-                    s[lane] -= lik * yk[lane];
-                }
-            }
-            let d = l[i * n + i];
-            for v in s.iter_mut() {
-                *v /= d;
-            }
-            xt[i] = s;
-        }
-        for (lane, row) in x[r0 * n..(r0 + LANES) * n].chunks_exact_mut(n).enumerate() {
-            for (i, v) in row.iter_mut().enumerate() {
-                *v = xt[i][lane];
-            }
+    for (lane, row) in x.chunks_exact(n).enumerate() {
+        for (i, &v) in row.iter().enumerate() {
+            xt[i][lane] = v;
         }
     }
-    for r in full..n {
-        forward(l, n, &mut x[r * n..(r + 1) * n]);
+    for i in 0..n {
+        let li = &l[i * n..i * n + i];
+        let mut s = xt[i];
+        for (k, &lik) in li.iter().enumerate() {
+            let yk = xt[k];
+            for lane in 0..LANES {
+                s[lane] -= lik * yk[lane];
+            }
+        }
+        let d = l[i * n + i];
+        for v in s.iter_mut() {
+            *v /= d;
+        }
+        xt[i] = s;
+    }
+    for (lane, row) in x.chunks_exact_mut(n).enumerate() {
+        for (i, v) in row.iter_mut().enumerate() {
+            *v = xt[i][lane];
+        }
     }
 }
 
@@ -185,32 +200,70 @@ fn right_solve_lt_impl(l: &[f64], n: usize, x: &mut [f64]) {
 /// `LANES` columns at a time in SIMD lanes: the same bits. All-zero rows of `A` leave their
 /// row of `D` untouched.
 fn sub_abt(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: bool) {
+    let (blocks, bt) = lanes_of(b, n, n);
+    let run = |(i, (dr, ar)): (usize, (&mut [f64], &[f64]))| {
+        sub_abt_rows(dr, ar, i * LANES, (&bt, blocks), n, lower)
+    };
+    if n >= PAR_MIN {
+        d.par_chunks_mut(LANES * n)
+            .zip(a.par_chunks(LANES * n))
+            .enumerate()
+            .for_each(run);
+    } else {
+        d.chunks_mut(LANES * n)
+            .zip(a.chunks(LANES * n))
+            .enumerate()
+            .for_each(run);
+    }
+}
+
+/// [`sub_abt`] of the rows from `r0` (`d`, `a`: those rows), `B` in lanes.
+fn sub_abt_rows(
+    d: &mut [f64],
+    a: &[f64],
+    r0: usize,
+    bt: (&[[f64; LANES]], usize),
+    n: usize,
+    lower: bool,
+) {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
-        return unsafe { sub_abt_avx2(d, a, b, n, lower) };
+        return unsafe { sub_abt_rows_avx2(d, a, r0, bt, n, lower) };
     }
-    sub_abt_impl(d, a, b, n, lower)
+    sub_abt_rows_impl(d, a, r0, bt, n, lower)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn sub_abt_avx2(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: bool) {
-    sub_abt_impl(d, a, b, n, lower)
+unsafe fn sub_abt_rows_avx2(
+    d: &mut [f64],
+    a: &[f64],
+    r0: usize,
+    bt: (&[[f64; LANES]], usize),
+    n: usize,
+    lower: bool,
+) {
+    sub_abt_rows_impl(d, a, r0, bt, n, lower)
 }
 
 #[inline(always)]
-fn sub_abt_impl(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: bool) {
-    let (blocks, bt) = lanes_of(b, n, n);
+fn sub_abt_rows_impl(
+    d: &mut [f64],
+    a: &[f64],
+    r0: usize,
+    (bt, blocks): (&[[f64; LANES]], usize),
+    n: usize,
+    lower: bool,
+) {
     let mut s = vec![0.0; n];
-    for r in 0..n {
-        let ar = &a[r * n..(r + 1) * n];
+    for (i, (dr, ar)) in d.chunks_exact_mut(n).zip(a.chunks_exact(n)).enumerate() {
         if ar.iter().all(|&v| v == 0.0) {
             continue;
         }
-        let cols = if lower { r + 1 } else { n };
-        dots_into(ar, &bt, blocks, &mut s[..cols]);
-        for (dv, sv) in d[r * n..r * n + cols].iter_mut().zip(&s) {
+        let cols = if lower { r0 + i + 1 } else { n };
+        dots_into(ar, bt, blocks, &mut s[..cols]);
+        for (dv, sv) in dr[..cols].iter_mut().zip(&s) {
             *dv -= sv;
         }
     }
