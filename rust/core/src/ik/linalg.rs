@@ -84,8 +84,29 @@ fn gram_impl(a: &[f64], m: usize, n: usize) -> Vec<f64> {
     g
 }
 
-/// In-place Cholesky (lower triangle) of an SPD `m × m` matrix; false if not SPD.
+/// In-place Cholesky (lower triangle) of an SPD `m × m` matrix; false if not SPD. Each entry
+/// by the operations of the scalar left-looking loop in its order (entries below the
+/// diagonal `LANES` rows at a time in SIMD lanes under AVX2): the same bits.
 pub(crate) fn cholesky(g: &mut [f64], m: usize) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
+        return unsafe { cholesky_avx2(g, m) };
+    }
+    cholesky_impl(g, m)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn cholesky_avx2(g: &mut [f64], m: usize) -> bool {
+    cholesky_impl(g, m)
+}
+
+#[inline(always)]
+fn cholesky_impl(g: &mut [f64], m: usize) -> bool {
+    // `ct[k * st + i]` = `L[i][k]` (i > k) as the columns are found, zero padded.
+    let st = m + LANES;
+    let mut ct = vec![0.0f64; m * st];
     for j in 0..m {
         let mut d = g[j * m + j];
         for k in 0..j {
@@ -96,12 +117,31 @@ pub(crate) fn cholesky(g: &mut [f64], m: usize) -> bool {
         }
         let d = d.sqrt();
         g[j * m + j] = d;
-        for i in j + 1..m {
-            let mut s = g[i * m + j];
-            for k in 0..j {
-                s -= g[i * m + k] * g[j * m + k];
+        let lj = &g[j * m..j * m + j];
+        let mut out: Vec<[f64; LANES]> = Vec::with_capacity((m - j).div_ceil(LANES));
+        for i0 in (j + 1..m).step_by(LANES) {
+            let w = (m - i0).min(LANES);
+            let mut s = [0.0f64; LANES];
+            for (l, sl) in s.iter_mut().enumerate().take(w) {
+                *sl = g[(i0 + l) * m + j];
             }
-            g[i * m + j] = s / d;
+            for (k, &ljk) in lj.iter().enumerate() {
+                let col = &ct[k * st + i0..k * st + i0 + LANES];
+                for lane in 0..LANES {
+                    s[lane] -= col[lane] * ljk;
+                }
+            }
+            for v in s.iter_mut() {
+                *v /= d;
+            }
+            out.push(s);
+        }
+        for (b, s) in out.iter().enumerate() {
+            let i0 = j + 1 + b * LANES;
+            for (l, &v) in s.iter().enumerate().take((m - i0).min(LANES)) {
+                g[(i0 + l) * m + j] = v;
+                ct[j * st + i0 + l] = v;
+            }
         }
     }
     true
@@ -197,6 +237,28 @@ mod tests {
     use super::*;
 
     /// The scalar kernels as they were.
+    fn cholesky_scalar(g: &mut [f64], m: usize) -> bool {
+        for j in 0..m {
+            let mut d = g[j * m + j];
+            for k in 0..j {
+                d -= g[j * m + k] * g[j * m + k];
+            }
+            if d <= 0.0 || !d.is_finite() {
+                return false;
+            }
+            let d = d.sqrt();
+            g[j * m + j] = d;
+            for i in j + 1..m {
+                let mut s = g[i * m + j];
+                for k in 0..j {
+                    s -= g[i * m + k] * g[j * m + k];
+                }
+                g[i * m + j] = s / d;
+            }
+        }
+        true
+    }
+
     fn gram_scalar(a: &[f64], m: usize, n: usize) -> Vec<f64> {
         let mut g = vec![0.0; m * m];
         for r in 0..m {
@@ -264,7 +326,13 @@ mod tests {
             for r in 0..m {
                 chol[r * m + r] += 1.0;
             }
+            let mut chol2 = chol.clone();
             assert!(cholesky(&mut chol, m));
+            assert!(cholesky_scalar(&mut chol2, m));
+            assert_eq!(bits(&chol), bits(&chol2), "cholesky {m}");
+            let mut bad = chol2.clone();
+            bad[0] = -1.0;
+            assert!(!cholesky(&mut bad, m));
             let x: Vec<f64> = (0..2 * n).map(|_| rnd()).collect();
             let p1 = project_rows(&x, 2, &a, m, &chol, n);
             let p2 = project_rows_scalar(&x, 2, &a, m, &chol, n);
