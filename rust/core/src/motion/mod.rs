@@ -269,24 +269,30 @@ pub fn solve_motion(
         })
         .collect();
     let (w, stride) = (opts.window as usize, (opts.window - opts.overlap) as usize);
-    let mut iterations = 0;
-    let mut start = 0;
-    while start < n_frames {
-        let end = (start + w).min(n_frames);
-        let fixed = start.min(2);
-        iterations += solve_window(
-            &terms,
-            &grp,
-            &mut poses,
-            (&refs, &dynamics),
-            &targets,
-            (start - fixed, start, end),
-        );
-        if end == n_frames {
-            break;
+    // The windows run on a rayon worker (the caller waits): the solve's many small parallel
+    // sections (per frame of the factorisation) then split work between workers instead of
+    // each waking the pool from outside it.
+    let iterations = rayon::scope(|_| {
+        let mut iterations = 0;
+        let mut start = 0;
+        while start < n_frames {
+            let end = (start + w).min(n_frames);
+            let fixed = start.min(2);
+            iterations += solve_window(
+                &terms,
+                &grp,
+                &mut poses,
+                (&refs, &dynamics),
+                &targets,
+                (start - fixed, start, end),
+            );
+            if end == n_frames {
+                break;
+            }
+            start += stride;
         }
-        start += stride;
-    }
+        iterations
+    });
     let mut out = MotionSolution {
         rotations: Vec::with_capacity(n_frames * j),
         roots: Vec::with_capacity(n_frames),
