@@ -102,6 +102,12 @@ impl Solver<'_> {
     ) -> Vec<f64> {
         let n = self.m.n;
         let mut dx = d0.to_vec();
+        // The step is solved on the free unknowns alone (`cols`, `nf` of them): the masked
+        // rows are zero in every other column, so those columns add only zero terms and
+        // their unknowns keep `d0`.
+        let cols: Vec<usize> = (0..n).filter(|&c| free[c]).collect();
+        let nf = cols.len();
+        let mut dxf: Vec<f64> = cols.iter().map(|&c| dx[c]).collect();
         // Rows of all higher levels (masked), and the Cholesky factor of their Gram matrix.
         let mut aug: Vec<f64> = Vec::new();
         let mut chol: Vec<f64> = Vec::new();
@@ -111,25 +117,20 @@ impl Solver<'_> {
             if m == 0 {
                 continue;
             }
-            let mut jm = jac.clone();
-            for r in 0..m {
-                for c in 0..n {
-                    if !free[c] {
-                        jm[r * n + c] = 0.0;
-                    }
-                }
-            }
+            let jm: Vec<f64> = (0..m)
+                .flat_map(|r| cols.iter().map(move |&c| jac[r * n + c]))
+                .collect();
             // Residual still to remove at this level after the steps taken so far.
             let mut rhs: Vec<f64> = (0..m)
                 .map(|r| e[r] - dot(&jac[r * n..(r + 1) * n], &dx))
                 .collect();
             // A = Jm · N, N the projector onto the null space of the higher rows.
             let a = if maug > 0 {
-                project_rows(&jm, m, &aug, maug, &chol, n)
+                project_rows(&jm, m, &aug, maug, &chol, nf)
             } else {
                 jm.clone()
             };
-            let mut g = gram(&a, m, n);
+            let mut g = gram(&a, m, nf);
             for r in 0..m {
                 g[r * m + r] += lambda * lambda;
             }
@@ -137,14 +138,17 @@ impl Solver<'_> {
                 chol_solve(&g, m, &mut rhs);
                 for r in 0..m {
                     let y = rhs[r];
-                    for c in 0..n {
-                        dx[c] += a[r * n + c] * y;
+                    for c in 0..nf {
+                        dxf[c] += a[r * nf + c] * y;
                     }
+                }
+                for (i, &c) in cols.iter().enumerate() {
+                    dx[c] = dxf[i];
                 }
             }
             aug.extend_from_slice(&jm);
             maug += m;
-            chol = gram(&aug, maug, n);
+            chol = gram(&aug, maug, nf);
             for r in 0..maug {
                 chol[r * maug + r] += PROJ_EPS;
             }
@@ -155,16 +159,13 @@ impl Solver<'_> {
         }
         let pw = self.opts.posture_weight as f64;
         if pw > 0.0 && posture_scale > 0.0 {
-            let mut z: Vec<f64> = (0..n)
-                .map(|c| if free[c] { posture[c] - dx[c] } else { 0.0 })
-                .collect();
+            let mut z: Vec<f64> = cols.iter().map(|&c| posture[c] - dx[c]).collect();
             if maug > 0 {
-                let pz = project_rows(&z, 1, &aug, maug, &chol, n);
-                z = pz;
+                z = project_rows(&z, 1, &aug, maug, &chol, nf);
             }
             let s = posture_scale * pw / (pw + lambda * lambda);
-            for c in 0..n {
-                dx[c] += s * z[c];
+            for (i, &c) in cols.iter().enumerate() {
+                dx[c] += s * z[i];
             }
         }
         dx
