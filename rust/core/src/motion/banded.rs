@@ -3,7 +3,9 @@
 //! a window of `W` frames costs `O(W · n³)`, never a `(W·n)²` matrix. The dense blocks use the
 //! IK's Cholesky and triangular solves.
 
-use crate::ik::linalg::{backward, cholesky, forward};
+use rayon::prelude::*;
+
+use crate::ik::linalg::{backward, cholesky, dots_into, forward, lanes_of, LANES};
 
 /// The lower band of a symmetric block matrix: `diag[f] = H(f, f)`, `sub1[f] = H(f, f−1)`,
 /// `sub2[f] = H(f, f−2)`, each `n × n` row-major (entries of blocks before frame 0 unused).
@@ -22,6 +24,27 @@ impl Band {
             diag: z(),
             sub1: z(),
             sub2: z(),
+        }
+    }
+
+    /// The band restricted to the unknowns `act` of every block (in that order).
+    pub(crate) fn compact(&self, act: &[usize]) -> Band {
+        let (n, m) = (self.n, act.len());
+        let pick = |blocks: &[Vec<f64>]| -> Vec<Vec<f64>> {
+            blocks
+                .iter()
+                .map(|blk| {
+                    act.iter()
+                        .flat_map(|&r| act.iter().map(move |&c| blk[r * n + c]))
+                        .collect()
+                })
+                .collect()
+        };
+        Band {
+            n: m,
+            diag: pick(&self.diag),
+            sub1: pick(&self.sub1),
+            sub2: pick(&self.sub2),
         }
     }
 
@@ -55,17 +78,17 @@ impl Band {
             if f >= 1 {
                 let mut x = std::mem::take(&mut self.sub1[f]);
                 if f >= 2 {
-                    sub_abt(&mut x, &self.sub2[f], &self.sub1[f - 1], n);
+                    sub_abt(&mut x, &self.sub2[f], &self.sub1[f - 1], n, false);
                 }
                 right_solve_lt(&self.diag[f - 1], n, &mut x);
                 self.sub1[f] = x;
             }
             let mut d = std::mem::take(&mut self.diag[f]);
             if f >= 1 {
-                sub_abt(&mut d, &self.sub1[f], &self.sub1[f], n);
+                sub_abt(&mut d, &self.sub1[f], &self.sub1[f], n, true);
             }
             if f >= 2 {
-                sub_abt(&mut d, &self.sub2[f], &self.sub2[f], n);
+                sub_abt(&mut d, &self.sub2[f], &self.sub2[f], n, true);
             }
             if !cholesky(&mut d, n) {
                 return false;
@@ -104,24 +127,144 @@ impl Band {
     }
 }
 
-/// `X ← X L⁻ᵀ` (each row `x` of `X` becomes the solution of `L y = x`).
+/// Blocks of at least this many unknowns are worked on by rayon tasks of `LANES` rows
+/// (each row computed alone, so the bits do not depend on the threads).
+const PAR_MIN: usize = 24;
+
+/// `X ← X L⁻ᵀ` (each row `x` of `X` becomes the solution of `L y = x`): every row by the
+/// operations of [`forward`] in its order, eight rows at a time in SIMD lanes (the same bits).
 fn right_solve_lt(l: &[f64], n: usize, x: &mut [f64]) {
-    for r in 0..n {
-        forward(l, n, &mut x[r * n..(r + 1) * n]);
+    let full = n - n % LANES;
+    let (head, tail) = x.split_at_mut(full * n);
+    let run = |rows: &mut [f64]| right_solve_rows(l, n, rows);
+    if n >= PAR_MIN {
+        head.par_chunks_mut(LANES * n).for_each(run);
+    } else {
+        head.chunks_mut(LANES * n).for_each(run);
+    }
+    for row in tail.chunks_exact_mut(n) {
+        forward(l, n, row);
     }
 }
 
-/// `D ← D − A Bᵀ` for `n × n` row-major blocks.
-fn sub_abt(d: &mut [f64], a: &[f64], b: &[f64], n: usize) {
-    for r in 0..n {
-        let ar = &a[r * n..(r + 1) * n];
+/// [`right_solve_lt`] of `LANES` rows.
+fn right_solve_rows(l: &[f64], n: usize, x: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
+        return unsafe { right_solve_rows_avx2(l, n, x) };
+    }
+    right_solve_rows_impl(l, n, x)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn right_solve_rows_avx2(l: &[f64], n: usize, x: &mut [f64]) {
+    right_solve_rows_impl(l, n, x)
+}
+
+#[inline(always)]
+fn right_solve_rows_impl(l: &[f64], n: usize, x: &mut [f64]) {
+    // `xt[i][lane]`: column `i` of the rows.
+    let mut xt = vec![[0.0f64; LANES]; n];
+    for (lane, row) in x.chunks_exact(n).enumerate() {
+        for (i, &v) in row.iter().enumerate() {
+            xt[i][lane] = v;
+        }
+    }
+    for i in 0..n {
+        let li = &l[i * n..i * n + i];
+        let mut s = xt[i];
+        for (k, &lik) in li.iter().enumerate() {
+            let yk = xt[k];
+            for lane in 0..LANES {
+                s[lane] -= lik * yk[lane];
+            }
+        }
+        let d = l[i * n + i];
+        for v in s.iter_mut() {
+            *v /= d;
+        }
+        xt[i] = s;
+    }
+    for (lane, row) in x.chunks_exact_mut(n).enumerate() {
+        for (i, v) in row.iter_mut().enumerate() {
+            *v = xt[i][lane];
+        }
+    }
+}
+
+/// `D ← D − A Bᵀ` for `n × n` row-major blocks; with `lower`, only the lower triangle
+/// (`c ≤ r`) of `D` (all that [`cholesky`] reads). Each entry's dot product is summed in
+/// index order as a scalar loop would (`Σ_k a[r][k]·b[c][k]` from −0, then subtracted),
+/// `LANES` columns at a time in SIMD lanes: the same bits. All-zero rows of `A` leave their
+/// row of `D` untouched.
+fn sub_abt(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: bool) {
+    let (blocks, bt) = lanes_of(b, n, n);
+    let run = |(i, (dr, ar)): (usize, (&mut [f64], &[f64]))| {
+        sub_abt_rows(dr, ar, i * LANES, (&bt, blocks), n, lower)
+    };
+    if n >= PAR_MIN {
+        d.par_chunks_mut(LANES * n)
+            .zip(a.par_chunks(LANES * n))
+            .enumerate()
+            .for_each(run);
+    } else {
+        d.chunks_mut(LANES * n)
+            .zip(a.chunks(LANES * n))
+            .enumerate()
+            .for_each(run);
+    }
+}
+
+/// [`sub_abt`] of the rows from `r0` (`d`, `a`: those rows), `B` in lanes.
+fn sub_abt_rows(
+    d: &mut [f64],
+    a: &[f64],
+    r0: usize,
+    bt: (&[[f64; LANES]], usize),
+    n: usize,
+    lower: bool,
+) {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
+        return unsafe { sub_abt_rows_avx2(d, a, r0, bt, n, lower) };
+    }
+    sub_abt_rows_impl(d, a, r0, bt, n, lower)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn sub_abt_rows_avx2(
+    d: &mut [f64],
+    a: &[f64],
+    r0: usize,
+    bt: (&[[f64; LANES]], usize),
+    n: usize,
+    lower: bool,
+) {
+    sub_abt_rows_impl(d, a, r0, bt, n, lower)
+}
+
+#[inline(always)]
+fn sub_abt_rows_impl(
+    d: &mut [f64],
+    a: &[f64],
+    r0: usize,
+    (bt, blocks): (&[[f64; LANES]], usize),
+    n: usize,
+    lower: bool,
+) {
+    let mut s = vec![0.0; n];
+    for (i, (dr, ar)) in d.chunks_exact_mut(n).zip(a.chunks_exact(n)).enumerate() {
         if ar.iter().all(|&v| v == 0.0) {
             continue;
         }
-        for c in 0..n {
-            let bc = &b[c * n..(c + 1) * n];
-            let s: f64 = ar.iter().zip(bc).map(|(x, y)| x * y).sum();
-            d[r * n + c] -= s;
+        let cols = if lower { r0 + i + 1 } else { n };
+        dots_into(ar, bt, blocks, &mut s[..cols]);
+        for (dv, sv) in dr[..cols].iter_mut().zip(&s) {
+            *dv -= sv;
         }
     }
 }
@@ -153,6 +296,77 @@ fn sub_atx(y: &mut [f64], a: &[f64], x: &[f64], n: usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The scalar kernels the SIMD ones replace, as they were.
+    fn right_solve_lt_scalar(l: &[f64], n: usize, x: &mut [f64]) {
+        for r in 0..n {
+            forward(l, n, &mut x[r * n..(r + 1) * n]);
+        }
+    }
+
+    fn sub_abt_scalar(d: &mut [f64], a: &[f64], b: &[f64], n: usize) {
+        for r in 0..n {
+            let ar = &a[r * n..(r + 1) * n];
+            if ar.iter().all(|&v| v == 0.0) {
+                continue;
+            }
+            for c in 0..n {
+                let bc = &b[c * n..(c + 1) * n];
+                let s: f64 = ar.iter().zip(bc).map(|(x, y)| x * y).sum();
+                d[r * n + c] -= s;
+            }
+        }
+    }
+
+    /// The SIMD kernels give the scalar kernels' bits (sizes around the lane count, zero
+    /// rows and entries, signed zeros), and `lower` only the lower triangle.
+    #[test]
+    fn kernels_match_scalar_bits() {
+        let mut seed = 11u64;
+        let mut rnd = || {
+            seed = seed
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            let u = (seed >> 33) as f64 / (1u64 << 31) as f64;
+            match (seed >> 20) % 7 {
+                0 => 0.0,
+                1 => -0.0,
+                _ => (u - 0.5) * 3.0,
+            }
+        };
+        for n in [1, 3, 7, 8, 9, 16, 17, 66, 69] {
+            let a: Vec<f64> = (0..n * n)
+                .map(|i| if (i / n) % 5 == 2 { 0.0 } else { rnd() })
+                .collect();
+            let b: Vec<f64> = (0..n * n).map(|_| rnd()).collect();
+            let d0: Vec<f64> = (0..n * n).map(|_| rnd()).collect();
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            let (mut d1, mut d2) = (d0.clone(), d0.clone());
+            sub_abt_scalar(&mut d1, &a, &b, n);
+            sub_abt(&mut d2, &a, &b, n, false);
+            assert_eq!(bits(&d1), bits(&d2), "sub_abt n={n}");
+            let mut d3 = d0.clone();
+            sub_abt(&mut d3, &a, &b, n, true);
+            for r in 0..n {
+                for c in 0..n {
+                    let want = if c <= r { d1[r * n + c] } else { d0[r * n + c] };
+                    assert_eq!(d3[r * n + c].to_bits(), want.to_bits(), "lower n={n}");
+                }
+            }
+            // A well-conditioned lower-triangular L.
+            let mut l = vec![0.0; n * n];
+            for i in 0..n {
+                for k in 0..i {
+                    l[i * n + k] = rnd() * 0.3;
+                }
+                l[i * n + i] = 1.0 + rnd().abs();
+            }
+            let (mut x1, mut x2) = (a.clone(), a.clone());
+            right_solve_lt_scalar(&l, n, &mut x1);
+            right_solve_lt(&l, n, &mut x2);
+            assert_eq!(bits(&x1), bits(&x2), "right_solve_lt n={n}");
+        }
+    }
 
     /// A random SPD block-pentadiagonal matrix, solved by the band and by a dense Cholesky.
     #[test]
