@@ -159,7 +159,9 @@ def crowd_table(quick: bool = False) -> list[Row]:
     from manipret.refpose.generator import ReferencePoseGenerator
     from manipret.retargeting.crowd import retarget_many
 
-    n, frames, rounds = (2, 6, 1) if quick else (4, 40, 1)
+    # 8 people: with 4, the members' costs (1.6-4.6 s CPU each) could not be split evenly
+    # over 2 threads, which alone capped the scaling at 1.64x (a crowd is many characters).
+    n, frames, rounds = (2, 6, 1) if quick else (8, 40, 1)
     people, jobs = _crowd(n, frames)
     clf, gen = ManipulationClassifier.default(), ReferencePoseGenerator.default()
     retarget_many(jobs[:1], threads=1, classifier=clf, generator=gen)  # shared data, untimed
