@@ -450,6 +450,8 @@ class _Solve:
                     gain = (cost - c) / max(cost, 1e-12)
                     cost = c
                     lam = max(lam / 3.0, 1e-7)
+                    # The core's only early stop (no convergence test: see the note in
+                    # rust/core/src/motion/mod.rs, solve_window).
                     improved = gain > 1e-4
                     break
                 _put(poses, own, old)

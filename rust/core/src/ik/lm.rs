@@ -241,6 +241,14 @@ impl Solver<'_> {
     }
 
     /// Optional fast path, then LM iterations (at most `iterations`).
+    ///
+    /// No stall test before the cap (measured on the crowd bench, Dec 2026): the long
+    /// descents are problems with an unmet level that crawl (relative decrease 1e-5 to
+    /// 1e-10 per iteration, steps 1e-6 to 1e-3 while the damping is high) and then
+    /// escape (the cap ends 15-23 % below where a stall test stops). Stopping a step
+    /// under 1e-6 (max-norm) that lowers the first unmet level by under 1e-9 of it moved
+    /// crowd joints by up to 1.07 m; the same test only at the least damping never fired
+    /// (0 of 2,430 problems), so neither is kept.
     pub(crate) fn descend(
         &self,
         prob: &Problem,

@@ -425,6 +425,12 @@ fn solve_window(
             poses[start..hi].clone_from_slice(&old);
             lambda *= 4.0;
         }
+        // The only early stop: an iteration that lowers the cost by no more than 1e-4 of it.
+        // No convergence test (step max-norm, relative decrease) is added on purpose: measured
+        // on the crowd bench (4 x 40 frames, Dec 2026), the windows still lower the cost by
+        // 2.3 % (median; least 0.18 %) at iteration 20 with steps of 0.026 rad/m (median), so a
+        // test at tolerances that keep the joints within 1e-4 m never fires; the iterations are
+        // all useful and their count is a quality/speed trade (`MotionOptions::iterations`).
         if !improved {
             break;
         }
