@@ -18,7 +18,7 @@ import json
 import os
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -27,22 +27,17 @@ from manipret.cli_args import (
     Outputs,
     Progress,
     UsageError,
-    bundled_names,
     check_out_folder,
     check_outputs,
     check_scene_arg,
-    kinds,
-    number,
-    version,
 )
+from manipret.cli_parser import Command, build_parser
 from manipret.errors import ManipretError
 
 __all__ = ["main", "EXIT_GOALS_FAILED"]
 
 #: Exit status when the outputs are written but a quality goal is not met.
 EXIT_GOALS_FAILED = 3
-
-Command = Callable[[argparse.Namespace], int]
 
 
 def _load_scene(value: str, what: str, mesh_root: str | None = None):
@@ -417,209 +412,6 @@ def _cmd_batch(args: argparse.Namespace) -> int:
     return 1 if result.failed else 0
 
 
-# ------------------------------------------------------------------------------ parser
-
-
-def _eval_parser(sub, models: Callable[[argparse.ArgumentParser], None]) -> None:
-    """The ``eval`` subcommand's options."""
-    e = sub.add_parser(
-        "eval",
-        help="run the fixed evaluation set (demo, synthetic clips of all 12 types, CMU "
-        "captures) into real furniture and print the goals per case",
-    )
-    e.add_argument("--quick", action="store_true", help="a small subset (about a minute)")
-    e.add_argument(
-        "--out", default="manipret-eval.json", help="JSON results (default: %(default)s)"
-    )
-    e.add_argument("--jobs", type=int, default=2, help="worker processes (default: %(default)s)")
-    e.add_argument("--mocap", help="folder of the CMU BVH files (default: ../shared/data/mocap)")
-    e.add_argument("--scenes", help="folder of the eval/ scenes (default: the package's)")
-    e.add_argument("--only", help="comma-separated case names to run")
-    e.add_argument("--pictures", help="write every case's pictures into this folder")
-    e.add_argument(
-        "--solver",
-        choices=("space-time", "per-frame"),
-        default="space-time",
-        help="the motion solver (default: %(default)s; per-frame: the solver before)",
-    )
-    models(e)
-    e.set_defaults(run=_cmd_eval)
-
-
-def _data_parsers(
-    sub, scene_help: str, mesh_root: Callable[[argparse.ArgumentParser], None]
-) -> None:
-    """The ``synth``, ``dataset`` and ``train`` subcommands' options."""
-    positive_int, positive = number(int, 0), number(float, 0.0)
-    seed = number(int, 0, strict=False)
-    s = sub.add_parser(
-        "synth", help="write a synthetic interaction clip (BVH + per-frame labels CSV)"
-    )
-    s.add_argument(
-        "--scene", required=True, help=scene_help + " with a desk (and a seat, or none to stand)"
-    )
-    s.add_argument(
-        "--kind",
-        required=True,
-        type=kinds,
-        help="interaction type(s), comma-separated, e.g. typing or leaning_back,typing",
-    )
-    s.add_argument("--frames", type=positive_int, default=120)
-    s.add_argument("--fps", type=positive, default=30.0)
-    s.add_argument("--seed", type=seed, default=0)
-    s.add_argument("--skeleton", help="BVH whose skeleton to use (default: the default humanoid)")
-    s.add_argument(
-        "--bvh-scale",
-        type=positive,
-        default=None,
-        help="metres per unit of --skeleton; the output BVH is written in these units too",
-    )
-    s.add_argument("-o", "--output", required=True, help="output BVH (metres unless --bvh-scale)")
-    mesh_root(s)
-    s.set_defaults(run=_cmd_synth)
-
-    ds = sub.add_parser(
-        "dataset", help="write the whole labelled synthetic pose set (NPZ + CSV of features)"
-    )
-    ds.add_argument("--out", required=True)
-    ds.add_argument("--seed", type=seed, default=0)
-    ds.add_argument(
-        "--per-combination",
-        type=positive_int,
-        default=None,
-        help="poses made per type × participant × workplace before the checks (default: 3 at a procedural workplace, 1 at a real one)",
-    )
-    ds.add_argument("--quiet", action="store_true", help="no progress bar")
-    ds.set_defaults(run=_cmd_dataset)
-
-    t = sub.add_parser(
-        "train",
-        help="train the classifier and the generator, print every evaluation protocol",
-    )
-    t.add_argument(
-        "--out", default="models", help="folder for the model files (default: %(default)s)"
-    )
-    t.add_argument("--seed", type=seed, default=0)
-    t.add_argument(
-        "--data", help="train the classifier on your captures: a manifest JSON (see README)"
-    )
-    t.add_argument("--quiet", action="store_true", help="no progress bar")
-    t.set_defaults(run=_cmd_train)
-
-
-def _batch_parsers(sub, models: Callable[[argparse.ArgumentParser], None]) -> None:
-    """The ``batch`` and ``bench`` subcommands' options."""
-    from manipret.batch.chunks import DEFAULT_CHUNK_FRAMES
-
-    b = sub.add_parser(
-        "batch", help="retarget a folder (or a manifest) of clips on Dask, resumably"
-    )
-    b.add_argument(
-        "clips", help="folder of BVH files, or a manifest JSON pairing clips with scenes"
-    )
-    b.add_argument("--source", help="source scene JSON (required for a folder)")
-    b.add_argument("--target", help="target scene JSON (required for a folder)")
-    b.add_argument("--out", required=True, help="output folder (outputs, manifest, summary)")
-    b.add_argument("--scheduler", help="join a running Dask scheduler, e.g. tcp://host:8786")
-    b.add_argument(
-        "--workers", type=int, default=None,
-        help="local worker processes (default: CPU count; 0: one after another in this process)",
-    )  # fmt: skip
-    b.add_argument("--threads-per-worker", type=int, default=1, help="(default: %(default)s)")
-    b.add_argument(
-        "--bvh-scale", type=float, default=None, help="metres per BVH unit (CMU: 0.056444)"
-    )
-    b.add_argument(
-        "--chunk-frames", type=number(int, 0, strict=False), default=DEFAULT_CHUNK_FRAMES,
-        help="clips longer than this go as overlapping chunks, one task each, stitched back "
-        "(default: %(default)s; 0: never)",
-    )  # fmt: skip
-    b.add_argument(
-        "--chunk-overlap", type=number(int, 0), default=None,
-        help="frames shared by consecutive chunks (default: one second of frames)",
-    )  # fmt: skip
-    models(b)
-    b.set_defaults(run=_cmd_batch)
-
-    k = sub.add_parser("bench", help="print the headline performance table (under two minutes)")
-    k.add_argument("--quick", action="store_true", help="smaller inputs (a smoke test)")
-    k.add_argument(
-        "--only",
-        choices=("rays", "FK", "IK", "crowd"),
-        help="measure this group of rows alone (without the long-clip row)",
-    )
-    k.set_defaults(run=_cmd_bench)
-
-
-def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="manipret",
-        description="Manipulation-aware retargeting of human–furniture interaction motion.",
-    )
-    p.add_argument("--version", action="version", version=version())
-    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    bundled = ", ".join(bundled_names())
-    scene_help = f"scene JSON file or bundled scene name ({bundled})"
-    positive_int, positive = number(int, 0), number(float, 0.0)
-    seed = number(int, 0, strict=False)
-
-    def models(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument("--classifier", help="classifier model JSON (default: the shipped one)")
-        sp.add_argument("--generator", help="generator model JSON (default: the shipped one)")
-        sp.add_argument("--quiet", action="store_true", help="no progress bar")
-
-    def mesh_root(sp: argparse.ArgumentParser) -> None:
-        sp.add_argument(
-            "--mesh-root",
-            metavar="DIR",
-            help="let scene files load meshes from anywhere under DIR (default: only from "
-            "the scene file's own folder)",
-        )
-
-    d = sub.add_parser(
-        "demo", help="retarget a synthetic clip from the bundled office to a very different scene"
-    )
-    d.add_argument("--out", default="manipret-demo", help="output folder (default: %(default)s)")
-    d.add_argument("--target", default="drafting", help=scene_help + " (default: %(default)s)")
-    d.add_argument(
-        "--frames",
-        type=positive_int,
-        default=240,
-        help="clip length in frames at 30 fps (default: %(default)s)",
-    )
-    d.add_argument("--seed", type=seed, default=0)
-    models(d)
-    mesh_root(d)
-    d.set_defaults(run=_cmd_demo)
-
-    r = sub.add_parser(
-        "retarget", help="retarget a BVH motion from a source scene to a target scene"
-    )
-    r.add_argument("input", help="input BVH file")
-    r.add_argument("--source", required=True, help="source " + scene_help)
-    r.add_argument("--target", required=True, help="target " + scene_help)
-    r.add_argument("-o", "--output", required=True, help="output BVH file (in the input's units)")
-    r.add_argument("--report", help="write the quality report (JSON) here")
-    r.add_argument("--glb", help="write a GLB with the target furniture and the animated skeleton")
-    r.add_argument("--render", help="write Figure-1-style PNGs (this name and suffixed siblings)")
-    r.add_argument(
-        "--bvh-scale",
-        type=positive,
-        default=None,
-        help="metres per BVH unit of the input and the output (CMU: 0.056444; default 1)",
-    )
-    models(r)
-    mesh_root(r)
-    r.set_defaults(run=_cmd_retarget)
-
-    _eval_parser(sub, models)
-
-    _data_parsers(sub, scene_help, mesh_root)
-
-    _batch_parsers(sub, models)
-    return p
-
-
 def _cmd_bench(args: argparse.Namespace) -> int:
     from manipret.report.bench import format_table, run_bench
 
@@ -634,7 +426,18 @@ def _cmd_bench(args: argparse.Namespace) -> int:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code."""
-    parser = _parser()
+    parser = build_parser(
+        {
+            "demo": _cmd_demo,
+            "retarget": _cmd_retarget,
+            "eval": _cmd_eval,
+            "synth": _cmd_synth,
+            "dataset": _cmd_dataset,
+            "train": _cmd_train,
+            "batch": _cmd_batch,
+            "bench": _cmd_bench,
+        }
+    )
     args = parser.parse_args(argv)
     run: Command = args.run
     try:
