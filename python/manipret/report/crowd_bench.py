@@ -184,7 +184,9 @@ def crowd_table(quick: bool = False) -> list[Row]:
     bound = 1 / ((1 - par) + par / 2)
     size = f"{n} × {frames} frames"
     heights = f"heights {people[0].height:.2f}–{people[-1].height:.2f} m"
-    how = f"wall time, median of {rounds}; synthetic clips ({'+'.join(CROWD_KINDS)}), {heights}"
+    how = (f"wall time, median of {rounds}; synthetic clips ({'+'.join(CROWD_KINDS)}), {heights}; "
+           "threads = jobs at once: the core's parallel sections use its pool (one thread per "
+           "core) in both rows, so 1 thread is not 1 core")  # fmt: skip
     load = os.getloadavg()[0]
     goal = f"goal {CROWD_GOAL:,} poses/s"
     cpu_rate = poses / float(np.median(cpu[1]))
