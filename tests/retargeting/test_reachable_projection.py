@@ -1,6 +1,7 @@
 """The retargeting solve's last step on a hand-built case with a known answer: reachable
 hard targets end exact, and a hard target out of reach (a pelvis held 12 cm above where the
-planted feet let it go) does not make the per-frame projection shake the motion."""
+planted feet let it go) does not make the per-frame projection shake the motion, nor take the
+planted feet's exactness with it."""
 
 import manipret
 import numpy as np
@@ -48,6 +49,11 @@ def test_an_unreachable_hard_target_does_not_shake_the_reachable_ones_exact(sk):
     )
     # The hand can reach its circle on every frame: exact.
     assert np.linalg.norm(out[:, sk.role("right_hand")] - path, axis=1).max() < 1e-3
+    # So can the planted feet, under the hand (the probe meets hands, then feet, then the
+    # rest): the pelvis out of reach does not take their exactness with it.
+    for foot in ("left_foot", "right_foot"):
+        i = sk.role(foot)
+        assert np.linalg.norm(out[:, i] - pos[:, i], axis=1).max() < 1e-3
     # The solve's last step before: every hard target projected per frame, reachable or not.
     targets, prios = [a for a, _ in ft], [b for _, b in ft]
     st = solve_whole_motion(sk, targets, prios, src, src, scene, 30.0, options=opt.motion,

@@ -261,6 +261,33 @@ def _reached(sk: Skeleton, targets: list[dict[str, NDArray]], hard: list[frozens
     ]
 
 
+#: The probe's priority levels, by role: the hands, then the feet; every other hard target
+#: (a seated pelvis, a back on a backrest) after them. Where a frame's hard targets cannot all
+#: be met, an equal-weight probe spread the miss over all of them, so planted feet missed the
+#: tolerance, were not projected, and slid (synth_mouse: 6.8 % of stance frames).
+PROBE_LEVELS: tuple[tuple[str, ...], ...] = (
+    ("left_hand", "right_hand"),
+    ("left_foot", "right_foot", "left_toe", "right_toe"),
+)
+
+
+def _probe(sk: Skeleton, targets: list[dict[str, NDArray]], hard: list[frozenset[str]],
+           motion: tuple[NDArray, NDArray], ik: IkOptions) -> tuple[NDArray, NDArray]:  # fmt: skip
+    """One batched prioritised IK of every frame of ``motion`` (rotations (F, J, 4), roots
+    (F, 3)) toward its hard targets (m), by :data:`PROBE_LEVELS`: what each frame can meet."""
+    names = sorted(set().union(*hard))
+    level = {sk.roles[r]: i for i, roles in enumerate(PROBE_LEVELS) for r in roles if r in sk.roles}
+    n = len(motion[0])
+    tg = {k: np.zeros((n, 3)) for k in names}
+    w = {k: np.zeros(n) for k in names}
+    for f, h in enumerate(hard):
+        for k in h:
+            tg[k][f], w[k][f] = targets[f][k], 1.0
+    prio = {k: level.get(k, len(PROBE_LEVELS)) for k in names}
+    res = solve_ik(sk, tg, weights=w, priorities=prio, reference=motion, init=motion, options=ik)
+    return res.rotations, res.root_positions
+
+
 def _space_time(
     sk: Skeleton,
     targets: list[dict[str, NDArray]],
@@ -286,12 +313,13 @@ def _space_time(
     the source after the whole-motion solve to ×116. So the projection runs once as a probe:
     the hard targets it meets (within :data:`REACH_TOLERANCE`) are those the frame can reach,
     and the solved motion is projected again onto those only; an unreachable target keeps
-    the whole-motion solve's compromise. Frames whose hard targets are all reachable get
-    exactly the probe. Returns ``(rotations (F, J, 4), roots (F, 3))``."""
+    the whole-motion solve's compromise. The probe meets the hands first, then the feet
+    (:data:`PROBE_LEVELS`), so a frame's unreachable pelvis does not take a planted foot's
+    exactness with it. Returns ``(rotations (F, J, 4), roots (F, 3))``."""
     st = solve_whole_motion(sk, targets, prios, ref, init, scene, fps, options=opt.motion,
                             fixed=keep, hard=hard, dynamics=dynamics)  # fmt: skip
     if not hard or not any(hard):
         return st
     ik = IkOptions(posture_weight=opt.posture_weight, fixed=keep)
-    reach = _reached(sk, targets, hard, hold_hard_targets(sk, targets, hard, st, ik))
+    reach = _reached(sk, targets, hard, _probe(sk, targets, hard, st, ik))
     return hold_hard_targets(sk, targets, reach, st, ik)
