@@ -424,9 +424,10 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the exit code."""
-    parser = build_parser(
+def _parser() -> argparse.ArgumentParser:
+    """The whole parser, each subcommand's ``run`` set to its function here (also what the
+    fuzz harness parses with)."""
+    return build_parser(
         {
             "demo": _cmd_demo,
             "retarget": _cmd_retarget,
@@ -438,6 +439,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             "bench": _cmd_bench,
         }
     )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code."""
+    parser = _parser()
     args = parser.parse_args(argv)
     run: Command = args.run
     try:
