@@ -234,13 +234,15 @@ def hold_hard_targets(
     hard: Sequence[frozenset[str]] | None,
     motion: tuple[NDArray, NDArray],
     options: IkOptions | None = None,
+    priorities: Mapping[str, int] | None = None,
 ) -> tuple[NDArray, NDArray]:
     """The whole-motion solve weighs its hard targets (:data:`HARD_WEIGHT`) but does not meet
     them exactly: every frame of ``motion`` (rotations (F, J, 4), roots (F, 3)) is projected
     onto ``targets[f][k]`` (m) for the joints ``k`` in ``hard[f]`` by one batched prioritised IK
     solve from the solved pose and toward it (its posture term acts in the null space of the
     targets), so planted feet and manipulating hands are exact and the rest moves as little
-    as it can. ``motion`` itself when no frame has a hard target."""
+    as it can; ``priorities`` ``{joint: level}`` (0 first, default all 0) ranks targets that
+    cannot all be met. ``motion`` itself when no frame has a hard target."""
     rot, root = motion
     names = sorted(set().union(*hard)) if hard else []
     if not names:
@@ -251,6 +253,6 @@ def hold_hard_targets(
     for f, t in enumerate(targets):
         for k in hard[f] if hard else ():
             tg[k][f], w[k][f] = t[k], 1.0
-    res = solve_ik(skeleton, tg, weights=w, reference=(rot, root), init=(rot, root),
-                   options=options)  # fmt: skip
+    res = solve_ik(skeleton, tg, weights=w, priorities=priorities, reference=(rot, root),
+                   init=(rot, root), options=options)  # fmt: skip
     return res.rotations, res.root_positions

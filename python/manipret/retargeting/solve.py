@@ -277,15 +277,8 @@ def _probe(sk: Skeleton, targets: list[dict[str, NDArray]], hard: list[frozenset
     (F, 3)) toward its hard targets (m), by :data:`PROBE_LEVELS`: what each frame can meet."""
     names = sorted(set().union(*hard))
     level = {sk.roles[r]: i for i, roles in enumerate(PROBE_LEVELS) for r in roles if r in sk.roles}
-    n = len(motion[0])
-    tg = {k: np.zeros((n, 3)) for k in names}
-    w = {k: np.zeros(n) for k in names}
-    for f, h in enumerate(hard):
-        for k in h:
-            tg[k][f], w[k][f] = targets[f][k], 1.0
     prio = {k: level.get(k, len(PROBE_LEVELS)) for k in names}
-    res = solve_ik(sk, tg, weights=w, priorities=prio, reference=motion, init=motion, options=ik)
-    return res.rotations, res.root_positions
+    return hold_hard_targets(sk, targets, hard, motion, ik, priorities=prio)
 
 
 def _space_time(
