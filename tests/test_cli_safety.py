@@ -83,6 +83,12 @@ USAGE_ERRORS = [
     (["retarget", "in.bvh", "--source", "office", "--target", "é" * 200, "-o", "o.bvh"],
      "is neither a scene file nor a bundled scene"),  # was: exit 1, raw [Errno 36] (fuzzing)
     (["demo", "--out", "d" * 300], "--out: a name in the path is over 255 bytes"),
+    # were accepted: eval ran with --jobs -3, batch took a negative BVH scale
+    (["eval", "--jobs", "-3", "--only", "demo"], "argument --jobs: -3: must be > 0"),
+    (["batch", "clips", "--out", "o", "--bvh-scale", "-1"], "argument --bvh-scale: -1: must be > 0"),
+    (["batch", "clips", "--out", "o", "--workers", "-1"], "argument --workers: -1: must be >= 0"),
+    (["batch", "clips", "--out", "o", "--threads-per-worker", "0"],
+     "argument --threads-per-worker: 0: must be > 0"),
 ]  # fmt: skip
 
 

@@ -28,7 +28,9 @@ def _eval_parser(
     e.add_argument(
         "--out", default="manipret-eval.json", help="JSON results (default: %(default)s)"
     )
-    e.add_argument("--jobs", type=int, default=2, help="worker processes (default: %(default)s)")
+    e.add_argument(
+        "--jobs", type=number(int, 0), default=2, help="worker processes (default: %(default)s)"
+    )
     e.add_argument("--mocap", help="folder of the CMU BVH files (default: ../shared/data/mocap)")
     e.add_argument("--scenes", help="folder of the eval/ scenes (default: the package's)")
     e.add_argument("--only", help="comma-separated case names to run")
@@ -121,12 +123,17 @@ def _batch_parsers(
     b.add_argument("--out", required=True, help="output folder (outputs, manifest, summary)")
     b.add_argument("--scheduler", help="join a running Dask scheduler, e.g. tcp://host:8786")
     b.add_argument(
-        "--workers", type=int, default=None,
+        "--workers", type=number(int, 0, strict=False), default=None,
         help="local worker processes (default: CPU count; 0: one after another in this process)",
     )  # fmt: skip
-    b.add_argument("--threads-per-worker", type=int, default=1, help="(default: %(default)s)")
     b.add_argument(
-        "--bvh-scale", type=float, default=None, help="metres per BVH unit (CMU: 0.056444)"
+        "--threads-per-worker", type=number(int, 0), default=1, help="(default: %(default)s)"
+    )
+    b.add_argument(
+        "--bvh-scale",
+        type=number(float, 0.0),
+        default=None,
+        help="metres per BVH unit (CMU: 0.056444)",
     )
     b.add_argument(
         "--chunk-frames", type=number(int, 0, strict=False), default=DEFAULT_CHUNK_FRAMES,
