@@ -94,6 +94,7 @@ class SourceContacts:
     target_backrests: set[int]
     source: Scene
     off_backrest: NDArray[np.bool_] | None = None
+    unreachable: NDArray[np.bool_] | None = None
 
     def kind_of(self, role: str, part: int, manip: bool) -> ContactKind:
         """The kind of a contact of joint ``role`` with source part ``part`` in a frame whose
@@ -116,6 +117,7 @@ class SourceContacts:
             distance=self.distance[frames],
             part=self.part[frames],
             off_backrest=None if self.off_backrest is None else self.off_backrest[frames],
+            unreachable=None if self.unreachable is None else self.unreachable[frames],
             near=self.near[frames],
             snapped=self.snapped[frames],
         )
@@ -225,7 +227,9 @@ def contact_targets(
             prio[r] = 0
             status = "kept"
         elif kind == "support":
-            if r.endswith("_foot"):
+            if r.endswith("_foot") and sc.unreachable is not None and sc.unreachable[f, k]:
+                status = "sacrificed"  # out of the seated legs' reach: the seat carries
+            elif r.endswith("_foot"):
                 if r not in targets:  # on the floor but not planted: follow it there
                     targets[r] = sc.snapped[f, k]
                     prio[r] = 0

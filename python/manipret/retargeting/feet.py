@@ -1,6 +1,6 @@
 """Feet and legs: heights of the pinned feet, stance pins (a stance foot stays where it
-landed, out of the furniture), and the perch of a seated pelvis on a seat much higher than
-the source's."""
+landed, out of the furniture, within reach of a seated body's hips), and the perch of a
+seated pelvis on a seat much higher than the source's."""
 
 from __future__ import annotations
 
@@ -19,6 +19,9 @@ from manipret.scene.scene import Scene
 __all__ = [
     "pin_heights",
     "StancePins",
+    "LEG_REACH",
+    "reachable_ankle",
+    "seated_pose",
     "perch_slide",
     "apply_perch",
     "PERCH_PROBES",
@@ -27,6 +30,18 @@ __all__ = [
 #: Frames of the whole clip, on an even grid, from which the perch's slide is found: a
 #: part of a long clip (a chunk) finds the same slide as the whole clip.
 PERCH_PROBES = 64
+#: Fraction of a leg's hip-to-ankle length (thigh plus shin) within which a seated body's
+#: feet are placed when they are moved (a straight leg is the IK's singular pose).
+LEG_REACH = 0.99
+#: A seated body's foot is moved only where its hip, predicted from the pelvis target and the
+#: reference pose, is farther than this fraction of the leg's length: the solve tilts the
+#: pelvis and bends the trunk to make up the rest. On the demo (drafting stool) the right
+#: foot's pin is 1.02 leg lengths from the predicted hip and both are met exactly; moving it
+#: 3 cm closer raised the frames with a thigh through the stool from 145 to 172.
+LEG_SLACK = 1.03
+#: A stance foot lifted more than this (m) off its pin hangs: its support contact is
+#: sacrificed (the kept support contact goal is 1 cm).
+HANG_TOLERANCE = 0.005
 
 
 def pin_heights(sk: Skeleton, src_pos: NDArray, source_floor: float | None) -> NDArray:
@@ -48,7 +63,8 @@ class StancePins:
     transferred joints; pin_h : (F, J) landing heights; floor : target floor height; margin :
     how far out of the furniture a landing foot is moved. A foot already planted on frame 0
     (a part of a longer clip whose stance began before it) is pinned where it landed, set
-    with :meth:`landed_before`.
+    with :meth:`landed_before`. After :meth:`seat`, a foot landing while the body sits lands
+    within reach of its hip where the floor allows, and hangs where it cannot.
     """
 
     def __init__(self, sk: Skeleton, stance: NDArray, moved: NDArray, pin_h: NDArray,
@@ -56,6 +72,17 @@ class StancePins:
         self.sk, self.stance, self.moved, self.pin_h = sk, stance, moved, pin_h
         self.floor, self.scene, self.margin = floor, scene, margin
         self.pin: dict[str, NDArray | None] = {"left_foot": None, "right_foot": None}
+        #: (F, J, 3) seated reference pose and (F, 2, 3) its hip joints (NaN off the seat),
+        #: set by :meth:`seat`; where each hanging foot hangs (None: on the floor).
+        self.pose: NDArray | None = None
+        self.hips: NDArray | None = None
+        self.hang: dict[str, NDArray | None] = {"left_foot": None, "right_foot": None}
+        #: (2,) hip-to-ankle length of each leg (m).
+        self.reach = leg_reach(sk)
+        #: The source contacts whose ``unreachable`` mask the pins fill (set by :meth:`seat`).
+        self.sc: SourceContacts | None = None
+        #: Frames over which a hanging foot's shift is ramped out off the seat (:meth:`seat`).
+        self.ramp = 1
         # Ankle-to-toe distance of each foot: pins must be reachable, or the IK's top level is
         # never met and no lower level (push-out) can move the body.
         self.foot_len: dict[str, float] = {
@@ -66,18 +93,40 @@ class StancePins:
         self.roles: list[str] = [r for r in ("left_foot", "right_foot") if r in sk.roles]
         self.foot_radius = CAPSULE_RADII["foot"] * sk.stature / DEFAULT_HEIGHT
 
+    def seat(self, sc: SourceContacts, pose: NDArray, ramp: int = 1) -> None:
+        """Keep the feet of a seated body within its legs' reach: ``pose (F, J, 3)`` the
+        reference pose of every seated frame (:func:`seated_pose`; NaN off the seat). A stance foot
+        lands where its hip reaches it on the floor (:meth:`_reach_landing`) or, where none
+        is, hangs; each seated frame's pins are brought within :data:`LEG_SLACK` leg lengths
+        of its hip, that shift ramped out over ``ramp`` frames off the seat. The floor
+        targets of the other foot contacts of seated frames are moved within reach (in
+        place). A foot lifted off its pin more than :data:`HANG_TOLERANCE` is marked in
+        ``sc.unreachable``: it is sacrificed, the seat carries the body. Before, a bar stool's
+        seated pelvis was pulled 9 cm into the seat by feet pinned on the floor beyond the
+        legs' length. Everything here depends on the frame alone (and on the landing frame
+        of its stance), so a part of a clip gets the pins the whole clip gets."""
+        self.pose = np.asarray(pose, dtype=np.float64)
+        self.hips = _leg_joints(self.sk, self.pose, 1)
+        self.sc, self.ramp = sc, max(1, int(ramp))
+        if sc.unreachable is None:
+            sc.unreachable = np.zeros(sc.near.shape, dtype=bool)
+        _reach_floor_contacts(self.sk, sc, self.hips, self.reach, self.stance)
+
     def add(self, f: int, targets: dict[str, NDArray], prio: dict[str, int]) -> None:
-        """Add frame ``f``'s pins (ankle and toe of each stance foot, priority 0)."""
+        """Add frame ``f``'s pins (ankle and toe of each stance foot, priority 0); on a seated
+        frame whose hip cannot reach them they are lifted toward it (:meth:`_lift`)."""
         for k, r in enumerate(self.roles):
             planted = bool(self.stance[f, k]) if self.stance.ndim == 2 else False
             if not planted:
                 self.pin[r] = None
                 continue
             if self.pin[r] is None:
-                self.pin[r] = self._landing(r, self.moved[f], self.pin_h[f])
+                self._land(
+                    r, self.moved[f], self.pin_h[f], None if self.pose is None else self.pose[f]
+                )
             pin_now = self.pin[r]
             assert pin_now is not None
-            for j, p in zip(self._joints(r), pin_now, strict=True):
+            for j, p in zip(self._joints(r), pin_now + self._lift(k, f), strict=True):
                 targets[j] = p
                 prio[j] = 0
 
@@ -99,11 +148,211 @@ class StancePins:
             pin = _clear_foot_pin(pin, self.scene, self.margin, self.foot_radius)
         return pin
 
-    def landed_before(self, r: str, moved: NDArray, pin_h: NDArray) -> None:
+    def _land(self, r: str, moved: NDArray, pin_h: NDArray, pose: NDArray | None) -> None:
+        """Pin foot ``r`` where it lands (:meth:`_landing`), moved within reach of the hip of
+        a seated landing frame whose seated reference pose is ``pose (J, 3)``
+        (:meth:`_reach_landing`; None or NaN: not seated)."""
+        pin = self._landing(r, moved, pin_h)
+        self.hang[r] = None
+        if pose is not None and not np.isnan(pose[0, 0]):
+            k = self.roles.index(r)
+            hip = pose[self.sk.role(_LEGS[k][1])]
+            pin, hangs = self._reach_landing(r, pin, hip, pose)
+            if hangs:
+                ref = pose[[self.sk.role(j) for j in self._joints(r)]]
+                if len(ref) == 2:
+                    ref = _clear_foot_pin(ref, self.scene, self.margin, self.foot_radius)
+                self.hang[r] = ref
+        self.pin[r] = pin
+
+    def _reach_landing(
+        self, r: str, pin: NDArray, hip: NDArray, pose: NDArray
+    ) -> tuple[NDArray, bool]:
+        """Foot ``r``'s ``pin (1 or 2, 3)`` landing while seated, hip at ``hip (3,)``. A pin
+        within :data:`LEG_SLACK` leg lengths of the hip is kept. Else it is moved
+        horizontally (the toe with the ankle), clear of the furniture, to where the hip
+        reaches it (:data:`LEG_REACH`), if the leg from the hip to it then clears the
+        furniture (the thigh over a stool's front edge, :func:`_leg_depth`, knee bent toward
+        the knee of the seated reference pose ``pose (J, 3)``). Returns the pin and whether
+        that failed (a bar stool higher than the legs are long, or a steep thigh through its
+        seat): then the foot hangs on the seated frames where the reference pose has it (the
+        source's leg pose under the seated pelvis), within the leg's reach (:meth:`_lift`)."""
+        side = self.roles.index(r)
+        leg = float(self.reach[side])
+        if not np.isfinite(leg) or np.linalg.norm(hip - pin[0]) <= LEG_SLACK * leg:
+            return pin, False
+        floor = pin.copy()
+        for _ in range(3):
+            ankle, _ok = reachable_ankle(floor[0], hip[None], LEG_REACH * leg)
+            floor = floor + (ankle - floor[0])
+            if len(floor) == 2:
+                floor = _clear_foot_pin(floor, self.scene, self.margin, self.foot_radius)
+            if np.linalg.norm(hip - floor[0]) <= LEG_REACH * leg + 1e-6:
+                knee = pose[self.sk.role(_LEGS[side][2])]
+                depth = _leg_depth(self.sk, side, hip[None], knee[None], floor[0], self.scene)
+                if depth <= PENETRATION_TOLERANCE:
+                    return floor, False
+                break
+        return pin, True
+
+    def _lift(self, k: int, f: int) -> NDArray:
+        """(3,) shift (m) of foot ``k``'s pins on frame ``f``. On a seated frame: to where the
+        foot hangs (if it does), then toward the hip where the ankle is farther from it than
+        :data:`LEG_REACH` leg lengths (hanging) or :data:`LEG_SLACK` (on the floor: the solve
+        makes up the rest). On a frame off the seat: the shift of the nearest seated frame of
+        the same stance within ``ramp`` frames, fading linearly. A lift over
+        :data:`HANG_TOLERANCE` marks the contact in ``sc.unreachable``."""
+        if self.hips is None:
+            return np.zeros(3)
+        pin, hang = self.pin[self.roles[k]], self.hang[self.roles[k]]
+        assert pin is not None
+        base = pin if hang is None else hang
+        fraction = LEG_SLACK if hang is None else LEG_REACH
+        n = len(self.stance)
+        shift = np.zeros(3)
+        for g in sorted(range(max(0, f - self.ramp), min(n, f + self.ramp + 1)),
+                        key=lambda g: abs(g - f)):  # fmt: skip
+            lo, hi = min(f, g), max(f, g)
+            if not bool(np.all(self.stance[lo : hi + 1, k])):
+                continue
+            hip = self.hips[g, k]
+            if np.isnan(hip[0]):
+                continue
+            reach = fraction * float(self.reach[k])
+            d = base[0] - hip
+            dist = float(np.linalg.norm(d))
+            shift = base[0] - pin[0] + d * (min(reach / max(dist, 1e-9), 1.0) - 1.0)
+            shift *= max(0.0, 1.0 - abs(g - f) / self.ramp)
+            break
+        sc, r = self.sc, self.roles[k]
+        if sc is not None and sc.unreachable is not None and r in sc.roles:
+            sc.unreachable[f, sc.index(r)] = bool(shift[1] > HANG_TOLERANCE)
+        return shift
+
+    def landed_before(
+        self, r: str, moved: NDArray, pin_h: NDArray, pose: NDArray | None = None
+    ) -> None:
         """Foot ``r`` is planted on frame 0 and landed on an earlier frame of the whole clip,
-        whose transferred joints ``moved (J, 3)`` and landing heights ``pin_h (J,)`` are given:
-        it stays pinned there until it lifts."""
-        self.pin[r] = self._landing(r, moved, pin_h)
+        whose transferred joints ``moved (J, 3)``, landing heights ``pin_h (J,)`` and seated
+        reference pose ``pose (J, 3)`` (:func:`seated_pose`; None or NaN: not seated) are
+        given: it stays pinned there until it lifts."""
+        self._land(r, moved, pin_h, pose)
+
+
+#: (foot role, hip joint role, knee role) of each side, in :attr:`StancePins.roles` order.
+_LEGS = (("left_foot", "left_thigh", "left_shin"), ("right_foot", "right_thigh", "right_shin"))
+
+
+def leg_reach(sk: Skeleton) -> NDArray:
+    """(2,) float64 m: the hip-to-ankle length (thigh plus shin) of the left and right leg
+    (NaN for a side the skeleton lacks)."""
+    lengths = sk.bone_lengths()
+    out = np.full(2, np.nan)
+    for k, (foot, hip, knee) in enumerate(_LEGS):
+        if all(r in sk.roles for r in (foot, hip, knee)):
+            out[k] = float(lengths[sk.role(knee)] + lengths[sk.role(foot)])
+    return out
+
+
+def seated_pose(sk: Skeleton, sc: SourceContacts, ref_rot: NDArray) -> NDArray:
+    """(F, J, 3) float64 m: the reference pose (``ref_rot (F, J, 4)``) of every frame whose
+    pelvis sits on a source seat that has a target counterpart, with the pelvis (the root) at
+    its contact target ``sc.snapped``; NaN on the other frames."""
+    n = sc.near.shape[0]
+    pose = np.full((n, len(sk), 3), np.nan)
+    kp = sc.index("pelvis")
+    if kp < 0:
+        return pose
+    seated = sc.seated() & np.array([sc.part_map.get(int(p)) is not None for p in sc.part[:, kp]])
+    if seated.any():
+        pose[seated] = sk.forward(np.asarray(ref_rot[seated], dtype=np.float32),
+                                  np.asarray(sc.snapped[seated, kp], dtype=np.float32))  # fmt: skip
+    return pose
+
+
+def _leg_joints(sk: Skeleton, pose: NDArray, role_index: int) -> NDArray:
+    """(F, 2, 3) the joints of leg role ``role_index`` (0 foot, 1 hip, 2 knee of
+    :data:`_LEGS`) of both sides in ``pose (F, J, 3)``; NaN for a side without it."""
+    out = np.full((len(pose), 2, 3), np.nan)
+    for k, leg in enumerate(_LEGS):
+        if leg[role_index] in sk.roles:
+            out[:, k] = pose[:, sk.role(leg[role_index])]
+    return out
+
+
+def _leg_depth(
+    sk: Skeleton, side: int, hips: NDArray, knees: NDArray, ankle: NDArray, scene: Scene
+) -> float:
+    """Deepest overlap (m) with the furniture of leg ``side``'s thigh and shin capsules from
+    the hips ``(n, 3)`` to ``ankle (3,)``, the knees bent toward the reference knees ``knees
+    (n, 3)`` (two bones of the skeleton's lengths); 0 when clear. The floor does not count."""
+    furn = furniture_of(scene)
+    if furn is None or not len(hips):
+        return 0.0
+    _, hip, knee_role = _LEGS[side]
+    lengths = sk.bone_lengths()
+    a = np.broadcast_to(np.asarray(ankle, dtype=np.float64), hips.shape)
+    knee = _two_bone_knee(hips, a, float(lengths[sk.role(knee_role)]),
+                          float(lengths[sk.role(_LEGS[side][0])]), knees - hips)  # fmt: skip
+    scale = sk.stature / DEFAULT_HEIGHT
+    t = np.linspace(0.0, 1.0, 9)[None, :, None]
+    depth = 0.0
+    for p0, p1, seg in ((hips, knee, "thigh"), (knee, a, "shin")):
+        pts = (p0[:, None] + (p1 - p0)[:, None] * t).reshape(-1, 3)
+        sd, _ = trusted_signed_distance(furn, pts)
+        depth = max(depth, float(np.max(CAPSULE_RADII[seg] * scale - sd)))
+    return max(depth, 0.0)
+
+
+def reachable_ankle(ankle: NDArray, hips: NDArray, reach: float) -> tuple[NDArray, NDArray]:
+    """An ankle position ``(3,)`` m at the height of ``ankle (3,)`` within ``reach`` m of every
+    hip of ``hips (n, 3)``: ``ankle`` itself when it is, else the point that repeated
+    projections onto the most violated hip's horizontal disc reach from it (a point of the
+    discs' intersection nearest ``ankle`` when they meet). Also returns ``(n,)`` bool, which
+    hips reach it. A hip higher than ``reach`` above the ankle's height reaches no point:
+    it is left out of the projections."""
+    a = np.asarray(ankle, dtype=np.float64)
+    h = np.asarray(hips, dtype=np.float64).reshape(-1, 3)
+    r2 = reach * reach - (h[:, 1] - a[1]) ** 2
+    feasible = r2 > 0.0
+    c, rad = h[feasible][:, [0, 2]], np.sqrt(np.maximum(r2[feasible], 0.0)) * (1.0 - 1e-6)
+    p = a[[0, 2]].copy()
+    for _ in range(200):
+        if not len(c):
+            break
+        d = p - c
+        dist = np.linalg.norm(d, axis=1)
+        k = int(np.argmax(dist - rad))
+        if dist[k] <= rad[k]:
+            break
+        p = c[k] + d[k] / max(float(dist[k]), 1e-12) * rad[k]
+    out = np.array([p[0], a[1], p[1]])
+    return out, np.linalg.norm(h - out, axis=1) <= reach + 1e-6
+
+
+def _reach_floor_contacts(
+    sk: Skeleton, sc: SourceContacts, hips: NDArray, reach: NDArray, stance: NDArray
+) -> None:
+    """Floor targets of the feet of seated frames that are not stance frames (``stance (F,
+    2)``; those are pinned) farther than :data:`LEG_SLACK` leg lengths (``reach (2,)`` m)
+    from their hips (``hips (F, 2, 3)``), moved within :data:`LEG_REACH` in ``sc.snapped``; those that no horizontal move brings within reach are marked
+    in ``sc.unreachable`` (in place)."""
+    assert sc.unreachable is not None
+    for k, (foot, _, _) in enumerate(_LEGS):
+        c = sc.index(foot)
+        if c < 0 or not np.isfinite(reach[k]):
+            continue
+        leg = float(reach[k])
+        floor_part = np.array([sc.source.parts[int(p)].name == "floor" for p in sc.part[:, c]])
+        free = ~stance[:, k] if stance.ndim == 2 else np.ones(len(floor_part), dtype=bool)
+        rows = np.flatnonzero(sc.near[:, c] & floor_part & free & ~np.isnan(hips[:, k, 0]))
+        for f in rows:
+            if np.linalg.norm(sc.snapped[f, c] - hips[f, k]) <= LEG_SLACK * leg:
+                continue
+            sc.snapped[f, c], ok = reachable_ankle(
+                sc.snapped[f, c], hips[f, k][None], LEG_REACH * leg
+            )
+            sc.unreachable[f, c] = not bool(ok[0])
 
 
 def perch_slide(

@@ -27,8 +27,11 @@ Per frame:
 7. **seat height** — on a seat much higher than the source's (office chair → bar stool) the
    seated pelvis slides toward the seat's front edge, by the smallest step that lets two-bone
    legs reach the feet on the floor without passing through the seat (the pelvis keeps its
-   distance to the seat: the support contact holds); the feet stay kept support contacts,
-   none is sacrificed. A foot landing inside furniture is pinned next to it;
+   distance to the seat: the support contact holds); the feet stay kept support contacts
+   where the seated legs reach the floor; where they cannot (a seat higher than the legs
+   are long) the seat carries the body and the feet hang, sacrificed
+   (:meth:`~manipret.retargeting.feet.StancePins.seat`). A foot landing inside furniture is
+   pinned next to it;
 8. **refinement** — the solved motion is smoothed over time (``smoothing``) and every frame
    solved again from and toward its smoothed pose, with the same targets and push-out;
    frames where that leaves the body deeper in the furniture keep the first solve.
@@ -71,6 +74,7 @@ from manipret.retargeting.feet import (
     apply_perch,
     perch_slide,
     pin_heights,
+    seated_pose,
 )
 from manipret.retargeting.legroom import make_legroom
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
@@ -268,6 +272,7 @@ def _plan(
     # seat (from probe frames of the whole clip), the generated poses of manipulating frames.
     yaw = _yaw_delta(source, target, src_wp, tgt_wp)
     ref_rot, ref_root = _source_reference(motion, src_pos, moved, yaw)
+    seated = seated_pose(sk, sc, ref_rot)  # before the perch and trunk room move the pelvis
     probe = _Probe(whole, whole_pos, span, (moved, sc, pin_h, ref_rot), source, target, corr,
                    opt, yaw)  # fmt: skip
     slide = np.zeros(3)
@@ -283,12 +288,13 @@ def _plan(
     # 5. Targets of every frame; feet planted before the first frame stay where they landed.
     stance = stance_all[lo:hi]
     pins = StancePins(sk, stance, moved, pin_h, tgt_wp.floor, target, opt.penetration_margin)
+    pins.seat(sc, seated, round(opt.transition * fps))  # seated feet within the legs' reach
     for k, r in enumerate(pins.roles):
         if lo > 0 and stance.ndim == 2 and stance_all[lo - 1, k] and stance[0, k]:
             lifted = np.flatnonzero(~stance_all[:lo, k])
             f0 = int(lifted[-1]) + 1 if lifted.size else 0  # where the stance began
-            _, _, p_moved, p_pin_h = probe.frames(np.array([f0]))
-            pins.landed_before(r, p_moved[0], p_pin_h[0])
+            p_sc, p_rot, p_moved, p_pin_h = probe.frames(np.array([f0]))
+            pins.landed_before(r, p_moved[0], p_pin_h[0], seated_pose(sk, p_sc, p_rot)[0])
     frame_targets, frame_refs, statuses = _frame_targets(
         sk, sc, pins, moved, labels, (ref_rot, ref_root), (gen_rot, gen_root), opt, fps
     )

@@ -281,6 +281,40 @@ def _probe(sk: Skeleton, targets: list[dict[str, NDArray]], hard: list[frozenset
     return hold_hard_targets(sk, targets, hard, motion, ik, priorities=prio)
 
 
+#: A frame whose projection moves some joint farther than this (m) from the whole-motion
+#: solve's pose has wandered: it is projected again onto its hands, feet and pelvis only
+#: (:func:`_unstray`). Back targets on a bar stool's small backrest, reached on some frames
+#: and not on their neighbours, folded the trunk in and out of them (a leaning-back clip: the
+#: head popped 0.57 m for one frame, joint jump 5.6 times the source's, 1.6 with this bound).
+#: Lower bounds (8, 12 cm) cut that clip's jerk further but let go of back contacts that
+#: other clips keep (kept-support goal lost on synth_reading, synth_phone_call).
+PROJECTION_STRAY = 0.25
+
+
+def _unstray(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozenset[str]],
+             st: tuple[NDArray, NDArray], out: tuple[NDArray, NDArray],
+             ik: IkOptions) -> tuple[NDArray, NDArray]:  # fmt: skip
+    """``out`` (the projection of the whole-motion solve ``st``, rotations (F, J, 4) and roots
+    (F, 3), onto the targets ``reach``) with every frame that strays more than
+    :data:`PROJECTION_STRAY` from ``st`` projected again, from ``st``, onto its hard targets of
+    :data:`PROBE_LEVELS` and the pelvis only (the trunk's back contacts are let go there);
+    a frame that strays even so keeps ``st``'s pose."""
+    a, b = sk.forward(st[0], st[1]), sk.forward(out[0], out[1])
+    stray = np.flatnonzero(np.linalg.norm(a - b, axis=-1).max(axis=1) > PROJECTION_STRAY)
+    if not stray.size:
+        return out
+    keep = {sk.roles[r] for lvl in PROBE_LEVELS for r in lvl if r in sk.roles}
+    keep |= {sk.roles["pelvis"]} if "pelvis" in sk.roles else set()
+    sub = (st[0][stray], st[1][stray])
+    rot, root = hold_hard_targets(sk, [targets[f] for f in stray],
+                                  [frozenset(reach[f] & keep) for f in stray], sub, ik)  # fmt: skip
+    far = np.linalg.norm(sk.forward(rot, root) - a[stray], axis=-1).max(axis=1) > PROJECTION_STRAY
+    rot[far], root[far] = sub[0][far], sub[1][far]
+    o_rot, o_root = out[0].copy(), out[1].copy()
+    o_rot[stray], o_root[stray] = rot, root
+    return o_rot, o_root
+
+
 def _space_time(
     sk: Skeleton,
     targets: list[dict[str, NDArray]],
@@ -308,11 +342,13 @@ def _space_time(
     and the solved motion is projected again onto those only; an unreachable target keeps
     the whole-motion solve's compromise. The probe meets the hands first, then the feet
     (:data:`PROBE_LEVELS`), so a frame's unreachable pelvis does not take a planted foot's
-    exactness with it. Returns ``(rotations (F, J, 4), roots (F, 3))``."""
+    exactness with it. A frame whose projection still wanders off the solved pose is
+    projected again onto fewer targets (:func:`_unstray`). Returns ``(rotations (F, J, 4),
+    roots (F, 3))``."""
     st = solve_whole_motion(sk, targets, prios, ref, init, scene, fps, options=opt.motion,
                             fixed=keep, hard=hard, dynamics=dynamics)  # fmt: skip
     if not hard or not any(hard):
         return st
     ik = IkOptions(posture_weight=opt.posture_weight, fixed=keep)
     reach = _reached(sk, targets, hard, _probe(sk, targets, hard, st, ik))
-    return hold_hard_targets(sk, targets, reach, st, ik)
+    return _unstray(sk, targets, reach, st, hold_hard_targets(sk, targets, reach, st, ik), ik)
