@@ -17,6 +17,8 @@ __all__ = [
     "solve_ik_batch",
     "solve_motion_batch",
     "manipulation_features",
+    "set_threads",
+    "get_threads",
 ]
 
 __version__: str
@@ -196,3 +198,5 @@ def manipulation_features(
     max_distance: float,
     no_hit_distance: float,
 ) -> _F32: ...
+def set_threads(threads: int | None = None) -> int | None: ...
+def get_threads() -> int | None: ...

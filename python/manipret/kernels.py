@@ -23,7 +23,7 @@ from typing import Any
 
 from manipret import _core
 
-__all__ = ["active", "core_of", "reference", "is_reference"]
+__all__ = ["active", "core_of", "reference", "is_reference", "core_threads"]
 
 _ACTIVE: ContextVar[Any] = ContextVar("manipret_kernels", default=None)
 
@@ -58,3 +58,29 @@ def reference() -> Iterator[None]:
         yield
     finally:
         _ACTIVE.reset(token)
+
+
+@contextmanager
+def core_threads(threads: int | None) -> Iterator[None]:
+    """Run the enclosed core calls of the calling thread on exactly ``threads`` rayon threads
+    (``None``: the global pool, one thread per core; calls that pass their own ``threads``
+    keep it). The setting is the calling OS thread's (threads started inside do not inherit
+    it) and is restored on exit. ``threads=1`` keeps every core call on one core. The core's
+    kernels are deterministic, so results do not depend on it.
+
+    Raises
+    ------
+    InputError
+        ``threads`` is not a positive int or None.
+    """
+    if threads is not None and (
+        isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
+    ):
+        from manipret.errors import InputError
+
+        raise InputError(f"core_threads: threads: expected a positive int or None, got {threads!r}")
+    previous = _core.set_threads(threads)
+    try:
+        yield
+    finally:
+        _core.set_threads(previous)

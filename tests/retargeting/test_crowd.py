@@ -6,7 +6,9 @@ import importlib
 import manipret
 import numpy as np
 import pytest
+from manipret import _core
 from manipret.errors import InputError
+from manipret.kernels import core_threads
 from manipret.retargeting.crowd import pair_correspondence, retarget_many
 from manipret.retargeting.options import RetargetOptions
 from manipret.scene.scene import bundled_scene
@@ -69,6 +71,49 @@ def test_deterministic_at_any_thread_count(crowd, models):
         np.testing.assert_array_equal(x.motion.rotations, y.motion.rotations)
         np.testing.assert_array_equal(x.motion.root_positions, y.motion.root_positions)
         np.testing.assert_array_equal(x.scores, y.scores)
+
+
+def test_core_threads_sets_and_restores():
+    assert _core.get_threads() is None
+    with core_threads(1):
+        assert _core.get_threads() == 1
+        with core_threads(2):
+            assert _core.get_threads() == 2
+        assert _core.get_threads() == 1
+        with pytest.raises(RuntimeError), core_threads(None):
+            assert _core.get_threads() is None
+            raise RuntimeError("restored on the way out")
+        assert _core.get_threads() == 1
+    assert _core.get_threads() is None
+    for bad in (0, -1, True, 1.5, "2"):
+        with pytest.raises(InputError, match="threads"), core_threads(bad):  # type: ignore[arg-type]
+            pass
+    assert _core.get_threads() is None
+
+
+def test_crowd_core_calls_run_on_its_thread_count(crowd, models, monkeypatch):
+    """Every job's core calls see the crowd's thread count (1 thread = 1 core), restored
+    afterwards; the results are bit-identical to those on the global pool."""
+    clf, gen = models
+    seen: list[int | None] = []
+    real = crowd_mod.retarget
+
+    def recording(*a, **k):
+        seen.append(_core.get_threads())
+        return real(*a, **k)
+
+    monkeypatch.setattr(crowd_mod, "retarget", recording)
+    jobs = crowd[:2]
+    out = {}
+    for threads in (1, 2, None):
+        seen.clear()
+        out[threads] = retarget_many(jobs, threads=threads, classifier=clf, generator=gen)
+        assert seen == [threads] * len(jobs)
+        assert _core.get_threads() is None
+    for t in (2, None):
+        for x, y in zip(out[1], out[t], strict=True):
+            np.testing.assert_array_equal(x.motion.rotations, y.motion.rotations)
+            np.testing.assert_array_equal(x.motion.root_positions, y.motion.root_positions)
 
 
 def test_scene_data_built_once_per_scene_and_pair(crowd, models, monkeypatch):

@@ -6,9 +6,12 @@ The crowd: ``N`` synthetic people of different heights (:func:`manipret.synth.po
 30 fps; synthesis is not timed), all retargeted from the bundled office scene to the bundled
 drafting scene (shared scene objects). One untimed call first builds what the scenes share
 (BVHs, analysis, sample points, correspondence), so both thread counts time the same work.
-The runs at 1 and 2 threads are interleaved; figures are **wall time** (the only measure of
-scaling; the load average and the cores used, process CPU over wall, are printed with them)
-and the two runs must give identical results. On a shared machine wall-time scaling says
+The runs at 1 and 2 threads are interleaved; ``threads`` is the cores used: that many jobs at
+once, and every core call on a rayon pool of that many threads
+(:func:`manipret.kernels.core_threads`), so the 1-thread row runs on one core and the ratio
+of the rows is the scaling. Figures are **wall time** (the only measure of scaling; the load
+average and the cores used, process CPU over wall, are printed with them) and the two runs
+must give identical results. On a shared machine wall-time scaling says
 little, so the row also gives the share of the crowd's CPU time spent inside the Rust core's
 calls (which release the GIL; an untimed run with a profile hook on C calls) and the Amdahl
 bound on 2 threads it implies. Every crowd member's
@@ -19,8 +22,8 @@ The peer of the 1-thread row is the goal of the issue (20,000 poses/s on 2 cores
 reference rows set the core beside the pure-NumPy pipeline
 (:func:`manipret.twins.pipeline.retarget_reference`: the same pipeline with every core kernel
 replaced by its twin) on the same job cut to its first few frames (the reference takes
-seconds per frame): both on that job at 1 thread, in process CPU time (the core's rayon
-threads count too; the reference's BLAS held to 1 thread), the scenes' shared analysis built
+seconds per frame): both on that job at 1 thread, in process CPU time (the core on a 1-thread
+pool; the reference's BLAS held to 1 thread), the scenes' shared analysis built
 beforehand as for the crowd; then the crowd's 1-thread rate in process CPU time against the
 reference's rate (the issue's goal: at least 1,000 times). The row prints how far the reference's joints are from
 the core's (float64 twins against the core's float32 kernels: about 0.1 mm).
@@ -179,21 +182,22 @@ def crowd_table(quick: bool = False) -> list[Row]:
     poses = n * frames
     w1, w2 = float(np.median(wall[1])), float(np.median(wall[2]))
     used = float(np.median(cpu[2])) / w2
+    used1 = float(np.median(cpu[1])) / w1
     ok, misses = _quality(people, out[1])
     par = _rust_share(jobs, clf, gen)
     bound = 1 / ((1 - par) + par / 2)
     size = f"{n} × {frames} frames"
     heights = f"heights {people[0].height:.2f}–{people[-1].height:.2f} m"
     how = (f"wall time, median of {rounds}; synthetic clips ({'+'.join(CROWD_KINDS)}), {heights}; "
-           "threads = jobs at once: the core's parallel sections use its pool (one thread per "
-           "core) in both rows, so 1 thread is not 1 core")  # fmt: skip
+           "threads = cores: jobs at once and the core's rayon pool (1 thread = 1 core)")  # fmt: skip
     load = os.getloadavg()[0]
     goal = f"goal {CROWD_GOAL:,} poses/s"
     cpu_rate = poses / float(np.median(cpu[1]))
     ref_rows = _reference_rows(jobs, clf, gen, 1 if quick else 2, cpu_rate, size)
     return [
         Row(f"crowd, {size}, 1 thread", f"{poses / w1:,.1f} poses/s", goal,
-            f"1/{CROWD_GOAL * w1 / poses:,.0f} of goal", how),
+            f"1/{CROWD_GOAL * w1 / poses:,.0f} of goal",
+            f"{how}; {used1:.2f} cores used (CPU/wall); {cpu_rate:,.1f} poses/s of CPU time"),
         Row(f"crowd, {size}, 2 threads", f"{poses / w2:,.1f} poses/s", "crowd at 1 thread",
             f"{w1 / w2:.2f}x",
             f"{how}; {used:.2f} cores used (CPU/wall), load average {load:.2f}; same results; "

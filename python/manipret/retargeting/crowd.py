@@ -9,11 +9,15 @@ models are loaded once. Every job then runs the same code as :func:`retarget` (t
 work *is* :func:`~manipret.retargeting.pipeline.retarget`, handed the shared
 correspondence), so a crowd's results equal the single calls.
 
-Parallelism: the jobs run on a pool of Python threads. The heavy work of a job is in the
-Rust core, whose calls release the GIL, so threads overlap; the Python glue between the
-calls does not (it holds the GIL), which bounds the speed-up. Results do not depend on the
-thread count: every shared thing is built before the pool starts, each job only reads it,
-and results are returned in job order.
+Parallelism: ``threads`` is the number of cores the crowd uses. ``threads`` jobs run at once
+on a pool of Python threads, and every core call of every job runs on one shared rayon pool of
+``threads`` threads (:func:`manipret.kernels.core_threads`), so ``threads=1`` is one core and
+the last job of a crowd still gets every core for its parallel sections. The heavy work of a
+job is in the Rust core, whose calls release the GIL, so threads overlap; the Python glue
+between the calls does not (it holds the GIL), which bounds the speed-up. Results do not
+depend on the thread count: every shared thing is built before the pool starts, each job only
+reads it, the core's kernels are deterministic at any rayon thread count, and results are
+returned in job order.
 """
 
 from __future__ import annotations
@@ -25,6 +29,7 @@ from concurrent.futures import ThreadPoolExecutor
 from manipret.body.motion import Motion
 from manipret.classify.classifier import ManipulationClassifier
 from manipret.errors import InputError
+from manipret.kernels import core_threads
 from manipret.refpose.generator import ReferencePoseGenerator
 from manipret.retargeting.checks import check_retarget_args
 from manipret.retargeting.options import RetargetOptions
@@ -124,8 +129,10 @@ def retarget_many(
         with the roles :func:`retarget` needs; clips may differ in length and skeleton).
         Scenes are shared by identity (pass the same object for the same furniture).
     options : :class:`RetargetOptions` of every job (default ``RetargetOptions()``).
-    threads : Python threads running jobs concurrently (``None``: ``os.cpu_count()``;
-        never more than the jobs). The result does not depend on it.
+    threads : cores to use: ``threads`` jobs run at once (never more than the jobs) and
+        every core call runs on a rayon pool of ``threads`` threads (``None``:
+        ``os.cpu_count()`` jobs at once, the core's global pool, one thread per core). The
+        result does not depend on it.
     classifier, generator : the models (default: those that ship with the package).
 
     Returns
@@ -149,20 +156,23 @@ def retarget_many(
     opt = options or RetargetOptions()
     clf = classifier or ManipulationClassifier.default()
     gen = generator or ReferencePoseGenerator.default()
-    corrs = _prepare(todo, opt)
+    core_n = None if threads is None else int(threads)
+    with core_threads(core_n):
+        corrs = _prepare(todo, opt)
 
     def run(job: Job) -> RetargetResult:
         motion, source, target = job
         corr = corrs[(id(source), id(target))]
-        return retarget(
-            motion,
-            source,
-            target,
-            classifier=clf,
-            generator=gen,
-            correspondence=corr,
-            options=opt,
-        )
+        with core_threads(core_n):
+            return retarget(
+                motion,
+                source,
+                target,
+                classifier=clf,
+                generator=gen,
+                correspondence=corr,
+                options=opt,
+            )
 
     if n_threads == 1:
         return [run(j) for j in todo]

@@ -4,6 +4,7 @@
 //! errors and panics into exceptions of `manipret.errors`; a panic never reaches Python as
 //! `PanicException`.
 
+use std::cell::Cell;
 use std::collections::HashMap;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, Mutex, OnceLock};
@@ -38,8 +39,56 @@ fn error_class(py: Python<'_>, class: &str, msg: String) -> PyErr {
     }
 }
 
-/// Run `f` without the GIL; core errors and panics become `manipret` exceptions.
+thread_local! {
+    /// The calling thread's rayon thread count for calls given none (`None`: the global
+    /// pool, one thread per core); set by [`set_threads`].
+    static CALL_THREADS: Cell<Option<usize>> = const { Cell::new(None) };
+}
+
+/// Set the rayon thread count of the core calls made from the calling (Python) thread that
+/// pass no `threads` of their own; `None` restores the global pool (one thread per core).
+/// Returns the previous setting. The calls of each thread run on a pool of exactly that many
+/// threads (one pool per count, shared by every thread that asks for it), so 1 means one
+/// core. The kernels are deterministic: results do not depend on it.
+#[pyfunction]
+#[pyo3(signature = (threads=None))]
+pub fn set_threads(py: Python<'_>, threads: Option<usize>) -> PyResult<Option<usize>> {
+    if threads == Some(0) {
+        return Err(to_pyerr(
+            py,
+            Error::input("set_threads: threads must be >= 1, got 0"),
+        ));
+    }
+    if let Some(n) = threads {
+        pool(n).map_err(|e| to_pyerr(py, e))?;
+    }
+    Ok(CALL_THREADS.with(|c| c.replace(threads)))
+}
+
+/// The calling thread's setting of [`set_threads`].
+#[pyfunction]
+pub fn get_threads() -> Option<usize> {
+    CALL_THREADS.with(Cell::get)
+}
+
+/// Run `f` without the GIL on the calling thread's rayon thread count ([`set_threads`]);
+/// core errors and panics become `manipret` exceptions.
 pub fn run<T, F>(py: Python<'_>, f: F) -> PyResult<T>
+where
+    T: Send,
+    F: FnOnce() -> Result<T, Error> + Send,
+{
+    match CALL_THREADS.with(Cell::get) {
+        None => guarded(py, f),
+        Some(n) => {
+            let p = pool(n).map_err(|e| to_pyerr(py, e))?;
+            guarded(py, move || p.install(f))
+        }
+    }
+}
+
+/// Run `f` without the GIL on the current pool; core errors and panics become exceptions.
+fn guarded<T, F>(py: Python<'_>, f: F) -> PyResult<T>
 where
     T: Send,
     F: FnOnce() -> Result<T, Error> + Send,
@@ -82,8 +131,9 @@ fn pool(n: usize) -> Result<Arc<rayon::ThreadPool>, Error> {
     Ok(p)
 }
 
-/// [`run`] on exactly `threads` rayon threads (`None`: the global pool, one per core). The
-/// kernels are deterministic, so the result does not depend on the choice.
+/// [`run`] on exactly `threads` rayon threads (`None`: the calling thread's setting of
+/// [`set_threads`], by default the global pool, one per core). The kernels are deterministic,
+/// so the result does not depend on the choice.
 pub fn run_threads<T, F>(py: Python<'_>, threads: Option<usize>, f: F) -> PyResult<T>
 where
     T: Send,
@@ -94,7 +144,7 @@ where
         Some(0) => Err(to_pyerr(py, Error::input("threads must be >= 1, got 0"))),
         Some(n) => {
             let p = pool(n).map_err(|e| to_pyerr(py, e))?;
-            run(py, move || p.install(f))
+            guarded(py, move || p.install(f))
         }
     }
 }
