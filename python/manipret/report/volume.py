@@ -163,11 +163,10 @@ def _depths(
         sd = np.asarray(cp.signed_distance, dtype=np.float64)
         sd = _trusted_sign(furn, flat, cp, sd).reshape(f, s)
         depth = cs.radius[None] - sd
-        names = [p.name for p in furn.parts]
-        index = {n: scene.part_index(n) for n in names}
-        part = np.vectorize(lambda i: index[names[i]] if i >= 0 else -2)(
-            np.asarray(cp.part).reshape(f, s)
-        ).astype(np.int64)
+        # Furniture part i -> the scene's part index (a lookup table; -2: no part).
+        lut = np.array([scene.part_index(p.name) for p in furn.parts] + [-2], dtype=np.int64)
+        hit = np.asarray(cp.part).reshape(f, s).astype(np.int64)
+        part = lut[np.where(hit >= 0, hit, len(lut) - 1)]
     if floor and scene.floor is not None and s:
         axis_only = np.array([cs.segments[b] in FLOOR_AXIS_ONLY for b in cs.bone])
         r = np.where(axis_only, 0.0, cs.radius)

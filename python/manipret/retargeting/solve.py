@@ -46,6 +46,16 @@ def solve_motion(
     Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
     n_frames = len(frame_targets)
     spacetime = opt.solver == "space-time"
+    if spacetime and opt.warm_start == "reference":
+        # Every frame starts from its own reference and has no push-out: the frames are
+        # independent problems, solved in one IK call per kind of frame.
+        init = _solve_frames_batched(sk, frame_targets, frame_refs, easing, opt, keep)
+        if progress is not None:
+            for f in range(n_frames):
+                progress(f + 1, n_frames)
+        ref = (np.stack([r for r, _ in frame_refs]), np.stack([t for _, t in frame_refs]))
+        return _space_time(sk, [t for t, _ in frame_targets], [p for _, p in frame_targets],
+                           ref, init, target, opt, fps, keep, hard, dynamics)  # fmt: skip
     out_rot = np.zeros((n_frames, len(sk), 4), dtype=np.float32)
     out_root = np.zeros((n_frames, 3), dtype=np.float32)
     warm: tuple[NDArray, NDArray] | None = None
@@ -89,6 +99,58 @@ def solve_motion(
         out_rot, out_root = _refine(
             sk, out_rot, out_root, frame_targets, frame_soft, target, opt, opt.smoothing * fps, keep
         )
+    return out_rot, out_root
+
+
+def _solve_frames_batched(
+    sk: Skeleton,
+    frame_targets: list[FrameTargets],
+    frame_refs: list[tuple[NDArray, NDArray]],
+    easing: list[dict[str, _Ease]],
+    opt: RetargetOptions,
+    keep: tuple[str, ...],
+) -> tuple[NDArray, NDArray]:
+    """What the per-frame loop of :func:`solve_motion` computes for the whole-motion solve's
+    start when every frame starts from its reference (``warm_start="reference"``, no
+    push-out): each frame's prioritised IK, then, on frames with eased contacts, the eased
+    targets set from where the joints went (in ``frame_targets``, as the loop sets them) and
+    the frame solved again from there. The frames are independent problems, so frames with
+    the same target names (in order) and priorities are solved in one batched call of the
+    same problems (the core solves each problem on its own: the same bits as one call per
+    frame). Returns ``(rotations (F, J, 4), roots (F, 3))`` float32."""
+    n_frames = len(frame_targets)
+    out_rot = np.zeros((n_frames, len(sk), 4), dtype=np.float32)
+    out_root = np.zeros((n_frames, 3), dtype=np.float32)
+    frames = list(range(n_frames))
+    inits: dict[int, tuple[NDArray, NDArray]] = {f: frame_refs[f] for f in frames}
+    for second in (False, True):  # every frame, then the frames with eased contacts
+        groups: dict[tuple, list[int]] = {}
+        for f in frames:
+            targets, prio = frame_targets[f]
+            groups.setdefault((tuple(targets), tuple(sorted(prio.items()))), []).append(f)
+        for (names, prio_items), fr in groups.items():
+            tg = {n: np.stack([np.asarray(frame_targets[f][0][n], np.float64) for f in fr])
+                  for n in names}  # fmt: skip
+            ref = (np.stack([np.asarray(frame_refs[f][0]) for f in fr]).astype(np.float32),
+                   np.stack([np.asarray(frame_refs[f][1]) for f in fr]).astype(np.float32))  # fmt: skip
+            init = (np.stack([np.asarray(inits[f][0]) for f in fr]),
+                    np.stack([np.asarray(inits[f][1]) for f in fr]))  # fmt: skip
+            res = solve_ik(
+                sk, tg, priorities=dict(prio_items), reference=ref, init=init,
+                options=IkOptions(posture_weight=opt.posture_weight, fixed=keep),
+            )  # fmt: skip
+            out_rot[fr], out_root[fr] = res.rotations, res.root_positions
+        frames = [f for f in frames if easing[f]]
+        if second or not frames:
+            break
+        free = sk.forward(out_rot[frames], out_root[frames])
+        for i, f in enumerate(frames):
+            targets, prio = frame_targets[f]
+            for role, e in easing[f].items():
+                name = sk.roles[role]
+                targets[name] = e.target(free[i, sk.index(name)])
+                prio[name] = e.priority
+            inits[f] = (out_rot[f].copy(), out_root[f].copy())
     return out_rot, out_root
 
 

@@ -88,38 +88,55 @@ fn gram_impl(a: &[f64], m: usize, n: usize) -> Vec<f64> {
 /// by the operations of the scalar left-looking loop in its order (entries below the
 /// diagonal `LANES` rows at a time in SIMD lanes under AVX2): the same bits.
 pub(crate) fn cholesky(g: &mut [f64], m: usize) -> bool {
+    cholesky_from(g, m, 0)
+}
+
+/// [`cholesky`] of an SPD `m × m` matrix whose leading `start × start` block already holds
+/// its own factor (as [`cholesky`] leaves it: lower triangle and diagonal; the lower rows
+/// from `start` on hold the matrix): only the rows from `start` on are worked out, by the
+/// operations [`cholesky`] applies to them (the left-looking loop reads nothing of the
+/// leading block but its factor), so the lower triangle has the bits [`cholesky`] of the
+/// whole matrix gives. The entries above the diagonal are not read.
+pub(crate) fn cholesky_from(g: &mut [f64], m: usize, start: usize) -> bool {
     #[cfg(target_arch = "x86_64")]
     if std::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
-        return unsafe { cholesky_avx2(g, m) };
+        return unsafe { cholesky_avx2(g, m, start) };
     }
-    cholesky_impl(g, m)
+    cholesky_impl(g, m, start)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn cholesky_avx2(g: &mut [f64], m: usize) -> bool {
-    cholesky_impl(g, m)
+unsafe fn cholesky_avx2(g: &mut [f64], m: usize, start: usize) -> bool {
+    cholesky_impl(g, m, start)
 }
 
 #[inline(always)]
-fn cholesky_impl(g: &mut [f64], m: usize) -> bool {
-    // `ct[k * st + i]` = `L[i][k]` (i > k) as the columns are found, zero padded.
+fn cholesky_impl(g: &mut [f64], m: usize, start: usize) -> bool {
+    // `ct[k * st + i]` = `L[i][k]` (i > k, i >= start) as the columns are found, zero padded.
     let st = m + LANES;
     let mut ct = vec![0.0f64; m * st];
+    let mut out: Vec<[f64; LANES]> = Vec::with_capacity(m.div_ceil(LANES));
     for j in 0..m {
-        let mut d = g[j * m + j];
-        for k in 0..j {
-            d -= g[j * m + k] * g[j * m + k];
-        }
-        if d <= 0.0 || !d.is_finite() {
-            return false;
-        }
-        let d = d.sqrt();
-        g[j * m + j] = d;
+        // Columns of the leading block: their diagonal is known, rows below `start` too.
+        let (d, lo) = if j < start {
+            (g[j * m + j], start)
+        } else {
+            let mut d = g[j * m + j];
+            for k in 0..j {
+                d -= g[j * m + k] * g[j * m + k];
+            }
+            if d <= 0.0 || !d.is_finite() {
+                return false;
+            }
+            let d = d.sqrt();
+            g[j * m + j] = d;
+            (d, j + 1)
+        };
         let lj = &g[j * m..j * m + j];
-        let mut out: Vec<[f64; LANES]> = Vec::with_capacity((m - j).div_ceil(LANES));
-        for i0 in (j + 1..m).step_by(LANES) {
+        out.clear();
+        for i0 in (lo..m).step_by(LANES) {
             let w = (m - i0).min(LANES);
             let mut s = [0.0f64; LANES];
             for (l, sl) in s.iter_mut().enumerate().take(w) {
@@ -137,7 +154,7 @@ fn cholesky_impl(g: &mut [f64], m: usize) -> bool {
             out.push(s);
         }
         for (b, s) in out.iter().enumerate() {
-            let i0 = j + 1 + b * LANES;
+            let i0 = lo + b * LANES;
             for (l, &v) in s.iter().enumerate().take((m - i0).min(LANES)) {
                 g[(i0 + l) * m + j] = v;
                 ct[j * st + i0 + l] = v;
@@ -145,6 +162,67 @@ fn cholesky_impl(g: &mut [f64], m: usize) -> bool {
         }
     }
     true
+}
+
+/// The Cholesky factor of `A Aᵀ + eps·I` for the `m × n` rows `a`, given `prev`, the factor
+/// of the same for its first `start` rows (`start × start`, as this function or [`gram`] then
+/// [`cholesky`] leave it): only the Gram rows from `start` on are formed ([`gram`]'s dots)
+/// and factored ([`cholesky_from`]), so the lower triangle has the bits of
+/// `cholesky(gram(a) + eps·I)` at a fraction of the work when rows are appended level by
+/// level. `None` if the matrix is not SPD (as [`cholesky`]'s false).
+pub(crate) fn gram_factor_extend(
+    prev: &[f64],
+    start: usize,
+    a: &[f64],
+    m: usize,
+    n: usize,
+    eps: f64,
+) -> Option<Vec<f64>> {
+    #[cfg(target_arch = "x86_64")]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
+        return unsafe { gram_factor_extend_avx2(prev, start, a, m, n, eps) };
+    }
+    gram_factor_extend_impl(prev, start, a, m, n, eps)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn gram_factor_extend_avx2(
+    prev: &[f64],
+    start: usize,
+    a: &[f64],
+    m: usize,
+    n: usize,
+    eps: f64,
+) -> Option<Vec<f64>> {
+    gram_factor_extend_impl(prev, start, a, m, n, eps)
+}
+
+#[inline(always)]
+fn gram_factor_extend_impl(
+    prev: &[f64],
+    start: usize,
+    a: &[f64],
+    m: usize,
+    n: usize,
+    eps: f64,
+) -> Option<Vec<f64>> {
+    let mut g = vec![0.0; m * m];
+    for r in 0..start {
+        g[r * m..r * m + r + 1].copy_from_slice(&prev[r * start..r * start + r + 1]);
+    }
+    let (blocks, t) = lanes_of(a, m, n);
+    for r in start..m {
+        dots_into(
+            &a[r * n..(r + 1) * n],
+            &t,
+            blocks,
+            &mut g[r * m..r * m + r + 1],
+        );
+        g[r * m + r] += eps;
+    }
+    cholesky_impl(&mut g, m, start).then_some(g)
 }
 
 /// Solve `L Lᵀ x = b` in place.
@@ -333,6 +411,29 @@ mod tests {
             let mut bad = chol2.clone();
             bad[0] = -1.0;
             assert!(!cholesky(&mut bad, m));
+            // Appended rows: the extended factor's lower triangle is the whole one's.
+            let lower = |v: &[f64]| {
+                (0..m)
+                    .flat_map(|r| v[r * m..r * m + r + 1].iter().map(|x| x.to_bits()))
+                    .collect::<Vec<_>>()
+            };
+            let mut whole = gram_scalar(&a, m, n);
+            for r in 0..m {
+                whole[r * m + r] += 1e-3;
+            }
+            assert!(cholesky_scalar(&mut whole, m));
+            for start in [0, 1, m / 2, m.saturating_sub(3), m] {
+                let mut prev = gram_scalar(&a[..start * n], start, n);
+                for r in 0..start {
+                    prev[r * start + r] += 1e-3;
+                }
+                assert!(cholesky(&mut prev, start));
+                let ext = gram_factor_extend(&prev, start, &a, m, n, 1e-3).unwrap();
+                assert_eq!(lower(&ext), lower(&whole), "extend {m}x{n} from {start}");
+            }
+            let mut neg = a.clone();
+            neg.iter_mut().for_each(|v| *v = f64::NAN);
+            assert!(gram_factor_extend(&[], 0, &neg, m, n, 1e-3).is_none());
             let x: Vec<f64> = (0..2 * n).map(|_| rnd()).collect();
             let p1 = project_rows(&x, 2, &a, m, &chol, n);
             let p2 = project_rows_scalar(&x, 2, &a, m, &chol, n);

@@ -147,15 +147,14 @@ impl Solver<'_> {
                 }
             }
             aug.extend_from_slice(&jm);
-            maug += m;
-            chol = gram(&aug, maug, nf);
-            for r in 0..maug {
-                chol[r * maug + r] += PROJ_EPS;
-            }
-            if !cholesky(&mut chol, maug) {
+            // The factor of the rows so far extended by this level's (the same bits as
+            // factoring the whole Gram matrix again).
+            match gram_factor_extend(&chol, maug, &aug, maug + m, nf, PROJ_EPS) {
+                Some(c) => chol = c,
                 // Cannot happen for a regularised Gram matrix unless it is non-finite.
-                return d0.to_vec();
+                None => return d0.to_vec(),
             }
+            maug += m;
         }
         let pw = self.opts.posture_weight as f64;
         if pw > 0.0 && posture_scale > 0.0 {

@@ -1,0 +1,68 @@
+"""The whole-motion solve's start, every frame's prioritised IK batched into one call per kind
+of frame, is the per-frame loop's bit for bit: poses and the eased targets it leaves."""
+
+import copy
+import importlib
+
+import manipret
+import numpy as np
+from manipret.retargeting.crowd import retarget_many
+from manipret.scene.scene import bundled_scene
+from manipret.scene.workplace import workplace_of
+from manipret.synth.poses import participants, synthesize_clip
+
+solve_mod = importlib.import_module("manipret.retargeting.solve")
+
+
+def _loop(sk, frame_targets, frame_refs, easing, opt, keep):
+    """The per-frame loop of solve_motion (warm_start="reference", no push-out)."""
+    n = len(frame_targets)
+    out_rot = np.zeros((n, len(sk), 4), np.float32)
+    out_root = np.zeros((n, 3), np.float32)
+    for f, ((targets, prio), (r_rot, r_root)) in enumerate(
+        zip(frame_targets, frame_refs, strict=True)
+    ):
+        rot, root = solve_mod._solve_frame(
+            sk, targets, prio, r_rot, r_root, (r_rot, r_root), None, opt, keep=keep, push=False
+        )
+        if easing[f]:
+            free = sk.forward(rot, root)
+            for role, e in easing[f].items():
+                name = sk.roles[role]
+                targets[name] = e.target(free[sk.index(name)])
+                prio[name] = e.priority
+            rot, root = solve_mod._solve_frame(
+                sk, targets, prio, r_rot, r_root, (rot, root), None, opt, keep=keep, push=False
+            )
+        out_rot[f], out_root[f] = rot, root
+    return out_rot, out_root
+
+
+def test_batched_frames_equal_the_per_frame_loop(monkeypatch):
+    office, drafting = bundled_scene("office"), bundled_scene("drafting")
+    person = participants(1, seed=4)[0]
+    motion = synthesize_clip(
+        ["typing", "leaning_back"], workplace_of(office), person, frames=40, fps=30.0, seed=10
+    )[0]
+    real = solve_mod._solve_frames_batched
+    seen = {"calls": 0, "eased": 0}
+
+    def checked(sk, frame_targets, frame_refs, easing, opt, keep):
+        a_ft, b_ft = copy.deepcopy(frame_targets), copy.deepcopy(frame_targets)
+        want = _loop(sk, a_ft, frame_refs, easing, opt, keep)
+        got = real(sk, b_ft, frame_refs, easing, opt, keep)
+        for w, g in zip(want, got, strict=True):
+            assert w.dtype == g.dtype
+            np.testing.assert_array_equal(w, g)
+        for (ta, pa), (tb, pb) in zip(a_ft, b_ft, strict=True):
+            assert list(ta) == list(tb) and pa == pb
+            for k in ta:
+                np.testing.assert_array_equal(np.asarray(ta[k]), np.asarray(tb[k]))
+        seen["calls"] += 1
+        seen["eased"] += sum(bool(e) for e in easing)
+        return real(sk, frame_targets, frame_refs, easing, opt, keep)
+
+    monkeypatch.setattr(solve_mod, "_solve_frames_batched", checked)
+    clf, gen = manipret.ManipulationClassifier.default(), manipret.ReferencePoseGenerator.default()
+    retarget_many([(motion, office, drafting)], threads=1, classifier=clf, generator=gen)
+    assert seen["calls"] >= 1 and seen["eased"] > 0  # eased frames were solved twice
