@@ -41,10 +41,80 @@ def shin_box(sk, pos, role, behind):
 
 
 def leg_depth(sk, pos, scene, side=0):
-    par, chi, t, rad, _ = legroom._leg_samples(sk, side, 0.02)
-    pts = pos[:, par] + (pos[:, chi] - pos[:, par]) * t[None, :, None]
-    sd, _ = legroom.trusted_signed_distance(scene, pts.reshape(-1, 3))
-    return float(np.max(np.tile(rad, len(pos)) - sd))
+    """Deepest overlap (m) of the leg's searched samples over the frames of ``pos``."""
+    joints = pos[:, legroom._leg_joints(sk, side)].astype(np.float64)
+    samples = legroom._leg_samples(sk, side, 0.02)
+    return float(legroom._moved_overlap(scene, joints, samples, [(np.zeros(3), 0.0)]).max())
+
+
+def moved_depth(sk, pos, scene, move, side=0):
+    """Deepest overlap (m) of the leg moved by ``move`` (its shift, each frame's swivel)."""
+    joints = pos[:, legroom._leg_joints(sk, side)].astype(np.float64)
+    samples = legroom._leg_samples(sk, side, 0.02)
+    depth = [
+        legroom._moved_overlap(scene, joints[f : f + 1], samples, [(move.shift, w)])[0, 0]
+        for f, w in enumerate(move.swivel)
+    ]
+    return float(max(depth))
+
+
+def test_knee_positions_keep_the_bones_and_turn_about_the_hip_ankle_axis():
+    hip = np.array([[0.0, 0.5, 0.0]])
+    knee = np.array([[0.0, 0.5, 0.4]])
+    ankle = np.array([[0.0, 0.0, 0.4]])
+    same = legroom.knee_positions(hip, knee, ankle, ankle, 0.0)
+    assert np.allclose(same, knee)
+    for shift, swivel in ((np.array([0.0, 0.0, -0.15]), 0.0), (np.zeros(3), np.pi / 2)):
+        k = legroom.knee_positions(hip, knee, ankle, ankle + shift, swivel)
+        assert np.linalg.norm(k - hip) == pytest.approx(0.4)
+        assert np.linalg.norm(ankle + shift - k) == pytest.approx(0.5)
+    # A quarter turn about the hip-ankle axis: the knee leaves the leg's plane (x = 0) sideways
+    # by its distance from the axis.
+    k = legroom.knee_positions(hip, knee, ankle, ankle, np.pi / 2)
+    axis = (ankle - hip)[0] / np.linalg.norm(ankle - hip)
+    off = (knee - hip)[0] - np.dot((knee - hip)[0], axis) * axis
+    assert abs(k[0, 0]) == pytest.approx(np.linalg.norm(off))
+
+
+def bent_leg(sk, frames=5):
+    """A seated left leg: the hip joint 45 cm up, the knee ahead and 9 cm to the left (the leg
+    splayed), the foot on the floor 8 cm back in, 6 cm back toward the body."""
+    rot, root = standing(sk, frames)
+    pos = sk.forward(rot, root).astype(np.float64)
+    hip_i, knee_i, ankle_i, toe_i = legroom._leg_joints(sk, 0)
+    lengths = sk.bone_lengths()
+    l1, l2 = float(lengths[knee_i]), float(lengths[ankle_i])
+    hip = np.array([0.1, 0.55, 0.0])
+    knee = hip + np.array([0.09, 0.0, np.sqrt(l1**2 - 0.09**2)])
+    ankle = knee + np.array([-0.08, -np.sqrt(l2**2 - 0.08**2 - 0.06**2), -0.06])
+    toe = ankle + (pos[0, toe_i] - pos[0, ankle_i])
+    for i, p in zip((hip_i, knee_i, ankle_i, toe_i), (hip, knee, ankle, toe), strict=True):
+        pos[:, i] = p
+    return pos
+
+
+def test_a_knee_outside_a_side_panel_with_the_foot_inside_is_turned_in(sk):
+    """A pedestal's side panel between the splayed knee and the foot (eval: synth_phone_call,
+    a knee past the pedestal desk's panel): the shin crosses the board, which the collision
+    term pushes half out each way; moving the foot along the forward axis cannot free it (the
+    knee stays past the board), turning the knee in over the foot does."""
+    pos = bent_leg(sk)
+    knee = pos[0, sk.role("left_shin")]
+    x = knee[0] - 0.04  # the board's outer face, 4 cm inside the knee joint
+    scene = box([x - 0.02, 0.12, knee[2] - 0.45], [x, 0.5, knee[2] + 0.2], "task")
+    run = legroom.StanceRun(0, np.arange(len(pos)), ("LeftFoot", "LeftToeBase"))
+    assert leg_depth(sk, pos, scene) > 0.02
+    (m,) = legroom.leg_moves(sk, pos, [run], scene, FORWARD, 0.04)
+    assert m is not None
+    assert np.all(m.swivel != 0.0)
+    assert moved_depth(sk, pos, scene, m) <= 0.005
+    # Foot shifts along the forward axis alone (the search before knee swivels) leave the
+    # shin in the board.
+    best = min(
+        moved_depth(sk, pos, scene, legroom.LegMove(s * FORWARD, np.zeros(len(pos))))
+        for s in np.arange(-0.3, 0.31, 0.03)
+    )
+    assert best > 0.02
 
 
 def test_a_leg_in_a_seat_base_moves_forward_and_one_in_the_knee_space_back(sk):
@@ -54,11 +124,15 @@ def test_a_leg_in_a_seat_base_moves_forward_and_one_in_the_knee_space_back(sk):
     for role, behind, sign in (("support", True, 1.0), ("task", False, -1.0)):
         scene = shin_box(sk, pos, role, behind)
         assert leg_depth(sk, pos, scene) > 0.02
+        (m,) = legroom.leg_moves(sk, pos, [run], scene, FORWARD, 0.04)
+        assert m is not None, role
+        assert m.shift[1] == 0.0
+        assert np.sign(m.shift[2]) == sign
+        # The leg as the move makes it (hip kept, knee by two-bone IK) clears the box.
+        assert moved_depth(sk, pos, scene, m) <= 1e-3
+        # The first search (the lower leg moving with the foot by its lever) agrees.
         (s,) = legroom.pin_shifts(sk, pos, [run], scene, FORWARD, 0.04)
-        assert s is not None, role
-        assert s[1] == 0.0 and abs(s[0]) < 1e-9
-        assert np.sign(s[2]) == sign
-        # The whole leg moved by the shift clears the box (the lower leg moves with the foot).
+        assert s is not None and s[1] == 0.0 and np.sign(s[2]) == sign
         assert leg_depth(sk, pos + s, scene) <= 1e-3
 
 
@@ -67,7 +141,17 @@ def test_a_leg_that_clears_the_furniture_keeps_its_pin(sk):
     pos = sk.forward(rot, root).astype(np.float64)
     run = legroom.StanceRun(0, np.arange(len(pos)), ("LeftFoot",))
     scene = box([1.0, 0.0, 1.0], [1.5, 0.5, 1.5], "support")
-    assert legroom.pin_shifts(sk, pos, [run], scene, FORWARD, 0.04) == [None]
+    assert legroom.leg_moves(sk, pos, [run], scene, FORWARD, 0.04) == [None]
+
+
+def test_swivels_change_by_one_step_per_frame():
+    cost = np.ones((5, 20))
+    cost[0, :8] = 0.0  # the first frames want the lowest swivel, the last the highest
+    cost[4, 8:] = 0.0
+    path = legroom._swivel_path(cost)
+    assert np.all(np.abs(np.diff(path)) <= 1)
+    assert path[0] == 0 and path[-1] == 4
+    assert np.all(path[:5] == 0) and np.all(path[-5:] == 4)
 
 
 def test_a_planted_foot_never_slides_for_its_shift():
@@ -133,3 +217,18 @@ def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
 
     kept = legroom.make_legroom(sk, ft, hard, frees_but_pops, (rot, root), scene, FORWARD, 2, 0.04)
     assert np.array_equal(kept[1], root)
+
+
+def test_a_new_solve_that_jerks_or_goes_deeper_is_not_kept():
+    frames = 30
+    f = np.arange(frames)[:, None, None]
+    first = np.zeros((frames, 3, 3)) + 0.05 * np.sin(0.3 * f)  # smooth motion
+    shaky = first + 0.0005 * (-1.0) ** f  # as far per frame, much more jerk
+    assert legroom._largest_jump(shaky) <= legroom.POP_GROWTH * legroom._largest_jump(first)
+    old = np.full((frames, 2), 0.01)
+    less = np.zeros((frames, 2))
+    assert legroom._better((less, first), (old, first), first)
+    assert not legroom._better((less, shaky), (old, first), first)
+    deeper = less.copy()
+    deeper[3, 0] = 0.01 + 2 * legroom.DEPTH_SLACK  # less in sum, deeper on one frame
+    assert not legroom._better((deeper, first), (old, first), first)

@@ -1,14 +1,20 @@
-"""Leg room: stance pins moved to where the legs fit.
+"""Leg room: legs placed where they fit, by moving the foot pins and turning the knees.
 
 A stance foot lands where the descriptors put it (:class:`~manipret.retargeting.feet.
 StancePins`) and is held hard by the whole-motion solve. When the target furniture leaves no
 room for the leg above that spot (a foot tucked under a stool lands inside an armchair's
-solid base, a shin meets a desk's foot bar), no collision term can free the leg: the pin
-wins and the shin stays through the furniture. After a solve, each stance run whose leg still
-overlaps the furniture has its pin moved horizontally along the workplace's forward axis, by
-what frees the lower leg (a sample a fraction ``s`` down the leg moves about ``s`` times the
-foot's shift), and the motion is solved again; the new solve is kept only when it overlaps the
-furniture less and pops no more.
+solid base, a shin meets a desk's foot bar) no collision term can free the leg: the pin wins.
+And where a shin crosses a thin part (a pedestal's side panel between a splayed knee and the
+foot, a counter's end panel between the knee and a foot inside the counter's base), the
+collision term pushes each capsule sample to its nearest surface, which is the wrong way for
+the samples on the other side: the shin stays through the board. So after a solve each stance
+run whose leg still overlaps the furniture is searched whole (:func:`leg_moves`): the hip
+stays, the foot pins shift horizontally (one shift per run: a planted foot does not slide),
+the knee follows by two-bone IK and turns about the hip–ankle axis by a swivel chosen per frame
+(it may change over time, a step at most per frame); each candidate is judged by the overlap
+of the leg it makes. The moved pins and the knee targets (soft, under the collisions) are then
+solved again; the new solve is kept only when it overlaps the furniture less and pops and
+jerks no more.
 
 The samples are the solver's own (capsules every ``MotionOptions.spacing``), not the metric's.
 """
@@ -23,13 +29,13 @@ from numpy.typing import NDArray
 
 from manipret.body.capsules import CAPSULE_RADII, capsule_samples
 from manipret.body.skeleton import Skeleton
-from manipret.constants import DEFAULT_HEIGHT, PENETRATION_TOLERANCE
+from manipret.constants import DEFAULT_HEIGHT, PENETRATION_TOLERANCE, UP
 from manipret.report.volume import furniture_of, trusted_signed_distance
 from manipret.scene.scene import Scene
 
 __all__ = [
-    "LEG_SIDES", "StanceRun", "stance_runs", "pin_shifts", "shift_pins", "body_overlap",
-    "make_legroom",
+    "LEG_SIDES", "StanceRun", "LegMove", "stance_runs", "pin_shifts", "knee_positions", "leg_moves",
+    "shift_pins", "body_overlap", "make_legroom",
 ]  # fmt: skip
 
 #: (foot role, leg roles from hip joint to toe) of each side.
@@ -39,18 +45,43 @@ LEG_SIDES = (
 )
 #: Segment names (keys of CAPSULE_RADII) of the leg's bones, hip to toe.
 _LEG_SEGMENTS = ("thigh", "shin", "foot")
-#: A sample this near the hip moves little with the foot: its shift is divided by at least
-#: this fraction of the leg.
-MIN_LEVER = 0.35
-#: Longest pin shift per pass (m, at 1.75 m stature): a leg that needs more is left alone.
+#: Longest pin shift along the workplace's forward axis per pass (m, at 1.75 m stature).
 MAX_SHIFT = 0.30
-#: A shift is taken when it leaves at most this share of the leg's overlap (summed over the
-#: run's frames, the deepest sample of each).
+#: A sample this near the hip moves little with the foot (:func:`pin_shifts`): its shift is
+#: divided by at least this fraction of the leg.
+MIN_LEVER = 0.35
+#: Longest sideways pin shift per pass (m).
+MAX_SIDE_SHIFT = 0.12
+#: Step of the shifts searched (m).
+SHIFT_STEP = 0.03
+#: Knee swivels searched (radians about the hip–ankle axis; 0 keeps the knee's plane), one
+#: step apart at most from frame to frame.
+SWIVELS = np.radians(np.arange(-60.0, 60.1, 7.5))
+#: Largest swivel searched (radians): the scale of a swivel's change cost.
+MAX_SWIVEL = float(np.radians(60.0))
+#: Overlap (m per frame) a move of the full range (or the largest swivel) must save to be
+#: preferred over no move: ties go to the smaller move.
+CHANGE_COST = 0.002
+#: A run's foot shift is chosen on at most this many of its frames (evenly spaced).
+EVAL_FRAMES = 24
+#: Priority of a moved leg's knee target (weight 30 per metre, under the collisions' 300).
+KNEE_PRIORITY = 1
+#: A move is taken when it leaves at most this share of the leg's overlap (summed over the
+#: judged frames, the deepest sample of each).
 GAIN = 0.5
 #: A shift grows or shrinks by at most this share of the foot's own motion per frame.
 SLIDE_SHARE = 0.25
 #: A new solve may have a largest joint jump at most this much larger than the kept one's.
 POP_GROWTH = 1.1
+#: The moves tried after a solve when the first search's (:func:`pin_shifts`) is not kept, as
+#: (foot shifts, knee swivels) searched: both, then the knees alone (the solve is a
+#: whole-motion one: the move that frees the legs best in the leg model is not always the
+#: solve with less overlap and no more jerk).
+CANDIDATES = ((True, True), (False, True))
+#: A new solve may have a mean jerk at most this much larger than the kept one's.
+JERK_GROWTH = 1.1
+#: A new solve's deepest overlap may be at most this much deeper than the kept one's (m).
+DEPTH_SLACK = 0.002
 #: Pins are kept within this share of the hip-to-ankle reach.
 MAX_REACH = 0.97
 
@@ -88,7 +119,27 @@ def stance_runs(sk: Skeleton, frame_targets: list, hard: list[frozenset[str]]) -
     return sorted(runs, key=lambda r: (r.side, int(r.frames[0])))
 
 
-def _leg_samples(
+def _leg_samples(sk: Skeleton, side: int, spacing: float) -> tuple[NDArray, NDArray, NDArray]:
+    """Samples of one leg, every ``spacing`` m: the bone ``(S,)`` int (0 the thigh's knee half,
+    1 the shin, 2 the foot), the interpolation ``t (S,)`` from the bone's parent joint and the
+    capsule radius ``(S,)`` (m). The thigh's hip half stays out: it hardly moves with the
+    knee and lies on the seat."""
+    lengths = sk.bone_lengths()
+    scale = sk.stature / DEFAULT_HEIGHT
+    leg = [sk.role(r) for r in LEG_SIDES[side][1] if r in sk.roles]
+    bone, ts, rad = [], [], []
+    for k, (child, seg) in enumerate(zip(leg[1:], _LEG_SEGMENTS, strict=False)):
+        n = max(2, int(np.ceil(float(lengths[child]) / spacing)) + 1)
+        t = np.linspace(0.0, 1.0, n)
+        if seg == "thigh":
+            t = t[t >= 0.5]
+        bone.append(np.full(len(t), k))
+        ts.append(t)
+        rad.append(np.full(len(t), CAPSULE_RADII[seg] * scale))
+    return np.concatenate(bone), np.concatenate(ts), np.concatenate(rad)
+
+
+def _lever_samples(
     sk: Skeleton, side: int, spacing: float
 ) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
     """Samples of one lower leg (shin and foot: the thigh hardly moves with the foot), every
@@ -124,14 +175,16 @@ def pin_shifts(
     forward: NDArray,
     spacing: float,
 ) -> list[NDArray | None]:
-    """Per run, the horizontal shift ``(3,)`` float64 m of its pin that frees the leg, or None
+    """The first search (before knee swivels), tried first after each solve: per run, the
+    horizontal shift ``(3,)`` float64 m of its pin that frees the leg, or None
     when the leg clears the furniture (within the tolerance) or no shift up to
     :data:`MAX_SHIFT` halves the lower leg's overlap (:data:`GAIN`). ``positions (F, J, 3)``
     are the solved joints; ``forward`` the workplace's direction from the user toward the
     desk. Shifts along it are searched in 2 cm steps (each sample moved by its lever times
     the step), first forward when the deepest overlap is in a seat (a foot tucked into an
     armchair's base) and back when it is in the desk (a shelf, a foot bar, a pedestal in
-    the knee space), then the other way; the one that leaves the least overlap wins."""
+    the knee space), then the other way; the one that leaves the least overlap wins. The
+    lower leg is modelled as moving rigidly with the foot, by its lever."""
     furn = furniture_of(scene)
     out: list[NDArray | None] = [None] * len(runs)
     if furn is None:
@@ -140,7 +193,7 @@ def pin_shifts(
     fwd /= max(float(np.linalg.norm(fwd)), 1e-9)
     limit = MAX_SHIFT * sk.stature / DEFAULT_HEIGHT
     for i, run in enumerate(runs):
-        par, chi, t, rad, lever = _leg_samples(sk, run.side, spacing)
+        par, chi, t, rad, lever = _lever_samples(sk, run.side, spacing)
         p = positions[run.frames].astype(np.float64)
         pts = (p[:, par] + (p[:, chi] - p[:, par]) * t[None, :, None]).reshape(-1, 3)
         lev = np.tile(lever, len(p))[:, None]
@@ -170,28 +223,196 @@ def _overlap(depth: NDArray, frames: int) -> float:
     return float(np.maximum(depth, 0.0).reshape(frames, -1).max(axis=1).sum())
 
 
+def knee_positions(
+    hip: NDArray, knee: NDArray, ankle: NDArray, new_ankle: NDArray, swivel: float | NDArray
+) -> NDArray:
+    """Knee positions ``(n, 3)`` m of a two-bone leg whose hip stays at ``hip (n, 3)`` and
+    whose ankle moves from ``ankle`` to ``new_ankle`` (both ``(n, 3)``): the bone lengths are
+    those of ``hip``–``knee``–``ankle``, the knee bends in the plane of the old knee, turned by
+    ``swivel`` radians (a scalar or per frame ``(n,)``) about the hip–ankle axis. An ankle out of reach gets the straight
+    leg's knee toward it."""
+    l1 = np.linalg.norm(knee - hip, axis=1)
+    l2 = np.linalg.norm(ankle - knee, axis=1)
+    d = new_ankle - hip
+    dist = np.maximum(np.linalg.norm(d, axis=1), 1e-9)
+    u = d / dist[:, None]
+    length = np.clip(dist, np.abs(l1 - l2) + 1e-6, (l1 + l2) * (1.0 - 1e-6))
+    pole = knee - hip
+    pole -= np.sum(pole * u, axis=1)[:, None] * u
+    pole /= np.maximum(np.linalg.norm(pole, axis=1), 1e-9)[:, None]
+    sw = np.broadcast_to(np.asarray(swivel, dtype=np.float64), (len(hip),))[:, None]
+    pole = pole * np.cos(sw) + np.cross(u, pole) * np.sin(sw)
+    along = (l1**2 - l2**2 + length**2) / (2.0 * length)
+    height = np.sqrt(np.maximum(l1**2 - along**2, 0.0))
+    return hip + u * along[:, None] + pole * height[:, None]
+
+
+@dataclass(frozen=True)
+class LegMove:
+    """A move of one stance run's leg: the horizontal ``shift (3,)`` float64 m of its foot pins
+    (one for the run: a planted foot does not slide) and per frame of the run the ``swivel
+    (n,)`` float64 radians of its knee about the hip–ankle axis (free to change over time)."""
+
+    shift: NDArray[np.float64]
+    swivel: NDArray[np.float64]
+
+
+def _leg_joints(sk: Skeleton, side: int) -> list[int]:
+    """Indices of one leg's hip, knee, ankle and toe (the ankle twice without a toe)."""
+    leg = [sk.role(r) for r in LEG_SIDES[side][1] if r in sk.roles]
+    return (leg + leg[-1:])[:4]
+
+
+def _moved_overlap(
+    furn: Scene, joints: NDArray, samples: tuple[NDArray, NDArray, NDArray], moves: list
+) -> NDArray:
+    """Per move ``(shift (3,), swivel)`` and frame, the deepest overlap ``(M, n)`` (m) of the
+    leg's ``samples`` (:func:`_leg_samples`) with ``furn`` once the foot is shifted and the knee
+    placed by :func:`knee_positions`; ``joints (n, 4, 3)`` hip, knee, ankle, toe."""
+    bone, t, rad = samples
+    hip, knee, ankle, toe = (joints[:, k] for k in range(4))
+    pts = []
+    for shift, swivel in moves:
+        new_knee = knee_positions(hip, knee, ankle, ankle + shift, swivel)
+        ends = np.stack([hip, new_knee, ankle + shift, toe + shift], axis=1)
+        a, b = ends[:, bone], ends[:, bone + 1]
+        pts.append(a + (b - a) * t[None, :, None])
+    flat = np.concatenate(pts).reshape(-1, 3)
+    sd, _ = trusted_signed_distance(furn, flat)
+    depth = np.maximum(rad[None] - sd.reshape(-1, len(t)), 0.0).max(axis=1)
+    return depth.reshape(len(moves), len(hip))
+
+
+def _swivel_costs(
+    furn: Scene, joints: NDArray, samples: tuple, shifts: list, swivels: NDArray
+) -> NDArray:
+    """Per shift, swivel of ``swivels (W,)`` (radians) and frame, the leg's deepest overlap
+    plus the swivel's change cost ``(len(shifts), W, n)`` (m)."""
+    moves = [(s, w) for s in shifts for w in swivels]
+    depth = _moved_overlap(furn, joints, samples, moves).reshape(len(shifts), len(swivels), -1)
+    return depth + CHANGE_COST * (np.abs(swivels) / MAX_SWIVEL)[None, :, None]
+
+
+def _swivel_path(cost: NDArray) -> NDArray[np.int64]:
+    """The swivel index per frame ``(n,)`` of least summed ``cost (W, n)`` whose index changes
+    by at most one step of :data:`SWIVELS` between frames (dynamic programming)."""
+    n_w, n = cost.shape
+    total = cost[:, 0].copy()
+    back = np.zeros((n_w, n), dtype=np.int64)
+    for f in range(1, n):
+        cands = np.stack([np.roll(total, k) for k in (-1, 0, 1)])  # from w+1, w, w-1
+        cands[0, -1] = cands[2, 0] = np.inf
+        k = np.argmin(cands, axis=0)
+        back[:, f] = np.arange(n_w) + np.array([1, 0, -1])[k]
+        total = cands[k, np.arange(n_w)] + cost[:, f]
+    path = np.zeros(n, dtype=np.int64)
+    path[-1] = int(np.argmin(total))
+    for f in range(n - 1, 0, -1):
+        path[f - 1] = back[path[f], f]
+    return path
+
+
+def _best_move(
+    furn: Scene,
+    joints: NDArray,
+    samples: tuple,
+    axes: NDArray,
+    limit: float,
+    shifts: bool,
+    swivels: bool,
+) -> tuple[NDArray, NDArray, float]:
+    """The foot shift ``(3,)``, the per-frame swivels ``(n,)`` and the overlap (m, summed over
+    the frames) of the move that leaves the least overlap, each frame at its best swivel (a
+    change costs :data:`CHANGE_COST` per frame at the full range, so a tie goes to the smaller
+    one): first along ``axes[0]`` (forward) up to ``limit`` m, then sideways (``axes[1]``).
+    The shift is chosen on at most :data:`EVAL_FRAMES` evenly spaced frames; the swivels on
+    every frame, changing by one step of :data:`SWIVELS` per frame at most. Without
+    ``shifts`` the foot stays, without ``swivels`` the knee keeps its plane."""
+    n = len(joints)
+    turns = SWIVELS if swivels else np.zeros(1)
+    pick = np.unique(np.linspace(0, n - 1, min(EVAL_FRAMES, n)).round().astype(int))
+    shift = np.zeros(3)
+    for axis, reach in ((axes[0], limit), (axes[1], MAX_SIDE_SHIFT)) if shifts else ():
+        steps = np.arange(-reach, reach + 1e-9, SHIFT_STEP)
+        cands = [shift + f * axis for f in steps]
+        per_frame = _swivel_costs(furn, joints[pick], samples, cands, turns).min(axis=1)
+        size = np.array([np.linalg.norm(s) / limit for s in cands])
+        shift = cands[int(np.argmin(per_frame.sum(axis=1) + CHANGE_COST * len(pick) * size))]
+    cost = _swivel_costs(furn, joints, samples, [shift], turns)[0]
+    path = _swivel_path(cost)
+    swivel = turns[path]
+    depth = cost[path, np.arange(n)] - CHANGE_COST * np.abs(swivel) / MAX_SWIVEL
+    return shift, swivel, float(depth.sum())
+
+
+def leg_moves(
+    sk: Skeleton,
+    positions: NDArray,
+    runs: list[StanceRun],
+    scene: Scene,
+    forward: NDArray,
+    spacing: float,
+    shifts: bool = True,
+    swivels: bool = True,
+) -> list[LegMove | None]:
+    """Per run, the :class:`LegMove` that frees its leg, or None when the leg (the thigh's knee
+    half, the shin, the foot) clears the furniture within the tolerance, or no move leaves at
+    most :data:`GAIN` of its overlap. ``positions (F, J, 3)`` are the solved joints; ``forward``
+    the workplace's direction from the user toward the desk. Each candidate is judged by the
+    leg it makes: the hip stays, the foot shifts, the knee follows by two-bone IK
+    (:func:`knee_positions`), turned by a swivel. Searched (:func:`_best_move`): foot shifts
+    along ``forward`` in :data:`SHIFT_STEP` steps up to :data:`MAX_SHIFT` both ways, then
+    sideways up to :data:`MAX_SIDE_SHIFT`, each frame with its best knee swivel of
+    :data:`SWIVELS` (a knee on the wrong side of a pedestal's side panel, a shin through a
+    counter's end panel with the foot inside its base). The collision term pushes each
+    capsule sample to its nearest surface; for a shin through a thin panel that is the wrong
+    way for half of it, which is why the leg is placed here, whole. Without ``shifts`` the
+    feet stay where they are, without ``swivels`` the knees keep their planes."""
+    furn = furniture_of(scene)
+    out: list[LegMove | None] = [None] * len(runs)
+    if furn is None:
+        return out
+    fwd = np.asarray(forward, dtype=np.float64) * np.array([1.0, 0.0, 1.0])
+    fwd /= max(float(np.linalg.norm(fwd)), 1e-9)
+    axes = np.stack([fwd, np.cross(UP, fwd)])
+    limit = MAX_SHIFT * sk.stature / DEFAULT_HEIGHT
+    for i, run in enumerate(runs):
+        samples = _leg_samples(sk, run.side, spacing)
+        joints = positions[run.frames][:, _leg_joints(sk, run.side)].astype(np.float64)
+        before = float(_moved_overlap(furn, joints, samples, [(np.zeros(3), 0.0)]).sum())
+        if before <= PENETRATION_TOLERANCE:
+            continue
+        shift, swivel, best = _best_move(furn, joints, samples, axes, limit, shifts, swivels)
+        if best < GAIN * before and (np.any(shift != 0.0) or np.any(swivel != 0.0)):
+            out[i] = LegMove(np.asarray(shift, dtype=np.float64), swivel)
+    return out
+
+
 def shift_pins(
     sk: Skeleton,
     frame_targets: list,
     hard: list[frozenset[str]],
     runs: list[StanceRun],
-    shifts: list[NDArray | None],
+    moves: list[LegMove | None],
     positions: NDArray,
 ) -> int:
-    """Move each run's pins by its shift, in place (``frame_targets`` and ``hard``); a free
-    run gets pins at its solved ankle and toe plus the shift, held hard. Returns how many
-    runs moved. On frames where the shifted ankle would be out of the leg's reach of the
-    solved hip joint (a standing frame of a run that also sits) the shift is scaled down; the
-    scale changes only while the foot moves (:func:`_no_added_slide`)."""
+    """Move each run's pins by its move's shift, in place (``frame_targets`` and ``hard``),
+    and give its knee a target (priority :data:`KNEE_PRIORITY`, under the collisions) where
+    :func:`knee_positions` puts it; a free run gets pins at its solved ankle and toe plus the
+    shift, held hard. Returns how many runs moved. On frames where the shifted ankle would be
+    out of the leg's reach of the solved hip joint (a standing frame of a run that also sits)
+    the move is scaled down; the scale changes only while the foot moves
+    (:func:`_no_added_slide`)."""
     moved = 0
     lengths = sk.bone_lengths()
     scales = np.array([1.0, 0.75, 0.5, 0.25, 0.0])
-    for run, s in zip(runs, shifts, strict=True):
-        if s is None:
+    for run, m in zip(runs, moves, strict=True):
+        if m is None:
             continue
-        leg = [sk.role(r) for r in LEG_SIDES[run.side][1][:3]]
-        reach = MAX_REACH * float(lengths[leg[1]] + lengths[leg[2]])
-        hips = positions[run.frames][:, leg[0]].astype(np.float64)
+        s = m.shift
+        hip_i, knee_i, ankle_i, _ = _leg_joints(sk, run.side)
+        reach = MAX_REACH * float(lengths[knee_i] + lengths[ankle_i])
+        hips = positions[run.frames][:, hip_i].astype(np.float64)
         if run.free:
             idx = [sk.index(j) for j in run.joints]
             for f in run.frames:
@@ -202,14 +423,23 @@ def shift_pins(
         ankle = np.array([frame_targets[f][0][run.joints[0]] for f in run.frames], dtype=np.float64)
         d = np.linalg.norm(hips[:, None] - (ankle[:, None] + scales[None, :, None] * s), axis=2)
         k = np.argmax(np.concatenate([d <= reach, np.ones((len(d), 1), bool)], axis=1), axis=1)
-        w = np.append(scales, 0.0)[k]
+        w = np.append(scales, 0.0)[k] if np.any(s != 0.0) else np.ones(len(d))
         w = _no_added_slide(w, ankle, float(np.linalg.norm(s)))
         if w.max() <= 0.0:
             continue
-        for f, wf in zip(run.frames, w, strict=True):
-            targets = frame_targets[f][0]
+        knees = knee_positions(
+            hips, positions[run.frames][:, knee_i].astype(np.float64),
+            positions[run.frames][:, ankle_i].astype(np.float64), ankle + w[:, None] * s,
+            np.where(w > 0.0, m.swivel, 0.0),
+        )  # fmt: skip
+        knee = sk.names[knee_i]
+        for f, wf, kp in zip(run.frames, w, knees, strict=True):
+            targets, prio = frame_targets[f]
             for j in (j for j in run.joints if j in targets):
                 targets[j] = np.asarray(targets[j], dtype=np.float64) + wf * s
+            turned = np.any(m.swivel != 0.0)
+            if wf > 0.0 and turned and knee not in targets:
+                targets[knee], prio[knee] = kp, KNEE_PRIORITY
         moved += 1
     return moved
 
@@ -230,17 +460,24 @@ def _no_added_slide(w: NDArray, ankle: NDArray, shift: float) -> NDArray:
     return out
 
 
-def body_overlap(sk: Skeleton, positions: NDArray, scene: Scene, spacing: float) -> float:
-    """Sum over frames of the deepest capsule overlap (m) with the furniture, on capsule
-    samples every ``spacing`` m (the solver's); ``positions (F, J, 3)``."""
+def body_overlap(sk: Skeleton, positions: NDArray, scene: Scene, spacing: float) -> NDArray:
+    """Per frame ``(F, 2)`` the deepest capsule overlap (m) with the furniture of the legs
+    (thigh, shin, foot, toe) and that of the rest of the body, on capsule samples every
+    ``spacing`` m (the solver's); ``positions (F, J, 3)``. Two groups, so that a leg freed on a
+    frame whose deepest overlap is elsewhere (a back in a reclined backrest) counts."""
     furn = furniture_of(scene)
     if furn is None:
-        return 0.0
+        return np.zeros((len(positions), 2))
     cs = capsule_samples(sk, spacing)
     pts = cs.points(positions)
     sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3))
-    depth = cs.radius[None] - sd.reshape(pts.shape[:2])
-    return float(np.maximum(depth.max(axis=1), 0.0).sum())
+    depth = np.maximum(cs.radius[None] - sd.reshape(pts.shape[:2]), 0.0)
+    leg = np.array([cs.segments[b] in ("thigh", "shin", "foot", "toe") for b in cs.bone])
+    out = np.zeros((len(positions), 2))
+    for k, group in enumerate((leg, ~leg)):
+        if group.any():
+            out[:, k] = depth[:, group].max(axis=1)
+    return out
 
 
 def _largest_jump(positions: NDArray) -> float:
@@ -248,6 +485,29 @@ def _largest_jump(positions: NDArray) -> float:
     if len(positions) < 2:
         return 0.0
     return float(np.linalg.norm(np.diff(positions, axis=0), axis=-1).max())
+
+
+def _mean_jerk(positions: NDArray) -> float:
+    """Mean norm (m per frame³) of the joints' third differences over ``(F, J, 3)``."""
+    if len(positions) < 4:
+        return 0.0
+    p = positions.astype(np.float64)
+    return float(np.linalg.norm(p[3:] - 3 * p[2:-1] + 3 * p[1:-2] - p[:-3], axis=-1).mean())
+
+
+def _better(new: tuple, old: tuple, first: NDArray) -> bool:
+    """Whether a new solve's ``(overlap (F, 2), positions (F, J, 3))`` is kept over the kept
+    one's: less overlap (summed over frames and both groups), a deepest overlap at most
+    :data:`DEPTH_SLACK` deeper, and a largest joint jump at most :data:`POP_GROWTH` and a mean
+    jerk at most :data:`JERK_GROWTH` times those of the ``first`` solve's positions (so that
+    passes do not compound them)."""
+    (o_new, p_new), (o_old, _) = new, old
+    return bool(
+        o_new.sum() < o_old.sum()
+        and o_new.max(initial=0.0) <= o_old.max(initial=0.0) + DEPTH_SLACK
+        and _largest_jump(p_new) <= POP_GROWTH * _largest_jump(first)
+        and _mean_jerk(p_new) <= JERK_GROWTH * _mean_jerk(first)
+    )
 
 
 def make_legroom(
@@ -261,27 +521,40 @@ def make_legroom(
     passes: int,
     spacing: float,
 ) -> tuple[NDArray, NDArray]:
-    """Up to ``passes`` times: move the pins of stance runs whose legs overlap the furniture
-    (:func:`pin_shifts`) and ``solve(frame_targets, hard)`` again; a new solve is kept only when it
-    overlaps the furniture less (:func:`body_overlap`) and its largest joint jump between
-    frames is at most :data:`POP_GROWTH` times the kept one's (a new solve is a new solution
-    of the whole motion, and may pop where the first did not). ``solved`` is the first solve's
-    ``(rotations (F, J, 4), roots (F, 3))``; ``forward`` the workplace's (see
-    :func:`pin_shifts`); returns the kept one."""
+    """Up to ``passes`` times: move the legs of stance runs that overlap the furniture and
+    ``solve(frame_targets, hard)`` again, trying in turn the foot pins alone by the first
+    search (:func:`pin_shifts`), then :func:`leg_moves`'s :data:`CANDIDATES` (pins and knees,
+    the knees alone); the first new solve that is better than the kept one (:func:`_better`:
+    less overlap, not deeper, no larger pop or jerk than the first solve's: a new solve is a
+    new solution of the whole motion, and may pop where the first did not) is kept; a pass
+    that keeps none ends the search. ``solved`` is the first solve's ``(rotations (F, J, 4),
+    roots (F, 3))``; ``forward`` the workplace's (see :func:`leg_moves`); returns the kept
+    one."""
     best = solved
     pos = sk.forward(*best)
-    best_score = body_overlap(sk, pos, scene, spacing)
+    best_overlap = body_overlap(sk, pos, scene, spacing)
     current, held = frame_targets, hard
+    first = pos
     for _ in range(passes):
         runs = stance_runs(sk, current, held)
-        shifts = pin_shifts(sk, pos, runs, scene, forward, spacing)
-        trial, trial_held = [(dict(t), dict(p)) for t, p in current], list(held)
-        if shift_pins(sk, trial, trial_held, runs, shifts, pos) == 0:
+        kept = None
+        for shifts, swivels in ((None, False), *CANDIDATES):
+            if shifts is None:
+                found = pin_shifts(sk, pos, runs, scene, forward, spacing)
+                moves = [None if s is None else LegMove(s, np.zeros(len(r.frames)))
+                         for s, r in zip(found, runs, strict=True)]  # fmt: skip
+            else:
+                moves = leg_moves(sk, pos, runs, scene, forward, spacing, bool(shifts), swivels)
+            trial, trial_held = [(dict(t), dict(p)) for t, p in current], list(held)
+            if shift_pins(sk, trial, trial_held, runs, moves, pos) == 0:
+                continue
+            out = solve(trial, trial_held)
+            out_pos = sk.forward(*out)
+            overlap = body_overlap(sk, out_pos, scene, spacing)
+            if _better((overlap, out_pos), (best_overlap, pos), first):
+                kept = (out, overlap, trial, trial_held, out_pos)
+                break
+        if kept is None:
             break
-        out = solve(trial, trial_held)
-        out_pos = sk.forward(*out)
-        score = body_overlap(sk, out_pos, scene, spacing)
-        if score >= best_score or _largest_jump(out_pos) > POP_GROWTH * _largest_jump(pos):
-            break
-        best, best_score, current, held, pos = out, score, trial, trial_held, out_pos
+        best, best_overlap, current, held, pos = kept
     return best
