@@ -232,3 +232,5 @@ def test_a_new_solve_that_jerks_or_goes_deeper_is_not_kept():
     deeper = less.copy()
     deeper[3, 0] = 0.01 + 2 * legroom.DEPTH_SLACK  # less in sum, deeper on one frame
     assert not legroom._better((deeper, first), (old, first), first)
+    # The first search's pin shifts are judged as before knee swivels: overlap and pop only.
+    assert legroom._better((less, shaky), (old, first), first, guarded=False)

@@ -495,13 +495,21 @@ def _mean_jerk(positions: NDArray) -> float:
     return float(np.linalg.norm(p[3:] - 3 * p[2:-1] + 3 * p[1:-2] - p[:-3], axis=-1).mean())
 
 
-def _better(new: tuple, old: tuple, first: NDArray) -> bool:
+def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True) -> bool:
     """Whether a new solve's ``(overlap (F, 2), positions (F, J, 3))`` is kept over the kept
-    one's: less overlap (summed over frames and both groups), a deepest overlap at most
+    one's ``old``. Unguarded (the first search's pin shifts, as before knee swivels): less
+    overlap (summed over frames, the deepest of both groups) and a largest joint jump at most
+    :data:`POP_GROWTH` times the kept one's. Guarded (the knee moves, which the solve follows
+    less closely): less overlap summed over both groups, a deepest overlap at most
     :data:`DEPTH_SLACK` deeper, and a largest joint jump at most :data:`POP_GROWTH` and a mean
     jerk at most :data:`JERK_GROWTH` times those of the ``first`` solve's positions (so that
     passes do not compound them)."""
-    (o_new, p_new), (o_old, _) = new, old
+    (o_new, p_new), (o_old, p_old) = new, old
+    if not guarded:
+        return bool(
+            o_new.max(axis=1).sum() < o_old.max(axis=1).sum()
+            and _largest_jump(p_new) <= POP_GROWTH * _largest_jump(p_old)
+        )
     return bool(
         o_new.sum() < o_old.sum()
         and o_new.max(initial=0.0) <= o_old.max(initial=0.0) + DEPTH_SLACK
@@ -525,8 +533,9 @@ def make_legroom(
     ``solve(frame_targets, hard)`` again, trying in turn the foot pins alone by the first
     search (:func:`pin_shifts`), then :func:`leg_moves`'s :data:`CANDIDATES` (pins and knees,
     the knees alone); the first new solve that is better than the kept one (:func:`_better`:
-    less overlap, not deeper, no larger pop or jerk than the first solve's: a new solve is a
-    new solution of the whole motion, and may pop where the first did not) is kept; a pass
+    less overlap and no larger pop; for the knee moves also not deeper and no larger jerk than
+    the first solve's: a new solve is a new solution of the whole motion, and may pop where
+    the first did not) is kept; a pass
     that keeps none ends the search. ``solved`` is the first solve's ``(rotations (F, J, 4),
     roots (F, 3))``; ``forward`` the workplace's (see :func:`leg_moves`); returns the kept
     one."""
@@ -551,7 +560,7 @@ def make_legroom(
             out = solve(trial, trial_held)
             out_pos = sk.forward(*out)
             overlap = body_overlap(sk, out_pos, scene, spacing)
-            if _better((overlap, out_pos), (best_overlap, pos), first):
+            if _better((overlap, out_pos), (best_overlap, pos), first, shifts is not None):
                 kept = (out, overlap, trial, trial_held, out_pos)
                 break
         if kept is None:
