@@ -356,6 +356,12 @@ def _cmd_train(args: argparse.Namespace) -> int:
                 f"(and this model) use the default {report.cone_default_deg:g}° (FeatureParams)"
             )
         _print_protocols(report.protocols)
+        c = report.clip_errors
+        print(
+            f"  clips, grouped test ({c['n_clips']} clips, {c['n_frames']} frames; grouped SVM): "
+            f"per frame {c['raw']:.4f}, labels smoothed ({c['min_frames']}-frame segments) "
+            f"{c['smoothed']:.4f}; {c['clips_all_right']} clips right on every frame"
+        )
         print(
             f"shipped classifier: all {report.n_poses} poses, C {report.C:g}, gamma {report.gamma:g} "
             "(chosen on the grouped validation rows)"

@@ -9,9 +9,9 @@ capture-like rotation noise (:data:`NOISE_DEG`), and every pose that misses its 
 by more than 1 cm or enters the furniture dropped (counted).
 
 **View cone**: the half-angles of :data:`CONE_GRID` are compared on the grouped validation
-rows (:func:`cone_validation_errors`, :func:`choose_cone`: the features' default cone stays
-unless another is better by more than one standard error); the run says so when it would
-choose another.
+rows (:func:`cone_validation_errors`, :func:`~manipret.classify.protocols.choose_cone`: the
+features' default cone stays unless another is better by more than one standard error); the
+run says so when it would choose another.
 
 **Classifier protocols** (:func:`classifier_protocols`; SVM, decision tree and k-NN on each,
 hyperparameters chosen on the validation rows, never on the test rows):
@@ -25,7 +25,9 @@ hyperparameters chosen on the validation rows, never on the test rows):
   hyperparameters chosen on the grouped validation rows without that type;
 * ``heights``: trained on people of 1.55–1.89 m, tested on the shorter and taller ones;
 * ``furniture``: tested on procedural furniture models never seen in training;
-* ``real``: trained on procedural furniture only, tested on the real CC0 furniture.
+* ``real``: trained on procedural furniture only, tested on the real CC0 furniture;
+* clips (:func:`~manipret.classify.clips.clip_errors`): the grouped SVM on a motion clip per test
+  person and test furniture model, per frame before and after the pipeline's label smoothing.
 
 **Generator** (:func:`train_generator`): typing and writing poses of 10 people at 39
 workplaces; R² (uniform, variance-weighted, per output) on a grouped split (held-out people at
@@ -47,10 +49,12 @@ from numpy.typing import NDArray
 
 from manipret.classify.captures import read_labels_csv
 from manipret.classify.classifier import ManipulationClassifier
+from manipret.classify.clips import clip_errors
 from manipret.classify.features import FeatureParams, manipulation_features
 from manipret.classify.protocols import (
     ProtocolResult,
     best_single_feature_error,
+    choose_cone,
     run_protocol,
 )
 from manipret.errors import ManipretError
@@ -59,6 +63,7 @@ from manipret.scene.scene import Scene, data_path
 from manipret.scene.workplace import Workplace, workplace_of
 from manipret.synth.poses import (
     INTERACTION_TYPES,
+    Participant,
     Poses,
     participants,
     synthesize_poses,
@@ -104,6 +109,7 @@ GROUP_FURNITURE = {"validation": (4, 13), "test": (2, 7, 11, 16)}
 #: (:func:`cone_validation_errors`): the paper models the visual field as rays from the head
 #: and gives no angle.
 CONE_GRID: tuple[float, ...] = (30.0, 45.0, 60.0, 75.0)
+SPLITS = ("train", "validation", "test")
 
 
 def classifier_workplaces(seed: int = 0) -> list[Workplace]:
@@ -223,6 +229,9 @@ class TrainingReport:
     generator_hand_gap_max_mm: float = 0.0
     generator_penetration_cm: float = 0.0
     per_type_test_error: dict[str, float] = field(default_factory=dict)
+    #: The grouped split's SVM on motion clips of its test people at its test furniture,
+    #: per frame before and after the pipeline's label smoothing (:func:`clip_errors`).
+    clip_errors: dict[str, float] = field(default_factory=dict)
     seconds: float = 0.0
 
     def to_dict(self) -> dict:
@@ -327,23 +336,13 @@ def cone_validation_errors(
     return out
 
 
-def choose_cone(errors: dict[float, float], n_validation: int, default: float) -> float:
-    """The half-angle (degrees) the validation rows choose: ``default`` unless another angle
-    of ``errors`` (angle → validation error) is lower by more than one standard error of
-    ``default``'s error on ``n_validation`` rows (the one-standard-error rule: a difference
-    smaller than the noise of the estimate does not move the choice)."""
-    e0 = errors[default]
-    se = float(np.sqrt(max(e0 * (1.0 - e0), 1e-12) / max(n_validation, 1)))
-    best = min(errors, key=lambda k: errors[k])
-    return best if errors[best] < e0 - se else default
-
-
 def train_classifier(
     seed: int = 0, report: TrainingReport | None = None, progress: Progress | None = None
 ) -> tuple[ManipulationClassifier, TrainingReport]:
     """Build the data, compare view cones on the grouped validation rows
     (:func:`cone_validation_errors`, :func:`choose_cone`; the protocols and the shipped model
-    use the features' default cone, which inference uses too), run every protocol, and fit the shipped
+    use the features' default cone, which inference uses too), run every protocol, score the
+    grouped protocol's SVM on motion clips (:func:`clip_errors`), and fit the shipped
     classifier on all poses with the C and gamma the grouped protocol chose on its
     validation rows."""
     report = report or TrainingReport()
@@ -365,10 +364,14 @@ def train_classifier(
     report.per_type_test_error = grouped.per_type
     p = grouped.params["svm"]
     report.C, report.gamma = p["C"], p["gamma"]
-    g_tr = _mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "train")
-    g_va = _mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "validation")
-    g_te = _mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "test")
+    g_tr, g_va, g_te = (_mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, w) for w in SPLITS)
     report.single_feature_test_error = best_single_feature_error(x[g_tr], y[g_tr], x[g_te], y[g_te])
+    clf = ManipulationClassifier(C_grid=(p["C"],), gamma_grid=(p["gamma"],), seed=seed)
+    clf.fit(x[g_tr], y[g_tr], validation=(x[g_va], y[g_va]))  # the grouped protocol's SVM
+    people = [Participant(f"p{i}", poses.skeletons[i]) for i in GROUP_PEOPLE["test"]]
+    wps = [poses.workplaces[i] for i in GROUP_FURNITURE["test"]]
+    clips = clip_errors(clf, people, wps, seed=seed, progress=progress and (lambda d, t: progress("clips", d, t)))  # fmt: skip
+    report.clip_errors = clips.to_dict()
     clf = ManipulationClassifier(C_grid=(p["C"],), gamma_grid=(p["gamma"],), seed=seed)
     clf.fit(x, y, validation=(x[g_va], y[g_va]))
     report.validation_error = float(clf.validation_error_ or 0.0)

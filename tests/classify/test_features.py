@@ -125,3 +125,85 @@ def test_a_larger_body_at_larger_furniture_has_the_same_scaled_features():
     assert none[0, 1] == 4.0
     with pytest.raises(manipret.InputError, match="stature"):
         body_scaled(a, 0.0)
+
+
+def _with_pedestal(wp):
+    """The workplace's scene with a drawer pedestal, a modesty panel and a foot bar added under
+    its (flat) desk top, in the same task part: the top and everything above it unchanged."""
+    import trimesh
+
+    task = [q for q in wp.scene.parts if q.role == "task"][0]
+    lo, hi = task.bounds
+    under = hi[1] - 0.03  # the top's under-side
+    cx, cz = (lo[0] + hi[0]) / 2, (lo[2] + hi[2]) / 2
+    boxes = [
+        trimesh.creation.box((0.42, under, 0.62), trimesh.transformations.translation_matrix(
+            (hi[0] - 0.3, under / 2, cz))),  # drawer pedestal under the right side
+        trimesh.creation.box((hi[0] - lo[0] - 0.2, under - 0.3, 0.02),
+                             trimesh.transformations.translation_matrix(
+            (cx, 0.3 + (under - 0.3) / 2, hi[2] - 0.06))),  # modesty panel at the back
+        trimesh.creation.box((hi[0] - lo[0] - 0.2, 0.04, 0.04),
+                             trimesh.transformations.translation_matrix(
+            (cx, 0.12, cz))),  # foot bar
+    ]  # fmt: skip
+    verts, faces = [task.vertices.astype(np.float64)], [task.faces]
+    base = len(task.vertices)
+    for b in boxes:
+        verts.append(np.asarray(b.vertices))
+        faces.append(np.asarray(b.faces) + base)
+        base += len(b.vertices)
+    solid = manipret.Part(task.name, "task", np.concatenate(verts), np.concatenate(faces))
+    parts = [solid if q is task else q for q in wp.scene.parts]
+    return manipret.Scene(parts, floor=wp.scene.floor)
+
+
+def test_what_is_under_the_desk_top_does_not_change_the_surface_features():
+    """The same poses over a four-legged desk and over the same top with a drawer pedestal, a
+    modesty panel and a foot bar under it give the same features with ``surface_only``: only
+    rays that land on the work surface count as seeing the desk (the rest of the desk
+    occludes, as any furniture). Counting every first hit on the task part (the default, as
+    the shipped classifier was trained) the pedestal desk gives more rays on "the desk"."""
+    wp = synthetic_workplace(0.72, 0.0, "chair")
+    people = participants(3, seed=1)
+    kinds = ["typing", "writing", "reading", "head_rest", "leaning_back", "looking_away"]
+    p = synthesize_poses(kinds, [wp], people[:1], 4, seed=5, check=False)
+    sk = p.skeletons[0]
+    _, glob = sk.forward(p.rotations, p.root_positions, with_globals=True)
+    ped = _with_pedestal(wp)
+    surface = FeatureParams(surface_only=True)
+    for backend in ("core", "reference"):
+        legs = manipulation_features(p.positions, wp.scene, skeleton=sk, rotations=glob,
+                                     backend=backend, params=surface)  # fmt: skip
+        more = manipulation_features(p.positions, ped, skeleton=sk, rotations=glob,
+                                     backend=backend, params=surface)  # fmt: skip
+        np.testing.assert_allclose(more, legs, atol=1e-5)
+    whole = manipulation_features(p.positions, ped, skeleton=sk, rotations=glob)
+    assert (whole[:, 0] - legs[:, 0]).max() > 0.05  # the default counts the pedestal
+    # The test means something: the first hits of these poses' cones do land on the pedestal
+    # part (what the old definition counted as desk).
+    from manipret.classify.features import head_frames
+
+    heads, axes = head_frames(sk, p.positions, glob)
+    cone = view_cone(256, FeatureParams().half_angle_deg)
+    d = np.einsum("nij,rj->nri", axes, cone).reshape(-1, 3)
+    o = np.repeat(heads, len(cone), axis=0)
+    task_legs = np.isin(wp.scene.raycast(o, d, 4.0).part, wp.scene.parts_with_role("task"))
+    task_ped = np.isin(ped.raycast(o, d, 4.0).part, ped.parts_with_role("task"))
+    per_pose = (task_ped.reshape(len(p), -1).sum(1) - task_legs.reshape(len(p), -1).sum(1)) / 256
+    assert per_pose.max() > 0.05 and (per_pose > 0.01).sum() >= 3
+
+
+def test_a_desk_top_alone_counts_only_its_upper_face():
+    """The visual scene splits a task part into its work surface and the rest (legs, the
+    top's edges and under-side); the rest keeps occluding as an 'other' part."""
+    from manipret.classify.features import visual_scene
+
+    wp = synthetic_workplace(0.72, 0.0, "chair")
+    seen, task = visual_scene(wp.scene)
+    names = {q.name: q.role for q in seen.parts}
+    assert names["desk:surface"] == "task" and names["desk:body"] == "other"
+    assert [seen.parts[i].name for i in task] == ["desk:surface"]
+    top = seen.parts[int(task[0])]
+    tri = top.vertices[top.faces]
+    np.testing.assert_allclose(tri[..., 1], 0.72, atol=1e-5)  # only faces on the top's surface
+    assert visual_scene(wp.scene)[0] is seen  # cached on the scene

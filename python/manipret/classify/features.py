@@ -3,7 +3,14 @@
 1. **visual-field ratio** — ``rays`` rays from the head centre, spread evenly (a sunflower
    pattern) over a cone of ``half_angle_deg`` around the gaze axis
    (:data:`manipret.body.gaze.GAZE_LOCAL` in the head frame); the fraction whose *first* hit,
-   within ``max_distance``, is a task part (other furniture occludes the desk);
+   within ``max_distance``, is a task part (other furniture occludes the desk). With
+   ``FeatureParams(surface_only=True)`` only the **work surface** counts: the faces of the
+   task part(s) on the task plane (:func:`visual_scene`); the rest of a desk — legs, a drawer
+   pedestal, a modesty panel, the top's edges and under-side, a shelf tower — occludes like
+   any other furniture but is not "the desk", so that a posture gives the same features over
+   a four-legged desk and over a pedestal desk of the same top. (Off by default: the shipped
+   classifier was trained on whole task parts, and a model trained with it has not yet
+   been as good on every protocol; see the README.)
 2. **mean head distance** — the mean hit distance of those rays, m (``no_hit_distance``
    when none hits the desk);
 3. **projected area** — the area of the task surface covered by the vertical projection of the
@@ -38,7 +45,7 @@ from manipret.body.skeleton import Skeleton
 from manipret.checks import real_array
 from manipret.constants import DEFAULT_HEIGHT
 from manipret.errors import InputError
-from manipret.scene.scene import Scene
+from manipret.scene.scene import Part, Scene
 
 __all__ = [
     "FEATURE_NAMES",
@@ -48,7 +55,16 @@ __all__ = [
     "task_cells",
     "head_frames",
     "body_scaled",
+    "visual_scene",
+    "SURFACE_TOLERANCE",
+    "SURFACE_MAX_ANGLE_DEG",
 ]
+
+#: A task part's triangle belongs to the work surface (:func:`visual_scene`) when its centre
+#: is within this distance (m) of the task plane, inside the task polygon grown by it, and its
+#: normal within :data:`SURFACE_MAX_ANGLE_DEG` of the plane's (the rule of a task-plane override).
+SURFACE_TOLERANCE = 0.02
+SURFACE_MAX_ANGLE_DEG = 25.0
 
 #: The feature columns (the distance and the area scaled to a body of DEFAULT_HEIGHT; a model
 #: trained on unscaled features, named ``head_distance`` and ``projected_area``, is refused).
@@ -67,7 +83,8 @@ class FeatureParams:
     and 75° on its grouped validation rows (:func:`manipret.training.choose_cone`) and says
     when they would choose another. ``body_scale``: the distance and the area scaled to a body
     :data:`~manipret.constants.DEFAULT_HEIGHT` tall (:func:`body_scaled`); off gives them in
-    m and m² as measured."""
+    m and m² as measured. ``surface_only``: only rays whose first hit is the work surface
+    count as seeing the desk (:func:`visual_scene`), not the rest of the task part."""
 
     rays: int = 256
     half_angle_deg: float = 45.0
@@ -75,6 +92,7 @@ class FeatureParams:
     no_hit_distance: float = 4.0
     cell: float = 0.02
     body_scale: bool = True
+    surface_only: bool = False
 
 
 def view_cone(rays: int, half_angle_deg: float) -> NDArray[np.float32]:
@@ -96,15 +114,7 @@ def task_cells(scene: Scene, cell: float) -> tuple[NDArray[np.float32], float]:
     cell in m² (the cell's footprint seen from above)."""
     tp = scene.task_plane()
     n = np.asarray(tp.normal, dtype=np.float64)
-    poly = np.asarray(tp.polygon, dtype=np.float64)
-    # A frame in the plane: u horizontal, v up the slope.
-    u = np.cross([0.0, 1.0, 0.0], n)
-    if np.linalg.norm(u) < 1e-6:
-        u = np.array([1.0, 0.0, 0.0])
-    u /= np.linalg.norm(u)
-    v = np.cross(n, u)
-    c = np.asarray(tp.center, dtype=np.float64)
-    p2 = np.stack([(poly - c) @ u, (poly - c) @ v], axis=1)
+    c, u, v, p2 = _plane_frame(scene)
     lo, hi = p2.min(axis=0), p2.max(axis=0)
     gu = np.arange(lo[0] + cell / 2, hi[0], cell)
     gv = np.arange(lo[1] + cell / 2, hi[1], cell)
@@ -114,6 +124,85 @@ def task_cells(scene: Scene, cell: float) -> tuple[NDArray[np.float32], float]:
     world = c + pts[inside, :1] * u + pts[inside, 1:] * v
     footprint = cell * cell * abs(float(n[1]))
     return world.astype(np.float32), footprint
+
+
+def _plane_frame(
+    scene: Scene,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The task plane's centre ``(3,)``, in-plane axes ``u`` (horizontal) and ``v`` (up the
+    slope) ``(3,)``, and its polygon in ``(u, v)`` coordinates ``(k, 2)``, metres."""
+    tp = scene.task_plane()
+    n = np.asarray(tp.normal, dtype=np.float64)
+    poly = np.asarray(tp.polygon, dtype=np.float64)
+    u = np.cross([0.0, 1.0, 0.0], n)
+    if np.linalg.norm(u) < 1e-6:
+        u = np.array([1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(n, u)
+    c = np.asarray(tp.center, dtype=np.float64)
+    return c, u, v, np.stack([(poly - c) @ u, (poly - c) @ v], axis=1)
+
+
+def _surface_faces(scene: Scene, part: Part) -> NDArray[np.bool_]:
+    """``(T,)`` which faces of task part ``part`` are work surface (see
+    :data:`SURFACE_TOLERANCE`)."""
+    n = np.asarray(scene.task_plane().normal, dtype=np.float64)
+    c, u, v, p2 = _plane_frame(scene)
+    tri = part.vertices[part.faces].astype(np.float64)
+    centre = tri.mean(axis=1) - c
+    fn = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    fn /= np.maximum(np.linalg.norm(fn, axis=1, keepdims=True), 1e-30)
+    # Grow the polygon by the tolerance about its centroid (a convex hull: a scale will do).
+    mid = p2.mean(axis=0)
+    r = np.maximum(np.linalg.norm(p2 - mid, axis=1, keepdims=True), 1e-9)
+    grown = mid + (p2 - mid) * (1.0 + SURFACE_TOLERANCE / r)
+    return (
+        (np.abs(centre @ n) <= SURFACE_TOLERANCE)
+        & (fn @ n >= np.cos(np.radians(SURFACE_MAX_ANGLE_DEG)))
+        & _in_polygon(np.stack([centre @ u, centre @ v], axis=1), grown)
+    )
+
+
+def visual_scene(scene: Scene) -> tuple[Scene, NDArray[np.int32]]:
+    """The scene the visual-field rays are cast in, and the indices of its work-surface parts.
+
+    Every task part of ``scene`` is split into its work-surface faces (role ``task``, named
+    ``<part>:surface``) and the rest (role ``other``, ``<part>:body``: legs, pedestal, the top's
+    edges and under-side, shelves), which still occludes; the other parts are kept as they are.
+    :meth:`Scene.cached` (computed again when the geometry changes).
+
+    Raises
+    ------
+    InputError
+        no task part, or no face of a task part on the task plane.
+    """
+
+    def compute() -> tuple[Scene, NDArray[np.int32]]:
+        if not scene.parts_with_role("task"):
+            raise InputError(
+                f"scene {scene.name!r}: no part with role 'task'; the features need a desk"
+            )
+        parts: list[Part] = []
+        task: list[int] = []
+        for p in scene.parts:
+            if p.role != "task":
+                parts.append(p)
+                continue
+            top = _surface_faces(scene, p)
+            for keep, suffix, role in ((top, "surface", "task"), (~top, "body", "other")):
+                if keep.any():
+                    if role == "task":
+                        task.append(len(parts))
+                    parts.append(Part(f"{p.name}:{suffix}", role, p.vertices, p.faces[keep]))
+        if not task:
+            raise InputError(
+                f"scene {scene.name!r}: field 'mesh': no face of a task part lies on the task "
+                f"plane (within {SURFACE_TOLERANCE:g} m, facing up); the features need a work surface"
+            )
+        split = Scene(parts, floor=scene.floor, name=f"{scene.name}:visual")
+        return split, np.asarray(task, dtype=np.int32)
+
+    return scene.cached("visual_scene", compute)
 
 
 def _in_polygon(pts: NDArray, poly: NDArray) -> NDArray[np.bool_]:
@@ -192,11 +281,14 @@ def manipulation_features(
                 f"manipulation_features: positions {positions.shape} and rotations {globals_.shape}; "
                 f"expected (n, {len(skeleton)}, 3) and (n, {len(skeleton)}, 4)"
             )
-    task = np.asarray(scene.parts_with_role("task"), dtype=np.int32)
-    if task.size == 0:
-        raise InputError(
-            f"scene {scene.name!r}: no part with role 'task'; the features need a desk"
-        )
+    if params.surface_only:
+        seen, task = visual_scene(scene)
+    else:
+        seen, task = scene, np.asarray(scene.parts_with_role("task"), dtype=np.int32)
+        if task.size == 0:
+            raise InputError(
+                f"scene {scene.name!r}: no part with role 'task'; the features need a desk"
+            )
     heads, axes = head_frames(skeleton, positions, globals_)
     cone = view_cone(params.rays, params.half_angle_deg)
     bones, radii = body_capsules(skeleton)
@@ -205,7 +297,7 @@ def manipulation_features(
         from manipret.twins.features import manipulation_features as ref
 
         def cast(o: NDArray, d: NDArray) -> tuple[NDArray, NDArray]:
-            hits = scene.raycast(o, d, max_distance=params.max_distance)
+            hits = seen.raycast(o, d, max_distance=params.max_distance)
             return hits.distance, hits.part
 
         raw = ref(
@@ -218,7 +310,7 @@ def manipulation_features(
             f"manipulation_features: backend must be 'core' or 'reference', got {backend!r}"
         )
     out: NDArray[np.float32] = kernels.active().manipulation_features(
-        scene.core,
+        seen.core,
         np.ascontiguousarray(heads),
         np.ascontiguousarray(axes),
         np.ascontiguousarray(positions),

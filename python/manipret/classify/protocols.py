@@ -34,6 +34,7 @@ __all__ = [
     "fit_baseline",
     "run_protocol",
     "best_single_feature_error",
+    "choose_cone",
 ]
 
 MODELS = ("svm", "tree", "knn")
@@ -181,3 +182,14 @@ def best_single_feature_error(
         pred = x_test[:, k] > t if above else x_test[:, k] <= t
         out[name] = float(np.mean(pred != y_test))
     return out
+
+
+def choose_cone(errors: dict[float, float], n_validation: int, default: float) -> float:
+    """The half-angle (degrees) the validation rows choose: ``default`` unless another angle
+    of ``errors`` (angle → validation error) is lower by more than one standard error of
+    ``default``'s error on ``n_validation`` rows (the one-standard-error rule: a difference
+    smaller than the noise of the estimate does not move the choice)."""
+    e0 = errors[default]
+    se = float(np.sqrt(max(e0 * (1.0 - e0), 1e-12) / max(n_validation, 1)))
+    best = min(errors, key=lambda k: errors[k])
+    return best if errors[best] < e0 - se else default

@@ -1,0 +1,110 @@
+"""The classifier on synthetic motion clips, with the labels smoothed over time as the pipeline
+smooths them (:func:`manipret.retargeting.timing.smooth_labels`, segments shorter than
+``label_min_duration`` joined to their neighbours).
+
+A pose-level error counts every pose on its own; the retargeting classifies a motion frame by
+frame and then smooths the labels, so a lone wrong frame inside a segment is corrected and a
+wrong stretch longer than the minimum duration is not. :func:`clip_errors` measures both on
+clips the classifier never saw: :func:`manipret.synth.poses.synthesize_clip` (the clips' rules
+:data:`manipret.synth.rules.RULES`, not the classifier data's wider ones; keyframes blended
+smoothly, so frames near a change of type are in between), each clip
+:data:`CLIP_SEGMENTS` types of equal length alternating between manipulating and not. The
+truth of a frame is its segment's type.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+
+from manipret.classify.classifier import ManipulationClassifier
+from manipret.classify.features import manipulation_features
+from manipret.scene.workplace import Workplace
+
+__all__ = ["CLIP_FRAMES", "CLIP_FPS", "CLIP_SEGMENTS", "ClipErrors", "clip_kinds", "clip_errors"]
+
+#: Frames per clip, frame rate (Hz) and segments (types) per clip.
+CLIP_FRAMES = 120
+CLIP_FPS = 30.0
+CLIP_SEGMENTS = 4
+
+
+@dataclass
+class ClipErrors:
+    """Per-frame misclassification rates on the clips: ``raw`` (each frame on its own, as the
+    pose-level protocols count), ``smoothed`` (after :func:`smooth_labels` with segments of
+    at least ``min_frames``); ``n_clips``, ``n_frames``; ``clips_all_right``: clips whose
+    smoothed labels are right on every frame."""
+
+    n_clips: int = 0
+    n_frames: int = 0
+    min_frames: int = 0
+    raw: float = 0.0
+    smoothed: float = 0.0
+    clips_all_right: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def clip_kinds(rng: np.random.Generator, segments: int = CLIP_SEGMENTS) -> list[str]:
+    """``segments`` interaction types alternating between manipulating and not (which comes
+    first drawn from ``rng``), no type twice in a clip while there are others."""
+    from manipret.synth.rules import INTERACTION_TYPES
+
+    manip = [k for k, v in INTERACTION_TYPES.items() if v]
+    other = [k for k, v in INTERACTION_TYPES.items() if not v]
+    half = (segments + 1) // 2
+    a = list(rng.choice(manip, size=half, replace=half > len(manip)))
+    b = list(rng.choice(other, size=half, replace=half > len(other)))
+    first, second = (a, b) if rng.random() < 0.5 else (b, a)
+    out = [x for pair in zip(first, second, strict=True) for x in pair]
+    return [str(k) for k in out[:segments]]
+
+
+def clip_errors(
+    clf: ManipulationClassifier,
+    people: Sequence[Any],
+    workplaces: Sequence[Workplace],
+    *,
+    seed: int = 0,
+    label_min_duration: float = 0.4,
+    progress: Callable[[int, int], None] | None = None,
+) -> ClipErrors:
+    """One clip per (person, workplace) of ``people`` (:class:`manipret.synth.poses.Participant`)
+    × ``workplaces``, classified frame by frame by ``clf`` in the workplace's own scene, and
+    the labels smoothed with segments of at least ``label_min_duration`` s (the pipeline's
+    default, :class:`manipret.retargeting.options.RetargetOptions`). Seeded by ``seed``."""
+    from manipret.retargeting.timing import smooth_labels
+    from manipret.synth.poses import synthesize_clip
+    from manipret.synth.rules import INTERACTION_TYPES
+
+    rng = np.random.default_rng([seed, 23])
+    min_frames = max(1, int(round(label_min_duration * CLIP_FPS)))
+    wrong_raw = wrong_smooth = frames = all_right = 0
+    total, done = len(people) * len(workplaces), 0
+    for person in people:
+        for wp in workplaces:
+            kinds = clip_kinds(rng)
+            motion, frame_kind = synthesize_clip(
+                kinds, wp, person, frames=CLIP_FRAMES, fps=CLIP_FPS,
+                seed=int(rng.integers(2**31)),
+            )  # fmt: skip
+            assert wp.scene is not None
+            truth = np.array([INTERACTION_TYPES[k] for k in frame_kind], dtype=bool)
+            raw = clf.predict(manipulation_features(motion, wp.scene)).astype(bool)
+            smooth = smooth_labels(raw, min_frames)
+            wrong_raw += int((raw != truth).sum())
+            wrong_smooth += int((smooth != truth).sum())
+            all_right += int((smooth == truth).all())
+            frames += len(truth)
+            done += 1
+            if progress is not None:
+                progress(done, total)
+    return ClipErrors(
+        total, frames, min_frames, wrong_raw / max(frames, 1), wrong_smooth / max(frames, 1),
+        all_right,
+    )  # fmt: skip
