@@ -7,7 +7,13 @@ import pytest
 import trimesh
 from manipret.body.rotations import quat_from_axis_angle, quat_multiply
 from manipret.errors import InputError
-from manipret.ik.motion import MotionOptions, solve_motion
+from manipret.ik.motion import (
+    HARD_WEIGHT,
+    PRIORITY_WEIGHTS,
+    MotionOptions,
+    solve_motion,
+    target_weights,
+)
 from manipret.report import volume
 from manipret.scene.scene import Part, Scene
 
@@ -121,3 +127,36 @@ def test_bad_input_names_the_field(sk):
     with pytest.raises(InputError, match="window"):
         solve_motion(sk, [{hand: [0, 1, 0]}] * 3, [{hand: 0}] * 3, (rot, root), (rot, root),
                      None, 30.0, options=MotionOptions(window=2))  # fmt: skip
+
+
+def test_target_weights_follow_priorities_and_hard_targets(sk):
+    hand, hips = sk.names[sk.role("left_hand")], sk.names[sk.role("pelvis")]
+    targets = [{hand: np.zeros(3), hips: np.zeros(3)}] * 2
+    w = target_weights(targets, [{hand: 1, hips: 9}, {hand: 0}], [frozenset(), frozenset({hips})])
+    assert w[0] == {hand: PRIORITY_WEIGHTS[1], hips: PRIORITY_WEIGHTS[-1]}
+    assert w[1] == {hand: PRIORITY_WEIGHTS[0], hips: HARD_WEIGHT}
+
+
+def test_explicit_weights_replace_the_priority_weights(sk):
+    """A hand target 11 cm out, at weight 0 on every frame, moves nothing; at weight 0.3 the
+    posture pull (0.3 per radian) holds the hand short of it; at 1e5 it is met."""
+    frames = 6
+    rot, root = standing(sk, frames)
+    hand = sk.names[sk.role("left_hand")]
+    rest = sk.forward(rot, root)[:, sk.role("left_hand")]
+    goal = rest + np.array([0.0, 0.1, 0.05])
+    tg = [{hand: goal[f]} for f in range(frames)]
+    prio = [{hand: 0}] * frames
+
+    def miss(weights):
+        out = solve_motion(sk, tg, prio, (rot, root), (rot, root), None, 30.0, weights=weights)
+        return np.linalg.norm(sk.forward(*out)[:, sk.role("left_hand")] - goal, axis=1).max()
+
+    assert miss([{hand: 0.0}] * frames) == pytest.approx(
+        np.linalg.norm(goal - rest, axis=1).max(), abs=1e-4
+    )
+    assert miss([{hand: 1e5}] * frames) < 1e-3 < miss([{hand: 0.3}] * frames)
+    with pytest.raises(InputError, match="no weight"):
+        miss([{}] * frames)
+    with pytest.raises(InputError, match="weight maps"):
+        miss([{hand: 1.0}])

@@ -31,6 +31,7 @@ __all__ = [
     "solve_motion",
     "motion_batch",
     "hold_hard_targets",
+    "target_weights",
     "PRIORITY_WEIGHTS",
     "HARD_WEIGHT",
 ]
@@ -110,6 +111,26 @@ class MotionBatch:
     overlap: int
 
 
+def target_weights(
+    targets: Sequence[Mapping[str, NDArray]],
+    priorities: Sequence[Mapping[str, int]],
+    hard: Sequence[frozenset[str]] | None = None,
+) -> list[dict[str, float]]:
+    """Per frame ``{joint name: residual weight per metre}`` of every target of ``targets``:
+    :data:`PRIORITY_WEIGHTS` by the joint's level in ``priorities`` (0 when missing),
+    :data:`HARD_WEIGHT` for the joints in ``hard[f]``."""
+    top = len(PRIORITY_WEIGHTS) - 1
+    return [
+        {
+            k: HARD_WEIGHT
+            if hard is not None and k in hard[f]
+            else PRIORITY_WEIGHTS[min(int(p.get(k, 0)), top)]
+            for k in t
+        }
+        for f, (t, p) in enumerate(zip(targets, priorities, strict=True))
+    ]
+
+
 def _furniture_core(scene: Scene | None) -> Any:
     """The Rust geometry of the scene's parts except its floor (None without any)."""
     if scene is None:
@@ -140,6 +161,7 @@ def motion_batch(
     fixed: Sequence[str] = (),
     hard: Sequence[frozenset[str]] | None = None,
     dynamics: tuple[NDArray, NDArray] | None = None,
+    weights: Sequence[Mapping[str, float]] | None = None,
 ) -> MotionBatch:
     """The :class:`MotionBatch` that :func:`solve_motion` hands to the core (same arguments)."""
     opt = options or MotionOptions()
@@ -149,14 +171,18 @@ def motion_batch(
         raise InputError(f"solve_motion: {len(priorities)} priority maps for {n_frames} frames")
     names = sorted({k for t in targets for k in t})
     slot = {k: i for i, k in enumerate(names)}
+    if weights is None:
+        weights = target_weights(targets, priorities, hard)
+    elif len(weights) != n_frames:
+        raise InputError(f"solve_motion: {len(weights)} weight maps for {n_frames} frames")
     tgt = np.zeros((n_frames, len(names), 3), dtype=np.float32)
     w = np.zeros((n_frames, len(names)), dtype=np.float32)
-    for f, (t, p) in enumerate(zip(targets, priorities, strict=True)):
+    for f, (t, wf) in enumerate(zip(targets, weights, strict=True)):
         for k, v in t.items():
+            if k not in wf:
+                raise InputError(f"solve_motion: frame {f}: no weight for the target of {k}")
             tgt[f, slot[k]] = v
-            w[f, slot[k]] = PRIORITY_WEIGHTS[min(int(p.get(k, 0)), len(PRIORITY_WEIGHTS) - 1)]
-            if hard is not None and k in hard[f]:
-                w[f, slot[k]] = HARD_WEIGHT
+            w[f, slot[k]] = wf[k]
     bones, radii = body_capsules(sk)
     _, segments = bone_segments(sk)
     floor_radii = np.where([s in FLOOR_AXIS_ONLY for s in segments], 0.0, radii)
@@ -205,6 +231,7 @@ def solve_motion(
     fixed: Sequence[str] = (),
     hard: Sequence[frozenset[str]] | None = None,
     dynamics: tuple[NDArray, NDArray] | None = None,
+    weights: Sequence[Mapping[str, float]] | None = None,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Solve a whole motion of ``F`` frames.
 
@@ -217,12 +244,15 @@ def solve_motion(
     hard : per frame, the joint names whose targets weigh :data:`HARD_WEIGHT` (stance pins);
     dynamics : ``(rotations (F, J, 4), roots (F, 3))``, the motion whose frame-to-frame
         changes the output keeps (the temporal terms smooth the offset from it; default: the
-        reference): the source motion, so that pops of per-frame references do not pass.
+        reference): the source motion, so that pops of per-frame references do not pass;
+    weights : per frame ``{joint name: residual weight per metre}`` of every target (default
+        :func:`target_weights` of ``priorities`` and ``hard``; every target needs one): e.g. the
+        reachable hard targets raised for the retargeting's smooth projection.
     Returns ``(rotations (F, J, 4) float32, roots (F, 3) float32)``.
     """
     batch = motion_batch(
         skeleton, targets, priorities, reference, init, scene, fps, options=options,
-        fixed=fixed, hard=hard, dynamics=dynamics,
+        fixed=fixed, hard=hard, dynamics=dynamics, weights=weights,
     )  # fmt: skip
     rot, root, _ = kernels.active().solve_motion_batch(kernels.core_of(skeleton), batch)
     return rot, root

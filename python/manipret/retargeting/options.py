@@ -73,6 +73,13 @@ class RetargetOptions:
         :func:`manipret.ik.motion.solve_motion`, settings ``motion``) or ``"per-frame"`` (the
         per-frame IK with push-out rounds and the refinement pass: the solver before).
     motion : :class:`~manipret.ik.motion.MotionOptions` of the space-time solve.
+    smooth_projection : the space-time solver meets its reachable hard targets by a second
+        whole-motion solve instead of a per-frame IK (``retargeting.solve._smooth_projection``):
+        on the eval 201 → 205 goals, jerk met on 10 cases instead of 7 (median ×2.30 → ×1.85),
+        joint jump on 19 as before (demo and synth_looking_away newly fail it, leaning_back and
+        foot_bar newly meet it); the solve's time about doubles. Off by default because it lets
+        a landing hand step 10.7 cm in one frame on a synthetic clip (limit 10 cm,
+        ``test_hands_glide_onto_the_task_plane``, seed 0).
     """
 
     samples: int = 3000
@@ -94,6 +101,7 @@ class RetargetOptions:
     keep_unassigned: bool = True
     solver: str = "space-time"
     motion: MotionOptions = field(default_factory=MotionOptions)
+    smooth_projection: bool = False
 
     def __post_init__(self) -> None:
         # A dict (options read back from JSON, e.g. a batch manifest) becomes MotionOptions.

@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 from manipret.body.points import body_points
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
-from manipret.ik.motion import hold_hard_targets
+from manipret.ik.motion import hold_hard_targets, target_weights
 from manipret.ik.motion import solve_motion as solve_whole_motion
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
@@ -281,6 +281,60 @@ def _probe(sk: Skeleton, targets: list[dict[str, NDArray]], hard: list[frozenset
     return hold_hard_targets(sk, targets, hard, motion, ik, priorities=prio)
 
 
+#: The smooth projection (:func:`_smooth_projection`): the weight (per metre) of the hard
+#: targets the probe found reachable, 100× :data:`~manipret.ik.motion.HARD_WEIGHT`.
+PROJECTION_WEIGHT = 1e5
+#: After the smooth projection, the per-frame IK fixes what it still misses, but only the
+#: targets missed by more than ``PROJECTION_TOLERANCE`` and at most ``PROJECTION_CAP`` (m):
+#: a target the whole motion cannot meet smoothly by 2 cm (a planted toe 2.8 cm off on
+#: synth_phone_call) made the IK swing the leg or the arm by up to 0.7 m in one frame.
+PROJECTION_TOLERANCE = 5e-4
+PROJECTION_CAP = 0.02
+
+
+def _misses(sk: Skeleton, targets: list[dict[str, NDArray]], hard: list[frozenset[str]],
+            motion: tuple[NDArray, NDArray]) -> list[dict[str, float]]:  # fmt: skip
+    """Per frame ``{joint: distance (m) from its target}`` for the joints of ``hard[f]``."""
+    pos = sk.forward(np.asarray(motion[0]), np.asarray(motion[1]))
+    return [
+        {k: float(np.linalg.norm(pos[f, sk.index(k)] - targets[f][k])) for k in h}
+        for f, h in enumerate(hard)
+    ]
+
+
+def _smooth_projection(
+    sk: Skeleton,
+    targets: list[dict[str, NDArray]],
+    prios: list[dict[str, int]],
+    hard: list[frozenset[str]],
+    reach: list[frozenset[str]],
+    st: tuple[NDArray, NDArray],
+    scene: Scene,
+    opt: RetargetOptions,
+    fps: float,
+    keep: tuple[str, ...],
+) -> tuple[NDArray, NDArray]:
+    """The solved motion ``st`` ``(rotations (F, J, 4), roots (F, 3))`` moved onto the hard
+    targets each frame reaches (``reach``, from the probe) by a second whole-motion solve
+    rather than by a per-frame IK: from ``st``, toward it (posture) and keeping its
+    frame-to-frame changes (the temporal terms act on the offset from ``st``), every target
+    at its first weight but the reached ones at :data:`PROJECTION_WEIGHT`, with the first
+    solve's options (at 10 iterations instead of 20, 75_17 → tilted table's largest joint
+    jump was ×1.74 of the source instead of ×1.22). The correction
+    is then smooth in time as the first solve's offset is: a per-frame projection that
+    corrects a frame and not its neighbour is a step (the back of synth_eating met its
+    backrest target on 5 frames, a 1.6 cm correction on each, and the IK moved the spine
+    by 12° for 6 mm: jerk ×6 of the source after the whole-motion solve, ×22 after it).
+    Returns ``(rotations (F, J, 4), roots (F, 3))``."""
+    weights = target_weights(targets, prios, hard)
+    tg = [dict(t) for t in targets]
+    for f, r in enumerate(reach):
+        for k in r:
+            weights[f][k] = PROJECTION_WEIGHT
+    return solve_whole_motion(sk, tg, prios, st, st, scene, fps, options=opt.motion, fixed=keep,
+                              dynamics=st, weights=weights)  # fmt: skip
+
+
 def _space_time(
     sk: Skeleton,
     targets: list[dict[str, NDArray]],
@@ -308,11 +362,27 @@ def _space_time(
     and the solved motion is projected again onto those only; an unreachable target keeps
     the whole-motion solve's compromise. The probe meets the hands first, then the feet
     (:data:`PROBE_LEVELS`), so a frame's unreachable pelvis does not take a planted foot's
-    exactness with it. Returns ``(rotations (F, J, 4), roots (F, 3))``."""
+    exactness with it.
+
+    With ``opt.smooth_projection``, the projection onto the reachable targets is a whole-motion solve
+    (:func:`_smooth_projection`), so that its correction is smooth in time; the per-frame IK
+    then only fixes the frames whose reachable targets that solve still misses by more than
+    :data:`PROJECTION_TOLERANCE`, each target missed by at most :data:`PROJECTION_CAP`.
+    Returns ``(rotations (F, J, 4), roots (F, 3))``."""
     st = solve_whole_motion(sk, targets, prios, ref, init, scene, fps, options=opt.motion,
                             fixed=keep, hard=hard, dynamics=dynamics)  # fmt: skip
     if not hard or not any(hard):
         return st
     ik = IkOptions(posture_weight=opt.posture_weight, fixed=keep)
     reach = _reached(sk, targets, hard, _probe(sk, targets, hard, st, ik))
-    return hold_hard_targets(sk, targets, reach, st, ik)
+    if not opt.smooth_projection:
+        return hold_hard_targets(sk, targets, reach, st, ik)
+    st = _smooth_projection(sk, targets, prios, hard, reach, st, scene, opt, fps, keep)
+    held = [
+        {k: d for k, d in m.items() if d <= PROJECTION_CAP} for m in _misses(sk, targets, reach, st)
+    ]
+    rest = [
+        frozenset(m) if any(d > PROJECTION_TOLERANCE for d in m.values()) else frozenset()
+        for m in held
+    ]
+    return hold_hard_targets(sk, targets, rest, st, ik)
