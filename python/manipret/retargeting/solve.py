@@ -378,7 +378,17 @@ def _unstray(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozen
 
 
 #: The smooth projection (:func:`_smooth_projection`): the weight (per metre) of the hard
-#: targets the probe found reachable, 100× :data:`~manipret.ik.motion.HARD_WEIGHT`.
+#: targets the probe found reachable, 100× :data:`~manipret.ik.motion.HARD_WEIGHT`. It is the
+#: cause of the 10.7 cm hand step of test_hands_glide_onto_the_task_plane seed 0 (frame 13→14,
+#: 8.9 cm after the first solve; no final IK involved: rest is that solve's output within
+#: 0.2 mm): from the solved motion, the second solve corrected the pelvis and feet by at most
+#: 9 mm but moved the arms, which have no target there, by up to 29 cm (5 cm with the hard
+#: weight of the first solve, 7.5 cm at 1e4, 5.7 cm at 3e3). At 1e4 that step is 9.4 cm but
+#: a planted foot of elbow_rest seed 2 misses 1.5 cm (test_not_manipulating_keeps_support…)
+#: and test_a_hard_contact_on_some_frames_is_met_without_a_step's jerk is 32 (limit 27); at
+#: 3e3 the foot misses 2.7 cm: of 1e5, 1e4 and 3e3 none passes all three (Dec 2026). The
+#: eval with the option on at 1e4: 204 goals as with it off (jerk met 7 → 9 cases, joint
+#: jump 19 → 18; synth_phone_call 8 → 5, synth_leaning_back 10 → 8, synth_foot_bar 8 → 10).
 PROJECTION_WEIGHT = 1e5
 #: After the smooth projection, the per-frame IK fixes what it still misses, but only the
 #: targets missed by more than ``PROJECTION_TOLERANCE`` and at most ``PROJECTION_CAP`` (m):
