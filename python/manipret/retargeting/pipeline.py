@@ -282,7 +282,7 @@ def _plan(
     apply_perch(slide, sc, ref_root, opt, fps)
     if opt.trunk_room:
         trunk_room(sk, sc, ref_rot, ref_root, target, tgt_wp.forward, fps, opt.motion.spacing)
-    hold_backs(sk, sc, src_pos, target)
+    hold_backs(sk, sc, src_pos, target, fps)
     gen_rot, gen_root = _generated_reference(sk, gen, src_glob, moved, labels, src_wp, tgt_wp, opt,
                                              fps)  # fmt: skip
     # 5. Targets of every frame; feet planted before the first frame stay where they landed.

@@ -15,6 +15,7 @@ from manipret.ik.motion import hold_hard_targets, target_weights
 from manipret.ik.motion import solve_motion as solve_whole_motion
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
+from manipret.retargeting.hysteresis import steady_backs
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
 from manipret.scene.scene import Scene
@@ -471,7 +472,7 @@ def _space_time(
     if not hard or not any(hard):
         return st
     ik = IkOptions(posture_weight=opt.posture_weight, fixed=keep)
-    reach = _reached(sk, targets, hard, _probe(sk, targets, hard, st, ik))
+    reach = steady_backs(sk, _reached(sk, targets, hard, _probe(sk, targets, hard, st, ik)), fps)
     if not opt.smooth_projection:
         return _unstray(sk, targets, reach, st, hold_hard_targets(sk, targets, reach, st, ik), ik)
     st = _smooth_projection(sk, targets, prios, hard, reach, st, scene, opt, fps, keep)

@@ -35,6 +35,7 @@ from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT, PENETRATION_TOLERANCE
 from manipret.report.volume import furniture_of, trusted_signed_distance
 from manipret.retargeting.contacts import BACKREST_SLACK, SourceContacts, region_mesh
+from manipret.retargeting.hysteresis import MAX_GAP, MIN_HOLD, frames_of, runs, steady
 from manipret.retargeting.timing import _smooth_rows
 from manipret.scene.scene import Scene
 
@@ -213,7 +214,9 @@ def _tilt(v: NDArray) -> NDArray:
     return np.arccos(np.clip(v[:, 1] / np.maximum(np.linalg.norm(v, axis=1), 1e-9), -1.0, 1.0))
 
 
-def hold_backs(sk: Skeleton, sc: SourceContacts, src_pos: NDArray, target: Scene) -> None:
+def hold_backs(
+    sk: Skeleton, sc: SourceContacts, src_pos: NDArray, target: Scene, fps: float | None = None
+) -> None:
     """Back contacts on a backrest (``chest``, ``spine``) placed where the trunk reaches them
     from the pelvis target, in place (``sc.snapped``, ``sc.off_backrest``): on the plane at
     the joint's distance in front of the target backrest region (its current target's), on
@@ -223,7 +226,8 @@ def hold_backs(sk: Skeleton, sc: SourceContacts, src_pos: NDArray, target: Scene
     distances within :data:`BACK_FIT` (a curved backrest: the plane is refined on the
     region's surface, :func:`_on_both`), or whose point lies off the backrest region
     (beyond :data:`~manipret.retargeting.contacts.BACKREST_SLACK` of its edges), is marked
-    off the backrest (sacrificed). ``src_pos (F, J, 3)`` are the source joints."""
+    off the backrest (sacrificed). ``src_pos (F, J, 3)`` are the source joints. With ``fps``
+    (frames/s), the held frames then get temporal hysteresis (:func:`_steady_backs`)."""
     kp = sc.index("pelvis")
     backs = target.support_regions().backrests
     if kp < 0 or not backs:
@@ -283,4 +287,41 @@ def hold_backs(sk: Skeleton, sc: SourceContacts, src_pos: NDArray, target: Scene
             ok &= (np.abs(loc[:, :2]) <= rt.half_extent[:2] + BACKREST_SLACK * scale).all(axis=1)
             sc.snapped[rows[ok], k] = new[ok]
             off[rows[~ok], k] = True
+    if fps is not None:
+        _steady_backs(sk, sc, off, src_backs, src_pos, fps)
     sc.off_backrest = off if off.any() else None
+
+
+def _steady_backs(
+    sk: Skeleton, sc: SourceContacts, off: NDArray, src_backs: set[int], src_pos: NDArray,
+    fps: float,
+) -> None:  # fmt: skip
+    """Temporal hysteresis of the back contacts held on a backrest, in place (``off (F, C)
+    bool``, ``sc.snapped``): per back column, a gap of at most
+    :data:`~manipret.retargeting.hysteresis.MAX_GAP` between held frames on one source
+    backrest, where the joint stays near it, is held too, its targets interpolated linearly
+    between the gap's ends, when every interpolated target stays reachable (at its source
+    distance from the frame's pelvis target within :data:`BACK_FIT`); then a held run
+    shorter than :data:`~manipret.retargeting.hysteresis.MIN_HOLD` is let go (sacrificed).
+    ``src_pos (F, J, 3)`` are the source joints (m)."""
+    min_f, gap_f = frames_of(MIN_HOLD, fps), frames_of(MAX_GAP, fps)
+    kp, n = sc.index("pelvis"), len(off)
+    fit = BACK_FIT * sk.stature / DEFAULT_HEIGHT
+    pelvis_src = np.asarray(src_pos[:, sk.role("pelvis")], dtype=np.float64)
+    for k, r in enumerate(sc.roles):
+        if r not in ("chest", "spine"):
+            continue
+        on = np.isin(sc.part[:, k], list(src_backs)) & sc.near[:, k]
+        held = on & ~off[:, k]
+        for a, b in runs(~held):
+            if not (0 < a and b < n and b - a <= gap_f and on[a:b].all()):
+                continue
+            if np.any(sc.part[a - 1 : b + 1, k] != sc.part[a - 1, k]):
+                continue
+            t = ((np.arange(a, b) - (a - 1)) / (b - a + 1.0))[:, None]
+            new = (1.0 - t) * sc.snapped[a - 1, k] + t * sc.snapped[b, k]
+            length = np.linalg.norm(src_pos[a:b, sc.joints[k]] - pelvis_src[a:b], axis=1)
+            if np.all(np.abs(np.linalg.norm(new - sc.snapped[a:b, kp], axis=1) - length) <= fit):
+                sc.snapped[a:b, k] = new
+                held[a:b] = True
+        off[:, k] = on & ~steady(held, min_f) | off[:, k] & ~on
