@@ -152,6 +152,8 @@ def _instrumented(clf: Any, gen: Any) -> Iterator[_Stages]:
         (Scene, "support_regions", st.wrap(STAGES[5], Scene.support_regions)),
         (Scene, "task_plane", st.wrap(STAGES[5], Scene.task_plane)),
         (rt_contacts, "part_map", st.wrap(STAGES[5], rt_contacts.part_map)),
+        # Per-frame IK: one batched call per kind of frame (default options), or one per frame.
+        (rt_solve, "_solve_frames_batched", st.span("ik0", "ik1", rt_solve._solve_frames_batched)),
         (rt_solve, "_solve_frame", st.span("ik0", "ik1", rt_solve._solve_frame)),
         (rt, "contact_table", st.span("report0", "_", rt.contact_table)),
     ]
