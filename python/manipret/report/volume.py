@@ -158,11 +158,8 @@ def _depths(
     part = np.full((f, s), -1, dtype=np.int64)
     furn = furniture_of(scene)
     if furn is not None and s:
-        flat = pts.reshape(-1, 3).astype(np.float32)
-        cp = furn.closest_points(flat)
-        sd = np.asarray(cp.signed_distance, dtype=np.float64)
-        sd = _trusted_sign(furn, flat, cp, sd).reshape(f, s)
-        depth = cs.radius[None] - sd
+        sd, cp = trusted_signed_distance(furn, pts.reshape(-1, 3))
+        depth = cs.radius[None] - sd.reshape(f, s)
         # Furniture part i -> the scene's part index (a lookup table; -2: no part).
         lut = np.array([scene.part_index(p.name) for p in furn.parts] + [-2], dtype=np.int64)
         hit = np.asarray(cp.part).reshape(f, s).astype(np.int64)
