@@ -11,6 +11,7 @@ pub mod ik;
 pub mod models;
 pub mod motion;
 pub mod scene;
+mod simd;
 pub mod skeleton;
 
 pub use error::{Error, Result};

@@ -1,6 +1,7 @@
 //! Small dense linear algebra on row-major f64 slices (Cholesky, null-space projection).
 
 use super::*;
+use crate::simd::avx2_kernel;
 
 pub(crate) fn wrap(a: f64) -> f64 {
     let mut a = a % (2.0 * PI);
@@ -49,39 +50,25 @@ pub(crate) fn dots_into(x: &[f64], t: &[[f64; LANES]], blocks: usize, out: &mut 
     }
 }
 
-/// `A Aᵀ` of an `m × n` row-major matrix (each entry the [`dot`] of two rows: the same bits
-/// as the scalar loop).
-pub(crate) fn gram(a: &[f64], m: usize, n: usize) -> Vec<f64> {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
-        return unsafe { gram_avx2(a, m, n) };
-    }
-    gram_impl(a, m, n)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn gram_avx2(a: &[f64], m: usize, n: usize) -> Vec<f64> {
-    gram_impl(a, m, n)
-}
-
-#[inline(always)]
-fn gram_impl(a: &[f64], m: usize, n: usize) -> Vec<f64> {
-    let mut g = vec![0.0; m * m];
-    let (blocks, t) = lanes_of(a, m, n);
-    for r in 0..m {
-        dots_into(
-            &a[r * n..(r + 1) * n],
-            &t,
-            blocks,
-            &mut g[r * m..r * m + r + 1],
-        );
-        for c in 0..r {
-            g[c * m + r] = g[r * m + c];
+avx2_kernel! {
+    /// `A Aᵀ` of an `m × n` row-major matrix (each entry the [`dot`] of two rows: the same bits
+    /// as the scalar loop).
+    pub(crate) fn gram / gram_impl(a: &[f64], m: usize, n: usize) -> Vec<f64> {
+        let mut g = vec![0.0; m * m];
+        let (blocks, t) = lanes_of(a, m, n);
+        for r in 0..m {
+            dots_into(
+                &a[r * n..(r + 1) * n],
+                &t,
+                blocks,
+                &mut g[r * m..r * m + r + 1],
+            );
+            for c in 0..r {
+                g[c * m + r] = g[r * m + c];
+            }
         }
+        g
     }
-    g
 }
 
 /// In-place Cholesky (lower triangle) of an SPD `m × m` matrix; false if not SPD. Each entry
@@ -91,138 +78,96 @@ pub(crate) fn cholesky(g: &mut [f64], m: usize) -> bool {
     cholesky_from(g, m, 0)
 }
 
-/// [`cholesky`] of an SPD `m × m` matrix whose leading `start × start` block already holds
-/// its own factor (as [`cholesky`] leaves it: lower triangle and diagonal; the lower rows
-/// from `start` on hold the matrix): only the rows from `start` on are worked out, by the
-/// operations [`cholesky`] applies to them (the left-looking loop reads nothing of the
-/// leading block but its factor), so the lower triangle has the bits [`cholesky`] of the
-/// whole matrix gives. The entries above the diagonal are not read.
-pub(crate) fn cholesky_from(g: &mut [f64], m: usize, start: usize) -> bool {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
-        return unsafe { cholesky_avx2(g, m, start) };
-    }
-    cholesky_impl(g, m, start)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn cholesky_avx2(g: &mut [f64], m: usize, start: usize) -> bool {
-    cholesky_impl(g, m, start)
-}
-
-#[inline(always)]
-fn cholesky_impl(g: &mut [f64], m: usize, start: usize) -> bool {
-    // `ct[k * st + i]` = `L[i][k]` (i > k, i >= start) as the columns are found, zero padded.
-    let st = m + LANES;
-    let mut ct = vec![0.0f64; m * st];
-    let mut out: Vec<[f64; LANES]> = Vec::with_capacity(m.div_ceil(LANES));
-    for j in 0..m {
-        // Columns of the leading block: their diagonal is known, rows below `start` too.
-        let (d, lo) = if j < start {
-            (g[j * m + j], start)
-        } else {
-            let mut d = g[j * m + j];
-            for k in 0..j {
-                d -= g[j * m + k] * g[j * m + k];
+avx2_kernel! {
+    /// [`cholesky`] of an SPD `m × m` matrix whose leading `start × start` block already holds
+    /// its own factor (as [`cholesky`] leaves it: lower triangle and diagonal; the lower rows
+    /// from `start` on hold the matrix): only the rows from `start` on are worked out, by the
+    /// operations [`cholesky`] applies to them (the left-looking loop reads nothing of the
+    /// leading block but its factor), so the lower triangle has the bits [`cholesky`] of the
+    /// whole matrix gives. The entries above the diagonal are not read.
+    pub(crate) fn cholesky_from / cholesky_impl(g: &mut [f64], m: usize, start: usize) -> bool {
+        // `ct[k * st + i]` = `L[i][k]` (i > k, i >= start) as the columns are found, zero padded.
+        let st = m + LANES;
+        let mut ct = vec![0.0f64; m * st];
+        let mut out: Vec<[f64; LANES]> = Vec::with_capacity(m.div_ceil(LANES));
+        for j in 0..m {
+            // Columns of the leading block: their diagonal is known, rows below `start` too.
+            let (d, lo) = if j < start {
+                (g[j * m + j], start)
+            } else {
+                let mut d = g[j * m + j];
+                for k in 0..j {
+                    d -= g[j * m + k] * g[j * m + k];
+                }
+                if d <= 0.0 || !d.is_finite() {
+                    return false;
+                }
+                let d = d.sqrt();
+                g[j * m + j] = d;
+                (d, j + 1)
+            };
+            let lj = &g[j * m..j * m + j];
+            out.clear();
+            for i0 in (lo..m).step_by(LANES) {
+                let w = (m - i0).min(LANES);
+                let mut s = [0.0f64; LANES];
+                for (l, sl) in s.iter_mut().enumerate().take(w) {
+                    *sl = g[(i0 + l) * m + j];
+                }
+                for (k, &ljk) in lj.iter().enumerate() {
+                    let col = &ct[k * st + i0..k * st + i0 + LANES];
+                    for lane in 0..LANES {
+                        s[lane] -= col[lane] * ljk;
+                    }
+                }
+                for v in s.iter_mut() {
+                    *v /= d;
+                }
+                out.push(s);
             }
-            if d <= 0.0 || !d.is_finite() {
-                return false;
-            }
-            let d = d.sqrt();
-            g[j * m + j] = d;
-            (d, j + 1)
-        };
-        let lj = &g[j * m..j * m + j];
-        out.clear();
-        for i0 in (lo..m).step_by(LANES) {
-            let w = (m - i0).min(LANES);
-            let mut s = [0.0f64; LANES];
-            for (l, sl) in s.iter_mut().enumerate().take(w) {
-                *sl = g[(i0 + l) * m + j];
-            }
-            for (k, &ljk) in lj.iter().enumerate() {
-                let col = &ct[k * st + i0..k * st + i0 + LANES];
-                for lane in 0..LANES {
-                    s[lane] -= col[lane] * ljk;
+            for (b, s) in out.iter().enumerate() {
+                let i0 = lo + b * LANES;
+                for (l, &v) in s.iter().enumerate().take((m - i0).min(LANES)) {
+                    g[(i0 + l) * m + j] = v;
+                    ct[j * st + i0 + l] = v;
                 }
             }
-            for v in s.iter_mut() {
-                *v /= d;
-            }
-            out.push(s);
         }
-        for (b, s) in out.iter().enumerate() {
-            let i0 = lo + b * LANES;
-            for (l, &v) in s.iter().enumerate().take((m - i0).min(LANES)) {
-                g[(i0 + l) * m + j] = v;
-                ct[j * st + i0 + l] = v;
-            }
+        true
+    }
+}
+
+avx2_kernel! {
+    /// The Cholesky factor of `A Aᵀ + eps·I` for the `m × n` rows `a`, given `prev`, the factor
+    /// of the same for its first `start` rows (`start × start`, as this function or [`gram`] then
+    /// [`cholesky`] leave it): only the Gram rows from `start` on are formed ([`gram`]'s dots)
+    /// and factored ([`cholesky_from`]), so the lower triangle has the bits of
+    /// `cholesky(gram(a) + eps·I)` at a fraction of the work when rows are appended level by
+    /// level. `None` if the matrix is not SPD (as [`cholesky`]'s false).
+    pub(crate) fn gram_factor_extend / gram_factor_extend_impl(
+        prev: &[f64],
+        start: usize,
+        a: &[f64],
+        m: usize,
+        n: usize,
+        eps: f64,
+    ) -> Option<Vec<f64>> {
+        let mut g = vec![0.0; m * m];
+        for r in 0..start {
+            g[r * m..r * m + r + 1].copy_from_slice(&prev[r * start..r * start + r + 1]);
         }
+        let (blocks, t) = lanes_of(a, m, n);
+        for r in start..m {
+            dots_into(
+                &a[r * n..(r + 1) * n],
+                &t,
+                blocks,
+                &mut g[r * m..r * m + r + 1],
+            );
+            g[r * m + r] += eps;
+        }
+        cholesky_impl(&mut g, m, start).then_some(g)
     }
-    true
-}
-
-/// The Cholesky factor of `A Aᵀ + eps·I` for the `m × n` rows `a`, given `prev`, the factor
-/// of the same for its first `start` rows (`start × start`, as this function or [`gram`] then
-/// [`cholesky`] leave it): only the Gram rows from `start` on are formed ([`gram`]'s dots)
-/// and factored ([`cholesky_from`]), so the lower triangle has the bits of
-/// `cholesky(gram(a) + eps·I)` at a fraction of the work when rows are appended level by
-/// level. `None` if the matrix is not SPD (as [`cholesky`]'s false).
-pub(crate) fn gram_factor_extend(
-    prev: &[f64],
-    start: usize,
-    a: &[f64],
-    m: usize,
-    n: usize,
-    eps: f64,
-) -> Option<Vec<f64>> {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
-        return unsafe { gram_factor_extend_avx2(prev, start, a, m, n, eps) };
-    }
-    gram_factor_extend_impl(prev, start, a, m, n, eps)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn gram_factor_extend_avx2(
-    prev: &[f64],
-    start: usize,
-    a: &[f64],
-    m: usize,
-    n: usize,
-    eps: f64,
-) -> Option<Vec<f64>> {
-    gram_factor_extend_impl(prev, start, a, m, n, eps)
-}
-
-#[inline(always)]
-fn gram_factor_extend_impl(
-    prev: &[f64],
-    start: usize,
-    a: &[f64],
-    m: usize,
-    n: usize,
-    eps: f64,
-) -> Option<Vec<f64>> {
-    let mut g = vec![0.0; m * m];
-    for r in 0..start {
-        g[r * m..r * m + r + 1].copy_from_slice(&prev[r * start..r * start + r + 1]);
-    }
-    let (blocks, t) = lanes_of(a, m, n);
-    for r in start..m {
-        dots_into(
-            &a[r * n..(r + 1) * n],
-            &t,
-            blocks,
-            &mut g[r * m..r * m + r + 1],
-        );
-        g[r * m + r] += eps;
-    }
-    cholesky_impl(&mut g, m, start).then_some(g)
 }
 
 /// Solve `L Lᵀ x = b` in place.
@@ -253,61 +198,33 @@ pub(crate) fn backward(l: &[f64], m: usize, b: &mut [f64]) {
     }
 }
 
-/// Rows `x` (`m × n`) projected onto the null space of `aug` (`maug × n`):
-/// `x − (x augᵀ)(aug augᵀ + ε)⁻¹ aug`, with `chol` the factor of the bracket.
-pub(crate) fn project_rows(
-    x: &[f64],
-    m: usize,
-    aug: &[f64],
-    maug: usize,
-    chol: &[f64],
-    n: usize,
-) -> Vec<f64> {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
-        return unsafe { project_rows_avx2(x, m, aug, maug, chol, n) };
-    }
-    project_rows_impl(x, m, aug, maug, chol, n)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn project_rows_avx2(
-    x: &[f64],
-    m: usize,
-    aug: &[f64],
-    maug: usize,
-    chol: &[f64],
-    n: usize,
-) -> Vec<f64> {
-    project_rows_impl(x, m, aug, maug, chol, n)
-}
-
-#[inline(always)]
-fn project_rows_impl(
-    x: &[f64],
-    m: usize,
-    aug: &[f64],
-    maug: usize,
-    chol: &[f64],
-    n: usize,
-) -> Vec<f64> {
-    let mut out = x.to_vec();
-    let mut y = vec![0.0; maug];
-    let (blocks, t) = lanes_of(aug, maug, n);
-    for r in 0..m {
-        dots_into(&x[r * n..(r + 1) * n], &t, blocks, &mut y);
-        chol_solve(chol, maug, &mut y);
-        let o = &mut out[r * n..(r + 1) * n];
-        for (k, yk) in y.iter().enumerate() {
-            let arow = &aug[k * n..(k + 1) * n];
-            for c in 0..n {
-                o[c] -= yk * arow[c];
+avx2_kernel! {
+    /// Rows `x` (`m × n`) projected onto the null space of `aug` (`maug × n`):
+    /// `x − (x augᵀ)(aug augᵀ + ε)⁻¹ aug`, with `chol` the factor of the bracket.
+    pub(crate) fn project_rows / project_rows_impl(
+        x: &[f64],
+        m: usize,
+        aug: &[f64],
+        maug: usize,
+        chol: &[f64],
+        n: usize,
+    ) -> Vec<f64> {
+        let mut out = x.to_vec();
+        let mut y = vec![0.0; maug];
+        let (blocks, t) = lanes_of(aug, maug, n);
+        for r in 0..m {
+            dots_into(&x[r * n..(r + 1) * n], &t, blocks, &mut y);
+            chol_solve(chol, maug, &mut y);
+            let o = &mut out[r * n..(r + 1) * n];
+            for (k, yk) in y.iter().enumerate() {
+                let arow = &aug[k * n..(k + 1) * n];
+                for c in 0..n {
+                    o[c] -= yk * arow[c];
+                }
             }
         }
+        out
     }
-    out
 }
 
 #[cfg(test)]

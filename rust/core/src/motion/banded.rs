@@ -6,6 +6,7 @@
 use rayon::prelude::*;
 
 use crate::ik::linalg::{backward, cholesky, dots_into, forward, lanes_of, LANES};
+use crate::simd::avx2_kernel;
 
 /// The lower band of a symmetric block matrix: `diag[f] = H(f, f)`, `sub1[f] = H(f, f−1)`,
 /// `sub2[f] = H(f, f−2)`, each `n × n` row-major (entries of blocks before frame 0 unused).
@@ -147,49 +148,35 @@ fn right_solve_lt(l: &[f64], n: usize, x: &mut [f64]) {
     }
 }
 
-/// [`right_solve_lt`] of `LANES` rows.
-fn right_solve_rows(l: &[f64], n: usize, x: &mut [f64]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
-        return unsafe { right_solve_rows_avx2(l, n, x) };
-    }
-    right_solve_rows_impl(l, n, x)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn right_solve_rows_avx2(l: &[f64], n: usize, x: &mut [f64]) {
-    right_solve_rows_impl(l, n, x)
-}
-
-#[inline(always)]
-fn right_solve_rows_impl(l: &[f64], n: usize, x: &mut [f64]) {
-    // `xt[i][lane]`: column `i` of the rows.
-    let mut xt = vec![[0.0f64; LANES]; n];
-    for (lane, row) in x.chunks_exact(n).enumerate() {
-        for (i, &v) in row.iter().enumerate() {
-            xt[i][lane] = v;
-        }
-    }
-    for i in 0..n {
-        let li = &l[i * n..i * n + i];
-        let mut s = xt[i];
-        for (k, &lik) in li.iter().enumerate() {
-            let yk = xt[k];
-            for lane in 0..LANES {
-                s[lane] -= lik * yk[lane];
+avx2_kernel! {
+    /// [`right_solve_lt`] of `LANES` rows.
+    fn right_solve_rows / right_solve_rows_impl(l: &[f64], n: usize, x: &mut [f64]) {
+        // `xt[i][lane]`: column `i` of the rows.
+        let mut xt = vec![[0.0f64; LANES]; n];
+        for (lane, row) in x.chunks_exact(n).enumerate() {
+            for (i, &v) in row.iter().enumerate() {
+                xt[i][lane] = v;
             }
         }
-        let d = l[i * n + i];
-        for v in s.iter_mut() {
-            *v /= d;
+        for i in 0..n {
+            let li = &l[i * n..i * n + i];
+            let mut s = xt[i];
+            for (k, &lik) in li.iter().enumerate() {
+                let yk = xt[k];
+                for lane in 0..LANES {
+                    s[lane] -= lik * yk[lane];
+                }
+            }
+            let d = l[i * n + i];
+            for v in s.iter_mut() {
+                *v /= d;
+            }
+            xt[i] = s;
         }
-        xt[i] = s;
-    }
-    for (lane, row) in x.chunks_exact_mut(n).enumerate() {
-        for (i, v) in row.iter_mut().enumerate() {
-            *v = xt[i][lane];
+        for (lane, row) in x.chunks_exact_mut(n).enumerate() {
+            for (i, v) in row.iter_mut().enumerate() {
+                *v = xt[i][lane];
+            }
         }
     }
 }
@@ -217,54 +204,28 @@ fn sub_abt(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: bool) {
     }
 }
 
-/// [`sub_abt`] of the rows from `r0` (`d`, `a`: those rows), `B` in lanes.
-fn sub_abt_rows(
-    d: &mut [f64],
-    a: &[f64],
-    r0: usize,
-    bt: (&[[f64; LANES]], usize),
-    n: usize,
-    lower: bool,
-) {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (no FMA: the same operations, the same bits).
-        return unsafe { sub_abt_rows_avx2(d, a, r0, bt, n, lower) };
-    }
-    sub_abt_rows_impl(d, a, r0, bt, n, lower)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn sub_abt_rows_avx2(
-    d: &mut [f64],
-    a: &[f64],
-    r0: usize,
-    bt: (&[[f64; LANES]], usize),
-    n: usize,
-    lower: bool,
-) {
-    sub_abt_rows_impl(d, a, r0, bt, n, lower)
-}
-
-#[inline(always)]
-fn sub_abt_rows_impl(
-    d: &mut [f64],
-    a: &[f64],
-    r0: usize,
-    (bt, blocks): (&[[f64; LANES]], usize),
-    n: usize,
-    lower: bool,
-) {
-    let mut s = vec![0.0; n];
-    for (i, (dr, ar)) in d.chunks_exact_mut(n).zip(a.chunks_exact(n)).enumerate() {
-        if ar.iter().all(|&v| v == 0.0) {
-            continue;
-        }
-        let cols = if lower { r0 + i + 1 } else { n };
-        dots_into(ar, bt, blocks, &mut s[..cols]);
-        for (dv, sv) in dr[..cols].iter_mut().zip(&s) {
-            *dv -= sv;
+avx2_kernel! {
+    /// [`sub_abt`] of the rows from `r0` (`d`, `a`: those rows), `B` in lanes (`bt`: the
+    /// lanes and their block count, as [`lanes_of`] gives them).
+    fn sub_abt_rows / sub_abt_rows_impl(
+        d: &mut [f64],
+        a: &[f64],
+        r0: usize,
+        bt: (&[[f64; LANES]], usize),
+        n: usize,
+        lower: bool,
+    ) {
+        let (bt, blocks) = bt;
+        let mut s = vec![0.0; n];
+        for (i, (dr, ar)) in d.chunks_exact_mut(n).zip(a.chunks_exact(n)).enumerate() {
+            if ar.iter().all(|&v| v == 0.0) {
+                continue;
+            }
+            let cols = if lower { r0 + i + 1 } else { n };
+            dots_into(ar, bt, blocks, &mut s[..cols]);
+            for (dv, sv) in dr[..cols].iter_mut().zip(&s) {
+                *dv -= sv;
+            }
         }
     }
 }

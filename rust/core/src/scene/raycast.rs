@@ -5,6 +5,7 @@ use glam::{Vec3, Vec3A, Vec4};
 
 use super::wide::{Node4, RayBvh, Tri4, EMPTY};
 use super::SceneGeometry;
+use crate::simd::avx2_kernel;
 
 /// The first surface a ray meets. `part == -1` (and `t == inf`) on a miss.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -308,66 +309,46 @@ pub(super) fn fold_hit(g: &RayBvh, k: usize, [t, u, v, w, det]: [f32; 5], best: 
     }
 }
 
-/// Closest hit of one ray over all parts (one BVH over all of them): the smallest
-/// (t, part, triangle) of the triangles hit within `max_distance`, whatever the visiting order.
-pub(super) fn cast(
-    scene: &SceneGeometry,
-    o: Vec3,
-    d: Vec3,
-    max_distance: f32,
-    st: &mut Stack,
-) -> RayHit {
-    #[cfg(target_arch = "x86_64")]
-    if std::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2 (the same code in VEX encoding, no FMA: the same bits).
-        return unsafe { cast_avx2(scene, o, d, max_distance, st) };
-    }
-    cast_impl(scene, o, d, max_distance, st)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn cast_avx2(
-    scene: &SceneGeometry,
-    o: Vec3,
-    d: Vec3,
-    max_distance: f32,
-    st: &mut Stack,
-) -> RayHit {
-    cast_impl(scene, o, d, max_distance, st)
-}
-
-#[inline(always)]
-fn cast_impl(scene: &SceneGeometry, o: Vec3, d: Vec3, max_distance: f32, st: &mut Stack) -> RayHit {
-    let len = d.length();
-    if !(o.is_finite() && d.is_finite()) || len == 0.0 || !len.is_finite() {
-        return RayHit::MISS;
-    }
-    let d = d / len;
-    let s = Sheared::new(o, d);
-    let inv = Vec3A::from(d).recip();
-    let o = Vec3A::from(o);
-    let r = Ray4 {
-        o: [Vec4::splat(o.x), Vec4::splat(o.y), Vec4::splat(o.z)],
-        inv: [Vec4::splat(inv.x), Vec4::splat(inv.y), Vec4::splat(inv.z)],
-    };
-    let mut best = RayHit::MISS;
-    best.t = max_distance;
-    let g = &scene.rays;
-    if !g.wide.is_empty() && slab(g.root.min, g.root.max, o, inv, best.t).is_some() {
-        match (s.kx, s.ky, s.kz) {
-            (1, 2, 0) => traverse::<1, 2, 0>(g, &s, &r, &mut best, st),
-            (2, 1, 0) => traverse::<2, 1, 0>(g, &s, &r, &mut best, st),
-            (2, 0, 1) => traverse::<2, 0, 1>(g, &s, &r, &mut best, st),
-            (0, 2, 1) => traverse::<0, 2, 1>(g, &s, &r, &mut best, st),
-            (0, 1, 2) => traverse::<0, 1, 2>(g, &s, &r, &mut best, st),
-            _ => traverse::<1, 0, 2>(g, &s, &r, &mut best, st),
+avx2_kernel! {
+    /// Closest hit of one ray over all parts (one BVH over all of them): the smallest
+    /// (t, part, triangle) of the triangles hit within `max_distance`, whatever the visiting order.
+    pub(super) fn cast / cast_impl(
+        scene: &SceneGeometry,
+        o: Vec3,
+        d: Vec3,
+        max_distance: f32,
+        st: &mut Stack,
+    ) -> RayHit {
+        let len = d.length();
+        if !(o.is_finite() && d.is_finite()) || len == 0.0 || !len.is_finite() {
+            return RayHit::MISS;
         }
-    }
-    if best.part < 0 {
-        RayHit::MISS
-    } else {
-        best
+        let d = d / len;
+        let s = Sheared::new(o, d);
+        let inv = Vec3A::from(d).recip();
+        let o = Vec3A::from(o);
+        let r = Ray4 {
+            o: [Vec4::splat(o.x), Vec4::splat(o.y), Vec4::splat(o.z)],
+            inv: [Vec4::splat(inv.x), Vec4::splat(inv.y), Vec4::splat(inv.z)],
+        };
+        let mut best = RayHit::MISS;
+        best.t = max_distance;
+        let g = &scene.rays;
+        if !g.wide.is_empty() && slab(g.root.min, g.root.max, o, inv, best.t).is_some() {
+            match (s.kx, s.ky, s.kz) {
+                (1, 2, 0) => traverse::<1, 2, 0>(g, &s, &r, &mut best, st),
+                (2, 1, 0) => traverse::<2, 1, 0>(g, &s, &r, &mut best, st),
+                (2, 0, 1) => traverse::<2, 0, 1>(g, &s, &r, &mut best, st),
+                (0, 2, 1) => traverse::<0, 2, 1>(g, &s, &r, &mut best, st),
+                (0, 1, 2) => traverse::<0, 1, 2>(g, &s, &r, &mut best, st),
+                _ => traverse::<1, 0, 2>(g, &s, &r, &mut best, st),
+            }
+        }
+        if best.part < 0 {
+            RayHit::MISS
+        } else {
+            best
+        }
     }
 }
 
