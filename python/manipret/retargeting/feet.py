@@ -4,6 +4,8 @@ seated pelvis on a seat much higher than the source's."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -39,6 +41,10 @@ LEG_REACH = 0.99
 #: foot's pin is 1.02 leg lengths from the predicted hip and both are met exactly; moving it
 #: 3 cm closer raised the frames with a thigh through the stool from 145 to 172.
 LEG_SLACK = 1.03
+#: How far (m, for a 1.75 m body) inside its seat region's edges the perch keeps a seated
+#: pelvis: the pelvis sits on the seat, not past its front edge (synth_leaning_back: the
+#: stacking chair's perch slid the pelvis 1.3 cm past the edge, where nothing is under it).
+PERCH_EDGE_MARGIN = 0.03
 #: A stance foot lifted more than this (m) off its pin hangs: its support contact is
 #: sacrificed (the kept support contact goal is 1 cm).
 HANG_TOLERANCE = 0.005
@@ -462,6 +468,28 @@ def _two_bone_knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDA
     return hip + a * u + h * b
 
 
+def _seat_bounds(
+    sk: Skeleton, scene: Scene, seat: int, pelvis: NDArray
+) -> Callable[[NDArray], bool]:
+    """A test of moved pelvis targets ``(n, 3)`` m: True while each stays over the seat region
+    of part ``seat``, :data:`PERCH_EDGE_MARGIN` inside its edges (or, for a pelvis
+    ``pelvis (n, 3)`` that starts nearer an edge than that, no nearer than it starts). Always
+    True when the part has no seat region."""
+    region = next((r for r in scene.support_regions().seats if r.part == seat), None)
+    if region is None:
+        return lambda p: True
+    margin = PERCH_EDGE_MARGIN * sk.stature / DEFAULT_HEIGHT
+    ax = np.asarray(region.axes, dtype=np.float64)[:, :2]
+    c = np.asarray(region.center, dtype=np.float64)
+    start = np.abs((np.asarray(pelvis, dtype=np.float64) - c) @ ax)
+    lim = np.maximum(np.asarray(region.half_extent[:2], dtype=np.float64) - margin, start)
+
+    def inside(p: NDArray) -> bool:
+        return bool(np.all(np.abs((np.asarray(p, dtype=np.float64) - c) @ ax) <= lim + 1e-9))
+
+    return inside
+
+
 def _perch_shift(
     sk, rot, pelvis, moved, pin_h, floor, scene: Scene, seat: int, fwd: NDArray, longest: float
 ) -> float:
@@ -473,7 +501,8 @@ def _perch_shift(
     (n, J) the feet's heights above the floor. The legs are modelled as two bones bent
     forward. Returns the smallest slide in 1 cm steps up to ``longest`` whose deepest leg
     point is outside (or above the tolerance), the least deep one if none is, 0 when the
-    legs already clear or the slide would lift the pelvis off the seat by more than 5 mm.
+    legs already clear or the slide would lift the pelvis off the seat by more than 5 mm. No
+    slide takes a pelvis past :data:`PERCH_EDGE_MARGIN` inside the seat region's edges.
     """
     legs = [
         (sk.role(t), sk.role(s), sk.role(f))
@@ -490,12 +519,13 @@ def _perch_shift(
     lengths = sk.bone_lengths()
     t = np.array([0.25, 0.5, 0.75])[:, None]
     base = distance_to_part(scene, seat, pelvis)
+    on_seat = _seat_bounds(sk, scene, seat, pelvis)
     best, best_depth = 0.0, np.inf
     for s in np.arange(0.0, longest + 1e-9, 0.01):
         off = s * fwd
         if s > 0:
             lift = distance_to_part(scene, seat, pelvis + off) - base
-            if np.max(np.abs(lift)) > 0.005:
+            if np.max(np.abs(lift)) > 0.005 or not on_seat(pelvis + off):
                 break
         pts = []
         for tj, sj, fj in legs:

@@ -41,7 +41,13 @@ class RetargetOptions:
         eased in over this long before it starts and out over this long after it ends, so
         its joint glides to and from the contact point instead of jumping; 0 disables it.
     seat_reach : a manipulating frame keeps the seat when the transferred pelvis is this
-        close to the generated one; otherwise the seat contact is sacrificed.
+        close to the generated one; otherwise the seat contact is sacrificed (unless
+        ``keep_seat``).
+    keep_seat : a manipulating frame whose source pelvis sits on a seat with a target
+        counterpart keeps the seat however far the generated pelvis is (a character that
+        sits in the source sits in the target); False: only within ``seat_reach`` (the
+        paper's rule, under which the eval's manipulating frames rose off the seat:
+        synth_looking_away sat on 27 % of its sitting frames).
     penetration_margin : how far out of the furniture a penetrating point is pushed.
     penetration_passes : push-out rounds per frame.
     perch : longest slide (m) of a seated pelvis toward the front of the seat, so that
@@ -89,6 +95,7 @@ class RetargetOptions:
     transition: float = 0.6
     contact_ease: float = 0.2
     seat_reach: float = 0.12
+    keep_seat: bool = True
     penetration_margin: float = 0.02
     penetration_passes: int = 4
     perch: float = 0.3

@@ -534,7 +534,7 @@ def _frame_targets(
                 f,
                 bool(labels[f]),
                 alpha > 0.5,
-                bool(reach <= opt.seat_reach * scale),
+                bool(opt.keep_seat or reach <= opt.seat_reach * scale),
                 targets,
                 prio,
             )  # fmt: skip

@@ -1,0 +1,102 @@
+"""A character that sits in the source sits in the target (issue 10): manipulating frames keep
+the seat however far the generated pelvis is (RetargetOptions.keep_seat), and the perch never
+slides a seated pelvis past its seat's edge (retargeting.feet)."""
+
+import manipret
+import numpy as np
+import pytest
+import trimesh
+from manipret.report import evaluation as E
+from manipret.report.fidelity import sitting_frames
+from manipret.retargeting import feet as F
+from manipret.retargeting import pipeline as P
+from manipret.retargeting.options import RetargetOptions
+from manipret.scene.scene import Part, Scene
+
+
+@pytest.fixture(scope="module")
+def looking_away():
+    """The eval's synth_looking_away case (looking away, then using the mouse; office chair →
+    trestle table and folding stool): on its manipulating frames the generated pelvis is
+    about 25 cm behind the seat."""
+    case = next(c for c in E.default_cases() if c.name == "synth_looking_away")
+    loaded = E._load_case(case, None, None)
+    assert not isinstance(loaded, str), loaded
+    return loaded
+
+
+def _pelvis_statuses(plan) -> list[str]:
+    """The pelvis seat contact's status on every frame where the source pelvis sits."""
+    sc = plan.sc
+    kp = sc.index("pelvis")
+    return [s for f in np.flatnonzero(sc.seated()) for k, s in plan.statuses[f] if k == kp]
+
+
+def test_manipulating_seated_frames_keep_the_seat_and_the_output_sits(looking_away):
+    motion, source, target = looking_away
+    clf = manipret.ManipulationClassifier.default()
+    gen = manipret.ReferencePoseGenerator.default()
+    span = (0, len(motion))
+    # The paper's rule (the seat only within seat_reach of the generated pelvis) lets the
+    # seat go on the manipulating frames: this clip exercises it.
+    old = P._plan(motion, span, source, target, clf, gen, None, RetargetOptions(keep_seat=False))
+    assert old.labels.any() and "sacrificed" in _pelvis_statuses(old)
+    plan = P._plan(motion, span, source, target, clf, gen, None, RetargetOptions())
+    statuses = _pelvis_statuses(plan)
+    assert statuses and all(s == "kept" for s in statuses)
+    res = P.retarget(motion, source, target, classifier=clf, generator=gen)
+    sk = motion.skeleton
+    src_sit = sitting_frames(sk, motion.positions(), source)
+    out_sit = sitting_frames(sk, res.motion.positions(), target)
+    assert src_sit.all()
+    # Before: 27 % (the pelvis rose 20 cm off the stool while the hands used the mouse).
+    assert out_sit[src_sit].mean() >= 0.95
+    assert res.report.sitting_kept_ratio >= 0.95
+
+
+def _box(lo, hi):
+    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
+    m = trimesh.creation.box(extents=hi - lo)
+    m.apply_translation((lo + hi) / 2)
+    return m
+
+
+def test_the_perch_keeps_the_pelvis_over_the_seat():
+    """A 0.75 m stool (a 15 cm thick, 36 cm deep slab, its front edge at z = -0.57) in front
+    of a table, a 1.75 m body seated 7 cm inside the front edge, the feet landing under the
+    seat's back: the thighs bent down to them pass through the slab, so the perch slides the
+    pelvis forward. Before, it slid it 6 cm, to 1 cm from the seat's edge (the distance to
+    the slab hardly changes up to the edge: synth_leaning_back's pelvis went 1.3 cm past the
+    stacking chair's rounded edge, where nothing was under it); now it stops
+    PERCH_EDGE_MARGIN inside the seat region."""
+    table = _box([-0.6, 1.01, -0.35], [0.6, 1.05, 0.35])
+    seat = _box([-0.18, 0.6, -0.93], [0.18, 0.75, -0.57])
+    post = _box([-0.025, 0.0, -0.775], [0.025, 0.6, -0.725])
+    scene = Scene(
+        [
+            Part("table", "task", table),
+            Part("stool", "support", trimesh.util.concatenate([seat, post])),
+        ],
+        floor=0.0,
+    )
+    sk = manipret.Skeleton.default(1.75)
+    n = 4
+    rot = sk.rest_rotations(n).astype(np.float32)
+    pelvis = np.tile([0.0, 0.86, -0.64], (n, 1))
+    moved = sk.forward(rot, pelvis.astype(np.float32)).astype(np.float64)
+    pin_h = np.zeros((n, len(sk)))
+    for r in ("left_foot", "right_foot"):
+        moved[:, sk.role(r), 2] = -0.8
+        pin_h[:, sk.role(r)] = 0.08
+    part = scene.part_index("stool")
+    fwd = np.array([0.0, 0.0, 1.0])
+    s = F._perch_shift(sk, rot, pelvis, moved, pin_h, 0.0, scene, part, fwd, 0.3)
+    region = next(r for r in scene.support_regions().seats if r.part == part)
+    q = np.abs((pelvis[0] + s * fwd - region.center) @ region.axes[:, :2])
+    assert s > 0.0  # the perch acts here
+    assert np.all(q <= region.half_extent[:2] - F.PERCH_EDGE_MARGIN + 1e-9)
+    # On the seat: straight below the pelvis joint is the slab.
+    moved_pelvis = pelvis[:1] + s * fwd
+    hit = scene.raycast(moved_pelvis.astype(np.float32), np.array([[0.0, -1.0, 0.0]], np.float32),
+                        max_distance=0.2)  # fmt: skip
+    assert int(np.asarray(hit.part)[0]) == part
