@@ -198,6 +198,28 @@ pub(crate) fn backward(l: &[f64], m: usize, b: &mut [f64]) {
     }
 }
 
+/// The transpose of a row-major `m × m` matrix.
+fn transpose(l: &[f64], m: usize) -> Vec<f64> {
+    let mut t = vec![0.0; m * m];
+    for (i, row) in l.chunks_exact(m).enumerate() {
+        for (k, &v) in row.iter().enumerate() {
+            t[k * m + i] = v;
+        }
+    }
+    t
+}
+
+/// [`backward`] given `Lᵀ` (row-major) instead of `L`: the same operations in its order.
+fn backward_t(lt: &[f64], m: usize, b: &mut [f64]) {
+    for i in (0..m).rev() {
+        let mut s = b[i];
+        for k in i + 1..m {
+            s -= lt[i * m + k] * b[k];
+        }
+        b[i] = s / lt[i * m + i];
+    }
+}
+
 avx2_kernel! {
     /// Rows `x` (`m × n`) projected onto the null space of `aug` (`maug × n`):
     /// `x − (x augᵀ)(aug augᵀ + ε)⁻¹ aug`, with `chol` the factor of the bracket.
@@ -212,9 +234,16 @@ avx2_kernel! {
         let mut out = x.to_vec();
         let mut y = vec![0.0; maug];
         let (blocks, t) = lanes_of(aug, maug, n);
+        // `Lᵀ` row-major, so that [`backward`]'s column walk reads contiguous rows.
+        let lt = if m > 1 { transpose(chol, maug) } else { Vec::new() };
         for r in 0..m {
             dots_into(&x[r * n..(r + 1) * n], &t, blocks, &mut y);
-            chol_solve(chol, maug, &mut y);
+            if m > 1 {
+                forward(chol, maug, &mut y);
+                backward_t(&lt, maug, &mut y);
+            } else {
+                chol_solve(chol, maug, &mut y);
+            }
             let o = &mut out[r * n..(r + 1) * n];
             for (k, yk) in y.iter().enumerate() {
                 let arow = &aug[k * n..(k + 1) * n];

@@ -11,6 +11,22 @@ pub(crate) const LAMBDA_MIN: f64 = 1e-6;
 pub(crate) const RESTORE_LAMBDA: f64 = 1e-4;
 pub(crate) const LAMBDA_MAX: f64 = 1e4;
 
+/// [`Solver::factors`] of one mask of free unknowns.
+pub(crate) struct Factors {
+    free: Vec<bool>,
+    /// The free unknowns.
+    cols: Vec<usize>,
+    /// Per non-empty level (its index): its masked rows projected onto the null space of the
+    /// higher levels' (`m × nf`), and their Gram matrix (`m × m`).
+    levels: Vec<(usize, Vec<f64>, Vec<f64>)>,
+    /// The masked rows of every level, row-major (`maug × nf`).
+    aug: Vec<f64>,
+    maug: usize,
+    /// The Cholesky factor of `aug augᵀ + PROJ_EPS·I`; `None` if a level's factor failed
+    /// (the step is then the held values).
+    chol: Option<Vec<f64>>,
+}
+
 pub(crate) struct Solver<'m> {
     pub(crate) m: &'m Model,
     pub(crate) opts: IkOptions,
@@ -89,7 +105,59 @@ impl Solver<'_> {
         (jac, e)
     }
 
-    /// One prioritised, damped step with the unknowns outside `free` held at `d0`.
+    /// What a step with the unknowns outside `free` held takes from the level rows alone
+    /// (not from the damping, the held values or the posture): per level its rows in the
+    /// null space of the higher ones and their Gram matrix, and the factor of all rows.
+    pub(crate) fn factors(&self, levels: &[(Vec<f64>, Vec<f64>)], free: &[bool]) -> Factors {
+        let n = self.m.n;
+        // The step is solved on the free unknowns alone (`cols`, `nf` of them): the masked
+        // rows are zero in every other column, so those columns add only zero terms and
+        // their unknowns keep `d0`.
+        let cols: Vec<usize> = (0..n).filter(|&c| free[c]).collect();
+        let nf = cols.len();
+        let mut f = Factors {
+            free: free.to_vec(),
+            cols,
+            levels: Vec::with_capacity(levels.len()),
+            aug: Vec::new(),
+            maug: 0,
+            chol: Some(Vec::new()),
+        };
+        // Rows of all higher levels (masked), and the Cholesky factor of their Gram matrix.
+        let mut maug = 0;
+        for (li, (jac, e)) in levels.iter().enumerate() {
+            let m = e.len();
+            if m == 0 {
+                continue;
+            }
+            let jm: Vec<f64> = (0..m)
+                .flat_map(|r| f.cols.iter().map(move |&c| jac[r * n + c]))
+                .collect();
+            let chol = f.chol.as_deref().unwrap_or_default();
+            // A = Jm · N, N the projector onto the null space of the higher rows.
+            let a = if maug > 0 {
+                project_rows(&jm, m, &f.aug, maug, chol, nf)
+            } else {
+                jm.clone()
+            };
+            let g = gram(&a, m, nf);
+            f.levels.push((li, a, g));
+            f.aug.extend_from_slice(&jm);
+            // The factor of the rows so far extended by this level's (the same bits as
+            // factoring the whole Gram matrix again). `None` cannot happen for a regularised
+            // Gram matrix unless it is non-finite.
+            f.chol = gram_factor_extend(chol, maug, &f.aug, maug + m, nf, PROJ_EPS);
+            if f.chol.is_none() {
+                break;
+            }
+            maug += m;
+            f.maug = maug;
+        }
+        f
+    }
+
+    /// One prioritised, damped step with the unknowns outside `free` held at `d0`; `cache`:
+    /// the [`Self::factors`] of these `levels` already found (for other masks too).
     #[allow(clippy::too_many_arguments)]
     pub(crate) fn step(
         &self,
@@ -99,38 +167,31 @@ impl Solver<'_> {
         lambda: f64,
         posture: &[f64],
         posture_scale: f64,
+        cache: &mut Vec<Factors>,
     ) -> Vec<f64> {
         let n = self.m.n;
-        let mut dx = d0.to_vec();
-        // The step is solved on the free unknowns alone (`cols`, `nf` of them): the masked
-        // rows are zero in every other column, so those columns add only zero terms and
-        // their unknowns keep `d0`.
-        let cols: Vec<usize> = (0..n).filter(|&c| free[c]).collect();
-        let nf = cols.len();
-        let mut dxf: Vec<f64> = cols.iter().map(|&c| dx[c]).collect();
-        // Rows of all higher levels (masked), and the Cholesky factor of their Gram matrix.
-        let mut aug: Vec<f64> = Vec::new();
-        let mut chol: Vec<f64> = Vec::new();
-        let mut maug = 0;
-        for (jac, e) in levels {
-            let m = e.len();
-            if m == 0 {
-                continue;
+        let k = match cache.iter().position(|f| f.free == free) {
+            Some(k) => k,
+            None => {
+                cache.push(self.factors(levels, free));
+                cache.len() - 1
             }
-            let jm: Vec<f64> = (0..m)
-                .flat_map(|r| cols.iter().map(move |&c| jac[r * n + c]))
-                .collect();
+        };
+        let f = &cache[k];
+        let Some(chol) = &f.chol else {
+            return d0.to_vec();
+        };
+        let (cols, nf) = (&f.cols, f.cols.len());
+        let mut dx = d0.to_vec();
+        let mut dxf: Vec<f64> = cols.iter().map(|&c| dx[c]).collect();
+        for (li, a, g0) in &f.levels {
+            let (jac, e) = &levels[*li];
+            let m = e.len();
             // Residual still to remove at this level after the steps taken so far.
             let mut rhs: Vec<f64> = (0..m)
                 .map(|r| e[r] - dot(&jac[r * n..(r + 1) * n], &dx))
                 .collect();
-            // A = Jm · N, N the projector onto the null space of the higher rows.
-            let a = if maug > 0 {
-                project_rows(&jm, m, &aug, maug, &chol, nf)
-            } else {
-                jm.clone()
-            };
-            let mut g = gram(&a, m, nf);
+            let mut g = g0.clone();
             for r in 0..m {
                 g[r * m + r] += lambda * lambda;
             }
@@ -146,21 +207,13 @@ impl Solver<'_> {
                     dx[c] = dxf[i];
                 }
             }
-            aug.extend_from_slice(&jm);
-            // The factor of the rows so far extended by this level's (the same bits as
-            // factoring the whole Gram matrix again).
-            match gram_factor_extend(&chol, maug, &aug, maug + m, nf, PROJ_EPS) {
-                Some(c) => chol = c,
-                // Cannot happen for a regularised Gram matrix unless it is non-finite.
-                None => return d0.to_vec(),
-            }
-            maug += m;
         }
         let pw = self.opts.posture_weight as f64;
         if pw > 0.0 && posture_scale > 0.0 {
+            let maug = f.maug;
             let mut z: Vec<f64> = cols.iter().map(|&c| posture[c] - dx[c]).collect();
             if maug > 0 {
-                z = project_rows(&z, 1, &aug, maug, &chol, nf);
+                z = project_rows(&z, 1, &f.aug, maug, chol, nf);
             }
             let s = posture_scale * pw / (pw + lambda * lambda);
             for (i, &c) in cols.iter().enumerate() {
@@ -171,7 +224,9 @@ impl Solver<'_> {
     }
 
     /// A step that respects the joint limits: unknowns that would leave their box go onto
-    /// the bound and the step is solved again without them.
+    /// the bound and the step is solved again without them. `cache` as for [`Self::step`]:
+    /// the same for every step from the same `levels` (the damping and posture retries).
+    #[allow(clippy::too_many_arguments)]
     pub(crate) fn limited_step(
         &self,
         p: &Pose,
@@ -179,11 +234,12 @@ impl Solver<'_> {
         lambda: f64,
         posture: &[f64],
         posture_scale: f64,
+        cache: &mut Vec<Factors>,
     ) -> Vec<f64> {
         let n = self.m.n;
         let mut free = self.m.movable.clone();
         let mut d0 = vec![0.0; n];
-        let mut dx = self.step(levels, &free, &d0, lambda, posture, posture_scale);
+        let mut dx = self.step(levels, &free, &d0, lambda, posture, posture_scale, cache);
         for _round in 0..4 {
             let mut changed = false;
             for k in 0..self.m.len() {
@@ -207,7 +263,7 @@ impl Solver<'_> {
             if !changed {
                 break;
             }
-            dx = self.step(levels, &free, &d0, lambda, posture, posture_scale);
+            dx = self.step(levels, &free, &d0, lambda, posture, posture_scale, cache);
         }
         dx
     }
@@ -284,6 +340,8 @@ impl Solver<'_> {
                 .map(|l| self.level_rows(prob, l, &pose, &axes))
                 .collect();
             let posture = self.m.posture_delta(&pose, reference);
+            // The factors of these rows, found once for all the retries below.
+            let mut cache = Vec::new();
             let mut accepted = false;
             while lambda <= LAMBDA_MAX {
                 // Posture joins in once the top level is met: pulled along earlier, it slows the
@@ -297,30 +355,10 @@ impl Solver<'_> {
                     &[0.0]
                 };
                 for &scale in scales {
-                    let dx = self.limited_step(&pose, &levels, lambda, &posture, scale);
-                    let mut cand = self.m.apply(&pose, &dx);
-                    let mut e = self.evaluate(prob, &cand, reference);
-                    // A step that spoils a met level (a posture step, or a lower level's step,
-                    // both free of the higher levels only to first order) gets up to two
-                    // restoring steps (targets only, from the new pose) before it is judged.
-                    for _ in 0..2 {
-                        if e.better_than(&ev) || !e.spoils(&ev) {
-                            break;
-                        }
-                        // Only the levels that were met are restored (lightly damped): the
-                        // lower ones would push on with the step that spoiled them.
-                        let axes = self.m.axes(&cand);
-                        let lv: Vec<(Vec<f64>, Vec<f64>)> = prob
-                            .levels
-                            .iter()
-                            .zip(&ev.met)
-                            .take_while(|(_, &met)| met)
-                            .map(|(l, _)| self.level_rows(prob, l, &cand, &axes))
-                            .collect();
-                        let fix = self.limited_step(&cand, &lv, RESTORE_LAMBDA, &posture, 0.0);
-                        cand = self.m.apply(&cand, &fix);
-                        e = self.evaluate(prob, &cand, reference);
-                    }
+                    let dx = self.limited_step(&pose, &levels, lambda, &posture, scale, &mut cache);
+                    let cand = self.m.apply(&pose, &dx);
+                    let e = self.evaluate(prob, &cand, reference);
+                    let (cand, e) = self.restore(prob, cand, e, &ev, reference, &posture);
                     if e.better_than(&ev) {
                         if ev.all_met() {
                             improving = ev.posture - e.posture > 1e-2 * ev.posture;
@@ -342,5 +380,38 @@ impl Solver<'_> {
             }
         }
         (pose, ev, it)
+    }
+
+    /// A step that spoils a level `ev` met (a posture step, or a lower level's step, both
+    /// free of the higher levels only to first order) gets up to two restoring steps
+    /// (targets only, from the new pose `cand`, whose evaluation is `e`) before it is judged.
+    fn restore(
+        &self,
+        prob: &Problem,
+        mut cand: Pose,
+        mut e: Eval,
+        ev: &Eval,
+        reference: &Pose,
+        posture: &[f64],
+    ) -> (Pose, Eval) {
+        for _ in 0..2 {
+            if e.better_than(ev) || !e.spoils(ev) {
+                break;
+            }
+            // Only the levels that were met are restored (lightly damped): the lower ones
+            // would push on with the step that spoiled them.
+            let axes = self.m.axes(&cand);
+            let lv: Vec<(Vec<f64>, Vec<f64>)> = prob
+                .levels
+                .iter()
+                .zip(&ev.met)
+                .take_while(|(_, &met)| met)
+                .map(|(l, _)| self.level_rows(prob, l, &cand, &axes))
+                .collect();
+            let fix = self.limited_step(&cand, &lv, RESTORE_LAMBDA, posture, 0.0, &mut Vec::new());
+            cand = self.m.apply(&cand, &fix);
+            e = self.evaluate(prob, &cand, reference);
+        }
+        (cand, e)
     }
 }

@@ -266,3 +266,62 @@ fn horn_recovers_a_rotation() {
     let q = horn(&h).unwrap();
     assert!(q.dot(r).abs() > 1.0 - 1e-9);
 }
+
+/// A step from factors cached by earlier steps of the same rows (other damping, held values,
+/// posture scale and masks) has the bits of a step that finds its factors afresh.
+#[test]
+fn cached_step_factors_give_the_same_bits() {
+    let sk = body();
+    let model = Model::new(&sk, &[]);
+    let ctx = Solver {
+        m: &model,
+        opts: IkOptions::default(),
+        limbs: Vec::new(),
+    };
+    let n = model.n;
+    let mut state = 7u64;
+    let mut rnd = || {
+        state = state
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+    };
+    // Three levels of 6, 0 and 9 rows.
+    let levels: Vec<(Vec<f64>, Vec<f64>)> = [6, 0, 9]
+        .iter()
+        .map(|&m| {
+            let jac = (0..m * n).map(|_| rnd()).collect();
+            (jac, (0..m).map(|_| rnd()).collect())
+        })
+        .collect();
+    let posture: Vec<f64> = (0..n).map(|_| rnd()).collect();
+    let mut masks = vec![model.movable.clone()];
+    for k in [3, 5, 8] {
+        let mut f = masks[masks.len() - 1].clone();
+        f[k.min(n - 1)] = false;
+        masks.push(f);
+    }
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    let mut cache = Vec::new();
+    let mut steps = 0;
+    for lambda in [1e-2, 1e-1, 1.0] {
+        for (i, free) in masks.iter().enumerate().rev() {
+            for scale in [1.0, 0.3, 0.0] {
+                let d0: Vec<f64> = (0..n).map(|c| if free[c] { 0.0 } else { rnd() }).collect();
+                let a = ctx.step(&levels, free, &d0, lambda, &posture, scale, &mut cache);
+                let b = ctx.step(&levels, free, &d0, lambda, &posture, scale, &mut Vec::new());
+                assert_eq!(
+                    bits(&a),
+                    bits(&b),
+                    "mask {i}, lambda {lambda}, scale {scale}"
+                );
+                steps += 1;
+            }
+        }
+    }
+    assert_eq!(
+        cache.len(),
+        masks.len(),
+        "one entry per mask ({steps} steps)"
+    );
+}
