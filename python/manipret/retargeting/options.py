@@ -74,12 +74,14 @@ class RetargetOptions:
         per-frame IK with push-out rounds and the refinement pass: the solver before).
     motion : :class:`~manipret.ik.motion.MotionOptions` of the space-time solve.
     smooth_projection : the space-time solver meets its reachable hard targets by a second
-        whole-motion solve instead of a per-frame IK (``retargeting.solve._smooth_projection``):
-        on the eval 201 → 205 goals, jerk met on 10 cases instead of 7 (median ×2.30 → ×1.85),
-        joint jump on 19 as before (demo and synth_looking_away newly fail it, leaning_back and
-        foot_bar newly meet it); the solve's time about doubles. Off by default because it lets
-        a landing hand step 10.7 cm in one frame on a synthetic clip (limit 10 cm,
-        ``test_hands_glide_onto_the_task_plane``, seed 0).
+        whole-motion solve instead of a per-frame IK (:mod:`manipret.retargeting.projection`:
+        the joints without a target held in place by a stay term, the targets' weights ramped
+        at the edges of their runs, then a per-frame fix of the hands, feet and pelvis only,
+        each to within 1 mm, 3 mm at a run's edge). On the eval (Dec 2026, release 9 → this option): jerk medians
+        fall (synth_phone_call ×8.5 → ×2.9, synth_handling ×8.7 → ×5.3), but it costs goals
+        elsewhere (synth_mouse's supports 8.0 → 12.1 mm and 3 frames of a bone through,
+        synth_reading's supports 9.9 → 10.2 mm, synth_typing's penetration frames 0 → 4.4 %),
+        and the retargeting takes about 1.3–1.8 times as long, so it is off by default.
     """
 
     samples: int = 3000

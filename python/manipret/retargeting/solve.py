@@ -11,12 +11,13 @@ from numpy.typing import NDArray
 from manipret.body.points import body_points
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
-from manipret.ik.motion import hold_hard_targets, target_weights
+from manipret.ik.motion import hold_hard_targets
 from manipret.ik.motion import solve_motion as solve_whole_motion
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
 from manipret.retargeting.hysteresis import steady_backs
 from manipret.retargeting.options import RetargetOptions
+from manipret.retargeting.projection import project_smoothly
 from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
 from manipret.scene.scene import Scene
 
@@ -378,68 +379,16 @@ def _unstray(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozen
     return o_rot, o_root
 
 
-#: The smooth projection (:func:`_smooth_projection`): the weight (per metre) of the hard
-#: targets the probe found reachable, 100× :data:`~manipret.ik.motion.HARD_WEIGHT`. It is the
-#: cause of the 10.7 cm hand step of test_hands_glide_onto_the_task_plane seed 0 (frame 13→14,
-#: 8.9 cm after the first solve; no final IK involved: rest is that solve's output within
-#: 0.2 mm): from the solved motion, the second solve corrected the pelvis and feet by at most
-#: 9 mm but moved the arms, which have no target there, by up to 29 cm (5 cm with the hard
-#: weight of the first solve, 7.5 cm at 1e4, 5.7 cm at 3e3). At 1e4 that step is 9.4 cm but
-#: a planted foot of elbow_rest seed 2 misses 1.5 cm (test_not_manipulating_keeps_support…)
-#: and test_a_hard_contact_on_some_frames_is_met_without_a_step's jerk is 32 (limit 27); at
-#: 3e3 the foot misses 2.7 cm: of 1e5, 1e4 and 3e3 none passes all three (Dec 2026). The
-#: eval with the option on at 1e4: 204 goals as with it off (jerk met 7 → 9 cases, joint
-#: jump 19 → 18; synth_phone_call 8 → 5, synth_leaning_back 10 → 8, synth_foot_bar 8 → 10).
-PROJECTION_WEIGHT = 1e5
-#: After the smooth projection, the per-frame IK fixes what it still misses, but only the
-#: targets missed by more than ``PROJECTION_TOLERANCE`` and at most ``PROJECTION_CAP`` (m):
-#: a target the whole motion cannot meet smoothly by 2 cm (a planted toe 2.8 cm off on
-#: synth_phone_call) made the IK swing the leg or the arm by up to 0.7 m in one frame.
-PROJECTION_TOLERANCE = 5e-4
-PROJECTION_CAP = 0.02
-
-
-def _misses(sk: Skeleton, targets: list[dict[str, NDArray]], hard: list[frozenset[str]],
-            motion: tuple[NDArray, NDArray]) -> list[dict[str, float]]:  # fmt: skip
-    """Per frame ``{joint: distance (m) from its target}`` for the joints of ``hard[f]``."""
-    pos = sk.forward(np.asarray(motion[0]), np.asarray(motion[1]))
-    return [
-        {k: float(np.linalg.norm(pos[f, sk.index(k)] - targets[f][k])) for k in h}
-        for f, h in enumerate(hard)
-    ]
-
-
-def _smooth_projection(
-    sk: Skeleton,
-    targets: list[dict[str, NDArray]],
-    prios: list[dict[str, int]],
-    hard: list[frozenset[str]],
-    reach: list[frozenset[str]],
-    st: tuple[NDArray, NDArray],
-    scene: Scene,
-    opt: RetargetOptions,
-    fps: float,
-    keep: tuple[str, ...],
-) -> tuple[NDArray, NDArray]:
-    """The solved motion ``st`` ``(rotations (F, J, 4), roots (F, 3))`` moved onto the hard
-    targets each frame reaches (``reach``, from the probe) by a second whole-motion solve
-    rather than by a per-frame IK: from ``st``, toward it (posture) and keeping its
-    frame-to-frame changes (the temporal terms act on the offset from ``st``), every target
-    at its first weight but the reached ones at :data:`PROJECTION_WEIGHT`, with the first
-    solve's options (at 10 iterations instead of 20, 75_17 → tilted table's largest joint
-    jump was ×1.74 of the source instead of ×1.22). The correction
-    is then smooth in time as the first solve's offset is: a per-frame projection that
-    corrects a frame and not its neighbour is a step (the back of synth_eating met its
-    backrest target on 5 frames, a 1.6 cm correction on each, and the IK moved the spine
-    by 12° for 6 mm: jerk ×6 of the source after the whole-motion solve, ×22 after it).
-    Returns ``(rotations (F, J, 4), roots (F, 3))``."""
-    weights = target_weights(targets, prios, hard)
-    tg = [dict(t) for t in targets]
-    for f, r in enumerate(reach):
-        for k in r:
-            weights[f][k] = PROJECTION_WEIGHT
-    return solve_whole_motion(sk, tg, prios, st, st, scene, fps, options=opt.motion, fixed=keep,
-                              dynamics=st, weights=weights)  # fmt: skip
+def _calm_reach(sk: Skeleton, reach: list[frozenset[str]], st: tuple[NDArray, NDArray],
+                probe: tuple[NDArray, NDArray]) -> list[frozenset[str]]:  # fmt: skip
+    """``reach`` with, on every frame where the probe strays more than
+    :data:`PROJECTION_STRAY` from the solved motion ``st`` (rotations (F, J, 4), roots
+    (F, 3)), only the targets of :data:`PROBE_LEVELS` and the pelvis (as :func:`_unstray`)."""
+    a, b = sk.forward(st[0], st[1]), sk.forward(probe[0], probe[1])
+    stray = np.linalg.norm(a - b, axis=-1).max(axis=1) > PROJECTION_STRAY
+    keep = {sk.roles[r] for lvl in PROBE_LEVELS for r in lvl if r in sk.roles}
+    keep |= {sk.roles["pelvis"]} if "pelvis" in sk.roles else set()
+    return [frozenset(r & keep) if s else r for r, s in zip(reach, stray, strict=True)]
 
 
 def _space_time(
@@ -472,25 +421,20 @@ def _space_time(
     exactness with it. A frame whose projection still wanders off the solved pose is
     projected again onto fewer targets (:func:`_unstray`).
 
-    With ``opt.smooth_projection``, the projection onto the reachable targets is a whole-motion solve
-    (:func:`_smooth_projection`), so that its correction is smooth in time; the per-frame IK
-    then only fixes the frames whose reachable targets that solve still misses by more than
-    :data:`PROJECTION_TOLERANCE`, each target missed by at most :data:`PROJECTION_CAP`.
+    With ``opt.smooth_projection`` (the default), the projection onto the reachable targets
+    (of the probe's frames that do not stray, :func:`_calm_reach`) is a whole-motion solve
+    that holds the joints without a target in place, so that its correction is smooth in time,
+    then a per-frame IK that fixes only the hands, feet and pelvis that solve still misses
+    (:func:`~manipret.retargeting.projection.project_smoothly`).
     Returns ``(rotations (F, J, 4), roots (F, 3))``."""
     st = solve_whole_motion(sk, targets, prios, ref, init, scene, fps, options=opt.motion,
                             fixed=keep, hard=hard, dynamics=dynamics)  # fmt: skip
     if not hard or not any(hard):
         return st
     ik = IkOptions(posture_weight=opt.posture_weight, fixed=keep)
-    reach = steady_backs(sk, _reached(sk, targets, hard, _probe(sk, targets, hard, st, ik)), fps)
+    probe = _probe(sk, targets, hard, st, ik)
+    reach = steady_backs(sk, _reached(sk, targets, hard, probe), fps)
     if not opt.smooth_projection:
         return _unstray(sk, targets, reach, st, hold_hard_targets(sk, targets, reach, st, ik), ik)
-    st = _smooth_projection(sk, targets, prios, hard, reach, st, scene, opt, fps, keep)
-    held = [
-        {k: d for k, d in m.items() if d <= PROJECTION_CAP} for m in _misses(sk, targets, reach, st)
-    ]
-    rest = [
-        frozenset(m) if any(d > PROJECTION_TOLERANCE for d in m.values()) else frozenset()
-        for m in held
-    ]
-    return hold_hard_targets(sk, targets, rest, st, ik)
+    reach = _calm_reach(sk, reach, st, probe)
+    return project_smoothly(sk, targets, prios, hard, reach, st, scene, opt, fps, keep, ik)
