@@ -269,9 +269,16 @@ def _point_depth(res, scene):
 @pytest.mark.parametrize(
     "first",
     [
-        # Was a known failure (its refinement raised the jerk, ×7.3 against ×5.8 of the
-        # source): with the seated pelvis at the stool's front edge (retargeting.seat) it holds.
-        "stretching",
+        pytest.param(
+            "stretching",
+            marks=pytest.mark.xfail(
+                strict=True,
+                reason="known failure (issue 10, the per-frame solver): on the settled synthetic "
+                "clip its refinement pass raises the jerk (×7.3 of the source against ×5.8 "
+                "without it); the whole-motion solve gives ×1.5 on the same clip (it holds with "
+                "RetargetOptions(seat_room=True))",
+            ),
+        ),
         pytest.param(
             "leaning_back",
             marks=pytest.mark.xfail(

@@ -148,7 +148,8 @@ def test_typing_on_a_high_stool_sits_with_the_thighs_over_the_rim(sk):
     pelvis sits back on the stool, and without the seat room the thighs, bent down to the
     feet on the floor, pass through the stool's front rim. With it (the default) the seated
     pelvis comes to the stool's front edge: the thighs clear the rim within the penetration
-    goal's 1 cm on every seated frame, and the pelvis still sits on the stool."""
+    goal's 1 cm on every seated frame, and the pelvis still sits on the stool. (The seat
+    room is off by default: it costs goals elsewhere on the eval, see RetargetOptions.)"""
     from manipret.scene.scene import bundled_scene
     from manipret.scene.workplace import workplace_of
     from manipret.synth.poses import synthesize_clip

@@ -54,9 +54,13 @@ class RetargetOptions:
         furniture (:func:`manipret.retargeting.trunk.trunk_room`). Off by default: the
         reference trunk is a poor guess of the solved one, and on the eval it cost goals
         (75_17 → piano bench: bones through 0 → 15 frames, sits 100 → 52 %).
-    seat_room : each seated frame's pelvis moves along the seat to where the seated body
-        (trunk in the reference rotations, thighs of two-bone legs to the landing feet)
-        clears the furniture (:func:`manipret.retargeting.seat.seat_room`).
+    seat_room : each seated frame's pelvis moves along the seat to where the seated lower
+        body (lower torso in the reference rotations, thighs and shins of two-bone legs to the
+        stance pins) clears the furniture (:func:`manipret.retargeting.seat.seat_room`). Off
+        by default: on the eval it met 202 goals against release 9's 206 (+2 synth_mouse,
+        +2 synth_elbow_rest, +1 synth_handling; −3 synth_stretching and 75_18 → trestle
+        folding stool, −1 synth_looking_away, 75_17 → bar stool and → piano bench), the
+        demo's bones through the stool 143 → 120 frames but sits 77 → 64 %.
     posture_weight : strength of the IK's pull toward the reference pose.
     reference_smoothing : Gaussian smoothing (s) of the generated reference poses over time.
     warm_start : where each frame's solve starts: ``"reference"`` (its own reference pose:
@@ -97,7 +101,7 @@ class RetargetOptions:
     perch: float = 0.3
     legroom_passes: int = 2
     trunk_room: bool = False
-    seat_room: bool = True
+    seat_room: bool = False
     posture_weight: float = DEFAULT_POSTURE_WEIGHT
     reference_smoothing: float = 0.15
     warm_start: str = "reference"
