@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from manipret import batch, synth, twins
 from manipret._core import __version__ as _core_version
+from manipret.batch.stream import retarget_stream, retarget_stream_to_bvh
 from manipret.body.motion import Motion
 from manipret.body.skeleton import Skeleton
 from manipret.classify.classifier import ManipulationClassifier
@@ -78,6 +79,8 @@ __all__ = [
     "ReferencePoseGenerator",
     "retarget",
     "retarget_many",
+    "retarget_stream",
+    "retarget_stream_to_bvh",
     "RetargetOptions",
     "RetargetResult",
     "Contact",

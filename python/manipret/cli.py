@@ -119,6 +119,8 @@ def _cmd_retarget(args: argparse.Namespace) -> int:
     check_scene_arg(args.source, "--source")
     check_scene_arg(args.target, "--target")
     outs = Outputs.of(args.output, args.report, args.glb, args.render, args.bvh_scale)
+    if args.chunk_frames is not None:
+        return _cmd_retarget_streamed(args)
     motion = load_bvh(args.input, scale=args.bvh_scale)
     source = _load_scene(args.source, "--source", args.mesh_root)
     target = _load_scene(args.target, "--target", args.mesh_root)
@@ -140,6 +142,23 @@ def _print_summary(result) -> None:
     )
     for line in result.report.lines():
         print("  " + line)
+
+
+def _cmd_retarget_streamed(args: argparse.Namespace) -> int:
+    """``retarget --chunk-frames N`` (:func:`manipret.batch.stream.run_command`)."""
+    from manipret.batch.stream import run_command
+
+    if args.glb or args.render:
+        raise UsageError("--glb and --render need the whole motion: not with --chunk-frames")
+    scenes = (_load_scene(args.source, "--source", args.mesh_root),
+              _load_scene(args.target, "--target", args.mesh_root))  # fmt: skip
+    bar = Progress("retarget", 1, not args.quiet)
+    parts, frames = run_command(args, scenes, _models(args), bar)
+    failed = sorted({g for p in parts for g in p["failed"]})
+    print(f"{frames} frames in {len(parts)} parts; goals missed in some part: "
+          f"{', '.join(failed) or 'none'}")  # fmt: skip
+    print("wrote " + ", ".join([args.output] + ([args.report] if args.report else [])))
+    return EXIT_GOALS_FAILED if failed else 0
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:

@@ -216,6 +216,16 @@ def build_parser(commands: Commands) -> argparse.ArgumentParser:
         default=None,
         help="metres per BVH unit of the input and the output (CMU: 0.056444; default 1)",
     )
+    r.add_argument(
+        "--chunk-frames", type=number(int, 0), default=None,
+        help="stream the clip in overlapping chunks of at most this many frames, the output "
+        "written as they finish (memory flat in the clip's length; --report then holds one "
+        "report per part; no --glb/--render)",
+    )  # fmt: skip
+    r.add_argument(
+        "--chunk-overlap", type=number(int, 0), default=None,
+        help="with --chunk-frames: frames shared by consecutive chunks (default: one second)",
+    )  # fmt: skip
     models(r)
     mesh_root(r)
     r.set_defaults(run=commands["retarget"])

@@ -197,14 +197,11 @@ def test_long_clip_through_chunks_with_the_per_frame_solver_is_the_unchunked_res
     assert (diff > 1e-3).sum() <= 0.05 * FRAMES and diff.max() < 0.2
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known failure since the seated-feet change (retargeting.feet StancePins.seat, issue "
-    "10): chunked, the clip's kept hand contacts are 9.1 mm off (unchunked 0.09 mm) and 3 % of "
-    "its frames penetrate (unchunked 0 %); the same change made the per-frame solver's chunks "
-    "equal the unchunked run (that test's xfail is gone); cause not found yet",
-)
 def test_long_clip_through_chunks_keeps_the_quality_and_seams_of_the_unchunked_run(long_clip):
+    """The chunks' whole-motion solves differ (not the same poses), but the stitch holds the
+    contacts both chunks keep through each crossfade (manipret.batch.seams): before it, the
+    crossfade of the second overlap took a typing hand 9.1 mm off the desk (each chunk alone
+    0.08 mm there) and a forearm 4 mm into it on 3 % of the frames (a strict xfail)."""
     whole, chunked = long_clip["whole"], long_clip["chunked"]
     rec = chunked.records["long"]
     assert rec["chunks"] == RANGES and rec["frames"] == FRAMES and rec["chunks_resumed"] == 0
@@ -214,11 +211,12 @@ def test_long_clip_through_chunks_keeps_the_quality_and_seams_of_the_unchunked_r
     a, b = _positions(whole.out / "long.bvh"), _positions(chunked.out / "long.bvh")
     assert a.shape == b.shape == (FRAMES, a.shape[1], 3)
     # Seams: in every overlap the largest per-frame step of any joint is within 1 cm of the
-    # unchunked run's over the same frames (measured: 1.0 vs 0.6 cm, 2.1 vs 1.9 cm).
+    # unchunked run's over the same frames (measured in a direct run of this clip: 2.2 vs
+    # 2.3 cm, 2.6 vs 2.3 cm).
     step_a, step_b = _steps(a), _steps(b)
     for (s, _), (_, e) in zip(RANGES[1:], RANGES[:-1], strict=True):
         assert step_b[s - 1 : e].max() <= step_a[s - 1 : e].max() + 0.01, (s, e)
-    # Jerk within 25 % of the unchunked run's (measured: 1.10 of it).
+    # Jerk within 25 % of the unchunked run's.
     assert _jerk(b) <= 1.25 * _jerk(a)
     ra = json.loads((whole.out / "long.report.json").read_text())
     rb = json.loads((chunked.out / "long.report.json").read_text())
@@ -354,3 +352,25 @@ def test_the_command_takes_the_chunk_options_and_names_bad_ones(long_clip, tmp_p
     spec = plan.specs[0][0]
     assert spec["chunks"] == [[0, 56], [36, 92], [72, 128], [108, 164], [144, 200]]
     assert spec["frames"] == FRAMES
+
+
+def test_a_streamed_clip_is_the_batch_chunked_clip(long_clip, tmp_path):
+    """manipret.retarget_stream_to_bvh with the batch's chunks writes the batch's stitched
+    output byte for byte (the same chunk results, the same blend and seam hold, in order), and
+    its parts cover the clip in order."""
+    motion = manipret.load_bvh(long_clip["job"].bvh)
+    seen: list[tuple[int, int, int]] = []
+    labels: list[int] = []
+    out = tmp_path / "streamed.bvh"
+    parts = manipret.retarget_stream_to_bvh(
+        motion, manipret.Scene.from_file(OFFICE), manipret.Scene.from_file(DRAFTING), out,
+        chunk_frames=CHUNK, options=OPTIONS,
+        on_part=lambda p, doc: (seen.append((p.start, p.end, len(p.labels))),
+                                labels.extend(p.labels.astype(int).tolist())),
+    )  # fmt: skip
+    assert out.read_bytes() == long_clip["bvh"]
+    assert [p["range"] for p in parts] == [[0, 56], [56, 113], [113, 200]]
+    assert [p["chunk"] for p in parts] == RANGES
+    assert seen == [(0, 56, 56), (56, 113, 57), (113, 200, 87)]
+    rb = json.loads((long_clip["chunked"].out / "long.report.json").read_text())
+    assert labels == rb["labels"]["per_frame"]

@@ -39,8 +39,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from manipret.body.rotations import quat_slerp
+from manipret.batch.seams import blend_overlap
+from manipret.body.skeleton import Skeleton
 from manipret.errors import InputError
+from manipret.ik.solve import IkOptions
 from manipret.io.atomic import atomic_write
 
 __all__ = [
@@ -122,10 +124,15 @@ def stitch(
     ranges: list[tuple[int, int]],
     rotations: list[NDArray[np.float32]],
     root_positions: list[NDArray[np.float32]],
+    hold: tuple[Skeleton, list[list[frozenset[str]]], IkOptions] | None = None,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """The chunks' motions blended into one: ``rotations[k]`` (n_k, J, 4) float32 xyzw and
     ``root_positions[k]`` (n_k, 3) float32 m of chunk ``k`` over ``ranges[k]``; returns
-    ((F, J, 4) float32, (F, 3) float32). Overlaps are crossfaded (see the module doc)."""
+    ((F, J, 4) float32, (F, 3) float32). Overlaps are crossfaded (see the module doc) by
+    :func:`~manipret.batch.seams.blend_overlap`; ``hold = (skeleton, kept, ik options)``, with
+    ``kept[k]`` chunk ``k``'s kept contact roles per frame of its range
+    (:func:`~manipret.batch.seams.kept_by_frame`), holds the contacts both chunks keep through
+    each fade; without it the crossfade is plain."""
     frames = ranges[-1][1]
     j = rotations[0].shape[1]
     rot = np.zeros((frames, j, 4), dtype=np.float32)
@@ -134,13 +141,15 @@ def stitch(
     rot[s0:e0], root[s0:e0] = rotations[0], root_positions[0]
     for k in range(1, len(ranges)):
         s, e = ranges[k]
-        e_prev = ranges[k - 1][1]
-        w = blend_weights(s, e_prev)
+        s_prev, e_prev = ranges[k - 1]
         n = e_prev - s
-        a_rot, b_rot = rot[s:e_prev].astype(np.float64), rotations[k][:n].astype(np.float64)
-        rot[s:e_prev] = quat_slerp(a_rot, b_rot, w[:, None]).astype(np.float32)
-        a_root, b_root = root[s:e_prev].astype(np.float64), root_positions[k][:n]
-        root[s:e_prev] = (a_root * (1.0 - w[:, None]) + b_root * w[:, None]).astype(np.float32)
+        a = (rotations[k - 1][s - s_prev :], root_positions[k - 1][s - s_prev :])
+        b = (rotations[k][:n], root_positions[k][:n])
+        h = None
+        if hold is not None:
+            sk, kept, ik = hold
+            h = (sk, kept[k - 1][s - s_prev :], kept[k][:n], ik)
+        rot[s:e_prev], root[s:e_prev] = blend_overlap(blend_weights(s, e_prev), a, b, h)
         rot[e_prev:e], root[e_prev:e] = rotations[k][n:], root_positions[k][n:]
     return rot, root
 

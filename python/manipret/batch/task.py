@@ -305,19 +305,21 @@ def _stitch(
     from types import SimpleNamespace
 
     from manipret.batch.chunks import owners, stitch
+    from manipret.batch.seams import seam_hold
     from manipret.body.motion import Motion
     from manipret.report.contacts import ContactRecord
     from manipret.report.metrics import QualityReport
     from manipret.retargeting.contacts import Contact
 
-    _, src, tgt, _, _, _ = _setup(source, target, None, options)
+    opt, src, tgt, _, _, _ = _setup(source, target, None, options)
     ranges = [tuple(p["range"]) for p in parts]
     with tempfile.TemporaryDirectory(prefix="manipret-clip-") as d:
         motion = _load_clip(spec, d)
         if len(motion) != ranges[-1][1]:
             raise RuntimeError(f"{spec['bvh']}: {len(motion)} frames, chunks of {ranges[-1][1]}")
         rot, root = stitch(ranges, [p["rotations"] for p in parts],
-                           [p["root_positions"] for p in parts])  # fmt: skip
+                           [p["root_positions"] for p in parts],
+                           seam_hold(motion, opt, ranges, [p["contacts"] for p in parts]))  # fmt: skip
         own = owners(ranges)
         frames = np.arange(len(motion))
         local = frames - np.array([r[0] for r in ranges])[own]

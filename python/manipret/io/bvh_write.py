@@ -160,6 +160,73 @@ def _angle_strings(q32: NDArray[np.float32], axes: str) -> list[list[str]]:
     return [[str(v) for v in out[:, i]] for i in range(n)]
 
 
+def _hierarchy(sk, chans: list[tuple[str, ...]], as_end: list[bool], children: list[list[int]],
+               order: list[int], scale: float) -> list[str]:  # fmt: skip
+    """The HIERARCHY lines of ``sk`` written with the layout of :func:`_layout`."""
+    offs = sk.offsets.astype(np.float64) * (1.0 / scale)
+    out = ["HIERARCHY"]
+    depth = np.zeros(len(sk), dtype=np.int64)
+    for k in order[1:]:
+        depth[k] = depth[int(sk.parents[k])] + 1
+    # Iterative pre-order with explicit closing braces (deep rigs overflow a recursive writer).
+    todo: list[tuple[int, bool]] = [(0, False)]
+    while todo:
+        k, closing = todo.pop()
+        pad = "\t" * int(depth[k])
+        if closing:
+            out.append(f"{pad}}}")
+            continue
+        if as_end[k]:
+            out.append(f"{pad}End Site")
+        else:
+            out.append(f"{pad}{'ROOT' if k == 0 else 'JOINT'} {sk.names[k]}")
+        out.append(f"{pad}{{")
+        zero = k == 0 and any(c.endswith("position") for c in chans[0])
+        off = np.zeros(3) if zero else offs[k]
+        target = np.zeros(3) if zero else sk.offsets[k].astype(np.float64)
+        out.append(f"{pad}\tOFFSET {' '.join(_length_strings(off, target, scale))}")
+        if not as_end[k]:
+            out.append(f"{pad}\tCHANNELS {len(chans[k])} {' '.join(chans[k])}".rstrip())
+        todo.append((k, True))
+        todo.extend((c, False) for c in reversed(children[k]))
+    return out
+
+
+def _rows(
+    motion: Motion, chans: list[tuple[str, ...]], order: list[int], scale: float
+) -> list[str]:
+    """The MOTION section's frame lines of ``motion`` (one per frame) in the layout ``chans``."""
+    sk = motion.skeleton
+    inv = 1.0 / scale
+    offs = sk.offsets.astype(np.float64) * inv
+    f = len(motion)
+    columns: list[list[str]] = []
+    root_world = (motion.root_positions.astype(np.float64) + sk.offsets[0]) * inv
+    for k in order:
+        if not chans[k]:
+            continue
+        rot = [c for c in chans[k] if c.endswith("rotation")]
+        angles: list[list[str]] = []
+        if rot:
+            angles = _angle_strings(motion.rotations[:, k], "".join(c[0] for c in rot))
+        if k == 0:
+            target = motion.root_positions.astype(np.float64) + sk.offsets[0]
+            trans = root_world
+        elif motion.joint_offsets is not None:
+            target = motion.joint_offsets[:, k].astype(np.float64)
+            trans = target * inv
+        else:
+            target = np.broadcast_to(sk.offsets[k].astype(np.float64), (f, 3))
+            trans = np.broadcast_to(offs[k], (f, 3))
+        for c in chans[k]:
+            if c.endswith("position"):
+                a = _AXIS[c[0]]
+                columns.append(_length_strings(trans[:, a], target[:, a], scale))
+            else:
+                columns.append(angles[rot.index(c)])
+    return [" ".join(row) for row in zip(*columns, strict=True)] if columns else []
+
+
 def save_bvh(
     motion: Motion,
     path: str | os.PathLike[str],
@@ -187,67 +254,12 @@ def save_bvh(
     """
     if not (np.isfinite(scale) and scale > 0):
         raise BvhError(f"{os.fspath(path)}: scale must be a positive number, got {scale!r}")
-    sk = motion.skeleton
     chans, as_end, children, order = _layout(motion)
-    inv = 1.0 / float(scale)
-    offs = sk.offsets.astype(np.float64) * inv
-    out = ["HIERARCHY"]
-
-    depth = np.zeros(len(sk), dtype=np.int64)
-    for k in order[1:]:
-        depth[k] = depth[int(sk.parents[k])] + 1
-    # Iterative pre-order with explicit closing braces (deep rigs overflow a recursive writer).
-    todo: list[tuple[int, bool]] = [(0, False)]
-    while todo:
-        k, closing = todo.pop()
-        pad = "\t" * int(depth[k])
-        if closing:
-            out.append(f"{pad}}}")
-            continue
-        if as_end[k]:
-            out.append(f"{pad}End Site")
-        else:
-            out.append(f"{pad}{'ROOT' if k == 0 else 'JOINT'} {sk.names[k]}")
-        out.append(f"{pad}{{")
-        zero = k == 0 and any(c.endswith("position") for c in chans[0])
-        off = np.zeros(3) if zero else offs[k]
-        target = np.zeros(3) if zero else sk.offsets[k].astype(np.float64)
-        out.append(f"{pad}\tOFFSET {' '.join(_length_strings(off, target, float(scale)))}")
-        if not as_end[k]:
-            out.append(f"{pad}\tCHANNELS {len(chans[k])} {' '.join(chans[k])}".rstrip())
-        todo.append((k, True))
-        todo.extend((c, False) for c in reversed(children[k]))
-
-    f = len(motion)
-    columns: list[list[str]] = []
-    root_world = (motion.root_positions.astype(np.float64) + sk.offsets[0]) * inv
-    for k in order:
-        if not chans[k]:
-            continue
-        rot = [c for c in chans[k] if c.endswith("rotation")]
-        angles: list[list[str]] = []
-        if rot:
-            angles = _angle_strings(motion.rotations[:, k], "".join(c[0] for c in rot))
-        if k == 0:
-            target = motion.root_positions.astype(np.float64) + sk.offsets[0]
-            trans = root_world
-        elif motion.joint_offsets is not None:
-            target = motion.joint_offsets[:, k].astype(np.float64)
-            trans = target * inv
-        else:
-            target = np.broadcast_to(sk.offsets[k].astype(np.float64), (f, 3))
-            trans = np.broadcast_to(offs[k], (f, 3))
-        for c in chans[k]:
-            if c.endswith("position"):
-                a = _AXIS[c[0]]
-                columns.append(_length_strings(trans[:, a], target[:, a], float(scale)))
-            else:
-                columns.append(angles[rot.index(c)])
+    out = _hierarchy(motion.skeleton, chans, as_end, children, order, float(scale))
     out.append("MOTION")
-    out.append(f"Frames: {f}")
+    out.append(f"Frames: {len(motion)}")
     out.append(f"Frame Time: {1.0 / motion.fps:.10g}")
-    if columns:
-        out.extend(" ".join(row) for row in zip(*columns, strict=True))
+    out.extend(_rows(motion, chans, order, float(scale)))
     text = "\n".join(out) + "\n"
     with atomic_write(path, "wb") as fh:  # bytes: "\n" line ends on every platform
         fh.write(text.encode("utf-8"))
