@@ -14,6 +14,7 @@ import pytest
 from manipret.batch import stream
 from manipret.errors import BvhError, InputError
 from manipret.io.bvh_stream import BvhWriter, load_bvh_blocks
+from manipret.scene.scene import data_path
 from manipret.scene.workplace import workplace_of
 from manipret.synth.poses import synthesize_clip
 
@@ -125,3 +126,28 @@ def test_the_command_streams_and_refuses_what_needs_the_whole_motion(clip, tmp_p
     assert doc["streamed"] and doc["frames"] == 40
     assert [p["range"] for p in doc["parts"]] == [[0, 16], [16, 40]]
     assert len(manipret.load_bvh(tmp_path / "out.bvh")) == 40
+
+
+def test_streamed_and_batch_outputs_come_back_in_the_input_units(clip, tmp_path):
+    """--bvh-scale: the output BVH is written in the input's units (centimetres here), by the
+    streamed command and by manipret batch (which wrote metres / 100 / 100 before)."""
+    from manipret.cli import main
+
+    (tmp_path / "lib").mkdir()
+    src = tmp_path / "lib" / "in.bvh"
+    short = manipret.Motion(clip.skeleton, clip.rotations[:12], clip.root_positions[:12], clip.fps)
+    manipret.save_bvh(short, src, scale=0.01)
+    common = ["--source", "office", "--target", "drafting", "--bvh-scale", "0.01"]
+    args = ["retarget", str(src), *common, "-o", str(tmp_path / "s.bvh"), "--quiet"]
+    assert main([*args, "--chunk-frames", "40", "--chunk-overlap", "8"]) in (0, 3)
+    files = ["--source", str(data_path("scenes", "office.json")), "--target",
+             str(data_path("scenes", "drafting.json")), "--bvh-scale", "0.01"]  # fmt: skip
+    batch_args = ["batch", str(tmp_path / "lib"), *files, "--out", str(tmp_path / "b")]
+    assert main([*batch_args, "--workers", "0", "--quiet"]) in (0, 3)
+    pelvis = short.skeleton.role("pelvis")
+    for out in (tmp_path / "s.bvh", tmp_path / "b" / "in.bvh"):
+        got = manipret.load_bvh(out, scale=0.01)
+        assert np.array_equal(got.skeleton.offsets, short.skeleton.offsets)
+        # The pelvis stays within a metre of where the input has it (the scenes are alike).
+        move = np.linalg.norm(got.positions()[:, pelvis] - short.positions()[:, pelvis], axis=-1)
+        assert move.max() < 1.0, (out, move.max())

@@ -15,9 +15,9 @@ What is O(F) (F = the clip's frames) in memory: the input motion itself (rotatio
 float32, roots (F, 3)), and, while a chunk is planned, the whole clip's joint positions for the
 stance detection (F, J, 3) and the input's rotations in float64 for the joints it never rotates
 (``kept_joints``), both transient. Everything else (the solve, its targets, the output) is per
-chunk. In time, each chunk also repeats those two O(F) passes over the whole clip (a few
-seconds at 100,000 frames against minutes of solve per chunk; measured in
-``benches/bench_long_clip.py``).
+chunk. In time, each chunk also repeats those two O(F) passes over the whole clip: measured at
+100,000 frames, 0.7 s of CPU and 206 MiB of transient peak per chunk, against about a minute
+of CPU for a 1,000-frame chunk's solve (so the cost is linear up to about 1 % there).
 """
 
 from __future__ import annotations
@@ -241,7 +241,7 @@ def run_command(args: Any, scenes: tuple[Scene, Scene], models: tuple[Any, Any],
     motion = load_bvh_blocks(args.input, scale=args.bvh_scale)
     kw = dict(chunk_frames=args.chunk_frames, overlap=args.chunk_overlap,
               classifier=models[0], generator=models[1], progress=progress)  # fmt: skip
-    scale = 1.0 / args.bvh_scale if args.bvh_scale else 1.0
+    scale = args.bvh_scale or 1.0  # metres per unit of the output, as of the input
     with OutputSet() as staged:
         bvh = staged.stage(args.output)
         parts = retarget_stream_to_bvh(motion, *scenes, bvh, scale=scale, **kw)

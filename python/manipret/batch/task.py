@@ -117,12 +117,14 @@ def report_document(result: Any) -> dict[str, Any]:
 
 def _load_clip(spec: dict[str, Any], folder: str) -> Any:
     """The clip of ``spec`` (its bytes in ``data``) as a Motion; errors name its own file."""
-    from manipret.io.bvh import load_bvh
+    from manipret.io.bvh_stream import load_bvh_blocks
 
     tmp_in = Path(folder) / "in.bvh"
     tmp_in.write_bytes(spec["data"])
     try:
-        return load_bvh(tmp_in, scale=spec["bvh_scale"])
+        # load_bvh's motion and errors, parsed a block of frames at a time (a long clip's
+        # text and numbers are never all in memory as Python strings).
+        return load_bvh_blocks(tmp_in, scale=spec["bvh_scale"])
     except Exception as e:
         # Name the clip's own file, not the worker's temporary copy.
         msg = str(e).replace(str(tmp_in), spec["bvh"])
@@ -156,7 +158,7 @@ def _encode(motion: Any, result: Any, scale: float | None, folder: str) -> dict[
     from manipret.io.bvh import save_bvh
 
     tmp_out = Path(folder) / "out.bvh"
-    save_bvh(result.motion, tmp_out, scale=1.0 / scale if scale else 1.0)
+    save_bvh(result.motion, tmp_out, scale=scale or 1.0)  # metres per unit, as read
     bvh = tmp_out.read_bytes()
     doc = report_document(result)
     report = (json.dumps(doc, indent=1, allow_nan=False, default=_json_default) + "\n").encode()
