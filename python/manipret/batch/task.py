@@ -117,12 +117,14 @@ def report_document(result: Any) -> dict[str, Any]:
 
 def _load_clip(spec: dict[str, Any], folder: str) -> Any:
     """The clip of ``spec`` (its bytes in ``data``) as a Motion; errors name its own file."""
-    from manipret.io.bvh import load_bvh
+    from manipret.io.bvh_stream import load_bvh_blocks
 
     tmp_in = Path(folder) / "in.bvh"
     tmp_in.write_bytes(spec["data"])
     try:
-        return load_bvh(tmp_in, scale=spec["bvh_scale"])
+        # load_bvh's motion and errors, parsed a block of frames at a time (a long clip's
+        # text and numbers are never all in memory as Python strings).
+        return load_bvh_blocks(tmp_in, scale=spec["bvh_scale"])
     except Exception as e:
         # Name the clip's own file, not the worker's temporary copy.
         msg = str(e).replace(str(tmp_in), spec["bvh"])
@@ -156,7 +158,7 @@ def _encode(motion: Any, result: Any, scale: float | None, folder: str) -> dict[
     from manipret.io.bvh import save_bvh
 
     tmp_out = Path(folder) / "out.bvh"
-    save_bvh(result.motion, tmp_out, scale=1.0 / scale if scale else 1.0)
+    save_bvh(result.motion, tmp_out, scale=scale or 1.0)  # metres per unit, as read
     bvh = tmp_out.read_bytes()
     doc = report_document(result)
     report = (json.dumps(doc, indent=1, allow_nan=False, default=_json_default) + "\n").encode()
@@ -305,19 +307,21 @@ def _stitch(
     from types import SimpleNamespace
 
     from manipret.batch.chunks import owners, stitch
+    from manipret.batch.seams import seam_hold
     from manipret.body.motion import Motion
     from manipret.report.contacts import ContactRecord
     from manipret.report.metrics import QualityReport
     from manipret.retargeting.contacts import Contact
 
-    _, src, tgt, _, _, _ = _setup(source, target, None, options)
+    opt, src, tgt, _, _, _ = _setup(source, target, None, options)
     ranges = [tuple(p["range"]) for p in parts]
     with tempfile.TemporaryDirectory(prefix="manipret-clip-") as d:
         motion = _load_clip(spec, d)
         if len(motion) != ranges[-1][1]:
             raise RuntimeError(f"{spec['bvh']}: {len(motion)} frames, chunks of {ranges[-1][1]}")
         rot, root = stitch(ranges, [p["rotations"] for p in parts],
-                           [p["root_positions"] for p in parts])  # fmt: skip
+                           [p["root_positions"] for p in parts],
+                           seam_hold(motion, opt, ranges, [p["contacts"] for p in parts]))  # fmt: skip
         own = owners(ranges)
         frames = np.arange(len(motion))
         local = frames - np.array([r[0] for r in ranges])[own]
