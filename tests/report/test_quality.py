@@ -310,3 +310,36 @@ def test_a_sitter_must_sit_where_there_is_a_seat(sk):
     bare = Scene([], floor=0.0)  # no seat in the target: n/a
     r = M.QualityReport.compute(up, source=m, source_scene=scene, target_scene=bare)
     assert r.goals()["sits_where_source_sits"]["passed"] is None
+
+
+def _sheet(name, y, half, normal_up):
+    """A single-sided square sheet at height ``y`` (m), its face normal up or down."""
+    v = np.array([[-half, y, -half], [half, y, -half], [half, y, half], [-half, y, half]])
+    f = np.array([[0, 2, 1], [0, 3, 2]]) if normal_up else np.array([[0, 1, 2], [0, 2, 3]])
+    return Part(name, "support", v, f)
+
+
+def test_a_point_above_a_flipped_cushion_sheet_is_outside():
+    # An open seat mesh whose top sheet faces down (as on the bar stool of the eval's tilted
+    # table scene): the face normal says "behind", and two of the three parity rays cross the
+    # sheet once. A point 3.6 cm above the sheet sees out upward and sideways: outside.
+    seat = _sheet("seat", 0.744, 0.2, normal_up=False)
+    scene = Scene([seat], floor=None)
+    p = np.array([[0.0, 0.78, 0.0]], np.float32)
+    raw = np.asarray(scene.closest_points(p).signed_distance)
+    assert raw[0] < 0.0 and volume._inside_by_parity(scene, p, np.array([0]))[0]
+    sd, _ = volume.trusted_signed_distance(scene, p)
+    assert sd[0] == pytest.approx(0.036, abs=1e-4)
+
+
+def test_a_point_inside_an_open_bottomed_base_stays_inside():
+    # An upholstered base with no bottom face (as the club armchair's): rays down leave
+    # through the floor, rays up and sideways all cross it, so the point is inside.
+    m = trimesh.creation.box(extents=[0.6, 0.4, 0.6])
+    m.apply_translation([0.0, 0.2, 0.0])
+    keep = m.face_normals[:, 1] > -0.5  # drop the two bottom triangles
+    base = Part("base", "support", m.vertices, m.faces[keep])
+    scene = Scene([base], floor=None)
+    p = np.array([[0.0, 0.2, 0.0]], np.float32)
+    sd, _ = volume.trusted_signed_distance(scene, p)
+    assert sd[0] == pytest.approx(-0.2, abs=1e-4)

@@ -121,6 +121,48 @@ def _inside_by_parity(scene: Scene, points: NDArray[np.float32], part: NDArray) 
     return votes >= 2
 
 
+def _escape_directions() -> NDArray[np.float64]:
+    """9 unit directions, up and sideways (the axes and cube diagonals that do not point
+    down, turned slightly off the axes so that they rarely run along a face) for
+    :func:`_escapes`. None points down: real furniture meshes are often open underneath (an
+    upholstered armchair's base has no bottom face, and points inside it see out through
+    the floor)."""
+    axes = np.vstack([np.eye(3), -np.eye(3)])
+    diag = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+    d = np.vstack([axes, diag / np.sqrt(3.0)]) + np.array([0.031, 0.017, -0.023])
+    d = d[d[:, 1] > -0.1]
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+_ESCAPE_DIRECTIONS = _escape_directions()
+#: A point whose rays leave part ``i`` in at least this many of the directions without
+#: crossing it is outside it, whatever the parity says.
+_ESCAPES_OUTSIDE = 2
+
+
+def _escapes(scene: Scene, points: NDArray[np.float32], part: NDArray) -> NDArray[np.int64]:
+    """(n,) int: in how many :data:`_ESCAPE_DIRECTIONS` a ray from ``points[i]`` leaves the
+    scene without crossing part ``part[i]`` (hits on other parts are passed through)."""
+    esc = np.zeros(len(points), dtype=np.int64)
+    for d in _ESCAPE_DIRECTIONS:
+        o = points.astype(np.float64).copy()
+        live = np.ones(len(points), dtype=bool)
+        dirs = np.broadcast_to(d, o.shape)
+        for _ in range(_PARITY_HITS):
+            if not live.any():
+                break
+            idx = np.flatnonzero(live)
+            h = scene.raycast(o[idx].astype(np.float32), dirs[idx].astype(np.float32))
+            hp = np.asarray(h.part)
+            esc[idx[hp < 0]] += 1
+            live[idx[(hp < 0) | (hp == part[idx])]] = False
+            other = idx[(hp >= 0) & (hp != part[idx])]
+            o[other] = (
+                np.asarray(h.point, dtype=np.float64)[(hp >= 0) & (hp != part[idx])] + 1e-4 * d
+            )
+    return esc
+
+
 def _trusted_sign(scene: Scene, points: NDArray[np.float32], cp, sd: F64) -> F64:
     """Signed distances whose sign is trusted: exact for a closed part; for an open part (most
     real furniture) a negative sign is kept only when ray parity agrees that the point is
@@ -135,6 +177,13 @@ def _trusted_sign(scene: Scene, points: NDArray[np.float32], cp, sd: F64) -> F64
     out = sd.copy()
     idx = np.flatnonzero(neg)
     inside = _inside_by_parity(scene, points[idx], part[idx])
+    # Parity misleads on open meshes with single-sided shells (a bar stool's backrest and
+    # layered cushion: every ray from 2-5 cm above the cushion crossed the part an odd number
+    # of times), so a point that sees out of the part upward or sideways in two directions
+    # is outside.
+    if inside.any():
+        ins = np.flatnonzero(inside)
+        inside[ins] = _escapes(scene, points[idx[ins]], part[idx[ins]]) < _ESCAPES_OUTSIDE
     out[idx[~inside]] = np.abs(out[idx[~inside]])
     return out
 

@@ -15,26 +15,19 @@ Per frame:
 4. **reference pose** — manipulating frames: the generator builds a pose for the target task
    plane with the hands on the transferred hand points; other frames: the source pose itself
    (turned to face the target workplace, pelvis at its transferred position);
-5. **prioritised IK** — manipulating frames keep the hands on the task plane first, the feet
-   on the floor next, and the seat only when it is within reach of the reference pelvis;
-   other frames keep the support contacts first and ignore auxiliary ones;
-6. **motion** — frames are solved in order, warm-started from the previous one; stance feet
-   are pinned where they landed; at a label change the two branches are blended over
-   ``transition`` seconds while the contacts kept by both stay pinned; a contact that
-   starts or ends mid-motion (hands landing on the desk) is eased in over ``contact_ease``
-   seconds before it starts and out after it ends; body points that end up inside the
-   target furniture are pushed out and the frame solved again (:mod:`manipret.ik.penetration`);
-7. **seat height** — on a seat much higher than the source's (office chair → bar stool) the
-   seated pelvis slides toward the seat's front edge, by the smallest step that lets two-bone
-   legs reach the feet on the floor without passing through the seat (the pelvis keeps its
-   distance to the seat: the support contact holds); the feet stay kept support contacts
-   where the seated legs reach the floor; where they cannot (a seat higher than the legs
-   are long) the seat carries the body and the feet hang, sacrificed
-   (:meth:`~manipret.retargeting.feet.StancePins.seat`). A foot landing inside furniture is
-   pinned next to it;
-8. **refinement** — the solved motion is smoothed over time (``smoothing``) and every frame
-   solved again from and toward its smoothed pose, with the same targets and push-out;
-   frames where that leaves the body deeper in the furniture keep the first solve.
+5. **targets** — manipulating frames keep the hands on the task plane first, then the feet
+   on the floor and a seated pelvis on its seat (``keep_seat``; the paper's rule, the seat
+   only within ``seat_reach`` of the reference pelvis, with ``keep_seat=False``); other
+   frames keep the support contacts first and ignore auxiliary ones. Stance feet are pinned
+   where they landed; at a label change the two branches are blended over ``transition``
+   seconds; a contact that starts or ends mid-motion is eased over ``contact_ease`` seconds;
+   on a seat higher than the source's the seated pelvis slides toward the seat's front edge
+   until two-bone legs reach the feet (where they cannot, the seat carries the body and the
+   feet hang, sacrificed: :meth:`~manipret.retargeting.feet.StancePins.seat`);
+6. **solve** — the default ``solver="space-time"`` solves every frame by the prioritised IK,
+   then the whole motion at once with the capsules as a collision term
+   (:mod:`manipret.retargeting.solve`); ``"per-frame"`` keeps the solver before it (per-frame
+   IK warm-started from the previous frame, push-out rounds, a smoothing pass).
 
 The result carries the retargeted :class:`Motion` (same skeleton as the input), per-frame
 labels and contacts, and a :class:`~manipret.report.metrics.QualityReport`.
