@@ -345,7 +345,9 @@ def _cmd_train(args: argparse.Namespace) -> int:
             f"validation error: {report.validation_error:.4f}, test error: {report.test_error:.4f}"
         )
     else:
-        clf, report = train_classifier(seed=args.seed, report=report, progress=progress)
+        clf, report = train_classifier(
+            seed=args.seed, report=report, progress=progress, jobs=args.jobs
+        )
         _print_dropped(report.dropped, report.n_poses)
         print(f"poses at real CC0 furniture: {report.n_real_poses}")
         cones = ", ".join(f"{k}° {v:.4f}" for k, v in report.cone_validation_error.items())

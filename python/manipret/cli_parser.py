@@ -102,6 +102,11 @@ def _data_parsers(
     t.add_argument(
         "--data", help="train the classifier on your captures: a manifest JSON (see README)"
     )
+    t.add_argument(
+        "--jobs", type=number(int, 1), default=2,
+        help="worker processes for the synthetic poses and clips, same results at any count "
+        "(default: %(default)s)",
+    )  # fmt: skip
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(run=commands["train"])
 

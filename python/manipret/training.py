@@ -58,6 +58,8 @@ from manipret.classify.protocols import (
     run_protocol,
 )
 from manipret.errors import ManipretError
+from manipret.refpose.evaluate import evaluate_generator, hand_gap
+from manipret.refpose.evaluate import seat_for as _seat_for
 from manipret.refpose.generator import GENERATOR_OUTPUTS, ReferencePoseGenerator, pose_features
 from manipret.scene.scene import Scene, data_path
 from manipret.scene.workplace import Workplace, workplace_of
@@ -86,6 +88,8 @@ __all__ = [
     "read_labels_csv",
     "choose_cone",
     "cone_validation_errors",
+    "hand_gap",
+    "evaluate_generator",
 ]
 
 Progress = Callable[[str, int, int], None]
@@ -174,10 +178,6 @@ def generator_workplaces(
     return out
 
 
-def _seat_for(desk_height: float) -> str:
-    return "chair" if desk_height < 0.86 else ("stool" if desk_height <= 1.0 else "none")
-
-
 def _seat_height(wp: Workplace) -> float:
     return 0.0 if wp.seat is None else float(wp.seat[1] - wp.floor)
 
@@ -239,17 +239,21 @@ class TrainingReport:
 
 
 def classifier_dataset(
-    seed: int = 0, progress: Progress | None = None, per_combination: int | None = None
+    seed: int = 0,
+    progress: Progress | None = None,
+    per_combination: int | None = None,
+    jobs: int = 1,
 ) -> tuple[Poses, NDArray[np.float32], NDArray[np.bool_]]:
     """The classifier's poses, their features ``(n, 3)`` and whether each was made at real
-    furniture ``(n,)`` (see the module docstring)."""
+    furniture ``(n,)`` (see the module docstring); ``jobs`` processes solve the poses (the
+    same poses at any count)."""
     people = participants(N_PARTICIPANTS, seed=seed, heights=PARTICIPANT_HEIGHTS)
     proc, real = classifier_workplaces(seed), real_workplaces()
     per = per_combination or PER_COMBINATION
     counts = [per] * len(proc) + [per_combination or PER_COMBINATION_REAL] * len(real)
     poses = synthesize_poses(
         list(INTERACTION_TYPES), proc + real, people, counts, seed=seed, noise_deg=NOISE_DEG,
-        table=CLASSIFIER_RULES, progress=None if progress is None else (lambda d, t: progress("poses", d, t)),
+        table=CLASSIFIER_RULES, trunk=True, jobs=jobs, progress=None if progress is None else (lambda d, t: progress("poses", d, t)),
     )  # fmt: skip
     x = pose_dataset_features(poses)
     return poses, x, poses.workplace >= N_PROCEDURAL
@@ -317,11 +321,16 @@ def classifier_protocols(
 
 
 def cone_validation_errors(
-    poses: Poses, real: NDArray, seed: int = 0, grid: tuple[float, ...] = CONE_GRID
+    poses: Poses,
+    real: NDArray,
+    seed: int = 0,
+    grid: tuple[float, ...] = CONE_GRID,
+    default_x: NDArray | None = None,
 ) -> dict[float, float]:
     """Grouped-split validation error of the SVM with the view cone of each half-angle of
-    ``grid`` (degrees): features computed again with that cone, C and gamma chosen on the
-    same validation rows. Never looks at the test rows."""
+    ``grid`` (degrees): features computed again with that cone (``default_x``: the default
+    features, already computed, for the default cone), C and gamma chosen on the same
+    validation rows. Never looks at the test rows."""
     from manipret.classify.protocols import SVM_C_GRID, SVM_GAMMA_GRID
 
     tr = _mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "train")
@@ -329,7 +338,10 @@ def cone_validation_errors(
     y = poses.label
     out = {}
     for angle in grid:
-        x = pose_dataset_features(poses, FeatureParams(half_angle_deg=angle))
+        if default_x is not None and FeatureParams(half_angle_deg=angle) == FeatureParams():
+            x = default_x
+        else:
+            x = pose_dataset_features(poses, FeatureParams(half_angle_deg=angle))
         clf = ManipulationClassifier(C_grid=SVM_C_GRID, gamma_grid=SVM_GAMMA_GRID, seed=seed)
         clf.fit(x[tr], y[tr], validation=(x[va], y[va]))
         out[float(angle)] = float(clf.validation_error_ or 0.0)
@@ -337,7 +349,10 @@ def cone_validation_errors(
 
 
 def train_classifier(
-    seed: int = 0, report: TrainingReport | None = None, progress: Progress | None = None
+    seed: int = 0,
+    report: TrainingReport | None = None,
+    progress: Progress | None = None,
+    jobs: int = 1,
 ) -> tuple[ManipulationClassifier, TrainingReport]:
     """Build the data, compare view cones on the grouped validation rows
     (:func:`cone_validation_errors`, :func:`choose_cone`; the protocols and the shipped model
@@ -346,10 +361,10 @@ def train_classifier(
     classifier on all poses with the C and gamma the grouped protocol chose on its
     validation rows."""
     report = report or TrainingReport()
-    poses, x, real = classifier_dataset(seed, progress)
+    poses, x, real = classifier_dataset(seed, progress, jobs=jobs)
     y = poses.label
     report.n_poses, report.n_real_poses, report.dropped = len(poses), int(real.sum()), poses.dropped
-    cones = cone_validation_errors(poses, real, seed)
+    cones = cone_validation_errors(poses, real, seed, default_x=x)
     report.cone_validation_error = {f"{k:g}": v for k, v in cones.items()}
     report.cone_default_deg = FeatureParams().half_angle_deg
     n_va = int(_mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "validation").sum())
@@ -370,7 +385,7 @@ def train_classifier(
     clf.fit(x[g_tr], y[g_tr], validation=(x[g_va], y[g_va]))  # the grouped protocol's SVM
     people = [Participant(f"p{i}", poses.skeletons[i]) for i in GROUP_PEOPLE["test"]]
     wps = [poses.workplaces[i] for i in GROUP_FURNITURE["test"]]
-    clips = clip_errors(clf, people, wps, seed=seed, progress=progress and (lambda d, t: progress("clips", d, t)))  # fmt: skip
+    clips = clip_errors(clf, people, wps, seed=seed, jobs=jobs, progress=progress and (lambda d, t: progress("clips", d, t)))  # fmt: skip
     report.clip_errors = clips.to_dict()
     clf = ManipulationClassifier(C_grid=(p["C"],), gamma_grid=(p["gamma"],), seed=seed)
     clf.fit(x, y, validation=(x[g_va], y[g_va]))
@@ -476,60 +491,6 @@ def train_generator(
     # Refit on everything for the shipped model.
     gen = ReferencePoseGenerator(seed=seed, n_init=GENERATOR_RESTARTS).fit(x, y)
     return gen, report
-
-
-def hand_gap(skeleton: Any, positions: NDArray, wp: Workplace) -> NDArray[np.float64]:
-    """Gap ``(n, 2)`` (m) between each hand's capsule and the task surface, from the pose
-    alone: the smallest signed distance of the hand bone's axis (hand joint to hand end,
-    9 samples) to the task part, less the hand capsule's radius (0: resting on it; > 0:
-    above it; < 0: in it)."""
-    from manipret.body.capsules import body_capsules
-
-    assert wp.scene is not None
-    task = Scene([p for p in wp.scene.parts if p.role == "task"], floor=None)
-    bones, radii = body_capsules(skeleton)
-    out = np.zeros((positions.shape[0], 2))
-    t = np.linspace(0.0, 1.0, 9)
-    for k, (hand, end) in enumerate((("left_hand", "left_hand_end"),
-                                     ("right_hand", "right_hand_end"))):  # fmt: skip
-        a, b = skeleton.role(hand), skeleton.role(end)
-        r = float(radii[[i for i, (p, c) in enumerate(bones) if p == a and c == b][0]])
-        pts = positions[:, a, None] + (positions[:, b] - positions[:, a])[:, None] * t[:, None]
-        sd = task.closest_points(pts.reshape(-1, 3).astype(np.float32)).signed_distance
-        out[:, k] = np.asarray(sd, dtype=np.float64).reshape(len(pts), -1).min(axis=1) - r
-    return out
-
-
-def evaluate_generator(gen: ReferencePoseGenerator, seed: int = 0) -> tuple[float, float, float]:
-    """Median and largest |hand gap| to the task surface (:func:`hand_gap`, m) and deepest
-    capsule penetration (m) of generated poses at unseen workplaces (desk heights between
-    the training ones, tilts 7.5° and 22.5°, seats not in the training set)."""
-    from manipret.report.volume import capsule_penetration
-
-    people = participants(10, seed=seed)
-    rng = np.random.default_rng(seed + 7)
-    gaps, worst_pen = [], 0.0
-    for h in (0.655, 0.805, 0.955, 1.105):
-        for tilt in (7.5, 22.5):
-            wp = synthetic_workplace(h, tilt, _seat_for(h), h - 0.25)
-            assert wp.scene is not None
-            for person in people[::3]:
-                n = 4
-                lat = rng.uniform(0.08, 0.16, n)
-                dep = rng.uniform(0.12, 0.26, n)
-                hands = {
-                    "left_hand": wp.on_plane(lat, dep, 0.04),
-                    "right_hand": wp.on_plane(-lat, dep, 0.04),
-                }
-                rot, root, _ = gen.generate(
-                    person.skeleton, wp.edge, wp.forward, wp.normal, wp.floor, hands, scene=wp.scene
-                )
-                pos = person.skeleton.forward(rot, root)
-                gaps.append(np.abs(hand_gap(person.skeleton, pos, wp)).ravel())
-                pen = capsule_penetration(person.skeleton, pos, wp.scene)
-                worst_pen = max(worst_pen, pen.max_depth)
-    g = np.concatenate(gaps)
-    return float(np.median(g)), float(g.max()), worst_pen
 
 
 def train_on_captures(

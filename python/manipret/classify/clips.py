@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from manipret.classify.classifier import ManipulationClassifier
 from manipret.classify.features import manipulation_features
@@ -72,39 +73,54 @@ def clip_errors(
     *,
     seed: int = 0,
     label_min_duration: float = 0.4,
+    jobs: int = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> ClipErrors:
     """One clip per (person, workplace) of ``people`` (:class:`manipret.synth.poses.Participant`)
     × ``workplaces``, classified frame by frame by ``clf`` in the workplace's own scene, and
     the labels smoothed with segments of at least ``label_min_duration`` s (the pipeline's
-    default, :class:`manipret.retargeting.options.RetargetOptions`). Seeded by ``seed``."""
+    default, :class:`manipret.retargeting.options.RetargetOptions`). Seeded by ``seed``; the
+    clips are built in ``jobs`` processes (the same clips at any count)."""
     from manipret.retargeting.timing import smooth_labels
-    from manipret.synth.poses import synthesize_clip
+    from manipret.synth.pool import map_items
     from manipret.synth.rules import INTERACTION_TYPES
 
     rng = np.random.default_rng([seed, 23])
     min_frames = max(1, int(round(label_min_duration * CLIP_FPS)))
     wrong_raw = wrong_smooth = frames = all_right = 0
-    total, done = len(people) * len(workplaces), 0
-    for person in people:
-        for wp in workplaces:
+    # The draws first, in order (the same clips at any ``jobs``), then the clips built.
+    items = []
+    for pi in range(len(people)):
+        for wi in range(len(workplaces)):
             kinds = clip_kinds(rng)
-            motion, frame_kind = synthesize_clip(
-                kinds, wp, person, frames=CLIP_FRAMES, fps=CLIP_FPS,
-                seed=int(rng.integers(2**31)),
-            )  # fmt: skip
-            assert wp.scene is not None
-            truth = np.array([INTERACTION_TYPES[k] for k in frame_kind], dtype=bool)
-            raw = clf.predict(manipulation_features(motion, wp.scene)).astype(bool)
-            smooth = smooth_labels(raw, min_frames)
-            wrong_raw += int((raw != truth).sum())
-            wrong_smooth += int((smooth != truth).sum())
-            all_right += int((smooth == truth).all())
-            frames += len(truth)
-            done += 1
-            if progress is not None:
-                progress(done, total)
+            items.append((pi, wi, kinds, int(rng.integers(2**31))))
+    made = map_items(_clip_features, items, people, workplaces, jobs=jobs, progress=progress)
+    for x, frame_kind in made:
+        truth = np.array([INTERACTION_TYPES[k] for k in frame_kind], dtype=bool)
+        raw = clf.predict(x).astype(bool)
+        smooth = smooth_labels(raw, min_frames)
+        wrong_raw += int((raw != truth).sum())
+        wrong_smooth += int((smooth != truth).sum())
+        all_right += int((smooth == truth).all())
+        frames += len(truth)
+    total = len(items)
     return ClipErrors(
         total, frames, min_frames, wrong_raw / max(frames, 1), wrong_smooth / max(frames, 1),
         all_right,
     )  # fmt: skip
+
+
+def _clip_features(
+    people: Sequence[Any], workplaces: Sequence[Workplace], item: tuple[int, int, list[str], int]
+) -> tuple[NDArray[np.float32], NDArray[np.str_]]:
+    """One clip of :func:`clip_errors` built (person and workplace indices, types, seed):
+    its features ``(F, 3)`` in the workplace's scene and its per-frame types."""
+    from manipret.synth.poses import synthesize_clip
+
+    pi, wi, kinds, clip_seed = item
+    wp = workplaces[wi]
+    motion, frame_kind = synthesize_clip(
+        kinds, wp, people[pi], frames=CLIP_FRAMES, fps=CLIP_FPS, seed=clip_seed
+    )
+    assert wp.scene is not None
+    return manipulation_features(motion, wp.scene), frame_kind

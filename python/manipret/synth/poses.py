@@ -24,6 +24,7 @@ from manipret.body.motion import Motion
 from manipret.body.posture import elbow_hints
 from manipret.body.rotations import quat_from_axis_angle, quat_from_euler, quat_multiply
 from manipret.body.skeleton import Skeleton
+from manipret.constants import UP
 from manipret.errors import InputError
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
@@ -149,17 +150,81 @@ def _toe_targets(sk: Skeleton, b: Batch, forward: NDArray, floor: float) -> dict
 
 
 def _above(
-    elbow: NDArray, hand: NDArray, plane: tuple[NDArray, NDArray], sk: Skeleton
+    elbow: NDArray,
+    hand: NDArray,
+    plane: tuple[NDArray, NDArray],
+    sk: Skeleton,
+    lift: float = 0.045,
 ) -> NDArray[np.float64]:
     """Elbow hints ``(n, 3)`` of hands resting on the work surface (less than 10 cm above
-    its plane) raised to 4.5 cm (for a 1.75 m body) above it: the forearm lies on the desk
-    and clears its front edge instead of cutting through it."""
+    its plane) raised to ``lift`` (m, for a 1.75 m body; the upper arm's capsule radius by
+    default) above it: the forearm lies on the desk and clears its front edge instead of
+    cutting through it."""
     edge, normal = plane
-    want = 0.045 * sk.stature / 1.75
+    want = lift * sk.stature / 1.75
     lift = (elbow - edge) @ normal
     on = (hand - edge) @ normal < 0.10
     up = np.where(on, np.maximum(0.0, want - lift), 0.0)
     return np.asarray(elbow + up[:, None] * normal, dtype=np.float64)
+
+
+#: Weight of the classifier data's soft neck and knee targets (:func:`_trunk_hint`,
+#: :func:`_knee_hints`).
+TRUNK_WEIGHT = 0.5
+#: The classifier data's elbow hints over the desk (m above it, for a 1.75 m body; with
+#: twice the clips' weight): 1 cm more than the upper arm's capsule radius, which the
+#: clips' 4.5 cm only touched (a third of the real desks' failing poses had the upper arm
+#: or forearm in the desk).
+ELBOW_LIFT = 0.055
+
+
+def _trunk_hint(
+    sk: Skeleton, b: Batch, ref: NDArray
+) -> tuple[str, NDArray[np.float64], NDArray[np.float64]]:
+    """A soft target for the neck where the rule's trunk posture (pelvis pitch, spine
+    flexion and twist of the reference pose, pelvis on its target) puts it: name, ``(n, 3)``
+    target and ``(n,)`` weights (:data:`TRUNK_WEIGHT`; 0 on rows with a head target, whose
+    rule places the head itself). Without it the IK met hands near the desk's edge by
+    leaning the whole trunk back (head 11–30 cm behind the pelvis at the real desks)."""
+    pos = sk.forward(ref, b.targets["Hips"].astype(np.float32))
+    neck = sk.role("neck")
+    w = np.full(b.n, TRUNK_WEIGHT)
+    if "Head" in b.weights:
+        w = np.where(b.weights["Head"] > 0, 0.0, w)
+    return sk.names[neck], np.asarray(pos[:, neck], dtype=np.float64), w
+
+
+def _knee_hints(sk: Skeleton, b: Batch) -> dict[str, NDArray[np.float64]]:
+    """Soft knee targets ``{joint: (n, 3)}`` (the classifier data): each knee as high as
+    thigh and shin allow between the hip joint and the foot's target, bent forward (the
+    thigh along the seat, not sloping down into its front edge, as the IK left a third of
+    the real chairs' thighs)."""
+    out: dict[str, NDArray[np.float64]] = {}
+    pelvis = b.targets["Hips"]
+    fwd = b.targets["LeftFoot"] + b.targets["RightFoot"] - 2.0 * pelvis
+    fwd[:, 1] = 0.0
+    fwd /= np.maximum(np.linalg.norm(fwd, axis=1, keepdims=True), 1e-9)
+    if not np.all(np.isfinite(fwd)):
+        return out
+    for thigh, shin, foot in (("left_thigh", "left_shin", "left_foot"),
+                              ("right_thigh", "right_shin", "right_foot")):  # fmt: skip
+        hip_j, knee_j, foot_j = sk.role(thigh), sk.role(shin), sk.role(foot)
+        off = np.asarray(sk.offsets[hip_j], dtype=np.float64)
+        side = np.cross(UP, fwd) * off[0]
+        hip = pelvis + side + UP * off[1]
+        ankle = b.targets[sk.names[foot_j]]
+        l1 = float(np.linalg.norm(sk.offsets[knee_j]))
+        l2 = float(np.linalg.norm(sk.offsets[foot_j]))
+        v = ankle - hip
+        d = np.clip(np.linalg.norm(v, axis=1), 1e-6, 0.999 * (l1 + l2))
+        u = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-9)
+        pole = UP + fwd
+        pole = pole - np.sum(pole * u, axis=1, keepdims=True) * u
+        pole /= np.maximum(np.linalg.norm(pole, axis=1, keepdims=True), 1e-9)
+        cos_a = np.clip((l1 * l1 + d * d - l2 * l2) / (2.0 * l1 * d), -1.0, 1.0)
+        sin_a = np.sqrt(1.0 - cos_a * cos_a)
+        out[sk.names[knee_j]] = hip + l1 * (cos_a[:, None] * u + sin_a[:, None] * pole)
+    return out
 
 
 def _solve(
@@ -169,11 +234,14 @@ def _solve(
     warm: tuple[NDArray, NDArray] | None = None,
     soft: dict[str, NDArray] | None = None,
     plane: tuple[NDArray, NDArray] | None = None,
+    trunk: bool = False,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
     """IK of a batch: its targets (hard but the head's), elbow hints and ``soft`` targets
     (priority 1), then the head aimed at the gaze point. ``plane`` (edge point, normal) keeps
-    the elbow hints of hands on the work surface above it (:func:`_above`). Returns rotations,
-    root positions and the IK's worst hard-target residuals (m)."""
+    the elbow hints of hands on the work surface above it (:func:`_above`). With ``trunk``
+    (the classifier data), the neck has a soft target where the rule's trunk posture puts
+    it (:func:`_trunk_hint`). Returns rotations, root positions and the IK's worst
+    hard-target residuals (m)."""
     ref = _reference_pose(sk, b)
     priorities = {k: 0 for k in b.targets}
     if "Head" in priorities:
@@ -181,15 +249,20 @@ def _solve(
     targets, weights = dict(b.targets), dict(b.weights)
     for name, t in (soft or {}).items():
         targets[name], weights[name], priorities[name] = t, np.full(b.n, 0.5), 1
+    if trunk:
+        name, t, w = _trunk_hint(sk, b, ref)
+        targets[name], weights[name], priorities[name] = t, w, 1
+        for name, t in _knee_hints(sk, b).items():
+            targets[name], weights[name], priorities[name] = t, np.full(b.n, TRUNK_WEIGHT), 1
     # Elbows hang below the shoulder–hand line and a little outward, as people hold them:
     # a soft target (priority 1) that keeps the arm's swivel natural.
     ref_pos = sk.forward(ref, b.pelvis.astype(np.float32))
     for elbow, (hand, t) in elbow_hints(sk, ref_pos, b.targets).items():
         if elbow not in targets:
             if plane is not None:
-                t = _above(t, b.targets[hand], plane, sk)
+                t = _above(t, b.targets[hand], plane, sk, ELBOW_LIFT if trunk else 0.045)
             targets[elbow] = t
-            weights[elbow] = weights[hand] * 0.5
+            weights[elbow] = weights[hand] * (1.0 if trunk else 0.5)
             priorities[elbow] = 1
     res = solve_ik(
         sk,
@@ -224,7 +297,11 @@ def capture_noise(
     targets re-met by a short IK from the jittered pose (which it keeps where the targets
     leave it free: the head, the trunk's share of a reach, the wrists)."""
     n, j = rot.shape[:2]
-    v = rng.normal(0.0, np.radians(sd_deg), (n, j, 3))
+    return _jitter(sk, b, rot, root, rng.normal(0.0, np.radians(sd_deg), (n, j, 3)))
+
+
+def _jitter(sk: Skeleton, b: Batch, rot: NDArray, root: NDArray, v: NDArray) -> NDArray[np.float32]:
+    """:func:`capture_noise` with its draws given: ``v`` ``(n, J, 3)`` rotation vectors, rad."""
     angle = np.linalg.norm(v, axis=-1)
     axis = v / np.maximum(angle, 1e-12)[..., None]
     noisy = quat_multiply(np.asarray(rot, dtype=np.float64), quat_from_axis_angle(axis, angle))
@@ -260,6 +337,27 @@ def _push_out(
     )
 
 
+def make_batch(
+    sk: Skeleton, wp: Workplace, b: Batch, noise: NDArray | None, trunk: bool
+) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
+    """One batch solved (:func:`_solve`), jittered by the drawn ``noise`` (:func:`_jitter`),
+    pushed out of the furniture and checked: rotations, root positions, joint positions,
+    hard-target error ``(n,)`` m, capsule depth ``(n,)`` m and bone crossings ``(n,)``."""
+    soft = _toe_targets(sk, b, wp.forward, wp.floor)
+    rot, root, _ = _solve(sk, b, soft=soft, plane=(wp.edge, wp.normal), trunk=trunk)
+    if noise is not None:
+        rot = _jitter(sk, b, rot, root, noise)
+    if wp.scene is not None:
+        rot, root = _push_out(sk, b, rot, root, wp.scene)
+    pos = sk.forward(rot, root)
+    res = target_error(sk, pos, b.targets, b.weights, _hard(b))
+    pen = np.zeros(b.n, dtype=np.float32)
+    through = np.zeros(b.n, dtype=bool)
+    if wp.scene is not None:
+        pen, through = capsule_depth(sk, pos, wp.scene)
+    return rot, root, pos, res, pen, through
+
+
 def synthesize_poses(
     kinds: Sequence[str],
     workplaces: Sequence[Workplace],
@@ -272,6 +370,8 @@ def synthesize_poses(
     check: bool = True,
     transients: bool = True,
     table: dict[str, Any] | None = None,
+    trunk: bool = False,
+    jobs: int = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> Poses:
     """Poses for every (kind, workplace, participant) combination, ``per_combination`` each
@@ -282,15 +382,17 @@ def synthesize_poses(
     poses that miss a hard target by more than 1 cm or enter the furniture
     (:mod:`manipret.synth.checks`) are dropped and counted in ``Poses.dropped``; without
     ``transients`` the rules make steady postures (no glance, reach or resting look);
-    ``table`` is the rule table (:func:`manipret.synth.rules.rules`).
-    ``progress(done, total)`` is called after each batch."""
+    ``table`` is the rule table (:func:`manipret.synth.rules.rules`); ``trunk`` gives the
+    neck a soft target where the rule's trunk posture puts it (:func:`_trunk_hint`); ``jobs``
+    processes solve the batches (the same poses at any count). ``progress(done, total)`` is called after each batch."""
     base = np.random.default_rng(seed)
     noise_rng = np.random.default_rng([seed, 7])
     rng: Any = base if variation == 1.0 else Shrunk(base, variation)
+    from manipret.synth.pool import Task, solve_batches
+
     keys = ("rot", "root", "pos", "kind", "pi", "wi", "res", "pen", "clip")
     out: dict[str, list] = {k: [] for k in keys}
     dropped = {k: {"targets": 0, "penetration": 0} for k in kinds}
-    total, done = len(people) * len(workplaces) * len(kinds), 0
     counts = (
         [int(per_combination)] * len(workplaces)
         if isinstance(per_combination, int)
@@ -298,45 +400,36 @@ def synthesize_poses(
     )
     if len(counts) != len(workplaces):
         raise InputError(f"per_combination: {len(counts)} counts for {len(workplaces)} workplaces")
+    # The draws first, in the order of one pass (the same data at any ``jobs``), then the
+    # batches solved and checked, in order, in ``jobs`` processes (:mod:`manipret.synth.pool`).
+    tasks: list[Task] = []
     for pi, person in enumerate(people):
         sk = person.skeleton
         for wi, wp in enumerate(workplaces):
             for kind in kinds:
                 b = rules(kind, wp, sk, counts[wi], rng, transients=transients, table=table)
-                rot, root, _ = _solve(
-                    sk,
-                    b,
-                    soft=_toe_targets(sk, b, wp.forward, wp.floor),
-                    plane=(wp.edge, wp.normal),
+                v = (
+                    noise_rng.normal(0.0, np.radians(noise_deg), (b.n, len(sk.names), 3))
+                    if noise_deg > 0
+                    else None
                 )
-                if noise_deg > 0:
-                    rot = capture_noise(sk, b, rot, root, noise_deg, noise_rng)
-                if wp.scene is not None:
-                    rot, root = _push_out(sk, b, rot, root, wp.scene)
-                pos = sk.forward(rot, root)
-                res = target_error(sk, pos, b.targets, b.weights, _hard(b))
-                pen = np.zeros(b.n, dtype=np.float32)
-                through = np.zeros(b.n, dtype=bool)
-                if wp.scene is not None:
-                    pen, through = capsule_depth(sk, pos, wp.scene)
-                keep = np.ones(b.n, dtype=bool)
-                if check:
-                    miss = res > TARGET_TOLERANCE
-                    inside = ~miss & ((pen > PENETRATION_LIMIT) | through)
-                    dropped[kind]["targets"] += int(miss.sum())
-                    dropped[kind]["penetration"] += int(inside.sum())
-                    keep = ~miss & ~inside
-                k = int(keep.sum())
-                for key, v in (("rot", rot), ("root", root), ("pos", pos), ("res", res),
-                               ("pen", pen)):  # fmt: skip
-                    out[key].append(v[keep])
-                out["kind"] += [kind] * k
-                out["pi"] += [pi] * k
-                out["wi"] += [wi] * k
-                out["clip"] += [done] * k
-                done += 1
-                if progress is not None:
-                    progress(done, total)
+                tasks.append(Task(pi, wi, kind, b, v, trunk))
+    made = solve_batches(people, workplaces, tasks, jobs=jobs, progress=progress)
+    for done, (t, (rot, root, pos, res, pen, through)) in enumerate(zip(tasks, made, strict=True)):
+        keep = np.ones(t.b.n, dtype=bool)
+        if check:
+            miss = res > TARGET_TOLERANCE
+            inside = ~miss & ((pen > PENETRATION_LIMIT) | through)
+            dropped[t.kind]["targets"] += int(miss.sum())
+            dropped[t.kind]["penetration"] += int(inside.sum())
+            keep = ~miss & ~inside
+        k = int(keep.sum())
+        for key, arr in (("rot", rot), ("root", root), ("pos", pos), ("res", res), ("pen", pen)):
+            out[key].append(arr[keep])
+        out["kind"] += [t.kind] * k
+        out["pi"] += [t.pi] * k
+        out["wi"] += [t.wi] * k
+        out["clip"] += [done] * k
     kind_arr = np.array(out["kind"], dtype=str)
     return Poses(
         np.concatenate(out["rot"]),

@@ -25,6 +25,7 @@ from manipret.body.skeleton import Skeleton
 from manipret.constants import SEATED_PELVIS_HEIGHT, UP
 from manipret.errors import InputError
 from manipret.scene.workplace import Workplace
+from manipret.synth.seatfit import SitBack
 from manipret.synth.steps import (
     ArmsUp,
     Batch,
@@ -194,7 +195,7 @@ RULES: dict[str, Rule] = {
 #: * ``leaning_back``: the hands that are not behind the head rest on the desk near its edge
 #:   a third of the time (as in the clips, where a seat close to the desk puts the lap there);
 #: * ``head_rest``: the head turned to one side, the eyes off the desk, a third of the time.
-CLASSIFIER_RULES: dict[str, Rule] = {
+_CLASSIFIER_TYPES: dict[str, Rule] = {
     **RULES,
     "elbow_rest": Rule(False, (
         Slide(U(0.04, 0.09)),
@@ -235,6 +236,11 @@ CLASSIFIER_RULES: dict[str, Rule] = {
         Slouch(N(0.0, 0.04), N(0.0, 0.04)),
     )),
 }  # fmt: skip
+#: Every classifier rule starts by fitting the body to where the seat is (:class:`SitBack`).
+CLASSIFIER_RULES: dict[str, Rule] = {
+    k: Rule(r.manipulating, (SitBack(U(0.24, 0.32)), *r.steps))
+    for k, r in _CLASSIFIER_TYPES.items()
+}
 
 #: Interaction type → whether it is a manipulating interaction.
 INTERACTION_TYPES: dict[str, bool] = {k: r.manipulating for k, r in RULES.items()}
