@@ -196,15 +196,16 @@ def test_classifier_rules_keep_the_elbow_rest_and_the_clip_rules_stay():
     """The classifier's rule table spreads some types wider and makes elbow rests that pass
     the checks (the clip rules' elbow rest misses its targets or enters the desk on almost
     every pose); every other type, and every rule the clips use, is the clip table's."""
-    from manipret.synth.rules import CLASSIFIER_RULES, RULES
+    from manipret.synth.rules import CLASSIFIER_RULES, RULES, SEATFIT_RULES
     from manipret.synth.seatfit import SitBack
 
     assert list(CLASSIFIER_RULES) == list(RULES)
     assert all(CLASSIFIER_RULES[k].manipulating == r.manipulating for k, r in RULES.items())
-    # Every classifier rule first fits the body to the seat; the clip rules never do.
-    assert all(isinstance(r.steps[0], SitBack) for r in CLASSIFIER_RULES.values())
-    assert not any(isinstance(st, SitBack) for r in RULES.values() for st in r.steps)
-    wide = {k for k in RULES if CLASSIFIER_RULES[k].steps[1:] != RULES[k].steps}
+    # The seat-fitted rules first fit the body to the seat; the others never do.
+    assert all(r.steps[1:] == CLASSIFIER_RULES[k].steps for k, r in SEATFIT_RULES.items())
+    assert all(isinstance(r.steps[0], SitBack) for r in SEATFIT_RULES.values())
+    assert not any(isinstance(st, SitBack) for r in CLASSIFIER_RULES.values() for st in r.steps)
+    wide = {k for k in RULES if CLASSIFIER_RULES[k] is not RULES[k]}
     assert wide == {"elbow_rest", "looking_away", "head_rest", "leaning_back"}
     people = participants(10, seed=0)[::4]
     wps = [synthetic_workplace(0.72, 0.0, "chair"), synthetic_workplace(0.86, 20.0, "stool")]
@@ -234,7 +235,7 @@ def test_classifier_poses_sit_back_from_a_chair_pushed_under_the_desk():
     the classifier's rules sit the body back on the seat and keep the trunk's posture
     (``trunk``); the clip rules with the old solve leaned the trunk back (head well behind
     the pelvis) and kept fewer poses."""
-    from manipret.synth.rules import CLASSIFIER_RULES
+    from manipret.synth.rules import SEATFIT_RULES
     from manipret.synth.seatfit import seat_room
 
     wp = synthetic_workplace(0.72, 0.0, "chair", seat_distance=0.12)
@@ -243,7 +244,7 @@ def test_classifier_poses_sit_back_from_a_chair_pushed_under_the_desk():
     people = participants(10, seed=0)[::3]
     kinds = ["typing", "writing", "reading"]
     old = synthesize_poses(kinds, [wp], people, 4, seed=3, check=False)
-    new = synthesize_poses(kinds, [wp], people, 4, seed=3, check=False, table=CLASSIFIER_RULES,
+    new = synthesize_poses(kinds, [wp], people, 4, seed=3, check=False, table=SEATFIT_RULES,
                            trunk=True)  # fmt: skip
 
     def lean_and_gap(p):
@@ -262,10 +263,10 @@ def test_classifier_poses_sit_back_from_a_chair_pushed_under_the_desk():
 
 def test_poses_are_the_same_in_two_processes():
     """``jobs`` only spreads the solving: the draws come first, in order."""
-    from manipret.synth.rules import CLASSIFIER_RULES
+    from manipret.synth.rules import SEATFIT_RULES
 
     wps, people = [synthetic_workplace(0.74, 0.0, "chair")], participants(2, seed=1)
-    kw = dict(seed=4, noise_deg=0.5, table=CLASSIFIER_RULES, trunk=True, check=False)
+    kw = dict(seed=4, noise_deg=0.5, table=SEATFIT_RULES, trunk=True, check=False)
     one = synthesize_poses(["typing", "head_rest"], wps, people, 2, jobs=1, **kw)
     two = synthesize_poses(["typing", "head_rest"], wps, people, 2, jobs=2, **kw)
     assert len(one) == len(two) == 8

@@ -61,6 +61,7 @@ __all__ = [
     "MANIPULATING",
     "RULES",
     "CLASSIFIER_RULES",
+    "SEATFIT_RULES",
     "Rule",
     "R",
     "U",
@@ -195,7 +196,7 @@ RULES: dict[str, Rule] = {
 #: * ``leaning_back``: the hands that are not behind the head rest on the desk near its edge
 #:   a third of the time (as in the clips, where a seat close to the desk puts the lap there);
 #: * ``head_rest``: the head turned to one side, the eyes off the desk, a third of the time.
-_CLASSIFIER_TYPES: dict[str, Rule] = {
+CLASSIFIER_RULES: dict[str, Rule] = {
     **RULES,
     "elbow_rest": Rule(False, (
         Slide(U(0.04, 0.09)),
@@ -236,10 +237,12 @@ _CLASSIFIER_TYPES: dict[str, Rule] = {
         Slouch(N(0.0, 0.04), N(0.0, 0.04)),
     )),
 }  # fmt: skip
-#: Every classifier rule starts by fitting the body to where the seat is (:class:`SitBack`).
-CLASSIFIER_RULES: dict[str, Rule] = {
-    k: Rule(r.manipulating, (SitBack(U(0.24, 0.32)), *r.steps))
-    for k, r in _CLASSIFIER_TYPES.items()
+#: :data:`CLASSIFIER_RULES` with every rule starting by fitting the body to where the seat is
+#: (:class:`~manipret.synth.seatfit.SitBack`); with ``synthesize_poses(trunk=True)`` the
+#: posture at real desks is natural, but the protocols came out worse, so ``manipret train``
+#: does not use it (:data:`manipret.training.SEAT_FIT`).
+SEATFIT_RULES: dict[str, Rule] = {
+    k: Rule(r.manipulating, (SitBack(U(0.24, 0.32)), *r.steps)) for k, r in CLASSIFIER_RULES.items()
 }
 
 #: Interaction type → whether it is a manipulating interaction.

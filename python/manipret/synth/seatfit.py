@@ -1,5 +1,5 @@
 """Fitting the classifier data's body to where the seat is (classifier-only pose code:
-the first step of every rule in :data:`manipret.synth.rules.CLASSIFIER_RULES`; the clips'
+the first step of every rule in :data:`manipret.synth.rules.SEATFIT_RULES`; the clips'
 :data:`~manipret.synth.rules.RULES` do not use it).
 
 Real furniture puts chairs closer to the desk than the procedural workplaces do (seat centres
@@ -58,7 +58,7 @@ def seat_top(wp: Workplace, part: int, points: NDArray) -> NDArray[np.float64]:
 @dataclass(frozen=True)
 class SitBack:
     """Posture from where the seat is (the classifier data's rules,
-    :data:`manipret.synth.rules.CLASSIFIER_RULES`): a seated pelvis closer than ``gap``
+    :data:`manipret.synth.rules.SEATFIT_RULES`): a seated pelvis closer than ``gap``
     (m behind the desk's front edge, for a 1.75 m body) sits back on the seat, as far as
     the seat allows (:attr:`REAR_MARGIN` inside its rear edge, :attr:`BACKREST_ROOM` ahead
     of its backrest; never forward), the feet with it, at the height of the seat's top
