@@ -99,25 +99,40 @@ _PARITY_DIRECTIONS = np.array(
 _PARITY_HITS = 24  # at most this many surfaces crossed per ray
 
 
+def _march(
+    scene: Scene, points: NDArray[np.float32], part: NDArray, d: NDArray, first: bool = False
+) -> tuple[NDArray[np.int64], NDArray[np.bool_]]:
+    """Rays from ``points (n, 3)`` along ``d (3,)`` through the whole scene, each counting the
+    surfaces of its part ``part[i]`` it crosses (at most :data:`_PARITY_HITS` hits of any
+    part; ``first``: stop at the first crossing of it). Returns ``(crossings (n,), left (n,))``,
+    ``left`` true for rays that left the scene (no hit at the end)."""
+    o = points.astype(np.float64).copy()
+    count = np.zeros(len(points), dtype=np.int64)
+    left = np.zeros(len(points), dtype=bool)
+    live = np.ones(len(points), dtype=bool)
+    dirs = np.broadcast_to(d, o.shape)
+    for _ in range(_PARITY_HITS):
+        if not live.any():
+            break
+        idx = np.flatnonzero(live)
+        h = scene.raycast(o[idx].astype(np.float32), dirs[idx].astype(np.float32))
+        hit = np.asarray(h.part) >= 0
+        on = hit & (np.asarray(h.part) == part[idx])
+        count[idx[on]] += 1
+        o[idx[hit]] = np.asarray(h.point, dtype=np.float64)[hit] + 1e-4 * d
+        left[idx[~hit]] = True
+        live[idx[~hit]] = False
+        if first:
+            live[idx[on]] = False
+    return count, left
+
+
 def _inside_by_parity(scene: Scene, points: NDArray[np.float32], part: NDArray) -> NDArray:
     """(n,) bool: ``points`` inside part ``part[i]`` by the parity of ray crossings, the
     majority over :data:`_PARITY_DIRECTIONS` (hits on other parts do not count)."""
     votes = np.zeros(len(points), dtype=np.int64)
     for d in _PARITY_DIRECTIONS:
-        o = points.astype(np.float64).copy()
-        count = np.zeros(len(points), dtype=np.int64)
-        live = np.ones(len(points), dtype=bool)
-        dirs = np.broadcast_to(d, o.shape)
-        for _ in range(_PARITY_HITS):
-            if not live.any():
-                break
-            idx = np.flatnonzero(live)
-            h = scene.raycast(o[idx].astype(np.float32), dirs[idx].astype(np.float32))
-            hit = np.asarray(h.part) >= 0
-            count[idx[hit & (np.asarray(h.part) == part[idx])]] += 1
-            o[idx[hit]] = np.asarray(h.point, dtype=np.float64)[hit] + 1e-4 * d
-            live[idx[~hit]] = False
-        votes += count % 2
+        votes += _march(scene, points, part, d)[0] % 2
     return votes >= 2
 
 
@@ -145,21 +160,7 @@ def _escapes(scene: Scene, points: NDArray[np.float32], part: NDArray) -> NDArra
     scene without crossing part ``part[i]`` (hits on other parts are passed through)."""
     esc = np.zeros(len(points), dtype=np.int64)
     for d in _ESCAPE_DIRECTIONS:
-        o = points.astype(np.float64).copy()
-        live = np.ones(len(points), dtype=bool)
-        dirs = np.broadcast_to(d, o.shape)
-        for _ in range(_PARITY_HITS):
-            if not live.any():
-                break
-            idx = np.flatnonzero(live)
-            h = scene.raycast(o[idx].astype(np.float32), dirs[idx].astype(np.float32))
-            hp = np.asarray(h.part)
-            esc[idx[hp < 0]] += 1
-            live[idx[(hp < 0) | (hp == part[idx])]] = False
-            other = idx[(hp >= 0) & (hp != part[idx])]
-            o[other] = (
-                np.asarray(h.point, dtype=np.float64)[(hp >= 0) & (hp != part[idx])] + 1e-4 * d
-            )
+        esc += _march(scene, points, part, d, first=True)[1]
     return esc
 
 

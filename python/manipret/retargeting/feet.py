@@ -27,6 +27,7 @@ __all__ = [
     "perch_slide",
     "apply_perch",
     "PERCH_PROBES",
+    "two_bone_knee",
 ]
 
 #: Frames of the whole clip, on an even grid, from which the perch's slide is found: a
@@ -298,7 +299,7 @@ def _leg_depth(
     _, hip, knee_role = _LEGS[side]
     lengths = sk.bone_lengths()
     a = np.broadcast_to(np.asarray(ankle, dtype=np.float64), hips.shape)
-    knee = _two_bone_knee(hips, a, float(lengths[sk.role(knee_role)]),
+    knee = two_bone_knee(hips, a, float(lengths[sk.role(knee_role)]),
                           float(lengths[sk.role(_LEGS[side][0])]), knees - hips)  # fmt: skip
     scale = sk.stature / DEFAULT_HEIGHT
     t = np.linspace(0.0, 1.0, 9)[None, :, None]
@@ -455,8 +456,10 @@ def _clear_foot_pin(pin: NDArray, scene: Scene, margin: float, radius: float = 0
     return pin
 
 
-def _two_bone_knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDArray) -> NDArray:
-    """Knee of a leg from ``hip`` to ``ankle`` (``(..., 3)``), bent toward ``bend`` (3,)."""
+def two_bone_knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDArray) -> NDArray:
+    """Knees ``(..., 3)`` of two-bone legs (thigh ``l1``, shin ``l2`` m) from ``hip`` to
+    ``ankle`` (``(..., 3)``), bent toward ``bend (3,)``; an ankle out of reach gets the
+    straight leg's knee toward it."""
     d_vec = ankle - hip
     d = np.linalg.norm(d_vec, axis=-1, keepdims=True)
     u = d_vec / np.maximum(d, 1e-9)
@@ -532,7 +535,7 @@ def _perch_shift(
             hip = pos[:, tj].astype(np.float64) + off
             ankle = moved[:, fj].astype(np.float64).copy()
             ankle[:, 1] = floor + pin_h[:, fj]
-            knee = _two_bone_knee(hip, ankle, float(lengths[sj]), float(lengths[fj]), fwd)
+            knee = two_bone_knee(hip, ankle, float(lengths[sj]), float(lengths[fj]), fwd)
             for a, b in ((hip, knee), (knee, ankle)):
                 pts.append(a[:, None] + (b - a)[:, None] * t[None])
             pts.append(knee[:, None])

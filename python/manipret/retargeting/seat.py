@@ -35,7 +35,8 @@ from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT, PENETRATION_TOLERANCE
 from manipret.report.volume import furniture_of, trusted_signed_distance
 from manipret.retargeting.contacts import SourceContacts
-from manipret.retargeting.timing import _smooth_rows
+from manipret.retargeting.feet import two_bone_knee
+from manipret.retargeting.timing import _smooth_rows, hold_largest
 from manipret.scene.scene import Scene
 
 __all__ = ["SEAT_SEGMENTS", "seat_room", "seat_shifts"]
@@ -66,21 +67,6 @@ MOVE_COST = 0.002
 SEAT_HOLD = 0.3
 #: (thigh, shin, foot) roles of each leg: the joints at the hip, the knee and the ankle.
 _LEGS = (("left_thigh", "left_shin", "left_foot"), ("right_thigh", "right_shin", "right_foot"))
-
-
-def _knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDArray) -> NDArray:
-    """Knees ``(..., 3)`` of two-bone legs (thigh ``l1``, shin ``l2`` m) from ``hip`` to
-    ``ankle`` (``(..., 3)``), bent toward ``bend (3,)``; an ankle out of reach gets the
-    straight leg's knee toward it."""
-    d_vec = ankle - hip
-    d = np.linalg.norm(d_vec, axis=-1, keepdims=True)
-    u = d_vec / np.maximum(d, 1e-9)
-    d = np.clip(d, abs(l1 - l2) + 1e-6, l1 + l2 - 1e-6)
-    a = (l1 * l1 - l2 * l2 + d * d) / (2 * d)
-    h = np.sqrt(np.maximum(l1 * l1 - a * a, 0.0))
-    b = bend - np.sum(bend * u, axis=-1, keepdims=True) * u
-    b /= np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-9)
-    return hip + a * u + h * b
 
 
 def seat_shifts(
@@ -140,7 +126,9 @@ def seat_shifts(
             hj, kj, aj = sk.role(t), sk.role(s), sk.role(a)
             ankle = np.broadcast_to(ankles[f, side], (len(k), 3))
             bend = pose[f, kj] - pose[f, hj]  # toward the pose's own knee
-            cand[:, kj] = _knee(cand[:, hj], ankle, float(lengths[kj]), float(lengths[aj]), bend)
+            cand[:, kj] = two_bone_knee(
+                cand[:, hj], ankle, float(lengths[kj]), float(lengths[aj]), bend
+            )
             cand[:, aj] = ankle
         pts = cs.points(cand)[:, keep]  # (K, S, 3)
         sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3))
@@ -157,17 +145,6 @@ def seat_shifts(
         k = int(np.argmin(cost))
         if over[k] <= SEAT_GAIN * unmoved:
             out[f] = steps[k]
-    return out
-
-
-def _hold(shift: NDArray, frames: int) -> NDArray:
-    """The largest move of each sign within ``frames`` of every frame (``shift (F,)``)."""
-    out = np.zeros_like(shift)
-    for sign in (1.0, -1.0):
-        s = np.maximum(sign * shift, 0.0)
-        out += sign * np.array(
-            [s[max(0, f - frames) : f + frames + 1].max() for f in range(len(s))]
-        )
     return out
 
 
@@ -223,7 +200,7 @@ def seat_room(
     hold = max(1, int(round(SEAT_HOLD * fps)))
     frames = np.arange(n_frames)
     sigma = max(1.0, 0.5 * hold)
-    smooth = _smooth_rows(_hold(out, hold)[:, None], frames, sigma)[:, 0]
+    smooth = _smooth_rows(hold_largest(out, hold)[:, None], frames, sigma)[:, 0]
     # Off a back contact's frames, ramped: those keep their pelvis.
     keep = np.clip(1.0 - 2.0 * _smooth_rows(back.astype(np.float64)[:, None], frames, sigma)[:, 0],
                    0.0, 1.0)  # fmt: skip

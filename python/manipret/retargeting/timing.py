@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["smooth_labels", "blend_weight", "label_changes", "context_frames"]
+__all__ = ["smooth_labels", "blend_weight", "label_changes", "context_frames", "hold_largest"]
 
 
 #: Gaussian weights are cut off this many sigmas from the centre (their sum then misses less
@@ -68,6 +68,19 @@ def _smooth_quats(q: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]
         q[i, flip] *= -1.0
     out = _gauss_smooth(q.reshape(len(q), -1), idx, sigma).reshape(q.shape)
     return out / np.linalg.norm(out, axis=-1, keepdims=True)
+
+
+def hold_largest(shift: NDArray, frames: int) -> NDArray:
+    """The largest move of each sign within ``frames`` of every frame (``shift (F,)``, m):
+    a slide that some frame needs is held over its neighbours (before they are ramped)."""
+    out = np.zeros_like(shift)
+    for sign in (1.0, -1.0):
+        s = np.maximum(sign * shift, 0.0)
+        held = np.array(
+            [s[max(0, f - frames) : f + frames + 1].max() for f in range(len(s))]
+        ) if len(s) else s  # fmt: skip
+        out += sign * held
+    return out
 
 
 def smooth_labels(raw: NDArray[np.bool_], min_frames: int) -> NDArray[np.bool_]:

@@ -36,7 +36,7 @@ from manipret.constants import DEFAULT_HEIGHT, PENETRATION_TOLERANCE
 from manipret.report.volume import furniture_of, trusted_signed_distance
 from manipret.retargeting.contacts import BACKREST_SLACK, SourceContacts, region_mesh
 from manipret.retargeting.hysteresis import MAX_GAP, MIN_HOLD, frames_of, runs, steady
-from manipret.retargeting.timing import _smooth_rows
+from manipret.retargeting.timing import _smooth_rows, hold_largest
 from manipret.scene.scene import Scene
 
 __all__ = ["TRUNK_SEGMENTS", "trunk_room", "room_shifts", "hold_backs"]
@@ -134,18 +134,6 @@ def room_shifts(
     return out
 
 
-def _hold(shift: NDArray, frames: int) -> NDArray:
-    """The largest slide of each sign within ``frames`` of every frame (``shift (F,)``)."""
-    out = np.zeros_like(shift)
-    for sign in (1.0, -1.0):
-        s = np.maximum(sign * shift, 0.0)
-        held = np.array(
-            [s[max(0, f - frames) : f + frames + 1].max() for f in range(len(s))]
-        ) if len(s) else s  # fmt: skip
-        out += sign * held
-    return out
-
-
 def trunk_room(
     sk: Skeleton,
     sc: SourceContacts,
@@ -187,7 +175,7 @@ def trunk_room(
         return shift
     hold = max(1, int(round(ROOM_HOLD * fps)))
     smooth = _smooth_rows(
-        _hold(shift, hold)[:, None], np.arange(n_frames), max(1.0, 0.5 * hold)
+        hold_largest(shift, hold)[:, None], np.arange(n_frames), max(1.0, 0.5 * hold)
     )[:, 0]  # fmt: skip
     sc.snapped[:, kp] += smooth[:, None] * fwd
     ref_root += smooth[:, None] * fwd
