@@ -71,7 +71,7 @@ from manipret.synth.poses import (
     synthesize_poses,
     synthetic_workplace,
 )
-from manipret.synth.rules import CLASSIFIER_RULES, SEATFIT_RULES
+from manipret.synth.rules import CLASSIFIER_RULES
 
 __all__ = [
     "PAPER_SPLIT",
@@ -114,11 +114,6 @@ GROUP_FURNITURE = {"validation": (4, 13), "test": (2, 7, 11, 16)}
 #: and gives no angle.
 CONE_GRID: tuple[float, ...] = (30.0, 45.0, 60.0, 75.0)
 SPLITS = ("train", "validation", "test")
-#: The classifier data with the body fitted to where the seat is (``SEATFIT_RULES`` and the
-#: soft neck and knee targets of ``synthesize_poses(trunk=True)``): natural postures at the
-#: real desks and 650 real-furniture poses kept (420 without), but the protocols came out
-#: worse (grouped 0.052, real furniture 0.132), so off.
-SEAT_FIT = False
 
 
 def classifier_workplaces(seed: int = 0) -> list[Workplace]:
@@ -258,7 +253,7 @@ def classifier_dataset(
     counts = [per] * len(proc) + [per_combination or PER_COMBINATION_REAL] * len(real)
     poses = synthesize_poses(
         list(INTERACTION_TYPES), proc + real, people, counts, seed=seed, noise_deg=NOISE_DEG,
-        table=SEATFIT_RULES if SEAT_FIT else CLASSIFIER_RULES, trunk=SEAT_FIT, jobs=jobs, progress=None if progress is None else (lambda d, t: progress("poses", d, t)),
+        table=CLASSIFIER_RULES, jobs=jobs, progress=None if progress is None else (lambda d, t: progress("poses", d, t)),
     )  # fmt: skip
     x = pose_dataset_features(poses)
     return poses, x, poses.workplace >= N_PROCEDURAL

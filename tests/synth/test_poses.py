@@ -196,15 +196,10 @@ def test_classifier_rules_keep_the_elbow_rest_and_the_clip_rules_stay():
     """The classifier's rule table spreads some types wider and makes elbow rests that pass
     the checks (the clip rules' elbow rest misses its targets or enters the desk on almost
     every pose); every other type, and every rule the clips use, is the clip table's."""
-    from manipret.synth.rules import CLASSIFIER_RULES, RULES, SEATFIT_RULES
-    from manipret.synth.seatfit import SitBack
+    from manipret.synth.rules import CLASSIFIER_RULES, RULES
 
     assert list(CLASSIFIER_RULES) == list(RULES)
     assert all(CLASSIFIER_RULES[k].manipulating == r.manipulating for k, r in RULES.items())
-    # The seat-fitted rules first fit the body to the seat; the others never do.
-    assert all(r.steps[1:] == CLASSIFIER_RULES[k].steps for k, r in SEATFIT_RULES.items())
-    assert all(isinstance(r.steps[0], SitBack) for r in SEATFIT_RULES.values())
-    assert not any(isinstance(st, SitBack) for r in CLASSIFIER_RULES.values() for st in r.steps)
     wide = {k for k in RULES if CLASSIFIER_RULES[k] is not RULES[k]}
     assert wide == {"elbow_rest", "looking_away", "head_rest", "leaning_back"}
     people = participants(10, seed=0)[::4]
@@ -230,43 +225,12 @@ def test_classifier_rules_keep_the_elbow_rest_and_the_clip_rules_stay():
         assert 0.0 < up[f"{side}ForeArm"] < 0.09 < up[f"{side}Hand"]
 
 
-def test_classifier_poses_sit_back_from_a_chair_pushed_under_the_desk():
-    """A chair whose seat centre is 12 cm behind the desk's edge (as the real scenes' are):
-    the classifier's rules sit the body back on the seat and keep the trunk's posture
-    (``trunk``); the clip rules with the old solve leaned the trunk back (head well behind
-    the pelvis) and kept fewer poses."""
-    from manipret.synth.rules import SEATFIT_RULES
-    from manipret.synth.seatfit import seat_room
-
-    wp = synthetic_workplace(0.72, 0.0, "chair", seat_distance=0.12)
-    room = seat_room(wp)
-    assert room is not None and room[1] < 0.0 < 0.12 < room[2]  # the seat reaches under the desk
-    people = participants(10, seed=0)[::3]
-    kinds = ["typing", "writing", "reading"]
-    old = synthesize_poses(kinds, [wp], people, 4, seed=3, check=False)
-    new = synthesize_poses(kinds, [wp], people, 4, seed=3, check=False, table=SEATFIT_RULES,
-                           trunk=True)  # fmt: skip
-
-    def lean_and_gap(p):
-        sk = p.skeletons[0]
-        pos = p.positions
-        head = (pos[:, sk.role("head")] - pos[:, sk.role("pelvis")]) @ wp.forward
-        gap = (wp.edge - pos[:, sk.role("pelvis")]) @ wp.forward
-        return float(np.median(head)), float(np.median(gap))
-
-    (lean_old, gap_old), (lean_new, gap_new) = lean_and_gap(old), lean_and_gap(new)
-    assert gap_old < 0.12 and gap_new > 0.17
-    assert lean_old < -0.08 and lean_new > -0.02
-    ok = lambda p: int(np.sum((p.residual <= 0.01) & (p.penetration <= 0.01)))  # noqa: E731
-    assert ok(new) > ok(old)
-
-
 def test_poses_are_the_same_in_two_processes():
     """``jobs`` only spreads the solving: the draws come first, in order."""
-    from manipret.synth.rules import SEATFIT_RULES
+    from manipret.synth.rules import CLASSIFIER_RULES
 
     wps, people = [synthetic_workplace(0.74, 0.0, "chair")], participants(2, seed=1)
-    kw = dict(seed=4, noise_deg=0.5, table=SEATFIT_RULES, trunk=True, check=False)
+    kw = dict(seed=4, noise_deg=0.5, table=CLASSIFIER_RULES, check=False)
     one = synthesize_poses(["typing", "head_rest"], wps, people, 2, jobs=1, **kw)
     two = synthesize_poses(["typing", "head_rest"], wps, people, 2, jobs=2, **kw)
     assert len(one) == len(two) == 8

@@ -33,15 +33,13 @@ R = TypeVar("R")
 @dataclass
 class Task:
     """One batch to solve: participant and workplace indices, interaction type, the rules'
-    IK problems, the capture noise drawn for them (``(n, J, 3)`` rad, or ``None``) and
-    whether the neck and knees get the classifier data's soft targets."""
+    IK problems and the capture noise drawn for them (``(n, J, 3)`` rad, or ``None``)."""
 
     pi: int
     wi: int
     kind: str
     b: Batch
     noise: NDArray[np.float64] | None
-    trunk: bool
 
 
 def skeleton_state(sk: Skeleton) -> dict[str, Any]:
@@ -133,7 +131,7 @@ def map_items(
 def _solve_task(people: Sequence[Any], workplaces: Sequence[Workplace], t: Task) -> Made:
     from manipret.synth.poses import make_batch
 
-    return make_batch(people[t.pi].skeleton, workplaces[t.wi], t.b, t.noise, t.trunk)
+    return make_batch(people[t.pi].skeleton, workplaces[t.wi], t.b, t.noise)
 
 
 def solve_batches(

@@ -24,7 +24,6 @@ from manipret.body.motion import Motion
 from manipret.body.posture import elbow_hints
 from manipret.body.rotations import quat_from_axis_angle, quat_from_euler, quat_multiply
 from manipret.body.skeleton import Skeleton
-from manipret.constants import UP
 from manipret.errors import InputError
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
@@ -168,65 +167,6 @@ def _above(
     return np.asarray(elbow + up[:, None] * normal, dtype=np.float64)
 
 
-#: Weight of the classifier data's soft neck and knee targets (:func:`_trunk_hint`,
-#: :func:`_knee_hints`).
-TRUNK_WEIGHT = 0.5
-#: The classifier data's elbow hints over the desk (m above it, for a 1.75 m body; with
-#: twice the clips' weight): 1 cm more than the upper arm's capsule radius, which the
-#: clips' 4.5 cm only touched (a third of the real desks' failing poses had the upper arm
-#: or forearm in the desk).
-ELBOW_LIFT = 0.055
-
-
-def _trunk_hint(
-    sk: Skeleton, b: Batch, ref: NDArray
-) -> tuple[str, NDArray[np.float64], NDArray[np.float64]]:
-    """A soft target for the neck where the rule's trunk posture (pelvis pitch, spine
-    flexion and twist of the reference pose, pelvis on its target) puts it: name, ``(n, 3)``
-    target and ``(n,)`` weights (:data:`TRUNK_WEIGHT`; 0 on rows with a head target, whose
-    rule places the head itself). Without it the IK met hands near the desk's edge by
-    leaning the whole trunk back (head 11–30 cm behind the pelvis at the real desks)."""
-    pos = sk.forward(ref, b.targets["Hips"].astype(np.float32))
-    neck = sk.role("neck")
-    w = np.full(b.n, TRUNK_WEIGHT)
-    if "Head" in b.weights:
-        w = np.where(b.weights["Head"] > 0, 0.0, w)
-    return sk.names[neck], np.asarray(pos[:, neck], dtype=np.float64), w
-
-
-def _knee_hints(sk: Skeleton, b: Batch) -> dict[str, NDArray[np.float64]]:
-    """Soft knee targets ``{joint: (n, 3)}`` (the classifier data): each knee as high as
-    thigh and shin allow between the hip joint and the foot's target, bent forward (the
-    thigh along the seat, not sloping down into its front edge, as the IK left a third of
-    the real chairs' thighs)."""
-    out: dict[str, NDArray[np.float64]] = {}
-    pelvis = b.targets["Hips"]
-    fwd = b.targets["LeftFoot"] + b.targets["RightFoot"] - 2.0 * pelvis
-    fwd[:, 1] = 0.0
-    fwd /= np.maximum(np.linalg.norm(fwd, axis=1, keepdims=True), 1e-9)
-    if not np.all(np.isfinite(fwd)):
-        return out
-    for thigh, shin, foot in (("left_thigh", "left_shin", "left_foot"),
-                              ("right_thigh", "right_shin", "right_foot")):  # fmt: skip
-        hip_j, knee_j, foot_j = sk.role(thigh), sk.role(shin), sk.role(foot)
-        off = np.asarray(sk.offsets[hip_j], dtype=np.float64)
-        side = np.cross(UP, fwd) * off[0]
-        hip = pelvis + side + UP * off[1]
-        ankle = b.targets[sk.names[foot_j]]
-        l1 = float(np.linalg.norm(sk.offsets[knee_j]))
-        l2 = float(np.linalg.norm(sk.offsets[foot_j]))
-        v = ankle - hip
-        d = np.clip(np.linalg.norm(v, axis=1), 1e-6, 0.999 * (l1 + l2))
-        u = v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-9)
-        pole = UP + fwd
-        pole = pole - np.sum(pole * u, axis=1, keepdims=True) * u
-        pole /= np.maximum(np.linalg.norm(pole, axis=1, keepdims=True), 1e-9)
-        cos_a = np.clip((l1 * l1 + d * d - l2 * l2) / (2.0 * l1 * d), -1.0, 1.0)
-        sin_a = np.sqrt(1.0 - cos_a * cos_a)
-        out[sk.names[knee_j]] = hip + l1 * (cos_a[:, None] * u + sin_a[:, None] * pole)
-    return out
-
-
 def _solve(
     sk: Skeleton,
     b: Batch,
@@ -234,14 +174,11 @@ def _solve(
     warm: tuple[NDArray, NDArray] | None = None,
     soft: dict[str, NDArray] | None = None,
     plane: tuple[NDArray, NDArray] | None = None,
-    trunk: bool = False,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]]:
     """IK of a batch: its targets (hard but the head's), elbow hints and ``soft`` targets
     (priority 1), then the head aimed at the gaze point. ``plane`` (edge point, normal) keeps
-    the elbow hints of hands on the work surface above it (:func:`_above`). With ``trunk``
-    (the classifier data), the neck has a soft target where the rule's trunk posture puts
-    it (:func:`_trunk_hint`). Returns rotations, root positions and the IK's worst
-    hard-target residuals (m)."""
+    the elbow hints of hands on the work surface above it (:func:`_above`). Returns
+    rotations, root positions and the IK's worst hard-target residuals (m)."""
     ref = _reference_pose(sk, b)
     priorities = {k: 0 for k in b.targets}
     if "Head" in priorities:
@@ -249,20 +186,15 @@ def _solve(
     targets, weights = dict(b.targets), dict(b.weights)
     for name, t in (soft or {}).items():
         targets[name], weights[name], priorities[name] = t, np.full(b.n, 0.5), 1
-    if trunk:
-        name, t, w = _trunk_hint(sk, b, ref)
-        targets[name], weights[name], priorities[name] = t, w, 1
-        for name, t in _knee_hints(sk, b).items():
-            targets[name], weights[name], priorities[name] = t, np.full(b.n, TRUNK_WEIGHT), 1
     # Elbows hang below the shoulder–hand line and a little outward, as people hold them:
     # a soft target (priority 1) that keeps the arm's swivel natural.
     ref_pos = sk.forward(ref, b.pelvis.astype(np.float32))
     for elbow, (hand, t) in elbow_hints(sk, ref_pos, b.targets).items():
         if elbow not in targets:
             if plane is not None:
-                t = _above(t, b.targets[hand], plane, sk, ELBOW_LIFT if trunk else 0.045)
+                t = _above(t, b.targets[hand], plane, sk, 0.045)
             targets[elbow] = t
-            weights[elbow] = weights[hand] * (1.0 if trunk else 0.5)
+            weights[elbow] = weights[hand] * 0.5
             priorities[elbow] = 1
     res = solve_ik(
         sk,
@@ -338,13 +270,13 @@ def _push_out(
 
 
 def make_batch(
-    sk: Skeleton, wp: Workplace, b: Batch, noise: NDArray | None, trunk: bool
+    sk: Skeleton, wp: Workplace, b: Batch, noise: NDArray | None
 ) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray, NDArray]:
     """One batch solved (:func:`_solve`), jittered by the drawn ``noise`` (:func:`_jitter`),
     pushed out of the furniture and checked: rotations, root positions, joint positions,
     hard-target error ``(n,)`` m, capsule depth ``(n,)`` m and bone crossings ``(n,)``."""
     soft = _toe_targets(sk, b, wp.forward, wp.floor)
-    rot, root, _ = _solve(sk, b, soft=soft, plane=(wp.edge, wp.normal), trunk=trunk)
+    rot, root, _ = _solve(sk, b, soft=soft, plane=(wp.edge, wp.normal))
     if noise is not None:
         rot = _jitter(sk, b, rot, root, noise)
     if wp.scene is not None:
@@ -370,7 +302,6 @@ def synthesize_poses(
     check: bool = True,
     transients: bool = True,
     table: dict[str, Any] | None = None,
-    trunk: bool = False,
     jobs: int = 1,
     progress: Callable[[int, int], None] | None = None,
 ) -> Poses:
@@ -382,9 +313,7 @@ def synthesize_poses(
     poses that miss a hard target by more than 1 cm or enter the furniture
     (:mod:`manipret.synth.checks`) are dropped and counted in ``Poses.dropped``; without
     ``transients`` the rules make steady postures (no glance, reach or resting look);
-    ``table`` is the rule table (:func:`manipret.synth.rules.rules`); ``trunk`` gives the
-    neck a soft target where the rule's trunk posture puts it (:func:`_trunk_hint`); ``jobs``
-    processes solve the batches (the same poses at any count). ``progress(done, total)`` is called after each batch."""
+    ``table`` is the rule table (:func:`manipret.synth.rules.rules`); ``jobs`` processes solve the batches (the same poses at any count). ``progress(done, total)`` is called after each batch."""
     base = np.random.default_rng(seed)
     noise_rng = np.random.default_rng([seed, 7])
     rng: Any = base if variation == 1.0 else Shrunk(base, variation)
@@ -413,7 +342,7 @@ def synthesize_poses(
                     if noise_deg > 0
                     else None
                 )
-                tasks.append(Task(pi, wi, kind, b, v, trunk))
+                tasks.append(Task(pi, wi, kind, b, v))
     made = solve_batches(people, workplaces, tasks, jobs=jobs, progress=progress)
     for done, (t, (rot, root, pos, res, pen, through)) in enumerate(zip(tasks, made, strict=True)):
         keep = np.ones(t.b.n, dtype=bool)

@@ -25,7 +25,6 @@ from manipret.body.skeleton import Skeleton
 from manipret.constants import SEATED_PELVIS_HEIGHT, UP
 from manipret.errors import InputError
 from manipret.scene.workplace import Workplace
-from manipret.synth.seatfit import SitBack
 from manipret.synth.steps import (
     ArmsUp,
     Batch,
@@ -61,7 +60,6 @@ __all__ = [
     "MANIPULATING",
     "RULES",
     "CLASSIFIER_RULES",
-    "SEATFIT_RULES",
     "Rule",
     "R",
     "U",
@@ -237,14 +235,6 @@ CLASSIFIER_RULES: dict[str, Rule] = {
         Slouch(N(0.0, 0.04), N(0.0, 0.04)),
     )),
 }  # fmt: skip
-#: :data:`CLASSIFIER_RULES` with every rule starting by fitting the body to where the seat is
-#: (:class:`~manipret.synth.seatfit.SitBack`); with ``synthesize_poses(trunk=True)`` the
-#: posture at real desks is natural, but the protocols came out worse, so ``manipret train``
-#: does not use it (:data:`manipret.training.SEAT_FIT`).
-SEATFIT_RULES: dict[str, Rule] = {
-    k: Rule(r.manipulating, (SitBack(U(0.24, 0.32)), *r.steps)) for k, r in CLASSIFIER_RULES.items()
-}
-
 #: Interaction type → whether it is a manipulating interaction.
 INTERACTION_TYPES: dict[str, bool] = {k: r.manipulating for k, r in RULES.items()}
 MANIPULATING = tuple(k for k, v in INTERACTION_TYPES.items() if v)

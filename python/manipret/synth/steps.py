@@ -123,9 +123,6 @@ class Shrunk:
 
 # ------------------------------------------------------------------------- the rule context
 
-#: Nothing on the desk is moved deeper than this (m) from its back edge by ``Ctx.reach``.
-DESK_BACK_MARGIN = 0.08
-
 
 class Ctx:
     """One batch being built: the workplace frame, the body scale and the batch."""
@@ -140,18 +137,11 @@ class Ctx:
         self.fwd, self.left = wp.forward, wp.left
         self.head_est = b.pelvis + UP * (0.33 * self.h)  # refined after the trunk is posed
         self.vars: dict[str, NDArray[np.float64]] = {}
-        #: (n,) m added to every depth on the desk (``SitBack``; ``None`` in the clips' rules).
-        self.reach: NDArray[np.float64] | None = None
 
     def on_desk(self, lat: NDArray, dep: NDArray, lift: NDArray | float) -> NDArray[np.float64]:
         """Points ``(n, 3)`` on the work surface: ``lat`` to the left of the edge midpoint,
-        ``dep`` into the surface (both for a 1.75 m body), ``lift`` m above it; plus
-        :attr:`reach` in depth, at most to :data:`DESK_BACK_MARGIN` from the desk's back edge
-        (:class:`manipret.synth.seatfit.SitBack`)."""
-        d = dep * self.s
-        if self.reach is not None:
-            d = d + np.minimum(self.reach, np.maximum(0.0, self.wp.depth - DESK_BACK_MARGIN - d))
-        return self.wp.on_plane(lat * self.s, d, lift)
+        ``dep`` into the surface (both for a 1.75 m body), ``lift`` m above it."""
+        return self.wp.on_plane(lat * self.s, dep * self.s, lift)
 
     def lap(self, side: float, mask: NDArray | bool | None = None) -> None:
         s, pelvis, fwd, left = self.s, self.b.pelvis, self.fwd, self.left
