@@ -15,6 +15,7 @@ from manipret.report import fidelity, volume
 from manipret.report import metrics as M
 from manipret.report.contacts import measure_contacts
 from manipret.scene.scene import Part, Scene
+from testkit import box_mesh
 
 
 @pytest.fixture(scope="module")
@@ -23,10 +24,7 @@ def sk():
 
 
 def box(name, role, lo, hi):
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    m = trimesh.creation.box(extents=hi - lo)
-    m.apply_translation((lo + hi) / 2)
-    return Part(name, role, m)
+    return Part(name, role, box_mesh(lo, hi))
 
 
 def pose(sk, frames=1, root=(0.0, 1.0, 0.0), rot=None):
@@ -86,7 +84,7 @@ def test_cmu_joints_without_role_get_their_segment():
 # ----------------------------------------------------------------------------- volume
 
 
-def forearm_box(sk, depth, motion):
+def forearmbox_mesh(sk, depth, motion):
     """A box under the left forearm whose top is ``depth`` inside the forearm capsule."""
     p = motion.positions()[0]
     e, w = p[sk.index("LeftForeArm")], p[sk.index("LeftHand")]
@@ -95,14 +93,14 @@ def forearm_box(sk, depth, motion):
     return box("box", "task", [e[0] + 0.06, top - 0.2, -0.1], [w[0] - 0.06, top, 0.1])
 
 
-def test_a_capsule_3cm_into_a_box(sk):
+def test_a_capsule_3cm_into_abox_mesh(sk):
     m = pose(sk)
-    scene = Scene([forearm_box(sk, 0.03, m)], floor=0.0)
+    scene = Scene([forearmbox_mesh(sk, 0.03, m)], floor=0.0)
     pen = volume.capsule_penetration(sk, m.positions(), scene)
     assert pen.max_depth == pytest.approx(0.03, abs=2e-4)
     assert pen.worst_bone == "LeftForeArm>LeftHand" and pen.worst_part == "box"
     assert pen.frames == 1 and pen.per_bone == {"LeftForeArm>LeftHand": 1}
-    clear = Scene([forearm_box(sk, -0.005, m)], floor=0.0)  # 5 mm below the capsule
+    clear = Scene([forearmbox_mesh(sk, -0.005, m)], floor=0.0)  # 5 mm below the capsule
     assert volume.capsule_penetration(sk, m.positions(), clear).max_depth == 0.0
     # The bone axis stays above the box: no crossing.
     assert volume.bone_crossings(sk, m.positions(), scene).frames == 0

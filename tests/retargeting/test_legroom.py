@@ -4,9 +4,9 @@ and boxes whose answer is known."""
 import manipret
 import numpy as np
 import pytest
-import trimesh
 from manipret.retargeting import legroom
 from manipret.scene.scene import Part, Scene
+from testkit import box_mesh
 
 FORWARD = np.array([0.0, 0.0, 1.0])
 
@@ -17,10 +17,9 @@ def sk():
 
 
 def box(lo, hi, role):
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    m = trimesh.creation.box(extents=hi - lo)
-    m.apply_translation((lo + hi) / 2)
-    return Scene([Part("base" if role == "support" else "shelf", role, m)], floor=0.0)
+    return Scene(
+        [Part("base" if role == "support" else "shelf", role, box_mesh(lo, hi))], floor=0.0
+    )
 
 
 def standing(sk, frames=5):
@@ -29,7 +28,7 @@ def standing(sk, frames=5):
     return rot, root
 
 
-def shin_box(sk, pos, role, behind):
+def shinbox_mesh(sk, pos, role, behind):
     """A box around the lower left shin, reaching 3 cm into it from behind (or in front)."""
     shin = pos[0, sk.role("left_shin")]
     ankle = pos[0, sk.role("left_foot")]
@@ -122,7 +121,7 @@ def test_a_leg_in_a_seat_base_moves_forward_and_one_in_the_knee_space_back(sk):
     pos = sk.forward(rot, root).astype(np.float64)
     run = legroom.StanceRun(0, np.arange(len(pos)), ("LeftFoot",))
     for role, behind, sign in (("support", True, 1.0), ("task", False, -1.0)):
-        scene = shin_box(sk, pos, role, behind)
+        scene = shinbox_mesh(sk, pos, role, behind)
         assert leg_depth(sk, pos, scene) > 0.02
         (m,) = legroom.leg_moves(sk, pos, [run], scene, FORWARD, 0.04)
         assert m is not None, role
@@ -182,7 +181,7 @@ def test_runs_are_the_frames_whose_ankle_is_held_hard(sk):
 def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
     rot, root = standing(sk)
     pos = sk.forward(rot, root)
-    scene = shin_box(sk, pos.astype(np.float64), "support", True)
+    scene = shinbox_mesh(sk, pos.astype(np.float64), "support", True)
     # Pins 15 cm above the straight leg's ankle: within the leg's reach of the hip (a pin
     # that a shift would put out of reach is not moved).
     lift = np.array([0.0, 0.15, 0.0])

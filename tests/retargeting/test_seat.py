@@ -10,6 +10,7 @@ from manipret.body.capsules import CAPSULE_RADII, capsule_samples
 from manipret.report.volume import furniture_of, trusted_signed_distance
 from manipret.retargeting import seat
 from manipret.scene.scene import Part, Scene
+from testkit import box_mesh
 
 FRONT = np.array([0.0, 0.0, 1.0])
 #: Half size (m) of the stools' square seats.
@@ -21,24 +22,17 @@ def sk():
     return manipret.Skeleton.default(1.75)
 
 
-def _box(lo, hi):
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    m = trimesh.creation.box(extents=hi - lo)
-    m.apply_translation((lo + hi) / 2)
-    return m
-
-
 def stool_scene(seat_top, counter=None):
     """A stool (a 38 cm square seat slab, its top at ``seat_top``, on a thin post) and a table
     in front of it (+z), far (top at 1.05 m, from z = 0.45) or, with ``counter = (underside,
     near edge z)``, a counter top over the stool's front half."""
-    slab = _box([-HALF, seat_top - 0.04, -HALF], [HALF, seat_top, HALF])
-    post = _box([-0.025, 0.0, -0.025], [0.025, seat_top - 0.04, 0.025])
+    slab = box_mesh([-HALF, seat_top - 0.04, -HALF], [HALF, seat_top, HALF])
+    post = box_mesh([-0.025, 0.0, -0.025], [0.025, seat_top - 0.04, 0.025])
     if counter is None:
-        top = _box([-0.6, 1.01, 0.45], [0.6, 1.05, 1.0])
+        top = box_mesh([-0.6, 1.01, 0.45], [0.6, 1.05, 1.0])
     else:
         under, edge = counter
-        top = _box([-0.6, under, edge], [0.6, under + 0.04, edge + 0.6])
+        top = box_mesh([-0.6, under, edge], [0.6, under + 0.04, edge + 0.6])
     return Scene(
         [
             Part("stool", "support", trimesh.util.concatenate([slab, post])),

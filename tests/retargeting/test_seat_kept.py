@@ -12,6 +12,7 @@ from manipret.retargeting import feet as F
 from manipret.retargeting import pipeline as P
 from manipret.retargeting.options import RetargetOptions
 from manipret.scene.scene import Part, Scene
+from testkit import box_mesh
 
 
 @pytest.fixture(scope="module")
@@ -54,13 +55,6 @@ def test_manipulating_seated_frames_keep_the_seat_and_the_output_sits(looking_aw
     assert res.report.sitting_kept_ratio >= 0.95
 
 
-def _box(lo, hi):
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    m = trimesh.creation.box(extents=hi - lo)
-    m.apply_translation((lo + hi) / 2)
-    return m
-
-
 def test_the_perch_keeps_the_pelvis_over_the_seat():
     """A 0.75 m stool (a 15 cm thick, 36 cm deep slab, its front edge at z = -0.57) in front
     of a table, a 1.75 m body seated 7 cm inside the front edge, the feet landing under the
@@ -69,9 +63,9 @@ def test_the_perch_keeps_the_pelvis_over_the_seat():
     the slab hardly changes up to the edge: synth_leaning_back's pelvis went 1.3 cm past the
     stacking chair's rounded edge, where nothing was under it); now it stops
     PERCH_EDGE_MARGIN inside the seat region."""
-    table = _box([-0.6, 1.01, -0.35], [0.6, 1.05, 0.35])
-    seat = _box([-0.18, 0.6, -0.93], [0.18, 0.75, -0.57])
-    post = _box([-0.025, 0.0, -0.775], [0.025, 0.6, -0.725])
+    table = box_mesh([-0.6, 1.01, -0.35], [0.6, 1.05, 0.35])
+    seat = box_mesh([-0.18, 0.6, -0.93], [0.18, 0.75, -0.57])
+    post = box_mesh([-0.025, 0.0, -0.775], [0.025, 0.6, -0.725])
     scene = Scene(
         [
             Part("table", "task", table),

@@ -11,6 +11,7 @@ from manipret.retargeting.pipeline import retarget
 from manipret.scene.scene import Part, Scene, bundled_scene
 from manipret.scene.workplace import workplace_of
 from manipret.synth.poses import synthesize_clip
+from testkit import box_mesh
 
 
 def test_an_ankle_in_reach_stays_and_one_out_of_reach_comes_to_the_hips():
@@ -42,21 +43,14 @@ def test_leg_reach_is_the_thigh_and_shin_length():
     assert 0.9 < LEG_REACH <= 1.0
 
 
-def _box(lo, hi):
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    m = trimesh.creation.box(extents=hi - lo)
-    m.apply_translation((lo + hi) / 2)
-    return m
-
-
 def tall_stool_scene(seat_top: float) -> Scene:
     """A table (top at 1.05 m) and, in front of it, a stool: a 36 cm seat slab with its top at
     ``seat_top`` on a thin post (no footrest)."""
-    table = _box([-0.6, 1.01, -0.35], [0.6, 1.05, 0.35])
-    legs = [_box([x - 0.03, 0.0, z - 0.03], [x + 0.03, 1.01, z + 0.03])
+    table = box_mesh([-0.6, 1.01, -0.35], [0.6, 1.05, 0.35])
+    legs = [box_mesh([x - 0.03, 0.0, z - 0.03], [x + 0.03, 1.01, z + 0.03])
             for x in (-0.55, 0.55) for z in (-0.3, 0.3)]  # fmt: skip
-    seat = _box([-0.18, seat_top - 0.04, -0.93], [0.18, seat_top, -0.57])
-    post = _box([-0.025, 0.0, -0.775], [0.025, seat_top - 0.04, -0.725])
+    seat = box_mesh([-0.18, seat_top - 0.04, -0.93], [0.18, seat_top, -0.57])
+    post = box_mesh([-0.025, 0.0, -0.775], [0.025, seat_top - 0.04, -0.725])
     return Scene(
         [
             Part("table", "task", trimesh.util.concatenate([table, *legs])),

@@ -9,6 +9,7 @@ import trimesh
 from manipret.retargeting import contacts, trunk
 from manipret.retargeting.contacts import SourceContacts
 from manipret.scene.scene import Part, Scene
+from testkit import box_mesh
 
 FORWARD = np.array([0.0, 0.0, 1.0])
 #: The chair: seat top at 0.45 m over z in [-0.22, 0.22]; backrest front face at z = -0.22.
@@ -20,21 +21,16 @@ def sk():
     return manipret.Skeleton.default(1.75)
 
 
-def _box(lo, hi):
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    m = trimesh.creation.box(extents=hi - lo)
-    m.apply_translation((lo + hi) / 2)
-    return m
-
-
 def chair_scene(table_z=None):
     """One-mesh chair (seat and backrest), and a table top at chest height whose near edge is
     at ``table_z`` when given."""
-    seat = _box([-0.23, 0.41, -0.22], [0.23, 0.45, 0.22])
-    back = _box([-0.23, 0.45, -0.25], [0.23, 0.95, BACK_FRONT])
+    seat = box_mesh([-0.23, 0.41, -0.22], [0.23, 0.45, 0.22])
+    back = box_mesh([-0.23, 0.45, -0.25], [0.23, 0.95, BACK_FRONT])
     parts = [Part("chair", "support", trimesh.util.concatenate([seat, back]))]
     if table_z is not None:
-        parts.append(Part("desk", "task", _box([-0.6, 0.70, table_z], [0.6, 0.74, table_z + 0.6])))
+        parts.append(
+            Part("desk", "task", box_mesh([-0.6, 0.70, table_z], [0.6, 0.74, table_z + 0.6]))
+        )
     return Scene(parts, floor=0.0)
 
 

@@ -21,6 +21,7 @@ from manipret.report import volume
 from manipret.scene.scene import Part, Scene
 from manipret.twins.collide import mesh_closed
 from manipret.twins.motion import solve_motion_batch
+from testkit import box_mesh
 
 TOL = 2e-5  # m, joint positions of the core against the twin
 
@@ -28,13 +29,6 @@ TOL = 2e-5  # m, joint positions of the core against the twin
 @pytest.fixture(scope="module")
 def sk():
     return manipret.Skeleton.default(1.75)
-
-
-def box(lo, hi):
-    lo, hi = np.asarray(lo, float), np.asarray(hi, float)
-    m = trimesh.creation.box(extents=hi - lo)
-    m.apply_translation((lo + hi) / 2)
-    return m
 
 
 def problem(sk, frames=5, scene="box", seed=0, **opts):
@@ -52,9 +46,9 @@ def problem(sk, frames=5, scene="box", seed=0, **opts):
     if scene == "box":
         mid = (pos[0, sk.role("left_forearm")] + pos[0, sk.role("left_hand")]) / 2
         lo = mid + np.array([-0.05, -0.05, 0.035 - 0.03])
-        furniture = box(lo, lo + np.array([0.1, 0.1, 0.3]))
+        furniture = box_mesh(lo, lo + np.array([0.1, 0.1, 0.3]))
     elif scene == "open":
-        m = box([-0.25, 0.82, -0.15], [0.25, 0.92, 0.35])
+        m = box_mesh([-0.25, 0.82, -0.15], [0.25, 0.92, 0.35])
         m = trimesh.Trimesh(m.vertices, m.faces[m.face_normals[:, 1] < 0.5], process=False)
         furniture = m
     sc = None if scene is None else Scene([Part("board", "task", furniture)], floor=0.02)
@@ -135,7 +129,7 @@ def test_hard_targets_weigh_more(sk):
 
 
 def test_closedness_as_the_core(sk):
-    closed = box([0, 0, 0], [1, 1, 1])
+    closed = box_mesh([0, 0, 0], [1, 1, 1])
     tray = trimesh.Trimesh(closed.vertices, closed.faces[2:], process=False)
     for m in (closed, tray):
         core = Scene([Part("p", "task", m)]).core.closed()[0]
