@@ -38,9 +38,12 @@ def test_manipulating_keeps_hands_on_the_task_plane_and_sacrifices_the_backrest(
     assert kept and all(c.status == "kept" for c in kept)
     assert max(c.error for c in kept) <= 0.005
     assert res.report.contact_error_manipulation_max <= 0.005
-    # The stool has no backrest: back contacts cannot be kept.
-    back = [c for c in res.contacts if c.joint in ("chest", "spine") and c.kind == "support"]
-    assert back and all(c.status == "sacrificed" for c in back)
+    # The typist leans forward: the spine is near the chair for its seat (13.6 cm above it,
+    # 21 cm from the backrest), not a back on the backrest; and the stool has no backrest:
+    # no back contact is kept.
+    back = [c for c in res.contacts if c.joint in ("chest", "spine")]
+    assert back and all(c.status != "kept" for c in back)
+    assert all(c.kind == "auxiliary" for c in back if c.joint == "spine")
     # The output keeps the input skeleton.
     assert res.motion.skeleton is motion.skeleton and len(res.motion) == len(motion)
     assert res.report.bone_length_error < 1e-5 and res.report.limit_violations == 0

@@ -38,13 +38,6 @@ def sit_75_18():
     return motion, source, manipret.retarget(motion, source, bundled_scene("office"))
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known failure (issue 10): a seated pelvis goes over the seat region where its "
-    "nearest-point target is off it (the office chair's backrest was nearest: it sat on 3 % of "
-    "75_18's seated frames, now on 74 %), but getting up and sitting down the pelvis leaves the "
-    "seat before the source's does; the run itself takes the support branch",
-)
 def test_a_seat_only_source_scene_takes_the_support_branch(sit_75_18):
     # The source has a seat and no desk: no error, nothing manipulating, the character sits.
     motion, _, res = sit_75_18
@@ -56,21 +49,30 @@ def test_a_seat_only_source_scene_takes_the_support_branch(sit_75_18):
 def test_a_pelvis_whose_nearest_point_is_the_backrest_sits_on_the_cushion(sit_75_18):
     """The office chair is one mesh: for 75_18's seated pelvis its nearest point is the
     backrest, and keeping the source's distance to it held the pelvis 9 cm above the cushion
-    (sits on 3 % of the source's seated frames). Over the seat region at the source's height
-    above its seat, it sits on 74 %; the seated frames' pelvis is at that height (within 1 mm
-    on 23 of 28 frames; the first and last frames of the seated run, where the whole-motion
-    solve blends into getting up, within 2.7 cm)."""
+    (sits on 3 % of the source's seated frames). Over the seat region, as far above the
+    cushion's surface as the source pelvis is above its stool, and as far from the whole
+    chair as the source pelvis is from its stool (the support contact's measure), it sits on
+    every seated frame; the kept frames' pelvis is at that distance from the chair within
+    1 mm on most frames, 5 mm on all (the mean plane of the seat region is not the cushion:
+    measured from it, the pelvis was 1.7 cm low on the reclined armchair of the eval)."""
+    from manipret.retargeting.contacts import region_mesh
+
     motion, source, res = sit_75_18
-    assert res.report.sitting_kept_ratio >= 0.7
+    assert res.report.sitting_kept_ratio >= 0.95
     target = bundled_scene("office")
     rs, rt = source.support_regions().seats[0], target.support_regions().seats[0]
     pj = motion.skeleton.role("pelvis")
     seated = [c.frame for c in res.contacts if c.joint == "pelvis" and c.status == "kept"]
     assert len(seated) >= 20
-    src_h = (motion.positions()[seated, pj] - rs.center) @ rs.normal
-    out_h = (res.motion.positions()[seated, pj] - rt.center) @ rt.normal
-    err = np.abs(out_h - src_h)
-    assert np.median(err) < 1e-3 and (err < 1e-3).mean() >= 0.75 and err.max() < 0.03
+    src = motion.positions()[seated, pj].astype(np.float32)
+    out = res.motion.positions()[seated, pj].astype(np.float32)
+    src_h = region_mesh(source, rs).closest_points(src).distance
+    out_h = region_mesh(target, rt).closest_points(out).distance
+    src_d = source.parts[rs.part].closest_points(src).distance
+    out_d = target.parts[rt.part].closest_points(out).distance
+    err_h, err_d = np.abs(out_h - src_h), np.abs(out_d - src_d)
+    assert np.median(err_d) < 1e-3 and err_d.max() < 5e-3, err_d
+    assert np.median(err_h) < 1e-3, err_h
 
 
 def test_joints_without_a_role_keep_the_input_rotations(sit_75_18):

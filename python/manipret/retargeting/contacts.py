@@ -79,7 +79,12 @@ class SourceContacts:
     seats / backrests : source seat and backrest parts; target_backrests : the target's
     backrest parts; off_backrest : (F, C) bool, a back contact with a source backrest whose
     transferred joint is not in front of the target backrest (the contact cannot hold
-    there: it is sacrificed), or None (none).
+    there: it is sacrificed), or None (none); target, stature_scale : the target scene and
+    the skeleton's stature / DEFAULT_HEIGHT (:meth:`back_holds`); on_backrest : (F, C) bool, a back (``chest``,
+    ``spine``) whose nearest point of its source part lies on that part's backrest region
+    (within :data:`BACKREST_NEAREST`) and within its contact distance of it: only those are
+    backs on a backrest (support contacts); a trunk bent forward over a seat is near the
+    part for its seat, not its backrest — or None (every back near a backrest part counts).
     """
 
     roles: list[str]
@@ -95,10 +100,27 @@ class SourceContacts:
     source: Scene
     off_backrest: NDArray[np.bool_] | None = None
     unreachable: NDArray[np.bool_] | None = None
+    on_backrest: NDArray[np.bool_] | None = None
+    target: Scene | None = None
+    stature_scale: float = 1.0
 
-    def kind_of(self, role: str, part: int, manip: bool) -> ContactKind:
+    def back_holds(self, f: int, k: int) -> bool:
+        """Does back column ``k``'s target of frame ``f`` (``snapped``, as the trunk room and
+        :func:`~manipret.retargeting.trunk.hold_backs` left it) lie at its source distance
+        from the corresponding target part, within :data:`BACK_HOLD` (times
+        ``stature_scale``)? True without a target scene or part. The back targets are placed
+        by the backrest *region*; where another piece of the part is nearer (a bar stool's
+        seat edge under a slouching chest), the contact does not hold there: it is
+        sacrificed, not kept 1.8 cm off (synth_reading)."""
+        tp = self.part_map.get(int(self.part[f, k]))
+        if self.target is None or tp is None:
+            return True
+        d = distance_to_part(self.target, tp, self.snapped[f, k][None])[0]
+        return bool(abs(d - float(self.distance[f, k])) <= BACK_HOLD * self.stature_scale)
+
+    def kind_of(self, role: str, part: int, manip: bool, frame: int | None = None) -> ContactKind:
         """The kind of a contact of joint ``role`` with source part ``part`` in a frame whose
-        label is ``manip``."""
+        label is ``manip`` (``frame``: its index, for :attr:`on_backrest`)."""
         prole = self.source.parts[part].role
         if role.endswith("_hand") and prole == "task":
             return "manipulation" if manip else "auxiliary"
@@ -107,6 +129,9 @@ class SourceContacts:
         if role.endswith("_foot") and self.source.parts[part].name == "floor":
             return "support"
         if role in ("chest", "spine") and part in self.backrests:
+            if frame is not None and self.on_backrest is not None:
+                if not self.on_backrest[frame, self.roles.index(role)]:
+                    return "auxiliary"
             return "support"
         return "auxiliary"
 
@@ -118,6 +143,7 @@ class SourceContacts:
             part=self.part[frames],
             off_backrest=None if self.off_backrest is None else self.off_backrest[frames],
             unreachable=None if self.unreachable is None else self.unreachable[frames],
+            on_backrest=None if self.on_backrest is None else self.on_backrest[frames],
             near=self.near[frames],
             snapped=self.snapped[frames],
         )
@@ -152,9 +178,8 @@ def source_contacts(
     cp = source.closest_points(src_pos[:, cj].reshape(-1, 3))
     src_dist = cp.distance.reshape(n_frames, len(cj))
     src_part = cp.part.reshape(n_frames, len(cj))
-    near = src_dist < (
-        np.array([CONTACT_CLEARANCE[r] for r in contact_roles]) * scale + opt.contact_distance
-    )
+    reach = np.array([CONTACT_CLEARANCE[r] for r in contact_roles]) * scale + opt.contact_distance
+    near = src_dist < reach
     # Where each contact joint goes in the target: the transferred position, moved along the
     # corresponding surface's normal so that its distance to that surface is the source's
     # (descriptors blend many samples; this keeps a contact exact on a tilted or curved part).
@@ -173,7 +198,7 @@ def source_contacts(
         )
         keep = np.maximum(src_dist[m], np.broadcast_to(clear, m.shape)[m])
         snapped[m] = q.point + q.normal * keep[:, None]
-    _seat_pelvis(sk, src_pos, src_part, snapped, contact_roles, pm, source, target)
+    _seat_pelvis(sk, src_pos, (src_part, src_dist), snapped, contact_roles, pm, source, target)
     off_back = _back_on_backrest(
         (src_pos[:, cj], moved[:, cj]),
         src_part,
@@ -196,6 +221,9 @@ def source_contacts(
         target_backrests=set(target.support_regions().backrests),
         source=source,
         off_backrest=off_back,
+        on_backrest=_on_backrest(src_pos[:, cj], src_part, src_dist, contact_roles, source, reach),
+        target=target,
+        stature_scale=scale,
     )
 
 
@@ -220,7 +248,7 @@ def contact_targets(
         if not sc.near[f, k]:
             continue
         part = int(sc.part[f, k])
-        kind = sc.kind_of(r, part, manipulating)
+        kind = sc.kind_of(r, part, manipulating, f)
         status: ContactStatus = "ignored"
         if kind == "manipulation":
             targets[r] = sc.snapped[f, k]
@@ -239,6 +267,8 @@ def contact_targets(
             elif sc.off_backrest is not None and sc.off_backrest[f, k]:
                 status = "sacrificed"
             elif sc.part_map.get(part) is None:
+                status = "sacrificed"
+            elif r in ("chest", "spine") and not sc.back_holds(f, k):
                 status = "sacrificed"
             elif manip_w and r == "pelvis":
                 if seat_in_reach:
@@ -287,7 +317,7 @@ def contact_table(
                     roles[k],
                     source.parts[part].name,
                     None if tp is None else target.parts[tp].name,
-                    sc.kind_of(roles[k], part, bool(labels[f])),
+                    sc.kind_of(roles[k], part, bool(labels[f]), f),
                     status,
                     err,
                 )
@@ -305,7 +335,7 @@ SEAT_SLACK = 0.03
 def _seat_pelvis(
     sk: Skeleton,
     src_pos: NDArray,
-    src_part: NDArray,
+    src_near: tuple[NDArray, NDArray],
     snapped: NDArray,
     roles: list[str],
     pm: dict[int, int | None],
@@ -317,10 +347,21 @@ def _seat_pelvis(
     seat region (within :data:`SEAT_SLACK`) goes there: the closest point of a one-mesh
     armchair may be its backrest or an armrest, which left the pelvis 9 cm above the cushion
     and off the seat (``snapped (F, C, 3)`` is changed in place). Where on the seat comes
-    from the transferred pelvis, kept :data:`SEAT_EDGE_MARGIN` inside the region."""
+    from the transferred pelvis, kept :data:`SEAT_EDGE_MARGIN` inside the region.
+
+    ``src_near`` holds the nearest source part and its distance of every contact joint,
+    ``(F, C)`` each. Every such target is then levelled on the target part
+    (:func:`level_on_seat`): as far above the target seat region's surface as the source
+    pelvis is from its seat region's surface, and no nearer to the rest of the target part (a
+    backrest, an armrest) than the source pelvis is to its part (both at least the pelvis
+    capsule's radius): the support contact's measure is the distance to the whole part, and a
+    seat region's mean plane is not its surface (a cushion, a tilted seat). The pelvis was
+    held at least :data:`~manipret.retargeting.options.CONTACT_CLEARANCE` above the target
+    seat before, which lifted synthetic sitters (8.6 cm above their seat) by 8 mm."""
     if "pelvis" not in roles:
         return
     c, pj = roles.index("pelvis"), sk.role("pelvis")
+    src_part, src_dist = src_near
     src_regions = {r.part: r for r in source.support_regions().seats}
     tgt_regions = {r.part: r for r in target.support_regions().seats}
     scale = sk.stature / DEFAULT_HEIGHT
@@ -337,13 +378,113 @@ def _seat_pelvis(
         off = (np.abs(q[:, 2] - height) > SEAT_SLACK * scale) | (
             np.abs(q[:, :2]) > rt.half_extent[:2]
         ).any(axis=1)
-        if not off.any():
-            continue
         lim = np.maximum(rt.half_extent[:2] - margin, 0.0)
-        q[:, :2] = np.clip(q[:, :2], -lim, lim)
-        q[:, 2] = height
-        rows = np.flatnonzero(m)[off]
-        snapped[rows, c] = rt.center + q[off] @ rt.axes.T
+        if off.any():
+            q[:, :2] = np.clip(q[:, :2], -lim, lim)
+            q[:, 2] = height
+            rows = np.flatnonzero(m)[off]
+            snapped[rows, c] = rt.center + q[off] @ rt.axes.T
+        flesh = CONTACT_CLEARANCE["pelvis"] * scale
+        over = region_mesh(source, rs).closest_points(np.asarray(src_pos[m, pj], dtype=np.float32))
+        height = np.maximum(np.asarray(over.distance, dtype=np.float64), flesh)
+        clear = np.maximum(np.asarray(src_dist[m, c], dtype=np.float64), flesh)
+        rows = np.flatnonzero(m)
+        snapped[rows, c] = level_on_seat(
+            target, rt, snapped[rows, c], (height, clear), LEVEL_EDGE_MARGIN * scale
+        )
+
+
+#: Rounds of :func:`level_on_seat`, and the distance (m) within which it stops.
+LEVEL_ROUNDS = 12
+LEVEL_TOLERANCE = 5e-4
+#: How far (m, for a 1.75 m body) inside the seat region's edges the levelling slide away
+#: from a backrest may take a seated pelvis target (a swivel stool's 19 cm deep seat keeps a
+#: pelvis 14 cm above it clear of its backrest only 2 cm from its front edge).
+LEVEL_EDGE_MARGIN = 0.02
+
+
+def level_on_seat(
+    target: Scene, region, points: NDArray, keep: tuple[NDArray, NDArray], margin: float
+) -> NDArray:
+    """Seated pelvis targets ``points (n, 3)`` m moved to ``keep[0] (n,)`` m from the seat
+    ``region``'s surface (along its normal) and, where another piece of the region's part
+    (a backrest, an armrest) is nearer than ``keep[1] (n,)`` m, slid away from it in the
+    seat's plane, staying ``margin`` m inside the region's edges (or no nearer an edge than
+    they start); in turn, :data:`LEVEL_ROUNDS` times. So the target's distance to the whole
+    part is the smaller of the two wherever the seat leaves room for it; where it does not (a
+    small seat hemmed in by its backrest), the rounds end where they got to. Returns a new
+    ``(n, 3)`` float64."""
+    p = np.asarray(points, dtype=np.float64).copy()
+    if len(p) == 0:
+        return p
+    height = np.asarray(keep[0], dtype=np.float64)
+    clear = np.minimum(np.asarray(keep[1], dtype=np.float64), height)
+    seat, part = region_mesh(target, region), target.parts[region.part]
+    n, c = np.asarray(region.normal, dtype=np.float64), np.asarray(region.center, dtype=np.float64)
+    ax = np.asarray(region.axes, dtype=np.float64)[:, :2]
+    start = np.abs((p - c) @ ax)
+    lim = np.maximum(np.maximum(region.half_extent[:2] - margin, 0.0), start)
+    for _ in range(LEVEL_ROUNDS):
+        ds = np.asarray(seat.closest_points(p.astype(np.float32)).distance, dtype=np.float64)
+        p += n * (height - ds)[:, None]
+        q = part.closest_points(p.astype(np.float32))
+        dp = np.asarray(q.distance, dtype=np.float64)
+        near = dp < clear - LEVEL_TOLERANCE
+        if not near.any() and np.all(np.abs(height - ds) < LEVEL_TOLERANCE):
+            break
+        away = p - np.asarray(q.point, dtype=np.float64)
+        flat = away - (away @ n)[:, None] * n
+        fn = np.linalg.norm(flat, axis=1)
+        # Slide by what the nearer piece lacks, divided by the in-plane share of its direction
+        # (at most 5 cm a round).
+        step = (clear - dp) * np.linalg.norm(away, axis=1) / np.maximum(fn, 1e-9)
+        move = near & (fn > 0.3 * np.maximum(dp, 1e-9))
+        unit = flat / np.maximum(fn, 1e-9)[:, None]
+        p[move] += unit[move] * np.minimum(step[move], 0.05)[:, None]
+        loc = (p - c) @ ax
+        p += (np.clip(loc, -lim, lim) - loc) @ ax.T
+    return p
+
+
+#: A back contact is kept only where its target lies this close (m, for a 1.75 m body) to its
+#: source distance from the target part (the trunk room's fit on the backrest region is as
+#: loose: ``trunk.BACK_FIT``).
+BACK_HOLD = 0.01
+#: A back is on its part's backrest only where its distance to the backrest region is within
+#: this (m) of its distance to the whole part (the nearest point is on the backrest).
+BACKREST_NEAREST = 0.01
+
+
+def _on_backrest(
+    joints: NDArray,
+    src_part: NDArray,
+    src_dist: NDArray,
+    roles: list[str],
+    source: Scene,
+    reach: NDArray,
+) -> NDArray[np.bool_] | None:
+    """(F, C) bool: the back columns (``chest``, ``spine``) whose source joint ``joints (F,
+    C, 3)`` is within its contact distance ``reach (C,)`` m of its nearest part's backrest
+    region and nearest to that region of the part (within :data:`BACKREST_NEAREST`), given
+    the nearest source part and distance of each, ``src_part``, ``src_dist`` (F, C); True
+    elsewhere. None when the source has no backrest or the skeleton no back joint."""
+    backs = source.support_regions().backrests
+    cols = [k for k, r in enumerate(roles) if r in ("chest", "spine")]
+    if not backs or not cols:
+        return None
+    on = np.ones(src_part.shape, dtype=bool)
+    for sp, region in backs.items():
+        mesh = region_mesh(source, region)
+        for k in cols:
+            m = src_part[:, k] == sp
+            if not m.any():
+                continue
+            d = np.asarray(
+                mesh.closest_points(np.asarray(joints[m, k], dtype=np.float32)).distance,
+                dtype=np.float64,
+            )
+            on[m, k] = (d < reach[k]) & (d <= src_dist[m, k] + BACKREST_NEAREST)
+    return on
 
 
 #: A back contact is held on the target backrest only where the transferred joint lies in
