@@ -353,11 +353,12 @@ def _seat_pelvis(
     ``(F, C)`` each. Every such target is then levelled on the target part
     (:func:`level_on_seat`): as far above the target seat region's surface as the source
     pelvis is from its seat region's surface, and no nearer to the rest of the target part (a
-    backrest, an armrest) than the source pelvis is to its part (both at least the pelvis
-    capsule's radius): the support contact's measure is the distance to the whole part, and a
-    seat region's mean plane is not its surface (a cushion, a tilted seat). The pelvis was
-    held at least :data:`~manipret.retargeting.options.CONTACT_CLEARANCE` above the target
-    seat before, which lifted synthetic sitters (8.6 cm above their seat) by 8 mm."""
+    backrest, an armrest) than the source pelvis is to its part (both at least the pelvis's
+    :data:`~manipret.retargeting.options.CONTACT_CLEARANCE`: at the capsule radius instead,
+    synthetic sitters 8.6 cm above their seat put the thighs through a bar stool's front edge
+    on 24 of 60 frames): the support contact's measure is the distance to the whole part, and
+    a seat region's mean plane is not its surface (a cushion, a tilted seat: measured from it,
+    75_18's pelvis sat 1.5 cm low on the eval's office armchair)."""
     if "pelvis" not in roles:
         return
     c, pj = roles.index("pelvis"), sk.role("pelvis")
