@@ -53,6 +53,11 @@ def problem(sk, frames=5, scene="box", seed=0, **opts):
         mid = (pos[0, sk.role("left_forearm")] + pos[0, sk.role("left_hand")]) / 2
         lo = mid + np.array([-0.05, -0.05, 0.035 - 0.03])
         furniture = box(lo, lo + np.array([0.1, 0.1, 0.3]))
+    elif scene == "cushion":  # a single-sided sheet facing down, 2 cm under the left arm
+        arm = [sk.role(r) for r in ("left_forearm", "left_hand", "left_hand_end")]
+        y = sk.forward(init, root)[:, arm, 1].min() - 0.02
+        v = np.array([[0.3, y, -0.4], [1.3, y, -0.4], [1.3, y, 0.4], [0.3, y, 0.4]])
+        furniture = trimesh.Trimesh(v, np.array([[0, 1, 2], [0, 2, 3]]), process=False)
     elif scene == "open":
         m = box([-0.25, 0.82, -0.15], [0.25, 0.92, 0.35])
         m = trimesh.Trimesh(m.vertices, m.faces[m.face_normals[:, 1] < 0.5], process=False)
@@ -103,6 +108,25 @@ def test_the_collision_term_is_active_and_twinned(sk):
     (pc, _), (pt, _) = both(sk, batch, sc)
     for pos in (pc, pt):
         assert volume.capsule_penetration(sk, pos, sc).max_depth < 5e-3
+
+
+def test_a_flipped_cushion_is_no_phantom_volume(sk):
+    # A single-sided sheet facing down 2 cm under the left arm (as the bar stool's layered
+    # cushion of the eval's tilted-table scene): its face normal says "behind" and two of the
+    # three parity rays cross it, but the arm sees out upward and sideways, so the metric
+    # calls it outside. Core and twin use the metric's rule: they lift the hand end out of
+    # the 1 cm capsule overlap and keep the arm above the sheet (on parity alone they pushed
+    # it down through the sheet, 18 cm below it).
+    batch, sc = problem(sk, frames=4, scene="cushion")
+    y = float(sc.parts[0].vertices[0, 1])
+    arm = [sk.role(r) for r in ("left_forearm", "left_hand", "left_hand_end")]
+    before = volume.capsule_penetration(sk, sk.forward(batch.init_rot, batch.init_root), sc)
+    assert before.max_depth > 5e-3
+    (pc, ic), (pt, it) = both(sk, batch, sc)
+    assert np.abs(pc - pt).max() < TOL and ic == it
+    for pos in (pc, pt):
+        assert volume.capsule_penetration(sk, pos, sc).max_depth < 1e-3
+        assert pos[:, arm, 1].min() - y > 0.02
 
 
 @pytest.mark.parametrize(

@@ -1,7 +1,8 @@
 """The body volume against the scene, twin of ``rust/core/src/motion/collide.rs``: capsule
 samples along the bones, their signed distance to the furniture (brute force,
-:mod:`manipret.twins.scene`; ray parity decides "inside" for open parts) and to the floor
-plane, and the direction that pushes them free."""
+:mod:`manipret.twins.scene`; "inside" an open part as the penetration metric decides it: ray
+parity, unless the point sees out upward or sideways) and to the floor plane, and the direction
+that pushes them free."""
 
 from __future__ import annotations
 
@@ -10,16 +11,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+# The metric's rays, the one definition that the core (collide.rs) repeats and
+# tests/twins/test_motion_twin.py holds it to.
+from manipret.report.volume import (
+    _ESCAPE_DIRECTIONS,
+    _ESCAPES_OUTSIDE,
+    _PARITY_DIRECTIONS,
+    _PARITY_HITS,
+)
 from manipret.twins.scene import closest_points, raycast
 
 __all__ = ["Obstacles", "capsule_samples", "mesh_closed", "setting"]
 
 _F64 = NDArray[np.float64]
-#: Parity directions and the most crossings followed per ray (those of the core).
-_PARITY = np.array(
-    [[0.267, 0.873, 0.408], [-0.802, -0.267, 0.535], [0.408, -0.535, -0.740]], np.float32
-)
-_PARITY_HITS = 24
 
 
 def setting(x: Any) -> float:
@@ -55,26 +59,47 @@ class Obstacles:
         self.closed = np.array([mesh_closed(v, f) for v, f in self.parts], bool)
         self.floor = None if floor is None else setting(floor)
 
-    def _inside_by_parity(self, pts: NDArray, part: NDArray) -> NDArray[np.bool_]:
-        """Per point ``(m, 3)``: inside its part ``(m,)`` by the majority of three parity rays."""
+    def _march(self, pts: NDArray, part: NDArray, d: NDArray, first: bool = False):
+        """Rays from ``pts (m, 3)`` along ``d (3,)`` float64, as the metric's ``_march``: a
+        float64 origin stepped 1e-4 m past each hit, cast in float32, at most
+        :data:`_PARITY_HITS` hits of any part. Returns ``(crossings of part[i] (m,), left the
+        scene (m,))``; with ``first`` a ray stops at its first crossing of its part."""
+        o = pts.astype(np.float32).astype(np.float64)
+        count = np.zeros(len(pts), int)
+        left = np.zeros(len(pts), bool)
+        live = np.ones(len(pts), bool)
+        df = d.astype(np.float32)
+        for _ in range(_PARITY_HITS):
+            idx = np.flatnonzero(live)
+            if not idx.size:
+                break
+            h = raycast(self.parts, o[idx].astype(np.float32), np.tile(df, (len(idx), 1)))
+            miss = h.part < 0
+            left[idx[miss]] = True
+            live[idx[miss]] = False
+            hit = idx[~miss]
+            on = h.part[~miss] == part[hit]
+            count[hit] += on
+            o[hit] = h.point[~miss].astype(np.float64) + 1e-4 * d
+            if first:
+                live[hit[on]] = False
+        return count, left
+
+    def _inside(self, pts: NDArray, part: NDArray) -> NDArray[np.bool_]:
+        """Per point ``(m, 3)``: inside its open part ``(m,)`` by the metric's rule: the
+        majority of the three parity rays, and fewer than :data:`_ESCAPES_OUTSIDE` of the
+        :data:`_ESCAPE_DIRECTIONS` leave the scene without crossing the part."""
         votes = np.zeros(len(pts), int)
-        for d in _PARITY:
-            d = (d / np.linalg.norm(d)).astype(np.float32)
-            o = pts.astype(np.float32).copy()
-            count = np.zeros(len(pts), int)
-            live = np.ones(len(pts), bool)
-            for _ in range(_PARITY_HITS):
-                idx = np.flatnonzero(live)
-                if not idx.size:
-                    break
-                h = raycast(self.parts, o[idx], np.tile(d, (len(idx), 1)))
-                miss = h.part < 0
-                live[idx[miss]] = False
-                hit = idx[~miss]
-                count[hit] += h.part[~miss] == part[hit]
-                o[hit] = h.point[~miss] + np.float32(1e-4) * d
-            votes += count % 2
-        return votes >= 2
+        for d in _PARITY_DIRECTIONS:
+            votes += self._march(pts, part, d)[0] % 2
+        inside = votes >= 2
+        if inside.any():
+            ins = np.flatnonzero(inside)
+            esc = np.zeros(len(ins), int)
+            for d in _ESCAPE_DIRECTIONS:
+                esc += self._march(pts[ins], part[ins], d, first=True)[1]
+            inside[ins] = esc < _ESCAPES_OUTSIDE
+        return inside
 
     def hits(self, p: _F64, radius: _F64, floor_radius: _F64, margin: float):
         """Capsule samples at ``p (m, 3)`` with radii ``(m,)``: ``[(sample index (h,), depth
@@ -90,7 +115,7 @@ class Obstacles:
             flip = (d < 0) & ~self.closed[part]
             if flip.any():
                 fi = np.flatnonzero(flip)
-                inside = self._inside_by_parity(p[i[fi]], part[fi])
+                inside = self._inside(p[i[fi]], part[fi])
                 d[fi[~inside]] *= -1
             away = p[i] - cp.point[i].astype(np.float64)
             ln = np.linalg.norm(away, axis=1)

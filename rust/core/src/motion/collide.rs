@@ -46,33 +46,90 @@ pub(crate) fn samples(capsules: &[Capsule], offsets: &[DVec3], spacing: f64) -> 
     out
 }
 
-/// Unit, not axis-aligned parity directions (those of the penetration metric).
-const PARITY: [[f32; 3]; 3] = [
+/// Parity directions (not axis-aligned, so that they rarely run along a face) and the most
+/// crossings followed per ray: those of the penetration metric
+/// (`manipret.report.volume._PARITY_DIRECTIONS`, `_PARITY_HITS`).
+const PARITY: [[f64; 3]; 3] = [
     [0.267, 0.873, 0.408],
     [-0.802, -0.267, 0.535],
     [0.408, -0.535, -0.740],
 ];
 const PARITY_HITS: usize = 24;
+/// A point whose rays leave an open part in at least this many [`escape_directions`]
+/// without crossing it is outside it, whatever the parity says (the metric's
+/// `_ESCAPES_OUTSIDE`).
+pub(crate) const ESCAPES_OUTSIDE: usize = 2;
 
-/// Is `p` inside part `part` of `scene` by the parity of ray crossings (majority of three
-/// directions)? Only used for open parts, whose face normals do not define an inside.
-fn inside_by_parity(scene: &SceneGeometry, p: Vec3, part: i32) -> bool {
-    let mut votes = 0;
-    for d in PARITY {
-        let d = Vec3::from(d).normalize();
-        let mut o = p;
-        let mut count = 0;
-        for _ in 0..PARITY_HITS {
-            let h = scene.raycast_one(o, d, f32::INFINITY);
-            if h.part < 0 {
+/// The metric's 9 escape directions (`manipret.report.volume._escape_directions`, computed
+/// the same way in float64): the axes and cube diagonals that do not point down, turned
+/// slightly off the axes. None points down: real furniture meshes are often open underneath.
+pub fn escape_directions() -> Vec<DVec3> {
+    let mut raw: Vec<DVec3> = Vec::with_capacity(14);
+    for s in [1.0, -1.0] {
+        raw.extend([DVec3::X * s, DVec3::Y * s, DVec3::Z * s]);
+    }
+    let r3 = 3.0f64.sqrt();
+    for x in [-1.0, 1.0] {
+        for y in [-1.0, 1.0] {
+            for z in [-1.0, 1.0] {
+                raw.push(DVec3::new(x / r3, y / r3, z / r3));
+            }
+        }
+    }
+    let turn = DVec3::new(0.031, 0.017, -0.023);
+    raw.into_iter()
+        .map(|d| d + turn)
+        .filter(|d| d.y > -0.1)
+        .map(|d| d / (d.x * d.x + d.y * d.y + d.z * d.z).sqrt())
+        .collect()
+}
+
+/// A ray from `p` along `d` through the whole scene (as the metric's `_march`: a float64
+/// origin stepped 1e-4 m past each hit, cast in float32, at most [`PARITY_HITS`] hits of any
+/// part): how many surfaces of `part` it crosses (with `first`, it stops at the first one),
+/// and whether it left the scene.
+fn march(scene: &SceneGeometry, p: Vec3, part: i32, d: DVec3, first: bool) -> (usize, bool) {
+    let mut o = p.as_dvec3();
+    let df = d.as_vec3();
+    let mut count = 0;
+    for _ in 0..PARITY_HITS {
+        let h = scene.raycast_one(o.as_vec3(), df, f32::INFINITY);
+        if h.part < 0 {
+            return (count, true);
+        }
+        o = h.point.as_dvec3() + 1e-4 * d;
+        if h.part == part {
+            count += 1;
+            if first {
                 break;
             }
-            count += (h.part == part) as usize;
-            o = h.point + 1e-4 * d;
         }
-        votes += count % 2;
     }
-    votes >= 2
+    (count, false)
+}
+
+/// Is `p` inside open part `part` of `scene`, by the metric's rule
+/// (`manipret.report.volume._trusted_sign`)? The parity of ray crossings says so (majority of
+/// the three [`PARITY`] directions) and the point does not see out of the part, upward or
+/// sideways, in [`ESCAPES_OUTSIDE`] or more of the [`escape_directions`] (parity misleads on
+/// single-sided shells: a layered cushion whose top faces down). Only used for open parts,
+/// whose face normals do not define an inside.
+pub(crate) fn inside_open_part(scene: &SceneGeometry, p: Vec3, part: i32) -> bool {
+    let votes: usize = PARITY
+        .iter()
+        .map(|&d| march(scene, p, part, DVec3::from(d), false).0 % 2)
+        .sum();
+    if votes < 2 {
+        return false;
+    }
+    let mut escapes = 0;
+    for d in escape_directions() {
+        escapes += march(scene, p, part, d, true).1 as usize;
+        if escapes >= ESCAPES_OUTSIDE {
+            return false;
+        }
+    }
+    true
 }
 
 /// Signed distance (m, negative inside) of `p` to the nearest furniture surface within
@@ -89,7 +146,7 @@ pub(crate) fn surface_distance(
         return None;
     }
     let mut d = h.signed_distance as f64;
-    if d < 0.0 && !closed[h.part as usize] && !inside_by_parity(scene, pf, h.part) {
+    if d < 0.0 && !closed[h.part as usize] && !inside_open_part(scene, pf, h.part) {
         d = -d;
     }
     let away = p - h.point.as_dvec3();
@@ -101,4 +158,79 @@ pub(crate) fn surface_distance(
     };
     // Inside, the distance grows toward the surface (and beyond it).
     Some(if d < 0.0 { (d, -dir) } else { (d, dir) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A single-sided square sheet at height `y` (m), half-size `half`, its normal up or down.
+    fn sheet(y: f32, half: f32, normal_up: bool) -> SceneGeometry {
+        let v = vec![
+            Vec3::new(-half, y, -half),
+            Vec3::new(half, y, -half),
+            Vec3::new(half, y, half),
+            Vec3::new(-half, y, half),
+        ];
+        let f = if normal_up {
+            vec![[0, 2, 1], [0, 3, 2]]
+        } else {
+            vec![[0, 1, 2], [0, 2, 3]]
+        };
+        SceneGeometry::new(vec![("seat".into(), v, f)]).unwrap()
+    }
+
+    #[test]
+    fn escape_directions_are_the_metrics() {
+        let d = escape_directions();
+        assert_eq!(d.len(), 9);
+        for v in &d {
+            assert!((v.length() - 1.0).abs() < 1e-12 && v.y > -0.1);
+        }
+        // The first (+x turned) and last (+x+y+z diagonal turned), as the metric computes them.
+        let a = DVec3::new(1.031, 0.017, -0.023);
+        assert!((d[0] - a / a.length()).length() < 1e-15);
+        let r = 1.0 / 3.0f64.sqrt();
+        let b = DVec3::new(r + 0.031, r + 0.017, r - 0.023);
+        assert!((d[8] - b / b.length()).length() < 1e-15);
+    }
+
+    #[test]
+    fn a_point_above_a_flipped_cushion_sheet_is_outside() {
+        // The sheet faces down: the face normal says "behind", two of the three parity rays
+        // cross it once, but the point sees out upward and sideways: outside, 3.6 cm up.
+        let s = sheet(0.744, 0.2, false);
+        let p = Vec3::new(0.0, 0.78, 0.0);
+        let votes: usize = PARITY
+            .iter()
+            .map(|&d| march(&s, p, 0, DVec3::from(d), false).0 % 2)
+            .sum();
+        assert!(votes >= 2, "parity alone would call it inside");
+        assert!(s.closest_within(p, 0.1).signed_distance < 0.0);
+        assert!(!inside_open_part(&s, p, 0));
+        let (d, dir) = surface_distance(&s, &[false], p.as_dvec3(), 0.1).unwrap();
+        assert!((d - 0.036).abs() < 1e-4, "{d}");
+        assert!(dir.y > 0.99, "pushed up, away from the sheet: {dir}");
+    }
+
+    #[test]
+    fn a_point_inside_an_open_bottomed_box_stays_inside() {
+        // A box with no bottom face (an upholstered base): rays down leave, the others cross.
+        let (v, f) = crate::scene::test_cube();
+        let v: Vec<Vec3> = v.iter().map(|&p| p * Vec3::new(0.6, 0.4, 0.6)).collect();
+        let open: Vec<[u32; 3]> = f
+            .into_iter()
+            .filter(|t| {
+                let [a, b, c] = t.map(|i| v[i as usize]);
+                (b - a).cross(c - a).normalize().y > -0.5
+            })
+            .collect();
+        let s = SceneGeometry::new(vec![("base".into(), v.clone(), open)]).unwrap();
+        let lo = v.iter().fold(Vec3::INFINITY, |m, &p| m.min(p));
+        let hi = v.iter().fold(Vec3::NEG_INFINITY, |m, &p| m.max(p));
+        let mid = (lo + hi) / 2.0;
+        assert!(inside_open_part(&s, mid, 0));
+        let (d, _) = surface_distance(&s, &[false], mid.as_dvec3(), 0.5).unwrap();
+        assert!((d + 0.2).abs() < 1e-4, "{d}");
+    }
 }
