@@ -237,9 +237,9 @@ def test_high_stool_seated_clip_clears_the_seat_and_keeps_supports(scenes, model
     assert rep.foot_sliding_ratio <= 0.05
     sup = [c for c in res.contacts if c.kind == "support" and c.joint.endswith("foot")]
     assert sup and all(c.status == "kept" for c in sup)
-    # Without the perch and the seat room (either frees them) the thighs pass through the
-    # stool: deeper capsules (the report's own samples), more bones through it.
-    flat = run(scenes, models, motion, options=RetargetOptions(perch=0.0, seat_room=False))
+    # Without the perch the thighs pass through the stool: deeper capsules (the report's own
+    # samples), more bones through it.
+    flat = run(scenes, models, motion, options=RetargetOptions(perch=0.0))
     assert flat.report.penetration_max_depth > rep.penetration_max_depth + 0.01
     assert flat.report.crossing_frames > rep.crossing_frames
     # The per-frame solver: its push-out's own points (bone axes) clear the stool; the
@@ -249,8 +249,7 @@ def test_high_stool_seated_clip_clears_the_seat_and_keeps_supports(scenes, model
     assert _point_depth(pf, scenes[1]) <= 0.01
     assert pf.report.contact_error_support_max <= 0.01
     flat_pf = run(scenes, models, motion, options=RetargetOptions(solver="per-frame", perch=0.0,
-                                                                  penetration_passes=0,
-                                                                  seat_room=False))  # fmt: skip
+                                                                  penetration_passes=0))  # fmt: skip
     assert _point_depth(flat_pf, scenes[1]) > 0.01
 
 
@@ -262,11 +261,8 @@ def test_the_whole_motion_solve_keeps_capsules_out_where_the_push_out_does_not(s
     source, supports 6.2 mm both. Still failing on both (issue 10): a leaning-back clip at the
     same stool keeps 7 cm and a bone through it on every frame with either solver."""
     motion, _ = clip(scenes, ["stretching", "typing"], frames=60, seed=3)
-    # Both on the targets measured then (no seat room: with it the pelvis perches at the
-    # stool's front edge and the push-out's bones clear the stool too).
-    st = run(scenes, models, motion, options=RetargetOptions(seat_room=False)).report
-    pf = run(scenes, models, motion, options=RetargetOptions(solver="per-frame",
-                                                             seat_room=False)).report  # fmt: skip
+    st = run(scenes, models, motion).report
+    pf = run(scenes, models, motion, options=RetargetOptions(solver="per-frame")).report
     assert st.penetration_max_depth < 0.7 * pf.penetration_max_depth
     assert st.crossing_frames == 0 < pf.crossing_frames
     assert st.jerk_ratio < 0.5 * pf.jerk_ratio
@@ -291,8 +287,7 @@ def _point_depth(res, scene):
                 strict=True,
                 reason="known failure (issue 10, the per-frame solver): on the settled synthetic "
                 "clip its refinement pass raises the jerk (×7.3 of the source against ×5.8 "
-                "without it); the whole-motion solve gives ×1.5 on the same clip (it holds with "
-                "RetargetOptions(seat_room=True))",
+                "without it); the whole-motion solve gives ×1.5 on the same clip",
             ),
         ),
         # Was a strict xfail (the push-out left a bone 2.0 cm in the bar stool); passes since

@@ -54,14 +54,14 @@ def trunk_depth(sk, rot, pelvis, scene):
     return float(np.max(0.10 - sd))
 
 
-def test_a_trunk_in_the_backrest_slides_forward_and_one_under_a_table_back(sk):
+def test_a_trunk_under_a_table_slides_back_and_one_in_the_backrest_stays(sk):
     scene = chair_scene()
     region = scene.support_regions().seats[0]
     rot, pelvis = upright(sk, BACK_FRONT + 0.07)  # trunk capsule 3 cm into the backrest
     assert trunk_depth(sk, rot, pelvis, scene) == pytest.approx(0.03, abs=0.005)
-    s = trunk.room_shifts(sk, rot, pelvis, scene, FORWARD, region, 0.04)
-    assert np.all((s >= 0.025) & (s <= 0.05)), s
-    assert trunk_depth(sk, rot, pelvis + s[:, None] * FORWARD, scene) <= 0.005
+    # The slide is back only (forward slides off a small backrest cost goals on the eval):
+    # the solve leans this trunk off the backrest.
+    assert np.all(trunk.room_shifts(sk, rot, pelvis, scene, FORWARD, region, 0.04) == 0.0)
     # A table top whose edge is 3 cm into the trunk's front: the pelvis slides back.
     scene = chair_scene(table_z=0.07)
     rot, pelvis = upright(sk, 0.0)
@@ -84,7 +84,7 @@ def test_a_trunk_that_fits_or_rests_on_the_backrest_stays(sk):
     # A slide never leaves the seat region: a trunk 30 cm into a backrest stays put.
     rot, pelvis = upright(sk, 0.2)
     scene = chair_scene(table_z=0.1)
-    assert np.all(trunk.room_shifts(sk, rot, pelvis, scene, FORWARD, region, 0.04) >= -0.4)
+    assert np.all(trunk.room_shifts(sk, rot, pelvis, scene, FORWARD, region, 0.04) >= -0.06)
     moved = pelvis + trunk.room_shifts(sk, rot, pelvis, scene, FORWARD, region, 0.04)[:, None]
     assert np.all(np.abs(moved[:, 2]) <= 0.22)
 

@@ -56,17 +56,9 @@ class RetargetOptions:
     legroom_passes : after the whole-motion solve, stance pins whose legs still overlap the
         furniture are moved to where the legs fit and the motion solved again, up to this many
         times (:mod:`manipret.retargeting.legroom`); 0 disables it.
-    trunk_room : a seated pelvis slides on the seat to where the reference trunk clears the
-        furniture (:func:`manipret.retargeting.trunk.trunk_room`). Off by default: the
-        reference trunk is a poor guess of the solved one, and on the eval it cost goals
-        (75_17 → piano bench: bones through 0 → 15 frames, sits 100 → 52 %).
-    seat_room : each seated frame's pelvis moves along the seat to where the seated lower
-        body (lower torso in the reference rotations, thighs and shins of two-bone legs to the
-        stance pins) clears the furniture (:func:`manipret.retargeting.seat.seat_room`). Off
-        by default: on the eval it met 202 goals against release 9's 206 (+2 synth_mouse,
-        +2 synth_elbow_rest, +1 synth_handling; −3 synth_stretching and 75_18 → trestle
-        folding stool, −1 synth_looking_away, 75_17 → bar stool and → piano bench), the
-        demo's bones through the stool 143 → 120 frames but sits 77 → 64 %.
+    trunk_room : a seated pelvis slides back on the seat (at most 6 cm) to where the reference
+        trunk clears the furniture: back from under a table's or counter's edge
+        (:func:`manipret.retargeting.trunk.trunk_room`).
     posture_weight : strength of the IK's pull toward the reference pose.
     reference_smoothing : Gaussian smoothing (s) of the generated reference poses over time.
     warm_start : where each frame's solve starts: ``"reference"`` (its own reference pose:
@@ -111,8 +103,7 @@ class RetargetOptions:
     penetration_passes: int = 4
     perch: float = 0.3
     legroom_passes: int = 2
-    trunk_room: bool = False
-    seat_room: bool = False
+    trunk_room: bool = True
     posture_weight: float = DEFAULT_POSTURE_WEIGHT
     reference_smoothing: float = 0.15
     warm_start: str = "reference"

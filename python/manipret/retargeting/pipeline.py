@@ -71,7 +71,6 @@ from manipret.retargeting.feet import (
 )
 from manipret.retargeting.legroom import make_legroom
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
-from manipret.retargeting.seat import seat_room
 from manipret.retargeting.solve import FrameTargets, kept_joints, solve_motion
 from manipret.retargeting.timing import (
     _ease_contacts,
@@ -292,8 +291,6 @@ def _plan(
     frame_targets, frame_refs, statuses = _frame_targets(
         sk, sc, pins, moved, labels, (ref_rot, ref_root), (gen_rot, gen_root), opt, fps
     )
-    if opt.seat_room:  # the seated pelvis where the seated body fits (retargeting.seat)
-        seat_room(sk, sc, frame_targets, frame_refs, target, fps, opt.motion.spacing)
     # Contacts that start or end mid-motion (hands landing on the task plane) are eased in
     # and out before the onset and after the release, so every kept contact is still exact.
     eased = [r for r in sc.roles if r != "pelvis" and not r.endswith("_foot")]

@@ -20,15 +20,15 @@ GAUSS_CUTOFF = 8.0
 def context_frames(opt: Any, fps: float) -> int:
     """How many frames either side of a frame the steps before the solve look at (label
     smoothing, the blend at a label change, contact easing, the generated references'
-    smoothing and the perch's ramp, each Gaussian to its cut-off; the seat room's hold and
+    smoothing and the perch's ramp, each Gaussian to its cut-off; the trunk room's hold and
     ramp on top of those): a part of a clip retargeted with this many frames of context on
     both sides gets the targets and references the whole clip gets. ``opt`` is a RetargetOptions."""
     sigma = max(opt.reference_smoothing, 0.5 * opt.transition)
     reach = opt.label_min_duration + opt.transition + opt.contact_ease + GAUSS_CUTOFF * sigma
-    if getattr(opt, "seat_room", False):  # it moves a frame for its neighbours' targets
-        from manipret.retargeting.seat import SEAT_HOLD
+    if getattr(opt, "trunk_room", False):  # it moves a frame for its neighbours' targets
+        from manipret.retargeting.trunk import ROOM_HOLD
 
-        reach += SEAT_HOLD * (1.0 + 0.5 * GAUSS_CUTOFF)
+        reach += ROOM_HOLD * (1.0 + 0.5 * GAUSS_CUTOFF)
     return int(np.ceil(reach * fps)) + 1
 
 

@@ -7,13 +7,18 @@ source's reclined backrest let the trunk lean), no collision term can free it �
 wins, and a capsule that starts more than halfway through a thin part is pushed out of its
 far side. Two steps, before the solve:
 
-* :func:`trunk_room` (``RetargetOptions.trunk_room``, off by default): per seated frame,
-  the pelvis target (and the reference root) slides along the workplace's forward axis,
-  within the target seat region, to where the reference trunk (the reference rotations hung
-  from the pelvis target) clears the furniture — back from a counter's edge, forward from a
-  backrest; the slide is spread over time so the pelvis never jumps. The reference trunk is
-  a poor guess of the solved one: on the eval it slid 75_17's pelvis 14 cm back on the
-  piano bench and cost two goals there, and freed no case;
+* :func:`trunk_room` (``RetargetOptions.trunk_room``, on by default): per seated frame,
+  the pelvis target (and the reference root) slides back against the workplace's forward
+  axis, at most :data:`MAX_ROOM`, within the target seat region, to where the reference
+  trunk (the reference rotations hung from the pelvis target) clears the furniture — back
+  from a counter's or a standing table's edge (synth_mouse: a stool under a standing
+  table's top, the pelvis capsule 2.4 cm in its underside on every frame, freed by 5.6 cm);
+  the slide is spread over time so the pelvis never jumps. The reference trunk is a poor
+  guess of the solved one, so the slide is short and one-way: sliding forward (off a small
+  backrest) cost a joint-jump goal on 75_17 → bar stool and a support goal on
+  synth_handling, and 14 cm back on 75_17 → piano bench lost the seat on half its frames
+  (the solve bends the trunk away from a table edge it meets; it cannot free a pelvis
+  tucked under one);
 * :func:`hold_backs`: a back on a backrest (``chest``, ``spine``) is held where the trunk can
   reach it from the pelvis target: on the plane at its source distance in front of the
   target backrest, at its source distance from the pelvis; a back that cannot reach the
@@ -47,8 +52,8 @@ TRUNK_SEGMENTS = ("pelvis", "hip", "spine", "chest", "neck", "head", "shoulder",
 #: Of those, the segments that rest on the seat: their overlap with the seat part counts only
 #: where a slide makes it deeper (a slide on the seat does not lift them).
 SITTING_SEGMENTS = ("pelvis", "hip", "thigh")
-#: Longest slide of the pelvis (m, at 1.75 m stature), each way.
-MAX_ROOM = 0.25
+#: Longest slide of the pelvis (m, at 1.75 m stature), back only.
+MAX_ROOM = 0.06
 #: Step (m) of the slides searched.
 ROOM_STEP = 0.01
 #: The slid pelvis stays this far (m, at 1.75 m stature) inside the seat region's edges (or
@@ -77,10 +82,10 @@ def room_shifts(
     spacing: float,
     lean: NDArray[np.bool_] | None = None,
 ) -> NDArray[np.float64]:
-    """Per frame, the slide (m, signed, along the horizontal ``forward``) of the pelvis target
+    """Per frame, the slide (m, ≤ 0, along the horizontal ``forward``) of the pelvis target
     ``pelvis (n, 3)`` that frees the trunk of a pose with ``rotations (n, J, 4)`` hung from
     it: 0 when its trunk capsules (:data:`TRUNK_SEGMENTS`, samples every ``spacing`` m) clear
-    the furniture (within the tolerance); else the smallest slide in :data:`ROOM_STEP`
+    the furniture (within the tolerance); else the smallest slide back in :data:`ROOM_STEP`
     steps, within :data:`MAX_ROOM` and inside ``seat_region`` (:data:`ROOM_EDGE`), that
     leaves the least overlap (summed over the samples), if it leaves at most
     :data:`ROOM_GAIN` of the overlap; 0 otherwise. On frames ``lean (n,)`` (a back resting
@@ -102,8 +107,7 @@ def room_shifts(
     pos += (np.asarray(pelvis, dtype=np.float64) - pos[:, pj])[:, None]
     pts = cs.points(pos)[:, keep]  # (n, S, 3)
     rad = cs.radius[keep]
-    steps = np.arange(-MAX_ROOM * scale, MAX_ROOM * scale + 1e-9, ROOM_STEP)
-    steps = steps[np.argsort(np.abs(steps), kind="stable")]  # 0, ±1 cm, ±2 cm, …
+    steps = -np.arange(0.0, MAX_ROOM * scale + 1e-9, ROOM_STEP)  # 0, −1 cm, −2 cm, …
     moved = pts[:, None] + steps[None, :, None, None] * fwd  # (n, K, S, 3)
     sd, cp = trusted_signed_distance(furn, moved.reshape(-1, 3))
     over = np.maximum(rad - sd.reshape(moved.shape[:3]), 0.0)  # (n, K, S)
