@@ -247,7 +247,7 @@ def solve_motion(
         reference): the source motion, so that pops of per-frame references do not pass;
     weights : per frame ``{joint name: residual weight per metre}`` of every target (default
         :func:`target_weights` of ``priorities`` and ``hard``; every target needs one): e.g. the
-        reachable hard targets raised for the retargeting's smooth projection.
+        reachable hard targets of some frames raised.
     Returns ``(rotations (F, J, 4) float32, roots (F, 3) float32)``.
     """
     batch = motion_batch(

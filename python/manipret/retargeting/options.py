@@ -86,17 +86,6 @@ class RetargetOptions:
         :func:`manipret.ik.motion.solve_motion`, settings ``motion``) or ``"per-frame"`` (the
         per-frame IK with push-out rounds and the refinement pass: the solver before).
     motion : :class:`~manipret.ik.motion.MotionOptions` of the space-time solve.
-    smooth_projection : the space-time solver meets its reachable hard targets by a second
-        whole-motion solve instead of a per-frame IK (:mod:`manipret.retargeting.projection`:
-        the joints without a target held in place by a stay term, the targets' weights ramped
-        at the edges of their runs, then a per-frame fix of the hands, feet and pelvis only,
-        each to within 1 mm, 3 mm at a run's edge). On the eval (Dec 2026, release 9 → this
-        option): 206 → 207 goals, jerk met on 10 cases instead of 7 (median ×2.08 → ×1.94,
-        worst ×8.7 → ×5.2; synth_phone_call ×8.5 → ×2.9), joint jump on 22 instead of 20,
-        but it costs goals elsewhere: supports of synth_mouse 8.0 → 12.1 mm, synth_reading
-        9.9 → 10.2 mm and 75_17 → tilted table 7.9 → 10.9 mm, bones through on synth_mouse
-        (3 frames) and 75_18 → pedestal desk (1), synth_typing's penetration frames 0 → 4.4 %;
-        and the retargeting takes about 1.2–1.8 times as long. So it is off by default.
     """
 
     samples: int = 3000
@@ -120,7 +109,6 @@ class RetargetOptions:
     keep_unassigned: bool = True
     solver: str = "space-time"
     motion: MotionOptions = field(default_factory=MotionOptions)
-    smooth_projection: bool = False
 
     def __post_init__(self) -> None:
         # A dict (options read back from JSON, e.g. a batch manifest) becomes MotionOptions.

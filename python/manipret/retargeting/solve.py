@@ -17,7 +17,6 @@ from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
 from manipret.retargeting.hysteresis import steady_backs
 from manipret.retargeting.options import RetargetOptions
-from manipret.retargeting.projection import project_smoothly
 from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
 from manipret.scene.scene import Scene
 
@@ -379,18 +378,6 @@ def _unstray(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozen
     return o_rot, o_root
 
 
-def _calm_reach(sk: Skeleton, reach: list[frozenset[str]], st: tuple[NDArray, NDArray],
-                probe: tuple[NDArray, NDArray]) -> list[frozenset[str]]:  # fmt: skip
-    """``reach`` with, on every frame where the probe strays more than
-    :data:`PROJECTION_STRAY` from the solved motion ``st`` (rotations (F, J, 4), roots
-    (F, 3)), only the targets of :data:`PROBE_LEVELS` and the pelvis (as :func:`_unstray`)."""
-    a, b = sk.forward(st[0], st[1]), sk.forward(probe[0], probe[1])
-    stray = np.linalg.norm(a - b, axis=-1).max(axis=1) > PROJECTION_STRAY
-    keep = {sk.roles[r] for lvl in PROBE_LEVELS for r in lvl if r in sk.roles}
-    keep |= {sk.roles["pelvis"]} if "pelvis" in sk.roles else set()
-    return [frozenset(r & keep) if s else r for r, s in zip(reach, stray, strict=True)]
-
-
 def _space_time(
     sk: Skeleton,
     targets: list[dict[str, NDArray]],
@@ -421,11 +408,6 @@ def _space_time(
     exactness with it. A frame whose projection still wanders off the solved pose is
     projected again onto fewer targets (:func:`_unstray`).
 
-    With ``opt.smooth_projection`` (the default), the projection onto the reachable targets
-    (of the probe's frames that do not stray, :func:`_calm_reach`) is a whole-motion solve
-    that holds the joints without a target in place, so that its correction is smooth in time,
-    then a per-frame IK that fixes only the hands, feet and pelvis that solve still misses
-    (:func:`~manipret.retargeting.projection.project_smoothly`).
     Returns ``(rotations (F, J, 4), roots (F, 3))``."""
     st = solve_whole_motion(sk, targets, prios, ref, init, scene, fps, options=opt.motion,
                             fixed=keep, hard=hard, dynamics=dynamics)  # fmt: skip
@@ -434,7 +416,4 @@ def _space_time(
     ik = IkOptions(posture_weight=opt.posture_weight, fixed=keep)
     probe = _probe(sk, targets, hard, st, ik)
     reach = steady_backs(sk, _reached(sk, targets, hard, probe), fps)
-    if not opt.smooth_projection:
-        return _unstray(sk, targets, reach, st, hold_hard_targets(sk, targets, reach, st, ik), ik)
-    reach = _calm_reach(sk, reach, st, probe)
-    return project_smoothly(sk, targets, prios, hard, reach, st, scene, opt, fps, keep, ik)
+    return _unstray(sk, targets, reach, st, hold_hard_targets(sk, targets, reach, st, ik), ik)
