@@ -52,11 +52,21 @@ with BvhWriter(path, base.skeleton, frames, base.fps) as w:
 """
 
 WORKER = """
-import json, resource, sys, time
+import ctypes, json, os, resource, sys, time
 import manipret
 from manipret.io.bvh_stream import load_bvh_blocks
 
 path, out, chunk, mode = sys.argv[1], sys.argv[2], int(sys.argv[3]), sys.argv[4]
+log = os.environ.get("MANIPRET_LONG_LOG")  # a file to append each part's line to, as it comes
+class _MI(ctypes.Structure):
+    _fields_ = [(n, ctypes.c_size_t) for n in "arena ordblks smblks hblks hblkhd usmblks "
+                "fsmblks uordblks fordblks keepcost".split()]
+try:
+    _mi = ctypes.CDLL("libc.so.6").mallinfo2
+    _mi.restype = _MI
+    heap = lambda: (lambda m: ((m.uordblks + m.hblkhd) // 1024, m.fordblks // 1024))(_mi())
+except (OSError, AttributeError):  # not glibc: no figures of the C heap
+    heap = lambda: (None, None)
 src, tgt = manipret.bundled_scene("office"), manipret.bundled_scene("drafting")
 clf, gen = manipret.ManipulationClassifier.default(), manipret.ReferencePoseGenerator.default()
 rss = lambda: resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
@@ -74,8 +84,13 @@ if mode == "whole":
     failed = res.report.failed()
 else:
     def seen(part, doc):
+        used, free = heap()
         parts.append({"range": doc["range"], "maxrss_kib": rss(), "rss_kib": now(),
-                      "failed": doc["failed"]})
+                      "heap_used_kib": used, "heap_free_kib": free,
+                      "cpu": round(time.process_time() - c, 2), "failed": doc["failed"]})
+        if log:
+            with open(log, "a") as fh:
+                fh.write(json.dumps({"frames": len(motion), **parts[-1]}) + "\\n")
     manipret.retarget_stream_to_bvh(motion, src, tgt, out, chunk_frames=chunk, classifier=clf,
                                     generator=gen, on_part=seen)
     failed = sorted({g for p in parts for g in p["failed"]})

@@ -6,7 +6,12 @@ the batch-chunked output is in test_chunks.py (it shares that module's long clip
 
 from __future__ import annotations
 
+import gc
 import json
+import os
+import subprocess
+import sys
+import tracemalloc
 
 import manipret
 import numpy as np
@@ -151,3 +156,63 @@ def test_streamed_and_batch_outputs_come_back_in_the_input_units(clip, tmp_path)
         # The pelvis stays within a metre of where the input has it (the scenes are alike).
         move = np.linalg.norm(got.positions()[:, pelvis] - short.positions()[:, pelvis], axis=-1)
         assert move.max() < 1.0, (out, move.max())
+
+
+HEAP_PROBE = """
+import sys
+import numpy as np
+from manipret.batch.heap import release_free_memory
+
+def rss():
+    with open("/proc/self/status") as fh:
+        return next(int(l.split()[1]) for l in fh if l.startswith("VmRSS:")) / 1024
+
+big = np.ones(30 * 2**20 // 8)
+del big  # a freed mapped block raises glibc's mmap threshold: 2 MiB arrays now come from the heap
+keep, tmp = [], []
+for _ in range(40):
+    tmp.append(np.ones(2**20 // 4))  # 2 MiB
+    keep.append(np.ones(12800))  # 100 kB above it, alive: the heap cannot shrink by itself
+r0 = rss()
+del tmp
+r1 = rss()
+ran = release_free_memory()
+print(r0, r1, rss(), ran)
+"""
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc_trim only")
+def test_the_heap_freed_by_a_chunk_goes_back_to_the_system():
+    """80 MiB of arrays freed below a live block stay resident (glibc keeps them in its heap:
+    the per-part growth of a streamed run's resident set); release_free_memory hands them back."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    out = subprocess.run([sys.executable, "-c", HEAP_PROBE], capture_output=True, text=True,
+                         check=True, env=env).stdout.split()  # fmt: skip
+    full, freed, released, ran = float(out[0]), float(out[1]), float(out[2]), out[3]
+    assert ran == "True"
+    assert freed > full - 10  # freed, yet still resident
+    assert released < freed - 60  # handed back
+
+
+def test_a_streamed_run_keeps_no_memory_per_part(clip, tmp_path, monkeypatch):
+    """Five parts: the heap is handed back after each one, and the Python memory traced after
+    each part (tracemalloc: objects and numpy arrays) does not grow with the parts done."""
+    calls: list[int] = []
+    real = stream.release_free_memory
+    monkeypatch.setattr(stream, "release_free_memory", lambda: calls.append(1) or real())
+    office, drafting = manipret.bundled_scene("office"), manipret.bundled_scene("drafting")
+    traced: list[int] = []
+
+    def seen(part, doc):
+        gc.collect()
+        traced.append(tracemalloc.get_traced_memory()[0])
+
+    tracemalloc.start()
+    try:
+        docs = manipret.retarget_stream_to_bvh(clip, office, drafting, tmp_path / "o.bvh",
+                                               chunk_frames=12, overlap=4, on_part=seen)  # fmt: skip
+    finally:
+        tracemalloc.stop()
+    assert len(docs) == len(traced) == 5 and len(calls) == 5
+    growth = np.diff(traced[1:])  # the first part also warms caches (scene samples, models)
+    assert growth.max() < 64 * 1024, traced

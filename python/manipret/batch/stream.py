@@ -32,6 +32,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.batch.chunks import DEFAULT_CHUNK_FRAMES, blend_weights, chunk_ranges, default_overlap
+from manipret.batch.heap import release_free_memory
 from manipret.batch.seams import blend_overlap, kept_by_frame
 from manipret.body.motion import Motion
 from manipret.classify.classifier import ManipulationClassifier
@@ -181,6 +182,8 @@ def _stream(
         if progress is not None:
             progress(upto, n)
         prev = (res, s, kept)
+        del res, rot, root, p_rot, p_root, labels, scores, contacts
+        release_free_memory()  # the chunk's freed arrays back to the system (batch/heap.py)
 
 
 def part_report(part: StreamPart, motion: Motion, source: Scene, target: Scene) -> QualityReport:
