@@ -213,6 +213,6 @@ def test_a_streamed_run_keeps_no_memory_per_part(clip, tmp_path, monkeypatch):
                                                chunk_frames=12, overlap=4, on_part=seen)  # fmt: skip
     finally:
         tracemalloc.stop()
-    assert len(docs) == len(traced) == 5 and len(calls) == 5
+    assert len(docs) == len(traced) == 5 and len(calls) == 10  # before and after each part
     growth = np.diff(traced[1:])  # the first part also warms caches (scene samples, models)
     assert growth.max() < 64 * 1024, traced

@@ -178,12 +178,13 @@ def _stream(
             contacts += _owned(res.contacts, s, s, mine)
             contacts.sort(key=lambda c: c.frame)
         start = s if prev is not None else 0
+        release_free_memory()  # what the chunk freed back to the system (batch/heap.py) ...
         yield StreamPart(start, p_rot, p_root, labels, scores, contacts, k, (s, e), res)
         if progress is not None:
             progress(upto, n)
         prev = (res, s, kept)
         del res, rot, root, p_rot, p_root, labels, scores, contacts
-        release_free_memory()  # the chunk's freed arrays back to the system (batch/heap.py)
+        release_free_memory()  # ... and what the consumer freed of the part (its report)
 
 
 def part_report(part: StreamPart, motion: Motion, source: Scene, target: Scene) -> QualityReport:
