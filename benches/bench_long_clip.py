@@ -14,6 +14,8 @@ after each part, and its wall and CPU time.
     MANIPRET_LONG_FRAMES=1000,5000,20000 python -m pytest benches/bench_long_clip.py -s
     MANIPRET_CHUNK_FRAMES=1000   # chunk length (default 1000; the command's default is 3600)
     MANIPRET_LONG_MODE=whole     # one retarget() of the whole clip in memory instead (before)
+    MANIPRET_LONG_LOG=FILE       # append each part's figures to FILE as a JSON line as it comes
+                                 # (peak and current RSS, C heap in use and free, CPU so far)
     python -m pytest benches/bench_long_clip.py --benchmark-disable     # CI: 120 frames
 
 Lengths run one after the other, each in its own processes; the figures of a run are printed

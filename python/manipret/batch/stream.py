@@ -18,6 +18,12 @@ stance detection (F, J, 3) and the input's rotations in float64 for the joints i
 chunk. In time, each chunk also repeats those two O(F) passes over the whole clip: measured at
 100,000 frames, 0.7 s of CPU and 206 MiB of transient peak per chunk, against about a minute
 of CPU for a 1,000-frame chunk's solve (so the cost is linear up to about 1 % there).
+
+Before each part is yielded, and again when the consumer asks for the next one, the C heap's
+freed pages are handed back to the system (:func:`~manipret.batch.heap.release_free_memory`):
+without it the resident set grew by 9–10 MiB a part (memory freed by each chunk kept inside
+glibc's heap; the memory in use was flat), with it the peak resident set stays within 2 MiB
+from the fourth part on (20,000 frames in chunks of 300, ``benches/bench_long_clip.py``).
 """
 
 from __future__ import annotations
