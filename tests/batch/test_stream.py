@@ -184,8 +184,11 @@ print(r0, r1, rss(), ran)
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="glibc's malloc_trim only")
 def test_the_heap_freed_by_a_chunk_goes_back_to_the_system():
     """80 MiB of arrays freed below a live block stay resident (glibc keeps them in its heap:
-    the per-part growth of a streamed run's resident set); release_free_memory hands them back."""
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    the per-part growth of a streamed run's resident set); release_free_memory hands them back.
+    glibc's defaults: no MALLOC_* tuning (dask's nanny leaks MALLOC_TRIM_THRESHOLD_ into the
+    environment of the process that starts a cluster, and it turns the dynamic threshold off)."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("MALLOC_")}
+    env["PYTHONPATH"] = os.pathsep.join(sys.path)
     out = subprocess.run([sys.executable, "-c", HEAP_PROBE], capture_output=True, text=True,
                          check=True, env=env).stdout.split()  # fmt: skip
     full, freed, released, ran = float(out[0]), float(out[1]), float(out[2]), out[3]
