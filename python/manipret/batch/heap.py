@@ -10,7 +10,9 @@ large block it raises its mmap threshold (up to 32 MiB), so later arrays of that
 from the heap instead of their own mappings, and a small block left alive above them keeps
 the heap from shrinking when they are freed. ``malloc_trim(0)`` returns every free page of the
 heap to the system (``madvise``), wherever it lies: after each part the resident set is then
-what is in use (143 → 150 → 152 MiB instead of 180 → 189 → 199 MiB on that clip).
+what is in use (143 → 150 → 152 MiB instead of 180 → 189 → 199 MiB over the first three parts
+of that clip, side by side). Without it the climb slows as the heap reaches its high-water
+mark (a second run: 194 → 197 → 199 → 200 MiB): retention, not a leak.
 
 Only glibc has ``malloc_trim``; elsewhere :func:`release_free_memory` does nothing and says so.
 """

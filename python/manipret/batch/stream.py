@@ -21,9 +21,14 @@ of CPU for a 1,000-frame chunk's solve (so the cost is linear up to about 1 % th
 
 Before each part is yielded, and again when the consumer asks for the next one, the C heap's
 freed pages are handed back to the system (:func:`~manipret.batch.heap.release_free_memory`):
-without it the resident set grew by 9–10 MiB a part (memory freed by each chunk kept inside
-glibc's heap; the memory in use was flat), with it the peak resident set stays within 2 MiB
-from the fourth part on (20,000 frames in chunks of 300, ``benches/bench_long_clip.py``).
+without it the resident set between parts climbed by 2–10 MiB a part over the first parts
+(memory freed by each chunk kept inside glibc's heap, up to its high-water mark; the memory in
+use was flat), with it the resident set between parts is what is in use. Measured with it
+(20,000 frames in chunks of 300, ``benches/bench_long_clip.py``): the peak resident set rose
+over the first four parts (199 → 218 MiB: caches, the heap's high-water mark), then by 0.26
+MiB a part over the next 15, the C heap in use by 0.03 MiB a part (the per-part summaries
+returned). The peak itself is one chunk's working set plus the O(F) passes above; the heap
+handed back does not lower it.
 """
 
 from __future__ import annotations
