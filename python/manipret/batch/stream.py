@@ -18,6 +18,17 @@ stance detection (F, J, 3) and the input's rotations in float64 for the joints i
 chunk. In time, each chunk also repeats those two O(F) passes over the whole clip: measured at
 100,000 frames, 0.7 s of CPU and 206 MiB of transient peak per chunk, against about a minute
 of CPU for a 1,000-frame chunk's solve (so the cost is linear up to about 1 % there).
+
+Before each part is yielded, and again when the consumer asks for the next one, the C heap's
+freed pages are handed back to the system (:func:`~manipret.batch.heap.release_free_memory`):
+without it the resident set between parts climbed by 2–10 MiB a part over the first parts
+(memory freed by each chunk kept inside glibc's heap, up to its high-water mark; the memory in
+use was flat), with it the resident set between parts is what is in use. Measured with it
+(20,000 frames in chunks of 300, ``benches/bench_long_clip.py``): the peak resident set rose
+over the first four parts (199 → 218 MiB: caches, the heap's high-water mark), then by 0.26
+MiB a part over the next 15, the C heap in use by 0.03 MiB a part (the per-part summaries
+returned). The peak itself is one chunk's working set plus the O(F) passes above; the heap
+handed back does not lower it.
 """
 
 from __future__ import annotations
@@ -32,6 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.batch.chunks import DEFAULT_CHUNK_FRAMES, blend_weights, chunk_ranges, default_overlap
+from manipret.batch.heap import release_free_memory
 from manipret.batch.seams import blend_overlap, kept_by_frame
 from manipret.body.motion import Motion
 from manipret.classify.classifier import ManipulationClassifier
@@ -177,10 +189,13 @@ def _stream(
             contacts += _owned(res.contacts, s, s, mine)
             contacts.sort(key=lambda c: c.frame)
         start = s if prev is not None else 0
+        release_free_memory()  # what the chunk freed back to the system (batch/heap.py) ...
         yield StreamPart(start, p_rot, p_root, labels, scores, contacts, k, (s, e), res)
         if progress is not None:
             progress(upto, n)
         prev = (res, s, kept)
+        del res, rot, root, p_rot, p_root, labels, scores, contacts
+        release_free_memory()  # ... and what the consumer freed of the part (its report)
 
 
 def part_report(part: StreamPart, motion: Motion, source: Scene, target: Scene) -> QualityReport:
