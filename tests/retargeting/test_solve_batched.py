@@ -3,6 +3,7 @@ of frame, is the per-frame loop's bit for bit: poses and the eased targets it le
 
 import copy
 import importlib
+from pathlib import Path
 
 import manipret
 import numpy as np
@@ -66,3 +67,21 @@ def test_batched_frames_equal_the_per_frame_loop(monkeypatch):
     clf, gen = manipret.ManipulationClassifier.default(), manipret.ReferencePoseGenerator.default()
     retarget_many([(motion, office, drafting)], threads=1, classifier=clf, generator=gen)
     assert seen["calls"] >= 1 and seen["eased"] > 0  # eased frames were solved twice
+
+
+def test_kept_joints_see_every_block_of_a_long_clip():
+    """``kept_joints`` tests a long clip a block of frames at a time (no float64 copy of the
+    whole clip): a role-less joint turned, or a clavicle moved off the identity, only in the
+    clip's last frames is not kept; left still, both are."""
+    from manipret.io.bvh import load_bvh
+
+    sk = load_bvh(Path(__file__).parents[1] / "data" / "cmu_names.bvh").skeleton
+    n = 2 * solve_mod._KEPT_BLOCK + 7
+    still = sk.rest_rotations(n).astype(np.float32)
+    assert {"LHipJoint", "LeftShoulder"} <= set(solve_mod.kept_joints(sk, still))
+    moved = still.copy()
+    turn = np.array([np.sin(0.05), 0.0, 0.0, np.cos(0.05)], np.float32)
+    moved[-3:, sk.index("LHipJoint")] = turn
+    moved[-3:, sk.index("LeftShoulder")] = turn
+    kept = set(solve_mod.kept_joints(sk, moved))
+    assert "LHipJoint" not in kept and "LeftShoulder" not in kept

@@ -194,6 +194,10 @@ TARGET_ROLES = frozenset(
 STILL_ANGLE = 1e-3
 
 
+#: Frames per block of :func:`kept_joints`' tests.
+_KEPT_BLOCK = 4096
+
+
 def kept_joints(sk: Skeleton, rotations: NDArray) -> tuple[str, ...]:
     """Joints whose input rotations the solves keep exactly (never the root nor end sites):
 
@@ -212,10 +216,16 @@ def kept_joints(sk: Skeleton, rotations: NDArray) -> tuple[str, ...]:
     stool from 4.3 to 6.9 cm and its jerk from 7.3 to 57 times the source's."""
     if len(rotations) < 2:
         return ()
-    q = np.asarray(rotations, dtype=np.float64)
-    constant = (1.0 - np.abs(np.sum(q * q[:1], axis=-1)).min(axis=0)) < 1e-10  # (J,)
-    w = np.abs(q[..., 3]) / np.maximum(np.linalg.norm(q, axis=-1), 1e-12)
-    identity = (2.0 * np.arccos(np.clip(w, 0.0, 1.0)) <= STILL_ANGLE).all(axis=0)
+    first = np.asarray(rotations[:1], dtype=np.float64)
+    constant = np.ones(len(sk.names), dtype=bool)  # (J,)
+    identity = np.ones(len(sk.names), dtype=bool)
+    # Blocks of frames: the same elementwise tests as on the whole clip, without its float64
+    # copy (227 MiB transient at 100k frames, on every chunk of a streamed run).
+    for lo in range(0, len(rotations), _KEPT_BLOCK):
+        q = np.asarray(rotations[lo : lo + _KEPT_BLOCK], dtype=np.float64)
+        constant &= (1.0 - np.abs(np.sum(q * first, axis=-1)).min(axis=0)) < 1e-10
+        w = np.abs(q[..., 3]) / np.maximum(np.linalg.norm(q, axis=-1), 1e-12)
+        identity &= (2.0 * np.arccos(np.clip(w, 0.0, 1.0)) <= STILL_ANGLE).all(axis=0)
     role_of = {n: r for r, n in sk.roles.items()}
     out = []
     for j, n in enumerate(sk.names):
