@@ -150,7 +150,11 @@ def _cluster():
 
 
 def _killer(client, killed: dict):
-    """An on_result hook: at the first result, SIGKILL the worker running the long clip."""
+    """An on_result hook: at the first result, SIGKILL the worker running the long clip.
+    Waits for both workers first: on a loaded machine the second one could register after
+    the jobs were placed, all three queued on the first, and the long clip then finished
+    before any other result came (nothing was killed; seen in CI)."""
+    client.wait_for_workers(2, timeout=120)
     pids = _pids(client)
 
     def kill_long(rec: dict) -> None:
