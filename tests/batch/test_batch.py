@@ -31,7 +31,7 @@ OFFICE = data_path("scenes", "office.json")
 DRAFTING = data_path("scenes", "drafting.json")
 CLIPS = {"c0": ["typing"], "c1": ["leaning_back"], "sub/c2": ["writing"], "c3": ["phone_call"]}
 FRAMES = 8
-LONG = 32  # frames of the clip whose worker is killed
+LONG = 96  # frames of the clip whose worker is killed (at 32 the short clips, 8 frames, came to take as long: fixed costs dominate)
 BAD = "bad"
 
 
