@@ -151,9 +151,8 @@ def _cluster():
 
 def _killer(client, killed: dict):
     """An on_result hook: at the first result, SIGKILL the worker running the long clip.
-    Waits for both workers first: on a loaded machine the second one could register after
-    the jobs were placed, all three queued on the first, and the long clip then finished
-    before any other result came (nothing was killed; seen in CI)."""
+    Waits for both workers first, so that the long clip and a short one run side by side
+    (a worker registering late would queue all clips on the other)."""
     client.wait_for_workers(2, timeout=120)
     pids = _pids(client)
 
