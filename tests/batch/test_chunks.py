@@ -226,17 +226,6 @@ def test_long_clip_through_chunks_keeps_the_quality_of_the_unchunked_run(long_cl
     assert sb["crossing_frames"] <= sa["crossing_frames"] + 0.1 * FRAMES
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the first overlap's largest joint step is 3.8 cm chunked against 2.6 cm "
-    "unchunked. Cause (measured, session 11): the second chunk's whole-motion solve settles on "
-    "another pelvis yaw than the unchunked run's (-30 vs -3 degrees at frame 56, -13 vs -8 at "
-    "frame 136; the head 30-36 cm apart through the overlap) from the very same plan "
-    "(references, targets, roots equal; legroom off changes nothing): nothing anchors a "
-    "chunk's solve to the frames before it, and the fade of two postures that far apart adds "
-    "up to 1.5 cm a frame. Not keep_seat. The fix belongs in the solve (a chunk started from, "
-    "or held to, the previous chunk's overlap), not in the blend",
-)
 def test_long_clip_through_chunks_keeps_the_seams_of_the_unchunked_run(long_clip):
     """Seams: in every overlap the largest per-frame step of any joint is within 1 cm of the
     unchunked run's over the same frames."""

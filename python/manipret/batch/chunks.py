@@ -107,6 +107,20 @@ def blend_weights(start: int, end: int) -> NDArray[np.float64]:
     return u * u * (3.0 - 2.0 * u)
 
 
+def lead_of(
+    ranges: list[tuple[int, int]],
+    k: int,
+    prev: tuple[NDArray[np.float32], NDArray[np.float32]],
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The ``lead`` of chunk ``k >= 1`` (see :func:`~manipret.retargeting.pipeline.
+    retarget`): chunk ``k - 1``'s solved (rotations (n, J, 4), roots (n, 3)) ``prev`` on the
+    first half of their overlap, ((m // 2, J, 4), (m // 2, 3)) for an overlap of ``m`` frames
+    (the module doc says why half)."""
+    (s_prev, e_prev), (s, _) = ranges[k - 1], ranges[k]
+    off, h = s - s_prev, (e_prev - s) // 2
+    return prev[0][off : off + h], prev[1][off : off + h]
+
+
 def owners(ranges: list[tuple[int, int]]) -> NDArray[np.int64]:
     """(F,) index of the chunk each frame's labels, scores and contacts come from (the chunk
     with the larger blend weight)."""
@@ -253,8 +267,8 @@ class LongClip:
         return clip
 
     def arrived(self, res: dict[str, Any]) -> bool:
-        """Take chunk ``res["chunk"]``'s result (kept on disk when done); True when it was the
-        last one missing."""
+        """Take chunk ``res["chunk"]``'s result (kept on disk when done); True when the clip
+        needs no more chunks (none missing, or this one failed)."""
         k = int(res["chunk"])
         if res["status"] == "done":
             self.store.save(k, res)
@@ -263,7 +277,21 @@ class LongClip:
             s, e = self.spec["chunks"][k]
             self.error = f"chunk {k} (frames {s}-{e}): {res.get('error')}"
         self.missing.discard(k)
-        return not self.missing
+        return not self.missing or self.error is not None
+
+    def next_chunk(self) -> int | None:
+        """The chunk to retarget next: the first missing one (the one before it is in, so its
+        :meth:`lead` is known); ``None`` when none is missing or a chunk failed."""
+        if self.error is not None or not self.missing:
+            return None
+        return min(self.missing)
+
+    def lead(self, k: int) -> tuple[NDArray[np.float32], NDArray[np.float32]] | None:
+        """Chunk ``k``'s ``lead`` (:func:`lead_of` chunk ``k - 1``'s result); ``None`` for 0."""
+        if k == 0:
+            return None
+        prev = self.parts[k - 1]
+        return lead_of(self.spec["chunks"], k, (prev["rotations"], prev["root_positions"]))
 
     def failed(self) -> dict[str, Any]:
         """The clip's failed result (the first failed chunk's error)."""

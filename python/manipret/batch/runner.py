@@ -170,17 +170,17 @@ class _Plan:
     skipped: list[str] = field(default_factory=list)
 
     def units(self, out: Path) -> Iterator[Unit]:
-        """The tasks to run, in order: each short clip, each missing chunk of a long clip (or
-        its stitch, when every chunk is kept already)."""
+        """The tasks to run, in order: each short clip, the first missing chunk of a long clip
+        (or its stitch, when every chunk is kept already)."""
         for i, (spec, s, t) in enumerate(self.specs):
             if "chunks" not in spec:
                 yield ("clip", i, spec, s, t)
                 continue
             clip = LongClip.start(i, spec, s, t, out)
-            if not clip.missing:
-                yield ("stitch", clip)
-            for k in sorted(clip.missing):
-                yield ("chunk", clip, k)
+            k = clip.next_chunk()
+            # One chunk at a time (each is held to the one before it): the next one is run
+            # when this one arrives.
+            yield ("stitch", clip) if k is None else ("chunk", clip, k)
 
 
 def _chunks_of(
@@ -270,12 +270,14 @@ def _serial(
         clip: LongClip = unit[1]
         full = _with_data(clip.spec)
         if unit[0] == "chunk":
-            k = unit[2]
-            rng = tuple(clip.spec["chunks"][k])
-            res = (retarget_chunk(full, k, rng, clip.source, clip.target, models, opts)
-                   if "data" in full else dict(full, chunk=k))  # fmt: skip
-            if not clip.arrived(res):
-                continue
+            k: int | None = unit[2]
+            while k is not None:
+                rng = tuple(clip.spec["chunks"][k])
+                res = (retarget_chunk(full, k, rng, clip.source, clip.target, models, opts,
+                                      clip.lead(k))
+                       if "data" in full else dict(full, chunk=k))  # fmt: skip
+                clip.arrived(res)
+                k = clip.next_chunk()
             if clip.error is not None:
                 handle(clip.failed())
                 continue
@@ -398,34 +400,43 @@ def _submit_all(
             if unit[0] == "stitch":
                 submit_stitch(unit[1])
                 return
-            spec = unit[2] if unit[0] == "clip" else unit[1].spec
+            if unit[0] == "chunk":
+                if submit_chunk(unit[1], unit[2], _with_data(unit[1].spec)):
+                    return
+                continue
+            spec = unit[2]
             full = _with_data(spec)
-            if unit[0] == "clip":
-                if "data" not in full:
-                    handle(full)
-                    continue
-                key = f"retarget-{unit[1]:06d}-{spec['input_hash'][:12]}"
-                fut = client.submit(retarget_clip, full, *scenes_of(unit[3], unit[4]), model_fut,
-                                    opts, key=key, pure=False)  # fmt: skip
-            else:
-                clip, k = unit[1], unit[2]
-                if "data" not in full:
-                    _chunk_result(clip, dict(full, chunk=k))
-                    continue
-                key = f"chunk-{clip.index:06d}-{k:04d}-{spec['input_hash'][:12]}"
-                fut = client.submit(retarget_chunk, full, k, tuple(spec["chunks"][k]),
-                                    *scenes_of(clip.source, clip.target), model_fut, opts,
-                                    key=key, pure=False)  # fmt: skip
+            if "data" not in full:
+                handle(full)
+                continue
+            key = f"retarget-{unit[1]:06d}-{spec['input_hash'][:12]}"
             names[key] = unit
-            futures.add(fut)
+            futures.add(client.submit(retarget_clip, full, *scenes_of(unit[3], unit[4]),
+                                      model_fut, opts, key=key, pure=False))  # fmt: skip
             return
 
+    def submit_chunk(clip: LongClip, k: int, full: dict[str, Any]) -> bool:
+        """Submit chunk ``k`` of ``clip`` (``full``: its spec with data, or a failed result,
+        taken as the chunk's); False when nothing was submitted."""
+        if "data" not in full:
+            _chunk_result(clip, dict(full, chunk=k))
+            return False
+        key = f"chunk-{clip.index:06d}-{k:04d}-{clip.spec['input_hash'][:12]}"
+        names[key] = ("chunk", clip, k)
+        futures.add(client.submit(retarget_chunk, full, k, tuple(clip.spec["chunks"][k]),
+                                  *scenes_of(clip.source, clip.target), model_fut, opts,
+                                  clip.lead(k), key=key, pure=False))  # fmt: skip
+        return True
+
     def _chunk_result(clip: LongClip, res: dict[str, Any]) -> None:
-        if clip.arrived(res):
-            if clip.error is not None:
-                handle(clip.failed())
-            else:
-                submit_stitch(clip)
+        if not clip.arrived(res):
+            nxt = clip.next_chunk()
+            assert nxt is not None
+            submit_chunk(clip, nxt, _with_data(clip.spec))
+        elif clip.error is not None:
+            handle(clip.failed())
+        else:
+            submit_stitch(clip)
 
     for _ in range(wanted()):
         submit_next()

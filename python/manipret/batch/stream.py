@@ -4,8 +4,9 @@
 A long clip is cut into the overlapping chunks of ``manipret batch``
 (:func:`~manipret.batch.chunks.chunk_ranges`); chunk ``k`` is ``retarget(motion, ...,
 frames=(start, end))`` of the whole clip (its targets and references are the whole clip's, see
-:func:`~manipret.retargeting.pipeline.retarget`), chunks run one after the other, and each
-overlap is blended as soon as both of its chunks are solved
+:func:`~manipret.retargeting.pipeline.retarget`), chunks run one after the other, each held
+on its first frames to the previous chunk's solution there (its ``lead``,
+:func:`~manipret.batch.chunks.lead_of`), and each overlap is blended as soon as both of its chunks are solved
 (:func:`~manipret.batch.seams.blend_overlap`, the contacts both chunks keep held through the
 fade), so the frames come out in order, final, while only the previous chunk's overlap is kept.
 The frames equal those of ``manipret batch`` with the same chunks (its stitch runs the same
@@ -42,7 +43,13 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import NDArray
 
-from manipret.batch.chunks import DEFAULT_CHUNK_FRAMES, blend_weights, chunk_ranges, default_overlap
+from manipret.batch.chunks import (
+    DEFAULT_CHUNK_FRAMES,
+    blend_weights,
+    chunk_ranges,
+    default_overlap,
+    lead_of,
+)
 from manipret.batch.heap import release_free_memory
 from manipret.batch.seams import blend_overlap, kept_by_frame
 from manipret.body.motion import Motion
@@ -159,8 +166,10 @@ def _stream(
     ik = IkOptions(posture_weight=opt.posture_weight, fixed=keep)
     prev: tuple[RetargetResult, int, list[frozenset[str]]] | None = None  # chunk, its start
     for k, (s, e) in enumerate(ranges):
+        lead = None if prev is None else lead_of(ranges, k, (prev[0].motion.rotations,
+                                                             prev[0].motion.root_positions))  # fmt: skip
         res = retarget(motion, source, target, classifier=clf, generator=gen,
-                       correspondence=corr, options=opt, frames=(s, e))  # fmt: skip
+                       correspondence=corr, options=opt, frames=(s, e), lead=lead)  # fmt: skip
         rot, root = res.motion.rotations, res.motion.root_positions
         kept = kept_by_frame(res.contacts, 0, e - s)
         upto = ranges[k + 1][0] if k + 1 < len(ranges) else e  # this part's frames: [.., upto)
@@ -194,7 +203,7 @@ def _stream(
         if progress is not None:
             progress(upto, n)
         prev = (res, s, kept)
-        del res, rot, root, p_rot, p_root, labels, scores, contacts
+        del res, rot, root, lead, p_rot, p_root, labels, scores, contacts
         release_free_memory()  # ... and what the consumer freed of the part (its report)
 
 

@@ -248,6 +248,7 @@ def _chunk(
     target: ScenePayload,
     models: tuple[ModelPayload, ModelPayload],
     options: dict[str, Any],
+    lead: tuple[Any, Any] | None,
 ) -> dict[str, Any]:
     from manipret.retargeting.pipeline import retarget
 
@@ -263,7 +264,7 @@ def _chunk(
     # its first and last frames come from the whole clip (retarget's ``frames``).
     res = retarget(
         motion, src, tgt, classifier=clf, generator=gen, correspondence=corr, options=opt,
-        frames=(start, end),
+        frames=(start, end), lead=lead,
     )  # fmt: skip
     contacts = [dataclasses.asdict(c) for c in res.contacts]
     return {
@@ -281,10 +282,12 @@ def retarget_chunk(
     target: ScenePayload,
     models: tuple[ModelPayload, ModelPayload],
     options: dict[str, Any],
+    lead: tuple[Any, Any] | None = None,
 ) -> dict[str, Any]:
     """Retarget frames ``rng = (start, end)`` of a long clip (chunk ``k``; see
-    :mod:`manipret.batch.chunks`) with ``manipret.retarget``, as a clip of its own; never
-    raises for the clip's own problems.
+    :mod:`manipret.batch.chunks`) with ``manipret.retarget``, as a clip of its own, its first
+    frames held to ``lead`` (chunk ``k - 1``'s poses there, :func:`~manipret.batch.chunks.
+    lead_of`; ``None`` for the first chunk); never raises for the clip's own problems.
 
     ``spec`` as for :func:`retarget_clip`, plus ``frames`` (the clip's frame count from its
     header). Returns the :func:`retarget_clip` fields ``name``, ``input_hash``, ``status``,
@@ -292,7 +295,7 @@ def retarget_chunk(
     (n, J, 4) float32, ``root_positions`` (n, 3) float32 m, ``labels`` (n,) bool, ``scores``
     (n,) float32 and ``contacts`` (dicts of the chunk's contact records, frames from 0).
     """
-    out = _guarded(spec, lambda: _chunk(spec, k, rng, source, target, models, options))
+    out = _guarded(spec, lambda: _chunk(spec, k, rng, source, target, models, options, lead))
     out.setdefault("chunk", k)
     return out
 

@@ -138,6 +138,7 @@ def retarget(
     options: RetargetOptions | None = None,
     progress: Callable[[int, int], None] | None = None,
     frames: tuple[int, int] | None = None,
+    lead: tuple[NDArray, NDArray] | None = None,
 ) -> RetargetResult:
     """Retarget ``motion`` (interacting with ``source``) to the ``target`` scene.
 
@@ -153,7 +154,10 @@ def retarget(
     smoothing, transitions, easing, reference smoothing) see
     :func:`~manipret.retargeting.timing.context_frames` of context on both sides. So the
     parts of a long clip (``manipret batch``'s chunks) get the targets and references the
-    whole clip gets; only the solve itself sees the part alone.
+    whole clip gets; only the solve itself sees the part alone. ``lead = (rotations (m, J, 4),
+    roots (m, 3))`` gives the part's first ``m`` frames as already solved (the previous
+    chunk's poses there): the whole-motion solve starts from them and holds them, so that the
+    part continues the motion before it instead of settling on a posture of its own.
     """
     check_retarget_args(motion, source, target, options, RetargetOptions)
     start, end = check_frames(frames, len(motion))
@@ -180,6 +184,7 @@ def retarget(
             return solve_motion(
                 sk, [(dict(t), dict(p)) for t, p in ft], plan.frame_refs, plan.easing, target,
                 opt, motion.fps, report, names, held, (part.rotations, part.root_positions),
+                lead,
             )  # fmt: skip
 
         out_rot, out_root = solve(plan.frame_targets, hard, progress)

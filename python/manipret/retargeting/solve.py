@@ -11,7 +11,8 @@ from numpy.typing import NDArray
 from manipret.body.points import body_points
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
-from manipret.ik.motion import hold_hard_targets
+from manipret.errors import InputError
+from manipret.ik.motion import HARD_WEIGHT, hold_hard_targets, target_weights
 from manipret.ik.motion import solve_motion as solve_whole_motion
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
@@ -37,14 +38,18 @@ def solve_motion(
     keep: tuple[str, ...] = (),
     hard: list[frozenset[str]] | None = None,
     dynamics: tuple[NDArray, NDArray] | None = None,
+    lead: tuple[NDArray, NDArray] | None = None,
 ) -> tuple[NDArray, NDArray]:
     """Solve every frame in order (targets keyed by joint name, posture references
     ``((J, 4), (3,))``), eased contacts solved a second time with their targets, then the
     whole-motion solve (or, with ``solver="per-frame"``, the push-out and the refinement
     pass); ``keep`` names the joints held at their references' rotations, ``hard`` per frame
     the joints whose targets the whole-motion solve holds hard (stance pins), ``dynamics``
-    the motion whose frame-to-frame changes it keeps (the source's rotations and roots).
-    Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
+    the motion whose frame-to-frame changes it keeps (the source's rotations and roots),
+    ``lead`` ``(rotations (m, J, 4), roots (m, 3))`` the poses of the first ``m`` frames as
+    already solved (a chunk's first frames, by the previous chunk): the whole-motion solve
+    starts from them there and holds them (:func:`_lead_hold`; the per-frame solver ignores
+    it). Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
     n_frames = len(frame_targets)
     spacetime = opt.solver == "space-time"
     if spacetime and opt.warm_start == "reference":
@@ -56,7 +61,7 @@ def solve_motion(
                 progress(f + 1, n_frames)
         ref = (np.stack([r for r, _ in frame_refs]), np.stack([t for _, t in frame_refs]))
         return _space_time(sk, [t for t, _ in frame_targets], [p for _, p in frame_targets],
-                           ref, init, target, opt, fps, keep, hard, dynamics)  # fmt: skip
+                           ref, init, target, opt, fps, keep, hard, dynamics, lead)  # fmt: skip
     out_rot = np.zeros((n_frames, len(sk), 4), dtype=np.float32)
     out_root = np.zeros((n_frames, 3), dtype=np.float32)
     warm: tuple[NDArray, NDArray] | None = None
@@ -95,12 +100,56 @@ def solve_motion(
     if spacetime:
         ref = (np.stack([r for r, _ in frame_refs]), np.stack([t for _, t in frame_refs]))
         return _space_time(sk, [t for t, _ in frame_targets], [p for _, p in frame_targets],
-                           ref, (out_rot, out_root), target, opt, fps, keep, hard, dynamics)  # fmt: skip
+                           ref, (out_rot, out_root), target, opt, fps, keep, hard,
+                           dynamics, lead)  # fmt: skip
     if opt.smoothing > 0 and n_frames > 1:
         out_rot, out_root = _refine(
             sk, out_rot, out_root, frame_targets, frame_soft, target, opt, opt.smoothing * fps, keep
         )
     return out_rot, out_root
+
+
+def _led(init: tuple[NDArray, NDArray],
+         lead: tuple[NDArray, NDArray] | None) -> tuple[NDArray, NDArray]:  # fmt: skip
+    """``init`` (rotations (F, J, 4), roots (F, 3)) with its first ``m`` frames replaced by
+    ``lead`` (rotations (m, J, 4), roots (m, 3), ``m <= F``); ``init`` itself without one."""
+    if lead is None:
+        return init
+    rot, root = np.array(init[0], dtype=np.float32), np.array(init[1], dtype=np.float32)
+    m = len(lead[0])
+    if m > len(rot) or np.shape(lead[0])[1:] != rot.shape[1:] or np.shape(lead[1]) != (m, 3):
+        raise InputError(
+            f"retarget: lead: expected (rotations (m, {rot.shape[1]}, 4), roots (m, 3)) with "
+            f"m <= {len(rot)}, got shapes {np.shape(lead[0])} and {np.shape(lead[1])}"
+        )
+    rot[:m], root[:m] = lead[0], lead[1]
+    return rot, root
+
+
+#: Residual weight (per metre) of the hold of a chunk's first frames to the previous chunk's
+#: poses (:func:`_lead_hold`): that of a hard target, so the held frames stay within about
+#: 2 mm of the given poses (measured on the 200-frame clip of tests/batch/test_chunks.py).
+LEAD_WEIGHT = HARD_WEIGHT
+
+
+def _lead_hold(
+    sk: Skeleton,
+    targets: list[dict[str, NDArray]],
+    prios: list[dict[str, int]],
+    hard: list[frozenset[str]] | None,
+    lead: tuple[NDArray, NDArray],
+) -> tuple[list[dict[str, NDArray]], list[dict[str, float]]]:
+    """The whole-motion solve's targets and weights (:func:`~manipret.ik.motion.
+    target_weights`) with every joint of the first ``m`` frames held where ``lead``
+    (rotations (m, J, 4), roots (m, 3)) puts it, at :data:`LEAD_WEIGHT`: those frames are the
+    given poses, as boundary conditions of the solve, which the temporal terms continue from."""
+    weights = target_weights(targets, prios, hard)
+    pos = sk.forward(np.asarray(lead[0]), np.asarray(lead[1])).astype(np.float64)
+    held = list(targets)
+    for f in range(len(pos)):
+        held[f] = dict(targets[f]) | {name: pos[f, j] for j, name in enumerate(sk.names)}
+        weights[f] = dict(weights[f]) | dict.fromkeys(sk.names, LEAD_WEIGHT)
+    return held, weights
 
 
 def _solve_frames_batched(
@@ -400,6 +449,7 @@ def _space_time(
     keep: tuple[str, ...],
     hard: list[frozenset[str]] | None,
     dynamics: tuple[NDArray, NDArray] | None,
+    lead: tuple[NDArray, NDArray] | None = None,
 ) -> tuple[NDArray, NDArray]:
     """The whole-motion solve of ``targets`` (per frame ``{joint: (3,) m}``) from ``init``
     ``(rotations (F, J, 4), roots (F, 3))``, then projected per frame onto the hard targets
@@ -419,8 +469,10 @@ def _space_time(
     projected again onto fewer targets (:func:`_unstray`).
 
     Returns ``(rotations (F, J, 4), roots (F, 3))``."""
-    st = solve_whole_motion(sk, targets, prios, ref, init, scene, fps, options=opt.motion,
-                            fixed=keep, hard=hard, dynamics=dynamics)  # fmt: skip
+    held, weights = (targets, None) if lead is None else _lead_hold(sk, targets, prios, hard, lead)
+    st = solve_whole_motion(sk, held, prios, ref, _led(init, lead), scene, fps,
+                            options=opt.motion, fixed=keep, hard=hard, dynamics=dynamics,
+                            weights=weights)  # fmt: skip
     if not hard or not any(hard):
         return st
     ik = IkOptions(posture_weight=opt.posture_weight, fixed=keep)
