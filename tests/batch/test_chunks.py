@@ -75,6 +75,53 @@ def test_chunk_ranges_refuse_overlaps_that_could_meet():
         ch.chunk_ranges(1000, 90, 3)
 
 
+def test_a_chunks_lead_is_the_previous_chunks_first_half_of_their_overlap(tmp_path):
+    ranges = [tuple(r) for r in RANGES]
+    rot = np.arange(87 * 2 * 4, dtype=np.float32).reshape(87, 2, 4)
+    root = np.arange(87 * 3, dtype=np.float32).reshape(87, 3)
+    l_rot, l_root = ch.lead_of(ranges, 1, (rot, root))  # overlap 56-87: frames 56-70
+    assert (l_rot == rot[56:71]).all() and (l_root == root[56:71]).all()
+    l_rot, _ = ch.lead_of(ranges, 2, (rot, root))  # chunk 1 starts at 56, overlap 113-143
+    assert (l_rot == rot[57:72]).all()
+    # A long clip runs its chunks in order, each once the one before it is in.
+    spec = {"chunks": RANGES, "input_hash": "ab" * 32, "name": "x"}
+    clip = ch.LongClip.start(0, spec, None, None, tmp_path)
+    assert clip.next_chunk() == 0 and clip.lead(0) is None
+    done = {"status": "done", "range": RANGES[0], "worker": "w", "seconds": 0.0,
+            "contacts": [], "rotations": rot, "root_positions": root,
+            "labels": np.zeros(87, bool), "scores": np.zeros(87, np.float32)}  # fmt: skip
+    assert not clip.arrived(dict(done, chunk=0))
+    assert clip.next_chunk() == 1 and (clip.lead(1)[1] == root[56:71]).all()
+    assert clip.arrived({"status": "failed", "chunk": 1, "error": "boom"})  # no more chunks
+    assert clip.next_chunk() is None and "chunk 1 (frames 56-143): boom" in clip.error
+
+
+def test_a_chunk_held_to_its_lead_continues_the_chunk_before_it(tmp_path):
+    """retarget's ``lead``: the chunk's first frames stay within 3 mm of the given poses (the
+    long clip as the batch reads it, from its BVH file); the same chunk without it settles
+    elsewhere there."""
+    motion, _ = synthesize_clip(["typing", "leaning_back", "writing", "phone_call"],
+                                workplace_of(manipret.bundled_scene("office")), frames=FRAMES,
+                                seed=3)  # fmt: skip
+    manipret.save_bvh(motion, tmp_path / "long.bvh")
+    motion = manipret.load_bvh(tmp_path / "long.bvh")
+    src, tgt = manipret.Scene.from_file(OFFICE), manipret.Scene.from_file(DRAFTING)
+    first = manipret.retarget(motion, src, tgt, options=OPTIONS, frames=(0, 87))
+    ranges = [tuple(r) for r in RANGES]
+    lead = ch.lead_of(ranges, 1, (first.motion.rotations, first.motion.root_positions))
+    sk = motion.skeleton
+    want = sk.forward(*lead)
+    off = {}
+    for name, given in (("held", lead), ("free", None)):
+        got = manipret.retarget(motion, src, tgt, options=OPTIONS, frames=(56, 143), lead=given)
+        pos = sk.forward(got.motion.rotations[:15], got.motion.root_positions[:15])
+        off[name] = np.linalg.norm(pos - want, axis=-1).max()
+    assert off["held"] < 0.003 and off["free"] > 0.05, off
+    with pytest.raises(InputError, match="lead"):
+        manipret.retarget(motion, src, tgt, options=OPTIONS, frames=(56, 143),
+                          lead=(lead[0][:, :3], lead[1]))  # fmt: skip
+
+
 def test_blend_weights_fade_over_the_middle_half():
     w = ch.blend_weights(100, 140)  # 40 frames: 10 | 20 | 10
     assert (w[:10] == 0).all() and (w[30:] == 1).all()

@@ -6,13 +6,14 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 from manipret.body.motion import Motion
 from manipret.checks import positive_number
 from manipret.errors import InputError
 from manipret.scene.scene import Scene
 
-__all__ = ["OPTION_RANGES", "check_options", "check_retarget_args", "check_frames"]
+__all__ = ["OPTION_RANGES", "check_options", "check_retarget_args", "check_frames", "check_lead"]
 
 #: ``field: (low, high, integer)``, inclusive, of every numeric RetargetOptions field.
 OPTION_RANGES: dict[str, tuple[float, float, bool]] = {
@@ -82,3 +83,26 @@ def check_frames(frames: object, n_frames: int) -> tuple[int, int]:
             "frames (0 <= start < end <= F)"
         )
     return start, end
+
+
+def check_lead(lead: object, frames: int, joints: int) -> tuple[NDArray, NDArray] | None:
+    """retarget()'s ``lead`` as float32 ``(rotations (m, J, 4), roots (m, 3))``, checked:
+    ``1 <= m <= frames`` (the frames retargeted), finite, ``J = joints``; ``None`` stays."""
+    if lead is None:
+        return None
+    pair = tuple(lead) if isinstance(lead, (tuple, list)) else ()
+    arrays = [np.asarray(a, dtype=np.float32) for a in pair] if len(pair) == 2 else []
+    m = len(arrays[0]) if arrays and arrays[0].ndim else 0
+    if (
+        not arrays
+        or not 1 <= m <= frames
+        or arrays[0].shape != (m, joints, 4)
+        or arrays[1].shape != (m, 3)
+        or not all(np.isfinite(a).all() for a in arrays)
+    ):
+        got = [np.shape(a) for a in pair] if pair else type(lead).__name__
+        raise InputError(
+            f"retarget: lead: expected finite (rotations (m, {joints}, 4), roots (m, 3)) with "
+            f"1 <= m <= {frames}, got {got}"
+        )
+    return arrays[0], arrays[1]

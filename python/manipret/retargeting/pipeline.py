@@ -53,7 +53,7 @@ from manipret.errors import InputError
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
 from manipret.report.contacts import ContactRecord
 from manipret.report.metrics import QualityReport
-from manipret.retargeting.checks import check_frames, check_retarget_args
+from manipret.retargeting.checks import check_frames, check_lead, check_retarget_args
 from manipret.retargeting.contacts import (
     Contact,
     SourceContacts,
@@ -161,6 +161,7 @@ def retarget(
     """
     check_retarget_args(motion, source, target, options, RetargetOptions)
     start, end = check_frames(frames, len(motion))
+    lead = check_lead(lead, end - start, len(motion.skeleton))
     opt = options or RetargetOptions()
     clf = classifier or ManipulationClassifier.default()
     gen = generator or ReferencePoseGenerator.default()

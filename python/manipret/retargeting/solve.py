@@ -11,7 +11,6 @@ from numpy.typing import NDArray
 from manipret.body.points import body_points
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
-from manipret.errors import InputError
 from manipret.ik.motion import HARD_WEIGHT, hold_hard_targets, target_weights
 from manipret.ik.motion import solve_motion as solve_whole_motion
 from manipret.ik.penetration import resolve_penetration
@@ -117,11 +116,6 @@ def _led(init: tuple[NDArray, NDArray],
         return init
     rot, root = np.array(init[0], dtype=np.float32), np.array(init[1], dtype=np.float32)
     m = len(lead[0])
-    if m > len(rot) or np.shape(lead[0])[1:] != rot.shape[1:] or np.shape(lead[1]) != (m, 3):
-        raise InputError(
-            f"retarget: lead: expected (rotations (m, {rot.shape[1]}, 4), roots (m, 3)) with "
-            f"m <= {len(rot)}, got shapes {np.shape(lead[0])} and {np.shape(lead[1])}"
-        )
     rot[:m], root[:m] = lead[0], lead[1]
     return rot, root
 
