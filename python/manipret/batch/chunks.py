@@ -3,8 +3,21 @@
 A clip longer than ``chunk_frames`` is split into ``n`` overlapping chunks of equal length
 (:func:`chunk_ranges`; every overlap is at least ``overlap`` frames, by default one second);
 each chunk is retargeted by one task (``manipret.retarget`` on the frames of the chunk, as if
-it were a clip of its own), and the chunks are stitched back into one clip of the input's
-length (:func:`stitch`).
+it were a clip of its own, held at its start to the chunk before it: the lead below), and the
+chunks are stitched back into one clip of the input's length (:func:`stitch`).
+
+The lead. The whole-motion solve is not determined by its targets on every clip: from the same
+plan (references, targets, roots) a chunk's solve settled on a pelvis yaw 27° from the
+unchunked run's (the 200-frame clip of ``tests/batch/test_chunks.py``, frame 56; the head 30 cm
+apart through the overlap, the crossfade's largest step 3.8 cm against 2.6 cm unchunked). So
+chunks run in order, and chunk ``k`` is started from, and held to, chunk ``k - 1``'s solved
+poses on the first half of their overlap (:func:`lead_of`, ``retarget``'s ``lead``): the
+solve continues the motion before it. Half, not all of it: a chunk's last frames are solved
+without the frames after them, and chunk 0's drift from the unchunked run over its last window
+(up to 5 cm at its end) held over the whole overlap carried into chunk 1 (median 5.3 cm off the
+unchunked run, against 1.7 cm with half; 5.9 cm started from the overlap but not held; 11 cm
+neither). The first quarter of the overlap is the earlier chunk's anyway, so the crossfade
+starts on equal poses.
 
 The blend. Near its ends a chunk lacks the context the method looks at on both sides of a
 frame (label smoothing and transitions, reference smoothing, the refinement's Gaussian, the
