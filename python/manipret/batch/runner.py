@@ -1,7 +1,8 @@
 """Retarget many clips on ``dask.distributed``, resumably: :func:`run`.
 
-One task per clip, or per chunk of a clip longer than ``chunk_frames`` (the chunks are
-stitched back into one clip by one more task; see :mod:`manipret.batch.chunks`). With no
+One task per clip, or per chunk of a clip longer than ``chunk_frames`` (the chunks of a clip
+run one after the other, each held to the one before it, and are stitched back into one clip
+by one more task; see :mod:`manipret.batch.chunks`). With no
 scheduler :func:`run` starts a local cluster of worker processes
 (each pinned to ``threads_per_worker`` threads, for the Rust core's pool and BLAS alike); with
 ``scheduler="tcp://host:port"`` it joins an existing cluster, and with ``client=`` it uses a
@@ -543,7 +544,7 @@ def run(
     progress : a progress bar and the dashboard address on stderr (a terminal only).
     on_result : called with each clip's record as it is written (in this process).
     chunk_frames : a clip of more frames is retargeted as overlapping chunks, one task each,
-        stitched back into one clip (see :mod:`manipret.batch.chunks`); ``None``: never.
+        in order (each starts from the one before it), stitched back into one clip (see :mod:`manipret.batch.chunks`); ``None``: never.
     chunk_overlap : frames shared by consecutive chunks (default: one second of frames).
 
     A script that starts a local cluster must call this under ``if __name__ == "__main__":``
