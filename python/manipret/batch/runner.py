@@ -2,12 +2,12 @@
 
 One task per clip, or per chunk of a clip longer than ``chunk_frames`` (the chunks of a clip
 run one after the other, each held to the one before it, and are stitched back into one clip
-by one more task; see :mod:`manipret.batch.chunks`). With no
-scheduler :func:`run` starts a local cluster of worker processes
-(each pinned to ``threads_per_worker`` threads, for the Rust core's pool and BLAS alike); with
-``scheduler="tcp://host:port"`` it joins an existing cluster, and with ``client=`` it uses a
-:class:`distributed.Client` the caller made. ``workers=0`` runs every clip in this process,
-one after the other, through the same task function (no Dask).
+by one more task; see :mod:`manipret.batch.chunks`). With no scheduler :func:`run` starts a
+local cluster of worker processes (each pinned to ``threads_per_worker`` threads, for the Rust
+core's pool and BLAS alike); with ``scheduler="tcp://host:port"`` it joins an existing
+cluster, and with ``client=`` it uses a :class:`distributed.Client` the caller made.
+``workers=0`` runs every clip in this process, one after the other, through the same task
+function (no Dask).
 
 Tasks are submitted in a bounded window (a few per worker thread), so that a library of tens of
 thousands of clips never sits in the scheduler's memory at once. Each result is written to
@@ -172,15 +172,13 @@ class _Plan:
 
     def units(self, out: Path) -> Iterator[Unit]:
         """The tasks to run, in order: each short clip, the first missing chunk of a long clip
-        (or its stitch, when every chunk is kept already)."""
+        (each is held to the one before it), or its stitch when every chunk is kept already."""
         for i, (spec, s, t) in enumerate(self.specs):
             if "chunks" not in spec:
                 yield ("clip", i, spec, s, t)
                 continue
             clip = LongClip.start(i, spec, s, t, out)
-            k = clip.next_chunk()
-            # One chunk at a time (each is held to the one before it): the next one is run
-            # when this one arrives.
+            k = clip.next_chunk()  # the next one is run when this one arrives
             yield ("stitch", clip) if k is None else ("chunk", clip, k)
 
 
@@ -543,8 +541,8 @@ def run(
     window : tasks in flight at once (default: 4 per worker thread, at least 8).
     progress : a progress bar and the dashboard address on stderr (a terminal only).
     on_result : called with each clip's record as it is written (in this process).
-    chunk_frames : a clip of more frames is retargeted as overlapping chunks, one task each,
-        in order (each starts from the one before it), stitched back into one clip (see :mod:`manipret.batch.chunks`); ``None``: never.
+    chunk_frames : a clip of more frames is retargeted as overlapping chunks, one task each in
+        order, stitched back into one clip (see :mod:`manipret.batch.chunks`); ``None``: never.
     chunk_overlap : frames shared by consecutive chunks (default: one second of frames).
 
     A script that starts a local cluster must call this under ``if __name__ == "__main__":``
