@@ -3,8 +3,21 @@
 A clip longer than ``chunk_frames`` is split into ``n`` overlapping chunks of equal length
 (:func:`chunk_ranges`; every overlap is at least ``overlap`` frames, by default one second);
 each chunk is retargeted by one task (``manipret.retarget`` on the frames of the chunk, as if
-it were a clip of its own), and the chunks are stitched back into one clip of the input's
-length (:func:`stitch`).
+it were a clip of its own, held at its start to the chunk before it: the lead below), and the
+chunks are stitched back into one clip of the input's length (:func:`stitch`).
+
+The lead. The whole-motion solve is not determined by its targets on every clip: from the same
+plan (references, targets, roots) a chunk's solve settled on a pelvis yaw 27° from the
+unchunked run's (the 200-frame clip of ``tests/batch/test_chunks.py``, frame 56; the head 30 cm
+apart through the overlap, the crossfade's largest step 3.8 cm against 2.6 cm unchunked). So
+chunks run in order, and chunk ``k`` is started from, and held to, chunk ``k - 1``'s solved
+poses on the first half of their overlap (:func:`lead_of`, ``retarget``'s ``lead``): the
+solve continues the motion before it. Half, not all of it: a chunk's last frames are solved
+without the frames after them, and chunk 0's drift from the unchunked run over its last window
+(up to 5 cm at its end) held over the whole overlap carried into chunk 1 (median 5.3 cm off the
+unchunked run, against 1.7 cm with half; 5.9 cm started from the overlap but not held; 11 cm
+neither). The first quarter of the overlap is the earlier chunk's anyway, so the crossfade
+starts on equal poses.
 
 The blend. Near its ends a chunk lacks the context the method looks at on both sides of a
 frame (label smoothing and transitions, reference smoothing, the refinement's Gaussian, the
@@ -105,6 +118,20 @@ def blend_weights(start: int, end: int) -> NDArray[np.float64]:
     u = (np.arange(n, dtype=np.float64) - m + 1.0) / (n - 2 * m + 1.0)
     u = np.clip(u, 0.0, 1.0)
     return u * u * (3.0 - 2.0 * u)
+
+
+def lead_of(
+    ranges: list[tuple[int, int]],
+    k: int,
+    prev: tuple[NDArray[np.float32], NDArray[np.float32]],
+) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    """The ``lead`` of chunk ``k >= 1`` (see :func:`~manipret.retargeting.pipeline.
+    retarget`): chunk ``k - 1``'s solved (rotations (n, J, 4), roots (n, 3)) ``prev`` on the
+    first half of their overlap, ((m // 2, J, 4), (m // 2, 3)) for an overlap of ``m`` frames
+    (the module doc says why half)."""
+    (s_prev, e_prev), (s, _) = ranges[k - 1], ranges[k]
+    off, h = s - s_prev, (e_prev - s) // 2
+    return prev[0][off : off + h], prev[1][off : off + h]
 
 
 def owners(ranges: list[tuple[int, int]]) -> NDArray[np.int64]:
@@ -253,8 +280,8 @@ class LongClip:
         return clip
 
     def arrived(self, res: dict[str, Any]) -> bool:
-        """Take chunk ``res["chunk"]``'s result (kept on disk when done); True when it was the
-        last one missing."""
+        """Take chunk ``res["chunk"]``'s result (kept on disk when done); True when the clip
+        needs no more chunks (none missing, or this one failed)."""
         k = int(res["chunk"])
         if res["status"] == "done":
             self.store.save(k, res)
@@ -263,7 +290,21 @@ class LongClip:
             s, e = self.spec["chunks"][k]
             self.error = f"chunk {k} (frames {s}-{e}): {res.get('error')}"
         self.missing.discard(k)
-        return not self.missing
+        return not self.missing or self.error is not None
+
+    def next_chunk(self) -> int | None:
+        """The chunk to retarget next: the first missing one (the one before it is in, so its
+        :meth:`lead` is known); ``None`` when none is missing or a chunk failed."""
+        if self.error is not None or not self.missing:
+            return None
+        return min(self.missing)
+
+    def lead(self, k: int) -> tuple[NDArray[np.float32], NDArray[np.float32]] | None:
+        """Chunk ``k``'s ``lead`` (:func:`lead_of` chunk ``k - 1``'s result); ``None`` for 0."""
+        if k == 0:
+            return None
+        prev = self.parts[k - 1]
+        return lead_of(self.spec["chunks"], k, (prev["rotations"], prev["root_positions"]))
 
     def failed(self) -> dict[str, Any]:
         """The clip's failed result (the first failed chunk's error)."""
