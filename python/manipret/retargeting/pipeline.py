@@ -76,6 +76,7 @@ from manipret.retargeting.timing import (
     _ease_contacts,
     _smooth_quats,
     _smooth_rows,
+    blend_frame,
     blend_weight,
     context_frames,
     label_changes,
@@ -541,7 +542,7 @@ def _frame_targets(
         # Posture reference: blend of the two branches.
         if labels[f] or alpha > 0.0:
             # Outside a manipulating run, the branch blended toward is the nearest change's.
-            g = f if labels[f] else min(change, key=lambda c: abs(c - f)) if change.size else -1
+            g = blend_frame(f, labels, change)
             a_rot, a_root = (gen_rot[g], gen_root[g]) if g >= 0 else (ref_rot[f], ref_root[f])
             if not np.any(a_rot):
                 a_rot, a_root = ref_rot[f], ref_root[f]

@@ -9,7 +9,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["smooth_labels", "blend_weight", "label_changes", "context_frames", "hold_largest"]
+__all__ = [
+    "smooth_labels",
+    "blend_weight",
+    "blend_frame",
+    "label_changes",
+    "context_frames",
+    "hold_largest",
+]
 
 
 #: Gaussian weights are cut off this many sigmas from the centre (their sum then misses less
@@ -120,6 +127,22 @@ def blend_weight(f: int, labels: NDArray[np.bool_], change: NDArray, win: int) -
             s = d * d * (3 - 2 * d)
             alpha = s if labels[c] else 1.0 - s
     return alpha
+
+
+def blend_frame(f: int, labels: NDArray[np.bool_], change: NDArray) -> int:
+    """The manipulating frame whose generated pose frame ``f`` blends toward (``labels (F,)
+    bool``, ``change`` their :func:`label_changes`): ``f`` itself on a manipulating frame;
+    elsewhere the manipulating frame next to the nearest change (the first frame of a
+    manipulating run that starts there, the last frame of one that ends there); -1 without a
+    change. Before, a frame after the end of a run blended toward the change frame itself,
+    which has no generated pose: the reference fell back to the source pose at once, a 28 cm
+    step of the hands on synth_eating where the blend weight was still 0.5."""
+    if labels[f]:
+        return f
+    if not len(change):
+        return -1
+    c = int(min(change, key=lambda c: abs(c - f)))
+    return c if labels[c] else c - 1
 
 
 @dataclass
