@@ -18,7 +18,7 @@ from typing import Any
 
 import manipret
 import numpy as np
-from manipret import twins
+from manipret import kernels, twins
 from manipret.body.rotations import limits_euler, quat_from_euler
 
 HEIGHTS = (1.55, 1.75, 1.95)
@@ -63,15 +63,20 @@ def test_fk_throughput(benchmark):
     rot, root = _poses(sk, F_FK, seed=0)
     ref_pos, _ = twins.forward(sk.parents, sk.offsets, rot[:F_FK_REF], root[:F_FK_REF])
     np.testing.assert_allclose(sk.forward(rot[:F_FK_REF], root[:F_FK_REF]), ref_pos, atol=2e-5)
-    one, two = sk._core.forward(rot, root, threads=1), sk._core.forward(rot, root, threads=2)
+
+    def fk(threads: int):
+        with kernels.core_threads(threads):
+            return sk.forward(rot, root, with_globals=True)
+
+    one, two = fk(1), fk(2)
     assert all(np.array_equal(a, b) for a, b in zip(one, two, strict=True))
     benchmark(sk.forward, rot, root)
-    t1 = _best_of(lambda: sk._core.forward(rot, root, threads=1))
-    t2 = _best_of(lambda: sk._core.forward(rot, root, threads=2))
+    t1 = _best_of(lambda: fk(1))
+    t2 = _best_of(lambda: fk(2))
     t_ref = _best_of(lambda: twins.forward(sk.parents, sk.offsets, rot[:F_FK_REF], root[:F_FK_REF]))
     core, ref = F_FK / t1, F_FK_REF / t_ref
     print(
-        f"\nFK, {len(sk)} joints, {F_FK} poses (best of 3, wall time): core {core:,.0f} poses/s "
+        f"\nFK, {len(sk)} joints, {F_FK} poses (best of 3, wall time): Skeleton.forward {core:,.0f} poses/s "
         f"at 1 thread, {F_FK / t2:,.0f} at 2 threads (x{t1 / t2:.2f}); NumPy twin "
         f"{ref:,.0f} poses/s (core at 1 thread x{core / ref:,.1f})"
     )

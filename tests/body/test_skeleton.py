@@ -82,3 +82,63 @@ def test_core_reads_strided_and_contiguous_arrays_alike():
             np.testing.assert_array_equal(g, w)
     with pytest.raises(ValueError, match="rotations"):
         sk._core.forward(wide[::2], root[::2])
+
+
+def test_forward_same_bits_at_one_and_two_threads():
+    """20k poses (many parallel leaves): the core and Skeleton.forward give the same bits
+    whatever the thread count."""
+    from manipret import kernels
+
+    sk = manipret.Skeleton.default()
+    rot, root = random_pose(sk, 20_000, seed=7)
+    one = sk._core.forward(rot, root, threads=1)
+    for threads in (2, 3):
+        for a, b in zip(one, sk._core.forward(rot, root, threads=threads), strict=True):
+            np.testing.assert_array_equal(a, b)
+    for threads in (1, 2):
+        with kernels.core_threads(threads):
+            pos, glob = sk.forward(rot, root, with_globals=True)
+        np.testing.assert_array_equal(pos, one[0])
+        np.testing.assert_array_equal(glob, one[1])
+
+
+def test_core_forward_refuses_bad_poses_itself():
+    """The core checks its input in its parallel loop (the wrapper no longer does it
+    serially first): a zero or NaN quaternion, or a root out of range, names the first bad
+    pose at any thread count; the tolerances are the wrapper's."""
+    from manipret.body.skeleton import UNIT_TOLERANCE
+    from manipret.constants import MAX_COORDINATE
+
+    assert manipret._core.FK_UNIT_TOLERANCE == UNIT_TOLERANCE
+    assert manipret._core.FK_MAX_COORDINATE == MAX_COORDINATE
+    sk = manipret.Skeleton.default()
+    rot, root = random_pose(sk, 5000, seed=8)
+    zero, nan, far = rot.copy(), rot.copy(), root.copy()
+    zero[4100, 5], nan[3000, 2, 1], far[2500, 1] = 0.0, np.nan, 2e5
+    nan[4999, 0] *= 1.01  # a second bad pose, later
+    for r, o, want in ((zero, root, "pose 4100: joint 5"), (nan, root, "pose 3000: joint 2"),
+                       (rot, far, "pose 2500: root")):  # fmt: skip
+        for threads in (1, 2):
+            with pytest.raises(manipret.InputError, match=want):
+                sk._core.forward(r, o, threads=threads)
+    with pytest.raises(manipret.SkeletonError, match="1 are not unit quaternions, 1 of them zero"):
+        sk.forward(zero, root)
+
+
+def test_forward_does_no_serial_pass_over_the_poses():
+    """The calling thread's share of Skeleton.forward's CPU time on 20k poses (2 threads):
+    the conversion and checks run in the core's workers, so it is small (it was 77 % when
+    the wrapper checked the quaternions in NumPy first). CPU time: independent of load."""
+    import time
+
+    from manipret import kernels
+
+    sk = manipret.Skeleton.default()
+    rot, root = random_pose(sk, 20_000, seed=9)
+    shares = []
+    with kernels.core_threads(2):
+        for _ in range(5):
+            t, p = time.thread_time(), time.process_time()
+            sk.forward(rot, root)
+            shares.append((time.thread_time() - t) / max(time.process_time() - p, 1e-9))
+    assert np.median(shares) < 0.2, shares

@@ -17,7 +17,7 @@ from manipret import _core, kernels
 from manipret.body.roles import find_roles
 from manipret.checks import real_array
 from manipret.constants import MAX_COORDINATE
-from manipret.errors import SkeletonError
+from manipret.errors import InputError, SkeletonError
 
 __all__ = ["Skeleton", "SEGMENT_RATIOS"]
 
@@ -345,9 +345,13 @@ class Skeleton:
 
         Returns world positions ``(F, J, 3)`` float32 (``(J, 3)`` for a single pose), and
         with ``globals=True`` also world rotations ``(F, J, 4)`` xyzw.
+
+        The core checks the poses (unit quaternions within :data:`UNIT_TOLERANCE`, root
+        coordinates finite within ``MAX_COORDINATE``) inside its parallel loop; a refused
+        input is examined here, serially, only to say what is wrong with it.
         """
-        rot = real_array(rotations, "forward: rotations")
-        root = real_array(root_positions, "forward: root_positions")
+        rot = _float32(rotations, "forward: rotations")
+        root = _float32(root_positions, "forward: root_positions")
         single = rot.ndim == 2
         if single:
             rot, root = rot[None], root.reshape(1, 3)
@@ -356,6 +360,26 @@ class Skeleton:
                 f"forward: rotations {np.shape(rotations)} and root_positions {np.shape(root_positions)}; "
                 f"expected (F, {len(self)}, 4) and (F, 3)"
             )
+        core = kernels.core_of(self)
+        if not isinstance(core, _core.CoreSkeleton):  # the twin checks nothing
+            self._explain_refused(rotations, root_positions, rot, root)
+        try:
+            pos, glob = core.forward(np.ascontiguousarray(rot), np.ascontiguousarray(root))
+        except InputError:
+            self._explain_refused(rotations, root_positions, rot, root)
+            raise  # refused at the tolerance's last bit only
+        if single:
+            pos, glob = pos[0], glob[0]
+        return (pos, glob) if with_globals else pos
+
+    def _explain_refused(
+        self, rotations: ArrayLike, root_positions: ArrayLike, rot: NDArray, root: NDArray
+    ) -> None:
+        """Raise the error that says why :meth:`forward` refuses its input (``rotations``,
+        ``root_positions`` as given; ``rot (F, J, 4)``, ``root (F, 3)`` as float32); return
+        when it is fine."""
+        real_array(rotations, "forward: rotations")
+        real_array(root_positions, "forward: root_positions")
         norm2 = np.einsum("...i,...i->...", rot.astype(np.float64), rot.astype(np.float64))
         off = ~(np.abs(norm2 - 1.0) <= UNIT_TOLERANCE)
         if off.any():
@@ -368,9 +392,13 @@ class Skeleton:
             )
         if not (np.abs(root) <= MAX_COORDINATE).all():
             raise SkeletonError(f"forward: root_positions: a value is over {MAX_COORDINATE:g} m")
-        pos, glob = kernels.core_of(self).forward(
-            np.ascontiguousarray(rot), np.ascontiguousarray(root)
-        )
-        if single:
-            pos, glob = pos[0], glob[0]
-        return (pos, glob) if with_globals else pos
+
+
+def _float32(value: ArrayLike, name: str) -> NDArray[np.float32]:
+    """A real numpy array as float32 without :func:`real_array`'s serial finiteness pass
+    (:meth:`Skeleton.forward`'s core checks every value in parallel); anything else through
+    :func:`real_array`."""
+    if not isinstance(value, np.ndarray) or value.dtype.kind not in "biuf":
+        return real_array(value, name)
+    with np.errstate(over="ignore", invalid="ignore"):
+        return value.astype(np.float32, copy=False)

@@ -9,8 +9,9 @@ Rows (each contender is checked against the core on the same input before it is 
 - **rays, random**: 1M rays from a shell around the furniture toward random points of its box.
 - **rays vs triangle count**: 200k random rays on the office scene subdivided 0, 1, 2 times
   (each subdivision ×4 triangles).
-- **FK**: 20k random poses of the default skeleton (Euler angles uniform in the joint limits);
-  the NumPy twin on 2k of them.
+- **FK**: :meth:`~manipret.Skeleton.forward` (positions and world rotations) on 20k random
+  poses of the default skeleton (Euler angles uniform in the joint limits); the NumPy twin on
+  2k of them.
 - **IK**: hands, feet and pelvis targets of random poses, from the rest pose; the core in a
   subprocess per thread count (``RAYON_NUM_THREADS``), the NumPy twin on 6 problems.
 - **crowd**: :func:`manipret.retarget_many` on synthetic people of different heights at 1
@@ -247,16 +248,20 @@ def _poses(sk, n: int, seed: int) -> tuple[NDArray[np.float32], NDArray[np.float
 
 
 def fk_table(quick: bool = False) -> list[Row]:
-    """FK rows: the core at 1 and 2 threads (wall time) against the NumPy twin."""
-    from manipret import twins
+    """FK rows: :meth:`Skeleton.forward` (the public call: conversion, checks and the core's
+    kernel) at 1 and 2 threads (wall time) against the NumPy twin."""
+    from manipret import kernels, twins
     from manipret.body.skeleton import Skeleton
 
     sk = Skeleton.default()
     n, n_twin = (5000, 500) if quick else (20_000, 2000)
     rot, root = _poses(sk, n, seed=4)
-    core = sk._core
-    one = core.forward(rot, root, threads=1)
-    two = core.forward(rot, root, threads=2)
+
+    def fk(threads: int):
+        with kernels.core_threads(threads):
+            return sk.forward(rot, root, with_globals=True)
+
+    one, two = fk(1), fk(2)
     if not all(np.array_equal(a, b) for a, b in zip(one, two, strict=True)):
         raise RuntimeError("bench: FK differs between 1 and 2 threads")
     twin_pos, _ = twins.forward(sk.parents, sk.offsets, rot[:n_twin], root[:n_twin])
@@ -264,18 +269,17 @@ def fk_table(quick: bool = False) -> list[Row]:
     rounds = 7 if quick else 15
     med = _median_times(
         {
-            "1": lambda: core.forward(rot, root, threads=1),
-            "2": lambda: core.forward(rot, root, threads=2),
+            "1": lambda: fk(1),
+            "2": lambda: fk(2),
             "twin": lambda: twins.forward(sk.parents, sk.offsets, rot[:n_twin], root[:n_twin]),
         },
         rounds,
         time.perf_counter,
     )
     how = f"wall time, median of {rounds}, {len(sk)} joints"
-    serial = _serial_share(lambda: core.forward(rot, root, threads=2), rounds)
-    how2 = (
-        f"{how}; serial {100 * serial:.1f} % of CPU: bound {1 / (serial + (1 - serial) / 2):.2f}x"
-    )
+    serial, cores = _serial_share(lambda: fk(2), rounds)
+    bound = 1 / (serial + (1 - serial) / 2)
+    how2 = f"{how}; serial {100 * serial:.1f} % of CPU: bound {bound:.2f}x; {cores:.2f} cores used"
     twin = f"NumPy twin {_rate(n_twin, med['twin'], 1e3, 'k poses/s')}"
     return [
         Row(f"FK, {n // 1000}k poses, 1 thread", _rate(n, med["1"], 1e3, "k poses/s"), twin,
@@ -285,15 +289,19 @@ def fk_table(quick: bool = False) -> list[Row]:
     ]  # fmt: skip
 
 
-def _serial_share(fn: Callable[[], Any], rounds: int) -> float:
+def _serial_share(fn: Callable[[], Any], rounds: int) -> tuple[float, float]:
     """The share of a call's CPU time spent in the calling thread (its serial part: the
-    rayon workers do the rest), median over rounds; independent of the machine's load."""
-    shares = []
+    rayon workers do the rest; independent of the machine's load) and the cores it used
+    (process CPU time over wall time: below 2 at 2 threads when other jobs took a core),
+    medians over rounds."""
+    shares, cores = [], []
     for _ in range(rounds):
-        t, p = time.thread_time(), time.process_time()
+        w, t, p = time.perf_counter(), time.thread_time(), time.process_time()
         fn()
-        shares.append((time.thread_time() - t) / max(time.process_time() - p, 1e-9))
-    return float(np.median(shares))
+        cpu = max(time.process_time() - p, 1e-9)
+        shares.append((time.thread_time() - t) / cpu)
+        cores.append(cpu / max(time.perf_counter() - w, 1e-9))
+    return float(np.median(shares)), float(np.median(cores))
 
 
 def _ik_problems(n: int, seed: int):

@@ -58,6 +58,48 @@ impl JointLimits {
     }
 }
 
+/// Largest `| |q|² − 1 |` (|q|² summed in f64) of a rotation that FK accepts as a unit
+/// quaternion (the Python wrapper's `UNIT_TOLERANCE`).
+pub const UNIT_TOLERANCE: f64 = 2e-3;
+/// Largest absolute coordinate (m) of a root position that FK accepts (`MAX_COORDINATE`).
+pub const MAX_COORDINATE: f32 = 1e5;
+/// Most poses in one parallel leaf of the flat batched FK (~40 µs of work on one core).
+pub const FK_LEAF_POSES: usize = 256;
+
+/// `q` (4 xyzw floats) is a unit quaternion within [`UNIT_TOLERANCE`]; false for NaN.
+#[inline]
+fn is_unit(q: &[f32]) -> bool {
+    let n2: f64 = q.iter().map(|&x| f64::from(x) * f64::from(x)).sum();
+    (n2 - 1.0).abs() <= UNIT_TOLERANCE
+}
+
+/// Every coordinate of `root` is within [`MAX_COORDINATE`]; false for NaN.
+#[inline]
+fn root_in_range(root: &[f32]) -> bool {
+    root.iter().all(|x| x.abs() <= MAX_COORDINATE)
+}
+
+/// Why one pose of the flat FK input is refused (`rot` `J·4` xyzw floats, `root` 3), or
+/// `None`: every rotation a unit quaternion within [`UNIT_TOLERANCE`] and every root
+/// coordinate within [`MAX_COORDINATE`] (NaN and infinities fail both).
+pub fn pose_error(rot: &[f32], root: &[f32]) -> Option<String> {
+    if let Some(k) = rot.chunks_exact(4).position(|q| !is_unit(q)) {
+        let n2: f64 = rot[4 * k..4 * k + 4]
+            .iter()
+            .map(|&x| f64::from(x) * f64::from(x))
+            .sum();
+        return Some(format!(
+            "joint {k}: rotation is not a unit quaternion (|q|² = {n2:.3})"
+        ));
+    }
+    if !root_in_range(root) {
+        return Some(format!(
+            "root position {root:?} is not finite within {MAX_COORDINATE} m"
+        ));
+    }
+    None
+}
+
 /// A joint hierarchy: parents come before children, joint 0 is the only root.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Skeleton {
@@ -189,8 +231,13 @@ impl Skeleton {
 
     /// Batched FK on flat float32 buffers, the layout of numpy arrays: `rotations` is
     /// `(F, J, 4)` xyzw, `roots` `(F, 3)`; fills `positions` `(F, J, 3)` and `globals`
-    /// `(F, J, 4)`. The conversion happens per pose inside the parallel loop, so a caller that
-    /// holds numpy buffers does no serial work. Same values as [`Skeleton::forward_batch`].
+    /// `(F, J, 4)`. Same values as [`Skeleton::forward_batch`].
+    ///
+    /// The inputs are checked pose by pose inside the parallel loop (see [`pose_error`]), so
+    /// a caller that holds numpy buffers does no serial work: an input error names the first
+    /// bad pose (the same at any thread count); the outputs are then unspecified. Poses are
+    /// handed out in leaves of at most [`FK_LEAF_POSES`], so a worker that the OS preempts
+    /// strands at most one leaf (the other worker steals the rest).
     pub fn forward_batch_flat(
         &self,
         rotations: &[f32],
@@ -211,12 +258,13 @@ impl Skeleton {
                 roots.len()
             )));
         }
-        positions
+        let bad = positions
             .par_chunks_mut(3 * j)
             .zip(globals.par_chunks_mut(4 * j))
             .zip(rotations.par_chunks(4 * j).zip(roots.par_chunks(3)))
             .with_min_len(32)
-            .for_each_init(
+            .with_max_len(FK_LEAF_POSES)
+            .map_init(
                 || {
                     (
                         vec![Quat::IDENTITY; j],
@@ -225,6 +273,9 @@ impl Skeleton {
                     )
                 },
                 |(rot, pos, glob), ((pos_out, glob_out), (rot_in, root))| {
+                    if !(rot_in.chunks_exact(4).all(is_unit) && root_in_range(root)) {
+                        return true;
+                    }
                     for (q, c) in rot.iter_mut().zip(rot_in.chunks_exact(4)) {
                         *q = Quat::from_slice(c);
                     }
@@ -235,8 +286,22 @@ impl Skeleton {
                     for (c, q) in glob_out.chunks_exact_mut(4).zip(glob.iter()) {
                         c.copy_from_slice(&q.to_array());
                     }
+                    false
                 },
-            );
+            )
+            .any(|b| b);
+        if bad {
+            // Rare path: find the first bad pose serially, for a message that does not
+            // depend on the thread count.
+            let first = rotations
+                .chunks_exact(4 * j)
+                .zip(roots.chunks_exact(3))
+                .enumerate()
+                .find_map(|(i, (r, o))| pose_error(r, o).map(|e| (i, e)));
+            if let Some((i, e)) = first {
+                return Err(Error::input(format!("forward: pose {i}: {e}")));
+            }
+        }
         Ok(())
     }
 
@@ -328,5 +393,75 @@ mod tests {
         assert!(s
             .forward_batch_flat(&flat_rot[4..], &flat_root, &mut fp, &mut fg)
             .is_err());
+    }
+
+    /// `n` poses of `chain()` with varied unit rotations, as flat xyzw and root floats.
+    fn flat_poses(n: usize) -> (Vec<f32>, Vec<f32>) {
+        let rot = (0..3 * n)
+            .flat_map(|i| {
+                let a = Vec3::new(i as f32 * 0.37, i as f32 * 0.11 + 1.0, 0.5).normalize();
+                Quat::from_axis_angle(a, i as f32 * 0.013).to_array()
+            })
+            .collect();
+        let root = (0..3 * n).map(|i| (i % 17) as f32 * 0.1).collect();
+        (rot, root)
+    }
+
+    fn flat_fk(s: &Skeleton, rot: &[f32], root: &[f32], threads: usize) -> Result<Vec<f32>> {
+        let n = root.len() / 3;
+        let (mut p, mut g) = (vec![0.0; 9 * n], vec![0.0; 12 * n]);
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| s.forward_batch_flat(rot, root, &mut p, &mut g))?;
+        p.extend(g);
+        Ok(p)
+    }
+
+    #[test]
+    fn flat_batch_same_bits_at_any_thread_count() {
+        // 5,000 poses: many leaves of FK_LEAF_POSES, split differently at each count.
+        let s = chain();
+        let (rot, root) = flat_poses(5000);
+        let one = flat_fk(&s, &rot, &root, 1).unwrap();
+        for threads in [2, 3] {
+            assert_eq!(flat_fk(&s, &rot, &root, threads).unwrap(), one);
+        }
+    }
+
+    #[test]
+    fn flat_batch_refuses_the_first_bad_pose_at_any_thread_count() {
+        let s = chain();
+        let (rot, root) = flat_poses(3000);
+        let mut cases = Vec::new();
+        for (k, v) in [(4 * (3 * 2500 + 1), 0.0), (4 * (3 * 700 + 2), f32::NAN)] {
+            let mut r = rot.clone();
+            r[k..k + 4].iter_mut().for_each(|x| *x *= v);
+            cases.push((r, root.clone()));
+        }
+        for v in [f32::INFINITY, 2e5] {
+            let mut o = root.clone();
+            o[3 * 1200 + 1] = v;
+            cases.push((rot.clone(), o));
+        }
+        // Two bad poses: the first one is named.
+        let (mut r, mut o) = (cases[0].0.clone(), root.clone());
+        o[3 * 2999] = f32::NAN;
+        r[4 * (3 * 10)] = 2.0;
+        cases.push((r, o));
+        let want = [
+            "pose 2500: joint 1",
+            "pose 700: joint 2",
+            "pose 1200: root",
+            "pose 1200: root",
+            "pose 10: joint 0",
+        ];
+        for ((r, o), w) in cases.iter().zip(want) {
+            for threads in [1, 2, 3] {
+                let e = flat_fk(&s, r, o, threads).unwrap_err().to_string();
+                assert!(e.contains(w), "{threads} threads: {e}, want {w}");
+            }
+        }
     }
 }

@@ -1,6 +1,6 @@
 //! Skeleton and forward kinematics bindings.
 
-use manipret_core::{JointLimits, Skeleton};
+use manipret_core::{skeleton, JointLimits, Skeleton};
 use numpy::{
     PyArray3, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyReadonlyArray3,
     PyUntypedArrayMethods,
@@ -40,8 +40,9 @@ impl PySkeleton {
 
     /// Batched FK. `rotations (F, J, 4)` xyzw, `roots (F, 3)` → `(positions (F, J, 3),
     /// globals (F, J, 4))`, float32. `threads`: rayon threads (default: one per core); the
-    /// result does not depend on it. The arrays are read and written in place inside the
-    /// GIL-free section (no serial conversion).
+    /// result does not depend on it. The arrays are read, checked (unit quaternions within
+    /// `FK_UNIT_TOLERANCE`, roots within `FK_MAX_COORDINATE` m; `InputError` naming the first
+    /// bad pose) and written in place inside the GIL-free section (no serial work).
     #[pyo3(signature = (rotations, roots, threads=None))]
     fn forward<'py>(
         &self,
@@ -85,5 +86,7 @@ impl PySkeleton {
 
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PySkeleton>()?;
+    m.add("FK_UNIT_TOLERANCE", skeleton::UNIT_TOLERANCE)?;
+    m.add("FK_MAX_COORDINATE", skeleton::MAX_COORDINATE)?;
     Ok(())
 }
