@@ -8,6 +8,7 @@
 
 use glam::{EulerRot, Quat, Vec3};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::error::{Error, Result};
 
@@ -71,6 +72,18 @@ pub const FK_LEAF_POSES: usize = 256;
 fn is_unit(q: &[f32]) -> bool {
     let n2: f64 = q.iter().map(|&x| f64::from(x) * f64::from(x)).sum();
     (n2 - 1.0).abs() <= UNIT_TOLERANCE
+}
+
+/// [`is_unit`] of `c` (4 xyzw floats), `q` being `Quat::from_slice(c)`: decided from
+/// glam's f32 `|q|²` (off by under 1e-6 wherever it is near 1) unless that lies within
+/// 1e-5 of the tolerance, where the f64 sum decides; so the same answer, at the cost of
+/// one dot product.
+#[inline]
+fn is_unit_fast(q: Quat, c: &[f32]) -> bool {
+    const SURE_IN: f32 = (UNIT_TOLERANCE - 1e-5) as f32;
+    const SURE_OUT: f32 = (UNIT_TOLERANCE + 1e-5) as f32;
+    let d = (q.length_squared() - 1.0).abs();
+    d <= SURE_IN || (!(d > SURE_OUT) && is_unit(c))
 }
 
 /// Every coordinate of `root` is within [`MAX_COORDINATE`]; false for NaN.
@@ -229,6 +242,41 @@ impl Skeleton {
         Ok(())
     }
 
+    /// One pose of [`Skeleton::forward_batch_flat`] in one pass over the joints: reads
+    /// `rot` (`J·4` xyzw) and `root` (3), writes `pos_out` (`J·3`) and `glob_out` (`J·4`),
+    /// with `pos`/`glob` (`J`) as scratch; the operations of [`Skeleton::forward_into`], so
+    /// the same bits. False (outputs unspecified) when [`pose_error`] would refuse the pose.
+    #[inline]
+    fn forward_flat_pose(
+        &self,
+        rot: &[f32],
+        root: &[f32],
+        pos: &mut [Vec3],
+        glob: &mut [Quat],
+        pos_out: &mut [f32],
+        glob_out: &mut [f32],
+    ) -> bool {
+        let mut ok = root_in_range(root);
+        let root = Vec3::from_slice(root);
+        let parts = rot.chunks_exact(4).zip(pos_out.chunks_exact_mut(3));
+        let parts = parts.zip(glob_out.chunks_exact_mut(4)).zip(&self.parents);
+        for (j, (((c, p_out), g_out), &p)) in parts.enumerate() {
+            let local = Quat::from_slice(c);
+            ok &= is_unit_fast(local, c);
+            let (pj, gj) = if p < 0 {
+                (root + self.offsets[j], local)
+            } else {
+                let p = p as usize;
+                (pos[p] + glob[p] * self.offsets[j], glob[p] * local)
+            };
+            pos[j] = pj;
+            glob[j] = gj;
+            p_out.copy_from_slice(&pj.to_array());
+            g_out.copy_from_slice(&gj.to_array());
+        }
+        ok
+    }
+
     /// Batched FK on flat float32 buffers, the layout of numpy arrays: `rotations` is
     /// `(F, J, 4)` xyzw, `roots` `(F, 3)`; fills `positions` `(F, J, 3)` and `globals`
     /// `(F, J, 4)`. Same values as [`Skeleton::forward_batch`].
@@ -258,39 +306,22 @@ impl Skeleton {
                 roots.len()
             )));
         }
-        let bad = positions
+        let bad = AtomicBool::new(false);
+        positions
             .par_chunks_mut(3 * j)
             .zip(globals.par_chunks_mut(4 * j))
             .zip(rotations.par_chunks(4 * j).zip(roots.par_chunks(3)))
             .with_min_len(32)
             .with_max_len(FK_LEAF_POSES)
-            .map_init(
-                || {
-                    (
-                        vec![Quat::IDENTITY; j],
-                        vec![Vec3::ZERO; j],
-                        vec![Quat::IDENTITY; j],
-                    )
+            .for_each_init(
+                || (vec![Vec3::ZERO; j], vec![Quat::IDENTITY; j]),
+                |(pos, glob), ((pos_out, glob_out), (rot_in, root))| {
+                    if !self.forward_flat_pose(rot_in, root, pos, glob, pos_out, glob_out) {
+                        bad.store(true, Ordering::Relaxed);
+                    }
                 },
-                |(rot, pos, glob), ((pos_out, glob_out), (rot_in, root))| {
-                    if !(rot_in.chunks_exact(4).all(is_unit) && root_in_range(root)) {
-                        return true;
-                    }
-                    for (q, c) in rot.iter_mut().zip(rot_in.chunks_exact(4)) {
-                        *q = Quat::from_slice(c);
-                    }
-                    self.forward_into(rot, Vec3::from_slice(root), pos, glob);
-                    for (c, p) in pos_out.chunks_exact_mut(3).zip(pos.iter()) {
-                        c.copy_from_slice(&p.to_array());
-                    }
-                    for (c, q) in glob_out.chunks_exact_mut(4).zip(glob.iter()) {
-                        c.copy_from_slice(&q.to_array());
-                    }
-                    false
-                },
-            )
-            .any(|b| b);
-        if bad {
+            );
+        if bad.into_inner() {
             // Rare path: find the first bad pose serially, for a message that does not
             // depend on the thread count.
             let first = rotations
@@ -462,6 +493,38 @@ mod tests {
                 let e = flat_fk(&s, r, o, threads).unwrap_err().to_string();
                 assert!(e.contains(w), "{threads} threads: {e}, want {w}");
             }
+        }
+    }
+
+    #[test]
+    fn fast_unit_check_agrees_with_the_f64_sum() {
+        // Directions scaled so that |q|² sweeps both edges of the tolerance in steps far
+        // finer than the 1e-5 band, plus non-finite and zero quaternions.
+        let mut n = 0;
+        for d in 0..50 {
+            let dir = Quat::from_xyzw(1.0 + d as f32, -0.3 * d as f32, 0.7, 0.2 - d as f32 * 0.05)
+                .normalize();
+            for edge in [1.0 - UNIT_TOLERANCE, 1.0 + UNIT_TOLERANCE] {
+                for k in -400..=400 {
+                    let n2 = edge + k as f64 * 5e-8;
+                    let c = (dir * n2.sqrt() as f32).to_array();
+                    let fast = is_unit_fast(Quat::from_slice(&c), &c);
+                    assert_eq!(fast, is_unit(&c), "{c:?}");
+                    n += usize::from(fast);
+                }
+            }
+        }
+        assert!(
+            n > 30_000 && n < 50_000,
+            "{n} accepted: both sides of the edges seen"
+        );
+        for c in [
+            [f32::NAN, 0.0, 0.0, 1.0],
+            [f32::INFINITY, 0.0, 0.0, 0.0],
+            [0.0; 4],
+            [1e20, 0.0, 0.0, 0.0],
+        ] {
+            assert!(!is_unit_fast(Quat::from_slice(&c), &c) && !is_unit(&c));
         }
     }
 }
