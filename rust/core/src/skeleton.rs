@@ -83,7 +83,8 @@ fn is_unit_fast(q: Quat, c: &[f32]) -> bool {
     const SURE_IN: f32 = (UNIT_TOLERANCE - 1e-5) as f32;
     const SURE_OUT: f32 = (UNIT_TOLERANCE + 1e-5) as f32;
     let d = (q.length_squared() - 1.0).abs();
-    d <= SURE_IN || (!(d > SURE_OUT) && is_unit(c))
+    // NaN fails both comparisons, as it fails `is_unit`.
+    d <= SURE_IN || (d <= SURE_OUT && is_unit(c))
 }
 
 /// Every coordinate of `root` is within [`MAX_COORDINATE`]; false for NaN.
