@@ -285,7 +285,7 @@ def fk_table(quick: bool = False) -> list[Row]:
         Row(f"FK, {n // 1000}k poses, 1 thread", _rate(n, med["1"], 1e3, "k poses/s"), twin,
             f"{n / med['1'] / (n_twin / med['twin']):,.0f}x", how),
         Row(f"FK, {n // 1000}k poses, 2 threads", _rate(n, med["2"], 1e3, "k poses/s"),
-            "core at 1 thread", f"{med['1'] / med['2']:.2f}x", how2),
+            "1 thread", f"{med['1'] / med['2']:.2f}x", how2),
     ]  # fmt: skip
 
 
