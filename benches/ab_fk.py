@@ -10,7 +10,7 @@ workers (the order alternating) to time one call of each kind: ``CoreSkeleton.fo
 the per-round 1 -> 2 thread ratios (median, quartiles), process CPU per call, the calling
 thread's share of it at 2 threads (the serial part), and the ratio over the rounds where
 both calls had their cores (process CPU / wall >= 0.9 at 1 thread and >= 1.8 at 2): on a
-shared machine the other jobs, not the code, decide the wall-time ratio of the others.
+shared machine the other jobs, not the code, decide the wall-time ratio of the other rounds.
 """
 
 import json
