@@ -8,6 +8,7 @@
 
 use glam::{EulerRot, Quat, Vec3};
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use crate::error::{Error, Result};
 
@@ -56,6 +57,61 @@ impl JointLimits {
         let above = (e - self.upper[j]).max(Vec3::ZERO);
         below.max(above).max_element()
     }
+}
+
+/// Largest `| |q|² − 1 |` (|q|² summed in f64) of a rotation that FK accepts as a unit
+/// quaternion (the Python wrapper's `UNIT_TOLERANCE`).
+pub const UNIT_TOLERANCE: f64 = 2e-3;
+/// Largest absolute coordinate (m) of a root position that FK accepts (`MAX_COORDINATE`).
+pub const MAX_COORDINATE: f32 = 1e5;
+/// Most poses in one parallel leaf of the flat batched FK (~40 µs of work on one core).
+pub const FK_LEAF_POSES: usize = 256;
+
+/// `q` (4 xyzw floats) is a unit quaternion within [`UNIT_TOLERANCE`]; false for NaN.
+#[inline]
+fn is_unit(q: &[f32]) -> bool {
+    let n2: f64 = q.iter().map(|&x| f64::from(x) * f64::from(x)).sum();
+    (n2 - 1.0).abs() <= UNIT_TOLERANCE
+}
+
+/// [`is_unit`] of `c` (4 xyzw floats), `q` being `Quat::from_slice(c)`: decided from
+/// glam's f32 `|q|²` (off by under 1e-6 wherever it is near 1) unless that lies within
+/// 1e-5 of the tolerance, where the f64 sum decides; so the same answer, at the cost of
+/// one dot product.
+#[inline]
+fn is_unit_fast(q: Quat, c: &[f32]) -> bool {
+    const SURE_IN: f32 = (UNIT_TOLERANCE - 1e-5) as f32;
+    const SURE_OUT: f32 = (UNIT_TOLERANCE + 1e-5) as f32;
+    let d = (q.length_squared() - 1.0).abs();
+    // NaN fails both comparisons, as it fails `is_unit`.
+    d <= SURE_IN || (d <= SURE_OUT && is_unit(c))
+}
+
+/// Every coordinate of `root` is within [`MAX_COORDINATE`]; false for NaN.
+#[inline]
+fn root_in_range(root: &[f32]) -> bool {
+    root.iter().all(|x| x.abs() <= MAX_COORDINATE)
+}
+
+/// Why one pose of the flat FK input is refused (`rot` `J·4` xyzw floats, `root` 3), or
+/// `None`: every rotation a unit quaternion within [`UNIT_TOLERANCE`] and every root
+/// coordinate within [`MAX_COORDINATE`] (NaN and infinities fail both).
+pub fn pose_error(rot: &[f32], root: &[f32]) -> Option<String> {
+    if let Some(k) = rot.chunks_exact(4).position(|q| !is_unit(q)) {
+        let n2: f64 = rot[4 * k..4 * k + 4]
+            .iter()
+            .map(|&x| f64::from(x) * f64::from(x))
+            .sum();
+        return Some(format!(
+            "joint {k}: rotation is not a unit quaternion (|q|² = {n2:.3})"
+        ));
+    }
+    if !root_in_range(root) {
+        return Some(format!(
+            "root position {root:?} is not finite within {MAX_COORDINATE} m"
+        ));
+    }
+    None
 }
 
 /// A joint hierarchy: parents come before children, joint 0 is the only root.
@@ -187,10 +243,50 @@ impl Skeleton {
         Ok(())
     }
 
+    /// One pose of [`Skeleton::forward_batch_flat`] in one pass over the joints: reads
+    /// `rot` (`J·4` xyzw) and `root` (3), writes `pos_out` (`J·3`) and `glob_out` (`J·4`),
+    /// with `pos`/`glob` (`J`) as scratch; the operations of [`Skeleton::forward_into`], so
+    /// the same bits. False (outputs unspecified) when [`pose_error`] would refuse the pose.
+    #[inline]
+    fn forward_flat_pose(
+        &self,
+        rot: &[f32],
+        root: &[f32],
+        pos: &mut [Vec3],
+        glob: &mut [Quat],
+        pos_out: &mut [f32],
+        glob_out: &mut [f32],
+    ) -> bool {
+        let mut ok = root_in_range(root);
+        let root = Vec3::from_slice(root);
+        let parts = rot.chunks_exact(4).zip(pos_out.chunks_exact_mut(3));
+        let parts = parts.zip(glob_out.chunks_exact_mut(4)).zip(&self.parents);
+        for (j, (((c, p_out), g_out), &p)) in parts.enumerate() {
+            let local = Quat::from_slice(c);
+            ok &= is_unit_fast(local, c);
+            let (pj, gj) = if p < 0 {
+                (root + self.offsets[j], local)
+            } else {
+                let p = p as usize;
+                (pos[p] + glob[p] * self.offsets[j], glob[p] * local)
+            };
+            pos[j] = pj;
+            glob[j] = gj;
+            p_out.copy_from_slice(&pj.to_array());
+            g_out.copy_from_slice(&gj.to_array());
+        }
+        ok
+    }
+
     /// Batched FK on flat float32 buffers, the layout of numpy arrays: `rotations` is
     /// `(F, J, 4)` xyzw, `roots` `(F, 3)`; fills `positions` `(F, J, 3)` and `globals`
-    /// `(F, J, 4)`. The conversion happens per pose inside the parallel loop, so a caller that
-    /// holds numpy buffers does no serial work. Same values as [`Skeleton::forward_batch`].
+    /// `(F, J, 4)`. Same values as [`Skeleton::forward_batch`].
+    ///
+    /// The inputs are checked pose by pose inside the parallel loop (see [`pose_error`]), so
+    /// a caller that holds numpy buffers does no serial work: an input error names the first
+    /// bad pose (the same at any thread count); the outputs are then unspecified. Poses are
+    /// handed out in leaves of at most [`FK_LEAF_POSES`], so a worker that the OS preempts
+    /// strands at most one leaf (the other worker steals the rest).
     pub fn forward_batch_flat(
         &self,
         rotations: &[f32],
@@ -211,32 +307,33 @@ impl Skeleton {
                 roots.len()
             )));
         }
+        let bad = AtomicBool::new(false);
         positions
             .par_chunks_mut(3 * j)
             .zip(globals.par_chunks_mut(4 * j))
             .zip(rotations.par_chunks(4 * j).zip(roots.par_chunks(3)))
             .with_min_len(32)
+            .with_max_len(FK_LEAF_POSES)
             .for_each_init(
-                || {
-                    (
-                        vec![Quat::IDENTITY; j],
-                        vec![Vec3::ZERO; j],
-                        vec![Quat::IDENTITY; j],
-                    )
-                },
-                |(rot, pos, glob), ((pos_out, glob_out), (rot_in, root))| {
-                    for (q, c) in rot.iter_mut().zip(rot_in.chunks_exact(4)) {
-                        *q = Quat::from_slice(c);
-                    }
-                    self.forward_into(rot, Vec3::from_slice(root), pos, glob);
-                    for (c, p) in pos_out.chunks_exact_mut(3).zip(pos.iter()) {
-                        c.copy_from_slice(&p.to_array());
-                    }
-                    for (c, q) in glob_out.chunks_exact_mut(4).zip(glob.iter()) {
-                        c.copy_from_slice(&q.to_array());
+                || (vec![Vec3::ZERO; j], vec![Quat::IDENTITY; j]),
+                |(pos, glob), ((pos_out, glob_out), (rot_in, root))| {
+                    if !self.forward_flat_pose(rot_in, root, pos, glob, pos_out, glob_out) {
+                        bad.store(true, Ordering::Relaxed);
                     }
                 },
             );
+        if bad.into_inner() {
+            // Rare path: find the first bad pose serially, for a message that does not
+            // depend on the thread count.
+            let first = rotations
+                .chunks_exact(4 * j)
+                .zip(roots.chunks_exact(3))
+                .enumerate()
+                .find_map(|(i, (r, o))| pose_error(r, o).map(|e| (i, e)));
+            if let Some((i, e)) = first {
+                return Err(Error::input(format!("forward: pose {i}: {e}")));
+            }
+        }
         Ok(())
     }
 
@@ -328,5 +425,107 @@ mod tests {
         assert!(s
             .forward_batch_flat(&flat_rot[4..], &flat_root, &mut fp, &mut fg)
             .is_err());
+    }
+
+    /// `n` poses of `chain()` with varied unit rotations, as flat xyzw and root floats.
+    fn flat_poses(n: usize) -> (Vec<f32>, Vec<f32>) {
+        let rot = (0..3 * n)
+            .flat_map(|i| {
+                let a = Vec3::new(i as f32 * 0.37, i as f32 * 0.11 + 1.0, 0.5).normalize();
+                Quat::from_axis_angle(a, i as f32 * 0.013).to_array()
+            })
+            .collect();
+        let root = (0..3 * n).map(|i| (i % 17) as f32 * 0.1).collect();
+        (rot, root)
+    }
+
+    fn flat_fk(s: &Skeleton, rot: &[f32], root: &[f32], threads: usize) -> Result<Vec<f32>> {
+        let n = root.len() / 3;
+        let (mut p, mut g) = (vec![0.0; 9 * n], vec![0.0; 12 * n]);
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| s.forward_batch_flat(rot, root, &mut p, &mut g))?;
+        p.extend(g);
+        Ok(p)
+    }
+
+    #[test]
+    fn flat_batch_same_bits_at_any_thread_count() {
+        // 5,000 poses: many leaves of FK_LEAF_POSES, split differently at each count.
+        let s = chain();
+        let (rot, root) = flat_poses(5000);
+        let one = flat_fk(&s, &rot, &root, 1).unwrap();
+        for threads in [2, 3] {
+            assert_eq!(flat_fk(&s, &rot, &root, threads).unwrap(), one);
+        }
+    }
+
+    #[test]
+    fn flat_batch_refuses_the_first_bad_pose_at_any_thread_count() {
+        let s = chain();
+        let (rot, root) = flat_poses(3000);
+        let mut cases = Vec::new();
+        for (k, v) in [(4 * (3 * 2500 + 1), 0.0), (4 * (3 * 700 + 2), f32::NAN)] {
+            let mut r = rot.clone();
+            r[k..k + 4].iter_mut().for_each(|x| *x *= v);
+            cases.push((r, root.clone()));
+        }
+        for v in [f32::INFINITY, 2e5] {
+            let mut o = root.clone();
+            o[3 * 1200 + 1] = v;
+            cases.push((rot.clone(), o));
+        }
+        // Two bad poses: the first one is named.
+        let (mut r, mut o) = (cases[0].0.clone(), root.clone());
+        o[3 * 2999] = f32::NAN;
+        r[4 * (3 * 10)] = 2.0;
+        cases.push((r, o));
+        let want = [
+            "pose 2500: joint 1",
+            "pose 700: joint 2",
+            "pose 1200: root",
+            "pose 1200: root",
+            "pose 10: joint 0",
+        ];
+        for ((r, o), w) in cases.iter().zip(want) {
+            for threads in [1, 2, 3] {
+                let e = flat_fk(&s, r, o, threads).unwrap_err().to_string();
+                assert!(e.contains(w), "{threads} threads: {e}, want {w}");
+            }
+        }
+    }
+
+    #[test]
+    fn fast_unit_check_agrees_with_the_f64_sum() {
+        // Directions scaled so that |q|² sweeps both edges of the tolerance in steps far
+        // finer than the 1e-5 band, plus non-finite and zero quaternions.
+        let mut n = 0;
+        for d in 0..50 {
+            let dir = Quat::from_xyzw(1.0 + d as f32, -0.3 * d as f32, 0.7, 0.2 - d as f32 * 0.05)
+                .normalize();
+            for edge in [1.0 - UNIT_TOLERANCE, 1.0 + UNIT_TOLERANCE] {
+                for k in -400..=400 {
+                    let n2 = edge + k as f64 * 5e-8;
+                    let c = (dir * n2.sqrt() as f32).to_array();
+                    let fast = is_unit_fast(Quat::from_slice(&c), &c);
+                    assert_eq!(fast, is_unit(&c), "{c:?}");
+                    n += usize::from(fast);
+                }
+            }
+        }
+        assert!(
+            n > 30_000 && n < 50_000,
+            "{n} accepted: both sides of the edges seen"
+        );
+        for c in [
+            [f32::NAN, 0.0, 0.0, 1.0],
+            [f32::INFINITY, 0.0, 0.0, 0.0],
+            [0.0; 4],
+            [1e20, 0.0, 0.0, 0.0],
+        ] {
+            assert!(!is_unit_fast(Quat::from_slice(&c), &c) && !is_unit(&c));
+        }
     }
 }
