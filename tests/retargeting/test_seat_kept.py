@@ -1,6 +1,6 @@
 """A character that sits in the source sits in the target (issue 10): manipulating frames keep
 the seat however far the generated pelvis is (RetargetOptions.keep_seat), and the perch never
-slides a seated pelvis past its seat's edge (retargeting.feet)."""
+slides a seated pelvis past its seat's edge (retargeting.perch)."""
 
 import manipret
 import numpy as np
@@ -8,7 +8,7 @@ import pytest
 import trimesh
 from manipret.report import evaluation as E
 from manipret.report.fidelity import sitting_frames
-from manipret.retargeting import feet as F
+from manipret.retargeting import perch as F
 from manipret.retargeting import pipeline as P
 from manipret.retargeting.options import RetargetOptions
 from manipret.scene.scene import Part, Scene
@@ -84,13 +84,33 @@ def test_the_perch_keeps_the_pelvis_over_the_seat():
         pin_h[:, sk.role(r)] = 0.08
     part = scene.part_index("stool")
     fwd = np.array([0.0, 0.0, 1.0])
-    s = F._perch_shift(sk, rot, pelvis, moved, pin_h, 0.0, scene, part, fwd, 0.3)
+    need, bound = F._perch_needs(sk, rot, pelvis, moved, pin_h, 0.0, scene, part, fwd, 0.3)
+    s = float(need.max())
     region = next(r for r in scene.support_regions().seats if r.part == part)
-    q = np.abs((pelvis[0] + s * fwd - region.center) @ region.axes[:, :2])
+    q = np.abs((pelvis[0] + bound.max() * fwd - region.center) @ region.axes[:, :2])
     assert s > 0.0  # the perch acts here
+    assert np.all(need <= bound)
     assert np.all(q <= region.half_extent[:2] - F.PERCH_EDGE_MARGIN + 1e-9)
     # On the seat: straight below the pelvis joint is the slab.
     moved_pelvis = pelvis[:1] + s * fwd
     hit = scene.raycast(moved_pelvis.astype(np.float32), np.array([[0.0, -1.0, 0.0]], np.float32),
                         max_distance=0.2)  # fmt: skip
     assert int(np.asarray(hit.part)[0]) == part
+
+
+def test_the_perch_line_is_reached_by_every_frame_behind_it():
+    """Frames at u = 0, 0.1, 0.2 m; the first two need 0.15 and 0.1 m of slide (to 0.15 and
+    0.2), the last none. The line is where the farthest need ends (0.2) unless a frame
+    behind it cannot get there: with the first frame allowed only 0.12 m, 0.12. Frames ahead
+    of the line stay; the rounded corner is continuous and never below max(u, line)."""
+    u = np.array([0.0, 0.1, 0.2])
+    need = np.array([0.15, 0.1, 0.0])
+    assert F._perch_line(u, need, np.array([0.3, 0.3, 0.3])) == pytest.approx(0.2)
+    assert F._perch_line(u, need, np.array([0.12, 0.3, 0.3])) == pytest.approx(0.12)
+    assert F._perch_line(u, need, np.array([0.0, 0.3, 0.3])) is None
+    assert F._perch_line(u, np.zeros(3), np.ones(3)) is None
+    x = np.linspace(-0.1, 0.1, 2001)
+    y = F._perch_blend(x, 0.0, 0.02)
+    assert np.all(y >= np.maximum(x, 0.0) - 1e-12)
+    assert np.all(y <= np.maximum(x, 0.0) + 0.02 / 8 + 1e-12)
+    assert np.max(np.abs(np.diff(y))) <= (x[1] - x[0]) + 1e-12

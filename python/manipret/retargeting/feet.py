@@ -1,10 +1,8 @@
 """Feet and legs: heights of the pinned feet, stance pins (a stance foot stays where it
-landed, out of the furniture, within reach of a seated body's hips), and the perch of a
-seated pelvis on a seat much higher than the source's."""
+landed, out of the furniture, within reach of a seated body's hips), and two-bone legs (the
+perch of a seated pelvis on a high seat is :mod:`manipret.retargeting.perch`)."""
 
 from __future__ import annotations
-
-from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -13,9 +11,8 @@ from manipret.body.capsules import CAPSULE_RADII
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT, PENETRATION_TOLERANCE
 from manipret.report.volume import furniture_of, trusted_signed_distance
-from manipret.retargeting.contacts import SourceContacts, distance_to_part
-from manipret.retargeting.options import TOE_CLEARANCE, RetargetOptions
-from manipret.retargeting.timing import _smooth_rows
+from manipret.retargeting.contacts import SourceContacts
+from manipret.retargeting.options import TOE_CLEARANCE
 from manipret.scene.scene import Scene
 
 __all__ = [
@@ -24,15 +21,9 @@ __all__ = [
     "LEG_REACH",
     "reachable_ankle",
     "seated_pose",
-    "perch_slide",
-    "apply_perch",
-    "PERCH_PROBES",
     "two_bone_knee",
 ]
 
-#: Frames of the whole clip, on an even grid, from which the perch's slide is found: a
-#: part of a long clip (a chunk) finds the same slide as the whole clip.
-PERCH_PROBES = 64
 #: Fraction of a leg's hip-to-ankle length (thigh plus shin) within which a seated body's
 #: feet are placed when they are moved (a straight leg is the IK's singular pose).
 LEG_REACH = 0.99
@@ -42,10 +33,6 @@ LEG_REACH = 0.99
 #: foot's pin is 1.02 leg lengths from the predicted hip and both are met exactly; moving it
 #: 3 cm closer raised the frames with a thigh through the stool from 145 to 172.
 LEG_SLACK = 1.03
-#: How far (m, for a 1.75 m body) inside its seat region's edges the perch keeps a seated
-#: pelvis: the pelvis sits on the seat, not past its front edge (synth_leaning_back: the
-#: stacking chair's perch slid the pelvis 1.3 cm past the edge, where nothing is under it).
-PERCH_EDGE_MARGIN = 0.03
 #: A stance foot lifted more than this (m) off its pin hangs: its support contact is
 #: sacrificed (the kept support contact goal is 1 cm).
 HANG_TOLERANCE = 0.005
@@ -362,58 +349,6 @@ def _reach_floor_contacts(
             sc.unreachable[f, c] = not bool(ok[0])
 
 
-def perch_slide(
-    sk: Skeleton,
-    probe: SourceContacts,
-    ref_rot: NDArray,
-    moved: NDArray,
-    pin_h: NDArray,
-    forward: NDArray,
-    floor: float,
-    target: Scene,
-    opt: RetargetOptions,
-) -> NDArray:
-    """A seat much higher than the source's: the slide ``(3,)`` float64 m of the seated pelvis
-    toward the seat's front edge that lets the thighs reach the feet on the floor without
-    passing through the seat (zero when none is needed). Found on probe frames of the whole
-    clip (:data:`PERCH_PROBES` of them, evenly spaced): ``probe`` their source contacts,
-    ``ref_rot (n, J, 4)`` their turned source rotations, ``moved (n, J, 3)`` transferred
-    joints, ``pin_h (n, J)`` landing heights. The pelvis keeps its distance to the seat (the
-    support contact's measure), the feet stay where the descriptors put them."""
-    kp = probe.index("pelvis")
-    if kp < 0 or opt.perch <= 0:
-        return np.zeros(3)
-    seated = probe.seated()
-    tgt_seat = probe.part_map.get(int(probe.part[seated, kp][0])) if seated.any() else None
-    if tgt_seat is None:
-        return np.zeros(3)
-    fwd = np.asarray(forward, dtype=np.float64) * np.array([1.0, 0.0, 1.0])
-    fwd /= np.linalg.norm(fwd)
-    s = _perch_shift(
-        sk, ref_rot[seated], probe.snapped[seated, kp], moved[seated], pin_h[seated],
-        floor, target, tgt_seat, fwd, opt.perch,
-    )  # fmt: skip
-    return s * fwd
-
-
-def apply_perch(
-    slide: NDArray, sc: SourceContacts, ref_root: NDArray, opt: RetargetOptions, fps: float
-) -> None:
-    """Slide the seated pelvis by ``slide (3,)`` m (:func:`perch_slide`): its contact target in
-    ``sc.snapped`` and the reference roots ``ref_root (F, 3)``, in place, ramped in and out of
-    seated runs so that the pelvis never jumps."""
-    kp = sc.index("pelvis")
-    if kp < 0 or not np.any(slide):
-        return
-    seated = sc.seated()
-    sig = max(1.0, 0.5 * opt.transition * fps)
-    ramp = _smooth_rows(seated.astype(np.float64), np.arange(len(ref_root)), sig)
-    w = np.minimum(1.0, 2.0 * ramp[:, 0])
-    w[seated] = 1.0
-    sc.snapped[:, kp] += w[:, None] * slide
-    ref_root += w[:, None] * slide
-
-
 def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
     """The toe pin moved to ``length`` from the ankle pin, keeping its height above the ankle
     (within the foot's length) and its horizontal direction."""
@@ -469,80 +404,3 @@ def two_bone_knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDAr
     b = bend - np.sum(bend * u, axis=-1, keepdims=True) * u
     b /= np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-9)
     return hip + a * u + h * b
-
-
-def _seat_bounds(
-    sk: Skeleton, scene: Scene, seat: int, pelvis: NDArray
-) -> Callable[[NDArray], bool]:
-    """A test of moved pelvis targets ``(n, 3)`` m: True while each stays over the seat region
-    of part ``seat``, :data:`PERCH_EDGE_MARGIN` inside its edges (or, for a pelvis
-    ``pelvis (n, 3)`` that starts nearer an edge than that, no nearer than it starts). Always
-    True when the part has no seat region."""
-    region = next((r for r in scene.support_regions().seats if r.part == seat), None)
-    if region is None:
-        return lambda p: True
-    margin = PERCH_EDGE_MARGIN * sk.stature / DEFAULT_HEIGHT
-    ax = np.asarray(region.axes, dtype=np.float64)[:, :2]
-    c = np.asarray(region.center, dtype=np.float64)
-    start = np.abs((np.asarray(pelvis, dtype=np.float64) - c) @ ax)
-    lim = np.maximum(np.asarray(region.half_extent[:2], dtype=np.float64) - margin, start)
-
-    def inside(p: NDArray) -> bool:
-        return bool(np.all(np.abs((np.asarray(p, dtype=np.float64) - c) @ ax) <= lim + 1e-9))
-
-    return inside
-
-
-def _perch_shift(
-    sk, rot, pelvis, moved, pin_h, floor, scene: Scene, seat: int, fwd: NDArray, longest: float
-) -> float:
-    """How far (m) to slide seated pelvis targets along ``fwd`` so that the legs, from the hip
-    joints to the feet where they land, clear the target furniture.
-
-    rot : (n, J, 4) reference rotations of the seated frames; pelvis : (n, 3) pelvis targets;
-    moved : (n, J, 3) transferred joints (the feet's horizontal landing points); pin_h :
-    (n, J) the feet's heights above the floor. The legs are modelled as two bones bent
-    forward. Returns the smallest slide in 1 cm steps up to ``longest`` whose deepest leg
-    point is outside (or above the tolerance), the least deep one if none is, 0 when the
-    legs already clear or the slide would lift the pelvis off the seat by more than 5 mm. No
-    slide takes a pelvis past :data:`PERCH_EDGE_MARGIN` inside the seat region's edges.
-    """
-    legs = [
-        (sk.role(t), sk.role(s), sk.role(f))
-        for t, s, f in (
-            ("left_thigh", "left_shin", "left_foot"),
-            ("right_thigh", "right_shin", "right_foot"),
-        )
-        if t in sk.roles and s in sk.roles and f in sk.roles
-    ]
-    if not legs or len(pelvis) == 0:
-        return 0.0
-    # The pelvis is the root joint (offset 0): its target is the root position.
-    pos = sk.forward(rot.astype(np.float32), np.asarray(pelvis, dtype=np.float32))
-    lengths = sk.bone_lengths()
-    t = np.array([0.25, 0.5, 0.75])[:, None]
-    base = distance_to_part(scene, seat, pelvis)
-    on_seat = _seat_bounds(sk, scene, seat, pelvis)
-    best, best_depth = 0.0, np.inf
-    for s in np.arange(0.0, longest + 1e-9, 0.01):
-        off = s * fwd
-        if s > 0:
-            lift = distance_to_part(scene, seat, pelvis + off) - base
-            if np.max(np.abs(lift)) > 0.005 or not on_seat(pelvis + off):
-                break
-        pts = []
-        for tj, sj, fj in legs:
-            hip = pos[:, tj].astype(np.float64) + off
-            ankle = moved[:, fj].astype(np.float64).copy()
-            ankle[:, 1] = floor + pin_h[:, fj]
-            knee = two_bone_knee(hip, ankle, float(lengths[sj]), float(lengths[fj]), fwd)
-            for a, b in ((hip, knee), (knee, ankle)):
-                pts.append(a[:, None] + (b - a)[:, None] * t[None])
-            pts.append(knee[:, None])
-        p = np.concatenate(pts, axis=1).reshape(-1, 3)
-        depth = -float(np.min(scene.closest_points(p.astype(np.float32)).signed_distance))
-        if depth < best_depth - 1e-4:
-            best, best_depth = float(s), depth
-        if depth <= 0.0:
-            break
-    return best

@@ -51,7 +51,7 @@ class RetargetOptions:
     penetration_margin : how far out of the furniture a penetrating point is pushed.
     penetration_passes : push-out rounds per frame.
     perch : longest slide (m) of a seated pelvis toward the front of the seat, so that
-        thighs clear a seat much higher than the source's (see :func:`_perch_shift`);
+        thighs clear a seat much higher than the source's (see :mod:`~manipret.retargeting.perch`);
         0 disables it.
     legroom_passes : after the whole-motion solve, stance pins whose legs still overlap the
         furniture are moved to where the legs fit and the motion solved again, up to this many

@@ -61,16 +61,10 @@ from manipret.retargeting.contacts import (
     contact_targets,
     source_contacts,
 )
-from manipret.retargeting.feet import (
-    PERCH_PROBES,
-    StancePins,
-    apply_perch,
-    perch_slide,
-    pin_heights,
-    seated_pose,
-)
+from manipret.retargeting.feet import StancePins, pin_heights, seated_pose
 from manipret.retargeting.legroom import make_legroom
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
+from manipret.retargeting.perch import PERCH_PROBES, apply_perch, perch_slide
 from manipret.retargeting.solve import FrameTargets, kept_joints, solve_motion
 from manipret.retargeting.timing import (
     _ease_contacts,
@@ -268,7 +262,7 @@ def _plan(
     seated = seated_pose(sk, sc, ref_rot)  # before the perch and trunk room move the pelvis
     probe = _Probe(whole, whole_pos, span, (moved, sc, pin_h, ref_rot), source, target, corr,
                    opt, yaw)  # fmt: skip
-    slide = np.zeros(3)
+    slide = np.zeros(4)  # the perch line: its direction and where along it
     if opt.perch > 0:
         grid = np.unique(np.linspace(0, len(whole) - 1, min(len(whole), PERCH_PROBES)).astype(int))
         slide = perch_slide(sk, *probe.frames(grid), tgt_wp.forward, tgt_wp.floor, target, opt)
