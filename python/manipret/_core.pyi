@@ -19,9 +19,15 @@ __all__ = [
     "manipulation_features",
     "set_threads",
     "get_threads",
+    "FK_UNIT_TOLERANCE",
+    "FK_MAX_COORDINATE",
 ]
 
 __version__: str
+#: Largest | |q|² − 1 | of a rotation the FK accepts (the core's skeleton::UNIT_TOLERANCE).
+FK_UNIT_TOLERANCE: float
+#: Largest |coordinate| (m) of a root the FK accepts (skeleton::MAX_COORDINATE).
+FK_MAX_COORDINATE: float
 
 _F32: TypeAlias = NDArray[np.float32]
 _I32: TypeAlias = NDArray[np.int32]
