@@ -20,7 +20,14 @@ from manipret.retargeting.options import (
 )
 from manipret.scene.scene import Part, Scene
 
-__all__ = ["Contact", "SourceContacts", "source_contacts", "part_map", "contact_table"]
+__all__ = [
+    "Contact",
+    "SourceContacts",
+    "source_contacts",
+    "part_map",
+    "contact_table",
+    "keep_seat_height",
+]
 
 
 @dataclass
@@ -445,6 +452,33 @@ def level_on_seat(
         loc = (p - c) @ ax
         p += (np.clip(loc, -lim, lim) - loc) @ ax.T
     return p
+
+
+def keep_seat_height(target: Scene, region, before: NDArray, after: NDArray) -> NDArray:
+    """Seated pelvis targets slid in the seat's plane (``before`` → ``after``, ``(n, 3)`` m:
+    the trunk room's slide back) moved along the seat ``region``'s normal back to the
+    distance from the region's surface that they had before the slide (a few rounds: the
+    surface is a cushion, not a plane). A lounge armchair's seat falls toward its backrest:
+    slid back 6 cm level, synth_phone_call's pelvis rose 6.7 mm off the seat, 13 mm from its
+    source distance (the support contact's measure). Returns the offsets ``(n, 3)`` float64
+    to add to ``after`` (zeros where nothing moved)."""
+    b = np.asarray(before, dtype=np.float64)
+    a = np.asarray(after, dtype=np.float64)
+    out = np.zeros_like(a)
+    moved = np.linalg.norm(a - b, axis=1) > 1e-9
+    if not moved.any():
+        return out
+    seat = region_mesh(target, region)
+    n = np.asarray(region.normal, dtype=np.float64)
+    want = np.asarray(seat.closest_points(b[moved].astype(np.float32)).distance, np.float64)
+    p = a[moved].copy()
+    for _ in range(LEVEL_ROUNDS):
+        ds = np.asarray(seat.closest_points(p.astype(np.float32)).distance, dtype=np.float64)
+        if np.all(np.abs(want - ds) < LEVEL_TOLERANCE):
+            break
+        p += n * (want - ds)[:, None]
+    out[moved] = p - a[moved]
+    return out
 
 
 #: A back contact is kept only where its target lies this close (m, for a 1.75 m body) to its

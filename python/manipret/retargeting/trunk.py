@@ -39,7 +39,12 @@ from manipret.body.capsules import capsule_samples
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT, PENETRATION_TOLERANCE
 from manipret.report.volume import furniture_of, trusted_signed_distance
-from manipret.retargeting.contacts import BACKREST_SLACK, SourceContacts, region_mesh
+from manipret.retargeting.contacts import (
+    BACKREST_SLACK,
+    SourceContacts,
+    keep_seat_height,
+    region_mesh,
+)
 from manipret.retargeting.hysteresis import MAX_GAP, MIN_HOLD, frames_of, runs, steady
 from manipret.retargeting.timing import _smooth_rows, hold_largest
 from manipret.scene.scene import Scene
@@ -181,8 +186,12 @@ def trunk_room(
     smooth = _smooth_rows(
         hold_largest(shift, hold)[:, None], np.arange(n_frames), max(1.0, 0.5 * hold)
     )[:, 0]  # fmt: skip
+    before = sc.snapped[:, kp].copy()
     sc.snapped[:, kp] += smooth[:, None] * fwd
-    ref_root += smooth[:, None] * fwd
+    lift = np.zeros_like(before)
+    lift[idx] = keep_seat_height(target, region, before[idx], sc.snapped[idx, kp])
+    sc.snapped[:, kp] += lift
+    ref_root += smooth[:, None] * fwd + lift
     return smooth
 
 
