@@ -131,3 +131,24 @@ def test_a_back_target_nearer_another_piece_of_the_part_is_sacrificed(sk):
     targets, prio = {}, {}
     assert (k, "sacrificed") in contacts.contact_targets(sc, 0, False, False, True, targets, prio)
     assert "chest" not in targets
+
+
+def test_a_pelvis_slid_back_on_a_sloping_seat_keeps_its_height_above_it():
+    """A seat tilted 12 degrees (its back lower, as a lounge armchair's): a pelvis target
+    10 cm above it slid 6 cm back level ends 10 cm above it again, not 1.3 cm higher; one
+    that did not move stays."""
+    scene = stool(0.45, -12.0)
+    region = scene.support_regions().seats[0]
+    seat = contacts.region_mesh(scene, region)
+    before = contacts.level_on_seat(
+        scene, region, np.array([[0.0, 0.55, 0.05], [0.0, 0.55, 0.0]]),
+        (np.full(2, 0.10), np.full(2, 0.10)), 0.05,
+    )  # fmt: skip
+    after = before.copy()
+    after[0, 2] -= 0.06
+    h = lambda p: np.asarray(seat.closest_points(p.astype(np.float32)).distance)  # noqa: E731
+    assert h(after)[0] - 0.10 > 0.01  # slid level, it rises off the seat
+    got = after + contacts.keep_seat_height(scene, region, before, after)
+    assert h(got) == pytest.approx([0.10, 0.10], abs=1e-3)
+    assert np.allclose(got[1], before[1])
+    assert got[0, 2] == pytest.approx(after[0, 2], abs=0.003)  # no slide back forward
