@@ -267,8 +267,12 @@ def _plan(
     yaw = _yaw_delta(source, target, src_wp, tgt_wp)
     ref_rot, ref_root = _source_reference(motion, src_pos, moved, yaw)
     seated = seated_pose(sk, sc, ref_rot)  # before the perch and trunk room move the pelvis
-    probe = _Probe(whole, whole_pos, span, (moved, sc, pin_h, ref_rot), source, target, corr,
-                   opt, yaw)  # fmt: skip
+    # The probe keeps a copy of the contacts as they are now: the perch and trunk room move
+    # ``sc``'s pelvis in place, and a landing pin (``landed_before``) must come from the same
+    # unmoved seated pose on frames inside and outside the planned span (chunks agree).
+    every = np.arange(len(moved))
+    probe = _Probe(whole, whole_pos, span, (moved, sc.at(every), pin_h, ref_rot), source, target,
+                   corr, opt, yaw)  # fmt: skip
     slide = np.zeros(4)  # the perch line: its direction and where along it
     if opt.perch > 0:
         grid = np.unique(np.linspace(0, len(whole) - 1, min(len(whole), PERCH_PROBES)).astype(int))
