@@ -144,11 +144,11 @@ def apply_perch(
         return np.zeros(n)
     u = sc.snapped[:, kp] @ fwd
     slide = _perch_blend(u, at, PERCH_BLEND) - u
-    idx = np.flatnonzero(seated)
-    nearest = idx[np.clip(np.searchsorted(idx, np.arange(n)), 0, len(idx) - 1)]
-    before = np.clip(np.searchsorted(idx, np.arange(n)) - 1, 0, len(idx) - 1)
-    left = idx[before]
-    nearest = np.where(np.abs(left - np.arange(n)) < np.abs(nearest - np.arange(n)), left, nearest)
+    idx, frames = np.flatnonzero(seated), np.arange(n)
+    after = np.searchsorted(idx, frames)  # the first seated frame at or after each frame
+    right = idx[np.minimum(after, len(idx) - 1)]
+    left = idx[np.maximum(after - 1, 0)]
+    nearest = np.where(np.abs(left - frames) < np.abs(right - frames), left, right)
     sig = max(1.0, 0.5 * opt.transition * fps)
     ramp = _smooth_rows(seated.astype(np.float64), np.arange(n), sig)
     w = np.minimum(1.0, 2.0 * ramp[:, 0])

@@ -110,8 +110,9 @@ def solve_motion(
 
 def _led(init: tuple[NDArray, NDArray],
          lead: tuple[NDArray, NDArray] | None) -> tuple[NDArray, NDArray]:  # fmt: skip
-    """``init`` (rotations (F, J, 4), roots (F, 3)) with its first ``m`` frames replaced by
-    ``lead`` (rotations (m, J, 4), roots (m, 3), ``m <= F``); ``init`` itself without one."""
+    """``init`` (rotations (F, J, 4), roots (F, 3)) as float32, a copy with its first ``m``
+    frames replaced by ``lead`` (rotations (m, J, 4), roots (m, 3), ``m <= F``); ``init``
+    itself without one: the solve's start, and its result once projected."""
     if lead is None:
         return init
     rot, root = np.array(init[0], dtype=np.float32), np.array(init[1], dtype=np.float32)
@@ -473,17 +474,7 @@ def _space_time(
     probe = _probe(sk, targets, hard, st, ik)
     reach = steady_backs(sk, _reached(sk, targets, hard, probe), fps)
     out = _unstray(sk, targets, reach, st, hold_hard_targets(sk, targets, reach, st, ik), ik)
-    return out if lead is None else _kept_lead(out, lead)
-
-
-def _kept_lead(out: tuple[NDArray, NDArray],
-               lead: tuple[NDArray, NDArray]) -> tuple[NDArray, NDArray]:  # fmt: skip
-    """``out`` (rotations (F, J, 4), roots (F, 3)) with its first ``m`` frames set to the
-    ``lead`` poses (rotations (m, J, 4), roots (m, 3)) they were held to: those frames are
-    already solved (the previous chunk's), so the projection does not re-decide them. It
-    had: a stance pin the previous chunk could not reach from its perched pelvis was reached
-    from the held start, 1.5 cm off the lead on every held frame."""
-    rot, root = np.array(out[0], copy=True), np.array(out[1], copy=True)
-    m = len(lead[0])
-    rot[:m], root[:m] = lead[0], lead[1]
-    return rot, root
+    # The lead's frames are already solved (the previous chunk's): the projection does not
+    # re-decide them. It had: a stance pin the previous chunk could not reach from its
+    # perched pelvis was reached from the held start, 1.5 cm off the lead on every held frame.
+    return _led(out, lead)

@@ -67,11 +67,16 @@ pub const MAX_COORDINATE: f32 = 1e5;
 /// Most poses in one parallel leaf of the flat batched FK (~40 µs of work on one core).
 pub const FK_LEAF_POSES: usize = 256;
 
+/// `|q|²` of `q` (4 xyzw floats), summed in f64.
+#[inline]
+fn norm2(q: &[f32]) -> f64 {
+    q.iter().map(|&x| f64::from(x) * f64::from(x)).sum()
+}
+
 /// `q` (4 xyzw floats) is a unit quaternion within [`UNIT_TOLERANCE`]; false for NaN.
 #[inline]
 fn is_unit(q: &[f32]) -> bool {
-    let n2: f64 = q.iter().map(|&x| f64::from(x) * f64::from(x)).sum();
-    (n2 - 1.0).abs() <= UNIT_TOLERANCE
+    (norm2(q) - 1.0).abs() <= UNIT_TOLERANCE
 }
 
 /// [`is_unit`] of `c` (4 xyzw floats), `q` being `Quat::from_slice(c)`: decided from
@@ -98,10 +103,7 @@ fn root_in_range(root: &[f32]) -> bool {
 /// coordinate within [`MAX_COORDINATE`] (NaN and infinities fail both).
 pub fn pose_error(rot: &[f32], root: &[f32]) -> Option<String> {
     if let Some(k) = rot.chunks_exact(4).position(|q| !is_unit(q)) {
-        let n2: f64 = rot[4 * k..4 * k + 4]
-            .iter()
-            .map(|&x| f64::from(x) * f64::from(x))
-            .sum();
+        let n2 = norm2(&rot[4 * k..4 * k + 4]);
         return Some(format!(
             "joint {k}: rotation is not a unit quaternion (|q|² = {n2:.3})"
         ));
