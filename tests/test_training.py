@@ -176,7 +176,7 @@ def test_protocols_keep_groups_apart_and_report_baselines():
     x[:, 0] += 3.0 * label  # one informative feature
     real = poses.workplace >= N_PROCEDURAL
     res = {r.name: r for r in classifier_protocols(poses, x, real)}
-    assert {"paper", "grouped", "heights", "furniture", "real"} <= set(res)
+    assert {"paper", "grouped", "grouped_cv", "heights", "furniture", "real"} <= set(res)
     assert {f"type:{k}" for k in kinds} <= set(res)
     for r in res.values():
         assert set(r.errors) == {"svm", "tree", "knn"} == set(r.validation_errors)
@@ -201,6 +201,55 @@ def test_protocols_keep_groups_apart_and_report_baselines():
     # The paper protocol has the paper's proportions when there are fewer poses.
     p = res["paper"]
     assert abs(p.n_train / p.n_test - 3136 / 2043) < 0.01
+
+
+def test_grouped_folds_keep_people_furniture_apart_and_test_each_row_once():
+    from types import SimpleNamespace
+
+    from manipret.training import N_FOLDS, N_PROCEDURAL, grouped_folds
+
+    rng = np.random.default_rng(3)
+    n = 3000
+    pi, wi = rng.integers(0, 12, n), rng.integers(0, N_PROCEDURAL + 3, n)
+    real = wi >= N_PROCEDURAL
+    folds = grouped_folds(SimpleNamespace(participant=pi, workplace=wi), real)
+    assert len(folds) == 2 * N_FOLDS
+    seen = np.zeros(n, dtype=int)
+    for tr, va, te in folds:
+        seen += te
+        assert te.any() and tr.any() and va.any() and not (tr & (va | te)).any()
+        assert not real[tr | va | te].any()
+        # No person and no furniture model of the test rows in training or validation.
+        for g in (pi, wi):
+            assert not np.isin(g[tr | va], g[te]).any()
+        # Each validation row has a person or a furniture model never in training.
+        new_p, new_w = ~np.isin(pi[va], pi[tr]), ~np.isin(wi[va], wi[tr])
+        assert (new_p | new_w).all()
+    assert seen.max() == 1
+    # A third of the procedural rows are tested, every person and furniture model among them.
+    tested = seen == 1
+    assert abs(tested.sum() / (~real).sum() - 1 / 3) < 0.03
+    assert set(pi[tested]) == set(range(12)) and set(wi[tested]) == set(range(N_PROCEDURAL))
+
+
+def test_run_folds_pools_the_test_rows_of_every_fold():
+    from manipret.classify.protocols import run_folds, run_protocol
+
+    rng = np.random.default_rng(4)
+    n = 600
+    x = rng.normal(size=(n, 3))
+    y = x[:, 0] + 0.8 * rng.normal(size=n) > 0
+    kind = np.where(y, "typing", "looking_away")
+    part = np.arange(n) % 6
+    folds = [(part >= 4, part == 2 + k, part == k) for k in (0, 1)]
+    pooled = run_folds("cv", "", x, y, kind, folds)
+    each = [run_protocol("f", "", x, y, kind, *f) for f in folds]
+    assert pooled.n_test == sum(r.n_test for r in each)
+    for m in ("svm", "tree", "knn"):
+        wrong = sum(r.errors[m] * r.n_test for r in each)
+        assert pooled.errors[m] == pytest.approx(wrong / pooled.n_test)
+    with pytest.raises(manipret.InputError, match="two folds"):
+        run_folds("cv", "", x, y, kind, [folds[0], folds[0]])
 
 
 def test_run_protocol_refuses_overlapping_rows():

@@ -33,6 +33,7 @@ __all__ = [
     "ProtocolResult",
     "fit_baseline",
     "run_protocol",
+    "run_folds",
     "best_single_feature_error",
     "choose_cone",
 ]
@@ -158,6 +159,47 @@ def run_protocol(
         if fixed is None:
             out.validation_errors[model] = float(np.mean(m.predict(x[va]) != y[va]))
         out.params[model] = {key: v}
+    return out
+
+
+def run_folds(
+    name: str,
+    description: str,
+    x: NDArray,
+    y: NDArray,
+    kind: NDArray,
+    folds: Sequence[tuple[NDArray, NDArray, NDArray]],
+    *,
+    seed: int = 0,
+) -> ProtocolResult:
+    """:func:`run_protocol` on each fold ``(train, validation, test)`` (masks ``(n,)`` bool,
+    hyperparameters chosen on each fold's own validation rows), pooled: every error is the
+    wrong test rows of all folds over their test rows; ``n_train`` and ``n_validation`` are
+    the folds' means, ``n_test`` their sum (each row in at most one fold's test rows)."""
+    if not folds:
+        raise InputError(f"protocol {name}: no folds")
+    tests = np.stack([np.asarray(f[2], dtype=bool) for f in folds])
+    if (tests.sum(axis=0) > 1).any():
+        raise InputError(f"protocol {name}: a row is in the test rows of two folds")
+    res = [run_protocol(name, description, x, y, kind, *f, seed=seed) for f in folds]
+    n_te = np.array([r.n_test for r in res], dtype=float)
+    out = ProtocolResult(
+        name, description,
+        int(round(np.mean([r.n_train for r in res]))),
+        int(round(np.mean([r.n_validation for r in res]))),
+        int(n_te.sum()),
+    )  # fmt: skip
+    for model in MODELS:
+        out.errors[model] = float(np.dot([r.errors[model] for r in res], n_te) / n_te.sum())
+        out.validation_errors[model] = float(np.mean([r.validation_errors[model] for r in res]))
+    out.params = {f"fold{k}:{m}": v for k, r in enumerate(res) for m, v in r.params.items()}
+    all_te = tests.any(axis=0)
+    for t in np.unique(kind[all_te]):
+        wrong = sum(
+            r.per_type.get(str(t), 0.0) * np.sum(f[2] & (kind == t))
+            for r, f in zip(res, folds, strict=True)
+        )
+        out.per_type[str(t)] = float(wrong / np.sum(all_te & (kind == t)))
     return out
 
 
