@@ -85,6 +85,8 @@ USAGE_ERRORS = [
     (["demo", "--out", "d" * 300], "--out: a name in the path is over 255 bytes"),
     # were accepted: eval ran with --jobs -3, batch took a negative BVH scale
     (["eval", "--jobs", "-3", "--only", "demo"], "argument --jobs: -3: must be > 0"),
+    # was "must be > 1": train refused --jobs 1
+    (["train", "--jobs", "0"], "argument --jobs: 0: must be > 0"),
     (["batch", "clips", "--out", "o", "--bvh-scale", "-1"], "argument --bvh-scale: -1: must be > 0"),
     (["batch", "clips", "--out", "o", "--workers", "-1"], "argument --workers: -1: must be >= 0"),
     (["batch", "clips", "--out", "o", "--threads-per-worker", "0"],

@@ -103,7 +103,7 @@ def _data_parsers(
         "--data", help="train the classifier on your captures: a manifest JSON (see README)"
     )
     t.add_argument(
-        "--jobs", type=number(int, 1), default=2,
+        "--jobs", type=number(int, 0), default=2,
         help="worker processes for the synthetic poses and clips, same results at any count "
         "(default: %(default)s)",
     )  # fmt: skip
