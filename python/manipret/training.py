@@ -20,6 +20,10 @@ hyperparameters chosen on the validation rows, never on the test rows):
   person, furniture and batch on both sides: the optimistic figure);
 * ``grouped``: no participant, furniture model or batch in both training and test; the
   validation rows have a person or a furniture model (or both) never in training;
+* ``grouped_cv``: the grouped split cross-validated (:func:`grouped_folds`,
+  :func:`~manipret.classify.protocols.run_folds`): 12 folds of people and furniture groups,
+  each fold's hyperparameters on its own validation rows, errors pooled over 1/3 of the
+  procedural poses (the grouped split's test set alone is 296 poses: 0.0034 a pose);
 * ``type:<kind>`` (leave one type out): trained on the other 11 types (the grouped split's
   training rows), tested on that type's poses by the people not in training (any furniture);
   hyperparameters chosen on the grouped validation rows without that type;
