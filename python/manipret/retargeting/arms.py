@@ -1,0 +1,149 @@
+"""Arm room: an elbow that starts the whole-motion solve on the wrong side of a table top.
+
+A hand held on a table top (or just above it) with its elbow swung down under the top (the
+generated reference's elbow, a per-frame IK branch) has its forearm through the board, and
+the collision term of the whole-motion solve cannot bring it over: each capsule sample is
+pushed toward its nearest surface, the wrist's end up and the elbow's end down (synth_
+looking_away: the right forearm through the table on 32 of 60 frames, 5.7 cm deep, with the
+source 1.0 cm deep and not through). Before the solve, each arm whose upper arm or forearm
+capsule (the metric's radii) overlaps the furniture is swung about its shoulder–wrist axis
+(the wrist stays where it is, the hand keeps its world rotation) to the smallest angle that
+clears it; the start pose is so swung, and the swung elbow becomes a soft target of the solve
+(:data:`ELBOW_PRIORITY`, below the hands and the collisions), so the solve stays on that side.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manipret.body.capsules import body_capsules
+from manipret.body.rotations import (
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_multiply,
+    quat_normalize,
+    quat_rotate,
+)
+from manipret.body.skeleton import Skeleton
+from manipret.report.volume import furniture_of, trusted_signed_distance
+from manipret.scene.scene import Scene
+
+__all__ = ["arm_room", "ELBOW_PRIORITY", "SWING_ANGLES"]
+
+#: Swing angles (rad) searched about the shoulder–wrist axis, smallest first.
+SWING_ANGLES = np.deg2rad(np.concatenate([[0.0], np.repeat(np.arange(7.5, 120.1, 7.5), 2)]))
+SWING_ANGLES[2::2] *= -1.0
+#: Priority level of the swung elbow's target in the whole-motion solve (30 per metre).
+ELBOW_PRIORITY = 1
+#: An arm overlapping the furniture by more than this (m) is swung.
+ARM_OVERLAP = 0.005
+#: A swing is taken when it is at most this (m) deeper than the best one found.
+SWING_SLACK = 0.002
+#: Samples per bone of the search.
+_SAMPLES = 9
+
+
+def _arm_joints(sk: Skeleton, side: str) -> tuple[int, int, int] | None:
+    """(upper arm, forearm, hand) joint indices of one side, or None."""
+    roles = (f"{side}_upper_arm", f"{side}_forearm", f"{side}_hand")
+    if not all(r in sk.roles for r in roles):
+        return None
+    a, e, h = (sk.role(r) for r in roles)
+    if sk.parents[e] != a or sk.parents[h] != e:
+        return None
+    return a, e, h
+
+
+def _radii(sk: Skeleton, a: int, e: int, h: int) -> tuple[float, float]:
+    """Capsule radii (m) of the upper arm ``a → e`` and the forearm ``e → h``."""
+    bones, radii = body_capsules(sk)
+    of = {(int(p), int(c)): float(r) for (p, c), r in zip(bones, radii, strict=True)}
+    return of.get((a, e), 0.045), of.get((e, h), 0.035)
+
+
+def _overlap(furn: Scene, s: NDArray, el: NDArray, w: NDArray, radii: tuple[float, float]) -> NDArray:
+    """Deepest capsule overlap (m) of the two arm bones ``s → el → w``, shapes ``(..., 3)``
+    (``el`` may have extra leading axes), against ``furn``: ``(...)``."""
+    t = np.linspace(0.0, 1.0, _SAMPLES)[:, None]
+    el = np.asarray(el, dtype=np.float64)
+    s_b, w_b = np.broadcast_to(s, el.shape), np.broadcast_to(w, el.shape)
+    up = s_b[..., None, :] + t * (el - s_b)[..., None, :]
+    fo = el[..., None, :] + t * (w_b - el)[..., None, :]
+    pts = np.concatenate([up, fo], axis=-2)
+    sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3).astype(np.float32))
+    r = np.repeat(radii, _SAMPLES)
+    return (r - sd.reshape(pts.shape[:-1])).max(axis=-1)
+
+
+def _swing(s: NDArray, el: NDArray, w: NDArray, angles: NDArray) -> tuple[NDArray, NDArray]:
+    """Unit shoulder–wrist axes ``(F, 3)`` and the elbows swung about them by each angle:
+    ``(F, A, 3)``."""
+    u = w - s
+    u /= np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
+    q = quat_from_axis_angle(np.broadcast_to(u[:, None, :], (len(u), len(angles), 3)),
+                             np.broadcast_to(angles, (len(u), len(angles))))  # (F, A, 4)
+    return u, s[:, None, :] + quat_rotate(q, (el - s)[:, None, :])
+
+
+def _apply(rot: NDArray, glob: NDArray, sk: Skeleton, arm: tuple[int, int, int],
+           frames: NDArray, q: NDArray) -> None:  # fmt: skip
+    """Rotate the arm's subtree of ``frames`` by world rotations ``q (n, 4)`` about the
+    shoulder, the hand keeping its world rotation (``rot`` (F, J, 4) local, changed in place;
+    ``glob`` (F, J, 4) world, before the change)."""
+    a, e, h = arm
+    gp = glob[frames, sk.parents[a]]
+    la = quat_multiply(quat_conjugate(gp), quat_multiply(q, quat_multiply(gp, rot[frames, a])))
+    ge = glob[frames, e]
+    lh = quat_multiply(quat_conjugate(ge),
+                       quat_multiply(quat_conjugate(q), quat_multiply(ge, rot[frames, h])))  # fmt: skip
+    rot[frames, a] = quat_normalize(la)
+    rot[frames, h] = quat_normalize(lh)
+
+
+def arm_room(
+    sk: Skeleton, scene: Scene, motion: tuple[NDArray, NDArray], targets: list[dict[str, NDArray]]
+) -> tuple[tuple[NDArray, NDArray], list[dict[str, NDArray]]]:
+    """The start pose ``motion`` (rotations (F, J, 4), roots (F, 3)) with every arm whose
+    capsules overlap ``scene``'s furniture by more than :data:`ARM_OVERLAP` swung about its
+    shoulder–wrist axis by the smallest of :data:`SWING_ANGLES` that overlaps at most
+    :data:`SWING_SLACK` more than the best (and less than the start), and per frame the
+    swung elbows ``{forearm joint name: (3,) m}`` not already targeted in ``targets``."""
+    rot = np.array(motion[0], dtype=np.float64)
+    root = np.asarray(motion[1])
+    furn = furniture_of(scene)
+    elbows: list[dict[str, NDArray]] = [{} for _ in range(len(rot))]
+    if furn is None or not len(rot):
+        return motion, elbows
+    pos, glob = sk.forward(motion[0], root, with_globals=True)
+    pos, glob = pos.astype(np.float64), glob.astype(np.float64)
+    changed = False
+    for side in ("left", "right"):
+        arm = _arm_joints(sk, side)
+        if arm is None:
+            continue
+        a, e, h = arm
+        radii = _radii(sk, a, e, h)
+        s, el, w = pos[:, a], pos[:, e], pos[:, h]
+        now = _overlap(furn, s, el, w, radii)
+        bad = np.flatnonzero(now > ARM_OVERLAP)
+        if not bad.size:
+            continue
+        u, cand = _swing(s[bad], el[bad], w[bad], SWING_ANGLES)
+        depth = _overlap(furn, s[bad, None], cand, w[bad, None], radii)  # (n, A)
+        ok = depth <= depth.min(axis=1, keepdims=True) + SWING_SLACK
+        pick = np.argmax(ok, axis=1)  # the smallest angle within the slack
+        gain = depth[np.arange(len(bad)), pick] < now[bad] - ARM_OVERLAP
+        fr, pick = bad[gain], pick[gain]
+        if not fr.size:
+            continue
+        q = quat_from_axis_angle(u[gain], SWING_ANGLES[pick])
+        _apply(rot, glob, sk, arm, fr, q)
+        name = sk.names[e]
+        for f, p in zip(fr, cand[gain, pick], strict=True):
+            if name not in targets[f]:
+                elbows[f][name] = p
+        changed = True
+    if not changed:
+        return motion, elbows
+    return (rot.astype(np.float32), np.asarray(motion[1])), elbows
