@@ -101,14 +101,41 @@ def _apply(rot: NDArray, glob: NDArray, sk: Skeleton, arm: tuple[int, int, int],
     rot[frames, h] = quat_normalize(lh)
 
 
+def _plan(depth: NDArray) -> NDArray:
+    """Per frame, the index into :data:`SWING_ANGLES` of the swing (dynamic programming over
+    the frames): ``depth (F, A)`` the arm's overlap (m) at each angle; the cost is the overlap
+    (per cm), :data:`ANGLE_COST` per radian of swing and :data:`TURN_COST` per radian of
+    change between frames, so a swing fades in and out instead of switching."""
+    ang = SWING_ANGLES
+    unary = 100.0 * np.maximum(depth, 0.0) + ANGLE_COST * np.abs(ang)[None]
+    step = TURN_COST * np.abs(ang[:, None] - ang[None, :])  # (A, A) from -> to
+    cost = unary[0].copy()
+    back = np.zeros(depth.shape, dtype=np.int64)
+    for f in range(1, len(depth)):
+        tot = cost[:, None] + step
+        back[f] = np.argmin(tot, axis=0)
+        cost = tot[back[f], np.arange(len(ang))] + unary[f]
+    out = np.zeros(len(depth), dtype=np.int64)
+    out[-1] = int(np.argmin(cost))
+    for f in range(len(depth) - 1, 0, -1):
+        out[f - 1] = back[f, out[f]]
+    return out
+
+
+#: Cost of a swing per radian, against 1 per cm of overlap.
+ANGLE_COST = 0.2
+#: Cost per radian of change of the swing between frames.
+TURN_COST = 1.0
+
+
 def arm_room(
     sk: Skeleton, scene: Scene, motion: tuple[NDArray, NDArray], targets: list[dict[str, NDArray]]
 ) -> tuple[tuple[NDArray, NDArray], list[dict[str, NDArray]]]:
-    """The start pose ``motion`` (rotations (F, J, 4), roots (F, 3)) with every arm whose
-    capsules overlap ``scene``'s furniture by more than :data:`ARM_OVERLAP` swung about its
-    shoulder–wrist axis by the smallest of :data:`SWING_ANGLES` that overlaps at most
-    :data:`SWING_SLACK` more than the best (and less than the start), and per frame the
-    swung elbows ``{forearm joint name: (3,) m}`` not already targeted in ``targets``."""
+    """The start pose ``motion`` (rotations (F, J, 4), roots (F, 3)) with each arm whose
+    capsules overlap ``scene``'s furniture by more than :data:`ARM_OVERLAP` on some frame swung
+    about its shoulder–wrist axis by angles of :data:`SWING_ANGLES` chosen over the whole motion
+    (:func:`_plan`), and per frame the swung elbows ``{forearm joint name: (3,) m}`` not already
+    targeted in ``targets``."""
     rot = np.array(motion[0], dtype=np.float64)
     root = np.asarray(motion[1])
     furn = furniture_of(scene)
@@ -125,24 +152,21 @@ def arm_room(
         a, e, h = arm
         radii = _radii(sk, a, e, h)
         s, el, w = pos[:, a], pos[:, e], pos[:, h]
-        now = _overlap(furn, s, el, w, radii)
-        bad = np.flatnonzero(now > ARM_OVERLAP)
-        if not bad.size:
+        if not (_overlap(furn, s, el, w, radii) > ARM_OVERLAP).any():
             continue
-        u, cand = _swing(s[bad], el[bad], w[bad], SWING_ANGLES)
-        depth = _overlap(furn, s[bad, None], cand, w[bad, None], radii)  # (n, A)
-        ok = depth <= depth.min(axis=1, keepdims=True) + SWING_SLACK
-        pick = np.argmax(ok, axis=1)  # the smallest angle within the slack
-        gain = depth[np.arange(len(bad)), pick] < now[bad] - ARM_OVERLAP
-        fr, pick = bad[gain], pick[gain]
+        u, cand = _swing(s, el, w, SWING_ANGLES)
+        pick = _plan(_overlap(furn, s[:, None], cand, w[:, None], radii))  # (F,)
+        fr = np.flatnonzero(pick > 0)
         if not fr.size:
             continue
-        q = quat_from_axis_angle(u[gain], SWING_ANGLES[pick])
-        _apply(rot, glob, sk, arm, fr, q)
+        import os
+        if os.environ.get('ARMS_DEBUG'):
+            print(side, dict(zip(fr.tolist(), np.rad2deg(SWING_ANGLES[pick[fr]]).round().tolist())))
+        _apply(rot, glob, sk, arm, fr, quat_from_axis_angle(u[fr], SWING_ANGLES[pick[fr]]))
         name = sk.names[e]
-        for f, p in zip(fr, cand[gain, pick], strict=True):
+        for f in fr:
             if name not in targets[f]:
-                elbows[f][name] = p
+                elbows[f][name] = cand[f, pick[f]]
         changed = True
     if not changed:
         return motion, elbows

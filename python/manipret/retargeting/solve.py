@@ -465,7 +465,13 @@ def _space_time(
     projected again onto fewer targets (:func:`_unstray`).
 
     Returns ``(rotations (F, J, 4), roots (F, 3))``."""
+    init0 = init
     init, elbows = arm_room(sk, scene, init, targets)
+    import os
+    if os.environ.get('ARMS_OFF'):
+        init, elbows = init0, [{} for _ in elbows]
+    if os.environ.get('ARMS_NOTARGET'):
+        elbows = [{} for _ in elbows]
     sol_t = [t | e if e else t for t, e in zip(targets, elbows, strict=True)]
     sol_p = [p | dict.fromkeys(e, ELBOW_PRIORITY) if e else p
              for p, e in zip(prios, elbows, strict=True)]  # fmt: skip
