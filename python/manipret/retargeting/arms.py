@@ -14,6 +14,9 @@ clears it; the start pose is so swung, and the swung elbow becomes a soft target
 
 from __future__ import annotations
 
+import os
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -159,8 +162,7 @@ def arm_room(
         fr = np.flatnonzero(pick > 0)
         if not fr.size:
             continue
-        import os
-        if os.environ.get('ARMS_DEBUG'):
+        if os.environ.get("ARMS_DEBUG"):
             print(side, dict(zip(fr.tolist(), np.rad2deg(SWING_ANGLES[pick[fr]]).round().tolist())))
         _apply(rot, glob, sk, arm, fr, quat_from_axis_angle(u[fr], SWING_ANGLES[pick[fr]]))
         name = sk.names[e]
@@ -171,3 +173,42 @@ def arm_room(
     if not changed:
         return motion, elbows
     return (rot.astype(np.float32), np.asarray(motion[1])), elbows
+
+
+#: A second solve is kept when its largest joint jump and mean jerk are at most these
+#: multiples of the first's (as the leg room's).
+POP_GROWTH = 1.1
+JERK_GROWTH = 1.1
+
+Solve = Callable[
+    [tuple[NDArray, NDArray], list[dict[str, NDArray]], list[dict[str, int]]], tuple[NDArray, NDArray]
+]
+
+
+def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
+             targets: list[dict[str, NDArray]], prios: list[dict[str, int]],
+             solve: Solve) -> tuple[NDArray, NDArray]:  # fmt: skip
+    """The whole-motion solve ``st`` (rotations (F, J, 4), roots (F, 3)) or, when an arm still
+    overlaps the furniture there, ``solve(start, targets, priorities)`` again from its arms
+    swung out (:func:`arm_room`) with the swung elbows as targets at :data:`ELBOW_PRIORITY`,
+    kept when it overlaps less (summed deepest overlap per frame), pops and jerks no more
+    (:data:`POP_GROWTH`, :data:`JERK_GROWTH`)."""
+    from manipret.retargeting.legroom import _largest_jump, _mean_jerk, body_overlap
+
+    start, elbows = arm_room(sk, scene, st, targets)
+    if not any(elbows):
+        return st
+    tg = [t | e if e else t for t, e in zip(targets, elbows, strict=True)]
+    pr = [p | dict.fromkeys(e, ELBOW_PRIORITY) if e else p for p, e in zip(prios, elbows, strict=True)]
+    new = solve(start, tg, pr)
+    old_p, new_p = sk.forward(st[0], st[1]), sk.forward(new[0], new[1])
+    o_old = body_overlap(sk, old_p, scene, 0.02).max(axis=1).sum()
+    o_new = body_overlap(sk, new_p, scene, 0.02).max(axis=1).sum()
+    if os.environ.get("ARMS_DEBUG"):
+        print("arm pass", o_old, o_new, _largest_jump(old_p), _largest_jump(new_p), _mean_jerk(old_p), _mean_jerk(new_p))
+    keep = (
+        o_new < o_old
+        and _largest_jump(new_p) <= POP_GROWTH * _largest_jump(old_p)
+        and _mean_jerk(new_p) <= JERK_GROWTH * _mean_jerk(old_p)
+    )
+    return new if keep else st

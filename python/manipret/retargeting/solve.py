@@ -15,7 +15,7 @@ from manipret.ik.motion import HARD_WEIGHT, hold_hard_targets, target_weights
 from manipret.ik.motion import solve_motion as solve_whole_motion
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
-from manipret.retargeting.arms import ELBOW_PRIORITY, arm_room
+from manipret.retargeting.arms import arm_pass
 from manipret.retargeting.hysteresis import steady_backs
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
@@ -465,20 +465,15 @@ def _space_time(
     projected again onto fewer targets (:func:`_unstray`).
 
     Returns ``(rotations (F, J, 4), roots (F, 3))``."""
-    init0 = init
-    init, elbows = arm_room(sk, scene, init, targets)
-    import os
-    if os.environ.get('ARMS_OFF'):
-        init, elbows = init0, [{} for _ in elbows]
-    if os.environ.get('ARMS_NOTARGET'):
-        elbows = [{} for _ in elbows]
-    sol_t = [t | e if e else t for t, e in zip(targets, elbows, strict=True)]
-    sol_p = [p | dict.fromkeys(e, ELBOW_PRIORITY) if e else p
-             for p, e in zip(prios, elbows, strict=True)]  # fmt: skip
-    held, weights = (sol_t, None) if lead is None else _lead_hold(sk, sol_t, sol_p, hard, lead)
-    st = solve_whole_motion(sk, held, sol_p, ref, _led(init, lead), scene, fps,
-                            options=opt.motion, fixed=keep, hard=hard, dynamics=dynamics,
-                            weights=weights)  # fmt: skip
+
+    def solve(start: tuple[NDArray, NDArray], tg: list[dict[str, NDArray]],
+              pr: list[dict[str, int]]) -> tuple[NDArray, NDArray]:  # fmt: skip
+        held, weights = (tg, None) if lead is None else _lead_hold(sk, tg, pr, hard, lead)
+        return solve_whole_motion(sk, held, pr, ref, _led(start, lead), scene, fps,
+                                  options=opt.motion, fixed=keep, hard=hard, dynamics=dynamics,
+                                  weights=weights)  # fmt: skip
+
+    st = arm_pass(sk, scene, solve(init, targets, prios), targets, prios, solve)
     if not hard or not any(hard):
         return st
     ik = IkOptions(posture_weight=opt.posture_weight, fixed=keep)
