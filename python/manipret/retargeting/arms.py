@@ -29,6 +29,7 @@ from manipret.body.rotations import (
     quat_rotate,
 )
 from manipret.body.skeleton import Skeleton
+from manipret.constants import DEFAULT_HEIGHT
 from manipret.report.volume import furniture_of, trusted_signed_distance
 from manipret.scene.scene import Scene
 
@@ -38,7 +39,7 @@ __all__ = ["arm_room", "ELBOW_PRIORITY", "SWING_ANGLES"]
 SWING_ANGLES = np.deg2rad(np.concatenate([[0.0], np.repeat(np.arange(7.5, 120.1, 7.5), 2)]))
 SWING_ANGLES[2::2] *= -1.0
 #: Priority level of the swung elbow's target in the whole-motion solve (30 per metre).
-ELBOW_PRIORITY = 1
+ELBOW_PRIORITY = int(os.environ.get('ARMS_PRIO', '1'))
 #: An arm overlapping the furniture by more than this (m) is swung.
 ARM_OVERLAP = 0.005
 #: A swing is taken when it is at most this (m) deeper than the best one found.
@@ -175,6 +176,31 @@ def arm_room(
     return (rot.astype(np.float32), np.asarray(motion[1])), elbows
 
 
+#: A second solve is kept when its arms' overlap (:func:`arms_overlap`) is at most this
+#: share of the first's.
+ARM_GAIN = float(os.environ.get("ARMS_GAIN", "0.5"))
+
+
+def arms_overlap(sk: Skeleton, scene: Scene, positions: NDArray) -> float:
+    """Sum over the frames of ``positions (F, J, 3)`` of the deepest overlap (m) of an upper
+    arm or forearm capsule with the furniture (0 without furniture or arms)."""
+    furn = furniture_of(scene)
+    deepest = np.zeros(len(positions))
+    for side in ("left", "right"):
+        arm = _arm_joints(sk, side)
+        if furn is None or arm is None:
+            continue
+        a, e, h = arm
+        p = positions.astype(np.float64)
+        deepest = np.maximum(deepest, _overlap(furn, p[:, a], p[:, e], p[:, h], _radii(sk, a, e, h)))
+    return float(deepest.sum())
+
+
+#: ... and when it moves the root by at most this (m, for a 1.75 m body) on every frame: the
+#: pass frees arms; a solve that moves the body has found another posture (75_18 at the
+#: island counter: the pelvis 10 cm away, off the stool on 11 frames the source sits on).
+PELVIS_MOVE = float(os.environ.get("ARMS_PEL", "0.03"))
+
 #: A second solve is kept when its largest joint jump and mean jerk are at most these
 #: multiples of the first's (as the leg room's).
 POP_GROWTH = 1.1
@@ -198,6 +224,8 @@ def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
     start, elbows = arm_room(sk, scene, st, targets)
     if not any(elbows):
         return st
+    if os.environ.get("ARMS_NOTARGET"):
+        elbows = [{} for _ in elbows]
     tg = [t | e if e else t for t, e in zip(targets, elbows, strict=True)]
     pr = [p | dict.fromkeys(e, ELBOW_PRIORITY) if e else p for p, e in zip(prios, elbows, strict=True)]
     new = solve(start, tg, pr)
@@ -205,9 +233,19 @@ def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
     o_old = body_overlap(sk, old_p, scene, 0.02).max(axis=1).sum()
     o_new = body_overlap(sk, new_p, scene, 0.02).max(axis=1).sum()
     if os.environ.get("ARMS_DEBUG"):
+        def herr(m):
+            pos = sk.forward(m[0], m[1])
+            return sum(float(np.linalg.norm(pos[f, sk.index(k)] - targets[f][k])) for f in range(len(pos)) for k in targets[f] if prios[f][k] == 0)
+        print("hard err", herr(st), herr(new))
         print("arm pass", o_old, o_new, _largest_jump(old_p), _largest_jump(new_p), _mean_jerk(old_p), _mean_jerk(new_p))
+    a_old, a_new = arms_overlap(sk, scene, old_p), arms_overlap(sk, scene, new_p)
+    if os.environ.get("ARMS_DEBUG"):
+        print("arms", a_old, a_new, "pelvis moved", float(np.linalg.norm(old_p[:, 0] - new_p[:, 0], axis=-1).max()))
+    moved = float(np.linalg.norm(old_p[:, 0] - new_p[:, 0], axis=-1).max(initial=0.0))
     keep = (
-        o_new < o_old
+        a_new <= ARM_GAIN * a_old
+        and moved <= PELVIS_MOVE * sk.stature / DEFAULT_HEIGHT
+        and o_new <= o_old
         and _largest_jump(new_p) <= POP_GROWTH * _largest_jump(old_p)
         and _mean_jerk(new_p) <= JERK_GROWTH * _mean_jerk(old_p)
     )
