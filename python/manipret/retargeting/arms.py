@@ -1,26 +1,28 @@
-"""Arm room: an elbow that starts the whole-motion solve on the wrong side of a table top.
+"""Arm room: an arm that the whole-motion solve leaves through a table top.
 
-A hand held on a table top (or just above it) with its elbow swung down under the top (the
-generated reference's elbow, a per-frame IK branch) has its forearm through the board, and
-the collision term of the whole-motion solve cannot bring it over: each capsule sample is
-pushed toward its nearest surface, the wrist's end up and the elbow's end down (synth_
-looking_away: the right forearm through the table on 32 of 60 frames, 5.7 cm deep, with the
-source 1.0 cm deep and not through). Before the solve, each arm whose upper arm or forearm
-capsule (the metric's radii) overlaps the furniture is swung about its shoulder–wrist axis
-(the wrist stays where it is, the hand keeps its world rotation) to the smallest angle that
-clears it; the start pose is so swung, and the swung elbow becomes a soft target of the solve
-(:data:`ELBOW_PRIORITY`, below the hands and the collisions), so the solve stays on that side.
+A hand on a table top (or just above it) whose elbow hangs below the top (the generated
+reference's elbow, a per-frame IK branch) has its forearm through the board, and the collision
+term of the whole-motion solve cannot bring it over: each capsule sample is pushed toward its
+nearest surface, the wrist's end up and the elbow's end down (synth_looking_away: the right
+forearm through the table on 32 of 60 frames, 5.7 cm deep after the solve, with the source
+1.0 cm deep and not through). So after the solve (:func:`arm_pass`), each arm whose upper arm
+or forearm capsule (the metric's radii) still overlaps the furniture is swung about its
+shoulder–wrist axis (the wrist stays, the hand keeps its world rotation) by angles planned
+over the whole motion (:func:`arm_room`: the overlap, the angle and its change between frames
+weighed by dynamic programming), and the motion is solved again from there with the swung
+elbows as soft targets (:data:`ELBOW_PRIORITY`, below the hands and the collisions). That
+solve is kept only when it frees the arms (their overlap at least halved), overlaps no more
+in all, keeps the root in place and pops and jerks no more.
 """
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
 
-from manipret.body.capsules import body_capsules
+from manipret.body.capsules import CAPSULE_SPACING, body_capsules
 from manipret.body.rotations import (
     quat_conjugate,
     quat_from_axis_angle,
@@ -31,19 +33,18 @@ from manipret.body.rotations import (
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT
 from manipret.report.volume import furniture_of, trusted_signed_distance
+from manipret.retargeting.legroom import body_overlap
 from manipret.scene.scene import Scene
 
-__all__ = ["arm_room", "ELBOW_PRIORITY", "SWING_ANGLES"]
+__all__ = ["arm_pass", "arm_room", "arms_overlap", "ELBOW_PRIORITY", "SWING_ANGLES"]
 
 #: Swing angles (rad) searched about the shoulder–wrist axis, smallest first.
 SWING_ANGLES = np.deg2rad(np.concatenate([[0.0], np.repeat(np.arange(7.5, 120.1, 7.5), 2)]))
 SWING_ANGLES[2::2] *= -1.0
 #: Priority level of the swung elbow's target in the whole-motion solve (30 per metre).
-ELBOW_PRIORITY = int(os.environ.get('ARMS_PRIO', '1'))
+ELBOW_PRIORITY = 1
 #: An arm overlapping the furniture by more than this (m) is swung.
 ARM_OVERLAP = 0.005
-#: A swing is taken when it is at most this (m) deeper than the best one found.
-SWING_SLACK = 0.002
 #: Samples per bone of the search.
 _SAMPLES = 9
 
@@ -66,7 +67,9 @@ def _radii(sk: Skeleton, a: int, e: int, h: int) -> tuple[float, float]:
     return of.get((a, e), 0.045), of.get((e, h), 0.035)
 
 
-def _overlap(furn: Scene, s: NDArray, el: NDArray, w: NDArray, radii: tuple[float, float]) -> NDArray:
+def _overlap(
+    furn: Scene, s: NDArray, el: NDArray, w: NDArray, radii: tuple[float, float]
+) -> NDArray:
     """Deepest capsule overlap (m) of the two arm bones ``s → el → w``, shapes ``(..., 3)``
     (``el`` may have extra leading axes), against ``furn``: ``(...)``."""
     t = np.linspace(0.0, 1.0, _SAMPLES)[:, None]
@@ -85,8 +88,10 @@ def _swing(s: NDArray, el: NDArray, w: NDArray, angles: NDArray) -> tuple[NDArra
     ``(F, A, 3)``."""
     u = w - s
     u /= np.maximum(np.linalg.norm(u, axis=-1, keepdims=True), 1e-9)
-    q = quat_from_axis_angle(np.broadcast_to(u[:, None, :], (len(u), len(angles), 3)),
-                             np.broadcast_to(angles, (len(u), len(angles))))  # (F, A, 4)
+    q = quat_from_axis_angle(
+        np.broadcast_to(u[:, None, :], (len(u), len(angles), 3)),
+        np.broadcast_to(angles, (len(u), len(angles))),
+    )  # (F, A, 4)
     return u, s[:, None, :] + quat_rotate(q, (el - s)[:, None, :])
 
 
@@ -108,12 +113,14 @@ def _apply(rot: NDArray, glob: NDArray, sk: Skeleton, arm: tuple[int, int, int],
 def _plan(depth: NDArray) -> NDArray:
     """Per frame, the index into :data:`SWING_ANGLES` of the swing (dynamic programming over
     the frames): ``depth (F, A)`` the arm's overlap (m) at each angle; the cost is the overlap
-    (per cm), :data:`ANGLE_COST` per radian of swing and :data:`TURN_COST` per radian of
-    change between frames, so a swing fades in and out instead of switching."""
+    (1 per cm), :data:`ANGLE_COST` per radian of swing and :data:`TURN_COST` per radian of
+    change between frames (from no swing before the first frame), so a swing does not flip
+    from side to side and is let go within ``TURN_COST / ANGLE_COST`` frames of the last
+    frame that needs it."""
     ang = SWING_ANGLES
     unary = 100.0 * np.maximum(depth, 0.0) + ANGLE_COST * np.abs(ang)[None]
     step = TURN_COST * np.abs(ang[:, None] - ang[None, :])  # (A, A) from -> to
-    cost = unary[0].copy()
+    cost = unary[0] + TURN_COST * np.abs(ang)  # from the unswung arm before the first frame
     back = np.zeros(depth.shape, dtype=np.int64)
     for f in range(1, len(depth)):
         tot = cost[:, None] + step
@@ -163,8 +170,6 @@ def arm_room(
         fr = np.flatnonzero(pick > 0)
         if not fr.size:
             continue
-        if os.environ.get("ARMS_DEBUG"):
-            print(side, dict(zip(fr.tolist(), np.rad2deg(SWING_ANGLES[pick[fr]]).round().tolist())))
         _apply(rot, glob, sk, arm, fr, quat_from_axis_angle(u[fr], SWING_ANGLES[pick[fr]]))
         name = sk.names[e]
         for f in fr:
@@ -178,7 +183,7 @@ def arm_room(
 
 #: A second solve is kept when its arms' overlap (:func:`arms_overlap`) is at most this
 #: share of the first's.
-ARM_GAIN = float(os.environ.get("ARMS_GAIN", "0.5"))
+ARM_GAIN = 0.5
 
 
 def arms_overlap(sk: Skeleton, scene: Scene, positions: NDArray) -> float:
@@ -192,14 +197,16 @@ def arms_overlap(sk: Skeleton, scene: Scene, positions: NDArray) -> float:
             continue
         a, e, h = arm
         p = positions.astype(np.float64)
-        deepest = np.maximum(deepest, _overlap(furn, p[:, a], p[:, e], p[:, h], _radii(sk, a, e, h)))
+        deepest = np.maximum(
+            deepest, _overlap(furn, p[:, a], p[:, e], p[:, h], _radii(sk, a, e, h))
+        )
     return float(deepest.sum())
 
 
 #: ... and when it moves the root by at most this (m, for a 1.75 m body) on every frame: the
 #: pass frees arms; a solve that moves the body has found another posture (75_18 at the
 #: island counter: the pelvis 10 cm away, off the stool on 11 frames the source sits on).
-PELVIS_MOVE = float(os.environ.get("ARMS_PEL", "0.03"))
+PELVIS_MOVE = 0.03
 
 #: A second solve is kept when its largest joint jump and mean jerk are at most these
 #: multiples of the first's (as the leg room's).
@@ -207,46 +214,60 @@ POP_GROWTH = 1.1
 JERK_GROWTH = 1.1
 
 Solve = Callable[
-    [tuple[NDArray, NDArray], list[dict[str, NDArray]], list[dict[str, int]]], tuple[NDArray, NDArray]
+    [tuple[NDArray, NDArray], list[dict[str, NDArray]], list[dict[str, int]]],
+    tuple[NDArray, NDArray],
 ]
+
+
+def _largest_jump(positions: NDArray) -> float:
+    """Largest displacement (m) of a joint between consecutive frames of ``(F, J, 3)``."""
+    if len(positions) < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(positions, axis=0), axis=-1).max())
+
+
+def _mean_jerk(positions: NDArray) -> float:
+    """Mean norm (m per frame³) of the joints' third differences over ``(F, J, 3)``."""
+    if len(positions) < 4:
+        return 0.0
+    p = positions.astype(np.float64)
+    return float(np.linalg.norm(p[3:] - 3 * p[2:-1] + 3 * p[1:-2] - p[:-3], axis=-1).mean())
+
+
+def _kept(sk: Skeleton, scene: Scene, old: NDArray, new: NDArray) -> bool:
+    """Whether the arm pass's solve (joint positions ``new (F, J, 3)``) is kept over the
+    first one's ``old``: see :func:`arm_pass`."""
+
+    def total(p: NDArray) -> float:
+        return float(body_overlap(sk, p, scene, CAPSULE_SPACING).max(axis=1).sum())
+
+    moved = float(np.linalg.norm(old[:, 0] - new[:, 0], axis=-1).max(initial=0.0))
+    return (
+        arms_overlap(sk, scene, new) <= ARM_GAIN * arms_overlap(sk, scene, old)
+        and moved <= PELVIS_MOVE * sk.stature / DEFAULT_HEIGHT
+        and total(new) <= total(old)
+        and _largest_jump(new) <= POP_GROWTH * _largest_jump(old)
+        and _mean_jerk(new) <= JERK_GROWTH * _mean_jerk(old)
+    )
 
 
 def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
              targets: list[dict[str, NDArray]], prios: list[dict[str, int]],
              solve: Solve) -> tuple[NDArray, NDArray]:  # fmt: skip
-    """The whole-motion solve ``st`` (rotations (F, J, 4), roots (F, 3)) or, when an arm still
-    overlaps the furniture there, ``solve(start, targets, priorities)`` again from its arms
-    swung out (:func:`arm_room`) with the swung elbows as targets at :data:`ELBOW_PRIORITY`,
-    kept when it overlaps less (summed deepest overlap per frame), pops and jerks no more
-    (:data:`POP_GROWTH`, :data:`JERK_GROWTH`)."""
-    from manipret.retargeting.legroom import _largest_jump, _mean_jerk, body_overlap
-
+    """The whole-motion solve ``st`` (rotations (F, J, 4), roots (F, 3)) of ``targets`` /
+    ``prios`` (per frame, keyed by joint name) or, when an arm still overlaps the furniture
+    there, ``solve(start, targets, priorities)`` run again from its arms swung out
+    (:func:`arm_room`) with the swung elbows as targets at :data:`ELBOW_PRIORITY`. The new
+    solve is kept when the arms' overlap (:func:`arms_overlap`) is at most :data:`ARM_GAIN`
+    of the first's, the root moves at most :data:`PELVIS_MOVE` on every frame, the body's
+    summed deepest overlap per frame is no larger, and the largest joint jump and the mean
+    jerk grow by at most :data:`POP_GROWTH` / :data:`JERK_GROWTH`."""
     start, elbows = arm_room(sk, scene, st, targets)
-    if not any(elbows):
+    if start is st:
         return st
-    if os.environ.get("ARMS_NOTARGET"):
-        elbows = [{} for _ in elbows]
     tg = [t | e if e else t for t, e in zip(targets, elbows, strict=True)]
-    pr = [p | dict.fromkeys(e, ELBOW_PRIORITY) if e else p for p, e in zip(prios, elbows, strict=True)]
+    pr = [
+        p | dict.fromkeys(e, ELBOW_PRIORITY) if e else p for p, e in zip(prios, elbows, strict=True)
+    ]
     new = solve(start, tg, pr)
-    old_p, new_p = sk.forward(st[0], st[1]), sk.forward(new[0], new[1])
-    o_old = body_overlap(sk, old_p, scene, 0.02).max(axis=1).sum()
-    o_new = body_overlap(sk, new_p, scene, 0.02).max(axis=1).sum()
-    if os.environ.get("ARMS_DEBUG"):
-        def herr(m):
-            pos = sk.forward(m[0], m[1])
-            return sum(float(np.linalg.norm(pos[f, sk.index(k)] - targets[f][k])) for f in range(len(pos)) for k in targets[f] if prios[f][k] == 0)
-        print("hard err", herr(st), herr(new))
-        print("arm pass", o_old, o_new, _largest_jump(old_p), _largest_jump(new_p), _mean_jerk(old_p), _mean_jerk(new_p))
-    a_old, a_new = arms_overlap(sk, scene, old_p), arms_overlap(sk, scene, new_p)
-    if os.environ.get("ARMS_DEBUG"):
-        print("arms", a_old, a_new, "pelvis moved", float(np.linalg.norm(old_p[:, 0] - new_p[:, 0], axis=-1).max()))
-    moved = float(np.linalg.norm(old_p[:, 0] - new_p[:, 0], axis=-1).max(initial=0.0))
-    keep = (
-        a_new <= ARM_GAIN * a_old
-        and moved <= PELVIS_MOVE * sk.stature / DEFAULT_HEIGHT
-        and o_new <= o_old
-        and _largest_jump(new_p) <= POP_GROWTH * _largest_jump(old_p)
-        and _mean_jerk(new_p) <= JERK_GROWTH * _mean_jerk(old_p)
-    )
-    return new if keep else st
+    return new if _kept(sk, scene, sk.forward(st[0], st[1]), sk.forward(new[0], new[1])) else st
