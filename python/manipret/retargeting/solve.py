@@ -15,6 +15,7 @@ from manipret.ik.motion import HARD_WEIGHT, hold_hard_targets, target_weights
 from manipret.ik.motion import solve_motion as solve_whole_motion
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
+from manipret.retargeting.arms import arm_pass
 from manipret.retargeting.hysteresis import steady_backs
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
@@ -464,10 +465,15 @@ def _space_time(
     projected again onto fewer targets (:func:`_unstray`).
 
     Returns ``(rotations (F, J, 4), roots (F, 3))``."""
-    held, weights = (targets, None) if lead is None else _lead_hold(sk, targets, prios, hard, lead)
-    st = solve_whole_motion(sk, held, prios, ref, _led(init, lead), scene, fps,
-                            options=opt.motion, fixed=keep, hard=hard, dynamics=dynamics,
-                            weights=weights)  # fmt: skip
+
+    def solve(start: tuple[NDArray, NDArray], tg: list[dict[str, NDArray]],
+              pr: list[dict[str, int]]) -> tuple[NDArray, NDArray]:  # fmt: skip
+        held, weights = (tg, None) if lead is None else _lead_hold(sk, tg, pr, hard, lead)
+        return solve_whole_motion(sk, held, pr, ref, _led(start, lead), scene, fps,
+                                  options=opt.motion, fixed=keep, hard=hard, dynamics=dynamics,
+                                  weights=weights)  # fmt: skip
+
+    st = arm_pass(sk, scene, solve(init, targets, prios), targets, prios, solve)
     if not hard or not any(hard):
         return st
     ik = IkOptions(posture_weight=opt.posture_weight, fixed=keep)
