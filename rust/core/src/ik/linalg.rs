@@ -87,7 +87,7 @@ avx2_kernel! {
     /// whole matrix gives. The entries above the diagonal are not read.
     pub(crate) fn cholesky_from / cholesky_impl(g: &mut [f64], m: usize, start: usize) -> bool {
         // `ct[k * st + i]` = `L[i][k]` (i > k, i >= start) as the columns are found, zero padded.
-        let st = m + LANES;
+        let st = m + 4 * LANES;
         let mut ct = vec![0.0f64; m * st];
         let mut out: Vec<[f64; LANES]> = Vec::with_capacity(m.div_ceil(LANES));
         for j in 0..m {
@@ -108,22 +108,19 @@ avx2_kernel! {
             };
             let lj = &g[j * m..j * m + j];
             out.clear();
-            for i0 in (lo..m).step_by(LANES) {
-                let w = (m - i0).min(LANES);
-                let mut s = [0.0f64; LANES];
-                for (l, sl) in s.iter_mut().enumerate().take(w) {
-                    *sl = g[(i0 + l) * m + j];
-                }
-                for (k, &ljk) in lj.iter().enumerate() {
-                    let col = &ct[k * st + i0..k * st + i0 + LANES];
-                    for lane in 0..LANES {
-                        s[lane] -= col[lane] * ljk;
-                    }
-                }
-                for v in s.iter_mut() {
-                    *v /= d;
-                }
-                out.push(s);
+            // The rows below in groups of 4, 2 or 1 lane blocks (independent chains of
+            // subtractions; each entry by the same operations in the same order).
+            let mut i0 = lo;
+            while i0 < m {
+                let left = m - i0;
+                let take = if left > 3 * LANES {
+                    column_rows::<4>(g, &ct, st, (m, j, i0), lj, d, &mut out)
+                } else if left > LANES {
+                    column_rows::<2>(g, &ct, st, (m, j, i0), lj, d, &mut out)
+                } else {
+                    column_rows::<1>(g, &ct, st, (m, j, i0), lj, d, &mut out)
+                };
+                i0 += take;
             }
             for (b, s) in out.iter().enumerate() {
                 let i0 = lo + b * LANES;
@@ -135,6 +132,46 @@ avx2_kernel! {
         }
         true
     }
+}
+
+/// `G` lane blocks of column `j` of [`cholesky_from`]'s factor from row `i0` (`dims` =
+/// `(m, j, i0)`): `(g[i][j] − Σ_k ct[k][i]·lj[k]) / d` in `k` order, pushed to `out` (rows
+/// past `m` padded); returns the rows covered.
+#[inline(always)]
+fn column_rows<const G: usize>(
+    g: &[f64],
+    ct: &[f64],
+    st: usize,
+    dims: (usize, usize, usize),
+    lj: &[f64],
+    d: f64,
+    out: &mut Vec<[f64; LANES]>,
+) -> usize {
+    let (m, j, i0) = dims;
+    let mut s = [[0.0f64; LANES]; G];
+    for (q, sq) in s.iter_mut().enumerate() {
+        for (l, sl) in sq.iter_mut().enumerate() {
+            let i = i0 + q * LANES + l;
+            if i < m {
+                *sl = g[i * m + j];
+            }
+        }
+    }
+    for (k, &ljk) in lj.iter().enumerate() {
+        let col = &ct[k * st + i0..k * st + i0 + G * LANES];
+        for (q, sq) in s.iter_mut().enumerate() {
+            for lane in 0..LANES {
+                sq[lane] -= col[q * LANES + lane] * ljk;
+            }
+        }
+    }
+    for sq in s.iter_mut() {
+        for v in sq.iter_mut() {
+            *v /= d;
+        }
+    }
+    out.extend_from_slice(&s);
+    G * LANES
 }
 
 avx2_kernel! {
@@ -339,7 +376,16 @@ mod tests {
             }
         };
         let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-        for (m, n) in [(1, 1), (3, 7), (8, 66), (9, 69), (17, 5), (39, 84)] {
+        for (m, n) in [
+            (1, 1),
+            (3, 7),
+            (8, 66),
+            (9, 69),
+            (17, 5),
+            (39, 84),
+            (59, 70),
+            (66, 72),
+        ] {
             let a: Vec<f64> = (0..m * n).map(|_| rnd()).collect();
             assert_eq!(
                 bits(&gram(&a, m, n)),

@@ -5,7 +5,7 @@
 
 use rayon::prelude::*;
 
-use crate::ik::linalg::{backward, cholesky, dots_into, forward, lanes_of, LANES};
+use crate::ik::linalg::{backward, cholesky, forward, LANES};
 use crate::simd::avx2_kernel;
 
 /// The lower band of a symmetric block matrix: `diag[f] = H(f, f)`, `sub1[f] = H(f, f−1)`,
@@ -132,19 +132,45 @@ impl Band {
 /// (each row computed alone, so the bits do not depend on the threads).
 const PAR_MIN: usize = 24;
 
+/// Rows of `X` solved together by [`right_solve_wide`] (four groups of `LANES` lanes: four
+/// independent chains of additions, where one group waits on each addition's latency).
+const WIDE: usize = 4 * LANES;
+
+/// The first index of `row` that is not zero (`row.len()` when all are).
+fn lead(row: &[f64]) -> usize {
+    row.iter().position(|&v| v != 0.0).unwrap_or(row.len())
+}
+
 /// `X ← X L⁻ᵀ` (each row `x` of `X` becomes the solution of `L y = x`): every row by the
-/// operations of [`forward`] in its order, eight rows at a time in SIMD lanes (the same bits).
+/// operations of [`forward`] in its order, [`WIDE`] rows at a time in SIMD lanes, then
+/// `LANES`, then one by one (the same bits). The leading entries that are zero in every row
+/// of a group are skipped: their solution is zero and their products leave the sums as
+/// they are (the band holds no −0, so `s − 0 = s` bit for bit).
 fn right_solve_lt(l: &[f64], n: usize, x: &mut [f64]) {
+    let wide = if n >= PAR_MIN { n - n % WIDE } else { 0 };
     let full = n - n % LANES;
-    let (head, tail) = x.split_at_mut(full * n);
-    let run = |rows: &mut [f64]| right_solve_rows(l, n, rows);
+    let (head, rest) = x.split_at_mut(wide * n);
+    let (mid, tail) = rest.split_at_mut((full - wide) * n);
     if n >= PAR_MIN {
-        head.par_chunks_mut(LANES * n).for_each(run);
-    } else {
-        head.chunks_mut(LANES * n).for_each(run);
+        head.par_chunks_mut(WIDE * n)
+            .for_each(|rows| right_solve_wide(l, n, rows));
     }
+    mid.chunks_mut(LANES * n)
+        .for_each(|rows| right_solve_rows(l, n, rows));
     for row in tail.chunks_exact_mut(n) {
-        forward(l, n, row);
+        let k0 = lead(row);
+        forward_from(l, n, row, k0);
+    }
+}
+
+/// [`forward`] of a `b` whose first `k0` entries are zero (their solution is zero).
+fn forward_from(l: &[f64], m: usize, b: &mut [f64], k0: usize) {
+    for i in k0..m {
+        let mut s = b[i];
+        for k in k0..i {
+            s -= l[i * m + k] * b[k];
+        }
+        b[i] = s / l[i * m + i];
     }
 }
 
@@ -153,16 +179,18 @@ avx2_kernel! {
     fn right_solve_rows / right_solve_rows_impl(l: &[f64], n: usize, x: &mut [f64]) {
         // `xt[i][lane]`: column `i` of the rows.
         let mut xt = vec![[0.0f64; LANES]; n];
+        let mut k0 = n;
         for (lane, row) in x.chunks_exact(n).enumerate() {
+            k0 = k0.min(lead(row));
             for (i, &v) in row.iter().enumerate() {
                 xt[i][lane] = v;
             }
         }
-        for i in 0..n {
-            let li = &l[i * n..i * n + i];
+        for i in k0..n {
+            let li = &l[i * n + k0..i * n + i];
             let mut s = xt[i];
             for (k, &lik) in li.iter().enumerate() {
-                let yk = xt[k];
+                let yk = xt[k0 + k];
                 for lane in 0..LANES {
                     s[lane] -= lik * yk[lane];
                 }
@@ -174,22 +202,80 @@ avx2_kernel! {
             xt[i] = s;
         }
         for (lane, row) in x.chunks_exact_mut(n).enumerate() {
-            for (i, v) in row.iter_mut().enumerate() {
+            for (i, v) in row.iter_mut().enumerate().skip(k0) {
                 *v = xt[i][lane];
+            }
+        }
+    }
+
+    /// [`right_solve_lt`] of [`WIDE`] rows (as [`right_solve_rows`], four lane groups at once).
+    fn right_solve_wide / right_solve_wide_impl(l: &[f64], n: usize, x: &mut [f64]) {
+        const G: usize = WIDE / LANES;
+        let mut xt = vec![[[0.0f64; LANES]; G]; n];
+        let mut k0 = n;
+        for (r, row) in x.chunks_exact(n).enumerate() {
+            k0 = k0.min(lead(row));
+            for (i, &v) in row.iter().enumerate() {
+                xt[i][r / LANES][r % LANES] = v;
+            }
+        }
+        for i in k0..n {
+            let li = &l[i * n + k0..i * n + i];
+            let mut s = xt[i];
+            for (k, &lik) in li.iter().enumerate() {
+                let yk = &xt[k0 + k];
+                for g in 0..G {
+                    for lane in 0..LANES {
+                        s[g][lane] -= lik * yk[g][lane];
+                    }
+                }
+            }
+            let d = l[i * n + i];
+            for sg in s.iter_mut() {
+                for v in sg.iter_mut() {
+                    *v /= d;
+                }
+            }
+            xt[i] = s;
+        }
+        for (r, row) in x.chunks_exact_mut(n).enumerate() {
+            for (i, v) in row.iter_mut().enumerate().skip(k0) {
+                *v = xt[i][r / LANES][r % LANES];
             }
         }
     }
 }
 
+/// Rows of `A` whose dot products [`sub_abt_rows`] sums together (four independent chains
+/// of additions per lane group).
+const ROWS: usize = 4;
+
+/// `B` in lanes by column block: `t[blk * n + k][lane] = b[blk · LANES + lane][k]`, zero
+/// padded (each block's `k` contiguous).
+fn lanes_by_block(b: &[f64], n: usize) -> Vec<[f64; LANES]> {
+    let blocks = n.div_ceil(LANES);
+    let mut t = vec![[0.0f64; LANES]; n * blocks];
+    for (c, row) in b.chunks_exact(n).enumerate() {
+        let blk = &mut t[(c / LANES) * n..(c / LANES + 1) * n];
+        for (k, &v) in row.iter().enumerate() {
+            blk[k][c % LANES] = v;
+        }
+    }
+    t
+}
+
 /// `D ← D − A Bᵀ` for `n × n` row-major blocks; with `lower`, only the lower triangle
 /// (`c ≤ r`) of `D` (all that [`cholesky`] reads). Each entry's dot product is summed in
 /// index order as a scalar loop would (`Σ_k a[r][k]·b[c][k]` from −0, then subtracted),
-/// `LANES` columns at a time in SIMD lanes: the same bits. All-zero rows of `A` leave their
-/// row of `D` untouched.
+/// `LANES` columns and [`ROWS`] rows at a time in SIMD lanes: the same bits. All-zero rows
+/// of `A` leave their row of `D` untouched; the leading `k` at which a group's rows of `A`
+/// are all zero are skipped (their products are ±0 and a sum that is zero when the first
+/// nonzero product comes is replaced by it; an entry whose every product is zero is ±0 and
+/// `D`, holding no −0, is left as it is either way).
 fn sub_abt(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: bool) {
-    let (blocks, bt) = lanes_of(b, n, n);
+    let bt = lanes_by_block(b, n);
     let run = |(i, (dr, ar)): (usize, (&mut [f64], &[f64]))| {
-        sub_abt_rows(dr, ar, i * LANES, (&bt, blocks), n, lower)
+        sub_abt_rows(dr, ar, i * LANES, &bt, n, lower)
     };
     if n >= PAR_MIN {
         d.par_chunks_mut(LANES * n)
@@ -205,27 +291,60 @@ fn sub_abt(d: &mut [f64], a: &[f64], b: &[f64], n: usize, lower: bool) {
 }
 
 avx2_kernel! {
-    /// [`sub_abt`] of the rows from `r0` (`d`, `a`: those rows), `B` in lanes (`bt`: the
-    /// lanes and their block count, as [`lanes_of`] gives them).
+    /// [`sub_abt`] of the rows from `r0` (`d`, `a`: those rows), `B` as [`lanes_by_block`]
+    /// gives it.
     fn sub_abt_rows / sub_abt_rows_impl(
         d: &mut [f64],
         a: &[f64],
         r0: usize,
-        bt: (&[[f64; LANES]], usize),
+        bt: &[[f64; LANES]],
         n: usize,
         lower: bool,
     ) {
-        let (bt, blocks) = bt;
-        let mut s = vec![0.0; n];
-        for (i, (dr, ar)) in d.chunks_exact_mut(n).zip(a.chunks_exact(n)).enumerate() {
-            if ar.iter().all(|&v| v == 0.0) {
-                continue;
+        let zero = vec![0.0f64; n];
+        let rows = a.len() / n;
+        let mut g0 = 0;
+        while g0 < rows {
+            let g1 = (g0 + ROWS).min(rows);
+            // The group's rows of `A` (a zero row pads it), their first nonzero entries.
+            let mut ar: [&[f64]; ROWS] = [&zero; ROWS];
+            let mut live = [false; ROWS];
+            let mut k0 = n;
+            for (q, i) in (g0..g1).enumerate() {
+                ar[q] = &a[i * n..(i + 1) * n];
+                let lq = lead(ar[q]);
+                live[q] = lq < n;
+                k0 = k0.min(lq);
             }
-            let cols = if lower { r0 + i + 1 } else { n };
-            dots_into(ar, bt, blocks, &mut s[..cols]);
-            for (dv, sv) in dr[..cols].iter_mut().zip(&s) {
-                *dv -= sv;
+            if k0 < n {
+                let cols = if lower { r0 + g1 } else { n };
+                for blk in 0..cols.div_ceil(LANES) {
+                    let bk = &bt[blk * n..(blk + 1) * n];
+                    let mut s = [[-0.0f64; LANES]; ROWS];
+                    for k in k0..n {
+                        let t = bk[k];
+                        for q in 0..ROWS {
+                            let x = ar[q][k];
+                            for lane in 0..LANES {
+                                s[q][lane] += x * t[lane];
+                            }
+                        }
+                    }
+                    for (q, i) in (g0..g1).enumerate() {
+                        if !live[q] {
+                            continue;
+                        }
+                        let end = if lower { r0 + i + 1 } else { n };
+                        let c0 = blk * LANES;
+                        let c1 = (c0 + LANES).min(end);
+                        let dr = &mut d[i * n..(i + 1) * n];
+                        for c in c0..c1 {
+                            dr[c] -= s[q][c - c0];
+                        }
+                    }
+                }
             }
+            g0 = g1;
         }
     }
 }
@@ -279,8 +398,11 @@ mod tests {
         }
     }
 
-    /// The SIMD kernels give the scalar kernels' bits (sizes around the lane count, zero
-    /// rows and entries, signed zeros), and `lower` only the lower triangle.
+    /// The SIMD kernels give the scalar kernels' bits (sizes around the lane counts, zero
+    /// rows and entries, rows that start with zeros as the factor's `H(f, f−2) L⁻ᵀ` do), and
+    /// `lower` only the lower triangle. No −0: the band holds none (its entries are sums
+    /// from +0, differences and quotients by positive pivots), which the kernels' skipping
+    /// of leading zeros relies on.
     #[test]
     fn kernels_match_scalar_bits() {
         let mut seed = 11u64;
@@ -290,14 +412,23 @@ mod tests {
                 .wrapping_add(1442695040888963407);
             let u = (seed >> 33) as f64 / (1u64 << 31) as f64;
             match (seed >> 20) % 7 {
-                0 => 0.0,
-                1 => -0.0,
+                0 | 1 => 0.0,
                 _ => (u - 0.5) * 3.0,
             }
         };
-        for n in [1, 3, 7, 8, 9, 16, 17, 66, 69] {
+        for n in [1, 3, 7, 8, 9, 16, 17, 31, 32, 33, 59, 66, 69, 70] {
+            // Row r: zero up to a lead that grows with r (the block-diagonal H(f, f−2) after
+            // X L⁻ᵀ), some rows all zero, a few rows dense.
             let a: Vec<f64> = (0..n * n)
-                .map(|i| if (i / n) % 5 == 2 { 0.0 } else { rnd() })
+                .map(|i| {
+                    let (r, c) = (i / n, i % n);
+                    let lead = if r % 7 == 3 { 0 } else { r * 3 / 4 };
+                    if r % 5 == 2 || c < lead {
+                        0.0
+                    } else {
+                        rnd()
+                    }
+                })
                 .collect();
             let b: Vec<f64> = (0..n * n).map(|_| rnd()).collect();
             let d0: Vec<f64> = (0..n * n).map(|_| rnd()).collect();
