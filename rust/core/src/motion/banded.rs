@@ -9,43 +9,68 @@ use crate::ik::linalg::{backward, cholesky, forward, LANES};
 use crate::simd::avx2_kernel;
 
 /// The lower band of a symmetric block matrix: `diag[f] = H(f, f)`, `sub1[f] = H(f, f−1)`,
-/// `sub2[f] = H(f, f−2)`, each `n × n` row-major (entries of blocks before frame 0 unused).
+/// `sub2[f] = H(f, f−2)`, each `n × n` row-major (entries of blocks before frame 0 unused),
+/// over a chosen subset of a frame's unknowns: `map[v]` is the block index of unknown `v`
+/// (`usize::MAX` for one left out), the identity for [`Band::zeros`].
 pub(crate) struct Band {
     pub(crate) n: usize,
     pub(crate) diag: Vec<Vec<f64>>,
     pub(crate) sub1: Vec<Vec<f64>>,
     pub(crate) sub2: Vec<Vec<f64>>,
+    map: Vec<usize>,
 }
 
 impl Band {
+    #[cfg(test)]
     pub(crate) fn zeros(frames: usize, n: usize) -> Band {
+        Band::on(frames, n, (0..n).collect())
+    }
+
+    /// A zero band over the unknowns `act` (of a frame's `n`), in that order: what the band
+    /// over all `n` restricted to `act` would be, with [`Band::add`] still taking indices
+    /// among the `n` (those outside `act` must not be added to).
+    pub(crate) fn over(frames: usize, n: usize, act: &[usize]) -> Band {
+        let mut map = vec![usize::MAX; n];
+        for (i, &v) in act.iter().enumerate() {
+            map[v] = i;
+        }
+        Band::on(frames, act.len(), map)
+    }
+
+    fn on(frames: usize, n: usize, map: Vec<usize>) -> Band {
         let z = || vec![vec![0.0; n * n]; frames];
         Band {
             n,
             diag: z(),
             sub1: z(),
             sub2: z(),
+            map,
         }
     }
 
-    /// The band restricted to the unknowns `act` of every block (in that order).
-    pub(crate) fn compact(&self, act: &[usize]) -> Band {
-        let (n, m) = (self.n, act.len());
-        let pick = |blocks: &[Vec<f64>]| -> Vec<Vec<f64>> {
-            blocks
-                .iter()
-                .map(|blk| {
-                    act.iter()
-                        .flat_map(|&r| act.iter().map(move |&c| blk[r * n + c]))
-                        .collect()
-                })
-                .collect()
-        };
-        Band {
-            n: m,
-            diag: pick(&self.diag),
-            sub1: pick(&self.sub1),
-            sub2: pick(&self.sub2),
+    /// Set `H(f, f)` to the `act` rows and columns of the full `h` (`m × m`, `m` = the
+    /// frame's unknowns, `act` the band's, as given to [`Band::over`]).
+    pub(crate) fn set_diag(&mut self, f: usize, h: &[f64], m: usize, act: &[usize]) {
+        let d = &mut self.diag[f];
+        for (i, &r) in act.iter().enumerate() {
+            let row = &h[r * m..(r + 1) * m];
+            for (j, &c) in act.iter().enumerate() {
+                d[i * act.len() + j] = row[c];
+            }
+        }
+    }
+
+    /// Overwrite this band's entries with `other`'s (same shape).
+    pub(crate) fn copy_from(&mut self, other: &Band) {
+        let pairs = [
+            (&mut self.diag, &other.diag),
+            (&mut self.sub1, &other.sub1),
+            (&mut self.sub2, &other.sub2),
+        ];
+        for (dst, src) in pairs {
+            for (d, s) in dst.iter_mut().zip(src) {
+                d.copy_from_slice(s);
+            }
         }
     }
 
@@ -53,11 +78,14 @@ impl Band {
         self.diag.len()
     }
 
-    /// Add `v` to `H(f + a, f + b)` at `(r, c)`, `0 ≤ b ≤ a ≤ b + 2`: only the lower band is
-    /// stored (the matrix is symmetric), so callers add the blocks with `a ≥ b` only.
+    /// Add `v` to `H(f + a, f + b)` at `(r, c)` (indices among the frame's unknowns),
+    /// `0 ≤ b ≤ a ≤ b + 2`: only the lower band is stored (the matrix is symmetric), so
+    /// callers add the blocks with `a ≥ b` only.
     pub(crate) fn add(&mut self, f: usize, a: usize, b: usize, r: usize, c: usize, v: f64) {
         debug_assert!(a >= b && a - b <= 2);
         let n = self.n;
+        let (r, c) = (self.map[r], self.map[c]);
+        debug_assert!(r < n && c < n, "an unknown outside the band");
         let (fa, fb) = (f + a, f + b);
         let m = match fa - fb {
             0 => &mut self.diag[fa],

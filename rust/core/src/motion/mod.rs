@@ -353,6 +353,8 @@ fn solve_window(
     let nw = hi - start;
     let mut cost = window_cost(t, grp, poses, (refs, dynamics), targets, span);
     let act: Vec<usize> = (0..n).filter(|&v| t.m.movable[v]).collect();
+    // The damped copy of each iteration's band, factored in place (allocated once).
+    let mut damped = Band::over(nw, n, &act);
     let mut lambda = 1e-3;
     let mut used = 0;
     for _ in 0..t.opts.iterations {
@@ -362,12 +364,16 @@ fn solve_window(
         let offs: Vec<_> = (lo..hi)
             .map(|f| frame_offsets(t.m, grp, &poses[f], &dynamics[f]))
             .collect();
-        let mut band = Band::zeros(nw, n);
+        // The unknowns that may move: the others have no term but their unit diagonal and a
+        // zero right-hand side (their step is 0), so the system is solved on these alone.
+        let na = act.len();
+        let mut band = Band::over(nw, n, &act);
         let mut b = vec![0.0; nw * n];
-        for (f, s) in systems.into_iter().enumerate() {
-            band.diag[f] = s.h;
+        for (f, s) in systems.iter().enumerate() {
+            band.set_diag(f, &s.h, n, &act);
             b[f * n..(f + 1) * n].copy_from_slice(&s.b);
         }
+        drop(systems);
         temporal(
             grp,
             &offs,
@@ -375,25 +381,16 @@ fn solve_window(
             temporal_weights(t.opts),
             Some((&mut band, &mut b)),
         );
-        // The unknowns that may move: the others have no term but their unit diagonal and a
-        // zero right-hand side (their step is 0), so the system is solved on these alone.
-        let band = band.compact(&act);
         let b: Vec<f64> = (0..nw)
             .flat_map(|f| act.iter().map(move |&v| f * n + v))
             .map(|i| b[i])
             .collect();
-        let na = act.len();
         let diag: Vec<f64> = (0..nw * na)
             .map(|i| band.diag[i / na][(i % na) * na + i % na])
             .collect();
         let mut improved = false;
         while lambda < 1e8 {
-            let mut damped = Band {
-                n: na,
-                diag: band.diag.clone(),
-                sub1: band.sub1.clone(),
-                sub2: band.sub2.clone(),
-            };
+            damped.copy_from(&band);
             for (i, d) in diag.iter().enumerate() {
                 damped.diag[i / na][(i % na) * na + i % na] += lambda * (d + 1e-6);
             }

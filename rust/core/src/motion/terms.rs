@@ -317,7 +317,8 @@ pub(crate) fn temporal(
             let Some((band, b)) = lin.as_mut() else {
                 continue;
             };
-            let n = band.n;
+            // `b` holds every unknown of a frame (the band may hold fewer).
+            let n = b.len() / band.frames();
             for (i, &ci) in coef.iter().enumerate() {
                 let fi = f0 + i;
                 if fi < fixed {

@@ -281,6 +281,16 @@ fn gradient_matches_finite_differences() {
     let (lo, hi) = (Vec3::new(0.35, -0.5, -0.5), Vec3::new(1.0, -0.01, 0.5));
     let scene = boxed(lo, hi);
     let mut c = Case::new(6, 100.0, |f| Vec3::new(0.4, 0.3, 0.1 * f as f32));
+    // The elbow turns about x and z only: its y unknown may not move.
+    let pi = std::f32::consts::PI;
+    let (mut lo_lim, mut hi_lim) = (c.sk.limits().lower.to_vec(), c.sk.limits().upper.to_vec());
+    lo_lim[2] = Vec3::new(-pi / 2.0, 0.0, -pi / 2.0);
+    hi_lim[2] = Vec3::new(pi / 2.0, 0.0, pi / 2.0);
+    let limits = JointLimits {
+        lower: lo_lim,
+        upper: hi_lim,
+    };
+    c.sk = Skeleton::new(c.sk.parents().to_vec(), c.sk.offsets().to_vec(), limits).unwrap();
     for f in 0..6 {
         c.rot[f * 4 + 1] = Quat::from_rotation_z(0.3 * f as f32) * Quat::from_rotation_y(0.5);
         c.rot[f * 4 + 2] = Quat::from_rotation_x(0.2 * f as f32);
@@ -339,6 +349,47 @@ fn gradient_matches_finite_differences() {
         temporal_weights(&opts),
         Some((&mut band, &mut b)),
     );
+    // The band over the movable unknowns alone (what the solve factors) holds the full
+    // band's rows and columns of them, bit for bit.
+    let act: Vec<usize> = (0..n).filter(|&v| m.movable[v]).collect();
+    let na = act.len();
+    assert!(na < n, "the arm has unknowns that may not move");
+    let mut part = Band::over(5, n, &act);
+    let mut b2 = vec![0.0; 5 * n];
+    let (_, systems) = frame_systems(&t, &poses[1..], &refs[1..], &targets[1..]);
+    for (f, s) in systems.iter().enumerate() {
+        part.set_diag(f, &s.h, n, &act);
+        b2[f * n..(f + 1) * n].copy_from_slice(&s.b);
+    }
+    temporal(
+        &grp,
+        &offs,
+        1,
+        temporal_weights(&opts),
+        Some((&mut part, &mut b2)),
+    );
+    assert_eq!(
+        b2.iter().map(|x| x.to_bits()).collect::<Vec<_>>(),
+        b.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+    );
+    for f in 0..5 {
+        let blocks = [
+            (&part.diag[f], &band.diag[f]),
+            (&part.sub1[f], &band.sub1[f]),
+            (&part.sub2[f], &band.sub2[f]),
+        ];
+        for (p, full) in blocks {
+            for (i, &r) in act.iter().enumerate() {
+                for (j, &c) in act.iter().enumerate() {
+                    assert_eq!(
+                        p[i * na + j].to_bits(),
+                        full[r * n + c].to_bits(),
+                        "frame {f} ({r}, {c})"
+                    );
+                }
+            }
+        }
+    }
     let base = window_cost(&t, &grp, &poses, (&refs, &dynamics), &targets, span);
     let h = 1e-6;
     for i in 0..5 * n {
