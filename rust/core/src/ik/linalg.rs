@@ -148,20 +148,18 @@ fn column_rows<const G: usize>(
     out: &mut Vec<[f64; LANES]>,
 ) -> usize {
     let (m, j, i0) = dims;
-    let mut s = [[0.0f64; LANES]; G];
-    for (q, sq) in s.iter_mut().enumerate() {
-        for (l, sl) in sq.iter_mut().enumerate() {
-            let i = i0 + q * LANES + l;
-            if i < m {
-                *sl = g[i * m + j];
-            }
-        }
+    // The starting values gathered apart, so that the sums (read from them whole) stay in
+    // registers.
+    let mut init = [[0.0f64; LANES]; G];
+    for (r, v) in init.iter_mut().flatten().enumerate().take(m - i0) {
+        *v = g[(i0 + r) * m + j];
     }
-    for (k, &ljk) in lj.iter().enumerate() {
-        let col = &ct[k * st + i0..k * st + i0 + G * LANES];
-        for (q, sq) in s.iter_mut().enumerate() {
+    let mut s = init;
+    for (col, &ljk) in ct[i0..].chunks(st).zip(lj) {
+        let col = &col[..G * LANES];
+        for q in 0..G {
             for lane in 0..LANES {
-                sq[lane] -= col[q * LANES + lane] * ljk;
+                s[q][lane] -= col[q * LANES + lane] * ljk;
             }
         }
     }

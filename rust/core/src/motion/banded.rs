@@ -170,21 +170,20 @@ fn lead(row: &[f64]) -> usize {
 }
 
 /// `X ← X L⁻ᵀ` (each row `x` of `X` becomes the solution of `L y = x`): every row by the
-/// operations of [`forward`] in its order, [`WIDE`] rows at a time in SIMD lanes, then
-/// `LANES`, then one by one (the same bits). The leading entries that are zero in every row
+/// operations of [`forward`] in its order, up to [`WIDE`] rows at a time in SIMD lanes, the
+/// last rows one by one (the same bits). The leading entries that are zero in every row
 /// of a group are skipped: their solution is zero and their products leave the sums as
 /// they are (the band holds no −0, so `s − 0 = s` bit for bit).
 fn right_solve_lt(l: &[f64], n: usize, x: &mut [f64]) {
-    let wide = if n >= PAR_MIN { n - n % WIDE } else { 0 };
     let full = n - n % LANES;
-    let (head, rest) = x.split_at_mut(wide * n);
-    let (mid, tail) = rest.split_at_mut((full - wide) * n);
+    let (head, tail) = x.split_at_mut(full * n);
     if n >= PAR_MIN {
         head.par_chunks_mut(WIDE * n)
             .for_each(|rows| right_solve_wide(l, n, rows));
+    } else {
+        head.chunks_mut(WIDE * n)
+            .for_each(|rows| right_solve_wide(l, n, rows));
     }
-    mid.chunks_mut(LANES * n)
-        .for_each(|rows| right_solve_rows(l, n, rows));
     for row in tail.chunks_exact_mut(n) {
         let k0 = lead(row);
         forward_from(l, n, row, k0);
@@ -203,40 +202,8 @@ fn forward_from(l: &[f64], m: usize, b: &mut [f64], k0: usize) {
 }
 
 avx2_kernel! {
-    /// [`right_solve_lt`] of `LANES` rows.
-    fn right_solve_rows / right_solve_rows_impl(l: &[f64], n: usize, x: &mut [f64]) {
-        // `xt[i][lane]`: column `i` of the rows.
-        let mut xt = vec![[0.0f64; LANES]; n];
-        let mut k0 = n;
-        for (lane, row) in x.chunks_exact(n).enumerate() {
-            k0 = k0.min(lead(row));
-            for (i, &v) in row.iter().enumerate() {
-                xt[i][lane] = v;
-            }
-        }
-        for i in k0..n {
-            let li = &l[i * n + k0..i * n + i];
-            let mut s = xt[i];
-            for (k, &lik) in li.iter().enumerate() {
-                let yk = xt[k0 + k];
-                for lane in 0..LANES {
-                    s[lane] -= lik * yk[lane];
-                }
-            }
-            let d = l[i * n + i];
-            for v in s.iter_mut() {
-                *v /= d;
-            }
-            xt[i] = s;
-        }
-        for (lane, row) in x.chunks_exact_mut(n).enumerate() {
-            for (i, v) in row.iter_mut().enumerate().skip(k0) {
-                *v = xt[i][lane];
-            }
-        }
-    }
-
-    /// [`right_solve_lt`] of [`WIDE`] rows (as [`right_solve_rows`], four lane groups at once).
+    /// [`right_solve_lt`] of at most [`WIDE`] rows (a multiple of `LANES`; missing lanes
+    /// computed on zeros and dropped).
     fn right_solve_wide / right_solve_wide_impl(l: &[f64], n: usize, x: &mut [f64]) {
         const G: usize = WIDE / LANES;
         let mut xt = vec![[[0.0f64; LANES]; G]; n];
