@@ -105,6 +105,7 @@ class StancePins:
         if sc.unreachable is None:
             sc.unreachable = np.zeros(sc.near.shape, dtype=bool)
         _reach_floor_contacts(self.sk, sc, self.hips, self.reach, self.stance)
+        _release_floor_contacts(self.sk, sc, self.pose, self.stance, self.scene)
 
     def add(self, f: int, targets: dict[str, NDArray], prio: dict[str, int]) -> None:
         """Add frame ``f``'s pins (ankle and toe of each stance foot, priority 0); on a seated
@@ -118,6 +119,7 @@ class StancePins:
                 self._land(
                     r, self.moved[f], self.pin_h[f], None if self.pose is None else self.pose[f]
                 )
+                self._hang_ahead(k, f)
             pin_now = self.pin[r]
             assert pin_now is not None
             for j, p in zip(self._joints(r), pin_now + self._lift(k, f), strict=True):
@@ -188,6 +190,34 @@ class StancePins:
                     return floor, False
                 break
         return pin, True
+
+    def _hang_ahead(self, k: int, f: int) -> None:
+        """Foot ``k`` landed standing on frame ``f`` and stays planted into a seated run: when
+        its leg from the hip of that run's first seated frame (reference knee bend) to the
+        pin goes deeper than :data:`RELEASE_DEPTH` into the furniture (a foot beside a bar
+        stool under a hip behind its edge: the thigh through the seat), the foot hangs on the
+        seated frames where that frame's seated reference pose has it, if that leg is clear
+        (:meth:`_lift` ramps it in and out)."""
+        r = self.roles[k]
+        if self.pose is None or self.hips is None or self.hang[r] is not None:
+            return
+        run = np.flatnonzero(~self.stance[f:, k]) if self.stance.ndim == 2 else np.array([0])
+        end = f + (int(run[0]) if run.size else len(self.stance) - f)
+        seated = np.flatnonzero(~np.isnan(self.hips[f:end, k, 0]))
+        if not seated.size or seated[0] == 0:
+            return
+        g = f + int(seated[0])
+        pin, hip, pose = self.pin[r], self.hips[g, k], self.pose[g]
+        assert pin is not None
+        knee = pose[self.sk.role(_LEGS[k][2])]
+        if not _leg_crosses(self.sk, k, hip, knee, pin[0], self.scene):
+            return
+        ref = pose[[self.sk.role(j) for j in self._joints(r)]]
+        if _leg_crosses(self.sk, k, hip, knee, ref[0], self.scene):
+            return
+        if len(ref) == 2:
+            ref = _clear_foot_pin(ref, self.scene, self.margin, self.foot_radius)
+        self.hang[r] = ref
 
     def _lift(self, k: int, f: int) -> NDArray:
         """(3,) shift (m) of foot ``k``'s pins on frame ``f``. On a seated frame: to where the
@@ -298,6 +328,30 @@ def _leg_depth(
     return max(depth, 0.0)
 
 
+def _leg_crosses(
+    sk: Skeleton, side: int, hip: NDArray, knee: NDArray, ankle: NDArray, scene: Scene
+) -> bool:
+    """Whether the thigh or shin of leg ``side`` from ``hip (3,)`` to ``ankle (3,)``, the knee
+    bent toward ``knee (3,)`` (two bones of the skeleton's lengths), crosses a surface of
+    the furniture (the floor does not count), as the metric's bone crossings test a bone.
+    The hip is raised by the thigh's capsule radius: the solve holds the thigh's flesh, not
+    its axis, out of a seat (a seated reference hip may lie on the seat's top)."""
+    furn = furniture_of(scene)
+    if furn is None:
+        return False
+    _, _, knee_role = _LEGS[side]
+    lengths = sk.bone_lengths()
+    lift = np.array([0.0, CAPSULE_RADII["thigh"] * sk.stature / DEFAULT_HEIGHT, 0.0])
+    h, a = np.asarray(hip, dtype=np.float64) + lift, np.asarray(ankle, dtype=np.float64)
+    k = two_bone_knee(h, a, float(lengths[sk.role(knee_role)]),
+                      float(lengths[sk.role(_LEGS[side][0])]), np.asarray(knee) - h)  # fmt: skip
+    starts, d = np.stack([h, k]), np.stack([k - h, a - k])
+    length = np.linalg.norm(d, axis=1)
+    hits = furn.raycast(starts, d, max_distance=float(length.max()))
+    t = np.asarray(hits.distance, dtype=np.float64)
+    return bool(np.any((np.asarray(hits.part) >= 0) & (t <= length) & (length > 0)))
+
+
 def reachable_ankle(ankle: NDArray, hips: NDArray, reach: float) -> tuple[NDArray, NDArray]:
     """An ankle position ``(3,)`` m at the height of ``ankle (3,)`` within ``reach`` m of every
     hip of ``hips (n, 3)``: ``ankle`` itself when it is, else the point that repeated
@@ -347,6 +401,29 @@ def _reach_floor_contacts(
                 sc.snapped[f, c], hips[f, k][None], LEG_REACH * leg
             )
             sc.unreachable[f, c] = not bool(ok[0])
+
+
+def _release_floor_contacts(
+    sk: Skeleton, sc: SourceContacts, pose: NDArray, stance: NDArray, scene: Scene
+) -> None:
+    """Floor targets of the feet of seated frames that are not stance frames (``stance (F,
+    2)``) whose leg from the hip of the seated reference pose ``pose (F, J, 3)`` (knee bent
+    toward its knee) goes deeper than :data:`RELEASE_DEPTH` into the furniture are marked in
+    ``sc.unreachable``: the foot follows the reference, the seat carries the body (in
+    place)."""
+    assert sc.unreachable is not None
+    for k, (foot, hip_role, knee_role) in enumerate(_LEGS):
+        c = sc.index(foot)
+        if c < 0 or not all(r in sk.roles for r in (foot, hip_role, knee_role)):
+            continue
+        floor_part = np.array([sc.source.parts[int(p)].name == "floor" for p in sc.part[:, c]])
+        free = ~stance[:, k] if stance.ndim == 2 else np.ones(len(floor_part), dtype=bool)
+        hips, knees = pose[:, sk.role(hip_role)], pose[:, sk.role(knee_role)]
+        rows = np.flatnonzero(sc.near[:, c] & floor_part & free & ~np.isnan(hips[:, 0]))
+        rows = rows[~sc.unreachable[rows, c]]
+        for f in rows:
+            if _leg_crosses(sk, k, hips[f], knees[f], sc.snapped[f, c], scene):
+                sc.unreachable[f, c] = True
 
 
 def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
