@@ -36,6 +36,11 @@ LEG_SLACK = 1.03
 #: A stance foot lifted more than this (m) off its pin hangs: its support contact is
 #: sacrificed (the kept support contact goal is 1 cm).
 HANG_TOLERANCE = 0.005
+#: A seat is high for a leg (:func:`_leg_crosses`) when its seated hip is more than this many
+#: shin lengths above the foot's target: a level thigh cannot put the foot there, the thigh
+#: must slope down over the seat's edge (a bar stool, not an armchair: 75_17's club armchair
+#: lost its jerk goal, ×1.70 → ×2.11, when its feet were let go).
+HIGH_SEAT = 1.1
 
 
 def pin_heights(sk: Skeleton, src_pos: NDArray, source_floor: float | None) -> NDArray:
@@ -246,7 +251,8 @@ class StancePins:
             d = base[0] - hip
             dist = float(np.linalg.norm(d))
             shift = base[0] - pin[0] + d * (min(reach / max(dist, 1e-9), 1.0) - 1.0)
-            shift *= max(0.0, 1.0 - abs(g - f) / self.ramp)
+            w = max(0.0, 1.0 - abs(g - f) / self.ramp)
+            shift *= w * w * (3.0 - 2.0 * w)  # smoothstep: no kink at either end
             break
         sc, r = self.sc, self.roles[k]
         if sc is not None and sc.unreachable is not None and r in sc.roles:
@@ -328,6 +334,21 @@ def _leg_depth(
     return max(depth, 0.0)
 
 
+_SEATS: dict[int, tuple[Scene, Scene | None]] = {}
+
+
+def _seats_of(scene: Scene) -> Scene | None:
+    """The scene's support parts except its floor, as a scene without floor (``None`` when
+    there are none), cached per scene object."""
+    hit = _SEATS.get(id(scene))
+    if hit is not None and hit[0] is scene:
+        return hit[1]
+    parts = [p for p in scene.parts if p.role == "support" and p.name != "floor"]
+    out = Scene(parts, floor=None, name=f"{scene.name}/seats") if parts else None
+    _SEATS[id(scene)] = (scene, out)
+    return out
+
+
 def _leg_crosses(
     sk: Skeleton, side: int, hip: NDArray, knee: NDArray, ankle: NDArray, scene: Scene
 ) -> bool:
@@ -335,12 +356,15 @@ def _leg_crosses(
     bent toward ``knee (3,)`` (two bones of the skeleton's lengths), crosses a surface of
     the furniture (the floor does not count), as the metric's bone crossings test a bone.
     The hip is raised by the thigh's capsule radius: the solve holds the thigh's flesh, not
-    its axis, out of a seat (a seated reference hip may lie on the seat's top)."""
-    furn = furniture_of(scene)
+    its axis, out of a seat (a seated reference hip may lie on the seat's top). Only the
+    seats count (a shin under a table is leg room's)."""
+    furn = _seats_of(scene)
     if furn is None:
         return False
     _, _, knee_role = _LEGS[side]
     lengths = sk.bone_lengths()
+    if hip[1] - ankle[1] <= HIGH_SEAT * float(lengths[sk.role(_LEGS[side][0])]):
+        return False
     lift = np.array([0.0, CAPSULE_RADII["thigh"] * sk.stature / DEFAULT_HEIGHT, 0.0])
     h, a = np.asarray(hip, dtype=np.float64) + lift, np.asarray(ankle, dtype=np.float64)
     k = two_bone_knee(h, a, float(lengths[sk.role(knee_role)]),
