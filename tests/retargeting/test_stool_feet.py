@@ -1,0 +1,83 @@
+"""A foot planted beside a bar stool while standing, still planted when the body sits
+(retargeting.feet.StancePins): from a hip behind the seat's front edge its leg down to the
+floor would put the thigh through the seat, so on the seated frames it hangs where the seated
+reference pose has it; on a seat of ordinary height it stays on the floor."""
+
+import manipret
+import numpy as np
+import trimesh
+from manipret.retargeting.feet import StancePins, two_bone_knee
+from manipret.scene.scene import Part, Scene
+from testkit import box_mesh
+
+FRAMES, SEATED_FROM = 12, 4
+
+
+def stool(top: float) -> Scene:
+    """A 40 × 40 cm seat slab, its top at ``top`` m, on a thin post; the body faces +z."""
+    seat = box_mesh([-0.2, top - 0.04, -0.2], [0.2, top, 0.2])
+    post = box_mesh([-0.02, 0.0, -0.02], [0.02, top - 0.04, 0.02])
+    return Scene([Part("stool", "support", trimesh.util.concatenate([seat, post]))], floor=0.0)
+
+
+def pins_on(top: float):
+    """StancePins of a right foot planted under the slab's side on every frame, the body
+    standing on frames 0–3 and sitting (hip 22 cm behind the front edge, the reference knee
+    up and forward as on a low source seat) from frame 4."""
+    sk = manipret.Skeleton.default(1.75)
+    j = {r: sk.role(r) for r in ("right_thigh", "right_shin", "right_foot", "right_toe")}
+    moved = np.zeros((FRAMES, len(sk), 3))
+    moved[:, j["right_foot"]] = [-0.15, 0.08, 0.0]
+    moved[:, j["right_toe"]] = [-0.15, 0.03, 0.12]
+    pin_h = moved[..., 1].copy()
+    pose = np.full((FRAMES, len(sk), 3), np.nan)
+    pose[SEATED_FROM:] = 0.0
+    pose[SEATED_FROM:, 0] = [0.0, top + 0.1, -0.02]
+    hip = np.array([-0.09, top, -0.02])
+    pose[SEATED_FROM:, j["right_thigh"]] = hip
+    pose[SEATED_FROM:, j["right_shin"]] = hip + [-0.03, 0.05, 0.42]
+    pose[SEATED_FROM:, j["right_foot"]] = hip + [-0.03, -0.36, 0.46]
+    pose[SEATED_FROM:, j["right_toe"]] = hip + [-0.03, -0.39, 0.57]
+    stance = np.zeros((FRAMES, 2), dtype=bool)
+    stance[:, 1] = True
+    scene = stool(top)
+    pins = StancePins(sk, stance, moved, pin_h, 0.0, scene, 0.005)
+    pins.pose = pose
+    pins.hips = pose[:, [sk.role("left_thigh"), j["right_thigh"]]].copy()
+    pins.hips[:, 0] = np.nan
+    pins.ramp = 4
+    ankles = []
+    for f in range(FRAMES):
+        targets: dict = {}
+        pins.add(f, targets, {})
+        ankles.append(targets["right_foot"])
+    return sk, scene, hip, pose[SEATED_FROM, j["right_shin"]], np.array(ankles)
+
+
+def crosses(sk, scene: Scene, hip, knee_ref, ankle) -> bool:
+    """The two-bone right leg from ``hip`` to ``ankle`` (knee bent toward ``knee_ref``, the
+    hip raised by 5 cm of thigh flesh) crosses the stool's surface."""
+    lengths = sk.bone_lengths()
+    h = hip + [0.0, 0.05, 0.0]
+    knee = two_bone_knee(h, ankle, float(lengths[sk.role("right_shin")]),
+                         float(lengths[sk.role("right_foot")]), knee_ref - h)  # fmt: skip
+    starts, d = np.stack([h, knee]), np.stack([knee - h, ankle - knee])
+    hits = scene.raycast(starts, d, max_distance=2.0)
+    return bool(np.any((hits.part >= 0) & (hits.distance <= np.linalg.norm(d, axis=1))))
+
+
+def test_a_foot_planted_under_a_bar_stool_hangs_while_the_body_sits_on_it():
+    sk, scene, hip, knee, ankles = pins_on(0.80)
+    assert crosses(sk, scene, hip, knee, ankles[0])  # the floor pin: thigh through the seat
+    assert ankles[0][1] < 0.1  # standing: on the floor where it landed
+    seated = ankles[SEATED_FROM + 2 :]  # past the ramp
+    assert np.all(seated[:, 1] > 0.3)  # hanging, not on the floor
+    assert np.allclose(seated, seated[0])  # and still
+    assert not any(crosses(sk, scene, hip, knee, a) for a in seated)
+    # The lift is eased in: no step between frames larger than 40 % of the lift.
+    assert np.abs(np.diff(ankles[:, 1])).max() < 0.4 * (seated[0][1] - ankles[0][1])
+
+
+def test_a_foot_planted_by_a_seat_of_ordinary_height_stays_on_the_floor():
+    _, _, _, _, ankles = pins_on(0.45)
+    assert np.allclose(ankles, ankles[0]) and ankles[0][1] < 0.1
