@@ -109,8 +109,38 @@ class StancePins:
         self.sc, self.ramp = sc, max(1, int(ramp))
         if sc.unreachable is None:
             sc.unreachable = np.zeros(sc.near.shape, dtype=bool)
+        self._clear_floor_contacts(sc)
         _reach_floor_contacts(self.sk, sc, self.hips, self.reach, self.stance)
         _release_floor_contacts(self.sk, sc, self.pose, self.stance, self.scene)
+
+    def _clear_floor_contacts(self, sc: SourceContacts) -> None:
+        """Floor targets of the feet on frames that are not stance frames, within
+        :attr:`ramp` frames of a stance run, moved by the shift that cleared that run's pin
+        out of the furniture (:meth:`_landing`, horizontal), faded out with the distance in
+        frames (smoothstep); in place in ``sc.snapped``. Before, a foot lifting off or
+        landing next to an armchair's base stepped 9.6 and 10.5 cm between its cleared pin
+        and its floor target (75_17 → club armchair). Clearing each frame's target on its
+        own (tried) jumps between the nearest faces: jerk ×1.70 → ×4.29."""
+        if self.stance.ndim != 2:
+            return
+        for k, r in enumerate(self.roles):
+            c = sc.index(r)
+            if c < 0:
+                continue
+            runs = _runs(self.stance[:, k])
+            if not runs:
+                continue
+            offs = []
+            for a, _b in runs:
+                raw = np.asarray(self.moved[a, self.sk.role(r)], dtype=np.float64)
+                off = self._landing(r, self.moved[a], self.pin_h[a])[0] - raw
+                offs.append(off * np.array([1.0, 0.0, 1.0]))
+            floor_part = np.array([sc.source.parts[int(p)].name == "floor" for p in sc.part[:, c]])
+            for f in np.flatnonzero(sc.near[:, c] & floor_part & ~self.stance[:, k]):
+                gap = [min(abs(f - a), abs(f - (b - 1))) for a, b in runs]
+                n = int(np.argmin(gap))
+                w = max(0.0, 1.0 - gap[n] / self.ramp)
+                sc.snapped[f, c] += w * w * (3.0 - 2.0 * w) * offs[n]
 
     def add(self, f: int, targets: dict[str, NDArray], prio: dict[str, int]) -> None:
         """Add frame ``f``'s pins (ankle and toe of each stance foot, priority 0); on a seated
@@ -448,6 +478,12 @@ def _release_floor_contacts(
         for f in rows:
             if _leg_crosses(sk, k, hips[f], knees[f], sc.snapped[f, c], scene):
                 sc.unreachable[f, c] = True
+
+
+def _runs(mask: NDArray) -> list[tuple[int, int]]:
+    """``[start, end)`` frame ranges of the True runs of ``mask (F,)``."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
