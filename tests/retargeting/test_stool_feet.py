@@ -81,3 +81,44 @@ def test_a_foot_planted_under_a_bar_stool_hangs_while_the_body_sits_on_it():
 def test_a_foot_planted_by_a_seat_of_ordinary_height_stays_on_the_floor():
     _, _, _, _, ankles = pins_on(0.45)
     assert np.allclose(ankles, ankles[0]) and ankles[0][1] < 0.1
+
+
+def test_a_foot_lifting_off_beside_a_base_does_not_step_from_its_cleared_pin():
+    """A right foot planted on frames 0–5 where the transferred foot overlaps a box (an
+    armchair's base): its pin is moved clear of it. On frames 6–11 the foot is not planted
+    and follows its floor target, the transferred foot (which has not moved). Before, that
+    target stayed inside the box: the foot stepped ~5 cm at lift-off; now the targets next to
+    the run carry the pin's clearing shift, faded out, so no step exceeds 2 cm."""
+    from manipret.retargeting.contacts import SourceContacts
+
+    sk = manipret.Skeleton.default(1.75)
+    n = 12
+    target = Scene([Part("base", "support", box_mesh([0.2, 0.0, -0.6], [0.6, 0.3, -0.33]))],
+                   floor=0.0)  # fmt: skip
+    source = Scene([Part("seat", "support", box_mesh([-0.2, 0.0, -1.5], [0.2, 0.4, -1.2]))],
+                   floor=0.0)  # fmt: skip
+    floor = next(i for i, p in enumerate(source.parts) if p.name == "floor")
+    ja, jt = sk.role("right_foot"), sk.role("right_toe")
+    moved = np.zeros((n, len(sk), 3))
+    moved[:, ja] = [0.35, 0.08, -0.34]
+    moved[:, jt] = [0.35, 0.03, -0.22]
+    pin_h = moved[..., 1].copy()
+    stance = np.zeros((n, 2), dtype=bool)
+    stance[:6, 1] = True
+    sc = SourceContacts(
+        roles=["right_foot"], joints=np.array([ja]), distance=np.full((n, 1), 0.08),
+        part=np.full((n, 1), floor), near=np.ones((n, 1), dtype=bool),
+        snapped=moved[:, [ja]].copy(), part_map={floor: None}, seats=set(), backrests=set(),
+        target_backrests=set(), source=source,
+    )  # fmt: skip
+    pins = StancePins(sk, stance, moved, pin_h, 0.0, target, 0.005)
+    pins.seat(sc, np.full((n, len(sk), 3), np.nan), ramp=6)
+    ankle = []
+    for f in range(n):
+        targets: dict = {}
+        pins.add(f, targets, {})
+        ankle.append(targets.get("right_foot", sc.snapped[f, 0]))
+    ankle = np.array(ankle)
+    assert np.linalg.norm(ankle[0] - moved[0, ja]) > 0.04  # the pin was cleared of the base
+    assert np.abs(np.diff(ankle, axis=0)).max() < 0.02
+    assert np.allclose(ankle[-1], moved[-1, ja])  # far from the run: the transferred foot
