@@ -229,10 +229,12 @@ class StancePins:
     def _hang_ahead(self, k: int, f: int) -> None:
         """Foot ``k`` landed standing on frame ``f`` and stays planted into a seated run: when
         its leg from the hip of that run's first seated frame (reference knee bend) to the
-        pin goes deeper than :data:`RELEASE_DEPTH` into the furniture (a foot beside a bar
-        stool under a hip behind its edge: the thigh through the seat), the foot hangs on the
-        seated frames where that frame's seated reference pose has it, if that leg is clear
-        (:meth:`_lift` ramps it in and out)."""
+        pin crosses a high seat (:func:`_leg_crosses`; a foot beside a bar stool under a hip
+        behind its edge: 75_17's right thigh through the seat on 46 frames), the foot hangs on
+        the seated frames where that frame's seated reference pose has it, if that leg does
+        not cross it (:meth:`_lift` eases it in and out). Looks ahead within the stance run:
+        a part of a clip that starts inside a seated run of a stance that began standing
+        does not see it."""
         r = self.roles[k]
         if self.pose is None or self.hips is None or self.hang[r] is not None:
             return
@@ -462,9 +464,9 @@ def _release_floor_contacts(
 ) -> None:
     """Floor targets of the feet of seated frames that are not stance frames (``stance (F,
     2)``) whose leg from the hip of the seated reference pose ``pose (F, J, 3)`` (knee bent
-    toward its knee) goes deeper than :data:`RELEASE_DEPTH` into the furniture are marked in
+    toward its knee) crosses a high seat (:func:`_leg_crosses`) are marked in
     ``sc.unreachable``: the foot follows the reference, the seat carries the body (in
-    place)."""
+    place; 75_17 on a bar stool: the left thigh through the seat on the seated frames)."""
     assert sc.unreachable is not None
     for k, (foot, hip_role, knee_role) in enumerate(_LEGS):
         c = sc.index(foot)
