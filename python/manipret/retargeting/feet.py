@@ -111,7 +111,7 @@ class StancePins:
             sc.unreachable = np.zeros(sc.near.shape, dtype=bool)
         self._clear_floor_contacts(sc)
         _reach_floor_contacts(self.sk, sc, self.hips, self.reach, self.stance)
-        _release_floor_contacts(self.sk, sc, self.pose, self.stance, self.scene)
+        _release_floor_contacts(self.sk, sc, self.pose, self.stance, self.scene, self.ramp)
 
     def _clear_floor_contacts(self, sc: SourceContacts) -> None:
         """Floor targets of the feet on frames that are not stance frames, within
@@ -460,13 +460,16 @@ def _reach_floor_contacts(
 
 
 def _release_floor_contacts(
-    sk: Skeleton, sc: SourceContacts, pose: NDArray, stance: NDArray, scene: Scene
+    sk: Skeleton, sc: SourceContacts, pose: NDArray, stance: NDArray, scene: Scene, shortest: int
 ) -> None:
     """Floor targets of the feet of seated frames that are not stance frames (``stance (F,
     2)``) whose leg from the hip of the seated reference pose ``pose (F, J, 3)`` (knee bent
-    toward its knee) crosses a high seat (:func:`_leg_crosses`) are marked in
-    ``sc.unreachable``: the foot follows the reference, the seat carries the body (in
-    place; 75_17 on a bar stool: the left thigh through the seat on the seated frames)."""
+    toward its knee) crosses a high seat (:func:`_leg_crosses`) on most frames of their run
+    (consecutive such frames, at least ``shortest`` of them) are marked in
+    ``sc.unreachable``, the whole run: the foot
+    follows the reference, the seat carries the body (in place; 75_17 on a bar stool: the
+    left thigh through the seat on the seated frames). Frame by frame (tried), a foot
+    moving over a drafting stool's ring was let go for 2 frames between two stance runs."""
     assert sc.unreachable is not None
     for k, (foot, hip_role, knee_role) in enumerate(_LEGS):
         c = sc.index(foot)
@@ -476,10 +479,13 @@ def _release_floor_contacts(
         free = ~stance[:, k] if stance.ndim == 2 else np.ones(len(floor_part), dtype=bool)
         hips, knees = pose[:, sk.role(hip_role)], pose[:, sk.role(knee_role)]
         rows = np.flatnonzero(sc.near[:, c] & floor_part & free & ~np.isnan(hips[:, 0]))
-        rows = rows[~sc.unreachable[rows, c]]
-        for f in rows:
-            if _leg_crosses(sk, k, hips[f], knees[f], sc.snapped[f, c], scene):
-                sc.unreachable[f, c] = True
+        mask = np.zeros(len(floor_part), dtype=bool)
+        mask[rows[~sc.unreachable[rows, c]]] = True
+        for a, b in (run for run in _runs(mask) if run[1] - run[0] >= shortest):
+            cross = [_leg_crosses(sk, k, hips[f], knees[f], sc.snapped[f, c], scene)
+                     for f in range(a, b)]  # fmt: skip
+            if 2 * sum(cross) > b - a:  # most of the run: a foot let go stays let go
+                sc.unreachable[a:b, c] = True
 
 
 def _runs(mask: NDArray) -> list[tuple[int, int]]:
