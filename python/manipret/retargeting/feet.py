@@ -36,6 +36,11 @@ LEG_SLACK = 1.03
 #: A stance foot lifted more than this (m) off its pin hangs: its support contact is
 #: sacrificed (the kept support contact goal is 1 cm).
 HANG_TOLERANCE = 0.005
+#: A seat is high for a leg (:func:`_leg_crosses`) when its seated hip is more than this many
+#: shin lengths above the foot's target: a level thigh cannot put the foot there, the thigh
+#: must slope down over the seat's edge (a bar stool, not an armchair: 75_17's club armchair
+#: lost its jerk goal, ×1.70 → ×2.11, when its feet were let go).
+HIGH_SEAT = 1.1
 
 
 def pin_heights(sk: Skeleton, src_pos: NDArray, source_floor: float | None) -> NDArray:
@@ -104,7 +109,38 @@ class StancePins:
         self.sc, self.ramp = sc, max(1, int(ramp))
         if sc.unreachable is None:
             sc.unreachable = np.zeros(sc.near.shape, dtype=bool)
+        self._clear_floor_contacts(sc)
         _reach_floor_contacts(self.sk, sc, self.hips, self.reach, self.stance)
+        _release_floor_contacts(self.sk, sc, self.pose, self.stance, self.scene, self.ramp)
+
+    def _clear_floor_contacts(self, sc: SourceContacts) -> None:
+        """Floor targets of the feet on frames that are not stance frames, within
+        :attr:`ramp` frames of a stance run, moved by the shift that cleared that run's pin
+        out of the furniture (:meth:`_landing`, horizontal), faded out with the distance in
+        frames (smoothstep); in place in ``sc.snapped``. Before, a foot lifting off or
+        landing next to an armchair's base stepped 9.6 and 10.5 cm between its cleared pin
+        and its floor target (75_17 → club armchair). Clearing each frame's target on its
+        own (tried) jumps between the nearest faces: jerk ×1.70 → ×4.29."""
+        if self.stance.ndim != 2:
+            return
+        for k, r in enumerate(self.roles):
+            c = sc.index(r)
+            if c < 0:
+                continue
+            runs = _runs(self.stance[:, k])
+            if not runs:
+                continue
+            offs = []
+            for a, _b in runs:
+                raw = np.asarray(self.moved[a, self.sk.role(r)], dtype=np.float64)
+                off = self._landing(r, self.moved[a], self.pin_h[a])[0] - raw
+                offs.append(off * np.array([1.0, 0.0, 1.0]))
+            floor_part = np.array([sc.source.parts[int(p)].name == "floor" for p in sc.part[:, c]])
+            for f in np.flatnonzero(sc.near[:, c] & floor_part & ~self.stance[:, k]):
+                gap = [min(abs(f - a), abs(f - (b - 1))) for a, b in runs]
+                n = int(np.argmin(gap))
+                w = max(0.0, 1.0 - gap[n] / self.ramp)
+                sc.snapped[f, c] += w * w * (3.0 - 2.0 * w) * offs[n]
 
     def add(self, f: int, targets: dict[str, NDArray], prio: dict[str, int]) -> None:
         """Add frame ``f``'s pins (ankle and toe of each stance foot, priority 0); on a seated
@@ -118,6 +154,7 @@ class StancePins:
                 self._land(
                     r, self.moved[f], self.pin_h[f], None if self.pose is None else self.pose[f]
                 )
+                self._hang_ahead(k, f)
             pin_now = self.pin[r]
             assert pin_now is not None
             for j, p in zip(self._joints(r), pin_now + self._lift(k, f), strict=True):
@@ -189,6 +226,36 @@ class StancePins:
                 break
         return pin, True
 
+    def _hang_ahead(self, k: int, f: int) -> None:
+        """Foot ``k`` landed standing on frame ``f`` and stays planted into a seated run: when
+        its leg from the hip of that run's first seated frame (reference knee bend) to the
+        pin crosses a high seat (:func:`_leg_crosses`; a foot beside a bar stool under a hip
+        behind its edge: 75_17's right thigh through the seat on 46 frames), the foot hangs on
+        the seated frames where that frame's seated reference pose has it, if that leg does
+        not cross it (:meth:`_lift` eases it in and out). Looks ahead within the stance run:
+        a part of a clip that starts inside a seated run of a stance that began standing
+        does not see it."""
+        r = self.roles[k]
+        if self.pose is None or self.hips is None or self.hang[r] is not None:
+            return
+        run = np.flatnonzero(~self.stance[f:, k]) if self.stance.ndim == 2 else np.array([0])
+        end = f + (int(run[0]) if run.size else len(self.stance) - f)
+        seated = np.flatnonzero(~np.isnan(self.hips[f:end, k, 0]))
+        if not seated.size or seated[0] == 0:
+            return
+        g = f + int(seated[0])
+        pin, hip, pose = self.pin[r], self.hips[g, k], self.pose[g]
+        assert pin is not None
+        knee = pose[self.sk.role(_LEGS[k][2])]
+        if not _leg_crosses(self.sk, k, hip, knee, pin[0], self.scene):
+            return
+        ref = pose[[self.sk.role(j) for j in self._joints(r)]]
+        if _leg_crosses(self.sk, k, hip, knee, ref[0], self.scene):
+            return
+        if len(ref) == 2:
+            ref = _clear_foot_pin(ref, self.scene, self.margin, self.foot_radius)
+        self.hang[r] = ref
+
     def _lift(self, k: int, f: int) -> NDArray:
         """(3,) shift (m) of foot ``k``'s pins on frame ``f``. On a seated frame: to where the
         foot hangs (if it does), then toward the hip where the ankle is farther from it than
@@ -216,7 +283,8 @@ class StancePins:
             d = base[0] - hip
             dist = float(np.linalg.norm(d))
             shift = base[0] - pin[0] + d * (min(reach / max(dist, 1e-9), 1.0) - 1.0)
-            shift *= max(0.0, 1.0 - abs(g - f) / self.ramp)
+            w = max(0.0, 1.0 - abs(g - f) / self.ramp)
+            shift *= w * w * (3.0 - 2.0 * w)  # smoothstep: no kink at either end
             break
         sc, r = self.sc, self.roles[k]
         if sc is not None and sc.unreachable is not None and r in sc.roles:
@@ -298,6 +366,48 @@ def _leg_depth(
     return max(depth, 0.0)
 
 
+_SEATS: dict[int, tuple[Scene, Scene | None]] = {}
+
+
+def _seats_of(scene: Scene) -> Scene | None:
+    """The scene's support parts except its floor, as a scene without floor (``None`` when
+    there are none), cached per scene object."""
+    hit = _SEATS.get(id(scene))
+    if hit is not None and hit[0] is scene:
+        return hit[1]
+    parts = [p for p in scene.parts if p.role == "support" and p.name != "floor"]
+    out = Scene(parts, floor=None, name=f"{scene.name}/seats") if parts else None
+    _SEATS[id(scene)] = (scene, out)
+    return out
+
+
+def _leg_crosses(
+    sk: Skeleton, side: int, hip: NDArray, knee: NDArray, ankle: NDArray, scene: Scene
+) -> bool:
+    """Whether the thigh or shin of leg ``side`` from ``hip (3,)`` to ``ankle (3,)``, the knee
+    bent toward ``knee (3,)`` (two bones of the skeleton's lengths), crosses a surface of
+    the furniture (the floor does not count), as the metric's bone crossings test a bone.
+    The hip is raised by the thigh's capsule radius: the solve holds the thigh's flesh, not
+    its axis, out of a seat (a seated reference hip may lie on the seat's top). Only the
+    seats count (a shin under a table is leg room's)."""
+    furn = _seats_of(scene)
+    if furn is None:
+        return False
+    _, _, knee_role = _LEGS[side]
+    lengths = sk.bone_lengths()
+    if hip[1] - ankle[1] <= HIGH_SEAT * float(lengths[sk.role(_LEGS[side][0])]):
+        return False
+    lift = np.array([0.0, CAPSULE_RADII["thigh"] * sk.stature / DEFAULT_HEIGHT, 0.0])
+    h, a = np.asarray(hip, dtype=np.float64) + lift, np.asarray(ankle, dtype=np.float64)
+    k = two_bone_knee(h, a, float(lengths[sk.role(knee_role)]),
+                      float(lengths[sk.role(_LEGS[side][0])]), np.asarray(knee) - h)  # fmt: skip
+    starts, d = np.stack([h, k]), np.stack([k - h, a - k])
+    length = np.linalg.norm(d, axis=1)
+    hits = furn.raycast(starts, d, max_distance=float(length.max()))
+    t = np.asarray(hits.distance, dtype=np.float64)
+    return bool(np.any((np.asarray(hits.part) >= 0) & (t <= length) & (length > 0)))
+
+
 def reachable_ankle(ankle: NDArray, hips: NDArray, reach: float) -> tuple[NDArray, NDArray]:
     """An ankle position ``(3,)`` m at the height of ``ankle (3,)`` within ``reach`` m of every
     hip of ``hips (n, 3)``: ``ankle`` itself when it is, else the point that repeated
@@ -347,6 +457,41 @@ def _reach_floor_contacts(
                 sc.snapped[f, c], hips[f, k][None], LEG_REACH * leg
             )
             sc.unreachable[f, c] = not bool(ok[0])
+
+
+def _release_floor_contacts(
+    sk: Skeleton, sc: SourceContacts, pose: NDArray, stance: NDArray, scene: Scene, shortest: int
+) -> None:
+    """Floor targets of the feet of seated frames that are not stance frames (``stance (F,
+    2)``) whose leg from the hip of the seated reference pose ``pose (F, J, 3)`` (knee bent
+    toward its knee) crosses a high seat (:func:`_leg_crosses`) on most frames of their run
+    (consecutive such frames, at least ``shortest`` of them) are marked in
+    ``sc.unreachable``, the whole run: the foot
+    follows the reference, the seat carries the body (in place; 75_17 on a bar stool: the
+    left thigh through the seat on the seated frames). Frame by frame (tried), a foot
+    moving over a drafting stool's ring was let go for 2 frames between two stance runs."""
+    assert sc.unreachable is not None
+    for k, (foot, hip_role, knee_role) in enumerate(_LEGS):
+        c = sc.index(foot)
+        if c < 0 or not all(r in sk.roles for r in (foot, hip_role, knee_role)):
+            continue
+        floor_part = np.array([sc.source.parts[int(p)].name == "floor" for p in sc.part[:, c]])
+        free = ~stance[:, k] if stance.ndim == 2 else np.ones(len(floor_part), dtype=bool)
+        hips, knees = pose[:, sk.role(hip_role)], pose[:, sk.role(knee_role)]
+        rows = np.flatnonzero(sc.near[:, c] & floor_part & free & ~np.isnan(hips[:, 0]))
+        mask = np.zeros(len(floor_part), dtype=bool)
+        mask[rows[~sc.unreachable[rows, c]]] = True
+        for a, b in (run for run in _runs(mask) if run[1] - run[0] >= shortest):
+            cross = [_leg_crosses(sk, k, hips[f], knees[f], sc.snapped[f, c], scene)
+                     for f in range(a, b)]  # fmt: skip
+            if 2 * sum(cross) > b - a:  # most of the run: a foot let go stays let go
+                sc.unreachable[a:b, c] = True
+
+
+def _runs(mask: NDArray) -> list[tuple[int, int]]:
+    """``[start, end)`` frame ranges of the True runs of ``mask (F,)``."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], mask.astype(int), [0]])))
+    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
