@@ -159,6 +159,34 @@ class StancePins:
                 self.hang[r] = ref
         self.pin[r] = pin
 
+    def _hangs_off_seat(self, r: str, pin: NDArray, hip: NDArray, pose: NDArray) -> bool:
+        """Does foot ``r``, landing while seated at ``pin (1 or 2, 3)`` within reach of the
+        hip ``hip (3,)``, hang instead? Where the thigh from the hip down to the pin (knee
+        bent toward the knee of the seated reference pose ``pose (J, 3)``) overlaps a seat
+        more than :data:`~manipret.constants.PENETRATION_TOLERANCE` (the metric's thigh
+        capsule, :func:`_thigh_seat_depth`: a seat higher than the source's, the thigh
+        sloping down to the floor over its front rim) and the foot where the reference pose
+        has it lets the thigh overlap it less, the leg go no deeper into the furniture and
+        the foot touch none of it. synth_eating's left thigh pressed 1.2 mm into the tulip
+        armchair's cushion, synth_handling's 4.4 cm into the swivel stool's front rim."""
+        side = self.roles.index(r)
+        knee = pose[self.sk.role(_LEGS[side][2])]
+        depth = _thigh_seat_depth(self.sk, side, hip, knee, pin[0], self.scene)
+        if depth <= PENETRATION_TOLERANCE:
+            return False
+        ref = pose[[self.sk.role(j) for j in self._joints(r)]]
+        hang = _thigh_seat_depth(self.sk, side, hip, knee, ref[0], self.scene)
+        if hang >= depth - PENETRATION_TOLERANCE:
+            return False
+        at_ref, at_pin = (_leg_depth(self.sk, side, hip[None], knee[None], a, self.scene)
+                          for a in (ref[0], pin[0]))  # fmt: skip
+        if at_ref > at_pin - PENETRATION_TOLERANCE:
+            return False
+        if len(ref) < 2:
+            return True
+        clear = _clear_foot_pin(ref, self.scene, self.margin, self.foot_radius)
+        return bool(np.abs(clear - ref).max() <= 1e-4)
+
     def _reach_landing(
         self, r: str, pin: NDArray, hip: NDArray, pose: NDArray
     ) -> tuple[NDArray, bool]:
@@ -190,34 +218,6 @@ class StancePins:
                     return floor, False
                 break
         return pin, True
-
-    def _hangs_off_seat(self, r: str, pin: NDArray, hip: NDArray, pose: NDArray) -> bool:
-        """Does foot ``r``, landing while seated at ``pin (1 or 2, 3)`` within reach of the
-        hip ``hip (3,)``, hang instead? Where the thigh from the hip down to the pin (knee
-        bent toward the knee of the seated reference pose ``pose (J, 3)``) overlaps a seat
-        more than :data:`~manipret.constants.PENETRATION_TOLERANCE` (the metric's thigh
-        capsule, :func:`_thigh_seat_depth`: a seat higher than the source's, the thigh
-        sloping down to the floor over its front rim) and the foot where the reference pose
-        has it lets the thigh overlap it less, the leg go no deeper into the furniture and
-        the foot touch none of it. synth_eating's left thigh pressed 1.2 mm into the tulip
-        armchair's cushion, synth_handling's 4.4 cm into the swivel stool's front rim."""
-        side = self.roles.index(r)
-        knee = pose[self.sk.role(_LEGS[side][2])]
-        depth = _thigh_seat_depth(self.sk, side, hip, knee, pin[0], self.scene)
-        if depth <= PENETRATION_TOLERANCE:
-            return False
-        ref = pose[[self.sk.role(j) for j in self._joints(r)]]
-        hang = _thigh_seat_depth(self.sk, side, hip, knee, ref[0], self.scene)
-        if hang >= depth - PENETRATION_TOLERANCE:
-            return False
-        at_ref, at_pin = (_leg_depth(self.sk, side, hip[None], knee[None], a, self.scene)
-                          for a in (ref[0], pin[0]))  # fmt: skip
-        if at_ref > at_pin - PENETRATION_TOLERANCE:
-            return False
-        if len(ref) < 2:
-            return True
-        clear = _clear_foot_pin(ref, self.scene, self.margin, self.foot_radius)
-        return bool(np.abs(clear - ref).max() <= 1e-4)
 
     def _lift(self, k: int, f: int) -> NDArray:
         """(3,) shift (m) of foot ``k``'s pins on frame ``f``. On a seated frame: to where the
@@ -328,35 +328,6 @@ def _leg_depth(
     return max(depth, 0.0)
 
 
-def _seat_parts(scene: Scene) -> Scene | None:
-    """The scene's support parts other than the floor (seats, stools, benches) as a scene
-    without floor, or None when there are none (cached on the scene)."""
-
-    def make() -> Scene | None:
-        parts = [p for p in scene.parts if p.role == "support" and p.name != "floor"]
-        return Scene(parts, floor=None, name=f"{scene.name}/seats") if parts else None
-
-    return scene.cached(("seat_parts",), make)
-
-
-def _thigh_seat_depth(
-    sk: Skeleton, side: int, hip: NDArray, knee: NDArray, ankle: NDArray, scene: Scene
-) -> float:
-    """Deepest overlap (m, 0 when clear) with the seats (:func:`_seat_parts`) of leg
-    ``side``'s thigh capsule (the metric's radius and sample spacing) from ``hip (3,)`` to
-    the knee of the two-bone leg to ``ankle (3,)``, bent toward ``knee (3,)``."""
-    seats = _seat_parts(scene)
-    if seats is None:
-        return 0.0
-    lengths = sk.bone_lengths()
-    thigh, shin = float(lengths[sk.role(_LEGS[side][2])]), float(lengths[sk.role(_LEGS[side][0])])
-    h = np.asarray(hip, dtype=np.float64)
-    k = two_bone_knee(h, np.asarray(ankle, dtype=np.float64), thigh, shin, np.asarray(knee) - h)
-    t = np.linspace(0.0, 1.0, max(2, int(np.ceil(thigh / CAPSULE_SPACING)) + 1))[:, None]
-    sd, _ = trusted_signed_distance(seats, h + (k - h) * t)
-    return max(0.0, float(np.max(CAPSULE_RADII["thigh"] * sk.stature / DEFAULT_HEIGHT - sd)))
-
-
 def reachable_ankle(ankle: NDArray, hips: NDArray, reach: float) -> tuple[NDArray, NDArray]:
     """An ankle position ``(3,)`` m at the height of ``ankle (3,)`` within ``reach`` m of every
     hip of ``hips (n, 3)``: ``ankle`` itself when it is, else the point that repeated
@@ -463,3 +434,32 @@ def two_bone_knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDAr
     b = bend - np.sum(bend * u, axis=-1, keepdims=True) * u
     b /= np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-9)
     return hip + a * u + h * b
+
+
+def _seat_parts(scene: Scene) -> Scene | None:
+    """The scene's support parts other than the floor (seats, stools, benches) as a scene
+    without floor, or None when there are none (cached on the scene)."""
+
+    def make() -> Scene | None:
+        parts = [p for p in scene.parts if p.role == "support" and p.name != "floor"]
+        return Scene(parts, floor=None, name=f"{scene.name}/seats") if parts else None
+
+    return scene.cached(("seat_parts",), make)
+
+
+def _thigh_seat_depth(
+    sk: Skeleton, side: int, hip: NDArray, knee: NDArray, ankle: NDArray, scene: Scene
+) -> float:
+    """Deepest overlap (m, 0 when clear) with the seats (:func:`_seat_parts`) of leg
+    ``side``'s thigh capsule (the metric's radius and sample spacing) from ``hip (3,)`` to
+    the knee of the two-bone leg to ``ankle (3,)``, bent toward ``knee (3,)``."""
+    seats = _seat_parts(scene)
+    if seats is None:
+        return 0.0
+    lengths = sk.bone_lengths()
+    thigh, shin = float(lengths[sk.role(_LEGS[side][2])]), float(lengths[sk.role(_LEGS[side][0])])
+    h = np.asarray(hip, dtype=np.float64)
+    k = two_bone_knee(h, np.asarray(ankle, dtype=np.float64), thigh, shin, np.asarray(knee) - h)
+    t = np.linspace(0.0, 1.0, max(2, int(np.ceil(thigh / CAPSULE_SPACING)) + 1))[:, None]
+    sd, _ = trusted_signed_distance(seats, h + (k - h) * t)
+    return max(0.0, float(np.max(CAPSULE_RADII["thigh"] * sk.stature / DEFAULT_HEIGHT - sd)))
