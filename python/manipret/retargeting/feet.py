@@ -191,7 +191,9 @@ class StancePins:
         self, r: str, pin: NDArray, hip: NDArray, pose: NDArray
     ) -> tuple[NDArray, bool]:
         """Foot ``r``'s ``pin (1 or 2, 3)`` landing while seated, hip at ``hip (3,)``. A pin
-        within :data:`LEG_SLACK` leg lengths of the hip is kept. Else it is moved
+        within :data:`LEG_SLACK` leg lengths of the hip is kept, unless its thigh would
+        slope down through the seat where the reference foot clears it
+        (:meth:`_hangs_off_seat`: then it hangs). Else it is moved
         horizontally (the toe with the ankle), clear of the furniture, to where the hip
         reaches it (:data:`LEG_REACH`), if the leg from the hip to it then clears the
         furniture (the thigh over a stool's front edge, :func:`_leg_depth`, knee bent toward
