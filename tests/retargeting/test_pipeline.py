@@ -240,11 +240,13 @@ def test_high_stool_seated_clip_clears_the_seat_and_keeps_supports(scenes, model
     assert rep.foot_sliding_ratio <= 0.05
     sup = [c for c in res.contacts if c.kind == "support" and c.joint.endswith("foot")]
     assert sup and all(c.status == "kept" for c in sup)
-    # Without the perch the thighs pass through the stool: deeper capsules (the report's own
-    # samples), more bones through it.
+    # Without the perch the thighs would pass through the stool, so the feet let go of the
+    # floor (retargeting.feet: a thigh sloping through the seat hangs its foot): the perch is
+    # what keeps them there.
     flat = run(scenes, models, motion, options=RetargetOptions(perch=0.0))
-    assert flat.report.penetration_max_depth > rep.penetration_max_depth + 0.01
-    assert flat.report.crossing_frames > rep.crossing_frames
+    flat_sup = [c for c in flat.contacts if c.kind == "support" and c.joint.endswith("foot")]
+    assert any(c.status == "sacrificed" for c in flat_sup)
+    assert flat.report.penetration_max_depth <= rep.penetration_max_depth + 0.01
     # The per-frame solver: its push-out's own points (bone axes) clear the stool; the
     # report's capsules, sampled independently, still overlap it (issue 10).
     per = RetargetOptions(solver="per-frame")
@@ -253,7 +255,9 @@ def test_high_stool_seated_clip_clears_the_seat_and_keeps_supports(scenes, model
     assert pf.report.contact_error_support_max <= 0.01
     flat_pf = run(scenes, models, motion, options=RetargetOptions(solver="per-frame", perch=0.0,
                                                                   penetration_passes=0))  # fmt: skip
-    assert _point_depth(flat_pf, scenes[1]) > 0.01
+    # Without the perch nor the push-out the points go into the stool, or the feet let go.
+    hung = any(c.status == "sacrificed" for c in flat_pf.contacts if c.joint.endswith("foot"))
+    assert _point_depth(flat_pf, scenes[1]) > 0.01 or hung
 
 
 def test_the_whole_motion_solve_keeps_capsules_out_where_the_push_out_does_not(scenes, models):

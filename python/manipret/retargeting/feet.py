@@ -85,6 +85,10 @@ class StancePins:
             if r in sk.roles
         }
         self.roles: list[str] = [r for r in ("left_foot", "right_foot") if r in sk.roles]
+        #: The clip's seated pelvis is perched (:mod:`~manipret.retargeting.perch`, found on
+        #: the whole clip): its thighs clear the seat with the feet on the floor, which then
+        #: never hang for a thigh over the seat (:meth:`_hangs_off_seat`).
+        self.perched = False
         self.foot_radius = CAPSULE_RADII["foot"] * sk.stature / DEFAULT_HEIGHT
 
     def seat(self, sc: SourceContacts, pose: NDArray, ramp: int = 1) -> None:
@@ -167,8 +171,11 @@ class StancePins:
         capsule, :func:`_thigh_seat_depth`: a seat higher than the source's, the thigh
         sloping down to the floor over its front rim) and the foot where the reference pose
         has it lets the thigh overlap it less, the leg go no deeper into the furniture and
-        the foot touch none of it. synth_eating's left thigh pressed 1.2 mm into the tulip
+        the foot touch none of it; never on a perched seat (:attr:`perched`: the seated
+        reference pose is the unperched one). synth_eating's left thigh pressed 1.2 mm into the tulip
         armchair's cushion, synth_handling's 4.4 cm into the swivel stool's front rim."""
+        if self.perched:
+            return False
         side = self.roles.index(r)
         knee = pose[self.sk.role(_LEGS[side][2])]
         depth = _thigh_seat_depth(self.sk, side, hip, knee, pin[0], self.scene)

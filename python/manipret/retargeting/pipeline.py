@@ -287,6 +287,7 @@ def _plan(
     stance = stance_all[lo:hi]
     pins = StancePins(sk, stance, moved, pin_h, tgt_wp.floor, target, opt.penetration_margin)
     pins.seat(sc, seated, round(opt.transition * fps))  # seated feet within the legs' reach
+    pins.perched = bool(np.any(slide))  # the perch clears the thighs, feet on the floor
     for k, r in enumerate(pins.roles):
         if lo > 0 and stance.ndim == 2 and stance_all[lo - 1, k] and stance[0, k]:
             lifted = np.flatnonzero(~stance_all[:lo, k])
