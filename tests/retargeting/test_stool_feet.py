@@ -6,7 +6,8 @@ reference pose has it; on a seat of ordinary height it stays on the floor."""
 import manipret
 import numpy as np
 import trimesh
-from manipret.retargeting.feet import StancePins, two_bone_knee
+from manipret.retargeting.feet import StancePins
+from manipret.retargeting.legs import two_bone_knee
 from manipret.scene.scene import Part, Scene
 from testkit import box_mesh
 

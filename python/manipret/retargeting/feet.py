@@ -7,11 +7,17 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from manipret.body.capsules import CAPSULE_RADII, CAPSULE_SPACING
+from manipret.body.capsules import CAPSULE_RADII
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT, PENETRATION_TOLERANCE
 from manipret.report.volume import furniture_of, trusted_signed_distance
 from manipret.retargeting.contacts import SourceContacts
+from manipret.retargeting.legs import (
+    LEGS,
+    leg_crosses,
+    leg_depth,
+    thigh_seat_depth,
+)
 from manipret.retargeting.options import TOE_CLEARANCE
 from manipret.scene.scene import Scene
 
@@ -21,7 +27,6 @@ __all__ = [
     "LEG_REACH",
     "reachable_ankle",
     "seated_pose",
-    "two_bone_knee",
 ]
 
 #: Fraction of a leg's hip-to-ankle length (thigh plus shin) within which a seated body's
@@ -36,11 +41,6 @@ LEG_SLACK = 1.03
 #: A stance foot lifted more than this (m) off its pin hangs: its support contact is
 #: sacrificed (the kept support contact goal is 1 cm).
 HANG_TOLERANCE = 0.005
-#: A seat is high for a leg (:func:`_leg_crosses`) when its seated hip is more than this many
-#: shin lengths above the foot's target: a level thigh cannot put the foot there, the thigh
-#: must slope down over the seat's edge (a bar stool, not an armchair: 75_17's club armchair
-#: lost its jerk goal, ×1.70 → ×2.11, when its feet were let go).
-HIGH_SEAT = 1.1
 
 
 def pin_heights(sk: Skeleton, src_pos: NDArray, source_floor: float | None) -> NDArray:
@@ -191,7 +191,7 @@ class StancePins:
         self.hang[r] = None
         if pose is not None and not np.isnan(pose[0, 0]):
             k = self.roles.index(r)
-            hip = pose[self.sk.role(_LEGS[k][1])]
+            hip = pose[self.sk.role(LEGS[k][1])]
             pin, hangs = self._reach_landing(r, pin, hip, pose)
             if hangs:
                 ref = pose[[self.sk.role(j) for j in self._joints(r)]]
@@ -205,7 +205,7 @@ class StancePins:
         hip ``hip (3,)``, hang instead? Where the thigh from the hip down to the pin (knee
         bent toward the knee of the seated reference pose ``pose (J, 3)``) overlaps a seat
         more than :data:`~manipret.constants.PENETRATION_TOLERANCE` (the metric's thigh
-        capsule, :func:`_thigh_seat_depth`: a seat higher than the source's, the thigh
+        capsule, :func:`thigh_seat_depth`: a seat higher than the source's, the thigh
         sloping down to the floor over its front rim) and the foot where the reference pose
         has it lets the thigh overlap it less, the leg go no deeper into the furniture and
         the foot touch none of it; never on a perched seat (:attr:`perched`: the seated
@@ -214,15 +214,15 @@ class StancePins:
         if self.perched:
             return False
         side = self.roles.index(r)
-        knee = pose[self.sk.role(_LEGS[side][2])]
-        depth = _thigh_seat_depth(self.sk, side, hip, knee, pin[0], self.scene)
+        knee = pose[self.sk.role(LEGS[side][2])]
+        depth = thigh_seat_depth(self.sk, side, hip, knee, pin[0], self.scene)
         if depth <= PENETRATION_TOLERANCE:
             return False
         ref = pose[[self.sk.role(j) for j in self._joints(r)]]
-        hang = _thigh_seat_depth(self.sk, side, hip, knee, ref[0], self.scene)
+        hang = thigh_seat_depth(self.sk, side, hip, knee, ref[0], self.scene)
         if hang >= depth - PENETRATION_TOLERANCE:
             return False
-        at_ref, at_pin = (_leg_depth(self.sk, side, hip[None], knee[None], a, self.scene)
+        at_ref, at_pin = (leg_depth(self.sk, side, hip[None], knee[None], a, self.scene)
                           for a in (ref[0], pin[0]))  # fmt: skip
         if at_ref > at_pin - PENETRATION_TOLERANCE:
             return False
@@ -240,7 +240,7 @@ class StancePins:
         (:meth:`_hangs_off_seat`: then it hangs). Else it is moved
         horizontally (the toe with the ankle), clear of the furniture, to where the hip
         reaches it (:data:`LEG_REACH`), if the leg from the hip to it then clears the
-        furniture (the thigh over a stool's front edge, :func:`_leg_depth`, knee bent toward
+        furniture (the thigh over a stool's front edge, :func:`leg_depth`, knee bent toward
         the knee of the seated reference pose ``pose (J, 3)``). Returns the pin and whether
         that failed (a bar stool higher than the legs are long, or a steep thigh through its
         seat): then the foot hangs on the seated frames where the reference pose has it (the
@@ -258,8 +258,8 @@ class StancePins:
             if len(floor) == 2:
                 floor = _clear_foot_pin(floor, self.scene, self.margin, self.foot_radius)
             if np.linalg.norm(hip - floor[0]) <= LEG_REACH * leg + 1e-6:
-                knee = pose[self.sk.role(_LEGS[side][2])]
-                depth = _leg_depth(self.sk, side, hip[None], knee[None], floor[0], self.scene)
+                knee = pose[self.sk.role(LEGS[side][2])]
+                depth = leg_depth(self.sk, side, hip[None], knee[None], floor[0], self.scene)
                 if depth <= PENETRATION_TOLERANCE:
                     return floor, False
                 break
@@ -268,7 +268,7 @@ class StancePins:
     def _hang_ahead(self, k: int, f: int) -> None:
         """Foot ``k`` landed standing on frame ``f`` and stays planted into a seated run: when
         its leg from the hip of that run's first seated frame (reference knee bend) to the
-        pin crosses a high seat (:func:`_leg_crosses`; a foot beside a bar stool under a hip
+        pin crosses a high seat (:func:`leg_crosses`; a foot beside a bar stool under a hip
         behind its edge: 75_17's right thigh through the seat on 46 frames), the foot hangs on
         the seated frames where that frame's seated reference pose has it, if that leg does
         not cross it (:meth:`_lift` eases it in and out). Looks ahead within the stance run:
@@ -285,11 +285,11 @@ class StancePins:
         g = f + int(seated[0])
         pin, hip, pose = self.pin[r], self.hips[g, k], self.pose[g]
         assert pin is not None
-        knee = pose[self.sk.role(_LEGS[k][2])]
-        if not _leg_crosses(self.sk, k, hip, knee, pin[0], self.scene):
+        knee = pose[self.sk.role(LEGS[k][2])]
+        if not leg_crosses(self.sk, k, hip, knee, pin[0], self.scene):
             return
         ref = pose[[self.sk.role(j) for j in self._joints(r)]]
-        if _leg_crosses(self.sk, k, hip, knee, ref[0], self.scene):
+        if leg_crosses(self.sk, k, hip, knee, ref[0], self.scene):
             return
         if len(ref) == 2:
             ref = _clear_foot_pin(ref, self.scene, self.margin, self.foot_radius)
@@ -340,16 +340,12 @@ class StancePins:
         self._land(r, moved, pin_h, pose)
 
 
-#: (foot role, hip joint role, knee role) of each side, in :attr:`StancePins.roles` order.
-_LEGS = (("left_foot", "left_thigh", "left_shin"), ("right_foot", "right_thigh", "right_shin"))
-
-
 def leg_reach(sk: Skeleton) -> NDArray:
     """(2,) float64 m: the hip-to-ankle length (thigh plus shin) of the left and right leg
     (NaN for a side the skeleton lacks)."""
     lengths = sk.bone_lengths()
     out = np.full(2, np.nan)
-    for k, (foot, hip, knee) in enumerate(_LEGS):
+    for k, (foot, hip, knee) in enumerate(LEGS):
         if all(r in sk.roles for r in (foot, hip, knee)):
             out[k] = float(lengths[sk.role(knee)] + lengths[sk.role(foot)])
     return out
@@ -373,78 +369,12 @@ def seated_pose(sk: Skeleton, sc: SourceContacts, ref_rot: NDArray) -> NDArray:
 
 def _leg_joints(sk: Skeleton, pose: NDArray, role_index: int) -> NDArray:
     """(F, 2, 3) the joints of leg role ``role_index`` (0 foot, 1 hip, 2 knee of
-    :data:`_LEGS`) of both sides in ``pose (F, J, 3)``; NaN for a side without it."""
+    :data:`LEGS`) of both sides in ``pose (F, J, 3)``; NaN for a side without it."""
     out = np.full((len(pose), 2, 3), np.nan)
-    for k, leg in enumerate(_LEGS):
+    for k, leg in enumerate(LEGS):
         if leg[role_index] in sk.roles:
             out[:, k] = pose[:, sk.role(leg[role_index])]
     return out
-
-
-def _leg_depth(
-    sk: Skeleton, side: int, hips: NDArray, knees: NDArray, ankle: NDArray, scene: Scene
-) -> float:
-    """Deepest overlap (m) with the furniture of leg ``side``'s thigh and shin capsules from
-    the hips ``(n, 3)`` to ``ankle (3,)``, the knees bent toward the reference knees ``knees
-    (n, 3)`` (two bones of the skeleton's lengths); 0 when clear. The floor does not count."""
-    furn = furniture_of(scene)
-    if furn is None or not len(hips):
-        return 0.0
-    _, hip, knee_role = _LEGS[side]
-    lengths = sk.bone_lengths()
-    a = np.broadcast_to(np.asarray(ankle, dtype=np.float64), hips.shape)
-    knee = two_bone_knee(hips, a, float(lengths[sk.role(knee_role)]),
-                          float(lengths[sk.role(_LEGS[side][0])]), knees - hips)  # fmt: skip
-    scale = sk.stature / DEFAULT_HEIGHT
-    t = np.linspace(0.0, 1.0, 9)[None, :, None]
-    depth = 0.0
-    for p0, p1, seg in ((hips, knee, "thigh"), (knee, a, "shin")):
-        pts = (p0[:, None] + (p1 - p0)[:, None] * t).reshape(-1, 3)
-        sd, _ = trusted_signed_distance(furn, pts)
-        depth = max(depth, float(np.max(CAPSULE_RADII[seg] * scale - sd)))
-    return max(depth, 0.0)
-
-
-_SEATS: dict[int, tuple[Scene, Scene | None]] = {}
-
-
-def _seats_of(scene: Scene) -> Scene | None:
-    """The scene's support parts except its floor, as a scene without floor (``None`` when
-    there are none), cached per scene object."""
-    hit = _SEATS.get(id(scene))
-    if hit is not None and hit[0] is scene:
-        return hit[1]
-    parts = [p for p in scene.parts if p.role == "support" and p.name != "floor"]
-    out = Scene(parts, floor=None, name=f"{scene.name}/seats") if parts else None
-    _SEATS[id(scene)] = (scene, out)
-    return out
-
-
-def _leg_crosses(
-    sk: Skeleton, side: int, hip: NDArray, knee: NDArray, ankle: NDArray, scene: Scene
-) -> bool:
-    """Whether the thigh or shin of leg ``side`` from ``hip (3,)`` to ``ankle (3,)``, the knee
-    bent toward ``knee (3,)`` (two bones of the skeleton's lengths), crosses a surface of
-    the furniture (the floor does not count), as the metric's bone crossings test a bone.
-    The hip is raised by the thigh's capsule radius: the solve holds the thigh's flesh, not
-    its axis, out of a seat (a seated reference hip may lie on the seat's top). Only the
-    seats count (a shin under a table is leg room's)."""
-    furn = _seats_of(scene)
-    if furn is None:
-        return False
-    _, _, knee_role = _LEGS[side]
-    lengths = sk.bone_lengths()
-    if hip[1] - ankle[1] <= HIGH_SEAT * float(lengths[sk.role(_LEGS[side][0])]):
-        return False
-    lift = np.array([0.0, CAPSULE_RADII["thigh"] * sk.stature / DEFAULT_HEIGHT, 0.0])
-    h, a = np.asarray(hip, dtype=np.float64) + lift, np.asarray(ankle, dtype=np.float64)
-    k = two_bone_knee(h, a, float(lengths[sk.role(knee_role)]),
-                      float(lengths[sk.role(_LEGS[side][0])]), np.asarray(knee) - h)  # fmt: skip
-    starts, d = np.stack([h, k]), np.stack([k - h, a - k])
-    length = np.linalg.norm(d, axis=1)
-    hits = furn.raycast(starts, d, max_distance=float(length.max()))
-    t = np.asarray(hits.distance, dtype=np.float64)
-    return bool(np.any((np.asarray(hits.part) >= 0) & (t <= length) & (length > 0)))
 
 
 def reachable_ankle(ankle: NDArray, hips: NDArray, reach: float) -> tuple[NDArray, NDArray]:
@@ -481,7 +411,7 @@ def _reach_floor_contacts(
     from their hips (``hips (F, 2, 3)``), moved within :data:`LEG_REACH` in ``sc.snapped``; those that no horizontal move brings within reach are marked
     in ``sc.unreachable`` (in place)."""
     assert sc.unreachable is not None
-    for k, (foot, _, _) in enumerate(_LEGS):
+    for k, (foot, _, _) in enumerate(LEGS):
         c = sc.index(foot)
         if c < 0 or not np.isfinite(reach[k]):
             continue
@@ -503,14 +433,14 @@ def _release_floor_contacts(
 ) -> None:
     """Floor targets of the feet of seated frames that are not stance frames (``stance (F,
     2)``) whose leg from the hip of the seated reference pose ``pose (F, J, 3)`` (knee bent
-    toward its knee) crosses a high seat (:func:`_leg_crosses`) on most frames of their run
+    toward its knee) crosses a high seat (:func:`leg_crosses`) on most frames of their run
     (consecutive such frames, at least ``shortest`` of them) are marked in
     ``sc.unreachable``, the whole run: the foot
     follows the reference, the seat carries the body (in place; 75_17 on a bar stool: the
     left thigh through the seat on the seated frames). Frame by frame (tried), a foot
     moving over a drafting stool's ring was let go for 2 frames between two stance runs."""
     assert sc.unreachable is not None
-    for k, (foot, hip_role, knee_role) in enumerate(_LEGS):
+    for k, (foot, hip_role, knee_role) in enumerate(LEGS):
         c = sc.index(foot)
         if c < 0 or not all(r in sk.roles for r in (foot, hip_role, knee_role)):
             continue
@@ -521,7 +451,7 @@ def _release_floor_contacts(
         mask = np.zeros(len(floor_part), dtype=bool)
         mask[rows[~sc.unreachable[rows, c]]] = True
         for a, b in (run for run in _runs(mask) if run[1] - run[0] >= shortest):
-            cross = [_leg_crosses(sk, k, hips[f], knees[f], sc.snapped[f, c], scene)
+            cross = [leg_crosses(sk, k, hips[f], knees[f], sc.snapped[f, c], scene)
                      for f in range(a, b)]  # fmt: skip
             if 2 * sum(cross) > b - a:  # most of the run: a foot let go stays let go
                 sc.unreachable[a:b, c] = True
@@ -573,47 +503,3 @@ def _clear_foot_pin(pin: NDArray, scene: Scene, margin: float, radius: float = 0
             break
         pin += (n / nn) * (float(-gap[k]) + margin)
     return pin
-
-
-def two_bone_knee(hip: NDArray, ankle: NDArray, l1: float, l2: float, bend: NDArray) -> NDArray:
-    """Knees ``(..., 3)`` of two-bone legs (thigh ``l1``, shin ``l2`` m) from ``hip`` to
-    ``ankle`` (``(..., 3)``), bent toward ``bend (3,)``; an ankle out of reach gets the
-    straight leg's knee toward it."""
-    d_vec = ankle - hip
-    d = np.linalg.norm(d_vec, axis=-1, keepdims=True)
-    u = d_vec / np.maximum(d, 1e-9)
-    d = np.clip(d, abs(l1 - l2) + 1e-6, l1 + l2 - 1e-6)
-    a = (l1 * l1 - l2 * l2 + d * d) / (2 * d)
-    h = np.sqrt(np.maximum(l1 * l1 - a * a, 0.0))
-    b = bend - np.sum(bend * u, axis=-1, keepdims=True) * u
-    b /= np.maximum(np.linalg.norm(b, axis=-1, keepdims=True), 1e-9)
-    return hip + a * u + h * b
-
-
-def _seat_parts(scene: Scene) -> Scene | None:
-    """The scene's support parts other than the floor (seats, stools, benches) as a scene
-    without floor, or None when there are none (cached on the scene)."""
-
-    def make() -> Scene | None:
-        parts = [p for p in scene.parts if p.role == "support" and p.name != "floor"]
-        return Scene(parts, floor=None, name=f"{scene.name}/seats") if parts else None
-
-    return scene.cached(("seat_parts",), make)
-
-
-def _thigh_seat_depth(
-    sk: Skeleton, side: int, hip: NDArray, knee: NDArray, ankle: NDArray, scene: Scene
-) -> float:
-    """Deepest overlap (m, 0 when clear) with the seats (:func:`_seat_parts`) of leg
-    ``side``'s thigh capsule (the metric's radius and sample spacing) from ``hip (3,)`` to
-    the knee of the two-bone leg to ``ankle (3,)``, bent toward ``knee (3,)``."""
-    seats = _seat_parts(scene)
-    if seats is None:
-        return 0.0
-    lengths = sk.bone_lengths()
-    thigh, shin = float(lengths[sk.role(_LEGS[side][2])]), float(lengths[sk.role(_LEGS[side][0])])
-    h = np.asarray(hip, dtype=np.float64)
-    k = two_bone_knee(h, np.asarray(ankle, dtype=np.float64), thigh, shin, np.asarray(knee) - h)
-    t = np.linspace(0.0, 1.0, max(2, int(np.ceil(thigh / CAPSULE_SPACING)) + 1))[:, None]
-    sd, _ = trusted_signed_distance(seats, h + (k - h) * t)
-    return max(0.0, float(np.max(CAPSULE_RADII["thigh"] * sk.stature / DEFAULT_HEIGHT - sd)))

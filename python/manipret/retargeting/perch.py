@@ -14,7 +14,7 @@ from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT
 from manipret.report.volume import trusted_signed_distance
 from manipret.retargeting.contacts import SourceContacts, distance_to_part
-from manipret.retargeting.feet import two_bone_knee
+from manipret.retargeting.legs import two_bone_knee
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.timing import _smooth_rows
 from manipret.scene.scene import Scene
