@@ -7,7 +7,7 @@ bench's crowd (:func:`manipret.report.crowd_bench._crowd`, default 8 people x 40
 one untimed job (the scenes' shared data). Each round asks both workers (the order
 alternating) to run :func:`manipret.retarget_many` at ``threads=1`` and then ``2``. Prints per
 build and thread count the median wall and process CPU time, the per-round 1 -> 2 thread
-ratios, the new/old ratios per round (median), the load average, and whether the two builds'
+ratios, the old/new time ratios per round (median), the load average, and whether the two builds'
 joints are equal bit for bit.
 """
 

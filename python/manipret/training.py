@@ -326,8 +326,9 @@ def classifier_protocols(
         if name == "grouped":
             folds = grouped_folds(poses, real)
             done(run_folds(
-                "grouped_cv", f"grouped split, {len(folds)} folds pooled: every procedural "
-                "pose tested once by a model without its person, furniture model or batch",
+                "grouped_cv", f"grouped split, {len(folds)} folds pooled: a third of the "
+                "procedural poses, each tested once by a model without its person, furniture "
+                "model or batch",
                 x, y, kind, folds, seed=seed,
             ))  # fmt: skip
     for t in INTERACTION_TYPES:

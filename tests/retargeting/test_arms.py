@@ -90,9 +90,15 @@ def test_the_plan_swings_only_where_the_arm_overlaps_and_never_flips():
 
 def test_a_rejected_second_solve_keeps_the_first(sk):
     pose, scene = bent_arm(sk)
-    # A "second solve" that moves the root 10 cm: kept out (the pass frees arms only).
-    moved = (pose[0], pose[1] + np.float32([0.1, 0.0, 0.0]))
-    assert arms.arm_pass(sk, scene, pose, [{}], [{}], lambda *a: moved) is pose
+
+    # A "second solve" that frees the arm (it returns the swung start) but moves the root
+    # 10 cm: kept out (the pass frees arms only). The swung start alone is kept.
+    def moved(start, *_):
+        return start[0], start[1] + np.float32([0.1, 0.0, 0.0])
+
+    assert arms.arm_pass(sk, scene, pose, [{}], [{}], moved) is pose
+    freed = arms.arm_pass(sk, scene, pose, [{}], [{}], lambda start, *_: start)
+    assert freed is not pose
 
 
 def test_looking_away_has_no_forearm_through_the_table():

@@ -21,10 +21,11 @@ def stool(top: float) -> Scene:
     return Scene([Part("stool", "support", trimesh.util.concatenate([seat, post]))], floor=0.0)
 
 
-def pins_on(top: float):
+def pins_on(top: float, start: int = 0):
     """StancePins of a right foot planted under the slab's side on every frame, the body
     standing on frames 0–3 and sitting (hip 22 cm behind the front edge, the reference knee
-    up and forward as on a low source seat) from frame 4."""
+    up and forward as on a low source seat) from frame 4; with ``start`` > 0, those of the part
+    of the clip from frame ``start`` on (the foot landed before it: ``landed_before``)."""
     sk = manipret.Skeleton.default(1.75)
     j = {r: sk.role(r) for r in ("right_thigh", "right_shin", "right_foot", "right_toe")}
     moved = np.zeros((FRAMES, len(sk), 3))
@@ -42,17 +43,29 @@ def pins_on(top: float):
     stance = np.zeros((FRAMES, 2), dtype=bool)
     stance[:, 1] = True
     scene = stool(top)
-    pins = StancePins(sk, stance, moved, pin_h, 0.0, scene, 0.005)
-    pins.pose = pose
-    pins.hips = pose[:, [sk.role("left_thigh"), j["right_thigh"]]].copy()
+    part = slice(start, None)
+    pins = StancePins(sk, stance[part], moved[part], pin_h[part], 0.0, scene, 0.005)
+    pins.pose = pose[part]
+    pins.hips = pose[part][:, [sk.role("left_thigh"), j["right_thigh"]]].copy()
     pins.hips[:, 0] = np.nan
     pins.ramp = 4
+    if start:
+        pins.landed_before("right_foot", moved[0], pin_h[0], pose[0])
     ankles = []
-    for f in range(FRAMES):
+    for f in range(FRAMES - start):
         targets: dict = {}
         pins.add(f, targets, {})
         ankles.append(targets["right_foot"])
     return sk, scene, hip, pose[SEATED_FROM, j["right_shin"]], np.array(ankles)
+
+
+def test_a_part_of_the_clip_after_the_landing_hangs_the_foot_as_the_whole_clip_does():
+    # A part starting between the standing landing (frame 0) and the first seated frame (4):
+    # before, only a landing inside the part looked ahead, so its foot stayed on the floor.
+    *_, whole = pins_on(0.80)
+    for start in (1, 2, 3):
+        *_, part = pins_on(0.80, start)
+        np.testing.assert_allclose(part, whole[start:], atol=1e-9)
 
 
 def crosses(sk, scene: Scene, hip, knee_ref, ankle) -> bool:

@@ -271,9 +271,10 @@ class StancePins:
         pin crosses a high seat (:func:`leg_crosses`; a foot beside a bar stool under a hip
         behind its edge: 75_17's right thigh through the seat on 46 frames), the foot hangs on
         the seated frames where that frame's seated reference pose has it, if that leg does
-        not cross it (:meth:`_lift` eases it in and out). Looks ahead within the stance run:
-        a part of a clip that starts inside a seated run of a stance that began standing
-        does not see it."""
+        not cross it (:meth:`_lift` eases it in and out). Looks ahead within the stance run
+        (also for a foot that landed before a part of the clip, :meth:`landed_before`); a
+        part that starts inside a seated run of a stance that began standing does not see
+        it."""
         r = self.roles[k]
         if self.pose is None or self.hips is None or self.hang[r] is not None:
             return
@@ -300,7 +301,7 @@ class StancePins:
         foot hangs (if it does), then toward the hip where the ankle is farther from it than
         :data:`LEG_REACH` leg lengths (hanging) or :data:`LEG_SLACK` (on the floor: the solve
         makes up the rest). On a frame off the seat: the shift of the nearest seated frame of
-        the same stance within ``ramp`` frames, fading linearly. A lift over
+        the same stance within ``ramp`` frames, faded by a smoothstep. A lift over
         :data:`HANG_TOLERANCE` marks the contact in ``sc.unreachable``."""
         if self.hips is None:
             return np.zeros(3)
@@ -336,8 +337,11 @@ class StancePins:
         """Foot ``r`` is planted on frame 0 and landed on an earlier frame of the whole clip,
         whose transferred joints ``moved (J, 3)``, landing heights ``pin_h (J,)`` and seated
         reference pose ``pose (J, 3)`` (:func:`seated_pose`; None or NaN: not seated) are
-        given: it stays pinned there until it lifts."""
+        given: it stays pinned there until it lifts, hanging on a seated run ahead as a pin
+        landed inside the part would (:meth:`_hang_ahead`, from the part's first frame: a part
+        that starts inside the seated run does not see it)."""
         self._land(r, moved, pin_h, pose)
+        self._hang_ahead(self.roles.index(r), 0)
 
 
 def leg_reach(sk: Skeleton) -> NDArray:

@@ -85,6 +85,9 @@ impl Band {
         debug_assert!(a >= b && a - b <= 2);
         let n = self.n;
         let (r, c) = (self.map[r], self.map[c]);
+        if r == usize::MAX || c == usize::MAX {
+            return; // an unknown left out of the band (not movable): as `compact()` dropped it
+        }
         debug_assert!(r < n && c < n, "an unknown outside the band");
         let (fa, fb) = (f + a, f + b);
         let m = match fa - fb {
