@@ -17,6 +17,7 @@ from manipret.scene.scene import Scene
 __all__ = [
     "HIGH_SEAT",
     "LEGS",
+    "capsule_depths",
     "leg_crosses",
     "leg_depth",
     "seat_parts",
@@ -35,28 +36,53 @@ HIGH_SEAT = 1.1
 LEGS = (("left_foot", "left_thigh", "left_shin"), ("right_foot", "right_thigh", "right_shin"))
 
 
+def capsule_depths(
+    sk: Skeleton,
+    side: int,
+    hips: NDArray,
+    ankles: NDArray,
+    bend: NDArray,
+    furn: Scene,
+    segments: tuple[str, ...] = ("thigh", "shin"),
+    samples: int | None = None,
+) -> NDArray:
+    """(n,) deepest overlap (m; negative: the clearance) with ``furn`` of leg ``side``'s
+    capsules (the metric's radii, scaled to the body) named in ``segments`` ("thigh", "shin"),
+    of two-bone legs (the skeleton's lengths) from ``hips`` to ``ankles`` ``(n, 3)`` (or
+    ``(3,)``), bent toward ``bend`` ``(n, 3)`` or ``(3,)``; each bone sampled at ``samples``
+    points, or (None) no more than :data:`~manipret.body.capsules.CAPSULE_SPACING` apart as
+    the metric samples it."""
+    foot, _, knee_role = LEGS[side]
+    lengths = sk.bone_lengths()
+    thigh, shin = float(lengths[sk.role(knee_role)]), float(lengths[sk.role(foot)])
+    h = np.asarray(hips, dtype=np.float64)
+    a = np.broadcast_to(np.asarray(ankles, dtype=np.float64), h.shape)
+    knee = two_bone_knee(h, a, thigh, shin, bend)
+    scale = sk.stature / DEFAULT_HEIGHT
+    depth = np.full(len(h), -np.inf)
+    for p0, p1, seg, length in ((h, knee, "thigh", thigh), (knee, a, "shin", shin)):
+        if seg not in segments:
+            continue
+        k = samples if samples is not None else max(2, int(np.ceil(length / CAPSULE_SPACING)) + 1)
+        t = np.linspace(0.0, 1.0, k)[None, :, None]
+        pts = p0[:, None] + (p1 - p0)[:, None] * t
+        sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3))
+        depth = np.maximum(depth, (CAPSULE_RADII[seg] * scale - sd.reshape(len(h), k)).max(axis=1))
+    return depth
+
+
 def leg_depth(
     sk: Skeleton, side: int, hips: NDArray, knees: NDArray, ankle: NDArray, scene: Scene
 ) -> float:
     """Deepest overlap (m) with the furniture of leg ``side``'s thigh and shin capsules from
     the hips ``(n, 3)`` to ``ankle (3,)``, the knees bent toward the reference knees ``knees
-    (n, 3)`` (two bones of the skeleton's lengths); 0 when clear. The floor does not count."""
+    (n, 3)`` (:func:`capsule_depths`, 9 samples a bone); 0 when clear. The floor does not
+    count."""
     furn = furniture_of(scene)
     if furn is None or not len(hips):
         return 0.0
-    _, hip, knee_role = LEGS[side]
-    lengths = sk.bone_lengths()
-    a = np.broadcast_to(np.asarray(ankle, dtype=np.float64), hips.shape)
-    knee = two_bone_knee(hips, a, float(lengths[sk.role(knee_role)]),
-                          float(lengths[sk.role(LEGS[side][0])]), knees - hips)  # fmt: skip
-    scale = sk.stature / DEFAULT_HEIGHT
-    t = np.linspace(0.0, 1.0, 9)[None, :, None]
-    depth = 0.0
-    for p0, p1, seg in ((hips, knee, "thigh"), (knee, a, "shin")):
-        pts = (p0[:, None] + (p1 - p0)[:, None] * t).reshape(-1, 3)
-        sd, _ = trusted_signed_distance(furn, pts)
-        depth = max(depth, float(np.max(CAPSULE_RADII[seg] * scale - sd)))
-    return max(depth, 0.0)
+    depth = capsule_depths(sk, side, hips, ankle, knees - hips, furn, samples=9)
+    return max(float(depth.max()), 0.0)
 
 
 def leg_crosses(
@@ -116,15 +142,12 @@ def thigh_seat_depth(
     sk: Skeleton, side: int, hip: NDArray, knee: NDArray, ankle: NDArray, scene: Scene
 ) -> float:
     """Deepest overlap (m, 0 when clear) with the seats (:func:`seat_parts`) of leg
-    ``side``'s thigh capsule (the metric's radius and sample spacing) from ``hip (3,)`` to
-    the knee of the two-bone leg to ``ankle (3,)``, bent toward ``knee (3,)``."""
+    ``side``'s thigh capsule (:func:`capsule_depths`: the metric's radius and sample spacing)
+    from ``hip (3,)`` to the knee of the two-bone leg to ``ankle (3,)``, bent toward ``knee
+    (3,)``."""
     seats = seat_parts(scene)
     if seats is None:
         return 0.0
-    lengths = sk.bone_lengths()
-    thigh, shin = float(lengths[sk.role(LEGS[side][2])]), float(lengths[sk.role(LEGS[side][0])])
-    h = np.asarray(hip, dtype=np.float64)
-    k = two_bone_knee(h, np.asarray(ankle, dtype=np.float64), thigh, shin, np.asarray(knee) - h)
-    t = np.linspace(0.0, 1.0, max(2, int(np.ceil(thigh / CAPSULE_SPACING)) + 1))[:, None]
-    sd, _ = trusted_signed_distance(seats, h + (k - h) * t)
-    return max(0.0, float(np.max(CAPSULE_RADII["thigh"] * sk.stature / DEFAULT_HEIGHT - sd)))
+    h = np.asarray(hip, dtype=np.float64)[None]
+    depth = capsule_depths(sk, side, h, ankle, np.asarray(knee) - h, seats, ("thigh",))
+    return max(0.0, float(depth[0]))

@@ -9,12 +9,12 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from manipret.body.capsules import CAPSULE_RADII, CAPSULE_SPACING, bone_segments, capsule_samples
+from manipret.body.capsules import bone_segments, capsule_samples
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT
 from manipret.report.volume import trusted_signed_distance
 from manipret.retargeting.contacts import SourceContacts, distance_to_part
-from manipret.retargeting.legs import two_bone_knee
+from manipret.retargeting.legs import LEGS, capsule_depths
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.timing import _smooth_rows
 from manipret.scene.scene import Scene
@@ -242,46 +242,24 @@ def _body_room(
     return ok
 
 
-def _leg_capsules(sk: Skeleton):
-    """Per leg, (thigh joint, knee joint, ankle joint) indices, and the thigh and shin
-    capsule radii (m, scaled to the body) with each bone's sample fractions (no more than
-    :data:`~manipret.body.capsules.CAPSULE_SPACING` apart, as the metric samples them)."""
-    legs = [
-        (sk.role(t), sk.role(s), sk.role(f))
-        for t, s, f in (
-            ("left_thigh", "left_shin", "left_foot"),
-            ("right_thigh", "right_shin", "right_foot"),
-        )
+def _leg_capsules(sk: Skeleton) -> list[tuple[int, tuple[int, int, int]]]:
+    """Per leg the skeleton has, its side (:data:`~manipret.retargeting.legs.LEGS`) and its
+    (thigh joint, knee joint, ankle joint) indices."""
+    return [
+        (k, (sk.role(t), sk.role(s), sk.role(f)))
+        for k, (f, t, s) in enumerate(LEGS)
         if t in sk.roles and s in sk.roles and f in sk.roles
     ]
-    scale = sk.stature / DEFAULT_HEIGHT
-    lengths = sk.bone_lengths()
-    out = []
-    for tj, sj, fj in legs:
-        bones = []
-        for seg, j in (("thigh", sj), ("shin", fj)):
-            k = max(2, int(np.ceil(float(lengths[j]) / CAPSULE_SPACING)) + 1)
-            bones.append((CAPSULE_RADII[seg] * scale, np.linspace(0.0, 1.0, k)))
-        out.append(((tj, sj, fj), bones))
-    return out
 
 
 def _leg_depths(sk, legs, hips: NDArray, ankles: NDArray, furn: Scene, fwd: NDArray) -> NDArray:
     """(n,) deepest overlap (m, 0 when clear) of the leg capsules with ``furn`` (a scene
-    without floor: the seat): two-bone legs from ``hips`` to ``ankles`` ``(n, L, 3)``, bent forward."""
-    lengths = sk.bone_lengths()
-    n = hips.shape[0]
-    pts, rad = [], []
-    for k, ((_, sj, fj), bones) in enumerate(legs):
-        hip, ankle = hips[:, k], ankles[:, k]
-        knee = two_bone_knee(hip, ankle, float(lengths[sj]), float(lengths[fj]), fwd)
-        for (r, t), (a, b) in zip(bones, ((hip, knee), (knee, ankle)), strict=True):
-            pts.append(a[:, None] + (b - a)[:, None] * t[None, :, None])
-            rad.append(np.full(len(t), r))
-    p = np.concatenate(pts, axis=1)
-    sd, _ = trusted_signed_distance(furn, p.reshape(-1, 3))
-    depth = np.concatenate(rad)[None] - sd.reshape(n, -1)
-    return np.maximum(depth.max(axis=1), 0.0)
+    without floor: the seat): two-bone legs from ``hips`` to ``ankles`` ``(n, L, 3)``, bent
+    forward (:func:`~manipret.retargeting.legs.capsule_depths`, the metric's sampling)."""
+    depth = np.zeros(hips.shape[0])
+    for k, (side, _) in enumerate(legs):
+        depth = np.maximum(depth, capsule_depths(sk, side, hips[:, k], ankles[:, k], fwd, furn))
+    return depth
 
 
 def _perch_needs(
@@ -309,9 +287,9 @@ def _perch_needs(
         return np.zeros(n), np.zeros(n)
     # The pelvis is the root joint (offset 0): its target is the root position.
     pos = sk.forward(rot.astype(np.float32), np.asarray(pelvis, dtype=np.float32))
-    hips = np.stack([pos[:, tj] for (tj, _, _), _ in legs], axis=1).astype(np.float64)
-    ankles = np.stack([moved[:, fj] for (_, _, fj), _ in legs], axis=1).astype(np.float64)
-    ankles[..., 1] = floor + np.stack([pin_h[:, fj] for (_, _, fj), _ in legs], axis=1)
+    hips = np.stack([pos[:, tj] for _, (tj, _, _) in legs], axis=1).astype(np.float64)
+    ankles = np.stack([moved[:, fj] for _, (_, _, fj) in legs], axis=1).astype(np.float64)
+    ankles[..., 1] = floor + np.stack([pin_h[:, fj] for _, (_, _, fj) in legs], axis=1)
     base = distance_to_part(scene, seat, pelvis)
     on_seat = _seat_bounds(sk, scene, seat, pelvis, fwd)
     body = _body_room(sk, pos, scene, seat)
