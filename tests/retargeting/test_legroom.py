@@ -223,7 +223,7 @@ def test_a_new_solve_that_jerks_or_goes_deeper_is_not_kept():
     f = np.arange(frames)[:, None, None]
     first = np.zeros((frames, 3, 3)) + 0.05 * np.sin(0.3 * f)  # smooth motion
     shaky = first + 0.0005 * (-1.0) ** f  # as far per frame, much more jerk
-    assert legroom._largest_jump(shaky) <= legroom.POP_GROWTH * legroom._largest_jump(first)
+    assert legroom.largest_jump(shaky) <= legroom.POP_GROWTH * legroom.largest_jump(first)
     old = np.full((frames, 2), 0.01)
     less = np.zeros((frames, 2))
     assert legroom._better((less, first), (old, first), first)

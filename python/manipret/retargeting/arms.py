@@ -33,7 +33,13 @@ from manipret.body.rotations import (
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT
 from manipret.report.volume import furniture_of, trusted_signed_distance
-from manipret.retargeting.legroom import body_overlap
+from manipret.retargeting.legroom import (
+    JERK_GROWTH,
+    POP_GROWTH,
+    body_overlap,
+    largest_jump,
+    mean_jerk,
+)
 from manipret.scene.scene import Scene
 
 __all__ = ["arm_pass", "arm_room", "arms_overlap", "ELBOW_PRIORITY", "SWING_ANGLES"]
@@ -208,30 +214,10 @@ def arms_overlap(sk: Skeleton, scene: Scene, positions: NDArray) -> float:
 #: island counter: the pelvis 10 cm away, off the stool on 11 frames the source sits on).
 PELVIS_MOVE = 0.03
 
-#: A second solve is kept when its largest joint jump and mean jerk are at most these
-#: multiples of the first's (as the leg room's).
-POP_GROWTH = 1.1
-JERK_GROWTH = 1.1
-
 Solve = Callable[
     [tuple[NDArray, NDArray], list[dict[str, NDArray]], list[dict[str, int]]],
     tuple[NDArray, NDArray],
 ]
-
-
-def _largest_jump(positions: NDArray) -> float:
-    """Largest displacement (m) of a joint between consecutive frames of ``(F, J, 3)``."""
-    if len(positions) < 2:
-        return 0.0
-    return float(np.linalg.norm(np.diff(positions, axis=0), axis=-1).max())
-
-
-def _mean_jerk(positions: NDArray) -> float:
-    """Mean norm (m per frame³) of the joints' third differences over ``(F, J, 3)``."""
-    if len(positions) < 4:
-        return 0.0
-    p = positions.astype(np.float64)
-    return float(np.linalg.norm(p[3:] - 3 * p[2:-1] + 3 * p[1:-2] - p[:-3], axis=-1).mean())
 
 
 def _kept(sk: Skeleton, scene: Scene, old: NDArray, new: NDArray) -> bool:
@@ -246,8 +232,8 @@ def _kept(sk: Skeleton, scene: Scene, old: NDArray, new: NDArray) -> bool:
         arms_overlap(sk, scene, new) <= ARM_GAIN * arms_overlap(sk, scene, old)
         and moved <= PELVIS_MOVE * sk.stature / DEFAULT_HEIGHT
         and total(new) <= total(old)
-        and _largest_jump(new) <= POP_GROWTH * _largest_jump(old)
-        and _mean_jerk(new) <= JERK_GROWTH * _mean_jerk(old)
+        and largest_jump(new) <= POP_GROWTH * largest_jump(old)
+        and mean_jerk(new) <= JERK_GROWTH * mean_jerk(old)
     )
 
 
@@ -261,7 +247,8 @@ def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
     solve is kept when the arms' overlap (:func:`arms_overlap`) is at most :data:`ARM_GAIN`
     of the first's, the root moves at most :data:`PELVIS_MOVE` on every frame, the body's
     summed deepest overlap per frame is no larger, and the largest joint jump and the mean
-    jerk grow by at most :data:`POP_GROWTH` / :data:`JERK_GROWTH`."""
+    jerk grow by at most the leg room's :data:`~manipret.retargeting.legroom.POP_GROWTH` /
+    :data:`~manipret.retargeting.legroom.JERK_GROWTH`."""
     start, elbows = arm_room(sk, scene, st, targets)
     if start is st:
         return st

@@ -35,7 +35,7 @@ from manipret.scene.scene import Scene
 
 __all__ = [
     "LEG_SIDES", "StanceRun", "LegMove", "stance_runs", "pin_shifts", "knee_positions", "leg_moves",
-    "shift_pins", "body_overlap", "make_legroom",
+    "shift_pins", "body_overlap", "make_legroom", "largest_jump", "mean_jerk",
 ]  # fmt: skip
 
 #: (foot role, leg roles from hip joint to toe) of each side.
@@ -480,14 +480,14 @@ def body_overlap(sk: Skeleton, positions: NDArray, scene: Scene, spacing: float)
     return out
 
 
-def _largest_jump(positions: NDArray) -> float:
+def largest_jump(positions: NDArray) -> float:
     """Largest displacement (m) of a joint between consecutive frames of ``(F, J, 3)``."""
     if len(positions) < 2:
         return 0.0
     return float(np.linalg.norm(np.diff(positions, axis=0), axis=-1).max())
 
 
-def _mean_jerk(positions: NDArray) -> float:
+def mean_jerk(positions: NDArray) -> float:
     """Mean norm (m per frame³) of the joints' third differences over ``(F, J, 3)``."""
     if len(positions) < 4:
         return 0.0
@@ -508,13 +508,13 @@ def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True) -> boo
     if not guarded:
         return bool(
             o_new.max(axis=1).sum() < o_old.max(axis=1).sum()
-            and _largest_jump(p_new) <= POP_GROWTH * _largest_jump(p_old)
+            and largest_jump(p_new) <= POP_GROWTH * largest_jump(p_old)
         )
     return bool(
         o_new.sum() < o_old.sum()
         and o_new.max(initial=0.0) <= o_old.max(initial=0.0) + DEPTH_SLACK
-        and _largest_jump(p_new) <= POP_GROWTH * _largest_jump(first)
-        and _mean_jerk(p_new) <= JERK_GROWTH * _mean_jerk(first)
+        and largest_jump(p_new) <= POP_GROWTH * largest_jump(first)
+        and mean_jerk(p_new) <= JERK_GROWTH * mean_jerk(first)
     )
 
 
