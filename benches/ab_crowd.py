@@ -11,12 +11,11 @@ ratios, the old/new time ratios per round (median), the load average, and whethe
 joints are equal bit for bit.
 """
 
-import json
 import os
-import subprocess
 import sys
 
 import numpy as np
+from _ab import interleaved, worker
 
 WORKER = r"""
 import hashlib, json, sys, time
@@ -42,35 +41,13 @@ for line in sys.stdin:
 """
 
 
-def worker(py, n, frames):
-    env = dict(os.environ, PYTHONPATH=py)
-    p = subprocess.Popen(
-        [sys.executable, "-c", WORKER, str(n), str(frames)],
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
-    assert p.stdout.readline().strip() == "ready"
-    return p
-
-
 def main():
     old, new = sys.argv[1], sys.argv[2]
     rounds = int(sys.argv[3]) if len(sys.argv) > 3 else 5
     n, frames = (int(sys.argv[4]), int(sys.argv[5])) if len(sys.argv) > 5 else (8, 40)
-    ws = {"old": worker(old, n, frames), "new": worker(new, n, frames)}
-    res = {k: [] for k in ws}
+    ws = {k: worker(py, WORKER, [str(n), str(frames)]) for k, py in (("old", old), ("new", new))}
     load0 = os.getloadavg()
-    for r in range(rounds):
-        for name in ("old", "new") if r % 2 == 0 else ("new", "old"):
-            w = ws[name]
-            w.stdin.write("go\n")
-            w.stdin.flush()
-            res[name].append(json.loads(w.stdout.readline()))
-    for w in ws.values():
-        w.stdin.close()
-        w.wait()
+    res = interleaved(ws, rounds)
     poses = n * frames
     print(
         f"{n} x {frames} frames, {rounds} rounds, load average {load0[0]:.2f} -> {os.getloadavg()[0]:.2f}"

@@ -13,12 +13,11 @@ both calls had their cores (process CPU / wall >= 0.9 at 1 thread and >= 1.8 at 
 shared machine the other jobs, not the code, decide the wall-time ratio of the other rounds.
 """
 
-import json
 import os
-import subprocess
 import sys
 
 import numpy as np
+from _ab import interleaved, worker
 
 WORKER = r"""
 import json, sys, time
@@ -45,37 +44,15 @@ for line in sys.stdin:
 """
 
 
-def worker(py):
-    env = dict(os.environ, PYTHONPATH=py)
-    p = subprocess.Popen(
-        [sys.executable, "-c", WORKER] + KINDS,
-        stdin=subprocess.PIPE,
-        stdout=subprocess.PIPE,
-        text=True,
-        env=env,
-    )
-    assert p.stdout.readline().strip() == "ready"
-    return p
-
-
 KINDS = sys.argv[4:5]  # "core" or "sk": time only that kind (default both)
 
 
 def main():
     old, new = sys.argv[1], sys.argv[2]
     rounds = int(sys.argv[3]) if len(sys.argv) > 3 else 41
-    ws = {"old": worker(old), "new": worker(new)}
-    res = {k: [] for k in ws}
+    ws = {k: worker(py, WORKER, KINDS) for k, py in (("old", old), ("new", new))}
     load0 = os.getloadavg()
-    for r in range(rounds):
-        for name in ("old", "new") if r % 2 == 0 else ("new", "old"):
-            w = ws[name]
-            w.stdin.write("go\n")
-            w.stdin.flush()
-            res[name].append(json.loads(w.stdout.readline()))
-    for w in ws.values():
-        w.stdin.close()
-        w.wait()
+    res = interleaved(ws, rounds)
     print(f"{rounds} rounds, load average {load0[0]:.2f} -> {os.getloadavg()[0]:.2f}")
     for name, rs in res.items():
         a = {k: np.array([x[k] for x in rs]) * 1e3 for k in rs[0]}
