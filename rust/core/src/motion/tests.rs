@@ -338,8 +338,8 @@ fn gradient_matches_finite_differences() {
     let n = m.n;
     let mut band = Band::zeros(5, n);
     let mut b = vec![0.0; 5 * n];
-    for (f, s) in systems.into_iter().enumerate() {
-        band.diag[f] = s.h;
+    for (f, s) in systems.iter().enumerate() {
+        band.diag[f] = s.h.clone();
         b[f * n..(f + 1) * n].copy_from_slice(&s.b);
     }
     temporal(
@@ -356,7 +356,6 @@ fn gradient_matches_finite_differences() {
     assert!(na < n, "the arm has unknowns that may not move");
     let mut part = Band::over(5, n, &act);
     let mut b2 = vec![0.0; 5 * n];
-    let (_, systems) = frame_systems(&t, &poses[1..], &refs[1..], &targets[1..]);
     for (f, s) in systems.iter().enumerate() {
         part.set_diag(f, &s.h, n, &act);
         b2[f * n..(f + 1) * n].copy_from_slice(&s.b);
