@@ -194,10 +194,7 @@ class StancePins:
             hip = pose[self.sk.role(LEGS[k][1])]
             pin, hangs = self._reach_landing(r, pin, hip, pose)
             if hangs:
-                ref = pose[[self.sk.role(j) for j in self._joints(r)]]
-                if len(ref) == 2:
-                    ref = _clear_foot_pin(ref, self.scene, self.margin, self.foot_radius)
-                self.hang[r] = ref
+                self.hang[r] = self._cleared(self._reference_foot(r, pose))
         self.pin[r] = pin
 
     def _hangs_off_seat(self, r: str, pin: NDArray, hip: NDArray, pose: NDArray) -> bool:
@@ -218,7 +215,7 @@ class StancePins:
         depth = thigh_seat_depth(self.sk, side, hip, knee, pin[0], self.scene)
         if depth <= PENETRATION_TOLERANCE:
             return False
-        ref = pose[[self.sk.role(j) for j in self._joints(r)]]
+        ref = self._reference_foot(r, pose)
         hang = thigh_seat_depth(self.sk, side, hip, knee, ref[0], self.scene)
         if hang >= depth - PENETRATION_TOLERANCE:
             return False
@@ -228,8 +225,18 @@ class StancePins:
             return False
         if len(ref) < 2:
             return True
-        clear = _clear_foot_pin(ref, self.scene, self.margin, self.foot_radius)
-        return bool(np.abs(clear - ref).max() <= 1e-4)
+        return bool(np.abs(self._cleared(ref) - ref).max() <= 1e-4)
+
+    def _reference_foot(self, r: str, pose: NDArray) -> NDArray:
+        """Foot ``r``'s ankle (and toe) ``(1 or 2, 3)`` where the pose ``pose (J, 3)`` has it."""
+        return pose[[self.sk.role(j) for j in self._joints(r)]]
+
+    def _cleared(self, pin: NDArray) -> NDArray:
+        """An ankle-and-toe ``pin (2, 3)`` moved clear of the furniture
+        (:func:`_clear_foot_pin`); an ankle alone is returned as it is."""
+        if len(pin) < 2:
+            return pin
+        return _clear_foot_pin(pin, self.scene, self.margin, self.foot_radius)
 
     def _reach_landing(
         self, r: str, pin: NDArray, hip: NDArray, pose: NDArray
@@ -255,8 +262,7 @@ class StancePins:
         for _ in range(3):
             ankle, _ok = reachable_ankle(floor[0], hip[None], LEG_REACH * leg)
             floor = floor + (ankle - floor[0])
-            if len(floor) == 2:
-                floor = _clear_foot_pin(floor, self.scene, self.margin, self.foot_radius)
+            floor = self._cleared(floor)
             if np.linalg.norm(hip - floor[0]) <= LEG_REACH * leg + 1e-6:
                 knee = pose[self.sk.role(LEGS[side][2])]
                 depth = leg_depth(self.sk, side, hip[None], knee[None], floor[0], self.scene)
@@ -289,12 +295,10 @@ class StancePins:
         knee = pose[self.sk.role(LEGS[k][2])]
         if not leg_crosses(self.sk, k, hip, knee, pin[0], self.scene):
             return
-        ref = pose[[self.sk.role(j) for j in self._joints(r)]]
+        ref = self._reference_foot(r, pose)
         if leg_crosses(self.sk, k, hip, knee, ref[0], self.scene):
             return
-        if len(ref) == 2:
-            ref = _clear_foot_pin(ref, self.scene, self.margin, self.foot_radius)
-        self.hang[r] = ref
+        self.hang[r] = self._cleared(ref)
 
     def _lift(self, k: int, f: int) -> NDArray:
         """(3,) shift (m) of foot ``k``'s pins on frame ``f``. On a seated frame: to where the
