@@ -206,7 +206,8 @@ def test_protocols_keep_groups_apart_and_report_baselines():
 def test_grouped_folds_keep_people_furniture_apart_and_test_each_row_once():
     from types import SimpleNamespace
 
-    from manipret.training import N_FOLDS, N_PROCEDURAL, grouped_folds
+    from manipret.classify.protocols import N_FOLDS, grouped_folds
+    from manipret.training import N_PROCEDURAL
 
     rng = np.random.default_rng(3)
     n = 3000

@@ -20,7 +20,7 @@ hyperparameters chosen on the validation rows, never on the test rows):
   person, furniture and batch on both sides: the optimistic figure);
 * ``grouped``: no participant, furniture model or batch in both training and test; the
   validation rows have a person or a furniture model (or both) never in training;
-* ``grouped_cv``: the grouped split cross-validated (:func:`grouped_folds`,
+* ``grouped_cv``: the grouped split cross-validated (:func:`~manipret.classify.protocols.grouped_folds`,
   :func:`~manipret.classify.protocols.run_folds`): 12 folds of people and furniture groups,
   each fold's hyperparameters on its own validation rows, errors pooled over 1/3 of the
   procedural poses (the grouped split's test set alone is 296 poses: 0.0034 a pose);
@@ -59,6 +59,7 @@ from manipret.classify.protocols import (
     ProtocolResult,
     best_single_feature_error,
     choose_cone,
+    grouped_folds,
     run_folds,
     run_protocol,
 )
@@ -114,12 +115,6 @@ PER_COMBINATION_REAL = 1
 #: Grouped split: participant and procedural-workplace indices of validation and test.
 GROUP_PEOPLE = {"validation": (3, 8), "test": (1, 5, 10)}
 GROUP_FURNITURE = {"validation": (4, 13), "test": (2, 7, 11, 16)}
-#: Grouped cross-validation (:func:`grouped_folds`): people and procedural furniture models
-#: each in this many groups; the test cells (people group ``a``, furniture group ``a + o``)
-#: for each offset ``o`` of :data:`FOLD_OFFSETS`: each group is tested once per offset, and a
-#: third of the procedural poses are test rows (all 36 cells took 2 minutes more).
-N_FOLDS = 6
-FOLD_OFFSETS = (0, 3)
 #: Half-angles (degrees) of the view cone compared on the grouped validation rows
 #: (:func:`cone_validation_errors`): the paper models the visual field as rays from the head
 #: and gives no angle.
@@ -337,32 +332,6 @@ def classifier_protocols(
             f"type:{t}", f"trained without {t}, tested on it", x, y, kind,
             grouped[0] & other, grouped[1] & other, ~p_tr & ~other, seed=seed,
         ))  # fmt: skip
-    return out
-
-
-def grouped_folds(
-    poses: Poses, real: NDArray, k: int = N_FOLDS, offsets: tuple[int, ...] = FOLD_OFFSETS
-) -> list[tuple[NDArray, NDArray, NDArray]]:
-    """Grouped cross-validation folds ``(train, validation, test)`` (masks ``(n,)`` bool) over
-    the procedural rows: participant ``p`` is in group ``p % k`` (heights spread over the
-    groups), furniture model ``i`` (desk height ``i // 2``, tilt ``i % 2``) in group
-    ``(i // 2 + (k // 2) * (i % 2)) % k`` (heights and tilts spread). The fold of cell
-    ``(a, b)``, ``b = a + o`` for each offset ``o``, tests people group ``a`` at furniture
-    group ``b``; its validation rows have people group ``a + 1`` or furniture group ``b + 1``
-    (mod ``k``; the other factor from training), as the grouped split's; it trains on the
-    other groups of both. No row is in two folds' test rows; real furniture in none."""
-    pi, wi = poses.participant, poses.workplace
-    pg = pi % k
-    wg = np.where(real, -1, (wi // 2 + (k // 2) * (wi % 2)) % k)
-    out = []
-    for o in offsets:
-        for a in range(k):
-            b = (a + o) % k
-            a1, b1 = (a + 1) % k, (b + 1) % k
-            p_tr = (pg != a) & (pg != a1)
-            w_tr = (wg >= 0) & (wg != b) & (wg != b1)
-            va = ((pg == a1) | (wg == b1)) & ((pg == a1) | p_tr) & ((wg == b1) | w_tr)
-            out.append((p_tr & w_tr, va, (pg == a) & (wg == b)))
     return out
 
 

@@ -9,6 +9,9 @@ the validation rows (lowest validation error) and scored on the test rows:
 * ``tree``: a decision tree (depth 1–10);
 * ``knn``: k-nearest neighbours on standardised features (k from 1 to 45).
 
+Grouped cross-validation folds (:func:`grouped_folds`: people and furniture groups, each
+fold tests one cell of them) are pooled by :func:`run_folds`.
+
 The baselines show what the SVM adds: on data whose classes a threshold or a lookup separates,
 all three score alike. Errors are misclassification rates on the test rows.
 """
@@ -17,7 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,6 +28,9 @@ from numpy.typing import NDArray
 from manipret.classify.classifier import ManipulationClassifier
 from manipret.classify.features import FEATURE_NAMES
 from manipret.errors import InputError
+
+if TYPE_CHECKING:
+    from manipret.synth.poses import Poses
 
 __all__ = [
     "MODELS",
@@ -34,6 +40,9 @@ __all__ = [
     "fit_baseline",
     "run_protocol",
     "run_folds",
+    "grouped_folds",
+    "N_FOLDS",
+    "FOLD_OFFSETS",
     "best_single_feature_error",
     "choose_cone",
 ]
@@ -44,6 +53,12 @@ KNN_NEIGHBOURS: tuple[int, ...] = (1, 3, 5, 9, 15, 25, 45)
 #: The SVM grid the protocols search (smaller than the classifier's default, for time).
 SVM_C_GRID: tuple[float, ...] = (1.0, 10.0, 100.0, 1000.0)
 SVM_GAMMA_GRID: tuple[float, ...] = (0.03, 0.1, 0.3, 1.0, 3.0)
+#: Grouped cross-validation (:func:`grouped_folds`): people and procedural furniture models
+#: each in this many groups; the test cells (people group ``a``, furniture group ``a + o``)
+#: for each offset ``o`` of :data:`FOLD_OFFSETS`: each group is tested once per offset, and a
+#: third of the procedural poses are test rows (all 36 cells took 2 minutes more).
+N_FOLDS = 6
+FOLD_OFFSETS = (0, 3)
 
 
 @dataclass
@@ -200,6 +215,34 @@ def run_folds(
             for r, f in zip(res, folds, strict=True)
         )
         out.per_type[str(t)] = float(wrong / np.sum(all_te & (kind == t)))
+    return out
+
+
+def grouped_folds(
+    poses: Poses, real: NDArray, k: int = N_FOLDS, offsets: tuple[int, ...] = FOLD_OFFSETS
+) -> list[tuple[NDArray, NDArray, NDArray]]:
+    """Grouped cross-validation folds ``(train, validation, test)`` (masks ``(n,)`` bool) over
+    the procedural rows: participant ``p`` is in group ``p % k`` (heights spread over the
+    groups), furniture model ``i`` (desk height ``i // 2``, tilt ``i % 2``) in group
+    ``(i // 2 + (k // 2) * (i % 2)) % k`` (heights and tilts spread). The fold of cell
+    ``(a, b)``, ``b = a + o`` for each offset ``o``, tests people group ``a`` at furniture
+    group ``b``; its validation rows have people group ``a + 1`` or furniture group ``b + 1``
+    (mod ``k``; the other factor from training), as the grouped split's; it trains on the
+    other groups of both. No row is in two folds' test rows; real furniture in none.
+    ``poses``: its ``participant`` and ``workplace`` indices ``(n,)`` are used; ``real``
+    ``(n,)`` bool: rows at real furniture."""
+    pi, wi = poses.participant, poses.workplace
+    pg = pi % k
+    wg = np.where(real, -1, (wi // 2 + (k // 2) * (wi % 2)) % k)
+    out = []
+    for o in offsets:
+        for a in range(k):
+            b = (a + o) % k
+            a1, b1 = (a + 1) % k, (b + 1) % k
+            p_tr = (pg != a) & (pg != a1)
+            w_tr = (wg >= 0) & (wg != b) & (wg != b1)
+            va = ((pg == a1) | (wg == b1)) & ((pg == a1) | p_tr) & ((wg == b1) | w_tr)
+            out.append((p_tr & w_tr, va, (pg == a) & (wg == b)))
     return out
 
 
