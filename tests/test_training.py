@@ -290,3 +290,31 @@ def test_cone_choice_moves_only_beyond_one_standard_error():
     assert choose_cone({30.0: 0.07, 45.0: 0.05, 60.0: 0.046}, 1000, 45.0) == 45.0
     assert choose_cone({30.0: 0.07, 45.0: 0.05, 60.0: 0.04}, 1000, 45.0) == 60.0
     assert choose_cone({30.0: 0.07, 45.0: 0.05, 60.0: 0.06}, 1000, 45.0) == 45.0
+
+
+def test_shipped_training_report_has_every_protocol_and_the_clip_split():
+    """The shipped training_report.json is the run that built the shipped classifier: every
+    protocol :func:`classifier_protocols` runs (the README's table, grouped_cv among them),
+    the clip errors split into steady and in-between frames, and the shipped model's C and
+    gamma."""
+    import json
+
+    from manipret.classify.classifier import ManipulationClassifier
+    from manipret.scene.scene import data_path
+
+    rep = json.loads(data_path("models", "training_report.json").read_text())
+    names = [p["name"] for p in rep["protocols"]]
+    assert names[:6] == ["paper", "grouped", "grouped_cv", "heights", "furniture", "real"]
+    assert names[6:] == [f"type:{k}" for k in INTERACTION_TYPES]
+    cv = rep["protocols"][2]
+    assert cv["n_test"] > rep["protocols"][1]["n_test"] and set(cv["errors"]) == {
+        "svm",
+        "tree",
+        "knn",
+    }
+    c = rep["clip_errors"]
+    assert c["n_steady"] + c["n_between"] == c["n_frames"] > 0
+    assert set(c["steady"]) == set(c["between"]) == {"raw", "smoothed"}
+    assert set(c["per_type"]) == set(INTERACTION_TYPES)
+    clf = ManipulationClassifier.default()
+    assert clf.best_params_ == {"C": rep["C"], "gamma": rep["gamma"]}

@@ -334,6 +334,23 @@ def _print_protocols(protocols: list[dict]) -> None:
         )
 
 
+def _print_clip_split(c: dict) -> None:
+    """The clip errors of :class:`manipret.classify.clips.ClipErrors` split into steady and
+    in-between frames, overall and per type (raw / smoothed)."""
+    s, b = c["steady"], c["between"]
+    print(
+        f"    steady frames ({c['n_steady']}): {s['raw']:.4f} / {s['smoothed']:.4f} smoothed; "
+        f"in-between frames ({c['n_between']}, blended from one type's keyframe to the next "
+        f"type's): {b['raw']:.4f} / {b['smoothed']:.4f} smoothed"
+    )
+    for k, v in c["per_type"].items():
+        st, bt = v["steady"], v["between"]
+        print(
+            f"    {k:13s} steady {st['n']:4d} {st['raw']:.3f} / {st['smoothed']:.3f}   "
+            f"in-between {bt['n']:4d} {bt['raw']:.3f} / {bt['smoothed']:.3f}"
+        )
+
+
 def _cmd_train(args: argparse.Namespace) -> int:
     from manipret.training import (
         TrainingReport,
@@ -383,6 +400,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
             f"per frame {c['raw']:.4f}, labels smoothed ({c['min_frames']}-frame segments) "
             f"{c['smoothed']:.4f}; {c['clips_all_right']} clips right on every frame"
         )
+        _print_clip_split(c)
         print(
             f"shipped classifier: all {report.n_poses} poses, C {report.C:g}, gamma {report.gamma:g} "
             "(chosen on the grouped validation rows)"

@@ -236,8 +236,9 @@ class TrainingReport:
     generator_penetration_cm: float = 0.0
     per_type_test_error: dict[str, float] = field(default_factory=dict)
     #: The grouped split's SVM on motion clips of its test people at its test furniture,
-    #: per frame before and after the pipeline's label smoothing (:func:`clip_errors`).
-    clip_errors: dict[str, float] = field(default_factory=dict)
+    #: per frame before and after the pipeline's label smoothing, all frames, steady and
+    #: in-between frames, per type (:class:`~manipret.classify.clips.ClipErrors`).
+    clip_errors: dict[str, Any] = field(default_factory=dict)
     seconds: float = 0.0
 
     def to_dict(self) -> dict:

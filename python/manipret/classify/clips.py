@@ -15,7 +15,7 @@ truth of a frame is its segment's type.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -38,7 +38,12 @@ class ClipErrors:
     """Per-frame misclassification rates on the clips: ``raw`` (each frame on its own, as the
     pose-level protocols count), ``smoothed`` (after :func:`smooth_labels` with segments of
     at least ``min_frames``); ``n_clips``, ``n_frames``; ``clips_all_right``: clips whose
-    smoothed labels are right on every frame."""
+    smoothed labels are right on every frame. The same split by where a frame sits
+    (:attr:`manipret.synth.clips.Clip.between`): ``steady`` (``n_steady`` frames between
+    keyframes of one type, or held) and ``between`` (``n_between`` frames blended from one
+    type's keyframe to the next type's, labelled by their segment's type), each
+    ``{"raw", "smoothed"}``; ``per_type``: segment type → ``{"steady", "between"}`` →
+    ``{"n", "raw", "smoothed"}`` (rates; ``nan`` without frames)."""
 
     n_clips: int = 0
     n_frames: int = 0
@@ -46,6 +51,11 @@ class ClipErrors:
     raw: float = 0.0
     smoothed: float = 0.0
     clips_all_right: int = 0
+    n_steady: int = 0
+    n_between: int = 0
+    steady: dict[str, float] = field(default_factory=dict)
+    between: dict[str, float] = field(default_factory=dict)
+    per_type: dict[str, dict[str, dict[str, float]]] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -87,7 +97,6 @@ def clip_errors(
 
     rng = np.random.default_rng([seed, 23])
     min_frames = max(1, int(round(label_min_duration * CLIP_FPS)))
-    wrong_raw = wrong_smooth = frames = all_right = 0
     # The draws first, in order (the same clips at any ``jobs``), then the clips built.
     items = []
     for pi in range(len(people)):
@@ -95,32 +104,66 @@ def clip_errors(
             kinds = clip_kinds(rng)
             items.append((pi, wi, kinds, int(rng.integers(2**31))))
     made = map_items(_clip_features, items, people, workplaces, jobs=jobs, progress=progress)
-    for x, frame_kind in made:
+    kind_all, between, wrong_raw, wrong_smooth, all_right = [], [], [], [], 0
+    for x, frame_kind, btw in made:
         truth = np.array([INTERACTION_TYPES[k] for k in frame_kind], dtype=bool)
         raw = clf.predict(x).astype(bool)
         smooth = smooth_labels(raw, min_frames)
-        wrong_raw += int((raw != truth).sum())
-        wrong_smooth += int((smooth != truth).sum())
+        kind_all.append(frame_kind)
+        between.append(btw)
+        wrong_raw.append(raw != truth)
+        wrong_smooth.append(smooth != truth)
         all_right += int((smooth == truth).all())
-        frames += len(truth)
-    total = len(items)
+    return _tally(
+        len(items), min_frames, all_right, np.concatenate(kind_all), np.concatenate(between),
+        np.concatenate(wrong_raw), np.concatenate(wrong_smooth),
+    )  # fmt: skip
+
+
+def _tally(
+    n_clips: int,
+    min_frames: int,
+    all_right: int,
+    kind: NDArray[np.str_],
+    between: NDArray[np.bool_],
+    wrong_raw: NDArray[np.bool_],
+    wrong_smooth: NDArray[np.bool_],
+) -> ClipErrors:
+    """:class:`ClipErrors` of every frame of the clips: its type, whether it is an
+    in-between frame and whether it is wrong before and after smoothing (all ``(F,)``)."""
+
+    def rates(m: NDArray[np.bool_]) -> dict[str, float]:
+        n = int(m.sum())
+        nan = float("nan")
+        return {
+            "n": n,
+            "raw": float(wrong_raw[m].mean()) if n else nan,
+            "smoothed": float(wrong_smooth[m].mean()) if n else nan,
+        }
+
+    def pair(m: NDArray[np.bool_]) -> dict[str, float]:
+        r = rates(m)
+        return {"raw": r["raw"], "smoothed": r["smoothed"]}
+
+    n = max(len(kind), 1)
     return ClipErrors(
-        total, frames, min_frames, wrong_raw / max(frames, 1), wrong_smooth / max(frames, 1),
-        all_right,
+        n_clips, len(kind), min_frames, float(wrong_raw.sum() / n), float(wrong_smooth.sum() / n),
+        all_right, int((~between).sum()), int(between.sum()), pair(~between), pair(between),
+        {str(k): {"steady": rates((kind == k) & ~between), "between": rates((kind == k) & between)}
+         for k in sorted(set(kind.tolist()))},
     )  # fmt: skip
 
 
 def _clip_features(
     people: Sequence[Any], workplaces: Sequence[Workplace], item: tuple[int, int, list[str], int]
-) -> tuple[NDArray[np.float32], NDArray[np.str_]]:
+) -> tuple[NDArray[np.float32], NDArray[np.str_], NDArray[np.bool_]]:
     """One clip of :func:`clip_errors` built (person and workplace indices, types, seed):
-    its features ``(F, 3)`` in the workplace's scene and its per-frame types."""
-    from manipret.synth.poses import synthesize_clip
+    its features ``(F, 3)`` in the workplace's scene, its per-frame types ``(F,)`` and which
+    frames are in between two types ``(F,)`` (:attr:`manipret.synth.clips.Clip.between`)."""
+    from manipret.synth.clips import build_clip
 
     pi, wi, kinds, clip_seed = item
     wp = workplaces[wi]
-    motion, frame_kind = synthesize_clip(
-        kinds, wp, people[pi], frames=CLIP_FRAMES, fps=CLIP_FPS, seed=clip_seed
-    )
+    clip = build_clip(kinds, wp, people[pi], frames=CLIP_FRAMES, fps=CLIP_FPS, seed=clip_seed)
     assert wp.scene is not None
-    return manipulation_features(motion, wp.scene), frame_kind
+    return manipulation_features(clip.motion, wp.scene), clip.frame_kind, clip.between

@@ -46,13 +46,17 @@ class Clip:
     motion : the clip (F frames); frame_kind : (F,) interaction type per frame;
     targets : per frame ``{joint: (3,) m}``, the rules' targets on that frame (weight > 0; the
     head's, a preference, left out); hard : per frame, the joints of ``targets`` that are hard
-    there (weight ≥ 0.5: the settle solve and its projection meet them).
+    there (weight ≥ 0.5: the settle solve and its projection meet them); between : (F,) bool,
+    the frames blended between keyframes of two different types (strictly between the last
+    keyframe of one segment and the first of the next; their ``frame_kind`` is their
+    segment's), the others are steady (blended between keyframes of one type, or held).
     """
 
     motion: Motion
     frame_kind: NDArray[np.str_]
     targets: list[dict[str, NDArray]]
     hard: list[frozenset[str]]
+    between: NDArray[np.bool_]
 
 
 def build_clip(
@@ -78,6 +82,8 @@ def build_clip(
     t = np.arange(frames, dtype=np.float64)
     lo = (np.searchsorted(t_key, t, side="right") - 1).clip(0, len(t_key) - 2)
     a = ((t - t_key[lo]) / (t_key[lo + 1] - t_key[lo])).clip(0.0, 1.0)
+    key_kind = frame_kind[np.floor(t_key).astype(int).clip(0, frames - 1)]
+    between = (key_kind[lo] != key_kind[lo + 1]) & (t > t_key[lo]) & (t < t_key[lo + 1])
     a = a * a * (3 - 2 * a)  # smoothstep between keyframes
     fb = _interp_batch(keys, lo, a)
     _over_the_desk(fb, workplace, sk)
@@ -96,7 +102,7 @@ def build_clip(
     if settle and workplace.scene is not None:
         rot_all, root_all = _settle(sk, fb, (rot_all, root_all), workplace.scene, fps)
     motion = Motion(sk, rot_all, root_all, fps)
-    return Clip(motion, frame_kind.astype(str), targets, hard)
+    return Clip(motion, frame_kind.astype(str), targets, hard, between)
 
 
 def _keyframes(
