@@ -318,3 +318,22 @@ def test_shipped_training_report_has_every_protocol_and_the_clip_split():
     assert set(c["per_type"]) <= set(INTERACTION_TYPES) and len(c["per_type"]) >= 6
     clf = ManipulationClassifier.default()
     assert clf.best_params_ == {"C": rep["C"], "gamma": rep["gamma"]}
+
+
+def test_train_prints_the_grouped_cv_row_and_the_clip_split(capsys):
+    """What ``manipret train`` prints from its report: every protocol row (grouped_cv among
+    them) and the clip errors of steady and in-between frames, per type."""
+    import json
+
+    from manipret.cli import _print_clip_split, _print_protocols
+    from manipret.scene.scene import data_path
+
+    rep = json.loads(data_path("models", "training_report.json").read_text())
+    _print_protocols(rep["protocols"])
+    _print_clip_split(rep["clip_errors"])
+    out = capsys.readouterr().out.splitlines()
+    cv = [ln for ln in out if ln.split()[:1] == ["grouped_cv"]]
+    assert len(cv) == 1 and f"{rep['protocols'][2]['errors']['svm']:.4f}" in cv[0]
+    c = rep["clip_errors"]
+    assert any(ln.strip().startswith(f"steady frames ({c['n_steady']})") for ln in out)
+    assert sum(ln.split()[0] in c["per_type"] for ln in out if ln.strip()) == len(c["per_type"])
