@@ -206,7 +206,8 @@ def test_protocols_keep_groups_apart_and_report_baselines():
 def test_grouped_folds_keep_people_furniture_apart_and_test_each_row_once():
     from types import SimpleNamespace
 
-    from manipret.training import N_FOLDS, N_PROCEDURAL, grouped_folds
+    from manipret.classify.protocols import N_FOLDS, grouped_folds
+    from manipret.training import N_PROCEDURAL
 
     rng = np.random.default_rng(3)
     n = 3000
@@ -289,3 +290,50 @@ def test_cone_choice_moves_only_beyond_one_standard_error():
     assert choose_cone({30.0: 0.07, 45.0: 0.05, 60.0: 0.046}, 1000, 45.0) == 45.0
     assert choose_cone({30.0: 0.07, 45.0: 0.05, 60.0: 0.04}, 1000, 45.0) == 60.0
     assert choose_cone({30.0: 0.07, 45.0: 0.05, 60.0: 0.06}, 1000, 45.0) == 45.0
+
+
+def test_shipped_training_report_has_every_protocol_and_the_clip_split():
+    """The shipped training_report.json is the run that built the shipped classifier: every
+    protocol :func:`classifier_protocols` runs (the README's table, grouped_cv among them),
+    the clip errors split into steady and in-between frames, and the shipped model's C and
+    gamma."""
+    import json
+
+    from manipret.classify.classifier import ManipulationClassifier
+    from manipret.scene.scene import data_path
+
+    rep = json.loads(data_path("models", "training_report.json").read_text())
+    names = [p["name"] for p in rep["protocols"]]
+    assert names[:6] == ["paper", "grouped", "grouped_cv", "heights", "furniture", "real"]
+    assert names[6:] == [f"type:{k}" for k in INTERACTION_TYPES]
+    cv = rep["protocols"][2]
+    assert cv["n_test"] > rep["protocols"][1]["n_test"] and set(cv["errors"]) == {
+        "svm",
+        "tree",
+        "knn",
+    }
+    c = rep["clip_errors"]
+    assert c["n_steady"] + c["n_between"] == c["n_frames"] > 0
+    assert set(c["steady"]) == set(c["between"]) == {"raw", "smoothed"}
+    assert set(c["per_type"]) <= set(INTERACTION_TYPES) and len(c["per_type"]) >= 6
+    clf = ManipulationClassifier.default()
+    assert clf.best_params_ == {"C": rep["C"], "gamma": rep["gamma"]}
+
+
+def test_train_prints_the_grouped_cv_row_and_the_clip_split(capsys):
+    """What ``manipret train`` prints from its report: every protocol row (grouped_cv among
+    them) and the clip errors of steady and in-between frames, per type."""
+    import json
+
+    from manipret.cli import _print_clip_split, _print_protocols
+    from manipret.scene.scene import data_path
+
+    rep = json.loads(data_path("models", "training_report.json").read_text())
+    _print_protocols(rep["protocols"])
+    _print_clip_split(rep["clip_errors"])
+    out = capsys.readouterr().out.splitlines()
+    cv = [ln for ln in out if ln.split()[:1] == ["grouped_cv"]]
+    assert len(cv) == 1 and f"{rep['protocols'][2]['errors']['svm']:.4f}" in cv[0]
+    c = rep["clip_errors"]
+    assert any(ln.strip().startswith(f"steady frames ({c['n_steady']})") for ln in out)
+    assert sum(ln.split()[0] in c["per_type"] for ln in out if ln.strip()) == len(c["per_type"])
