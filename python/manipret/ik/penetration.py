@@ -55,6 +55,7 @@ def resolve_penetration(
     soft_targets: Mapping[str, NDArray] | None = None,
     iterations: int = 30,
     keep: tuple[str, ...] = (),
+    trusted: bool = False,
 ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
     """Push the body of ``n`` poses out of ``scene``.
 
@@ -68,6 +69,11 @@ def resolve_penetration(
         rounds are approximate anyway (the next round corrects).
     keep : joints whose rotations never change (joints without a role: they keep the
         input's rotations).
+    trusted : take a point as inside an open part only where the metric's ray parity agrees
+        (:func:`~manipret.report.volume.trusted_signed_distance`): an open mesh's face
+        normals do not define an inside (an armchair's back put points 0.4 m above it 0.4 m
+        "inside", and their pushes threw the arms 0.7 m). The reference-pose and clip
+        generators keep the raw signs their shipped models and clips were made with.
     Returns new ``(rotations, root_positions)``.
     """
     sk = skeleton
@@ -85,7 +91,7 @@ def resolve_penetration(
     rot = np.asarray(rotations, dtype=np.float32)
     root = np.asarray(root_positions, dtype=np.float32)
     n = rot.shape[0]
-    lay = _Layout(sk, targets)
+    lay = _Layout(sk, targets, trusted)
     push_prio = max(priorities.values(), default=0) + 1
     was_pushed: set[int] = set()
     # Rounds run while any point is within the push band (``ramp / 2`` outside or deeper):
@@ -155,8 +161,9 @@ class _Layout:
     far along it, which joint moves it (the bone's child, or its parent when the child is held
     by a target) and about which anchor, and which joints hang below which."""
 
-    def __init__(self, sk: Skeleton, targets: Mapping[str, NDArray]) -> None:
+    def __init__(self, sk: Skeleton, targets: Mapping[str, NDArray], trusted: bool = False) -> None:
         self.sk = sk
+        self.trusted = trusted
         owner = body_point_joints(sk)
         self.owner = owner
         nj = len(sk)
@@ -215,8 +222,14 @@ class _Layout:
         ``pts`` as the push-out sees them (far-side and crossing rules applied)."""
         sk, owner = self.sk, self.owner
         n, k = pts.shape[:2]
-        cp = scene.closest_points(pts.reshape(-1, 3))
-        sd = cp.signed_distance.reshape(n, k).astype(np.float64)
+        if self.trusted:
+            from manipret.report.volume import trusted_signed_distance
+
+            tsd, cp = trusted_signed_distance(scene, pts.reshape(-1, 3))
+            sd = tsd.reshape(n, k)
+        else:
+            cp = scene.closest_points(pts.reshape(-1, 3))
+            sd = cp.signed_distance.reshape(n, k).astype(np.float64)
         normals = cp.normal.reshape(n, k, 3).astype(np.float64)
         # Out through the parent joint's side: a bone tip deep in a thin part (fingertips in
         # a drafting board) has its nearest face on the far side; when the bone's parent joint

@@ -9,14 +9,17 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.body.points import body_points
+from manipret.body.rotations import quat_conjugate, quat_multiply, quat_normalize
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
 from manipret.ik.motion import HARD_WEIGHT, hold_hard_targets, target_weights
 from manipret.ik.motion import solve_motion as solve_whole_motion
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions, solve_ik
+from manipret.report.volume import bone_crossings, furniture_of, trusted_signed_distance
 from manipret.retargeting.arms import arm_pass
 from manipret.retargeting.hysteresis import steady_backs
+from manipret.retargeting.legroom import JERK_GROWTH, POP_GROWTH, largest_jump, mean_jerk
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
 from manipret.scene.scene import Scene
@@ -433,6 +436,89 @@ def _unstray(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozen
     return o_rot, o_root
 
 
+#: Gaussian sigma (s) over which the push-out's change of each frame (:func:`_clear`) is
+#: spread to its neighbours: pushed alone, the pushed frames popped (synth_foot_bar: the
+#: largest joint jump 0.13 → 0.25 m; 0.13 with the change spread).
+CLEAR_SIGMA = 2.0 / 30.0
+
+
+def _worse(sk: Skeleton, furn: Scene, st: tuple[NDArray, NDArray],
+           out: tuple[NDArray, NDArray]) -> NDArray:  # fmt: skip
+    """(F,) bool: the frames of ``out`` with more bones through the furniture ``furn`` or a
+    deeper body point (signs as the metric trusts them) than ``st`` (rotations (F, J, 4),
+    roots (F, 3) each)."""
+
+    def deepest(m: tuple[NDArray, NDArray]) -> NDArray:
+        pts = body_points(sk, sk.forward(m[0], m[1]))
+        sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3))
+        return np.maximum(-sd.reshape(len(pts), -1).min(axis=1), 0.0)
+
+    pa, pb = sk.forward(st[0], st[1]), sk.forward(out[0], out[1])
+    more = bone_crossings(sk, pb, furn).per_frame > bone_crossings(sk, pa, furn).per_frame
+    return more | (deepest(out) > np.maximum(deepest(st), PENETRATION_TOLERANCE))
+
+
+def _clear(sk: Skeleton, scene: Scene, targets: list[dict[str, NDArray]],
+           reach: list[frozenset[str]], st: tuple[NDArray, NDArray],
+           out: tuple[NDArray, NDArray], opt: RetargetOptions, keep: tuple[str, ...],
+           fps: float) -> tuple[NDArray, NDArray]:  # fmt: skip
+    """``out`` (the projection of the whole-motion solve ``st`` onto the hard targets
+    ``reach``, rotations (F, J, 4) and roots (F, 3)) with the frames it took farther into
+    ``scene`` than ``st`` (:func:`_worse`) pushed out: through
+    :func:`~manipret.ik.penetration.resolve_penetration` with their hard targets held above
+    the pushes (the pushes act in their null space), the change of each frame (local
+    rotations, root) spread over :data:`CLEAR_SIGMA`, applied to ``out`` and projected again
+    onto ``reach``. Kept when it has fewer frames with a bone through, and its largest joint
+    jump and mean jerk grow by at most leg room's :data:`POP_GROWTH` / :data:`JERK_GROWTH`."""
+    furn = furniture_of(scene)
+    if furn is None:
+        return out
+    scene = furn
+    fr = np.flatnonzero(_worse(sk, scene, st, out))
+    names = sorted(set().union(*(reach[f] for f in fr))) if fr.size else []
+    if not names or len(out[0]) < 2:
+        return out
+    tg = {k: np.stack([targets[f][k] if k in reach[f] else np.zeros(3) for f in fr]) for k in names}
+    w = {k: np.array([1.0 if k in reach[f] else 0.0 for f in fr]) for k in names}
+    sub = (out[0][fr], out[1][fr])
+    rot, root = resolve_penetration(
+        sk, sub[0], sub[1], scene, tg, dict.fromkeys(names, 0), sub, weights=w,
+        passes=opt.penetration_passes, margin=opt.penetration_margin,
+        posture_weight=opt.posture_weight, keep=keep, trusted=True,
+    )  # fmt: skip
+    pos = sk.forward(rot, root)
+    met = np.ones(len(fr), dtype=bool)
+    for k in names:
+        met &= (w[k] == 0) | (
+            np.linalg.norm(pos[:, sk.index(k)] - tg[k], axis=-1) <= REACH_TOLERANCE
+        )
+    o_rot = np.asarray(out[0], dtype=np.float64)
+    d = np.zeros(o_rot.shape)
+    d[..., 3] = 1.0
+    d[fr[met]] = quat_multiply(np.asarray(rot[met], np.float64), quat_conjugate(o_rot[fr[met]]))
+    d = np.where(d[..., 3:4] < 0.0, -d, d)
+    shift = np.zeros(out[1].shape)
+    shift[fr[met]] = root[met] - out[1][fr[met]]
+    idx = np.arange(len(o_rot))
+    sm_rot = quat_normalize(quat_multiply(_smooth_quats(d, idx, CLEAR_SIGMA * fps), o_rot))
+    sm = (
+        sm_rot.astype(np.float32),
+        (out[1] + _smooth_rows(shift, idx, CLEAR_SIGMA * fps)).astype(np.float32),
+    )
+    held = [sk.index(n) for n in keep]
+    sm[0][:, held] = out[0][:, held]
+    new = hold_hard_targets(
+        sk, targets, reach, sm, IkOptions(posture_weight=opt.posture_weight, fixed=keep)
+    )
+    a, b = sk.forward(out[0], out[1]), sk.forward(new[0], new[1])
+    kept = (
+        bone_crossings(sk, b, scene).frames < bone_crossings(sk, a, scene).frames
+        and largest_jump(b) <= POP_GROWTH * largest_jump(a)
+        and mean_jerk(b) <= JERK_GROWTH * mean_jerk(a)
+    )
+    return new if kept else out
+
+
 def _space_time(
     sk: Skeleton,
     targets: list[dict[str, NDArray]],
@@ -480,6 +566,7 @@ def _space_time(
     probe = _probe(sk, targets, hard, st, ik)
     reach = steady_backs(sk, _reached(sk, targets, hard, probe), fps)
     out = _unstray(sk, targets, reach, st, hold_hard_targets(sk, targets, reach, st, ik), ik)
+    out = _clear(sk, scene, targets, reach, st, out, opt, keep, fps)
     # The lead's frames are already solved (the previous chunk's): the projection does not
     # re-decide them. It had: a stance pin the previous chunk could not reach from its
     # perched pelvis was reached from the held start, 1.5 cm off the lead on every held frame.
