@@ -442,39 +442,37 @@ def _unstray(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozen
 CLEAR_SIGMA = 2.0 / 30.0
 
 
-def _worse(sk: Skeleton, furn: Scene, st: tuple[NDArray, NDArray],
-           out: tuple[NDArray, NDArray]) -> NDArray:  # fmt: skip
-    """(F,) bool: the frames of ``out`` with more bones through the furniture ``furn`` or a
-    deeper body point (signs as the metric trusts them) than ``st`` (rotations (F, J, 4),
-    roots (F, 3) each)."""
-
-    def deepest(m: tuple[NDArray, NDArray]) -> NDArray:
-        pts = body_points(sk, sk.forward(m[0], m[1]))
-        sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3))
-        return np.maximum(-sd.reshape(len(pts), -1).min(axis=1), 0.0)
-
-    pa, pb = sk.forward(st[0], st[1]), sk.forward(out[0], out[1])
-    more = bone_crossings(sk, pb, furn).per_frame > bone_crossings(sk, pa, furn).per_frame
-    return more | (deepest(out) > np.maximum(deepest(st), PENETRATION_TOLERANCE))
+def _inside(sk: Skeleton, furn: Scene, motion: tuple[NDArray, NDArray]) -> NDArray:
+    """(F,) bool: the frames of ``motion`` (rotations (F, J, 4), roots (F, 3)) with a bone
+    through the furniture ``furn`` or a body point inside it (deeper than
+    :data:`~manipret.constants.PENETRATION_TOLERANCE`, signs as the metric trusts them)."""
+    pos = sk.forward(motion[0], motion[1])
+    pts = body_points(sk, pos)
+    sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3))
+    deep = -sd.reshape(len(pts), -1).min(axis=1) > PENETRATION_TOLERANCE
+    return deep | (bone_crossings(sk, pos, furn).per_frame > 0)
 
 
 def _clear(sk: Skeleton, scene: Scene, targets: list[dict[str, NDArray]],
-           reach: list[frozenset[str]], st: tuple[NDArray, NDArray],
-           out: tuple[NDArray, NDArray], opt: RetargetOptions, keep: tuple[str, ...],
-           fps: float) -> tuple[NDArray, NDArray]:  # fmt: skip
-    """``out`` (the projection of the whole-motion solve ``st`` onto the hard targets
-    ``reach``, rotations (F, J, 4) and roots (F, 3)) with the frames it took farther into
-    ``scene`` than ``st`` (:func:`_worse`) pushed out: through
-    :func:`~manipret.ik.penetration.resolve_penetration` with their hard targets held above
-    the pushes (the pushes act in their null space), the change of each frame (local
-    rotations, root) spread over :data:`CLEAR_SIGMA`, applied to ``out`` and projected again
-    onto ``reach``. Kept when it has fewer frames with a bone through, and its largest joint
-    jump and mean jerk grow by at most leg room's :data:`POP_GROWTH` / :data:`JERK_GROWTH`."""
+           reach: list[frozenset[str]], out: tuple[NDArray, NDArray], opt: RetargetOptions,
+           keep: tuple[str, ...], fps: float) -> tuple[NDArray, NDArray]:  # fmt: skip
+    """``out`` (the whole-motion solve projected onto the hard targets ``reach``, rotations
+    (F, J, 4) and roots (F, 3)) with its frames that have a bone through ``scene``'s furniture
+    or a body point inside it (:func:`_inside`) pushed out: through
+    :func:`~manipret.ik.penetration.resolve_penetration` (signs as the metric trusts them)
+    with their hard targets held above the pushes (the pushes act in their null space), the
+    change of each frame (local rotations, root) spread over :data:`CLEAR_SIGMA`, applied to
+    ``out`` and projected again onto ``reach``. The projection sees no furniture and undid
+    part of the whole solve's push-out (synth_foot_bar: a forearm through the table on a
+    frame the solve had clear), and the solve's collision term leaves finger tips in a
+    drafting board (the demo). Kept when fewer frames have a bone through and the largest
+    joint jump and the mean jerk grow by at most leg room's :data:`POP_GROWTH` /
+    :data:`JERK_GROWTH`."""
     furn = furniture_of(scene)
     if furn is None:
         return out
     scene = furn
-    fr = np.flatnonzero(_worse(sk, scene, st, out))
+    fr = np.flatnonzero(_inside(sk, scene, out))
     names = sorted(set().union(*(reach[f] for f in fr))) if fr.size else []
     if not names or len(out[0]) < 2:
         return out
@@ -566,7 +564,7 @@ def _space_time(
     probe = _probe(sk, targets, hard, st, ik)
     reach = steady_backs(sk, _reached(sk, targets, hard, probe), fps)
     out = _unstray(sk, targets, reach, st, hold_hard_targets(sk, targets, reach, st, ik), ik)
-    out = _clear(sk, scene, targets, reach, st, out, opt, keep, fps)
+    out = _clear(sk, scene, targets, reach, out, opt, keep, fps)
     # The lead's frames are already solved (the previous chunk's): the projection does not
     # re-decide them. It had: a stance pin the previous chunk could not reach from its
     # perched pelvis was reached from the held start, 1.5 cm off the lead on every held frame.
