@@ -116,6 +116,7 @@ class StancePins:
         self._clear_floor_contacts(sc)
         _reach_floor_contacts(self.sk, sc, self.hips, self.reach, self.stance)
         _release_floor_contacts(self.sk, sc, self.pose, self.stance, self.scene, self.ramp)
+        self._release_gaps(sc)
 
     def _clear_floor_contacts(self, sc: SourceContacts) -> None:
         """Floor targets of the feet on frames that are not stance frames, within
@@ -282,23 +283,76 @@ class StancePins:
         part that starts inside a seated run of a stance that began standing does not see
         it."""
         r = self.roles[k]
-        if self.pose is None or self.hips is None or self.hang[r] is not None:
+        if self.hang[r] is not None:
             return
-        run = np.flatnonzero(~self.stance[f:, k]) if self.stance.ndim == 2 else np.array([0])
-        end = f + (int(run[0]) if run.size else len(self.stance) - f)
-        seated = np.flatnonzero(~np.isnan(self.hips[f:end, k, 0]))
-        if not seated.size or seated[0] == 0:
-            return
-        g = f + int(seated[0])
-        pin, hip, pose = self.pin[r], self.hips[g, k], self.pose[g]
+        pin = self.pin[r]
         assert pin is not None
+        self.hang[r] = self._hang_for(k, f, pin)
+
+    def _hang_for(self, k: int, f: int, pin: NDArray) -> NDArray | None:
+        """Where foot ``k``, landed on frame ``f`` at ``pin (1 or 2, 3)``, hangs for the
+        seated frame :meth:`_seated_near` finds (:meth:`_hang_ahead`), or None."""
+        if self.pose is None or self.hips is None:
+            return None
+        g = self._seated_near(k, f)
+        if g is None:
+            return None
+        r, hip, pose = self.roles[k], self.hips[g, k], self.pose[g]
         knee = pose[self.sk.role(LEGS[k][2])]
         if not leg_crosses(self.sk, k, hip, knee, pin[0], self.scene):
-            return
+            return None
         ref = self._reference_foot(r, pose)
         if leg_crosses(self.sk, k, hip, knee, ref[0], self.scene):
+            return None
+        return self._cleared(ref)
+
+    def _release_gaps(self, sc: SourceContacts) -> None:
+        """A stance run of a foot that hangs for a seated frame outside the run
+        (:meth:`_seated_near`: sitting down onto, or standing up from, a high seat with the
+        foot planted where the thigh would cross the seat): the frames between the run and
+        that seated frame (the foot off the floor in the source, not yet seated) have their
+        floor contact marked in ``sc.unreachable`` (in place), so that the foot is not pulled
+        down to the floor between its lifted pin and the hang. A run whose stance began
+        before frame 0 is a landed-before's (:meth:`landed_before`), left alone."""
+        if self.stance.ndim != 2 or sc.unreachable is None:
             return
-        self.hang[r] = self._cleared(ref)
+        for k, r in enumerate(self.roles):
+            if r not in sc.roles:
+                continue
+            for a, b in _runs(self.stance[:, k]):
+                g = self._seated_near(k, a)
+                if g is None or a <= g < b:
+                    continue
+                pin = self._landing(r, self.moved[a], self.pin_h[a])
+                if self._hang_for(k, a, pin) is None:
+                    continue
+                gap = np.arange(b, g) if g >= b else np.arange(g + 1, a)
+                sc.unreachable[gap, sc.index(r)] = True
+
+    def _seated_near(self, k: int, f: int) -> int | None:
+        """The seated frame whose hip foot ``k``'s stance from frame ``f`` must reach: the
+        first seated frame of the stance run (None when the run starts seated), else the
+        first of a seated run that starts within :attr:`ramp` frames after the stance ends
+        (sitting down: the foot lifts as the hip goes over the seat), else the last of one
+        that ends within :attr:`ramp` frames before ``f`` (standing up); None when there is
+        none."""
+        assert self.hips is not None
+        n = len(self.stance)
+        run = np.flatnonzero(~self.stance[f:, k]) if self.stance.ndim == 2 else np.array([0])
+        end = f + (int(run[0]) if run.size else n - f)
+        sat = ~np.isnan(self.hips[:, k, 0])
+        if sat[f]:
+            return None
+        inside = np.flatnonzero(sat[f:end])
+        if inside.size:
+            return f + int(inside[0])
+        after = np.flatnonzero(sat[end : min(n, end + self.ramp)])
+        if after.size:
+            return end + int(after[0])
+        before = np.flatnonzero(sat[max(0, f - self.ramp) : f])
+        if before.size:
+            return max(0, f - self.ramp) + int(before[-1])
+        return None
 
     def _lift(self, k: int, f: int) -> NDArray:
         """(3,) shift (m) of foot ``k``'s pins on frame ``f``. On a seated frame: to where the
@@ -318,7 +372,7 @@ class StancePins:
         for g in sorted(range(max(0, f - self.ramp), min(n, f + self.ramp + 1)),
                         key=lambda g: abs(g - f)):  # fmt: skip
             lo, hi = min(f, g), max(f, g)
-            if not bool(np.all(self.stance[lo : hi + 1, k])):
+            if len(_runs(self.stance[lo : hi + 1, k])) != 1:  # another stance of the foot
                 continue
             hip = self.hips[g, k]
             if np.isnan(hip[0]):
