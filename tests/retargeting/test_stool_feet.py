@@ -136,3 +136,69 @@ def test_a_foot_lifting_off_beside_a_base_does_not_step_from_its_cleared_pin():
     assert np.linalg.norm(ankle[0] - moved[0, ja]) > 0.04  # the pin was cleared of the base
     assert np.abs(np.diff(ankle, axis=0)).max() < 0.02
     assert np.allclose(ankle[-1], moved[-1, ja])  # far from the run: the transferred foot
+
+
+def sit_down_pins(standing_first: bool):
+    """A right foot planted under the 80 cm slab's side while the body stands (5 frames),
+    lifted off one frame before the body sits (6 frames: hip 22 cm behind the front edge, the
+    reference knee up and forward); ``standing_first`` False: the same clip played backwards
+    (standing up). Returns the ankle pins of the stance frames ``{frame: (3,)}`` and the
+    floor contact's ``unreachable`` mask ``(12,)``."""
+    from manipret.retargeting.contacts import SourceContacts
+
+    sk = manipret.Skeleton.default(1.75)
+    n, top = 12, 0.80
+    j = {r: sk.role(r) for r in ("right_thigh", "right_shin", "right_foot", "right_toe")}
+    moved = np.zeros((n, len(sk), 3))
+    moved[:, j["right_foot"]] = [-0.15, 0.08, 0.0]
+    moved[:, j["right_toe"]] = [-0.15, 0.03, 0.12]
+    pin_h = moved[..., 1].copy()
+    stance = np.zeros((n, 2), dtype=bool)
+    stance[:5, 1] = True
+    hip = np.array([-0.09, top, -0.02])
+    pose = np.full((n, len(sk), 3), np.nan)
+    pose[6:] = 0.0
+    pose[6:, 0] = [0.0, top + 0.1, -0.02]
+    pose[6:, j["right_thigh"]] = hip
+    pose[6:, j["right_shin"]] = hip + [-0.03, 0.05, 0.42]
+    pose[6:, j["right_foot"]] = hip + [-0.03, -0.36, 0.46]
+    pose[6:, j["right_toe"]] = hip + [-0.03, -0.39, 0.57]
+    if not standing_first:
+        stance, pose = stance[::-1].copy(), pose[::-1].copy()
+    source = Scene([Part("seat", "support", box_mesh([-0.2, 0.0, -1.5], [0.2, 0.4, -1.2]))],
+                   floor=0.0)  # fmt: skip
+    floor = next(i for i, p in enumerate(source.parts) if p.name == "floor")
+    ja = j["right_foot"]
+    sc = SourceContacts(
+        roles=["right_foot"], joints=np.array([ja]), distance=np.full((n, 1), 0.08),
+        part=np.full((n, 1), floor), near=stance[:, [1]].copy(),
+        snapped=moved[:, [ja]].copy(), part_map={floor: None}, seats=set(), backrests=set(),
+        target_backrests=set(), source=source,
+    )  # fmt: skip
+    sc.near[5 if standing_first else 6, 0] = True  # the foot just off the floor, not seated
+    pins = StancePins(sk, stance, moved, pin_h, 0.0, stool(top), 0.005)
+    pins.seat(sc, pose, ramp=4)
+    ankles = {}
+    for f in range(n):
+        targets: dict = {}
+        pins.add(f, targets, {})
+        if "right_foot" in targets:
+            ankles[f] = targets["right_foot"]
+    assert sc.unreachable is not None
+    return ankles, sc.unreachable[:, 0]
+
+
+def test_a_foot_planted_while_sitting_down_onto_a_bar_stool_lifts_as_the_hip_nears_the_seat():
+    # Before, only a seated frame inside the stance run hung the foot: a foot lifting off one
+    # frame before the body sat stayed on the floor, the thigh crossing the seat (75_17 →
+    # bar stool, frames 18-28), and its floor contact pulled it back down on the frame between.
+    for standing_first in (True, False):
+        ankles, unreachable = sit_down_pins(standing_first)
+        far, near = (0, 4) if standing_first else (11, 7)
+        gap = 5 if standing_first else 6
+        assert ankles[far][1] < 0.1  # away from the seat: on the floor where it landed
+        assert ankles[near][1] > ankles[far][1] + 0.1  # next to the seated frames: lifted
+        assert unreachable[gap]  # not pulled down to the floor before the seat takes it
+        heights = np.array([ankles[f][1] for f in sorted(ankles)])
+        rising = np.diff(heights if standing_first else heights[::-1])
+        assert np.all(rising >= -1e-9)  # eased in toward the seat, never back down
