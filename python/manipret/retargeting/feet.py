@@ -273,15 +273,16 @@ class StancePins:
         return pin, True
 
     def _hang_ahead(self, k: int, f: int) -> None:
-        """Foot ``k`` landed standing on frame ``f`` and stays planted into a seated run: when
-        its leg from the hip of that run's first seated frame (reference knee bend) to the
-        pin crosses a high seat (:func:`leg_crosses`; a foot beside a bar stool under a hip
-        behind its edge: 75_17's right thigh through the seat on 46 frames), the foot hangs on
-        the seated frames where that frame's seated reference pose has it, if that leg does
-        not cross it (:meth:`_lift` eases it in and out). Looks ahead within the stance run
-        (also for a foot that landed before a part of the clip, :meth:`landed_before`); a
-        part that starts inside a seated run of a stance that began standing does not see
-        it."""
+        """Foot ``k`` landed standing on frame ``f`` and stays planted into a seated run, or
+        lifts off just before one or landed just after one (:meth:`_seated_near`): when its
+        leg from the hip of that seated frame (reference knee bend) to the pin crosses a high
+        seat (:func:`leg_crosses`; a foot beside a bar stool under a hip behind its edge:
+        75_17's right thigh through the seat on 46 frames, its left thigh on the 20 frames of
+        sitting down and standing up), the foot hangs where that frame's seated reference
+        pose has it, if that leg does not cross it (:meth:`_lift` eases it in and out; the
+        frames between the run and the seat are released by :meth:`_release_gaps`). Also for
+        a foot that landed before a part of the clip (:meth:`landed_before`); a part that
+        starts inside a seated run of a stance that began standing does not see it."""
         r = self.roles[k]
         if self.hang[r] is not None:
             return
