@@ -202,3 +202,29 @@ def test_a_foot_planted_while_sitting_down_onto_a_bar_stool_lifts_as_the_hip_nea
         heights = np.array([ankles[f][1] for f in sorted(ankles)])
         rising = np.diff(heights if standing_first else heights[::-1])
         assert np.all(rising >= -1e-9)  # eased in toward the seat, never back down
+
+
+def test_a_foot_does_not_hang_where_the_reference_foot_is_sunk_in_a_horizontal_face():
+    # The hang's "the foot touches nothing" test was that clearing the reference foot did not
+    # move it; the clearing leaves a foot in a horizontal face (a foot rest's top) where it is,
+    # so a foot 1 cm deep in it passed as touching nothing and the foot hung there.
+    sk = manipret.Skeleton.default(1.75)
+    j = {r: sk.role(r) for r in ("right_thigh", "right_shin", "right_foot", "right_toe")}
+    hip = np.array([-0.09, 0.86, -0.02])  # over the 80 cm slab, its thigh's flesh on it
+    pose = np.zeros((len(sk), 3))
+    pose[0] = [0.0, 0.96, -0.02]
+    pose[j["right_thigh"]] = hip
+    pose[j["right_shin"]] = hip + [-0.03, 0.05, 0.42]
+    pose[j["right_foot"]] = hip + [-0.03, -0.36, 0.46]  # the reference foot at y = 0.50
+    pose[j["right_toe"]] = hip + [-0.03, -0.36, 0.57]
+    pin = np.array([[-0.15, 0.08, 0.0], [-0.15, 0.03, 0.12]])  # under the slab's side
+    hangs = []
+    for rest in (None, box_mesh([-0.4, 0.44, 0.3], [0.2, 0.475, 0.8])):  # foot bottom: 0.465
+        scene = stool(0.80)
+        if rest is not None:
+            scene = Scene([*[p for p in scene.parts if p.name != "floor"],
+                           Part("foot_rest", "support", rest)], floor=0.0)  # fmt: skip
+        pins = StancePins(sk, np.ones((1, 2), dtype=bool), np.zeros((1, len(sk), 3)),
+                          np.zeros((1, len(sk))), 0.0, scene, 0.005)  # fmt: skip
+        hangs.append(pins._hangs_off_seat("right_foot", pin, hip, pose))
+    assert hangs == [True, False]

@@ -206,7 +206,7 @@ class StancePins:
         capsule, :func:`thigh_seat_depth`: a seat higher than the source's, the thigh
         sloping down to the floor over its front rim) and the foot where the reference pose
         has it lets the thigh overlap it less, the leg go no deeper into the furniture and
-        the foot touch none of it; never on a perched seat (:attr:`perched`: the seated
+        the foot touch none of it (:func:`_foot_depth`); never on a perched seat (:attr:`perched`: the seated
         reference pose is the unperched one). synth_eating's left thigh pressed 1.2 mm into the tulip
         armchair's cushion, synth_handling's 4.4 cm into the swivel stool's front rim."""
         if self.perched:
@@ -226,7 +226,7 @@ class StancePins:
             return False
         if len(ref) < 2:
             return True
-        return bool(np.abs(self._cleared(ref) - ref).max() <= 1e-4)
+        return _foot_depth(ref, self.scene, self.foot_radius) <= PENETRATION_TOLERANCE
 
     def _reference_foot(self, r: str, pose: NDArray) -> NDArray:
         """Foot ``r``'s ankle (and toe) ``(1 or 2, 3)`` where the pose ``pose (J, 3)`` has it."""
@@ -535,6 +535,19 @@ def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
     nf = np.linalg.norm(flat)
     flat = flat / nf if nf > 1e-9 else np.array([0.0, 0.0, 1.0])
     return ankle + flat * np.sqrt(max(length * length - dy * dy, 0.0)) + np.array([0.0, dy, 0.0])
+
+
+def _foot_depth(pin: NDArray, scene: Scene, radius: float) -> float:
+    """Deepest overlap (m; negative: the clearance) with the furniture (not the floor) of
+    the foot capsule, ``radius`` m around the ankle-to-toe segment of ``pin (2, 3)``; -inf
+    without furniture. A foot sunk in a horizontal face (a foot rail's top, a seat), which
+    :func:`_clear_foot_pin` does not move, counts as deep as it is."""
+    furn = furniture_of(scene)
+    if furn is None:
+        return -np.inf
+    seg = pin[0] + (pin[1] - pin[0]) * np.linspace(0.0, 1.0, 7)[:, None]
+    sd, _ = trusted_signed_distance(furn, seg)
+    return float(np.max(radius - sd))
 
 
 def _clear_foot_pin(pin: NDArray, scene: Scene, margin: float, radius: float = 0.0) -> NDArray:
