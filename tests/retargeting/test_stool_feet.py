@@ -138,12 +138,14 @@ def test_a_foot_lifting_off_beside_a_base_does_not_step_from_its_cleared_pin():
     assert np.allclose(ankle[-1], moved[-1, ja])  # far from the run: the transferred foot
 
 
-def sit_down_pins(standing_first: bool):
+def sit_down_pins(standing_first: bool, start: int = 0):
     """A right foot planted under the 80 cm slab's side while the body stands (5 frames),
     lifted off one frame before the body sits (6 frames: hip 22 cm behind the front edge, the
     reference knee up and forward); ``standing_first`` False: the same clip played backwards
-    (standing up). Returns the ankle pins of the stance frames ``{frame: (3,)}`` and the
-    floor contact's ``unreachable`` mask ``(12,)``."""
+    (standing up); with ``start`` > 0, the part of the clip from frame ``start`` on, its
+    foot planted before it (``landed_before``). Returns the ankle pins of the stance frames
+    ``{frame: (3,)}`` (frames of the whole clip) and the floor contact's ``unreachable``
+    mask (the part's frames)."""
     from manipret.retargeting.contacts import SourceContacts
 
     sk = manipret.Skeleton.default(1.75)
@@ -176,14 +178,18 @@ def sit_down_pins(standing_first: bool):
         target_backrests=set(), source=source,
     )  # fmt: skip
     sc.near[5 if standing_first else 6, 0] = True  # the foot just off the floor, not seated
-    pins = StancePins(sk, stance, moved, pin_h, 0.0, stool(top), 0.005)
-    pins.seat(sc, pose, ramp=4)
+    part = np.arange(start, n)
+    pins = StancePins(sk, stance[part], moved[part], pin_h[part], 0.0, stool(top), 0.005)
+    sc = sc.at(part)
+    pins.seat(sc, pose[part], ramp=4)
+    if start and stance[start - 1, 1] and stance[start, 1]:
+        pins.landed_before("right_foot", moved[0], pin_h[0], pose[0])
     ankles = {}
-    for f in range(n):
+    for f in range(n - start):
         targets: dict = {}
         pins.add(f, targets, {})
         if "right_foot" in targets:
-            ankles[f] = targets["right_foot"]
+            ankles[start + f] = targets["right_foot"]
     assert sc.unreachable is not None
     return ankles, sc.unreachable[:, 0]
 
@@ -202,6 +208,18 @@ def test_a_foot_planted_while_sitting_down_onto_a_bar_stool_lifts_as_the_hip_nea
         heights = np.array([ankles[f][1] for f in sorted(ankles)])
         rising = np.diff(heights if standing_first else heights[::-1])
         assert np.all(rising >= -1e-9)  # eased in toward the seat, never back down
+
+
+def test_a_part_of_the_clip_sitting_down_lifts_the_foot_as_the_whole_clip_does():
+    # Parts that start inside the stance run (the foot landed before them); a part starting
+    # after the run sees it only as context frames (timing.context_frames > the ramp).
+    whole, whole_unreachable = sit_down_pins(True)
+    for start in (1, 3, 4):
+        part, unreachable = sit_down_pins(True, start)
+        assert sorted(part) == [f for f in sorted(whole) if f >= start]
+        for f in part:
+            np.testing.assert_allclose(part[f], whole[f], atol=1e-9)
+        np.testing.assert_array_equal(unreachable, whole_unreachable[start:])
 
 
 def test_a_foot_does_not_hang_where_the_reference_foot_is_sunk_in_a_horizontal_face():

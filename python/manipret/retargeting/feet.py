@@ -289,6 +289,9 @@ class StancePins:
         pin = self.pin[r]
         assert pin is not None
         self.hang[r] = self._hang_for(k, f, pin)
+        g = self._seated_near(k, f) if self.hang[r] is not None else None
+        if g is not None and g > f:  # sitting down: the frames before the seat, released
+            self._release_gap(k, f, g)
 
     def _hang_for(self, k: int, f: int, pin: NDArray) -> NDArray | None:
         """Where foot ``k``, landed on frame ``f`` at ``pin (1 or 2, 3)``, hangs for the
@@ -318,17 +321,24 @@ class StancePins:
         if self.stance.ndim != 2 or sc.unreachable is None:
             return
         for k, r in enumerate(self.roles):
-            if r not in sc.roles:
-                continue
             for a, b in _runs(self.stance[:, k]):
-                g = self._seated_near(k, a)
+                g = self._seated_near(k, a) if a > 0 else None
                 if g is None or a <= g < b:
                     continue
                 pin = self._landing(r, self.moved[a], self.pin_h[a])
-                if self._hang_for(k, a, pin) is None:
-                    continue
-                gap = np.arange(b, g) if g >= b else np.arange(g + 1, a)
-                sc.unreachable[gap, sc.index(r)] = True
+                if self._hang_for(k, a, pin) is not None:
+                    self._release_gap(k, a, g)
+
+    def _release_gap(self, k: int, f: int, g: int) -> None:
+        """Mark foot ``k``'s floor contact in ``sc.unreachable`` on the frames between frame
+        ``f`` of its stance run and the seated frame ``g`` outside it that are not stance
+        frames (:meth:`_release_gaps`)."""
+        sc, r = self.sc, self.roles[k]
+        if sc is None or sc.unreachable is None or r not in sc.roles:
+            return
+        lo, hi = (f, g) if g > f else (g + 1, f)
+        gap = np.arange(lo, hi)[~self.stance[lo:hi, k]]
+        sc.unreachable[gap, sc.index(r)] = True
 
     def _seated_near(self, k: int, f: int) -> int | None:
         """The seated frame whose hip foot ``k``'s stance from frame ``f`` must reach: the
