@@ -206,9 +206,10 @@ class StancePins:
         capsule, :func:`thigh_seat_depth`: a seat higher than the source's, the thigh
         sloping down to the floor over its front rim) and the foot where the reference pose
         has it lets the thigh overlap it less, the leg go no deeper into the furniture and
-        the foot touch none of it (:func:`_foot_depth`); never on a perched seat (:attr:`perched`: the seated
-        reference pose is the unperched one). synth_eating's left thigh pressed 1.2 mm into the tulip
-        armchair's cushion, synth_handling's 4.4 cm into the swivel stool's front rim."""
+        the foot touch none of it (:func:`_foot_depth`); never on a perched seat
+        (:attr:`perched`: the seated reference pose is the unperched one). synth_eating's
+        left thigh pressed 1.2 mm into the tulip armchair's cushion, synth_handling's 4.4 cm
+        into the swivel stool's front rim."""
         if self.perched:
             return False
         side = self.roles.index(r)
@@ -370,7 +371,8 @@ class StancePins:
         foot hangs (if it does), then toward the hip where the ankle is farther from it than
         :data:`LEG_REACH` leg lengths (hanging) or :data:`LEG_SLACK` (on the floor: the solve
         makes up the rest). On a frame off the seat: the shift of the nearest seated frame of
-        the same stance within ``ramp`` frames, faded by a smoothstep. A lift over
+        the same stance (of a hanging foot: or just past it) within ``ramp`` frames, faded by
+        a smoothstep. A lift over
         :data:`HANG_TOLERANCE` marks the contact in ``sc.unreachable``."""
         if self.hips is None:
             return np.zeros(3)
@@ -383,7 +385,9 @@ class StancePins:
         for g in sorted(range(max(0, f - self.ramp), min(n, f + self.ramp + 1)),
                         key=lambda g: abs(g - f)):  # fmt: skip
             lo, hi = min(f, g), max(f, g)
-            if len(_runs(self.stance[lo : hi + 1, k])) != 1:  # another stance of the foot
+            run = self.stance[lo : hi + 1, k]
+            # A hanging foot's stance may end before the seated run (:meth:`_seated_near`).
+            if not run.all() and (hang is None or len(_runs(run)) != 1):
                 continue
             hip = self.hips[g, k]
             if np.isnan(hip[0]):
