@@ -116,6 +116,7 @@ class StancePins:
         self._clear_floor_contacts(sc)
         _reach_floor_contacts(self.sk, sc, self.hips, self.reach, self.stance)
         _release_floor_contacts(self.sk, sc, self.pose, self.stance, self.scene, self.ramp)
+        self._release_gaps(sc)
 
     def _clear_floor_contacts(self, sc: SourceContacts) -> None:
         """Floor targets of the feet on frames that are not stance frames, within
@@ -205,9 +206,10 @@ class StancePins:
         capsule, :func:`thigh_seat_depth`: a seat higher than the source's, the thigh
         sloping down to the floor over its front rim) and the foot where the reference pose
         has it lets the thigh overlap it less, the leg go no deeper into the furniture and
-        the foot touch none of it; never on a perched seat (:attr:`perched`: the seated
-        reference pose is the unperched one). synth_eating's left thigh pressed 1.2 mm into the tulip
-        armchair's cushion, synth_handling's 4.4 cm into the swivel stool's front rim."""
+        the foot touch none of it (:func:`_foot_depth`); never on a perched seat
+        (:attr:`perched`: the seated reference pose is the unperched one). synth_eating's
+        left thigh pressed 1.2 mm into the tulip armchair's cushion, synth_handling's 4.4 cm
+        into the swivel stool's front rim."""
         if self.perched:
             return False
         side = self.roles.index(r)
@@ -225,7 +227,7 @@ class StancePins:
             return False
         if len(ref) < 2:
             return True
-        return bool(np.abs(self._cleared(ref) - ref).max() <= 1e-4)
+        return _foot_depth(ref, self.scene, self.foot_radius) <= PENETRATION_TOLERANCE
 
     def _reference_foot(self, r: str, pose: NDArray) -> NDArray:
         """Foot ``r``'s ankle (and toe) ``(1 or 2, 3)`` where the pose ``pose (J, 3)`` has it."""
@@ -272,40 +274,105 @@ class StancePins:
         return pin, True
 
     def _hang_ahead(self, k: int, f: int) -> None:
-        """Foot ``k`` landed standing on frame ``f`` and stays planted into a seated run: when
-        its leg from the hip of that run's first seated frame (reference knee bend) to the
-        pin crosses a high seat (:func:`leg_crosses`; a foot beside a bar stool under a hip
-        behind its edge: 75_17's right thigh through the seat on 46 frames), the foot hangs on
-        the seated frames where that frame's seated reference pose has it, if that leg does
-        not cross it (:meth:`_lift` eases it in and out). Looks ahead within the stance run
-        (also for a foot that landed before a part of the clip, :meth:`landed_before`); a
-        part that starts inside a seated run of a stance that began standing does not see
-        it."""
+        """Foot ``k`` landed standing on frame ``f`` and stays planted into a seated run, or
+        lifts off just before one or landed just after one (:meth:`_seated_near`): when its
+        leg from the hip of that seated frame (reference knee bend) to the pin crosses a high
+        seat (:func:`leg_crosses`; a foot beside a bar stool under a hip behind its edge:
+        75_17's right thigh through the seat on 46 frames, its left thigh on the 20 frames of
+        sitting down and standing up), the foot hangs where that frame's seated reference
+        pose has it, if that leg does not cross it (:meth:`_lift` eases it in and out; the
+        frames between the run and the seat are released by :meth:`_release_gaps`). Also for
+        a foot that landed before a part of the clip (:meth:`landed_before`); a part that
+        starts inside a seated run of a stance that began standing does not see it."""
         r = self.roles[k]
-        if self.pose is None or self.hips is None or self.hang[r] is not None:
+        if self.hang[r] is not None:
             return
-        run = np.flatnonzero(~self.stance[f:, k]) if self.stance.ndim == 2 else np.array([0])
-        end = f + (int(run[0]) if run.size else len(self.stance) - f)
-        seated = np.flatnonzero(~np.isnan(self.hips[f:end, k, 0]))
-        if not seated.size or seated[0] == 0:
-            return
-        g = f + int(seated[0])
-        pin, hip, pose = self.pin[r], self.hips[g, k], self.pose[g]
+        pin = self.pin[r]
         assert pin is not None
+        self.hang[r] = self._hang_for(k, f, pin)
+        g = self._seated_near(k, f) if self.hang[r] is not None else None
+        if g is not None and g > f:  # sitting down: the frames before the seat, released
+            self._release_gap(k, f, g)
+
+    def _hang_for(self, k: int, f: int, pin: NDArray) -> NDArray | None:
+        """Where foot ``k``, landed on frame ``f`` at ``pin (1 or 2, 3)``, hangs for the
+        seated frame :meth:`_seated_near` finds (:meth:`_hang_ahead`), or None."""
+        if self.pose is None or self.hips is None:
+            return None
+        g = self._seated_near(k, f)
+        if g is None:
+            return None
+        r, hip, pose = self.roles[k], self.hips[g, k], self.pose[g]
         knee = pose[self.sk.role(LEGS[k][2])]
         if not leg_crosses(self.sk, k, hip, knee, pin[0], self.scene):
-            return
+            return None
         ref = self._reference_foot(r, pose)
         if leg_crosses(self.sk, k, hip, knee, ref[0], self.scene):
+            return None
+        return self._cleared(ref)
+
+    def _release_gaps(self, sc: SourceContacts) -> None:
+        """A stance run of a foot that hangs for a seated frame outside the run
+        (:meth:`_seated_near`: sitting down onto, or standing up from, a high seat with the
+        foot planted where the thigh would cross the seat): the frames between the run and
+        that seated frame (the foot off the floor in the source, not yet seated) have their
+        floor contact marked in ``sc.unreachable`` (in place), so that the foot is not pulled
+        down to the floor between its lifted pin and the hang. A run whose stance began
+        before frame 0 is a landed-before's (:meth:`landed_before`), left alone."""
+        if self.stance.ndim != 2 or sc.unreachable is None:
             return
-        self.hang[r] = self._cleared(ref)
+        for k, r in enumerate(self.roles):
+            for a, b in _runs(self.stance[:, k]):
+                g = self._seated_near(k, a) if a > 0 else None
+                if g is None or a <= g < b:
+                    continue
+                pin = self._landing(r, self.moved[a], self.pin_h[a])
+                if self._hang_for(k, a, pin) is not None:
+                    self._release_gap(k, a, g)
+
+    def _release_gap(self, k: int, f: int, g: int) -> None:
+        """Mark foot ``k``'s floor contact in ``sc.unreachable`` on the frames between frame
+        ``f`` of its stance run and the seated frame ``g`` outside it that are not stance
+        frames (:meth:`_release_gaps`)."""
+        sc, r = self.sc, self.roles[k]
+        if sc is None or sc.unreachable is None or r not in sc.roles:
+            return
+        lo, hi = (f, g) if g > f else (g + 1, f)
+        gap = np.arange(lo, hi)[~self.stance[lo:hi, k]]
+        sc.unreachable[gap, sc.index(r)] = True
+
+    def _seated_near(self, k: int, f: int) -> int | None:
+        """The seated frame whose hip foot ``k``'s stance from frame ``f`` must reach: the
+        first seated frame of the stance run (None when the run starts seated), else the
+        first of a seated run that starts within :attr:`ramp` frames after the stance ends
+        (sitting down: the foot lifts as the hip goes over the seat), else the last of one
+        that ends within :attr:`ramp` frames before ``f`` (standing up); None when there is
+        none."""
+        assert self.hips is not None
+        n = len(self.stance)
+        run = np.flatnonzero(~self.stance[f:, k]) if self.stance.ndim == 2 else np.array([0])
+        end = f + (int(run[0]) if run.size else n - f)
+        sat = ~np.isnan(self.hips[:, k, 0])
+        if sat[f]:
+            return None
+        inside = np.flatnonzero(sat[f:end])
+        if inside.size:
+            return f + int(inside[0])
+        after = np.flatnonzero(sat[end : min(n, end + self.ramp)])
+        if after.size:
+            return end + int(after[0])
+        before = np.flatnonzero(sat[max(0, f - self.ramp) : f])
+        if before.size:
+            return max(0, f - self.ramp) + int(before[-1])
+        return None
 
     def _lift(self, k: int, f: int) -> NDArray:
         """(3,) shift (m) of foot ``k``'s pins on frame ``f``. On a seated frame: to where the
         foot hangs (if it does), then toward the hip where the ankle is farther from it than
         :data:`LEG_REACH` leg lengths (hanging) or :data:`LEG_SLACK` (on the floor: the solve
         makes up the rest). On a frame off the seat: the shift of the nearest seated frame of
-        the same stance within ``ramp`` frames, faded by a smoothstep. A lift over
+        the same stance (of a hanging foot: or just past it) within ``ramp`` frames, faded by
+        a smoothstep. A lift over
         :data:`HANG_TOLERANCE` marks the contact in ``sc.unreachable``."""
         if self.hips is None:
             return np.zeros(3)
@@ -318,7 +385,9 @@ class StancePins:
         for g in sorted(range(max(0, f - self.ramp), min(n, f + self.ramp + 1)),
                         key=lambda g: abs(g - f)):  # fmt: skip
             lo, hi = min(f, g), max(f, g)
-            if not bool(np.all(self.stance[lo : hi + 1, k])):
+            run = self.stance[lo : hi + 1, k]
+            # A hanging foot's stance may end before the seated run (:meth:`_seated_near`).
+            if not run.all() and (hang is None or len(_runs(run)) != 1):
                 continue
             hip = self.hips[g, k]
             if np.isnan(hip[0]):
@@ -480,6 +549,19 @@ def _foot_length_pin(ankle: NDArray, toe: NDArray, length: float) -> NDArray:
     nf = np.linalg.norm(flat)
     flat = flat / nf if nf > 1e-9 else np.array([0.0, 0.0, 1.0])
     return ankle + flat * np.sqrt(max(length * length - dy * dy, 0.0)) + np.array([0.0, dy, 0.0])
+
+
+def _foot_depth(pin: NDArray, scene: Scene, radius: float) -> float:
+    """Deepest overlap (m; negative: the clearance) with the furniture (not the floor) of
+    the foot capsule, ``radius`` m around the ankle-to-toe segment of ``pin (2, 3)``; -inf
+    without furniture. A foot sunk in a horizontal face (a foot rail's top, a seat), which
+    :func:`_clear_foot_pin` does not move, counts as deep as it is."""
+    furn = furniture_of(scene)
+    if furn is None:
+        return -np.inf
+    seg = pin[0] + (pin[1] - pin[0]) * np.linspace(0.0, 1.0, 7)[:, None]
+    sd, _ = trusted_signed_distance(furn, seg)
+    return float(np.max(radius - sd))
 
 
 def _clear_foot_pin(pin: NDArray, scene: Scene, margin: float, radius: float = 0.0) -> NDArray:
