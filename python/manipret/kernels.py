@@ -61,17 +61,20 @@ def reference() -> Iterator[None]:
 
 
 @contextmanager
-def core_threads(threads: int | None) -> Iterator[None]:
+def core_threads(threads: int | None, slot: int = 0) -> Iterator[None]:
     """Run the enclosed core calls of the calling thread on exactly ``threads`` rayon threads
     (``None``: the global pool, one thread per core; calls that pass their own ``threads``
     keep it). The setting is the calling OS thread's (threads started inside do not inherit
-    it) and is restored on exit. ``threads=1`` keeps every core call on one core. The core's
-    kernels are deterministic, so results do not depend on it.
+    it) and is restored on exit. ``threads=1`` keeps every core call on one core. The pool is
+    the one of ``(threads, slot)``, shared by every thread that asks for the same pair: slot
+    0 by default; a crowd's workers each take a slot of their own, so that one worker's calls
+    never wait behind another's on the same pool threads. The core's kernels are
+    deterministic, so results do not depend on either.
 
     Raises
     ------
     InputError
-        ``threads`` is not a positive int or None.
+        ``threads`` is not a positive int or None, or ``slot`` not an int >= 0.
     """
     if threads is not None and (
         isinstance(threads, bool) or not isinstance(threads, int) or threads < 1
@@ -79,8 +82,14 @@ def core_threads(threads: int | None) -> Iterator[None]:
         from manipret.errors import InputError
 
         raise InputError(f"core_threads: threads: expected a positive int or None, got {threads!r}")
-    previous = _core.set_threads(threads)
+    if isinstance(slot, bool) or not isinstance(slot, int) or slot < 0:
+        from manipret.errors import InputError
+
+        raise InputError(f"core_threads: slot: expected an int >= 0, got {slot!r}")
+    previous = _core.get_threads()
+    previous_slot = _core.get_slot()
+    _core.set_threads(threads, slot)
     try:
         yield
     finally:
-        _core.set_threads(previous)
+        _core.set_threads(previous, previous_slot)

@@ -22,8 +22,10 @@ returned in job order.
 
 from __future__ import annotations
 
+import itertools
 import os
-from collections.abc import Iterable, Sequence
+import threading
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 
 from manipret.body.motion import Motion
@@ -160,10 +162,10 @@ def retarget_many(
     with core_threads(core_n):
         corrs = _prepare(todo, opt)
 
-    def run(job: Job) -> RetargetResult:
+    def run(job: Job, cores: int | None, slot: int) -> RetargetResult:
         motion, source, target = job
         corr = corrs[(id(source), id(target))]
-        with core_threads(core_n):
+        with core_threads(cores, slot):
             return retarget(
                 motion,
                 source,
@@ -175,6 +177,27 @@ def retarget_many(
             )
 
     if n_threads == 1:
-        return [run(j) for j in todo]
-    with ThreadPoolExecutor(max_workers=n_threads, thread_name_prefix="manipret-crowd") as pool:
-        return list(pool.map(run, todo))
+        return [run(j, core_n, 0) for j in todo]
+    return _parallel(todo, n_threads, run)
+
+
+def _parallel(
+    todo: list[Job], n_threads: int, run: Callable[[Job, int | None, int], RetargetResult]
+) -> list[RetargetResult]:
+    """``run(job, cores, slot)`` of every job on ``n_threads`` worker threads, results in job
+    order: worker ``i`` runs its jobs' core calls on a 1-thread pool of its own (slot ``i +
+    1``), so the workers' calls never wait on each other's (a shared pool's thread waiting
+    inside one worker's call may run another worker's call whole in the meantime)."""
+    slots = itertools.count(1)
+    local = threading.local()
+
+    def init() -> None:
+        local.slot = next(slots)
+
+    def work(job: Job) -> RetargetResult:
+        return run(job, 1, local.slot)
+
+    with ThreadPoolExecutor(
+        max_workers=n_threads, thread_name_prefix="manipret-crowd", initializer=init
+    ) as pool:
+        return list(pool.map(work, todo))

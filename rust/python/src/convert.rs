@@ -41,18 +41,22 @@ fn error_class(py: Python<'_>, class: &str, msg: String) -> PyErr {
 
 thread_local! {
     /// The calling thread's rayon thread count for calls given none (`None`: the global
-    /// pool, one thread per core); set by [`set_threads`].
-    static CALL_THREADS: Cell<Option<usize>> = const { Cell::new(None) };
+    /// pool, one thread per core) and its pool slot; set by [`set_threads`].
+    static CALL_THREADS: Cell<(Option<usize>, usize)> = const { Cell::new((None, 0)) };
 }
 
 /// Set the rayon thread count of the core calls made from the calling (Python) thread that
 /// pass no `threads` of their own; `None` restores the global pool (one thread per core).
 /// Returns the previous setting. The calls of each thread run on a pool of exactly that many
-/// threads (one pool per count, shared by every thread that asks for it), so 1 means one
-/// core. The kernels are deterministic: results do not depend on it.
+/// threads, one pool per `(threads, slot)` shared by every thread that asks for it: slot 0
+/// (the default) is shared by all; a crowd gives each of its workers a slot of its own, so
+/// that a worker's calls never queue behind another worker's on the same pool threads (a
+/// rayon thread waiting inside one call may run another call injected into its pool whole,
+/// which then holds the first caller until it ends). 1 means one core. The kernels are
+/// deterministic: results do not depend on either.
 #[pyfunction]
-#[pyo3(signature = (threads=None))]
-pub fn set_threads(py: Python<'_>, threads: Option<usize>) -> PyResult<Option<usize>> {
+#[pyo3(signature = (threads=None, slot=0))]
+pub fn set_threads(py: Python<'_>, threads: Option<usize>, slot: usize) -> PyResult<Option<usize>> {
     if threads == Some(0) {
         return Err(to_pyerr(
             py,
@@ -60,28 +64,34 @@ pub fn set_threads(py: Python<'_>, threads: Option<usize>) -> PyResult<Option<us
         ));
     }
     if let Some(n) = threads {
-        pool(n).map_err(|e| to_pyerr(py, e))?;
+        pool(n, slot).map_err(|e| to_pyerr(py, e))?;
     }
-    Ok(CALL_THREADS.with(|c| c.replace(threads)))
+    Ok(CALL_THREADS.with(|c| c.replace((threads, slot))).0)
 }
 
-/// The calling thread's setting of [`set_threads`].
+/// The calling thread's setting of [`set_threads`] (its thread count).
 #[pyfunction]
 pub fn get_threads() -> Option<usize> {
-    CALL_THREADS.with(Cell::get)
+    CALL_THREADS.with(Cell::get).0
 }
 
-/// Run `f` without the GIL on the calling thread's rayon thread count ([`set_threads`]);
-/// core errors and panics become `manipret` exceptions.
+/// The calling thread's pool slot ([`set_threads`]).
+#[pyfunction]
+pub fn get_slot() -> usize {
+    CALL_THREADS.with(Cell::get).1
+}
+
+/// Run `f` without the GIL on the calling thread's rayon thread count and slot
+/// ([`set_threads`]); core errors and panics become `manipret` exceptions.
 pub fn run<T, F>(py: Python<'_>, f: F) -> PyResult<T>
 where
     T: Send,
     F: FnOnce() -> Result<T, Error> + Send,
 {
     match CALL_THREADS.with(Cell::get) {
-        None => guarded(py, f),
-        Some(n) => {
-            let p = pool(n).map_err(|e| to_pyerr(py, e))?;
+        (None, _) => guarded(py, f),
+        (Some(n), slot) => {
+            let p = pool(n, slot).map_err(|e| to_pyerr(py, e))?;
             guarded(py, move || p.install(f))
         }
     }
@@ -112,14 +122,15 @@ where
     }
 }
 
-/// A rayon pool of exactly `n` threads, built once per `n` and kept for the process.
-fn pool(n: usize) -> Result<Arc<rayon::ThreadPool>, Error> {
-    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
+/// A rayon pool of exactly `n` threads, built once per `(n, slot)` and kept for the process.
+fn pool(n: usize, slot: usize) -> Result<Arc<rayon::ThreadPool>, Error> {
+    type Pools = HashMap<(usize, usize), Arc<rayon::ThreadPool>>;
+    static POOLS: OnceLock<Mutex<Pools>> = OnceLock::new();
     let mut pools = POOLS
         .get_or_init(Default::default)
         .lock()
         .unwrap_or_else(|e| e.into_inner());
-    if let Some(p) = pools.get(&n) {
+    if let Some(p) = pools.get(&(n, slot)) {
         return Ok(p.clone());
     }
     let p = rayon::ThreadPoolBuilder::new()
@@ -127,12 +138,12 @@ fn pool(n: usize) -> Result<Arc<rayon::ThreadPool>, Error> {
         .build()
         .map_err(|e| Error::compute(format!("cannot start {n} threads: {e}")))?;
     let p = Arc::new(p);
-    pools.insert(n, p.clone());
+    pools.insert((n, slot), p.clone());
     Ok(p)
 }
 
 /// [`run`] on exactly `threads` rayon threads (`None`: the calling thread's setting of
-/// [`set_threads`], by default the global pool, one per core). The kernels are deterministic,
+/// [`set_threads`], by default the global pool, one per core), in the calling thread's slot. The kernels are deterministic,
 /// so the result does not depend on the choice.
 pub fn run_threads<T, F>(py: Python<'_>, threads: Option<usize>, f: F) -> PyResult<T>
 where
@@ -143,7 +154,8 @@ where
         None => run(py, f),
         Some(0) => Err(to_pyerr(py, Error::input("threads must be >= 1, got 0"))),
         Some(n) => {
-            let p = pool(n).map_err(|e| to_pyerr(py, e))?;
+            let slot = CALL_THREADS.with(Cell::get).1;
+            let p = pool(n, slot).map_err(|e| to_pyerr(py, e))?;
             guarded(py, move || p.install(f))
         }
     }

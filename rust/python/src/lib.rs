@@ -17,6 +17,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
     m.add_function(wrap_pyfunction!(convert::set_threads, m)?)?;
     m.add_function(wrap_pyfunction!(convert::get_threads, m)?)?;
+    m.add_function(wrap_pyfunction!(convert::get_slot, m)?)?;
     skeleton::register(m)?;
     models::register(m)?;
     descriptors::register(m)?;

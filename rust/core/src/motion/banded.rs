@@ -60,18 +60,32 @@ impl Band {
         }
     }
 
-    /// Overwrite this band's entries with `other`'s (same shape).
-    pub(crate) fn copy_from(&mut self, other: &Band) {
-        let pairs = [
-            (&mut self.diag, &other.diag),
-            (&mut self.sub1, &other.sub1),
-            (&mut self.sub2, &other.sub2),
-        ];
-        for (dst, src) in pairs {
-            for (d, s) in dst.iter_mut().zip(src) {
-                d.copy_from_slice(s);
+    /// Zero the blocks off the diagonal (`H(f, f−1)`, `H(f, f−2)`), keeping the storage.
+    pub(crate) fn clear_coupling(&mut self) {
+        for blk in self.sub1.iter_mut().chain(self.sub2.iter_mut()) {
+            blk.fill(0.0);
+        }
+    }
+
+    /// Overwrite this band's entries with `other`'s (same shape) and factor it in place as
+    /// [`Band::factor`] does, each frame's blocks copied just before they are worked on (while
+    /// they are in cache) and `damp[i]` added to the diagonal entry `i` of frame
+    /// `i / n` after the copy (`damp`: `W·n`); false when not positive definite (the frames
+    /// after the failing one are then left as they were).
+    pub(crate) fn factor_from(&mut self, other: &Band, damp: &[f64]) -> bool {
+        let n = self.n;
+        for f in 0..self.frames() {
+            self.diag[f].copy_from_slice(&other.diag[f]);
+            for (i, d) in damp[f * n..(f + 1) * n].iter().enumerate() {
+                self.diag[f][i * n + i] += d;
+            }
+            self.sub1[f].copy_from_slice(&other.sub1[f]);
+            self.sub2[f].copy_from_slice(&other.sub2[f]);
+            if !self.factor_frame(f) {
+                return false;
             }
         }
+        true
     }
 
     pub(crate) fn frames(&self) -> usize {
@@ -99,9 +113,15 @@ impl Band {
     }
 
     /// Factor in place (`L Lᵀ`, lower blocks); false when the matrix is not positive definite.
+    #[cfg(test)]
     pub(crate) fn factor(&mut self) -> bool {
+        (0..self.frames()).all(|f| self.factor_frame(f))
+    }
+
+    /// Frame `f` of [`Band::factor`] (the frames before it factored).
+    fn factor_frame(&mut self, f: usize) -> bool {
         let n = self.n;
-        for f in 0..self.frames() {
+        {
             if f >= 2 {
                 let mut x = std::mem::take(&mut self.sub2[f]);
                 right_solve_lt(&self.diag[f - 2], n, &mut x);
@@ -122,12 +142,10 @@ impl Band {
             if f >= 2 {
                 sub_abt(&mut d, &self.sub2[f], &self.sub2[f], n, true);
             }
-            if !cholesky(&mut d, n) {
-                return false;
-            }
+            let ok = cholesky(&mut d, n);
             self.diag[f] = d;
+            ok
         }
-        true
     }
 
     /// Solve `L Lᵀ x = b` (`b`: `W·n`, frame-major) in place, after [`Band::factor`].

@@ -353,7 +353,8 @@ fn solve_window(
     let nw = hi - start;
     let mut cost = window_cost(t, grp, poses, (refs, dynamics), targets, span);
     let act: Vec<usize> = (0..n).filter(|&v| t.m.movable[v]).collect();
-    // The damped copy of each iteration's band, factored in place (allocated once).
+    // Each iteration's band and its damped copy, factored in place (both allocated once).
+    let mut band = Band::over(nw, n, &act);
     let mut damped = Band::over(nw, n, &act);
     let mut lambda = 1e-3;
     let mut used = 0;
@@ -367,7 +368,7 @@ fn solve_window(
         // The unknowns that may move: the others have no term but their unit diagonal and a
         // zero right-hand side (their step is 0), so the system is solved on these alone.
         let na = act.len();
-        let mut band = Band::over(nw, n, &act);
+        band.clear_coupling();
         let mut b = vec![0.0; nw * n];
         for (f, s) in systems.iter().enumerate() {
             band.set_diag(f, &s.h, n, &act);
@@ -389,12 +390,12 @@ fn solve_window(
             .map(|i| band.diag[i / na][(i % na) * na + i % na])
             .collect();
         let mut improved = false;
+        let mut damp = vec![0.0; diag.len()];
         while lambda < 1e8 {
-            damped.copy_from(&band);
-            for (i, d) in diag.iter().enumerate() {
-                damped.diag[i / na][(i % na) * na + i % na] += lambda * (d + 1e-6);
+            for (x, d) in damp.iter_mut().zip(&diag) {
+                *x = lambda * (d + 1e-6);
             }
-            if !damped.factor() {
+            if !damped.factor_from(&band, &damp) {
                 lambda *= 10.0;
                 continue;
             }
@@ -406,11 +407,11 @@ fn solve_window(
                     dx[f * n + v] = dxa[f * na + i];
                 }
             }
-            let trial: Vec<Pose> = (0..nw)
+            // The trial poses go in, the old ones are kept aside (swapped, not copied).
+            let mut old: Vec<Pose> = (0..nw)
                 .map(|f| t.m.apply(&poses[start + f], &dx[f * n..(f + 1) * n]))
                 .collect();
-            let old: Vec<Pose> = poses[start..hi].to_vec();
-            poses[start..hi].clone_from_slice(&trial);
+            poses[start..hi].swap_with_slice(&mut old);
             let c = window_cost(t, grp, poses, (refs, dynamics), targets, span);
             if c < cost {
                 let gain = (cost - c) / cost.max(1e-12);
@@ -419,7 +420,7 @@ fn solve_window(
                 improved = gain > 1e-4;
                 break;
             }
-            poses[start..hi].clone_from_slice(&old);
+            poses[start..hi].swap_with_slice(&mut old);
             lambda *= 4.0;
         }
         // The only early stop: an iteration that lowers the cost by no more than 1e-4 of it.
