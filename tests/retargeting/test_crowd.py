@@ -2,6 +2,7 @@
 scenes' derived data is built once per scene and per pair."""
 
 import importlib
+import threading
 
 import manipret
 import numpy as np
@@ -73,6 +74,22 @@ def test_deterministic_at_any_thread_count(crowd, models):
         np.testing.assert_array_equal(x.scores, y.scores)
 
 
+def test_core_threads_slot_sets_and_restores():
+    """``core_threads(n, slot)`` puts the calling thread's core calls on the pool of
+    ``(n, slot)`` and restores both on exit; a bad slot is refused."""
+    assert (_core.get_threads(), _core.get_slot()) == (None, 0)
+    with core_threads(1, slot=3):
+        assert (_core.get_threads(), _core.get_slot()) == (1, 3)
+        with core_threads(2):
+            assert (_core.get_threads(), _core.get_slot()) == (2, 0)
+        assert (_core.get_threads(), _core.get_slot()) == (1, 3)
+    assert (_core.get_threads(), _core.get_slot()) == (None, 0)
+    for bad in (-1, True, 1.5, "2"):
+        with pytest.raises(InputError, match="slot"), core_threads(1, slot=bad):  # type: ignore[arg-type]
+            pass
+    assert (_core.get_threads(), _core.get_slot()) == (None, 0)
+
+
 def test_core_threads_sets_and_restores():
     assert _core.get_threads() is None
     with core_threads(1):
@@ -92,14 +109,16 @@ def test_core_threads_sets_and_restores():
 
 
 def test_crowd_core_calls_run_on_its_thread_count(crowd, models, monkeypatch):
-    """Every job's core calls see the crowd's thread count (1 thread = 1 core), restored
-    afterwards; the results are bit-identical to those on the global pool."""
+    """Every job's core calls see the crowd's thread count: at 1 thread the 1-thread pool of
+    slot 0; with several workers each worker's own 1-thread pool (a slot per worker, so one
+    worker's calls never queue behind another's), restored afterwards; the results are
+    bit-identical to those on the global pool."""
     clf, gen = models
-    seen: list[int | None] = []
+    seen: list[tuple[int | None, int, str]] = []
     real = crowd_mod.retarget
 
     def recording(*a, **k):
-        seen.append(_core.get_threads())
+        seen.append((_core.get_threads(), _core.get_slot(), threading.current_thread().name))
         return real(*a, **k)
 
     monkeypatch.setattr(crowd_mod, "retarget", recording)
@@ -108,8 +127,15 @@ def test_crowd_core_calls_run_on_its_thread_count(crowd, models, monkeypatch):
     for threads in (1, 2, None):
         seen.clear()
         out[threads] = retarget_many(jobs, threads=threads, classifier=clf, generator=gen)
-        assert seen == [threads] * len(jobs)
+        assert len(seen) == len(jobs)
+        if threads == 1:
+            assert [(t, s) for t, s, _ in seen] == [(1, 0)] * len(jobs)
+        else:  # two workers (two jobs, 2 or os.cpu_count() threads), each its own slot
+            assert all(t == 1 and s >= 1 for t, s, _ in seen)
+            by_worker = {name: s for _, s, name in seen}
+            assert len(set(by_worker.values())) == len(by_worker)
         assert _core.get_threads() is None
+        assert _core.get_slot() == 0
     for t in (2, None):
         for x, y in zip(out[1], out[t], strict=True):
             np.testing.assert_array_equal(x.motion.rotations, y.motion.rotations)

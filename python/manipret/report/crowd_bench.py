@@ -7,7 +7,7 @@ The crowd: ``N`` synthetic people of different heights (:func:`manipret.synth.po
 drafting scene (shared scene objects). One untimed call first builds what the scenes share
 (BVHs, analysis, sample points, correspondence), so both thread counts time the same work.
 The runs at 1 and 2 threads are interleaved; ``threads`` is the cores used: that many jobs at
-once, and every core call on a rayon pool of that many threads
+once, each worker's core calls on a 1-thread rayon pool of its own
 (:func:`manipret.kernels.core_threads`), so the 1-thread row runs on one core and the ratio
 of the rows is the scaling. Figures are **wall time** (the only measure of scaling; the load
 average and the cores used, process CPU over wall, are printed with them) and the two runs

@@ -10,14 +10,19 @@ work *is* :func:`~manipret.retargeting.pipeline.retarget`, handed the shared
 correspondence), so a crowd's results equal the single calls.
 
 Parallelism: ``threads`` is the number of cores the crowd uses. ``threads`` jobs run at once
-on a pool of Python threads, and every core call of every job runs on one shared rayon pool of
-``threads`` threads (:func:`manipret.kernels.core_threads`), so ``threads=1`` is one core and
-the last job of a crowd still gets every core for its parallel sections. The heavy work of a
-job is in the Rust core, whose calls release the GIL, so threads overlap; the Python glue
-between the calls does not (it holds the GIL), which bounds the speed-up. Results do not
-depend on the thread count: every shared thing is built before the pool starts, each job only
-reads it, the core's kernels are deterministic at any rayon thread count, and results are
-returned in job order.
+on a pool of Python threads (workers), and each worker runs its jobs' core calls on a rayon
+pool of one thread of its own (:func:`manipret.kernels.core_threads` with the worker's slot),
+so ``threads`` workers use ``threads`` cores. Own pools, not one shared pool of ``threads``
+threads: a shared pool's thread that waits inside one job's call (for the rest of a parallel
+section) may take another job's whole call from the pool's queue and run it first, holding
+the first job (and the core its Python thread would use) until it ends; and every parallel
+section of two jobs at once split over the two threads paid for the splitting without
+gaining a core. With ``threads=1`` the single job in flight runs on a 1-thread pool. The heavy
+work of a job is in the Rust core, whose calls release the GIL, so workers overlap; the Python
+glue between the calls does not (it holds the GIL), which bounds the speed-up. Results do
+not depend on the thread count: every shared thing is built before the pool starts, each
+job only reads it, the core's kernels are deterministic at any rayon thread count, and
+results are returned in job order.
 """
 
 from __future__ import annotations
@@ -131,10 +136,10 @@ def retarget_many(
         with the roles :func:`retarget` needs; clips may differ in length and skeleton).
         Scenes are shared by identity (pass the same object for the same furniture).
     options : :class:`RetargetOptions` of every job (default ``RetargetOptions()``).
-    threads : cores to use: ``threads`` jobs run at once (never more than the jobs) and
-        every core call runs on a rayon pool of ``threads`` threads (``None``:
-        ``os.cpu_count()`` jobs at once, the core's global pool, one thread per core). The
-        result does not depend on it.
+    threads : cores to use: ``threads`` jobs run at once (never more than the jobs), each
+        worker's core calls on a 1-thread rayon pool of its own (``None``:
+        ``os.cpu_count()`` jobs at once the same way; a single job then runs on the core's
+        global pool, one thread per core). The result does not depend on it.
     classifier, generator : the models (default: those that ship with the package).
 
     Returns
@@ -184,8 +189,8 @@ def retarget_many(
 def _parallel(
     todo: list[Job], n_threads: int, run: Callable[[Job, int | None, int], RetargetResult]
 ) -> list[RetargetResult]:
-    """``run(job, cores, slot)`` of every job on ``n_threads`` worker threads, results in job
-    order: worker ``i`` runs its jobs' core calls on a 1-thread pool of its own (slot ``i +
+    """``run(job, cores, slot)`` of every job on ``n_threads`` worker threads (the longest
+    clips first), results in job order: worker ``i`` runs its jobs' core calls on a 1-thread pool of its own (slot ``i +
     1``), so the workers' calls never wait on each other's (a shared pool's thread waiting
     inside one worker's call may run another worker's call whole in the meantime)."""
     slots = itertools.count(1)
@@ -197,7 +202,13 @@ def _parallel(
     def work(job: Job) -> RetargetResult:
         return run(job, 1, local.slot)
 
+    # Longest clips first (stable), so that a long one does not start last and run alone.
+    order = sorted(range(len(todo)), key=lambda i: -len(todo[i][0]))
     with ThreadPoolExecutor(
         max_workers=n_threads, thread_name_prefix="manipret-crowd", initializer=init
     ) as pool:
-        return list(pool.map(work, todo))
+        done = list(pool.map(work, [todo[i] for i in order]))
+    out: list[RetargetResult | None] = [None] * len(todo)
+    for i, res in zip(order, done, strict=True):
+        out[i] = res
+    return [r for r in out if r is not None]

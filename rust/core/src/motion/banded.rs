@@ -512,6 +512,31 @@ mod tests {
             band.add(i / n, 0, 0, i % n, i % n, 1.0);
         }
         let b: Vec<f64> = (0..m).map(|_| rnd()).collect();
+        // `factor_from` of the undamped band and the damping gives the bits of the damped
+        // band factored in place.
+        let damp: Vec<f64> = (0..m).map(|i| 0.5 + 0.1 * i as f64).collect();
+        let mut damped = Band::zeros(w, n);
+        assert!(damped.factor_from(&band, &damp));
+        let mut by_hand = Band::zeros(w, n);
+        for f in 0..w {
+            by_hand.diag[f] = band.diag[f].clone();
+            by_hand.sub1[f] = band.sub1[f].clone();
+            by_hand.sub2[f] = band.sub2[f].clone();
+            for i in 0..n {
+                by_hand.diag[f][i * n + i] += damp[f * n + i];
+            }
+        }
+        assert!(by_hand.factor());
+        for f in 0..w {
+            for (x, y) in [
+                (&damped.diag[f], &by_hand.diag[f]),
+                (&damped.sub1[f], &by_hand.sub1[f]),
+                (&damped.sub2[f], &by_hand.sub2[f]),
+            ] {
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(x), bits(y), "frame {f}");
+            }
+        }
         let mut xb = b.clone();
         assert!(band.factor());
         band.solve(&mut xb);

@@ -29,7 +29,9 @@ use crate::ik::model::{dv, Model, Pose};
 use crate::scene::SceneGeometry;
 use crate::skeleton::Skeleton;
 use banded::Band;
-use terms::{frame_cost, frame_offsets, frame_systems, groups, temporal, Group, Target, Terms};
+use terms::{
+    frame_cost_hits, frame_offsets, frame_systems, groups, temporal, Group, Hits, Target, Terms,
+};
 
 /// Weights and settings of the solve (residual multipliers: a term's cost is `(w · r)²`).
 #[derive(Debug, Clone, Copy)]
@@ -322,6 +324,7 @@ fn temporal_weights(o: &MotionOptions) -> (f64, f64) {
 }
 
 /// Total cost of the window frames `lo..hi` (unknowns from `start`).
+#[cfg(test)]
 fn window_cost(
     t: &Terms<'_>,
     grp: &[Group],
@@ -330,12 +333,25 @@ fn window_cost(
     targets: &[Vec<Target>],
     span: (usize, usize, usize),
 ) -> f64 {
+    window_cost_hits(t, grp, poses, (refs, dynamics), targets, span).0
+}
+
+/// [`window_cost`] and the furniture [`Hits`] of the frames `start..hi`.
+fn window_cost_hits(
+    t: &Terms<'_>,
+    grp: &[Group],
+    poses: &[Pose],
+    (refs, dynamics): (&[Pose], &[Pose]),
+    targets: &[Vec<Target>],
+    span: (usize, usize, usize),
+) -> (f64, Vec<Hits>) {
     let (lo, start, hi) = span;
-    let own = frame_cost(t, &poses[start..hi], &refs[start..hi], &targets[start..hi]);
+    let (own, hits) = frame_cost_hits(t, &poses[start..hi], &refs[start..hi], &targets[start..hi]);
     let offs: Vec<_> = (lo..hi)
         .map(|f| frame_offsets(t.m, grp, &poses[f], &dynamics[f]))
         .collect();
-    own + temporal(grp, &offs, start - lo, temporal_weights(t.opts), None)
+    let cost = own + temporal(grp, &offs, start - lo, temporal_weights(t.opts), None);
+    (cost, hits)
 }
 
 /// Levenberg–Marquardt on the frames `start..hi` of `poses`, frames `lo..start` held; returns
@@ -351,7 +367,9 @@ fn solve_window(
     let (lo, start, hi) = span;
     let n = t.m.n;
     let nw = hi - start;
-    let mut cost = window_cost(t, grp, poses, (refs, dynamics), targets, span);
+    // The furniture hits of the current poses, found by the cost and reused by the next
+    // linearisation (the same poses, the same queries).
+    let (mut cost, mut hits) = window_cost_hits(t, grp, poses, (refs, dynamics), targets, span);
     let act: Vec<usize> = (0..n).filter(|&v| t.m.movable[v]).collect();
     // Each iteration's band and its damped copy, factored in place (both allocated once).
     let mut band = Band::over(nw, n, &act);
@@ -360,8 +378,13 @@ fn solve_window(
     let mut used = 0;
     for _ in 0..t.opts.iterations {
         used += 1;
-        let (_, systems) =
-            frame_systems(t, &poses[start..hi], &refs[start..hi], &targets[start..hi]);
+        let (_, systems) = frame_systems(
+            t,
+            &poses[start..hi],
+            &refs[start..hi],
+            &targets[start..hi],
+            Some(&hits),
+        );
         let offs: Vec<_> = (lo..hi)
             .map(|f| frame_offsets(t.m, grp, &poses[f], &dynamics[f]))
             .collect();
@@ -412,15 +435,22 @@ fn solve_window(
                 .map(|f| t.m.apply(&poses[start + f], &dx[f * n..(f + 1) * n]))
                 .collect();
             poses[start..hi].swap_with_slice(&mut old);
-            let c = window_cost(t, grp, poses, (refs, dynamics), targets, span);
+            let (c, trial_hits) = window_cost_hits(t, grp, poses, (refs, dynamics), targets, span);
             if c < cost {
+                hits = trial_hits;
                 let gain = (cost - c) / cost.max(1e-12);
-                cost = c;
                 lambda = (lambda / 3.0).max(1e-7);
+                cost = c;
                 improved = gain > 1e-4;
                 break;
             }
             poses[start..hi].swap_with_slice(&mut old);
+            // Measured (crowd bench, 8 x 40 frames, Dec 2026): 1.9 factorisations per
+            // iteration, nearly every iteration's first trial (lambda / 3) is rejected. A gain-
+            // ratio schedule (Nielsen: lambda *= max(1/3, 1 - (2 rho - 1)^3), doubling on a
+            // reject) cut them to 1.08 and the crowd's CPU by x1.43, but the solves take other
+            // paths: the full eval lost 8 goals (241 -> 233; jerk, bones through furniture,
+            // penetration frames). Kept as it is.
             lambda *= 4.0;
         }
         // The only early stop: an iteration that lowers the cost by no more than 1e-4 of it.

@@ -63,8 +63,13 @@ fn point_jacobian(
     out
 }
 
+/// The furniture contacts of one frame's collision samples, as the collision term found them:
+/// `(sample index, depth (m, > 0), unit direction out)`, in sample order.
+pub(crate) type Hits = Vec<(u32, f64, DVec3)>;
+
 impl Terms<'_> {
     /// Cost of one frame's own terms, and with `lin` its normal equations.
+    #[cfg(test)]
     pub(crate) fn frame(
         &self,
         pose: &Pose,
@@ -72,6 +77,21 @@ impl Terms<'_> {
         targets: &[Target],
         lin: bool,
     ) -> (f64, Option<FrameSystem>) {
+        let (c, s, _) = self.frame_hits(pose, reference, targets, lin, None);
+        (c, s)
+    }
+
+    /// [`Terms::frame`], and the frame's furniture [`Hits`]; with `known` (the hits of this
+    /// very pose, found before) the furniture is not queried again (the same bits) and no
+    /// hits are returned.
+    pub(crate) fn frame_hits(
+        &self,
+        pose: &Pose,
+        reference: &Pose,
+        targets: &[Target],
+        lin: bool,
+        known: Option<&Hits>,
+    ) -> (f64, Option<FrameSystem>, Hits) {
         let n = self.m.n;
         let mut sys = lin.then(|| FrameSystem {
             h: vec![0.0; n * n],
@@ -88,7 +108,8 @@ impl Terms<'_> {
             }
         }
         cost += self.posture(pose, reference, sys.as_mut());
-        cost += self.collisions(pose, &axes, sys.as_mut());
+        let (c, hits) = self.collisions(pose, &axes, sys.as_mut(), known);
+        cost += c;
         if let Some(s) = sys.as_mut() {
             for v in 0..n {
                 if !self.m.movable[v] {
@@ -96,7 +117,7 @@ impl Terms<'_> {
                 }
             }
         }
-        (cost, sys)
+        (cost, sys, hits)
     }
 
     fn posture(&self, pose: &Pose, reference: &Pose, sys: Option<&mut FrameSystem>) -> f64 {
@@ -122,19 +143,37 @@ impl Terms<'_> {
         cost
     }
 
-    fn collisions(&self, pose: &Pose, axes: &[DVec3], mut sys: Option<&mut FrameSystem>) -> f64 {
+    /// The collision term's cost (with `sys` its normal equations) and the furniture hits
+    /// found (`known`: those of this pose, used instead of querying; then none are returned).
+    fn collisions(
+        &self,
+        pose: &Pose,
+        axes: &[DVec3],
+        mut sys: Option<&mut FrameSystem>,
+        known: Option<&Hits>,
+    ) -> (f64, Hits) {
         let wc = self.opts.collision_weight as f64;
         let margin = self.opts.margin as f64;
         let mut cost = 0.0;
-        for smp in self.samples {
+        let mut found: Hits = Vec::new();
+        let mut next = 0;
+        for (si, smp) in self.samples.iter().enumerate() {
             let (a, b) = (pose.pos[smp.parent], pose.pos[smp.child]);
             let p = a + (b - a) * smp.t;
             let mut hits: Vec<(f64, DVec3)> = Vec::with_capacity(2);
-            if let Some((scene, closed)) = self.scene {
+            if let Some(known) = known {
+                if let Some(&(k, depth, dir)) = known.get(next) {
+                    if k as usize == si {
+                        hits.push((depth, dir));
+                        next += 1;
+                    }
+                }
+            } else if let Some((scene, closed)) = self.scene {
                 let reach = smp.radius + margin;
                 if let Some((d, dir)) = surface_distance(scene, closed, p, reach) {
                     if d < reach {
                         hits.push((reach - d, dir));
+                        found.push((si as u32, reach - d, dir));
                     }
                 }
             }
@@ -155,7 +194,7 @@ impl Terms<'_> {
                 }
             }
         }
-        cost
+        (cost, found)
     }
 }
 
@@ -350,19 +389,22 @@ pub(crate) fn temporal(
     cost
 }
 
-/// The frames' own systems, in parallel (deterministic: each frame alone).
+/// The frames' own systems, in parallel (deterministic: each frame alone); `known`: the
+/// frames' furniture [`Hits`] at these poses (from [`frame_cost_hits`]), not queried again.
 pub(crate) fn frame_systems(
     t: &Terms<'_>,
     poses: &[Pose],
     refs: &[Pose],
     targets: &[Vec<Target>],
+    known: Option<&[Hits]>,
 ) -> (f64, Vec<FrameSystem>) {
     let out: Vec<(f64, FrameSystem)> = poses
         .par_iter()
         .zip(refs.par_iter())
         .zip(targets.par_iter())
-        .map(|((p, r), tg)| {
-            let (c, s) = t.frame(p, r, tg, true);
+        .enumerate()
+        .map(|(f, ((p, r), tg))| {
+            let (c, s, _) = t.frame_hits(p, r, tg, true, known.map(|k| &k[f]));
             (c, s.expect("linearised"))
         })
         .collect();
@@ -370,18 +412,22 @@ pub(crate) fn frame_systems(
     (cost, out.into_iter().map(|(_, s)| s).collect())
 }
 
-/// The frames' own cost, in parallel.
-pub(crate) fn frame_cost(
+/// The frames' own cost, in parallel, and each frame's furniture [`Hits`].
+pub(crate) fn frame_cost_hits(
     t: &Terms<'_>,
     poses: &[Pose],
     refs: &[Pose],
     targets: &[Vec<Target>],
-) -> f64 {
-    let costs: Vec<f64> = poses
+) -> (f64, Vec<Hits>) {
+    let out: Vec<(f64, Hits)> = poses
         .par_iter()
         .zip(refs.par_iter())
         .zip(targets.par_iter())
-        .map(|((p, r), tg)| t.frame(p, r, tg, false).0)
+        .map(|((p, r), tg)| {
+            let (c, _, h) = t.frame_hits(p, r, tg, false, None);
+            (c, h)
+        })
         .collect();
-    costs.iter().sum()
+    let cost = out.iter().map(|(c, _)| c).sum();
+    (cost, out.into_iter().map(|(_, h)| h).collect())
 }

@@ -331,7 +331,21 @@ fn gradient_matches_finite_differences() {
         .collect();
     let targets: Vec<Vec<Target>> = (0..6).map(|f| vec![(3, dv(c.targets[f]), 100.0)]).collect();
     let span = (0, 1, 6);
-    let (_, systems) = frame_systems(&t, &poses[1..], &refs[1..], &targets[1..]);
+    let (_, systems) = frame_systems(&t, &poses[1..], &refs[1..], &targets[1..], None);
+    // The furniture hits the cost finds, handed to the linearisation of the same poses, give
+    // its systems bit for bit (the solve reuses them instead of querying again).
+    let (_, hits) = terms::frame_cost_hits(&t, &poses, &refs, &targets);
+    assert!(
+        hits.iter().any(|h| !h.is_empty()),
+        "the arm must touch the box"
+    );
+    let (_, fresh) = frame_systems(&t, &poses, &refs, &targets, None);
+    let (_, again) = frame_systems(&t, &poses, &refs, &targets, Some(&hits));
+    let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+    for (x, y) in fresh.iter().zip(&again) {
+        assert_eq!(bits(&x.h), bits(&y.h));
+        assert_eq!(bits(&x.b), bits(&y.b));
+    }
     let offs: Vec<_> = (0..6)
         .map(|f| frame_offsets(&m, &grp, &poses[f], &dynamics[f]))
         .collect();
