@@ -68,22 +68,9 @@ fn point_jacobian(
 pub(crate) type Hits = Vec<(u32, f64, DVec3)>;
 
 impl Terms<'_> {
-    /// Cost of one frame's own terms, and with `lin` its normal equations.
-    #[cfg(test)]
-    pub(crate) fn frame(
-        &self,
-        pose: &Pose,
-        reference: &Pose,
-        targets: &[Target],
-        lin: bool,
-    ) -> (f64, Option<FrameSystem>) {
-        let (c, s, _) = self.frame_hits(pose, reference, targets, lin, None);
-        (c, s)
-    }
-
-    /// [`Terms::frame`], and the frame's furniture [`Hits`]; with `known` (the hits of this
-    /// very pose, found before) the furniture is not queried again (the same bits) and no
-    /// hits are returned.
+    /// Cost of one frame's own terms, with `lin` its normal equations, and the frame's
+    /// furniture [`Hits`]; with `known` (the hits of this very pose, found before) the
+    /// furniture is not queried again (the same bits) and no hits are returned.
     pub(crate) fn frame_hits(
         &self,
         pose: &Pose,
