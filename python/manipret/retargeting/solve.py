@@ -453,6 +453,51 @@ def _inside(sk: Skeleton, furn: Scene, motion: tuple[NDArray, NDArray]) -> NDArr
     return deep | (bone_crossings(sk, pos, furn).per_frame > 0)
 
 
+def _spread(base: tuple[NDArray, NDArray], moved: tuple[NDArray, NDArray], frames: NDArray,
+            sigma: float, keep: tuple[str, ...], sk: Skeleton) -> tuple[NDArray, NDArray]:  # fmt: skip
+    """``base`` (rotations (F, J, 4), roots (F, 3)) with the change that takes its ``frames``
+    (K,) to ``moved`` (rotations (K, J, 4), roots (K, 3)) (per joint, local rotations and the
+    root; no change elsewhere) smoothed over time by a Gaussian of ``sigma`` frames and
+    applied to every frame; the ``keep`` joints keep ``base``'s rotations. float32."""
+    o_rot = np.asarray(base[0], dtype=np.float64)
+    d = np.zeros(o_rot.shape)
+    d[..., 3] = 1.0
+    d[frames] = quat_multiply(np.asarray(moved[0], np.float64), quat_conjugate(o_rot[frames]))
+    d = np.where(d[..., 3:4] < 0.0, -d, d)
+    shift = np.zeros(base[1].shape)
+    shift[frames] = moved[1] - base[1][frames]
+    idx = np.arange(len(o_rot))
+    rot = quat_normalize(quat_multiply(_smooth_quats(d, idx, sigma), o_rot)).astype(np.float32)
+    held = [sk.index(n) for n in keep]
+    rot[:, held] = base[0][:, held]
+    return rot, (base[1] + _smooth_rows(shift, idx, sigma)).astype(np.float32)
+
+
+#: Gaussian sigma (s) over which the projection's change of each frame is faded into its
+#: neighbours (:func:`_fade`).
+FADE_SIGMA = 2.0 / 30.0
+
+
+def _fade(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozenset[str]],
+          st: tuple[NDArray, NDArray], out: tuple[NDArray, NDArray], ik: IkOptions,
+          keep: tuple[str, ...], fps: float) -> tuple[NDArray, NDArray]:  # fmt: skip
+    """``out`` (the whole-motion solve ``st`` projected onto the hard targets ``reach``;
+    rotations (F, J, 4), roots (F, 3)) with the projection's change of each frame faded into
+    its neighbours (:func:`_spread` over :data:`FADE_SIGMA`) and projected again. The solve
+    misses the first and last hard target of a run by 5-7 mm and the projection snapped
+    that one frame alone (synth_eating: 70 % of the jerk on the 10 frames at hand runs'
+    edges). Kept when the mean jerk falls and the largest joint jump grows by at most leg
+    room's :data:`POP_GROWTH`."""
+    if len(out[0]) < 3:
+        return out
+    frames = np.arange(len(out[0]))
+    sm = _spread(st, out, frames, FADE_SIGMA * fps, keep, sk)
+    new = hold_hard_targets(sk, targets, reach, sm, ik)
+    a, b = sk.forward(out[0], out[1]), sk.forward(new[0], new[1])
+    kept = mean_jerk(b) < mean_jerk(a) and largest_jump(b) <= POP_GROWTH * largest_jump(a)
+    return new if kept else out
+
+
 def _clear(sk: Skeleton, scene: Scene, targets: list[dict[str, NDArray]],
            reach: list[frozenset[str]], out: tuple[NDArray, NDArray], opt: RetargetOptions,
            keep: tuple[str, ...], fps: float) -> tuple[NDArray, NDArray]:  # fmt: skip
@@ -490,21 +535,7 @@ def _clear(sk: Skeleton, scene: Scene, targets: list[dict[str, NDArray]],
         met &= (w[k] == 0) | (
             np.linalg.norm(pos[:, sk.index(k)] - tg[k], axis=-1) <= REACH_TOLERANCE
         )
-    o_rot = np.asarray(out[0], dtype=np.float64)
-    d = np.zeros(o_rot.shape)
-    d[..., 3] = 1.0
-    d[fr[met]] = quat_multiply(np.asarray(rot[met], np.float64), quat_conjugate(o_rot[fr[met]]))
-    d = np.where(d[..., 3:4] < 0.0, -d, d)
-    shift = np.zeros(out[1].shape)
-    shift[fr[met]] = root[met] - out[1][fr[met]]
-    idx = np.arange(len(o_rot))
-    sm_rot = quat_normalize(quat_multiply(_smooth_quats(d, idx, CLEAR_SIGMA * fps), o_rot))
-    sm = (
-        sm_rot.astype(np.float32),
-        (out[1] + _smooth_rows(shift, idx, CLEAR_SIGMA * fps)).astype(np.float32),
-    )
-    held = [sk.index(n) for n in keep]
-    sm[0][:, held] = out[0][:, held]
+    sm = _spread(out, (rot[met], root[met]), fr[met], CLEAR_SIGMA * fps, keep, sk)
     new = hold_hard_targets(
         sk, targets, reach, sm, IkOptions(posture_weight=opt.posture_weight, fixed=keep)
     )
@@ -564,6 +595,7 @@ def _space_time(
     probe = _probe(sk, targets, hard, st, ik)
     reach = steady_backs(sk, _reached(sk, targets, hard, probe), fps)
     out = _unstray(sk, targets, reach, st, hold_hard_targets(sk, targets, reach, st, ik), ik)
+    out = _fade(sk, targets, reach, st, out, ik, keep, fps)
     out = _clear(sk, scene, targets, reach, out, opt, keep, fps)
     # The lead's frames are already solved (the previous chunk's): the projection does not
     # re-decide them. It had: a stance pin the previous chunk could not reach from its
