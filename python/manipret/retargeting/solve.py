@@ -492,7 +492,7 @@ def _fade(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozenset
         return out
     frames = np.arange(len(out[0]))
     sm = _spread(st, out, frames, FADE_SIGMA * fps, keep, sk)
-    new = hold_hard_targets(sk, targets, reach, sm, ik)
+    new = hold_hard_targets(sk, targets, reach, (sm[0], out[1]), ik)
     a, b = sk.forward(out[0], out[1]), sk.forward(new[0], new[1])
     kept = mean_jerk(b) < mean_jerk(a) and largest_jump(b) <= POP_GROWTH * largest_jump(a)
     return new if kept else out
