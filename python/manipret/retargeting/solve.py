@@ -8,6 +8,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
+from manipret.body.capsules import CAPSULE_SPACING
 from manipret.body.points import body_points
 from manipret.body.rotations import quat_conjugate, quat_multiply, quat_normalize
 from manipret.body.skeleton import Skeleton
@@ -19,7 +20,13 @@ from manipret.ik.solve import IkOptions, solve_ik
 from manipret.report.volume import bone_crossings, furniture_of, trusted_signed_distance
 from manipret.retargeting.arms import arm_pass
 from manipret.retargeting.hysteresis import steady_backs
-from manipret.retargeting.legroom import JERK_GROWTH, POP_GROWTH, largest_jump, mean_jerk
+from manipret.retargeting.legroom import (
+    JERK_GROWTH,
+    POP_GROWTH,
+    body_overlap,
+    largest_jump,
+    mean_jerk,
+)
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
 from manipret.scene.scene import Scene
@@ -473,6 +480,17 @@ def _spread(base: tuple[NDArray, NDArray], moved: tuple[NDArray, NDArray], frame
     return rot, (base[1] + _smooth_rows(shift, idx, sigma)).astype(np.float32)
 
 
+def _no_deeper(sk: Skeleton, a: NDArray, b: NDArray, furn: Scene) -> bool:
+    """Whether ``b (F, J, 3)`` has no more frames with a bone through ``furn`` than ``a`` and
+    no larger summed per-frame deepest capsule overlap (the solver's samples)."""
+
+    def depth(pos: NDArray) -> float:
+        return float(body_overlap(sk, pos, furn, CAPSULE_SPACING).max(axis=1).sum())
+
+    through = bone_crossings(sk, b, furn).frames <= bone_crossings(sk, a, furn).frames
+    return through and depth(b) <= depth(a)
+
+
 #: Gaussian sigma (s) over which the projection's change of each frame is faded into its
 #: neighbours (:func:`_fade`).
 FADE_SIGMA = 2.0 / 30.0
@@ -480,7 +498,7 @@ FADE_SIGMA = 2.0 / 30.0
 
 def _fade(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozenset[str]],
           st: tuple[NDArray, NDArray], out: tuple[NDArray, NDArray], ik: IkOptions,
-          keep: tuple[str, ...], fps: float) -> tuple[NDArray, NDArray]:  # fmt: skip
+          keep: tuple[str, ...], fps: float, scene: Scene) -> tuple[NDArray, NDArray]:  # fmt: skip
     """``out`` (the whole-motion solve ``st`` projected onto the hard targets ``reach``;
     rotations (F, J, 4), roots (F, 3)) with the projection's change of each frame faded into
     its neighbours (:func:`_spread` over :data:`FADE_SIGMA`) and projected again. The solve
@@ -494,7 +512,12 @@ def _fade(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozenset
     sm = _spread(st, out, frames, FADE_SIGMA * fps, keep, sk)
     new = hold_hard_targets(sk, targets, reach, (sm[0], out[1]), ik)
     a, b = sk.forward(out[0], out[1]), sk.forward(new[0], new[1])
-    kept = mean_jerk(b) < mean_jerk(a) and largest_jump(b) <= POP_GROWTH * largest_jump(a)
+    furn = furniture_of(scene)
+    kept = (
+        mean_jerk(b) < mean_jerk(a)
+        and largest_jump(b) <= POP_GROWTH * largest_jump(a)
+        and (furn is None or _no_deeper(sk, a, b, furn))
+    )
     return new if kept else out
 
 
@@ -595,7 +618,7 @@ def _space_time(
     probe = _probe(sk, targets, hard, st, ik)
     reach = steady_backs(sk, _reached(sk, targets, hard, probe), fps)
     out = _unstray(sk, targets, reach, st, hold_hard_targets(sk, targets, reach, st, ik), ik)
-    out = _fade(sk, targets, reach, st, out, ik, keep, fps)
+    out = _fade(sk, targets, reach, st, out, ik, keep, fps, scene)
     out = _clear(sk, scene, targets, reach, out, opt, keep, fps)
     # The lead's frames are already solved (the previous chunk's): the projection does not
     # re-decide them. It had: a stance pin the previous chunk could not reach from its
