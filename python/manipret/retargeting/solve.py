@@ -8,7 +8,7 @@ from collections.abc import Callable
 import numpy as np
 from numpy.typing import NDArray
 
-from manipret.body.capsules import CAPSULE_SPACING
+from manipret.body.capsules import CAPSULE_SPACING, capsule_samples
 from manipret.body.points import body_points
 from manipret.body.rotations import quat_conjugate, quat_multiply, quat_normalize
 from manipret.body.skeleton import Skeleton
@@ -480,20 +480,25 @@ def _spread(base: tuple[NDArray, NDArray], moved: tuple[NDArray, NDArray], frame
     return rot, (base[1] + _smooth_rows(shift, idx, sigma)).astype(np.float32)
 
 
-def _no_deeper(sk: Skeleton, a: NDArray, b: NDArray, furn: Scene) -> bool:
-    """Whether ``b (F, J, 3)`` has no more frames with a bone through ``furn`` than ``a`` and
-    no larger summed per-frame deepest capsule overlap (the solver's samples)."""
-
-    def depth(pos: NDArray) -> float:
-        return float(body_overlap(sk, pos, furn, CAPSULE_SPACING).max(axis=1).sum())
-
-    through = bone_crossings(sk, b, furn).frames <= bone_crossings(sk, a, furn).frames
-    return through and depth(b) <= depth(a)
+def _deepest(sk: Skeleton, pos: NDArray, scene: Scene) -> float:
+    """The deepest capsule overlap (m, the solver's samples) of ``pos (F, J, 3)`` with
+    ``scene``'s furniture or below its floor, over the whole motion."""
+    cs = capsule_samples(sk, CAPSULE_SPACING)
+    pts = cs.points(pos)
+    deep = 0.0 if scene.floor is None else float((scene.floor + cs.radius - pts[..., 1]).max())
+    furn = furniture_of(scene)
+    if furn is not None:
+        deep = max(deep, float(body_overlap(sk, pos, furn, CAPSULE_SPACING).max()))
+    return deep
 
 
 #: Gaussian sigma (s) over which the projection's change of each frame is faded into its
 #: neighbours (:func:`_fade`).
 FADE_SIGMA = 2.0 / 30.0
+
+#: How much deeper (m) the faded motion's deepest overlap may be than the projected one's:
+#: fading the rotations alone once swung a free toe 12 cm into the floor (synth_reading).
+FADE_DEEPER = 0.002
 
 
 def _fade(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozenset[str]],
@@ -512,11 +517,10 @@ def _fade(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozenset
     sm = _spread(st, out, frames, FADE_SIGMA * fps, keep, sk)
     new = hold_hard_targets(sk, targets, reach, (sm[0], out[1]), ik)
     a, b = sk.forward(out[0], out[1]), sk.forward(new[0], new[1])
-    furn = furniture_of(scene)
     kept = (
         mean_jerk(b) < mean_jerk(a)
         and largest_jump(b) <= POP_GROWTH * largest_jump(a)
-        and (furn is None or _no_deeper(sk, a, b, furn))
+        and _deepest(sk, b, scene) <= _deepest(sk, a, scene) + FADE_DEEPER
     )
     return new if kept else out
 
