@@ -21,7 +21,10 @@ def sk():
 
 def test_a_run_snapped_onto_its_targets_is_faded_in_and_stays_exact(sk):
     frames, run = 30, range(10, 20)
-    rest = (sk.rest_rotations(frames), np.tile(np.array([[0.0, 1.0, 0.0]], np.float32), (frames, 1)))
+    rest = (
+        sk.rest_rotations(frames),
+        np.tile(np.array([[0.0, 1.0, 0.0]], np.float32), (frames, 1)),
+    )
     hand = sk.names[sk.role("left_hand")]
     wrist = sk.forward(*rest)[:, sk.role("left_hand")].astype(np.float64)
     aim = wrist + np.array([0.0, 0.006, 0.004])  # the solve 7 mm short of the run's targets
