@@ -23,7 +23,6 @@ from manipret.retargeting.hysteresis import steady_backs
 from manipret.retargeting.legroom import (
     JERK_GROWTH,
     POP_GROWTH,
-    body_overlap,
     largest_jump,
     mean_jerk,
 )
@@ -488,7 +487,8 @@ def _deepest(sk: Skeleton, pos: NDArray, scene: Scene) -> float:
     deep = 0.0 if scene.floor is None else float((scene.floor + cs.radius - pts[..., 1]).max())
     furn = furniture_of(scene)
     if furn is not None:
-        deep = max(deep, float(body_overlap(sk, pos, furn, CAPSULE_SPACING).max()))
+        sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3))
+        deep = max(deep, float(np.maximum(cs.radius[None] - sd.reshape(pts.shape[:2]), 0.0).max()))
     return deep
 
 
