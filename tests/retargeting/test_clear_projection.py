@@ -1,4 +1,4 @@
-"""The projection onto the hard targets pushed out again (retargeting.solve._clear): a frame
+"""The projection onto the hard targets pushed out again (retargeting.projection._clear): a frame
 with a bone through the furniture after the projection is pushed out in the null space of its
 hard targets; and the push-out's signs on an open mesh
 (ik.penetration, ``trusted=True``): a face's back is not the inside of the part."""
@@ -10,7 +10,7 @@ import trimesh
 from manipret.ik.penetration import resolve_penetration
 from manipret.report.volume import bone_crossings
 from manipret.retargeting.options import RetargetOptions
-from manipret.retargeting.solve import REACH_TOLERANCE, _clear
+from manipret.retargeting.projection import REACH_TOLERANCE, _clear
 from manipret.scene.scene import Part, Scene
 from test_arms import bent_arm
 from testkit import box_mesh

@@ -1,4 +1,4 @@
-"""The projection's change faded into its neighbours (retargeting.solve._fade): the whole-motion
+"""The projection's change faded into its neighbours (retargeting.projection._fade): the whole-motion
 solve misses a run's hard targets by millimetres and the projection snapped only the frames of
 the run, a step at each edge (synth_eating: 70 % of the jerk on the 10 frames at hand runs'
 edges); faded, the neighbours take part of the change, the run's targets stay exact."""
@@ -9,7 +9,7 @@ import pytest
 from manipret.ik.motion import hold_hard_targets
 from manipret.ik.solve import IkOptions
 from manipret.retargeting.legroom import mean_jerk
-from manipret.retargeting.solve import REACH_TOLERANCE, _fade
+from manipret.retargeting.projection import REACH_TOLERANCE, _fade
 from manipret.scene.scene import Part, Scene
 from testkit import box_mesh
 

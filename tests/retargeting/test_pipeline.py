@@ -154,7 +154,7 @@ def test_hands_glide_onto_the_task_plane(scenes, models, seed):
     exact. Measured on seeds 0-7 (whole-motion solve): largest hand step 1.0-9.1 cm with the
     easing, 1.0-10.2 cm without (ratio 0.55-1.24: the whole-motion solve's smoothing does most
     of the work the easing did for the per-frame solve); jerk never higher with it. Since the
-    projection's change is faded into neighbouring frames (``retargeting.solve._fade``, release
+    projection's change is faded into neighbouring frames (``retargeting.projection._fade``, release
     14), seed 3 with easing has x3.119 of the source's jerk against x3.105 without: within 1 %,
     the margin allowed here."""
     motion, _ = clip(scenes, ["leaning_back", "typing"], frames=60, seed=seed)

@@ -55,7 +55,7 @@ def test_a_pelvis_whose_nearest_point_is_the_backrest_sits_on_the_cushion(sit_75
     every seated frame; the kept frames' pelvis is at that distance from the chair within
     1 mm on most frames, 5 mm on all (the mean plane of the seat region is not the cushion:
     measured from it, the pelvis was 1.7 cm low on the reclined armchair of the eval)."""
-    from manipret.retargeting.contacts import region_mesh
+    from manipret.retargeting.parts import region_mesh
 
     motion, source, res = sit_75_18
     assert res.report.sitting_kept_ratio >= 0.95

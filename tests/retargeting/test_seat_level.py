@@ -6,7 +6,7 @@ import manipret
 import numpy as np
 import pytest
 import trimesh
-from manipret.retargeting import contacts
+from manipret.retargeting import contacts, parts
 from manipret.retargeting.options import RetargetOptions
 from manipret.scene.scene import Part, Scene
 
@@ -139,7 +139,7 @@ def test_a_pelvis_slid_back_on_a_sloping_seat_keeps_its_height_above_it():
     that did not move stays."""
     scene = stool(0.45, -12.0)
     region = scene.support_regions().seats[0]
-    seat = contacts.region_mesh(scene, region)
+    seat = parts.region_mesh(scene, region)
     before = contacts.level_on_seat(
         scene, region, np.array([[0.0, 0.55, 0.05], [0.0, 0.55, 0.0]]),
         (np.full(2, 0.10), np.full(2, 0.10)), 0.05,

@@ -107,7 +107,7 @@ def test_a_projection_that_wanders_off_the_solved_pose_is_projected_again_withou
     so it stays near the solve and its feet are exact. Frame 0, which did not wander, keeps
     the projection's pose untouched."""
     from manipret.ik.solve import IkOptions
-    from manipret.retargeting import solve as S
+    from manipret.retargeting import projection as S
 
     sk = manipret.Skeleton.default(1.75)
     rot = sk.rest_rotations(2).astype(np.float32)

@@ -13,9 +13,10 @@ from manipret.body.capsules import bone_segments, capsule_samples
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT
 from manipret.report.volume import trusted_signed_distance
-from manipret.retargeting.contacts import SourceContacts, distance_to_part
+from manipret.retargeting.contacts import SourceContacts
 from manipret.retargeting.legs import LEGS, capsule_depths
 from manipret.retargeting.options import RetargetOptions
+from manipret.retargeting.parts import distance_to_part
 from manipret.retargeting.timing import _smooth_rows
 from manipret.scene.scene import Scene
 

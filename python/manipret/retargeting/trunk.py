@@ -43,9 +43,9 @@ from manipret.retargeting.contacts import (
     BACKREST_SLACK,
     SourceContacts,
     keep_seat_height,
-    region_mesh,
 )
 from manipret.retargeting.hysteresis import MAX_GAP, MIN_HOLD, frames_of, runs, steady
+from manipret.retargeting.parts import region_mesh
 from manipret.retargeting.timing import _smooth_rows, hold_largest
 from manipret.scene.scene import Scene
 
