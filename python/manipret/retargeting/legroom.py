@@ -231,6 +231,16 @@ def knee_positions(
     those of ``hip``–``knee``–``ankle``, the knee bends in the plane of the old knee, turned by
     ``swivel`` radians (a scalar or per frame ``(n,)``) about the hip–ankle axis. An ankle out of reach gets the straight
     leg's knee toward it."""
+    return _knee_turned(_knee_plane(hip, knee, ankle, new_ankle), _turn(swivel, len(hip)))
+
+
+def _knee_plane(
+    hip: NDArray, knee: NDArray, ankle: NDArray, new_ankle: NDArray
+) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """What :func:`knee_positions` finds before the swivel (the same for every swivel of a
+    foot shift): the unturned knee's pole ``(n, 3)``, the pole turned a quarter about the
+    hip–ankle axis ``(n, 3)``, the knee's foot point on that axis ``hip + u · along`` and its
+    height off the axis ``(n, 1)`` (m)."""
     l1 = np.linalg.norm(knee - hip, axis=1)
     l2 = np.linalg.norm(ankle - knee, axis=1)
     d = new_ankle - hip
@@ -240,11 +250,23 @@ def knee_positions(
     pole = knee - hip
     pole -= np.sum(pole * u, axis=1)[:, None] * u
     pole /= np.maximum(np.linalg.norm(pole, axis=1), 1e-9)[:, None]
-    sw = np.broadcast_to(np.asarray(swivel, dtype=np.float64), (len(hip),))[:, None]
-    pole = pole * np.cos(sw) + np.cross(u, pole) * np.sin(sw)
     along = (l1**2 - l2**2 + length**2) / (2.0 * length)
     height = np.sqrt(np.maximum(l1**2 - along**2, 0.0))
-    return hip + u * along[:, None] + pole * height[:, None]
+    return pole, np.cross(u, pole), hip + u * along[:, None], height[:, None]
+
+
+def _turn(swivel: float | NDArray, n: int) -> tuple[NDArray, NDArray]:
+    """Cosine and sine ``(n, 1)`` of a swivel (radians, a scalar or per frame ``(n,)``)."""
+    sw = np.broadcast_to(np.asarray(swivel, dtype=np.float64), (n,))[:, None]
+    return np.cos(sw), np.sin(sw)
+
+
+def _knee_turned(plane: tuple[NDArray, NDArray, NDArray, NDArray],
+                 turn: tuple[NDArray, NDArray]) -> NDArray:  # fmt: skip
+    """Knee positions ``(n, 3)`` m from :func:`_knee_plane` and :func:`_turn`."""
+    pole, quarter, foot, height = plane
+    cos, sin = turn
+    return foot + (pole * cos + quarter * sin) * height
 
 
 @dataclass(frozen=True)
@@ -268,19 +290,51 @@ def _moved_overlap(
 ) -> NDArray:
     """Per move ``(shift (3,), swivel)`` and frame, the deepest overlap ``(M, n)`` (m) of the
     leg's ``samples`` (:func:`_leg_samples`) with ``furn`` once the foot is shifted and the knee
-    placed by :func:`knee_positions`; ``joints (n, 4, 3)`` hip, knee, ankle, toe."""
+    placed by :func:`knee_positions`; ``joints (n, 4, 3)`` hip, knee, ankle, toe.
+
+    One signed-distance call for all moves. What a swivel does not change is found once per
+    shift (consecutive moves with the same shift): the knee's plane (:func:`_knee_plane`)
+    and the foot's samples (bone 2: ankle to toe, both shifted), whose distances then count
+    for every swivel of that shift; each swivel's cosine and sine are found once. Each
+    sample's point and distance are those of a move-by-move search."""
     bone, t, rad = samples
     hip, knee, ankle, toe = (joints[:, k] for k in range(4))
-    pts = []
-    for shift, swivel in moves:
-        new_knee = knee_positions(hip, knee, ankle, ankle + shift, swivel)
-        ends = np.stack([hip, new_knee, ankle + shift, toe + shift], axis=1)
-        a, b = ends[:, bone], ends[:, bone + 1]
-        pts.append(a + (b - a) * t[None, :, None])
-    flat = np.concatenate(pts).reshape(-1, 3)
+    n = len(hip)
+    foot = bone == 2
+    leg_b, leg_t = bone[~foot], t[~foot]
+    turns: dict[float, tuple[NDArray, NDArray]] = {}
+    groups: list[tuple[int, int]] = []  # (first move, moves) of each run of one shift
+    pts, foot_pts = [], []
+    for i, (shift, swivel) in enumerate(moves):
+        if not groups or not np.array_equal(moves[groups[-1][0]][0], shift):
+            groups.append((i, 0))
+            plane = _knee_plane(hip, knee, ankle, ankle + shift)
+            a, b = ankle + shift, toe + shift
+            foot_pts.append(a[:, None] + (b - a)[:, None] * t[foot][None, :, None])
+        groups[-1] = (groups[-1][0], groups[-1][1] + 1)
+        key = float(swivel) if np.ndim(swivel) == 0 else None
+        turn = turns.get(key) if key is not None else None
+        if turn is None:
+            turn = _turn(swivel, n)
+            if key is not None:
+                turns[key] = turn
+        ends = np.stack([hip, _knee_turned(plane, turn)], axis=1)
+        ends = np.concatenate([ends, (ankle + shift)[:, None]], axis=1)
+        a, b = ends[:, leg_b], ends[:, leg_b + 1]
+        pts.append(a + (b - a) * leg_t[None, :, None])
+    flat = np.concatenate([np.concatenate(pts).reshape(-1, 3),
+                           np.concatenate(foot_pts).reshape(-1, 3)])  # fmt: skip
     sd, _ = trusted_signed_distance(furn, flat)
-    depth = np.maximum(rad[None] - sd.reshape(-1, len(t)), 0.0).max(axis=1)
-    return depth.reshape(len(moves), len(hip))
+    n_leg = len(moves) * n * len(leg_t)
+    depth = np.maximum(rad[~foot][None] - sd[:n_leg].reshape(-1, len(leg_t)), 0.0).max(
+        axis=1, initial=0.0
+    ).reshape(len(moves), n)
+    if foot.any():
+        foot_depth = np.maximum(rad[foot][None] - sd[n_leg:].reshape(-1, int(foot.sum())), 0.0)
+        per_shift = foot_depth.max(axis=1).reshape(len(groups), n)
+        count = np.array([k for _, k in groups])
+        depth = np.maximum(depth, np.repeat(per_shift, count, axis=0))
+    return depth
 
 
 def _swivel_costs(
