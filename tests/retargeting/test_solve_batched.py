@@ -48,7 +48,7 @@ def test_batched_frames_equal_the_per_frame_loop(monkeypatch):
     real = solve_mod._solve_frames_batched
     seen = {"calls": 0, "eased": 0}
 
-    def checked(sk, frame_targets, frame_refs, easing, opt, keep):
+    def checked(sk, frame_targets, frame_refs, easing, opt, keep, memo=None):
         a_ft, b_ft = copy.deepcopy(frame_targets), copy.deepcopy(frame_targets)
         want = _loop(sk, a_ft, frame_refs, easing, opt, keep)
         got = real(sk, b_ft, frame_refs, easing, opt, keep)
@@ -61,7 +61,7 @@ def test_batched_frames_equal_the_per_frame_loop(monkeypatch):
                 np.testing.assert_array_equal(np.asarray(ta[k]), np.asarray(tb[k]))
         seen["calls"] += 1
         seen["eased"] += sum(bool(e) for e in easing)
-        return real(sk, frame_targets, frame_refs, easing, opt, keep)
+        return real(sk, frame_targets, frame_refs, easing, opt, keep, memo)
 
     monkeypatch.setattr(solve_mod, "_solve_frames_batched", checked)
     clf, gen = manipret.ManipulationClassifier.default(), manipret.ReferencePoseGenerator.default()

@@ -65,7 +65,7 @@ from manipret.retargeting.feet import StancePins, pin_heights, seated_pose
 from manipret.retargeting.legroom import make_legroom
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
 from manipret.retargeting.perch import PERCH_PROBES, apply_perch, perch_slide
-from manipret.retargeting.solve import FrameTargets, kept_joints, solve_motion
+from manipret.retargeting.solve import FrameMemo, FrameTargets, kept_joints, solve_motion
 from manipret.retargeting.timing import (
     _ease_contacts,
     _smooth_quats,
@@ -175,12 +175,13 @@ def retarget(
         for f, (r_rot, _) in enumerate(plan.frame_refs):
             r_rot[keep] = part.rotations[f, keep]
         hard = _hard_targets(sk, plan.frame_targets)
+        memo: FrameMemo = {}  # leg room's solves share the unmoved frames' start poses
 
         def solve(ft: list[FrameTargets], held: list, report=None) -> tuple[NDArray, NDArray]:
             return solve_motion(
                 sk, [(dict(t), dict(p)) for t, p in ft], plan.frame_refs, plan.easing, target,
                 opt, motion.fps, report, names, held, (part.rotations, part.root_positions),
-                lead,
+                lead, memo,
             )  # fmt: skip
 
         out_rot, out_root = solve(plan.frame_targets, hard, progress)

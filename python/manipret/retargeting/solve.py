@@ -21,7 +21,7 @@ from manipret.retargeting.projection import project
 from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
 from manipret.scene.scene import Scene
 
-__all__ = ["solve_motion", "kept_joints"]
+__all__ = ["solve_motion", "kept_joints", "FrameMemo"]
 
 FrameTargets = tuple[dict[str, NDArray], dict[str, int]]
 
@@ -39,6 +39,7 @@ def solve_motion(
     hard: list[frozenset[str]] | None = None,
     dynamics: tuple[NDArray, NDArray] | None = None,
     lead: tuple[NDArray, NDArray] | None = None,
+    memo: FrameMemo | None = None,
 ) -> tuple[NDArray, NDArray]:
     """Solve every frame in order (targets keyed by joint name, posture references
     ``((J, 4), (3,))``), eased contacts solved a second time with their targets, then the
@@ -49,13 +50,15 @@ def solve_motion(
     ``lead`` ``(rotations (m, J, 4), roots (m, 3))`` the poses of the first ``m`` frames as
     already solved (a chunk's first frames, by the previous chunk): the whole-motion solve
     starts from them there and holds them (:func:`_lead_hold`; the per-frame solver ignores
-    it). Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
+    it). ``memo`` (:data:`FrameMemo`, one per clip) keeps the start's per-frame solves
+    between calls (leg room solves the motion again with a few frames' targets moved).
+    Returns ``(rotations (F, J, 4), root positions (F, 3))``."""
     n_frames = len(frame_targets)
     spacetime = opt.solver == "space-time"
     if spacetime and opt.warm_start == "reference":
         # Every frame starts from its own reference and has no push-out: the frames are
         # independent problems, solved in one IK call per kind of frame.
-        init = _solve_frames_batched(sk, frame_targets, frame_refs, easing, opt, keep)
+        init = _solve_frames_batched(sk, frame_targets, frame_refs, easing, opt, keep, memo)
         if progress is not None:
             for f in range(n_frames):
                 progress(f + 1, n_frames)
@@ -148,6 +151,32 @@ def _lead_hold(
     return held, weights
 
 
+#: Per-frame solves of the whole-motion solve's start kept between calls
+#: (:func:`_solve_frames_batched`): a frame's key (:func:`_frame_key`) → its rotations
+#: ``(J, 4)``, root ``(3,)`` and the eased targets it set ``{joint: ((3,) m, priority)}``.
+FrameMemo = dict[tuple, tuple[NDArray, NDArray, dict[str, tuple[NDArray, int]]]]
+
+
+def _frame_key(ft: FrameTargets, ref: tuple[NDArray, NDArray], ease: dict[str, _Ease],
+               opt: RetargetOptions, keep: tuple[str, ...]) -> tuple:  # fmt: skip
+    """Everything a frame's solve in :func:`_solve_frames_batched` depends on, exactly (bytes
+    of the arrays): its targets in order, priorities, reference, eased contacts and the
+    options; equal keys give the same problems, the same bits."""
+
+    def b(a: object) -> tuple[str, tuple[int, ...], bytes]:
+        x = np.asarray(a)
+        return x.dtype.str, x.shape, x.tobytes()
+
+    targets, prio = ft
+    return (
+        tuple((k, b(np.asarray(v, np.float64))) for k, v in targets.items()),
+        tuple(sorted(prio.items())),
+        b(ref[0]), b(ref[1]),
+        tuple((r, b(e.pulled), e.weight, e.free_weight, e.priority) for r, e in ease.items()),
+        opt.posture_weight, keep,
+    )  # fmt: skip
+
+
 def _solve_frames_batched(
     sk: Skeleton,
     frame_targets: list[FrameTargets],
@@ -155,6 +184,7 @@ def _solve_frames_batched(
     easing: list[dict[str, _Ease]],
     opt: RetargetOptions,
     keep: tuple[str, ...],
+    memo: FrameMemo | None = None,
 ) -> tuple[NDArray, NDArray]:
     """What the per-frame loop of :func:`solve_motion` computes for the whole-motion solve's
     start when every frame starts from its reference (``warm_start="reference"``, no
@@ -163,13 +193,51 @@ def _solve_frames_batched(
     the frame solved again from there. The frames are independent problems, so frames with
     the same target names (in order) and priorities are solved in one batched call of the
     same problems (the core solves each problem on its own: the same bits as one call per
-    frame). Returns ``(rotations (F, J, 4), roots (F, 3))`` float32."""
+    frame). A frame found in ``memo`` (the same key, :func:`_frame_key`) takes its pose and
+    eased targets from there instead of being solved again; solved frames are added to it.
+    Returns ``(rotations (F, J, 4), roots (F, 3))`` float32."""
     n_frames = len(frame_targets)
     out_rot = np.zeros((n_frames, len(sk), 4), dtype=np.float32)
     out_root = np.zeros((n_frames, 3), dtype=np.float32)
+    keys = [] if memo is None else [
+        _frame_key(frame_targets[f], frame_refs[f], easing[f], opt, keep) for f in range(n_frames)
+    ]  # fmt: skip
     frames = list(range(n_frames))
+    if memo is not None:
+        frames = [f for f in frames if keys[f] not in memo]
+        for f in sorted(set(range(n_frames)) - set(frames)):
+            out_rot[f], out_root[f], eased = memo[keys[f]]
+            targets, prio = frame_targets[f]
+            for name, (v, p) in eased.items():
+                targets[name], prio[name] = v.copy(), p
+    solved = list(frames)
+    _solve_batches(sk, frame_targets, frame_refs, easing, opt, keep, frames, (out_rot, out_root))
+    if memo is not None:
+        for f in solved:
+            targets, prio = frame_targets[f]
+            eased = {sk.roles[r]: (np.array(targets[sk.roles[r]]), prio[sk.roles[r]])
+                     for r in easing[f]}  # fmt: skip
+            memo[keys[f]] = (out_rot[f].copy(), out_root[f].copy(), eased)
+    return out_rot, out_root
+
+
+def _solve_batches(
+    sk: Skeleton,
+    frame_targets: list[FrameTargets],
+    frame_refs: list[tuple[NDArray, NDArray]],
+    easing: list[dict[str, _Ease]],
+    opt: RetargetOptions,
+    keep: tuple[str, ...],
+    frames: list[int],
+    out: tuple[NDArray, NDArray],
+) -> None:
+    """The batched solves of :func:`_solve_frames_batched` on ``frames`` only, written into
+    ``out`` (rotations (F, J, 4), roots (F, 3)) in place."""
+    out_rot, out_root = out
     inits: dict[int, tuple[NDArray, NDArray]] = {f: frame_refs[f] for f in frames}
     for second in (False, True):  # every frame, then the frames with eased contacts
+        if not frames:
+            break
         groups: dict[tuple, list[int]] = {}
         for f in frames:
             targets, prio = frame_targets[f]
@@ -197,7 +265,6 @@ def _solve_frames_batched(
                 targets[name] = e.target(free[i, sk.index(name)])
                 prio[name] = e.priority
             inits[f] = (out_rot[f].copy(), out_root[f].copy())
-    return out_rot, out_root
 
 
 def _solve_frame(
