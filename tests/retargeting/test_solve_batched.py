@@ -85,3 +85,48 @@ def test_kept_joints_see_every_block_of_a_long_clip():
     moved[-3:, sk.index("LeftShoulder")] = turn
     kept = set(solve_mod.kept_joints(sk, moved))
     assert "LHipJoint" not in kept and "LeftShoulder" not in kept
+
+
+def test_memo_gives_the_fresh_solve_of_every_frame(monkeypatch):
+    """With a memo filled by an earlier call, a call whose frames' targets partly moved (leg
+    room's solves) gives the bits and eased targets of a call without it, and solves only the
+    frames whose inputs changed."""
+    office, drafting = bundled_scene("office"), bundled_scene("drafting")
+    person = participants(1, seed=4)[0]
+    motion = synthesize_clip(
+        ["typing", "leaning_back"], workplace_of(office), person, frames=40, fps=30.0, seed=10
+    )[0]
+    real = solve_mod._solve_frames_batched
+    seen = {"checked": 0}
+    memo: dict = {}
+
+    def checked(sk, frame_targets, frame_refs, easing, opt, keep, memo_arg=None):
+        first = copy.deepcopy(frame_targets)
+        real(sk, first, frame_refs, easing, opt, keep, memo)  # fills the memo
+        moved = copy.deepcopy(frame_targets)
+        name = next(k for k in moved[0][0])
+        shifted = [f for f in range(0, len(moved), 3) if name in moved[f][0]]
+        for f in shifted:  # every third frame's first target moves 2 cm
+            moved[f][0][name] = np.asarray(moved[f][0][name], np.float64) + 0.02
+        a_ft, b_ft = copy.deepcopy(moved), copy.deepcopy(moved)
+        want = real(sk, a_ft, frame_refs, easing, opt, keep)
+        calls, known = [], len(memo)
+        monkeypatch.setattr(solve_mod, "solve_ik", lambda *a, **k: calls.append(1) or ik(*a, **k))
+        got = real(sk, b_ft, frame_refs, easing, opt, keep, memo)
+        monkeypatch.setattr(solve_mod, "solve_ik", ik)
+        for w, g in zip(want, got, strict=True):
+            np.testing.assert_array_equal(w, g)
+        for (ta, pa), (tb, pb) in zip(a_ft, b_ft, strict=True):
+            assert list(ta) == list(tb) and pa == pb
+            for k in ta:
+                np.testing.assert_array_equal(np.asarray(ta[k]), np.asarray(tb[k]))
+        assert calls  # the moved frames were solved again ...
+        assert len(memo) - known == len(shifted) > 0  # ... and only they were added
+        seen["checked"] += 1
+        return real(sk, frame_targets, frame_refs, easing, opt, keep, memo_arg)
+
+    ik = solve_mod.solve_ik
+    monkeypatch.setattr(solve_mod, "_solve_frames_batched", checked)
+    clf, gen = manipret.ManipulationClassifier.default(), manipret.ReferencePoseGenerator.default()
+    retarget_many([(motion, office, drafting)], threads=1, classifier=clf, generator=gen)
+    assert seen["checked"] >= 1
