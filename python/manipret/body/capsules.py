@@ -72,9 +72,9 @@ FLOOR_AXIS_ONLY = ("thigh", "shin", "foot", "toe")
 CAPSULE_SPACING = 0.02
 
 
-def _segment(skeleton: Skeleton, parent: int, child: int) -> str:
-    """Body segment (a :data:`CAPSULE_RADII` key) of the bone ``parent → child``."""
-    role_of = {skeleton.index(j): r for r, j in skeleton.roles.items()}
+def _segment(skeleton: Skeleton, parent: int, child: int, role_of: dict[int, str]) -> str:
+    """Body segment (a :data:`CAPSULE_RADII` key) of the bone ``parent → child``;
+    ``role_of`` maps joint indices to their roles."""
     side = ("left_", "right_")
     if role_of.get(child, "").endswith("_thigh"):
         return "hip"
@@ -101,11 +101,12 @@ def bone_segments(skeleton: Skeleton) -> tuple[NDArray[np.int32], list[str]]:
     """Bones ``(B, 2)`` int32 (parent, child), in child-joint order, and each bone's body
     segment name (a key of :data:`CAPSULE_RADII`)."""
     bones, names = [], []
+    role_of = {skeleton.index(j): r for r, j in skeleton.roles.items()}
     for c, p in enumerate(skeleton.parents):
         if p < 0 or np.linalg.norm(skeleton.offsets[c]) < 1e-4:
             continue
         bones.append((int(p), c))
-        names.append(_segment(skeleton, int(p), c))
+        names.append(_segment(skeleton, int(p), c, role_of))
     return np.asarray(bones, dtype=np.int32).reshape(-1, 2), names
 
 
