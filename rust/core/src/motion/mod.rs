@@ -30,7 +30,8 @@ use crate::scene::SceneGeometry;
 use crate::skeleton::Skeleton;
 use banded::Band;
 use terms::{
-    frame_cost_hits, frame_offsets, frame_systems, groups, temporal, Group, Hits, Target, Terms,
+    frame_cost_hits, frame_offsets, frame_systems, groups, temporal, FrameOffsets, Group, Hits,
+    Target, Terms,
 };
 
 /// Weights and settings of the solve (residual multipliers: a term's cost is `(w · r)²`).
@@ -336,7 +337,8 @@ fn window_cost(
     window_cost_hits(t, grp, poses, (refs, dynamics), targets, span).0
 }
 
-/// [`window_cost`] and the furniture [`Hits`] of the frames `start..hi`.
+/// [`window_cost`], the furniture [`Hits`] of the frames `start..hi` and the offsets of the
+/// frames `lo..hi` (what the next linearisation of these poses needs: the same values).
 fn window_cost_hits(
     t: &Terms<'_>,
     grp: &[Group],
@@ -344,14 +346,14 @@ fn window_cost_hits(
     (refs, dynamics): (&[Pose], &[Pose]),
     targets: &[Vec<Target>],
     span: (usize, usize, usize),
-) -> (f64, Vec<Hits>) {
+) -> (f64, Vec<Hits>, Vec<FrameOffsets>) {
     let (lo, start, hi) = span;
     let (own, hits) = frame_cost_hits(t, &poses[start..hi], &refs[start..hi], &targets[start..hi]);
     let offs: Vec<_> = (lo..hi)
         .map(|f| frame_offsets(t.m, grp, &poses[f], &dynamics[f]))
         .collect();
     let cost = own + temporal(grp, &offs, start - lo, temporal_weights(t.opts), None);
-    (cost, hits)
+    (cost, hits, offs)
 }
 
 /// Levenberg–Marquardt on the frames `start..hi` of `poses`, frames `lo..start` held; returns
@@ -367,9 +369,10 @@ fn solve_window(
     let (lo, start, hi) = span;
     let n = t.m.n;
     let nw = hi - start;
-    // The furniture hits of the current poses, found by the cost and reused by the next
-    // linearisation (the same poses, the same queries).
-    let (mut cost, mut hits) = window_cost_hits(t, grp, poses, (refs, dynamics), targets, span);
+    // The furniture hits and the offsets of the current poses, found by the cost and reused
+    // by the next linearisation (the same poses, the same queries and values).
+    let (mut cost, mut hits, mut offs) =
+        window_cost_hits(t, grp, poses, (refs, dynamics), targets, span);
     let act: Vec<usize> = (0..n).filter(|&v| t.m.movable[v]).collect();
     // Each iteration's band and its damped copy, factored in place (both allocated once).
     let mut band = Band::over(nw, n, &act);
@@ -385,9 +388,6 @@ fn solve_window(
             &targets[start..hi],
             Some(&hits),
         );
-        let offs: Vec<_> = (lo..hi)
-            .map(|f| frame_offsets(t.m, grp, &poses[f], &dynamics[f]))
-            .collect();
         // The unknowns that may move: the others have no term but their unit diagonal and a
         // zero right-hand side (their step is 0), so the system is solved on these alone.
         let na = act.len();
@@ -435,9 +435,11 @@ fn solve_window(
                 .map(|f| t.m.apply(&poses[start + f], &dx[f * n..(f + 1) * n]))
                 .collect();
             poses[start..hi].swap_with_slice(&mut old);
-            let (c, trial_hits) = window_cost_hits(t, grp, poses, (refs, dynamics), targets, span);
+            let (c, trial_hits, trial_offs) =
+                window_cost_hits(t, grp, poses, (refs, dynamics), targets, span);
             if c < cost {
                 hits = trial_hits;
+                offs = trial_offs;
                 let gain = (cost - c) / cost.max(1e-12);
                 lambda = (lambda / 3.0).max(1e-7);
                 cost = c;

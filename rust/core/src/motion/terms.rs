@@ -38,16 +38,16 @@ pub(crate) struct FrameSystem {
 
 /// Derivatives of a world point moving with joint `j` (at `p`): `(unknown, ∂point/∂unknown)`
 /// for the root position and every movable rotation unknown of `j`'s ancestors (and of `j`
-/// itself when `own`).
+/// itself when `own`), written into `out` (cleared first: one buffer serves every call).
 fn point_jacobian(
     m: &Model,
     pose: &Pose,
     axes: &[DVec3],
-    j: usize,
-    p: DVec3,
-    own: bool,
-) -> Vec<(usize, DVec3)> {
-    let mut out = vec![(0, DVec3::X), (1, DVec3::Y), (2, DVec3::Z)];
+    (j, p, own): (usize, DVec3, bool),
+    out: &mut Vec<(usize, DVec3)>,
+) {
+    out.clear();
+    out.extend([(0, DVec3::X), (1, DVec3::Y), (2, DVec3::Z)]);
     let me = if own { Some(j) } else { None };
     for &a in m.ancestors[j].iter().chain(me.iter()) {
         let v = m.var[a];
@@ -60,7 +60,6 @@ fn point_jacobian(
             }
         }
     }
-    out
 }
 
 /// The furniture contacts of one frame's collision samples, as the collision term found them:
@@ -86,11 +85,12 @@ impl Terms<'_> {
         });
         let axes = if lin { self.m.axes(pose) } else { Vec::new() };
         let mut cost = 0.0;
+        let mut jac = Vec::new();
         for &(j, t, w) in targets {
             let r = pose.pos[j] - t;
             cost += w * w * r.length_squared();
             if let Some(s) = sys.as_mut() {
-                let jac = point_jacobian(self.m, pose, &axes, j, pose.pos[j], false);
+                point_jacobian(self.m, pose, &axes, (j, pose.pos[j], false), &mut jac);
                 accumulate_vec(s, &jac, r, w * w);
             }
         }
@@ -144,14 +144,20 @@ impl Terms<'_> {
         let mut cost = 0.0;
         let mut found: Hits = Vec::new();
         let mut next = 0;
+        // Buffers reused by every sample (no allocation per sample): its hits (the furniture's
+        // and the floor's, at most two), the point's Jacobian and the residual row.
+        let mut jac = Vec::new();
+        let mut row: Vec<(usize, f64)> = Vec::new();
         for (si, smp) in self.samples.iter().enumerate() {
             let (a, b) = (pose.pos[smp.parent], pose.pos[smp.child]);
             let p = a + (b - a) * smp.t;
-            let mut hits: Vec<(f64, DVec3)> = Vec::with_capacity(2);
+            let mut hits = [(0.0, DVec3::ZERO); 2];
+            let mut nh = 0;
             if let Some(known) = known {
                 if let Some(&(k, depth, dir)) = known.get(next) {
                     if k as usize == si {
-                        hits.push((depth, dir));
+                        hits[nh] = (depth, dir);
+                        nh += 1;
                         next += 1;
                     }
                 }
@@ -159,7 +165,8 @@ impl Terms<'_> {
                 let reach = smp.radius + margin;
                 if let Some((d, dir)) = surface_distance(scene, closed, p, reach) {
                     if d < reach {
-                        hits.push((reach - d, dir));
+                        hits[nh] = (reach - d, dir);
+                        nh += 1;
                         found.push((si as u32, reach - d, dir));
                     }
                 }
@@ -167,16 +174,17 @@ impl Terms<'_> {
             if let Some(fl) = self.floor {
                 let depth = smp.floor_radius - (p.y - fl);
                 if depth > 0.0 {
-                    hits.push((depth, DVec3::Y));
+                    hits[nh] = (depth, DVec3::Y);
+                    nh += 1;
                 }
             }
-            for (depth, dir) in hits {
+            for &(depth, dir) in &hits[..nh] {
                 cost += wc * wc * depth * depth;
                 if let Some(s) = sys.as_deref_mut() {
                     // r = wc (depth − dir·Δp): row −wc dirᵀ J.
-                    let jac = point_jacobian(self.m, pose, axes, smp.child, p, false);
-                    let row: Vec<(usize, f64)> =
-                        jac.iter().map(|&(v, d)| (v, -dir.dot(d))).collect();
+                    point_jacobian(self.m, pose, axes, (smp.child, p, false), &mut jac);
+                    row.clear();
+                    row.extend(jac.iter().map(|&(v, d)| (v, -dir.dot(d))));
                     accumulate_row(s, &row, depth, wc * wc);
                 }
             }

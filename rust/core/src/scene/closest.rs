@@ -103,6 +103,18 @@ struct Best {
     face: i32,
     point: Vec3,
     feature: Feature,
+    /// The leaf slot of `face` in its part's BVH.
+    slot: u32,
+}
+
+/// A triangle to start a query from: `(part, leaf slot)` of an earlier query's hit.
+pub(crate) type Seed = (i32, u32);
+
+/// Whether the candidate `(d2, part, face)` comes before `best`: the nearest, ties to the
+/// lower part, then to the lower face (what visiting the parts in order and each part's
+/// triangles nearest first finds, whatever the start).
+fn before(d2: f32, part: i32, face: i32, best: &Best) -> bool {
+    d2 < best.d2 || (d2 == best.d2 && (part < best.part || (part == best.part && face < best.face)))
 }
 
 fn closest_in_part(g: &PartGeometry, pi: i32, p: Vec3, best: &mut Best) {
@@ -124,13 +136,14 @@ fn closest_in_part(g: &PartGeometry, pi: i32, p: Vec3, best: &mut Best) {
                 let (q, feat) = closest_on_triangle(p, t[0].into(), t[1].into(), t[2].into());
                 let d2 = (q - p).length_squared();
                 let face = g.order[k] as i32;
-                if d2 < best.d2 || (d2 == best.d2 && best.part == pi && face < best.face) {
+                if before(d2, pi, face, best) {
                     *best = Best {
                         d2,
                         part: pi,
                         face,
                         point: q,
                         feature: feat,
+                        slot: k as u32,
                     };
                 }
             }
@@ -155,13 +168,62 @@ fn closest_in_part(g: &PartGeometry, pi: i32, p: Vec3, best: &mut Best) {
     }
 }
 
+#[cfg(test)]
 pub(super) fn closest(scene: &SceneGeometry, p: Vec3) -> ClosestHit {
     closest_within(scene, p, f32::INFINITY)
 }
 
-/// [`closest`] among surfaces within `max_distance` of `p` (a miss beyond): the traversal
-/// prunes every box farther than that.
+/// [`closest_within`] starting from the triangle `seed` (a neighbouring query point's hit:
+/// a near candidate at once, so the traversal prunes boxes farther than it from the start,
+/// other parts' whole trees too). The same hit as without a seed, bit for bit: the hit is the
+/// first candidate in the order of [`before`] wherever the search starts. Returns the hit
+/// and its triangle as the next query's seed (None for a miss).
+pub(super) fn closest_seeded(
+    scene: &SceneGeometry,
+    p: Vec3,
+    max_distance: f32,
+    seed: Option<Seed>,
+) -> (ClosestHit, Option<Seed>) {
+    let mut best = Best {
+        d2: max_distance * max_distance,
+        part: -1,
+        face: -1,
+        point: Vec3::ZERO,
+        feature: FACE,
+        slot: 0,
+    };
+    if let (true, Some((pi, k))) = (p.is_finite(), seed) {
+        if let Some(g) = scene.parts.get(pi as usize) {
+            let k = k as usize;
+            if let Some(t) = g.tris.get(3 * k..3 * k + 3) {
+                let (q, feat) = closest_on_triangle(p, t[0].into(), t[1].into(), t[2].into());
+                let d2 = (q - p).length_squared();
+                let face = g.order[k] as i32;
+                if before(d2, pi, face, &best) {
+                    best = Best {
+                        d2,
+                        part: pi,
+                        face,
+                        point: q,
+                        feature: feat,
+                        slot: k as u32,
+                    };
+                }
+            }
+        }
+    }
+    let hit = search(scene, p, best);
+    (hit.0, hit.1)
+}
+
+/// The closest surface point of `p` among surfaces within `max_distance` of it (a miss
+/// beyond): the traversal prunes every box farther than that.
 pub(super) fn closest_within(scene: &SceneGeometry, p: Vec3, max_distance: f32) -> ClosestHit {
+    closest_seeded(scene, p, max_distance, None).0
+}
+
+/// Every part's search from `best` (a start candidate, or the bound alone), and the hit.
+fn search(scene: &SceneGeometry, p: Vec3, mut best: Best) -> (ClosestHit, Option<Seed>) {
     let miss = ClosestHit {
         distance: f32::INFINITY,
         signed_distance: f32::INFINITY,
@@ -171,20 +233,13 @@ pub(super) fn closest_within(scene: &SceneGeometry, p: Vec3, max_distance: f32) 
         normal: Vec3::splat(f32::NAN),
     };
     if !p.is_finite() {
-        return miss;
+        return (miss, None);
     }
-    let mut best = Best {
-        d2: max_distance * max_distance,
-        part: -1,
-        face: -1,
-        point: Vec3::ZERO,
-        feature: FACE,
-    };
     for (pi, g) in scene.parts.iter().enumerate() {
         closest_in_part(g, pi as i32, p, &mut best);
     }
     if best.part < 0 {
-        return miss;
+        return (miss, None);
     }
     let m = &scene.parts[best.part as usize].mesh;
     let f = best.face as usize;
@@ -196,14 +251,15 @@ pub(super) fn closest_within(scene: &SceneGeometry, p: Vec3, max_distance: f32) 
     let distance = best.d2.sqrt();
     let side = (p - best.point).dot(pn);
     let signed_distance = if side < 0.0 { -distance } else { distance };
-    ClosestHit {
+    let hit = ClosestHit {
         distance,
         signed_distance,
         part: best.part,
         triangle: best.face,
         point: best.point,
         normal: m.face_normals[f],
-    }
+    };
+    (hit, Some((best.part, best.slot)))
 }
 
 #[cfg(test)]
@@ -234,6 +290,66 @@ mod tests {
             );
             assert!(((h.point - *p).length() - h.distance).abs() < 1e-5);
         }
+    }
+
+    /// Two cubes side by side and a finely split sheet (many leaves): seeded queries from
+    /// every triangle of every part give the unseeded hit bit for bit, ties between the
+    /// parts (points midway between the cubes) included.
+    #[test]
+    fn seeded_queries_give_the_unseeded_hit() {
+        let (v, f) = cube();
+        let shifted: Vec<Vec3> = v.iter().map(|p| *p + Vec3::new(2.0, 0.0, 0.0)).collect();
+        let n = 12;
+        let mut sv = Vec::new();
+        let mut sf = Vec::new();
+        for i in 0..=n {
+            for j in 0..=n {
+                let (x, z) = (i as f32 / n as f32, j as f32 / n as f32);
+                sv.push(Vec3::new(3.0 * x - 0.5, -0.3 + 0.1 * (7.0 * x).sin(), 2.0 * z - 0.5));
+            }
+        }
+        for i in 0..n as u32 {
+            for j in 0..n as u32 {
+                let a = i * (n as u32 + 1) + j;
+                sf.push([a, a + 1, a + n as u32 + 2]);
+                sf.push([a, a + n as u32 + 2, a + n as u32 + 1]);
+            }
+        }
+        let s = SceneGeometry::new(vec![
+            ("a".into(), v, f.clone()),
+            ("b".into(), shifted, f),
+            ("sheet".into(), sv, sf),
+        ])
+        .unwrap();
+        let mut seeds = vec![None];
+        for (pi, g) in s.parts.iter().enumerate() {
+            seeds.extend((0..g.order.len() as u32).map(|k| Some((pi as i32, k))));
+        }
+        let mut pts = vec![Vec3::new(1.5, 0.5, 0.5), Vec3::new(1.5, 0.25, 0.75)];
+        for i in 0..9 {
+            for j in 0..7 {
+                for k in 0..5 {
+                    pts.push(Vec3::new(i as f32 * 0.45 - 0.6, j as f32 * 0.3 - 0.4, k as f32 * 0.4 - 0.3));
+                }
+            }
+        }
+        let bits = |h: &ClosestHit| {
+            (h.distance.to_bits(), h.signed_distance.to_bits(), h.part, h.triangle,
+             h.point.to_array().map(f32::to_bits), h.normal.to_array().map(f32::to_bits))
+        };
+        for p in &pts {
+            let want = closest(&s, *p);
+            for &seed in &seeds {
+                let (got, next) = closest_seeded(&s, *p, f32::INFINITY, seed);
+                assert_eq!(bits(&got), bits(&want), "{p:?} from {seed:?}");
+                assert_eq!(next.map(|(pi, _)| pi), Some(want.part));
+            }
+        }
+        // Midway between the cubes the first part wins the tie, from either cube's seed.
+        assert_eq!(closest(&s, pts[0]).part, 0);
+        let got: Vec<_> = s.closest_points(&pts).iter().map(bits).collect();
+        let want: Vec<_> = pts.iter().map(|p| bits(&closest(&s, *p))).collect();
+        assert_eq!(got, want);
     }
 
     #[test]

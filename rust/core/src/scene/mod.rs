@@ -333,12 +333,23 @@ impl SceneGeometry {
         closest::closest_within(self, point, max_distance)
     }
 
-    /// Closest surface point of every query point over all parts.
+    /// Closest surface point of every query point over all parts. Each query starts from the
+    /// previous point's triangle (a body's samples along a bone are neighbours): the same hits
+    /// as separate queries, bit for bit ([`closest::closest_seeded`]), at any thread count.
     pub fn closest_points(&self, points: &[Vec3]) -> Vec<ClosestHit> {
         points
             .par_iter()
             .with_min_len(64)
-            .map(|&p| closest::closest(self, p))
+            .map_init(
+                || None,
+                |seed, &p| {
+                    let (hit, next) = closest::closest_seeded(self, p, f32::INFINITY, *seed);
+                    if next.is_some() {
+                        *seed = next;
+                    }
+                    hit
+                },
+            )
             .collect()
     }
 }
