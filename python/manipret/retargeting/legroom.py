@@ -326,9 +326,11 @@ def _moved_overlap(
                            np.concatenate(foot_pts).reshape(-1, 3)])  # fmt: skip
     sd, _ = trusted_signed_distance(furn, flat)
     n_leg = len(moves) * n * len(leg_t)
-    depth = np.maximum(rad[~foot][None] - sd[:n_leg].reshape(-1, len(leg_t)), 0.0).max(
-        axis=1, initial=0.0
-    ).reshape(len(moves), n)
+    depth = (
+        np.maximum(rad[~foot][None] - sd[:n_leg].reshape(-1, len(leg_t)), 0.0)
+        .max(axis=1, initial=0.0)
+        .reshape(len(moves), n)
+    )
     if foot.any():
         foot_depth = np.maximum(rad[foot][None] - sd[n_leg:].reshape(-1, int(foot.sum())), 0.0)
         per_shift = foot_depth.max(axis=1).reshape(len(groups), n)
