@@ -305,7 +305,11 @@ mod tests {
         for i in 0..=n {
             for j in 0..=n {
                 let (x, z) = (i as f32 / n as f32, j as f32 / n as f32);
-                sv.push(Vec3::new(3.0 * x - 0.5, -0.3 + 0.1 * (7.0 * x).sin(), 2.0 * z - 0.5));
+                sv.push(Vec3::new(
+                    3.0 * x - 0.5,
+                    -0.3 + 0.1 * (7.0 * x).sin(),
+                    2.0 * z - 0.5,
+                ));
             }
         }
         for i in 0..n as u32 {
@@ -329,13 +333,23 @@ mod tests {
         for i in 0..9 {
             for j in 0..7 {
                 for k in 0..5 {
-                    pts.push(Vec3::new(i as f32 * 0.45 - 0.6, j as f32 * 0.3 - 0.4, k as f32 * 0.4 - 0.3));
+                    pts.push(Vec3::new(
+                        i as f32 * 0.45 - 0.6,
+                        j as f32 * 0.3 - 0.4,
+                        k as f32 * 0.4 - 0.3,
+                    ));
                 }
             }
         }
         let bits = |h: &ClosestHit| {
-            (h.distance.to_bits(), h.signed_distance.to_bits(), h.part, h.triangle,
-             h.point.to_array().map(f32::to_bits), h.normal.to_array().map(f32::to_bits))
+            (
+                h.distance.to_bits(),
+                h.signed_distance.to_bits(),
+                h.part,
+                h.triangle,
+                h.point.to_array().map(f32::to_bits),
+                h.normal.to_array().map(f32::to_bits),
+            )
         };
         for p in &pts {
             let want = closest(&s, *p);
