@@ -5,6 +5,7 @@ import manipret
 import numpy as np
 import pytest
 from manipret.retargeting import legroom
+from manipret.retargeting.options import RetargetOptions
 from manipret.scene.scene import Part, Scene
 from testkit import box_mesh
 
@@ -233,3 +234,28 @@ def test_a_new_solve_that_jerks_or_goes_deeper_is_not_kept():
     assert not legroom._better((deeper, first), (old, first), first)
     # The first search's pin shifts are judged as before knee swivels: overlap and pop only.
     assert legroom._better((less, shaky), (old, first), first, guarded=False)
+
+
+def test_a_solve_that_follows_part_of_each_shift_is_searched_until_the_leg_is_free(sk):
+    """A solve follows a pin's shift only in part (the whole-motion solve balances the pins
+    against everything else); each pass frees the leg further, and the default passes carry
+    the search through (synth_phone_call: 46 frames with a bone through after 2 passes, 16
+    after 4; here 7 mm deep after 2 passes)."""
+    rot, root = standing(sk)
+    pos = sk.forward(rot, root)
+    scene = shinbox_mesh(sk, pos.astype(np.float64), "support", True)
+    lift = np.array([0.0, 0.15, 0.0])
+    ankle = pos[:, sk.role("left_foot")].astype(np.float64) + lift
+    toe = pos[:, sk.role("left_toe")].astype(np.float64) + lift
+    ft = [({"LeftFoot": ankle[f], "LeftToeBase": toe[f]}, {"LeftFoot": 0}) for f in range(len(pos))]
+    hard = [frozenset({"LeftFoot", "LeftToeBase"})] * len(pos)
+
+    def follows_part(trial, held):
+        shift = np.asarray(trial[0][0]["LeftFoot"]) - ankle[0]
+        return rot, (root + 0.35 * shift).astype(np.float32)
+
+    passes = RetargetOptions().legroom_passes
+    out = legroom.make_legroom(
+        sk, ft, hard, follows_part, (rot, root), scene, FORWARD, passes, 0.04
+    )
+    assert leg_depth(sk, sk.forward(*out).astype(np.float64), scene) <= 1e-3

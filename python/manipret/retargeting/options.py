@@ -91,7 +91,7 @@ class RetargetOptions:
     penetration_margin: float = 0.02
     penetration_passes: int = 4
     perch: float = 0.3
-    legroom_passes: int = 2
+    legroom_passes: int = 4
     trunk_room: bool = True
     posture_weight: float = DEFAULT_POSTURE_WEIGHT
     reference_smoothing: float = 0.15
