@@ -121,7 +121,7 @@ def _cmd_retarget(args: argparse.Namespace) -> int:
     outs = Outputs.of(args.output, args.report, args.glb, args.render, args.bvh_scale)
     if args.chunk_frames is not None:
         return _cmd_retarget_streamed(args)
-    motion = load_bvh(args.input, scale=args.bvh_scale)
+    motion = load_bvh(args.input, scale=args.bvh_scale, stature=args.stature)
     source = _load_scene(args.source, "--source", args.mesh_root)
     target = _load_scene(args.target, "--target", args.mesh_root)
     clf, gen = _models(args)
@@ -200,6 +200,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     print(f"labels agree with the synthesised interaction types on {100 * agree:.1f}% of frames")
     print("goals: " + ("all met" if result.report.passed else "NOT all met (see report.json)"))
     print("wrote source.bvh, " + ", ".join(Path(w).name for w in written) + f" in {out}/")
+    print(_stature_hint("source.bvh", motion))
     print(f"done in {time.perf_counter() - t0:.1f} s")
     return _goal_status(result.report, "demo")
 
@@ -273,7 +274,15 @@ def _cmd_synth(args: argparse.Namespace) -> int:
                 fh.write(f"{i},{int(INTERACTION_TYPES[k])},{k}\n")
         staged.commit()
     print(f"wrote {args.output} ({len(motion)} frames at {motion.fps:g} fps) and {labels}")
+    print(_stature_hint(args.output, motion))
     return 0
+
+
+def _stature_hint(path: str, motion) -> str:
+    """The line that says how tall the person written to ``path`` is: a BVH file cannot say
+    it, and read back without it the stature is estimated (about 5 % more here)."""
+    return (f"{path} is a {motion.skeleton.stature:.3f} m person: retarget it with --stature "
+            f"{motion.skeleton.stature:.3f} (a BVH file cannot hold it; estimated, it differs)")  # fmt: skip
 
 
 def _print_dropped(dropped: dict[str, dict[str, int]], kept: int) -> None:

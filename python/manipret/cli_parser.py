@@ -222,6 +222,11 @@ def build_parser(commands: Commands) -> argparse.ArgumentParser:
         help="metres per BVH unit of the input and the output (CMU: 0.056444; default 1)",
     )
     r.add_argument(
+        "--stature", type=positive, default=None,
+        help="the performer's standing height in metres (default: estimated from the rest "
+        "pose); it scales the classifier's features, the body's capsules and contact reach",
+    )  # fmt: skip
+    r.add_argument(
         "--chunk-frames", type=number(int, 0), default=None,
         help="stream the clip in overlapping chunks of at most this many frames, the output "
         "written as they finish (memory flat in the clip's length; --report then holds one "

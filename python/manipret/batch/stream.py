@@ -262,7 +262,7 @@ def run_command(args: Any, scenes: tuple[Scene, Scene], models: tuple[Any, Any],
     from manipret.io.atomic import OutputSet, atomic_write
     from manipret.io.bvh_stream import load_bvh_blocks
 
-    motion = load_bvh_blocks(args.input, scale=args.bvh_scale)
+    motion = load_bvh_blocks(args.input, scale=args.bvh_scale, stature=args.stature)
     kw = dict(chunk_frames=args.chunk_frames, overlap=args.chunk_overlap,
               classifier=models[0], generator=models[1], progress=progress)  # fmt: skip
     scale = args.bvh_scale or 1.0  # metres per unit of the output, as of the input

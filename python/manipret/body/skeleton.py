@@ -239,6 +239,18 @@ class Skeleton:
         sk.height = h
         return sk
 
+    def with_stature(self, stature: float) -> Skeleton:
+        """A copy whose :attr:`stature` is ``stature`` (m, the performer's standing height)
+        instead of the rest-pose estimate. A BVH file has no field for it: a synthetic 1.75 m
+        person written to BVH and read back is estimated at 1.84 m, and the stature scales
+        the classifier's features, the capsules and the contact reach."""
+        sk = Skeleton(
+            self.names, self.parents, self.offsets, self.lower, self.upper,
+            end_sites=self.end_sites, roles=self.roles, channels=self.channels, find=False,
+        )  # fmt: skip
+        sk.rest_root, sk.height = self.rest_root, float(stature)
+        return sk
+
     def with_role_limits(self) -> Skeleton:
         """A copy whose joints that play a role get the default humanoid's joint limits for
         that role (other joints keep theirs). For loaded humanoids (CMU, Mixamo…) whose rest

@@ -385,6 +385,7 @@ def load_bvh(
     *,
     roles: Mapping[str, str] | None = None,
     require_roles: bool = True,
+    stature: float | None = None,
 ) -> Motion:
     """Read a BVH file into a :class:`~manipret.Motion` (metres, xyzw; see the module doc).
 
@@ -396,6 +397,8 @@ def load_bvh(
     require_roles : when true (default) a skeleton lacking a role the method needs raises
         :class:`~manipret.SkeletonError` listing them; false keeps whatever roles were found
         (for non-human rigs).
+    stature : the performer's standing height, metres (:meth:`Skeleton.with_stature`);
+        ``None`` = estimated from the rest pose (:attr:`Skeleton.stature`).
 
     Returns a Motion: ``rotations (F, J, 4) float32`` (identity for end sites),
     ``root_positions (F, 3) float32`` metres, ``fps``, and ``joint_offsets (F, J, 3)`` when
@@ -407,6 +410,7 @@ def load_bvh(
     source = os.fspath(path)
     if scale is not None and not (np.isfinite(scale) and scale > 0):
         raise BvhError(f"{source}: scale must be a positive number, got {scale!r}")
+    check_stature(source, stature)
     try:
         raw = Path(source).read_bytes()
     except OSError as e:
@@ -433,9 +437,32 @@ def load_bvh(
     s = 1.0 if scale is None else float(scale)
     _check_lengths(parser, nodes, values, s, data_start, lines)
     try:
-        return _build(source, nodes, values, frames, frame_time, scale, roles, require_roles)
+        motion = _build(source, nodes, values, frames, frame_time, scale, roles, require_roles)
     except InputError as e:  # Skeleton/Motion checks: say which file
         raise type(e)(f"{source}: {e}") from None
+    return with_stature(motion, stature)
+
+
+#: Statures (m) a performer may be given: a toddler to the tallest people measured.
+STATURE_RANGE = (0.5, 2.8)
+
+
+def check_stature(source: str, stature: float | None) -> None:
+    """Raise :class:`~manipret.BvhError` naming ``source`` unless ``stature`` is ``None`` or a
+    number of metres within :data:`STATURE_RANGE`."""
+    if stature is None:
+        return
+    lo, hi = STATURE_RANGE
+    if not (isinstance(stature, (int, float)) and np.isfinite(stature) and lo <= stature <= hi):
+        raise BvhError(f"{source}: stature must be {lo:g}-{hi:g} m, got {stature!r}")
+
+
+def with_stature(motion: Motion, stature: float | None) -> Motion:
+    """``motion`` with its skeleton's stature set (unchanged when ``stature`` is ``None``)."""
+    if stature is None:
+        return motion
+    return Motion(motion.skeleton.with_stature(stature), motion.rotations, motion.root_positions,
+                  motion.fps, motion.joint_offsets)  # fmt: skip
 
 
 def _check_lengths(

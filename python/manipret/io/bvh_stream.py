@@ -29,7 +29,16 @@ from manipret.body.motion import Motion
 from manipret.body.skeleton import Skeleton
 from manipret.errors import BvhError
 from manipret.io.atomic import atomic_write
-from manipret.io.bvh import MAX_SAMPLES, _build, _check_lengths, _header, _Parser, load_bvh
+from manipret.io.bvh import (
+    MAX_SAMPLES,
+    _build,
+    _check_lengths,
+    _header,
+    _Parser,
+    check_stature,
+    load_bvh,
+    with_stature,
+)
 from manipret.io.bvh_write import _hierarchy, _layout, _rows
 
 __all__ = ["load_bvh_blocks", "BvhWriter", "BLOCK_FRAMES"]
@@ -54,17 +63,22 @@ def _head(fh: IO[bytes]) -> list[str]:
 
 
 def load_bvh_blocks(
-    path: str | os.PathLike[str], scale: float | None = None, *, block: int = BLOCK_FRAMES
+    path: str | os.PathLike[str],
+    scale: float | None = None,
+    *,
+    block: int = BLOCK_FRAMES,
+    stature: float | None = None,
 ) -> Motion:
     """Read a BVH file as :func:`~manipret.io.bvh.load_bvh` does (same arguments and result:
     ``rotations (F, J, 4) float32``, ``root_positions (F, 3) float32`` m, ...), parsing
     ``block`` frames at a time. The channel values are kept as an ``(F, C)`` float64 table
     until the motion is built. Errors are ``load_bvh``'s (the file is read again by it)."""
     source = os.fspath(path)
+    check_stature(source, stature)
     try:
-        return _read(source, scale, block)
+        return with_stature(_read(source, scale, block), stature)
     except (BvhError, ValueError, UnicodeDecodeError):
-        return load_bvh(source, scale)  # raises, naming the file, line and problem
+        return load_bvh(source, scale, stature=stature)  # raises, naming the file, line and problem
     except OSError as e:
         raise BvhError(f"{source}: cannot read the file: {e.strerror or e}") from None
 
