@@ -116,14 +116,13 @@ def _apply(rot: NDArray, glob: NDArray, sk: Skeleton, arm: tuple[int, int, int],
     rot[frames, h] = quat_normalize(lh)
 
 
-def _plan(depth: NDArray) -> NDArray:
-    """Per frame, the index into :data:`SWING_ANGLES` of the swing (dynamic programming over
-    the frames): ``depth (F, A)`` the arm's overlap (m) at each angle; the cost is the overlap
-    (1 per cm), :data:`ANGLE_COST` per radian of swing and :data:`TURN_COST` per radian of
+def _plan(depth: NDArray, ang: NDArray = SWING_ANGLES) -> NDArray:
+    """Per frame, the index into ``ang`` (:data:`SWING_ANGLES`) of the swing (dynamic
+    programming over the frames): ``depth (F, A)`` the arm's overlap (m) at each angle; the
+    cost is the overlap (1 per cm), :data:`ANGLE_COST` per radian of swing and :data:`TURN_COST` per radian of
     change between frames (from no swing before the first frame), so a swing does not flip
     from side to side and is let go within ``TURN_COST / ANGLE_COST`` frames of the last
     frame that needs it."""
-    ang = SWING_ANGLES
     unary = 100.0 * np.maximum(depth, 0.0) + ANGLE_COST * np.abs(ang)[None]
     step = TURN_COST * np.abs(ang[:, None] - ang[None, :])  # (A, A) from -> to
     cost = unary[0] + TURN_COST * np.abs(ang)  # from the unswung arm before the first frame
@@ -258,3 +257,4 @@ def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
     ]
     new = solve(start, tg, pr)
     return new if _kept(sk, scene, sk.forward(st[0], st[1]), sk.forward(new[0], new[1])) else st
+

@@ -30,6 +30,7 @@ from manipret.ik.motion import hold_hard_targets
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions
 from manipret.report.volume import bone_crossings, furniture_of, trusted_signed_distance
+from manipret.retargeting.hands import free_arms, hand_room
 from manipret.retargeting.hysteresis import steady_backs
 from manipret.retargeting.legroom import (
     JERK_GROWTH,
@@ -56,7 +57,8 @@ def project(sk: Skeleton, scene: Scene, targets: list[dict[str, NDArray]],
     reach = steady_backs(sk, _reached(sk, targets, hard, probe), fps)
     out = _unstray(sk, targets, reach, st, hold_hard_targets(sk, targets, reach, st, ik), ik)
     out = _fade(sk, targets, reach, st, out, ik, keep, fps, scene)
-    return _clear(sk, scene, targets, reach, out, opt, keep, fps)
+    out = _clear(sk, scene, targets, reach, out, opt, keep, fps)
+    return hand_room(sk, scene, out, free_arms(sk, targets))
 
 
 #: A hard target counts as reachable on a frame when the prioritised IK's projection of the
