@@ -116,16 +116,17 @@ def _apply(rot: NDArray, glob: NDArray, sk: Skeleton, arm: tuple[int, int, int],
     rot[frames, h] = quat_normalize(lh)
 
 
-def _plan(depth: NDArray, ang: NDArray = SWING_ANGLES) -> NDArray:
+def _plan(depth: NDArray, ang: NDArray = SWING_ANGLES, turn: float | None = None) -> NDArray:
     """Per frame, the index into ``ang`` (:data:`SWING_ANGLES`) of the swing (dynamic
     programming over the frames): ``depth (F, A)`` the arm's overlap (m) at each angle; the
     cost is the overlap (1 per cm), :data:`ANGLE_COST` per radian of swing and :data:`TURN_COST` per radian of
     change between frames (from no swing before the first frame), so a swing does not flip
     from side to side and is let go within ``TURN_COST / ANGLE_COST`` frames of the last
-    frame that needs it."""
+    frame that needs it; ``turn`` replaces :data:`TURN_COST` when given."""
+    turn_cost = TURN_COST if turn is None else turn
     unary = 100.0 * np.maximum(depth, 0.0) + ANGLE_COST * np.abs(ang)[None]
-    step = TURN_COST * np.abs(ang[:, None] - ang[None, :])  # (A, A) from -> to
-    cost = unary[0] + TURN_COST * np.abs(ang)  # from the unswung arm before the first frame
+    step = turn_cost * np.abs(ang[:, None] - ang[None, :])  # (A, A) from -> to
+    cost = unary[0] + turn_cost * np.abs(ang)  # from the unswung arm before the first frame
     back = np.zeros(depth.shape, dtype=np.int64)
     for f in range(1, len(depth)):
         tot = cost[:, None] + step

@@ -131,16 +131,44 @@ def _depths(furn: Scene, pivot: NDArray, pts: NDArray, radius: NDArray, axes: ND
     return (radius - sd.reshape(f, a, -1)).max(axis=-1)
 
 
-def _smooth_plan(ang: NDArray) -> NDArray:
-    """Planned angles ``(F,)`` rad smoothed over :data:`LIFT_SIGMA` frames, each sign's
-    envelope over 2 sigma first, so that the smoothed lift still reaches the planned one
-    where it is needed."""
+def _smooth_plan(ang: NDArray, lo: NDArray, hi: NDArray) -> NDArray:
+    """Planned angles ``(F,)`` rad smoothed over :data:`LIFT_SIGMA` frames within per-frame
+    bounds ``lo``, ``hi`` (F,): each sign's envelope over 2 sigma first (so that the smoothed
+    lift still reaches the planned one where it is needed), then :data:`LIFT_ROUNDS` rounds
+    of clamping to the bounds and smoothing, clamped at the end."""
     if len(ang) < 3:
-        return ang
+        return np.clip(ang, lo, hi)
     k = int(np.ceil(2.0 * LIFT_SIGMA))
     win = np.lib.stride_tricks.sliding_window_view(np.pad(ang, k, mode="edge"), 2 * k + 1)
-    env = np.maximum(win, 0.0).max(axis=1) + np.minimum(win, 0.0).min(axis=1)
-    return _smooth_rows(env[:, None], np.arange(len(ang)), LIFT_SIGMA)[:, 0]
+    out = np.maximum(win, 0.0).max(axis=1) + np.minimum(win, 0.0).min(axis=1)
+    idx = np.arange(len(ang))
+    for _ in range(LIFT_ROUNDS):
+        out = _smooth_rows(np.clip(out, lo, hi)[:, None], idx, LIFT_SIGMA)[:, 0]
+    return np.clip(out, lo, hi)
+
+
+#: Rounds of clamping and smoothing of :func:`_smooth_plan`.
+LIFT_ROUNDS = 3
+#: Cost per radian of change of the lift between frames in the plan (against 1 per cm of
+#: overlap): a lift ramps in over several frames.
+LIFT_TURN = 5.0
+
+
+def _bounds(allowed: NDArray) -> tuple[NDArray, NDArray]:
+    """Per frame the smallest and largest angle (F,) of :data:`LIFT_ANGLES` reachable from 0
+    through allowed angles, ``allowed (F, A)`` bool."""
+    zero = int(np.flatnonzero(LIFT_ANGLES == 0.0)[0])
+    lo, hi = np.zeros(len(allowed)), np.zeros(len(allowed))
+    for f, ok in enumerate(allowed):
+        i = zero
+        while i + 1 < len(ok) and ok[i + 1]:
+            i += 1
+        hi[f] = LIFT_ANGLES[i]
+        i = zero
+        while i > 0 and ok[i - 1]:
+            i -= 1
+        lo[f] = LIFT_ANGLES[i]
+    return lo, hi
 
 
 def _lift(sk: Skeleton, furn: Scene, motion: tuple[NDArray, NDArray], j: int, tip: int,
@@ -164,10 +192,12 @@ def _lift(sk: Skeleton, furn: Scene, motion: tuple[NDArray, NDArray], j: int, ti
     axes = _pitch_axes(pos, j, pos[:, cs.child[sel]], pos[:, tip] - pos[:, sk.parents[j]])
     turn = _Turn(sk, j, glob[:, sk.parents[j]], rot[:, j], axes)
     depth = _depths(furn, pos[:, j], pts, cs.radius[sel], axes)
-    depth[~turn.allowed(np.broadcast_to(LIFT_ANGLES, depth.shape))] = 1.0
-    depth[~frames] = np.where(LIFT_ANGLES == 0.0, 0.0, 1.0)
-    ang = np.where(frames, _smooth_plan(LIFT_ANGLES[_plan(depth, LIFT_ANGLES)]), 0.0)
-    return turn.local(turn.within(ang))
+    ok = turn.allowed(np.broadcast_to(LIFT_ANGLES, depth.shape)) & frames[:, None]
+    lo, hi = _bounds(ok)
+    inside = (LIFT_ANGLES[None] >= lo[:, None]) & (LIFT_ANGLES[None] <= hi[:, None])
+    depth[~inside] = 1.0
+    plan = LIFT_ANGLES[_plan(depth, LIFT_ANGLES, LIFT_TURN)]
+    return turn.local(turn.within(_smooth_plan(plan, lo, hi)))
 
 
 def free_arms(sk: Skeleton, targets: list[dict[str, NDArray]]) -> dict[str, NDArray]:
