@@ -258,4 +258,3 @@ def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
     ]
     new = solve(start, tg, pr)
     return new if _kept(sk, scene, sk.forward(st[0], st[1]), sk.forward(new[0], new[1])) else st
-

@@ -101,7 +101,9 @@ class _Turn:
         q = quat_from_axis_angle(ax, ang)
         gp = np.broadcast_to(self.gp.reshape(len(self.gp), *extra, 4), shape)
         lo = np.broadcast_to(self.l0.reshape(len(self.l0), *extra, 4), shape)
-        return quat_normalize(quat_multiply(quat_conjugate(gp), quat_multiply(q, quat_multiply(gp, lo))))
+        return quat_normalize(
+            quat_multiply(quat_conjugate(gp), quat_multiply(q, quat_multiply(gp, lo)))
+        )
 
     def allowed(self, ang: NDArray) -> NDArray:
         """(shape of ``ang``) bool: the turn stays within the limits (see the class)."""
