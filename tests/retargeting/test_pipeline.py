@@ -3,6 +3,7 @@
 import manipret
 import numpy as np
 import pytest
+from manipret.retargeting.legroom import JERK_GROWTH
 from manipret.retargeting.pipeline import RetargetOptions, retarget, smooth_labels
 from manipret.scene.scene import bundled_scene
 from manipret.scene.workplace import workplace_of
@@ -155,8 +156,11 @@ def test_hands_glide_onto_the_task_plane(scenes, models, seed):
     easing, 1.0-10.2 cm without (ratio 0.55-1.24: the whole-motion solve's smoothing does most
     of the work the easing did for the per-frame solve); jerk never higher with it. Since the
     projection's change is faded into neighbouring frames (``retargeting.projection._fade``, release
-    14), seed 3 with easing has x3.119 of the source's jerk against x3.105 without: within 1 %,
-    the margin allowed here."""
+    14), seed 3 with easing has x3.119 of the source's jerk against x3.105 without: within 1 %.
+    Since the hand room (``retargeting.hands``, session 15) lifts the eased run's hands out of
+    the drafting board (seed 3: 11 -> 3 frames with a bone through, against 16 without
+    easing, where the lift is not kept), that run has x3.332: the margin is the hand room's
+    own bound on jerk growth, and the eased run has no more frames through the board."""
     motion, _ = clip(scenes, ["leaning_back", "typing"], frames=60, seed=seed)
     sk = motion.skeleton
     hands = [sk.role("left_hand"), sk.role("right_hand")]
@@ -169,7 +173,9 @@ def test_hands_glide_onto_the_task_plane(scenes, models, seed):
     abrupt = run(scenes, models, motion, options=RetargetOptions(contact_ease=0.0))
     assert largest_step(eased) < 0.10
     assert eased.report.contact_error_manipulation_max <= 0.005
-    assert eased.report.jerk_ratio <= 1.01 * abrupt.report.jerk_ratio
+    assert eased.report.jerk_ratio <= JERK_GROWTH * abrupt.report.jerk_ratio
+    through = [r.report.summary()["crossing_frames"] for r in (eased, abrupt)]
+    assert through[0] <= through[1]
 
 
 def test_smooth_labels_removes_short_segments():
