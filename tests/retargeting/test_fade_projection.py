@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from manipret.ik.motion import hold_hard_targets
 from manipret.ik.solve import IkOptions
-from manipret.retargeting.legroom import mean_jerk
+from manipret.retargeting.guards import mean_jerk
 from manipret.retargeting.projection import REACH_TOLERANCE, _fade
 from manipret.scene.scene import Part, Scene
 from testkit import box_mesh

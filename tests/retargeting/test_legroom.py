@@ -4,7 +4,7 @@ and boxes whose answer is known."""
 import manipret
 import numpy as np
 import pytest
-from manipret.retargeting import legroom
+from manipret.retargeting import guards, legroom
 from manipret.retargeting.options import RetargetOptions
 from manipret.scene.scene import Part, Scene
 from testkit import box_mesh
@@ -224,13 +224,13 @@ def test_a_new_solve_that_jerks_or_goes_deeper_is_not_kept():
     f = np.arange(frames)[:, None, None]
     first = np.zeros((frames, 3, 3)) + 0.05 * np.sin(0.3 * f)  # smooth motion
     shaky = first + 0.0005 * (-1.0) ** f  # as far per frame, much more jerk
-    assert legroom.largest_jump(shaky) <= legroom.POP_GROWTH * legroom.largest_jump(first)
+    assert guards.largest_jump(shaky) <= guards.POP_GROWTH * guards.largest_jump(first)
     old = np.full((frames, 2), 0.01)
     less = np.zeros((frames, 2))
     assert legroom._better((less, first), (old, first), first)
     assert not legroom._better((less, shaky), (old, first), first)
     deeper = less.copy()
-    deeper[3, 0] = 0.01 + 2 * legroom.DEPTH_SLACK  # less in sum, deeper on one frame
+    deeper[3, 0] = 0.01 + 2 * guards.DEPTH_SLACK  # less in sum, deeper on one frame
     assert not legroom._better((deeper, first), (old, first), first)
     # The first search's pin shifts are judged as before knee swivels: overlap and pop only.
     assert legroom._better((less, shaky), (old, first), first, guarded=False)

@@ -3,7 +3,7 @@
 import manipret
 import numpy as np
 import pytest
-from manipret.retargeting.legroom import JERK_GROWTH
+from manipret.retargeting.guards import JERK_GROWTH
 from manipret.retargeting.pipeline import RetargetOptions, retarget, smooth_labels
 from manipret.scene.scene import bundled_scene
 from manipret.scene.workplace import workplace_of

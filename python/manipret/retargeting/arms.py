@@ -33,7 +33,7 @@ from manipret.body.rotations import (
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT
 from manipret.report.volume import furniture_of, trusted_signed_distance
-from manipret.retargeting.legroom import (
+from manipret.retargeting.guards import (
     JERK_GROWTH,
     POP_GROWTH,
     body_overlap,
@@ -247,8 +247,8 @@ def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
     solve is kept when the arms' overlap (:func:`arms_overlap`) is at most :data:`ARM_GAIN`
     of the first's, the root moves at most :data:`PELVIS_MOVE` on every frame, the body's
     summed deepest overlap per frame is no larger, and the largest joint jump and the mean
-    jerk grow by at most the leg room's :data:`~manipret.retargeting.legroom.POP_GROWTH` /
-    :data:`~manipret.retargeting.legroom.JERK_GROWTH`."""
+    jerk grow by at most the leg room's :data:`~manipret.retargeting.guards.POP_GROWTH` /
+    :data:`~manipret.retargeting.guards.JERK_GROWTH`."""
     start, elbows = arm_room(sk, scene, st, targets)
     if start is st:
         return st

@@ -35,7 +35,7 @@ from manipret.body.rotations import (
 from manipret.body.skeleton import Skeleton
 from manipret.report.volume import bone_crossings, furniture_of, trusted_signed_distance
 from manipret.retargeting.arms import ARM_OVERLAP, _arm_joints, _plan
-from manipret.retargeting.legroom import (
+from manipret.retargeting.guards import (
     JERK_GROWTH,
     POP_GROWTH,
     body_overlap,

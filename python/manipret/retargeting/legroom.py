@@ -27,15 +27,23 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from manipret.body.capsules import CAPSULE_RADII, capsule_samples
+from manipret.body.capsules import CAPSULE_RADII
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT, PENETRATION_TOLERANCE, UP
 from manipret.report.volume import furniture_of, trusted_signed_distance
+from manipret.retargeting.guards import (
+    DEPTH_SLACK,
+    JERK_GROWTH,
+    POP_GROWTH,
+    body_overlap,
+    largest_jump,
+    mean_jerk,
+)
 from manipret.scene.scene import Scene
 
 __all__ = [
     "LEG_SIDES", "StanceRun", "LegMove", "stance_runs", "pin_shifts", "knee_positions", "leg_moves",
-    "shift_pins", "body_overlap", "make_legroom", "largest_jump", "mean_jerk",
+    "shift_pins", "make_legroom",
 ]  # fmt: skip
 
 #: (foot role, leg roles from hip joint to toe) of each side.
@@ -71,17 +79,11 @@ KNEE_PRIORITY = 1
 GAIN = 0.5
 #: A shift grows or shrinks by at most this share of the foot's own motion per frame.
 SLIDE_SHARE = 0.25
-#: A new solve may have a largest joint jump at most this much larger than the kept one's.
-POP_GROWTH = 1.1
 #: The moves tried after a solve when the first search's (:func:`pin_shifts`) is not kept, as
 #: (foot shifts, knee swivels) searched: both, then the knees alone (the solve is a
 #: whole-motion one: the move that frees the legs best in the leg model is not always the
 #: solve with less overlap and no more jerk).
 CANDIDATES = ((True, True), (False, True))
-#: A new solve may have a mean jerk at most this much larger than the kept one's.
-JERK_GROWTH = 1.1
-#: A new solve's deepest overlap may be at most this much deeper than the kept one's (m).
-DEPTH_SLACK = 0.002
 #: Pins are kept within this share of the hip-to-ankle reach.
 MAX_REACH = 0.97
 
@@ -514,41 +516,6 @@ def _no_added_slide(w: NDArray, ankle: NDArray, shift: float) -> NDArray:
     for f in range(len(out) - 2, -1, -1):
         out[f] = min(out[f], out[f + 1] + step[f])
     return out
-
-
-def body_overlap(sk: Skeleton, positions: NDArray, scene: Scene, spacing: float) -> NDArray:
-    """Per frame ``(F, 2)`` the deepest capsule overlap (m) with the furniture of the legs
-    (thigh, shin, foot, toe) and that of the rest of the body, on capsule samples every
-    ``spacing`` m (the solver's); ``positions (F, J, 3)``. Two groups, so that a leg freed on a
-    frame whose deepest overlap is elsewhere (a back in a reclined backrest) counts."""
-    furn = furniture_of(scene)
-    if furn is None:
-        return np.zeros((len(positions), 2))
-    cs = capsule_samples(sk, spacing)
-    pts = cs.points(positions)
-    sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3))
-    depth = np.maximum(cs.radius[None] - sd.reshape(pts.shape[:2]), 0.0)
-    leg = np.array([cs.segments[b] in ("thigh", "shin", "foot", "toe") for b in cs.bone])
-    out = np.zeros((len(positions), 2))
-    for k, group in enumerate((leg, ~leg)):
-        if group.any():
-            out[:, k] = depth[:, group].max(axis=1)
-    return out
-
-
-def largest_jump(positions: NDArray) -> float:
-    """Largest displacement (m) of a joint between consecutive frames of ``(F, J, 3)``."""
-    if len(positions) < 2:
-        return 0.0
-    return float(np.linalg.norm(np.diff(positions, axis=0), axis=-1).max())
-
-
-def mean_jerk(positions: NDArray) -> float:
-    """Mean norm (m per frame³) of the joints' third differences over ``(F, J, 3)``."""
-    if len(positions) < 4:
-        return 0.0
-    p = positions.astype(np.float64)
-    return float(np.linalg.norm(p[3:] - 3 * p[2:-1] + 3 * p[1:-2] - p[:-3], axis=-1).mean())
 
 
 def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True) -> bool:

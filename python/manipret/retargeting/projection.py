@@ -30,14 +30,9 @@ from manipret.ik.motion import hold_hard_targets
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions
 from manipret.report.volume import bone_crossings, furniture_of, trusted_signed_distance
+from manipret.retargeting.guards import JERK_GROWTH, POP_GROWTH, largest_jump, mean_jerk
 from manipret.retargeting.hands import free_arms, hand_room
 from manipret.retargeting.hysteresis import steady_backs
-from manipret.retargeting.legroom import (
-    JERK_GROWTH,
-    POP_GROWTH,
-    largest_jump,
-    mean_jerk,
-)
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.timing import _smooth_quats, _smooth_rows
 from manipret.scene.scene import Scene
@@ -229,7 +224,7 @@ def _clear(sk: Skeleton, scene: Scene, targets: list[dict[str, NDArray]],
     part of the whole solve's push-out (synth_foot_bar: a forearm through the table on a
     frame the solve had clear), and the solve's collision term leaves finger tips in a
     drafting board (the demo). Kept when fewer frames have a bone through and the largest
-    joint jump and the mean jerk grow by at most leg room's :data:`POP_GROWTH` /
+    joint jump and the mean jerk grow by at most :data:`~manipret.retargeting.guards.POP_GROWTH` /
     :data:`JERK_GROWTH`."""
     furn = furniture_of(scene)
     if furn is None:
