@@ -117,6 +117,25 @@ fn before(d2: f32, part: i32, face: i32, best: &Best) -> bool {
     d2 < best.d2 || (d2 == best.d2 && (part < best.part || (part == best.part && face < best.face)))
 }
 
+/// Triangle in leaf slot `k` of part `pi` (`g`) as a candidate for the point `p`: `best`
+/// becomes it when it comes [`before`] `best`.
+fn offer(g: &PartGeometry, pi: i32, k: usize, p: Vec3, best: &mut Best) {
+    let t = &g.tris[3 * k..3 * k + 3];
+    let (q, feat) = closest_on_triangle(p, t[0].into(), t[1].into(), t[2].into());
+    let d2 = (q - p).length_squared();
+    let face = g.order[k] as i32;
+    if before(d2, pi, face, best) {
+        *best = Best {
+            d2,
+            part: pi,
+            face,
+            point: q,
+            feature: feat,
+            slot: k as u32,
+        };
+    }
+}
+
 fn closest_in_part(g: &PartGeometry, pi: i32, p: Vec3, best: &mut Best) {
     let mut stack: [(u32, f32); 128] = [(0, 0.0); 128];
     let mut sp = 0usize;
@@ -131,21 +150,7 @@ fn closest_in_part(g: &PartGeometry, pi: i32, p: Vec3, best: &mut Best) {
         let node = g.nodes[ni as usize];
         if node.count > 0 {
             for k in node.first..node.first + node.count {
-                let k = k as usize;
-                let t = &g.tris[3 * k..3 * k + 3];
-                let (q, feat) = closest_on_triangle(p, t[0].into(), t[1].into(), t[2].into());
-                let d2 = (q - p).length_squared();
-                let face = g.order[k] as i32;
-                if before(d2, pi, face, best) {
-                    *best = Best {
-                        d2,
-                        part: pi,
-                        face,
-                        point: q,
-                        feature: feat,
-                        slot: k as u32,
-                    };
-                }
+                offer(g, pi, k as usize, p, best);
             }
             continue;
         }
@@ -195,20 +200,8 @@ pub(super) fn closest_seeded(
     if let (true, Some((pi, k))) = (p.is_finite(), seed) {
         if let Some(g) = scene.parts.get(pi as usize) {
             let k = k as usize;
-            if let Some(t) = g.tris.get(3 * k..3 * k + 3) {
-                let (q, feat) = closest_on_triangle(p, t[0].into(), t[1].into(), t[2].into());
-                let d2 = (q - p).length_squared();
-                let face = g.order[k] as i32;
-                if before(d2, pi, face, &best) {
-                    best = Best {
-                        d2,
-                        part: pi,
-                        face,
-                        point: q,
-                        feature: feat,
-                        slot: k as u32,
-                    };
-                }
+            if g.tris.get(3 * k..3 * k + 3).is_some() {
+                offer(g, pi, k, p, &mut best);
             }
         }
     }
