@@ -244,12 +244,7 @@ class Skeleton:
         instead of the rest-pose estimate. A BVH file has no field for it: a synthetic 1.75 m
         person written to BVH and read back is estimated at 1.84 m, and the stature scales
         the classifier's features, the capsules and the contact reach."""
-        sk = Skeleton(
-            self.names, self.parents, self.offsets, self.lower, self.upper,
-            end_sites=self.end_sites, roles=self.roles, channels=self.channels, find=False,
-        )  # fmt: skip
-        sk.rest_root, sk.height = self.rest_root, float(stature)
-        return sk
+        return self._copy(self.lower, self.upper, float(stature))
 
     def with_role_limits(self) -> Skeleton:
         """A copy whose joints that play a role get the default humanoid's joint limits for
@@ -261,11 +256,16 @@ class Skeleton:
             if role in by_role and role != "pelvis":
                 lo, hi = _default_limits(by_role[role])
                 lower[self.index(joint)], upper[self.index(joint)] = lo, hi
+        return self._copy(lower, upper, self.height)
+
+    def _copy(self, lower: NDArray, upper: NDArray, height: float | None) -> Skeleton:
+        """This skeleton with joint limits ``lower``/``upper`` (J, 3) and ``height`` (m or
+        None) instead of its own; names, offsets, roles, channels and rest root kept."""
         sk = Skeleton(
             self.names, self.parents, self.offsets, lower, upper,
             end_sites=self.end_sites, roles=self.roles, channels=self.channels, find=False,
         )  # fmt: skip
-        sk.rest_root, sk.height = self.rest_root, self.height
+        sk.rest_root, sk.height = self.rest_root, height
         return sk
 
     # ----------------------------------------------------------------------------- queries

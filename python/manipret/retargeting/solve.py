@@ -210,10 +210,9 @@ def _solve_frames_batched(
             targets, prio = frame_targets[f]
             for name, (v, p) in eased.items():
                 targets[name], prio[name] = v.copy(), p
-    solved = list(frames)
     _solve_batches(sk, frame_targets, frame_refs, easing, opt, keep, frames, (out_rot, out_root))
     if memo is not None:
-        for f in solved:
+        for f in frames:
             targets, prio = frame_targets[f]
             eased = {sk.roles[r]: (np.array(targets[sk.roles[r]]), prio[sk.roles[r]])
                      for r in easing[f]}  # fmt: skip
