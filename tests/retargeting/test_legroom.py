@@ -179,17 +179,24 @@ def test_runs_are_the_frames_whose_ankle_is_held_hard(sk):
     ]
 
 
-def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
+def lifted_pins(sk):
+    """The standing pose, the shin box in front of its left leg and the left foot's hard pins
+    15 cm above the straight leg's ankle (within the leg's reach of the hip: a pin that a
+    shift would put out of reach is not moved): (rot, root, scene, ankle (F, 3), frame
+    targets, hard)."""
     rot, root = standing(sk)
     pos = sk.forward(rot, root)
     scene = shinbox_mesh(sk, pos.astype(np.float64), "support", True)
-    # Pins 15 cm above the straight leg's ankle: within the leg's reach of the hip (a pin
-    # that a shift would put out of reach is not moved).
     lift = np.array([0.0, 0.15, 0.0])
     ankle = pos[:, sk.role("left_foot")].astype(np.float64) + lift
     toe = pos[:, sk.role("left_toe")].astype(np.float64) + lift
     ft = [({"LeftFoot": ankle[f], "LeftToeBase": toe[f]}, {"LeftFoot": 0}) for f in range(len(pos))]
     hard = [frozenset({"LeftFoot", "LeftToeBase"})] * len(pos)
+    return rot, root, scene, ankle, ft, hard
+
+
+def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
+    rot, root, scene, ankle, ft, hard = lifted_pins(sk)
     seen = []
 
     def follows_the_pin(trial, held):  # a solve that moves the body with the left ankle's pin
@@ -241,14 +248,7 @@ def test_a_solve_that_follows_part_of_each_shift_is_searched_until_the_leg_is_fr
     against everything else); each pass frees the leg further, and the default passes carry
     the search through (synth_phone_call: 46 frames with a bone through after 2 passes, 16
     after 4; here 7 mm deep after 2 passes)."""
-    rot, root = standing(sk)
-    pos = sk.forward(rot, root)
-    scene = shinbox_mesh(sk, pos.astype(np.float64), "support", True)
-    lift = np.array([0.0, 0.15, 0.0])
-    ankle = pos[:, sk.role("left_foot")].astype(np.float64) + lift
-    toe = pos[:, sk.role("left_toe")].astype(np.float64) + lift
-    ft = [({"LeftFoot": ankle[f], "LeftToeBase": toe[f]}, {"LeftFoot": 0}) for f in range(len(pos))]
-    hard = [frozenset({"LeftFoot", "LeftToeBase"})] * len(pos)
+    rot, root, scene, ankle, ft, hard = lifted_pins(sk)
 
     def follows_part(trial, held):
         shift = np.asarray(trial[0][0]["LeftFoot"]) - ankle[0]

@@ -39,12 +39,18 @@ def _loop(sk, frame_targets, frame_refs, easing, opt, keep):
     return out_rot, out_root
 
 
-def test_batched_frames_equal_the_per_frame_loop(monkeypatch):
+def _clip():
+    """(office, drafting, a 40-frame typing + leaning-back clip at the office desk)."""
     office, drafting = bundled_scene("office"), bundled_scene("drafting")
     person = participants(1, seed=4)[0]
     motion = synthesize_clip(
         ["typing", "leaning_back"], workplace_of(office), person, frames=40, fps=30.0, seed=10
     )[0]
+    return office, drafting, motion
+
+
+def test_batched_frames_equal_the_per_frame_loop(monkeypatch):
+    office, drafting, motion = _clip()
     real = solve_mod._solve_frames_batched
     seen = {"calls": 0, "eased": 0}
 
@@ -91,11 +97,7 @@ def test_memo_gives_the_fresh_solve_of_every_frame(monkeypatch):
     """With a memo filled by an earlier call, a call whose frames' targets partly moved (leg
     room's solves) gives the bits and eased targets of a call without it, and solves only the
     frames whose inputs changed."""
-    office, drafting = bundled_scene("office"), bundled_scene("drafting")
-    person = participants(1, seed=4)[0]
-    motion = synthesize_clip(
-        ["typing", "leaning_back"], workplace_of(office), person, frames=40, fps=30.0, seed=10
-    )[0]
+    office, drafting, motion = _clip()
     real = solve_mod._solve_frames_batched
     seen = {"checked": 0}
     memo: dict = {}
