@@ -259,3 +259,33 @@ def test_a_solve_that_follows_part_of_each_shift_is_searched_until_the_leg_is_fr
         sk, ft, hard, follows_part, (rot, root), scene, FORWARD, passes, 0.04
     )
     assert leg_depth(sk, sk.forward(*out).astype(np.float64), scene) <= 1e-3
+
+
+def test_a_move_that_leaves_the_targets_as_they_are_is_not_solved(sk, monkeypatch):
+    """A knee swivel with no shift on a run whose knee already has its target moves no
+    target: its solve would be the kept one (never better than itself), so none is run."""
+    rot, root, scene, ankle, ft, hard = lifted_pins(sk)
+    name = sk.roles["left_shin"]
+    knee = sk.forward(rot, root)[:, sk.index(name)].astype(np.float64)
+    ft = [({**t, name: knee[f]}, {**p, name: 1}) for f, (t, p) in enumerate(ft)]
+
+    def swivel_only(sk_, pos, runs, *args, **kw):
+        return [
+            None if r.free or r.side else legroom.LegMove(np.zeros(3), np.full(len(r.frames), 0.2))
+            for r in runs
+        ]
+
+    monkeypatch.setattr(legroom, "pin_shifts", lambda sk_, pos, runs, *a: [None] * len(runs))
+    monkeypatch.setattr(legroom, "leg_moves", swivel_only)
+    calls = []
+
+    def solve(trial, held):
+        calls.append(trial)
+        return rot, root
+
+    out = legroom.make_legroom(sk, ft, hard, solve, (rot, root), scene, FORWARD, 2, 0.04)
+    assert calls == []
+    assert np.array_equal(out[0], rot) and np.array_equal(out[1], root)
+    assert legroom._same_targets((ft, hard), ([(dict(t), dict(p)) for t, p in ft], list(hard)))
+    moved = [({**t, name: knee[f] + 0.01}, p) for f, (t, p) in enumerate(ft)]
+    assert not legroom._same_targets((moved, hard), (ft, hard))
