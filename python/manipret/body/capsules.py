@@ -25,7 +25,9 @@ must not count as penetrating.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -33,6 +35,8 @@ from numpy.typing import ArrayLike, NDArray
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT
 from manipret.errors import InputError
+
+_T = TypeVar("_T")
 
 __all__ = [
     "CAPSULE_RADII",
@@ -97,9 +101,35 @@ def _segment(skeleton: Skeleton, parent: int, child: int, role_of: dict[int, str
     return "default"
 
 
+def _memo(skeleton: Skeleton, what: tuple, compute: Callable[[], _T]) -> _T:
+    """``compute()``, kept on ``skeleton`` under ``what`` with everything it reads of the
+    skeleton (names, parents, offsets, roles, stature: bytes and values) and returned again
+    while those are unchanged. The skeleton's attributes are public and may be reassigned,
+    so each call compares them (a few microseconds) instead of trusting the first result."""
+    key = (
+        what, skeleton.names, skeleton.parents.dtype.str, skeleton.parents.tobytes(),
+        skeleton.offsets.dtype.str, skeleton.offsets.tobytes(),
+        tuple(skeleton.roles.items()), skeleton.stature,
+    )  # fmt: skip
+    store: dict[tuple, tuple[tuple, Any]] = skeleton.__dict__.setdefault("_capsule_memo", {})
+    hit = store.get(what)
+    if hit is not None and hit[0] == key:
+        return hit[1]
+    out = compute()
+    store[what] = (key, out)
+    return out
+
+
 def bone_segments(skeleton: Skeleton) -> tuple[NDArray[np.int32], list[str]]:
     """Bones ``(B, 2)`` int32 (parent, child), in child-joint order, and each bone's body
-    segment name (a key of :data:`CAPSULE_RADII`)."""
+    segment name (a key of :data:`CAPSULE_RADII`). Found once per skeleton (:func:`_memo`);
+    each call returns its own copies."""
+    bones, names = _memo(skeleton, ("bone_segments",), lambda: _bone_segments(skeleton))
+    return bones.copy(), list(names)
+
+
+def _bone_segments(skeleton: Skeleton) -> tuple[NDArray[np.int32], list[str]]:
+    """:func:`bone_segments`, computed."""
     bones, names = [], []
     role_of = {skeleton.index(j): r for r, j in skeleton.roles.items()}
     for c, p in enumerate(skeleton.parents):
@@ -149,9 +179,20 @@ class CapsuleSamples:
 
 def capsule_samples(skeleton: Skeleton, spacing: float = CAPSULE_SPACING) -> CapsuleSamples:
     """Samples along each bone, both ends included, at most ``spacing`` metres apart (a bone
-    of length ``L`` gets ``ceil(L / spacing) + 1`` evenly spaced samples)."""
+    of length ``L`` gets ``ceil(L / spacing) + 1`` evenly spaced samples). Found once per
+    skeleton and spacing (:func:`_memo`); each call returns its own copies of the arrays."""
     if not spacing > 0:
         raise InputError(f"capsule spacing must be > 0, got {spacing}")
+    cs = _memo(skeleton, ("capsule_samples", type(spacing), spacing),
+               lambda: _capsule_samples(skeleton, spacing))  # fmt: skip
+    return CapsuleSamples(
+        cs.parent.copy(), cs.child.copy(), cs.t.copy(), cs.radius.copy(), cs.bone.copy(),
+        cs.bones.copy(), cs.segments,
+    )  # fmt: skip
+
+
+def _capsule_samples(skeleton: Skeleton, spacing: float) -> CapsuleSamples:
+    """:func:`capsule_samples`, computed."""
     bones, radii = body_capsules(skeleton)
     _, names = bone_segments(skeleton)
     length = skeleton.bone_lengths()
