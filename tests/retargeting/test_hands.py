@@ -108,3 +108,25 @@ def test_the_demo_has_no_finger_tip_through_the_board():
     assert r.summary["crossing_frames"] == 0
     assert r.goals["kept_manipulation_contacts"]["passed"]
     assert r.goals["joint_limits"]["passed"]
+
+
+def test_the_lift_depths_are_found_only_where_the_plan_may_go(sk):
+    """The depths of the turned samples on the frames and angles the plan may take equal
+    those of the full grid (every angle of every frame), bit for bit; elsewhere 1.0."""
+    pose, scene = bent_hand(sk)
+    pos = sk.forward(*pose).astype(np.float64)
+    h = sk.role("left_hand")
+    pts = pos[:, [h, sk.index("LeftHandEnd")]] + np.array([0.0, -0.01, 0.0])
+    radius = np.array([0.03, 0.03])
+    axes = np.tile([0.0, 0.0, 1.0], (FRAMES, 1))
+    a = len(hands.LIFT_ANGLES)
+    q = quat_from_axis_angle(np.broadcast_to(axes[:, None], (FRAMES, a, 3)),
+                             np.broadcast_to(hands.LIFT_ANGLES, (FRAMES, a)))  # fmt: skip
+    rel = (pts - pos[:, h][:, None])[:, None]
+    moved = pos[:, h][:, None, None] + hands.quat_rotate(q[:, :, None], rel)
+    sd, _ = hands.trusted_signed_distance(scene, moved.reshape(-1, 3).astype(np.float32))
+    full = (radius - sd.reshape(FRAMES, a, -1)).max(axis=-1)
+    rng = np.random.default_rng(0)
+    inside = rng.random((FRAMES, a)) < 0.4
+    got = hands._depths(scene, pos[:, h], pts, radius, axes, inside)
+    assert np.array_equal(got[inside], full[inside]) and (got[~inside] == 1.0).all()

@@ -121,16 +121,24 @@ class _Turn:
         return out
 
 
-def _depths(furn: Scene, pivot: NDArray, pts: NDArray, radius: NDArray, axes: NDArray) -> NDArray:
+def _depths(furn: Scene, pivot: NDArray, pts: NDArray, radius: NDArray, axes: NDArray,
+            inside: NDArray) -> NDArray:  # fmt: skip
     """Deepest overlap (m) ``(F, A)`` of capsule samples ``pts (F, S, 3)`` (radii ``(S,)``)
-    turned about ``pivot (F, 3)`` and ``axes (F, 3)`` by each of :data:`LIFT_ANGLES`."""
+    turned about ``pivot (F, 3)`` and ``axes (F, 3)`` by each of :data:`LIFT_ANGLES`, on
+    the frames and angles ``inside (F, A)`` bool only (1.0 elsewhere: the plan's bar). Each
+    turned point is the same elementwise arithmetic on the same operands as when every
+    angle of every frame is turned, and each point's trusted distance is its own (the same
+    bits in any batch), so the depths inside are those of the full grid."""
     f, a = len(pts), len(LIFT_ANGLES)
     q = quat_from_axis_angle(np.broadcast_to(axes[:, None], (f, a, 3)),
                              np.broadcast_to(LIFT_ANGLES, (f, a)))  # fmt: skip
-    rel = (pts - pivot[:, None])[:, None]  # (F, 1, S, 3)
-    moved = pivot[:, None, None] + quat_rotate(q[:, :, None], rel)  # (F, A, S, 3)
+    fi, ai = np.nonzero(inside)
+    rel = (pts - pivot[:, None])[fi]  # (K, S, 3)
+    moved = pivot[fi][:, None] + quat_rotate(q[fi, ai][:, None], rel)  # (K, S, 3)
     sd, _ = trusted_signed_distance(furn, moved.reshape(-1, 3).astype(np.float32))
-    return (radius - sd.reshape(f, a, -1)).max(axis=-1)
+    depth = np.ones((f, a))
+    depth[fi, ai] = (radius - sd.reshape(len(fi), -1)).max(axis=-1)
+    return depth
 
 
 def _smooth_plan(ang: NDArray, lo: NDArray, hi: NDArray) -> NDArray:
@@ -193,11 +201,10 @@ def _lift(sk: Skeleton, furn: Scene, motion: tuple[NDArray, NDArray], j: int, ti
         return None
     axes = _pitch_axes(pos, j, pos[:, cs.child[sel]], pos[:, tip] - pos[:, sk.parents[j]])
     turn = _Turn(sk, j, glob[:, sk.parents[j]], rot[:, j], axes)
-    depth = _depths(furn, pos[:, j], pts, cs.radius[sel], axes)
-    ok = turn.allowed(np.broadcast_to(LIFT_ANGLES, depth.shape)) & frames[:, None]
+    ok = turn.allowed(np.broadcast_to(LIFT_ANGLES, (len(pts), len(LIFT_ANGLES)))) & frames[:, None]
     lo, hi = _bounds(ok)
     inside = (LIFT_ANGLES[None] >= lo[:, None]) & (LIFT_ANGLES[None] <= hi[:, None])
-    depth[~inside] = 1.0
+    depth = _depths(furn, pos[:, j], pts, cs.radius[sel], axes, inside)
     plan = LIFT_ANGLES[_plan(depth, LIFT_ANGLES, LIFT_TURN)]
     return turn.local(turn.within(_smooth_plan(plan, lo, hi)))
 
