@@ -69,3 +69,24 @@ def test_the_back_of_an_open_face_is_not_inside_when_signs_are_trusted(sk):
     assert np.abs(sk.forward(*raw) - sk.forward(*rest)).max() > 1.0  # thrown metres away
     rot, root = resolve_penetration(*args, trusted=True)
     np.testing.assert_array_equal(sk.forward(rot, root), sk.forward(*rest))
+
+
+def test_a_motion_with_no_bone_through_is_not_pushed(sk, monkeypatch):
+    """A body deep inside a part with no bone through a surface (the whole body in a closed
+    box): a push-out is kept only with fewer frames through, and none has fewer than none,
+    so no push-out is solved and the motion is returned as it is."""
+    from manipret.retargeting import projection
+
+    pose, _ = bent_arm(sk)
+    out = (np.repeat(pose[0], 4, axis=0), np.repeat(pose[1], 4, axis=0))
+    pos = sk.forward(*out)
+    lo, hi = pos.min(axis=(0, 1)) - 0.3, pos.max(axis=(0, 1)) + 0.3
+    scene = Scene([Part("crate", "task", box_mesh(lo, hi))], floor=None)
+    assert bone_crossings(sk, pos, scene).frames == 0
+    assert projection._inside(sk, scene, out)[0].all()  # every frame deep inside
+    hand = sk.names[sk.role("left_hand")]
+    targets = [{hand: p.astype(np.float64)} for p in pos[:, sk.role("left_hand")]]
+    pushed = []
+    monkeypatch.setattr(projection, "resolve_penetration", lambda *a, **k: pushed.append(a))
+    kept = _clear(sk, scene, targets, [frozenset((hand,))] * 4, out, RetargetOptions(), (), 30.0)
+    assert kept is out and pushed == []

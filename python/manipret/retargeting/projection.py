@@ -29,7 +29,12 @@ from manipret.constants import PENETRATION_TOLERANCE
 from manipret.ik.motion import hold_hard_targets
 from manipret.ik.penetration import resolve_penetration
 from manipret.ik.solve import IkOptions
-from manipret.report.volume import bone_crossings, furniture_of, trusted_signed_distance
+from manipret.report.volume import (
+    BoneCrossings,
+    bone_crossings,
+    furniture_of,
+    trusted_signed_distance,
+)
 from manipret.retargeting.guards import JERK_GROWTH, POP_GROWTH, largest_jump, mean_jerk
 from manipret.retargeting.hands import free_arms, hand_room
 from manipret.retargeting.hysteresis import steady_backs
@@ -134,15 +139,18 @@ def _unstray(sk: Skeleton, targets: list[dict[str, NDArray]], reach: list[frozen
 CLEAR_SIGMA = 2.0 / 30.0
 
 
-def _inside(sk: Skeleton, furn: Scene, motion: tuple[NDArray, NDArray]) -> NDArray:
+def _inside(sk: Skeleton, furn: Scene,
+            motion: tuple[NDArray, NDArray]) -> tuple[NDArray, BoneCrossings]:  # fmt: skip
     """(F,) bool: the frames of ``motion`` (rotations (F, J, 4), roots (F, 3)) with a bone
     through the furniture ``furn`` or a body point inside it (deeper than
-    :data:`~manipret.constants.PENETRATION_TOLERANCE`, signs as the metric trusts them)."""
+    :data:`~manipret.constants.PENETRATION_TOLERANCE`, signs as the metric trusts them),
+    and the motion's bone crossings of ``furn``."""
     pos = sk.forward(motion[0], motion[1])
     pts = body_points(sk, pos)
     sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3))
     deep = -sd.reshape(len(pts), -1).min(axis=1) > PENETRATION_TOLERANCE
-    return deep | (bone_crossings(sk, pos, furn).per_frame > 0)
+    crossed = bone_crossings(sk, pos, furn)
+    return deep | (crossed.per_frame > 0), crossed
 
 
 def _spread(base: tuple[NDArray, NDArray], moved: tuple[NDArray, NDArray], frames: NDArray,
@@ -225,15 +233,17 @@ def _clear(sk: Skeleton, scene: Scene, targets: list[dict[str, NDArray]],
     frame the solve had clear), and the solve's collision term leaves finger tips in a
     drafting board (the demo). Kept when fewer frames have a bone through and the largest
     joint jump and the mean jerk grow by at most :data:`~manipret.retargeting.guards.POP_GROWTH` /
-    :data:`JERK_GROWTH`."""
+    :data:`JERK_GROWTH`. So a motion with no bone through is returned as it is, unpushed: no
+    push-out could be kept (its crossings measured once, by :func:`_inside`)."""
     furn = furniture_of(scene)
     if furn is None:
         return out
     scene = furn
-    fr = np.flatnonzero(_inside(sk, scene, out))
+    inside, crossed = _inside(sk, scene, out)
+    fr = np.flatnonzero(inside)
     names = sorted(set().union(*(reach[f] for f in fr))) if fr.size else []
-    if not names or len(out[0]) < 2:
-        return out
+    if not names or len(out[0]) < 2 or crossed.frames == 0:
+        return out  # without a bone through, no push-out can have fewer frames through
     tg = {k: np.stack([targets[f][k] if k in reach[f] else np.zeros(3) for f in fr]) for k in names}
     w = {k: np.array([1.0 if k in reach[f] else 0.0 for f in fr]) for k in names}
     sub = (out[0][fr], out[1][fr])
@@ -254,7 +264,7 @@ def _clear(sk: Skeleton, scene: Scene, targets: list[dict[str, NDArray]],
     )
     a, b = sk.forward(out[0], out[1]), sk.forward(new[0], new[1])
     kept = (
-        bone_crossings(sk, b, scene).frames < bone_crossings(sk, a, scene).frames
+        bone_crossings(sk, b, scene).frames < crossed.frames
         and largest_jump(b) <= POP_GROWTH * largest_jump(a)
         and mean_jerk(b) <= JERK_GROWTH * mean_jerk(a)
     )
