@@ -286,6 +286,6 @@ def test_a_move_that_leaves_the_targets_as_they_are_is_not_solved(sk, monkeypatc
     out = legroom.make_legroom(sk, ft, hard, solve, (rot, root), scene, FORWARD, 2, 0.04)
     assert calls == []
     assert np.array_equal(out[0], rot) and np.array_equal(out[1], root)
-    assert legroom._same_targets((ft, hard), ([(dict(t), dict(p)) for t, p in ft], list(hard)))
+    assert guards.same_targets((ft, hard), ([(dict(t), dict(p)) for t, p in ft], list(hard)))
     moved = [({**t, name: knee[f] + 0.01}, p) for f, (t, p) in enumerate(ft)]
-    assert not legroom._same_targets((moved, hard), (ft, hard))
+    assert not guards.same_targets((moved, hard), (ft, hard))

@@ -1,6 +1,8 @@
 """What a new solve of the whole motion must not make worse to be kept over the one it
 replaces (leg room, the arm pass, the hand room, the projection's fade and clear): the growth
-allowed in the largest joint jump and the mean jerk, and the overlap measures they compare."""
+allowed in the largest joint jump and the mean jerk, the overlap measures they compare, and
+whether a new solve's input is the kept one's bit for bit (:func:`same_targets`: then it need
+not be solved)."""
 
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ __all__ = [
     "body_overlap",
     "largest_jump",
     "mean_jerk",
+    "same_targets",
 ]
 
 #: A new solve may have a largest joint jump at most this much larger than the kept one's.
@@ -62,3 +65,21 @@ def mean_jerk(positions: NDArray) -> float:
         return 0.0
     p = positions.astype(np.float64)
     return float(np.linalg.norm(p[3:] - 3 * p[2:-1] + 3 * p[1:-2] - p[:-3], axis=-1).mean())
+
+
+def same_targets(a: tuple[list, list], b: tuple[list, list]) -> bool:
+    """Whether two ``(frame_targets, hard)`` are the same solve's input bit for bit: per
+    frame the same target names in the same order with arrays of the same dtype, shape and
+    bytes, the same priorities in the same order and the same hard set. The solve (its
+    frame memo gives a fresh solve's bits) is a function of that input alone."""
+
+    def same(x: object, y: object) -> bool:
+        u, v = np.asarray(x), np.asarray(y)
+        return u.dtype == v.dtype and u.shape == v.shape and u.tobytes() == v.tobytes()
+
+    (ta, ha), (tb, hb) = a, b
+    return len(ta) == len(tb) and ha == hb and all(
+        list(t) == list(u) and list(p.items()) == list(q.items())
+        and all(same(t[k], u[k]) for k in t)
+        for (t, p), (u, q) in zip(ta, tb, strict=True)
+    )  # fmt: skip

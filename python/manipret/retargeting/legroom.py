@@ -38,6 +38,7 @@ from manipret.retargeting.guards import (
     body_overlap,
     largest_jump,
     mean_jerk,
+    same_targets,
 )
 from manipret.scene.scene import Scene
 
@@ -541,24 +542,6 @@ def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True) -> boo
     )
 
 
-def _same_targets(a: tuple[list, list], b: tuple[list, list]) -> bool:
-    """Whether two ``(frame_targets, hard)`` are the same solve's input bit for bit: per
-    frame the same target names in the same order with arrays of the same dtype, shape and
-    bytes, the same priorities in the same order and the same hard set. The solve (its
-    frame memo gives a fresh solve's bits) is a function of that input alone."""
-
-    def same(x: object, y: object) -> bool:
-        u, v = np.asarray(x), np.asarray(y)
-        return u.dtype == v.dtype and u.shape == v.shape and u.tobytes() == v.tobytes()
-
-    (ta, ha), (tb, hb) = a, b
-    return len(ta) == len(tb) and ha == hb and all(
-        list(t) == list(u) and list(p.items()) == list(q.items())
-        and all(same(t[k], u[k]) for k in t)
-        for (t, p), (u, q) in zip(ta, tb, strict=True)
-    )  # fmt: skip
-
-
 def make_legroom(
     sk: Skeleton,
     frame_targets: list,
@@ -578,7 +561,7 @@ def make_legroom(
     the first solve's: a new solve is a new solution of the whole motion, and may pop where
     the first did not) is kept; a pass
     that keeps none ends the search. A move whose targets are the kept solve's own, bit for
-    bit (:func:`_same_targets`: a knee swivel on a run that already has its knee target and
+    bit (:func:`~manipret.retargeting.guards.same_targets`: a knee swivel on a run that already has its knee target and
     no shift), is not solved: its solve is the kept one, which is not better than itself. ``solved`` is the first solve's ``(rotations (F, J, 4),
     roots (F, 3))``; ``forward`` the workplace's (see :func:`leg_moves`); returns the kept
     one."""
@@ -600,7 +583,7 @@ def make_legroom(
             trial, trial_held = [(dict(t), dict(p)) for t, p in current], list(held)
             if shift_pins(sk, trial, trial_held, runs, moves, pos) == 0:
                 continue
-            if _same_targets((trial, trial_held), (current, held)):
+            if same_targets((trial, trial_held), (current, held)):
                 continue  # its solve would be the kept one: never better than itself
             out = solve(trial, trial_held)
             out_pos = sk.forward(*out)
