@@ -38,6 +38,7 @@ from manipret.retargeting.guards import (
     body_overlap,
     largest_jump,
     mean_jerk,
+    same_targets,
 )
 from manipret.scene.scene import Scene
 
@@ -559,7 +560,9 @@ def make_legroom(
     less overlap and no larger pop; for the knee moves also not deeper and no larger jerk than
     the first solve's: a new solve is a new solution of the whole motion, and may pop where
     the first did not) is kept; a pass
-    that keeps none ends the search. ``solved`` is the first solve's ``(rotations (F, J, 4),
+    that keeps none ends the search. A move whose targets are the kept solve's own, bit for
+    bit (:func:`~manipret.retargeting.guards.same_targets`: a knee swivel on a run that already has its knee target and
+    no shift), is not solved: its solve is the kept one, which is not better than itself. ``solved`` is the first solve's ``(rotations (F, J, 4),
     roots (F, 3))``; ``forward`` the workplace's (see :func:`leg_moves`); returns the kept
     one."""
     best = solved
@@ -580,6 +583,8 @@ def make_legroom(
             trial, trial_held = [(dict(t), dict(p)) for t, p in current], list(held)
             if shift_pins(sk, trial, trial_held, runs, moves, pos) == 0:
                 continue
+            if same_targets((trial, trial_held), (current, held)):
+                continue  # its solve would be the kept one: never better than itself
             out = solve(trial, trial_held)
             out_pos = sk.forward(*out)
             overlap = body_overlap(sk, out_pos, scene, spacing)
