@@ -325,4 +325,7 @@ def _steady_backs(
             if np.all(np.abs(np.linalg.norm(new - sc.snapped[a:b, kp], axis=1) - length) <= fit):
                 sc.snapped[a:b, k] = new
                 held[a:b] = True
+        for a, b in runs(on):
+            if len(runs(held[a:b])) > 1:  # lost and regained within one source contact
+                held[a:b] = False
         off[:, k] = on & ~steady(held, min_f) | off[:, k] & ~on
