@@ -76,18 +76,32 @@ def test_a_short_gap_in_a_held_back_is_bridged_where_it_stays_reachable(sk):
     assert sc.off_backrest is None or not sc.off_backrest[:, 1].any()
     assert np.allclose(sc.snapped[12, 1], sc.snapped[11, 1])
     # A gap where the trunk cannot reach the backrest (the pelvis on the seat's front edge)
-    # is not bridged; neither is one longer than MAX_GAP.
+    # is not bridged; neither is one longer than MAX_GAP: the back, lost and regained within
+    # one source contact, is then not held on it at all (see the next test).
     src_pos, sc = _backs(sk, [True] * 12 + [False] + [True] * 12)
     trunk.hold_backs(sk, sc, src_pos, chair_scene(), FPS)
-    assert sc.off_backrest is not None and sc.off_backrest[12, 1]
-    assert not sc.off_backrest[:12, 1].any() and not sc.off_backrest[13:, 1].any()
+    assert sc.off_backrest is not None and sc.off_backrest[:, 1].all()
     gap = H.frames_of(H.MAX_GAP, FPS) + 1
     src_pos, sc = _backs(sk, [True] * (24 + gap))
     sc.off_backrest = np.zeros((24 + gap, 2), dtype=bool)
     sc.off_backrest[12 : 12 + gap, 1] = True
     trunk.hold_backs(sk, sc, src_pos, chair_scene(), FPS)
-    assert sc.off_backrest is not None and sc.off_backrest[12 : 12 + gap, 1].all()
-    assert not sc.off_backrest[:12, 1].any()
+    assert sc.off_backrest is not None and sc.off_backrest[:, 1].all()
+
+
+def test_a_back_lost_and_regained_within_one_contact_is_not_held_on_it(sk):
+    """Held 12 frames, out of reach 3 (more than MAX_GAP), held 15: both runs are longer than
+    MIN_HOLD, but the trunk would be pulled onto the backrest, let go and pulled on again
+    while the source leans on it throughout; which frames pass the per-frame checks moved
+    with 1-5 mm of the pelvis target (synth_writing: held 30-40, dropped at 41, jerk x3.17):
+    not held on that contact. A back out of reach only at the contact's end keeps its run."""
+    src_pos, sc = _backs(sk, [True] * 12 + [False] * 3 + [True] * 15)
+    trunk.hold_backs(sk, sc, src_pos, chair_scene(), FPS)
+    assert sc.off_backrest is not None and sc.off_backrest[:, 1].all()
+    src_pos, sc = _backs(sk, [True] * 20 + [False] * 10)
+    trunk.hold_backs(sk, sc, src_pos, chair_scene(), FPS)
+    assert sc.off_backrest is not None
+    assert not sc.off_backrest[:20, 1].any() and sc.off_backrest[20:, 1].all()
 
 
 def test_the_probe_keeps_a_back_only_on_long_runs(sk):

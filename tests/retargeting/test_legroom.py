@@ -204,8 +204,9 @@ def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
         shift = np.asarray(trial[0][0]["LeftFoot"]) - ankle[0]
         return rot, (root + shift).astype(np.float32)
 
+    still = sk.forward(rot, root)  # the source: no jump at all
     out_rot, out_root = legroom.make_legroom(
-        sk, ft, hard, follows_the_pin, (rot, root), scene, FORWARD, 2, 0.04
+        sk, ft, hard, follows_the_pin, (rot, root), scene, FORWARD, 2, 0.04, still
     )
     assert seen and out_root[0, 2] > root[0, 2] + 0.02
     assert leg_depth(sk, sk.forward(out_rot, out_root).astype(np.float64), scene) <= 1e-3
@@ -214,7 +215,7 @@ def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
     def worse(trial, held):  # a solve that ends deeper in the box
         return rot, (root - np.array([0.0, 0.0, 0.05])).astype(np.float32)
 
-    kept = legroom.make_legroom(sk, ft, hard, worse, (rot, root), scene, FORWARD, 2, 0.04)
+    kept = legroom.make_legroom(sk, ft, hard, worse, (rot, root), scene, FORWARD, 2, 0.04, still)
     assert np.array_equal(kept[1], root)
 
     def frees_but_pops(trial, held):  # frees the leg, but one frame jumps 30 cm
@@ -222,7 +223,9 @@ def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
         out_root[2, 0] += 0.3
         return rot, out_root
 
-    kept = legroom.make_legroom(sk, ft, hard, frees_but_pops, (rot, root), scene, FORWARD, 2, 0.04)
+    kept = legroom.make_legroom(
+        sk, ft, hard, frees_but_pops, (rot, root), scene, FORWARD, 2, 0.04, still
+    )
     assert np.array_equal(kept[1], root)
 
 
@@ -243,6 +246,28 @@ def test_a_new_solve_that_jerks_or_goes_deeper_is_not_kept():
     assert legroom._better((less, shaky), (old, first), first, guarded=False)
 
 
+def test_a_jump_within_the_sources_own_largest_is_not_a_pop():
+    """A kept solve whose largest jump fell does not bar the next one's, when that stays within
+    the source's own largest jump (75_17 -> club armchair with steady seat targets: the kept
+    solve's 62 mm barred 82-85 mm against the source's 92; leg room stopped, 30 frames with a
+    bone through). Beyond the source's, the growth is still limited."""
+    frames = 30
+    f = np.arange(frames)[:, None, None]
+    calm = np.zeros((frames, 3, 3))
+    calm[..., 0] = 0.01 * f[..., 0]  # 10 mm a frame along x
+    popping = calm.copy()
+    popping[15:, :, 0] += 0.01  # one frame jumps 20 mm: twice the kept one's
+    old, less = np.full((frames, 2), 0.01), np.zeros((frames, 2))
+    # Unguarded (pin shifts): against the kept solve; guarded (knee moves): against the first
+    # solve, here one as jerky as the pop (so that only the pop decides) and jumping 18 mm.
+    first = calm.copy()
+    first[..., 0] += 0.004 * (-1.0) ** f[..., 0]
+    for guarded, ref in ((False, calm), (True, first)):
+        assert not legroom._better((less, popping), (old, ref), ref, guarded)
+        assert legroom._better((less, popping), (old, ref), ref, guarded, 0.025)
+        assert not legroom._better((less, popping), (old, ref), ref, guarded, 0.015)
+
+
 def test_a_solve_that_follows_part_of_each_shift_is_searched_until_the_leg_is_free(sk):
     """A solve follows a pin's shift only in part (the whole-motion solve balances the pins
     against everything else); each pass frees the leg further, and the default passes carry
@@ -256,7 +281,7 @@ def test_a_solve_that_follows_part_of_each_shift_is_searched_until_the_leg_is_fr
 
     passes = RetargetOptions().legroom_passes
     out = legroom.make_legroom(
-        sk, ft, hard, follows_part, (rot, root), scene, FORWARD, passes, 0.04
+        sk, ft, hard, follows_part, (rot, root), scene, FORWARD, passes, 0.04, sk.forward(rot, root)
     )
     assert leg_depth(sk, sk.forward(*out).astype(np.float64), scene) <= 1e-3
 

@@ -519,7 +519,8 @@ def _no_added_slide(w: NDArray, ankle: NDArray, shift: float) -> NDArray:
     return out
 
 
-def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True) -> bool:
+def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True,
+            source_jump: float = 0.0) -> bool:  # fmt: skip
     """Whether a new solve's ``(overlap (F, 2), positions (F, J, 3))`` is kept over the kept
     one's ``old``. Unguarded (the first search's pin shifts, as before knee swivels): less
     overlap (summed over frames, the deepest of both groups) and a largest joint jump at most
@@ -527,17 +528,20 @@ def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True) -> boo
     less closely): less overlap summed over both groups, a deepest overlap at most
     :data:`DEPTH_SLACK` deeper, and a largest joint jump at most :data:`POP_GROWTH` and a mean
     jerk at most :data:`JERK_GROWTH` times those of the ``first`` solve's positions (so that
-    passes do not compound them)."""
+    passes do not compound them). A largest jump within ``source_jump`` (m, the source's own)
+    is never a pop: a kept solve whose largest jump fell (75_17 -> club armchair: 69 -> 62 mm,
+    the head's end site) barred the next passes' 82-85 mm against the source's 92."""
     (o_new, p_new), (o_old, p_old) = new, old
+    jump = largest_jump(p_new)
     if not guarded:
         return bool(
             o_new.max(axis=1).sum() < o_old.max(axis=1).sum()
-            and largest_jump(p_new) <= POP_GROWTH * largest_jump(p_old)
+            and jump <= max(POP_GROWTH * largest_jump(p_old), source_jump)
         )
     return bool(
         o_new.sum() < o_old.sum()
         and o_new.max(initial=0.0) <= o_old.max(initial=0.0) + DEPTH_SLACK
-        and largest_jump(p_new) <= POP_GROWTH * largest_jump(first)
+        and jump <= max(POP_GROWTH * largest_jump(first), source_jump)
         and mean_jerk(p_new) <= JERK_GROWTH * mean_jerk(first)
     )
 
@@ -552,6 +556,7 @@ def make_legroom(
     forward: NDArray,
     passes: int,
     spacing: float,
+    source: NDArray,
 ) -> tuple[NDArray, NDArray]:
     """Up to ``passes`` times: move the legs of stance runs that overlap the furniture and
     ``solve(frame_targets, hard)`` again, trying in turn the foot pins alone by the first
@@ -561,15 +566,17 @@ def make_legroom(
     the first solve's: a new solve is a new solution of the whole motion, and may pop where
     the first did not) is kept; a pass
     that keeps none ends the search. A move whose targets are the kept solve's own, bit for
-    bit (:func:`~manipret.retargeting.guards.same_targets`: a knee swivel on a run that already has its knee target and
-    no shift), is not solved: its solve is the kept one, which is not better than itself. ``solved`` is the first solve's ``(rotations (F, J, 4),
-    roots (F, 3))``; ``forward`` the workplace's (see :func:`leg_moves`); returns the kept
+    bit (:func:`~manipret.retargeting.guards.same_targets`: a knee swivel on a run that
+    already has its knee target and no shift), is not solved: its solve is the kept one,
+    which is not better than itself. ``solved`` is the first solve's ``(rotations (F, J, 4),
+    roots (F, 3))``; ``forward`` the workplace's (see :func:`leg_moves`); ``source (F', J, 3)``
+    the whole source motion's joints (m; its largest jump: :func:`_better`); returns the kept
     one."""
     best = solved
     pos = sk.forward(*best)
     best_overlap = body_overlap(sk, pos, scene, spacing)
     current, held = frame_targets, hard
-    first = pos
+    first, source_jump = pos, largest_jump(source)
     for _ in range(passes):
         runs = stance_runs(sk, current, held)
         kept = None
@@ -588,7 +595,8 @@ def make_legroom(
             out = solve(trial, trial_held)
             out_pos = sk.forward(*out)
             overlap = body_overlap(sk, out_pos, scene, spacing)
-            if _better((overlap, out_pos), (best_overlap, pos), first, shifts is not None):
+            if _better((overlap, out_pos), (best_overlap, pos), first, shifts is not None,
+                       source_jump):  # fmt: skip
                 kept = (out, overlap, trial, trial_held, out_pos)
                 break
         if kept is None:

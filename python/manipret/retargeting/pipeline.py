@@ -189,7 +189,7 @@ def retarget(
             out_rot, out_root = make_legroom(
                 sk, plan.frame_targets, hard, solve, (out_rot, out_root), target,
                 workplace_of(target).forward, opt.legroom_passes, opt.motion.spacing,
-            )  # fmt: skip
+                sk.forward(motion.rotations, motion.root_positions))  # fmt: skip
         out_rot[:, keep] = part.rotations[:, keep]
     else:
         out_rot, out_root = part.rotations.copy(), part.root_positions.copy()

@@ -302,9 +302,12 @@ def _steady_backs(
     :data:`~manipret.retargeting.hysteresis.MAX_GAP` between held frames on one source
     backrest, where the joint stays near it, is held too, its targets interpolated linearly
     between the gap's ends, when every interpolated target stays reachable (at its source
-    distance from the frame's pelvis target within :data:`BACK_FIT`); then a held run
-    shorter than :data:`~manipret.retargeting.hysteresis.MIN_HOLD` is let go (sacrificed).
-    ``src_pos (F, J, 3)`` are the source joints (m)."""
+    distance from the frame's pelvis target within :data:`BACK_FIT`); a back still lost and
+    regained within one run of source contact is let go on that whole run (which frames pass
+    the checks above moved with 1-5 mm of the pelvis target: synth_writing's back, held on
+    frames 30-40 and dropped at 41, jerk x3.17 of the source; x1.06 let go); then a held
+    run shorter than :data:`~manipret.retargeting.hysteresis.MIN_HOLD` is let go
+    (sacrificed). ``src_pos (F, J, 3)`` are the source joints (m)."""
     min_f, gap_f = frames_of(MIN_HOLD, fps), frames_of(MAX_GAP, fps)
     kp, n = sc.index("pelvis"), len(off)
     fit = BACK_FIT * sk.stature / DEFAULT_HEIGHT
