@@ -94,10 +94,19 @@ def test_a_back_lost_and_regained_within_one_contact_is_not_held_on_it(sk):
     MIN_HOLD, but the trunk would be pulled onto the backrest, let go and pulled on again
     while the source leans on it throughout; which frames pass the per-frame checks moved
     with 1-5 mm of the pelvis target (synth_writing: held 30-40, dropped at 41, jerk x3.17):
-    not held on that contact. A back out of reach only at the contact's end keeps its run."""
+    let go there (MIN_HOLD either side of the gap; the rest, shorter than MIN_HOLD, goes
+    too). Farther from the gap a long hold stays (a part of a clip decides as the whole
+    clip), and a back out of reach only at the contact's end keeps its run."""
     src_pos, sc = _backs(sk, [True] * 12 + [False] * 3 + [True] * 15)
     trunk.hold_backs(sk, sc, src_pos, chair_scene(), FPS)
     assert sc.off_backrest is not None and sc.off_backrest[:, 1].all()
+    hold = H.frames_of(H.MIN_HOLD, FPS)
+    src_pos, sc = _backs(sk, [True] * 30 + [False] * 3 + [True] * 30)
+    trunk.hold_backs(sk, sc, src_pos, chair_scene(), FPS)
+    assert sc.off_backrest is not None
+    off = sc.off_backrest[:, 1]
+    assert off[30 - hold : 33 + hold].all()
+    assert not off[: 30 - hold].any() and not off[33 + hold :].any()
     src_pos, sc = _backs(sk, [True] * 20 + [False] * 10)
     trunk.hold_backs(sk, sc, src_pos, chair_scene(), FPS)
     assert sc.off_backrest is not None

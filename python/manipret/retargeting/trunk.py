@@ -302,12 +302,13 @@ def _steady_backs(
     :data:`~manipret.retargeting.hysteresis.MAX_GAP` between held frames on one source
     backrest, where the joint stays near it, is held too, its targets interpolated linearly
     between the gap's ends, when every interpolated target stays reachable (at its source
-    distance from the frame's pelvis target within :data:`BACK_FIT`); a back still lost and
-    regained within one run of source contact is let go on that whole run (which frames pass
-    the checks above moved with 1-5 mm of the pelvis target: synth_writing's back, held on
-    frames 30-40 and dropped at 41, jerk x3.17 of the source; x1.06 let go); then a held
-    run shorter than :data:`~manipret.retargeting.hysteresis.MIN_HOLD` is let go
-    (sacrificed). ``src_pos (F, J, 3)`` are the source joints (m)."""
+    distance from the frame's pelvis target within :data:`BACK_FIT`); where a back is still
+    lost and regained within one run of source contact, it is let go on the gap and
+    :data:`~manipret.retargeting.hysteresis.MIN_HOLD` either side (which frames pass the
+    checks above moved with 1-5 mm of the pelvis target: synth_writing's back, held on frames
+    30-40 and dropped at 41, jerk x3.17 of the source; x1.06 let go there; bounded, so a
+    part of a clip decides as the whole clip); then a held run shorter than MIN_HOLD is let
+    go (sacrificed). ``src_pos (F, J, 3)`` are the source joints (m)."""
     min_f, gap_f = frames_of(MIN_HOLD, fps), frames_of(MAX_GAP, fps)
     kp, n = sc.index("pelvis"), len(off)
     fit = BACK_FIT * sk.stature / DEFAULT_HEIGHT
@@ -328,7 +329,10 @@ def _steady_backs(
             if np.all(np.abs(np.linalg.norm(new - sc.snapped[a:b, kp], axis=1) - length) <= fit):
                 sc.snapped[a:b, k] = new
                 held[a:b] = True
-        for a, b in runs(on):
-            if len(runs(held[a:b])) > 1:  # lost and regained within one source contact
-                held[a:b] = False
+        let_go = np.zeros(n, dtype=bool)
+        for a, b in runs(on):  # lost and regained within one source contact
+            for g0, g1 in runs(~held[a:b]):
+                if 0 < g0 and g1 < b - a:
+                    let_go[a + max(0, g0 - min_f) : a + min(b - a, g1 + min_f)] = True
+        held &= ~let_go
         off[:, k] = on & ~steady(held, min_f) | off[:, k] & ~on
