@@ -127,12 +127,14 @@ def apply_perch(
     ref_root: NDArray,
     opt: RetargetOptions,
     fps: float,
+    target: Scene,
 ) -> NDArray:
     """Bring the seated pelvis up to the perch ``line`` (:func:`perch_slide`): each seated
     frame's contact target in ``sc.snapped`` and reference root in ``ref_root (F, 3)`` slides
     forward to the line where it is behind it, with a smooth corner
     (:data:`PERCH_BLEND` wide) so that the pelvis's forward motion stays smooth; frames ahead
-    of it stay. In place, ramped in and out of seated runs (the nearest seated frame's slide,
+    of it stay, following the seat's surface (of ``target``) up or down as the slide's
+    :func:`_perch_needs` did. In place, ramped in and out of seated runs (the nearest seated frame's slide,
     Gaussian weights) so that the pelvis never jumps. Returns the slide of every frame,
     ``(F,)`` m along the line's direction."""
     kp = sc.index("pelvis")
@@ -154,10 +156,28 @@ def apply_perch(
     ramp = _smooth_rows(seated.astype(np.float64), np.arange(n), sig)
     w = np.minimum(1.0, 2.0 * ramp[:, 0])
     w[seated] = 1.0
+    rise = _followed_rise(sc, kp, seated, slide * seated, fwd, target)
     s = w * slide[nearest]
-    sc.snapped[:, kp] += s[:, None] * fwd
-    ref_root += s[:, None] * fwd
+    move = s[:, None] * fwd + (w * rise[nearest])[:, None] * _UP
+    sc.snapped[:, kp] += move
+    ref_root += move
     return s
+
+
+def _followed_rise(
+    sc: SourceContacts, kp: int, seated: NDArray, slide: NDArray, fwd: NDArray, target: Scene
+) -> NDArray:
+    """(F,) m: how far each seated pelvis target slid by ``slide (F,)`` m along ``fwd (3,)``
+    rises to keep its distance to the seat of ``target`` (:func:`_seat_rise`; 0 where not
+    seated or not slid)."""
+    rise = np.zeros(len(slide))
+    seat = sc.part_map.get(int(sc.part[seated, kp][0]))
+    rows = np.flatnonzero(seated & (slide > 0))
+    if seat is None or len(rows) == 0:
+        return rise
+    p = sc.snapped[rows, kp].astype(np.float64)
+    rise[rows] = _seat_rise(target, seat, p)(p + slide[rows, None] * fwd)
+    return rise
 
 
 def _perch_blend(u: NDArray, line: float, width: float) -> NDArray:
@@ -201,6 +221,18 @@ def _seat_bounds(
     return inside
 
 
+_UP = np.array([0.0, 1.0, 0.0])
+
+
+def _seat_rise(scene: Scene, seat: int, pelvis: NDArray) -> Callable[[NDArray], NDArray]:
+    """A measure of moved pelvis targets ``(n, 3)`` m: how far (m, negative down) each must
+    rise to be as far from part ``seat`` as its start ``pelvis (n, 3)`` is (the distance to
+    the part, not to the point straight below: 75_17's piano bench cushion is tufted, its top
+    2 cm lower in the dimples, its distance within 1 cm)."""
+    base = distance_to_part(scene, seat, pelvis)
+    return lambda p: base - distance_to_part(scene, seat, p)
+
+
 def _seat_below(scene: Scene, seat: int, points: NDArray, down: NDArray) -> NDArray:
     """(n,) bool: the first surface straight below each of ``points (n, 3)`` is part
     ``seat``."""
@@ -211,7 +243,7 @@ def _seat_below(scene: Scene, seat: int, points: NDArray, down: NDArray) -> NDAr
 def _body_room(
     sk: Skeleton, pos: NDArray, scene: Scene, seat: int
 ) -> Callable[[NDArray, NDArray], NDArray]:
-    """A test of a slide ``off (3,)`` m of the reference poses ``pos (n, J, 3)`` on the frames
+    """A test of a slide ``off (3,)`` or ``(n, 3)`` m of the reference poses ``pos (n, J, 3)`` on the frames
     ``rows (n,)`` bool: True where the trunk and head (:data:`PERCH_TRUNK`, their capsules
     sampled every :data:`PERCH_BODY_SPACING`) are no deeper in the furniture other than the seat (a table,
     a counter) than before the slide plus :data:`PERCH_CLEAR` (synth_mouse: the lower trunk
@@ -237,7 +269,8 @@ def _body_room(
         out = np.zeros(len(rows), dtype=bool)
         idx = np.flatnonzero(rows)
         if len(idx):
-            out[idx] = depth(pts[idx] + off) <= np.maximum(start[idx], 0.0) + PERCH_CLEAR
+            off = np.broadcast_to(np.asarray(off, dtype=np.float64), (len(rows), 3))[idx]
+            out[idx] = depth(pts[idx] + off[:, None]) <= np.maximum(start[idx], 0.0) + PERCH_CLEAR
         return out
 
     return ok
@@ -274,9 +307,10 @@ def _perch_needs(
     moved : (n, J, 3) transferred joints (the feet's horizontal landing points); pin_h :
     (n, J) the feet's heights above the floor. The legs are two bones bent forward, with the
     metric's thigh and shin capsules (:func:`_leg_depths`), against the seat part alone (a
-    knee under a table is the legroom's). A frame may slide while it stays
-    on the seat (:func:`_seat_bounds`) and its distance to the seat part is within 5 mm of
-    what it was (the support contact's measure); it needs the smallest slide within that
+    knee under a table is the legroom's). A slid pelvis follows the seat's surface up or down
+    (:func:`_seat_rise`: 75_17's piano bench cushion is 4-9 mm nearer 5 cm ahead). A frame
+    may slide while it stays on the seat (:func:`_seat_bounds`) and its distance to the seat
+    part, so followed, is within 5 mm of what it was (the support contact's measure); it needs the smallest slide within that
     whose legs clear (to :data:`PERCH_CLEAR`), else the one
     whose legs are least deep, or 0 when they clear where it is or the slide gains less than
     :data:`PERCH_GAIN`.
@@ -293,6 +327,7 @@ def _perch_needs(
     ankles[..., 1] = floor + np.stack([pin_h[:, fj] for _, (_, _, fj) in legs], axis=1)
     base = distance_to_part(scene, seat, pelvis)
     on_seat = _seat_bounds(sk, scene, seat, pelvis, fwd)
+    rise = _seat_rise(scene, seat, pelvis)
     body = _body_room(sk, pos, scene, seat)
     need, bound = np.zeros(n), np.zeros(n)
     best = _leg_depths(sk, legs, hips, ankles, furn, fwd)
@@ -300,16 +335,17 @@ def _perch_needs(
     live = best > PERCH_CLEAR  # frames whose legs are in the furniture
     free = np.ones(n, dtype=bool)  # frames that may still slide
     for s in np.arange(0.01, longest + 1e-9, 0.01):
-        off = s * fwd
+        up = rise(pelvis + s * fwd)  # the pelvis follows the seat's surface
+        off = s * fwd + up[:, None] * _UP
         lift = np.abs(distance_to_part(scene, seat, pelvis + off) - base)
-        free &= (lift <= 0.005) & on_seat(pelvis + off) & body(off, free)
+        free &= (lift <= 0.005) & on_seat(pelvis + s * fwd) & body(off, free)
         bound[free] = s
         rows = np.flatnonzero(free & live)
         if not free.any():
             break
         if len(rows) == 0:
             continue
-        d = _leg_depths(sk, legs, hips[rows] + off, ankles[rows], furn, fwd)
+        d = _leg_depths(sk, legs, hips[rows] + off[rows, None], ankles[rows], furn, fwd)
         better = d < best[rows] - 1e-3
         need[rows[better]] = s
         best[rows[better]] = d[better]

@@ -278,7 +278,7 @@ def _plan(
     if opt.perch > 0:
         grid = np.unique(np.linspace(0, len(whole) - 1, min(len(whole), PERCH_PROBES)).astype(int))
         slide = perch_slide(sk, *probe.frames(grid), tgt_wp.forward, tgt_wp.floor, target, opt)
-    apply_perch(slide, sc, ref_root, opt, fps)
+    apply_perch(slide, sc, ref_root, opt, fps, target)
     if opt.trunk_room:
         trunk_room(sk, sc, ref_rot, ref_root, target, tgt_wp.forward, fps, opt.motion.spacing)
     hold_backs(sk, sc, src_pos, target, fps)
