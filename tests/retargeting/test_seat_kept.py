@@ -114,3 +114,34 @@ def test_the_perch_line_is_reached_by_every_frame_behind_it():
     assert np.all(y >= np.maximum(x, 0.0) - 1e-12)
     assert np.all(y <= np.maximum(x, 0.0) + 0.02 / 8 + 1e-12)
     assert np.max(np.abs(np.diff(y))) <= (x[1] - x[0]) + 1e-12
+
+
+def _wedge(z0: float, z1: float, top0: float, top1: float) -> trimesh.Trimesh:
+    """A 40 cm wide seat slab from ``z0`` to ``z1`` (m), its underside at 0.55 m, its top
+    rising from ``top0`` at the back to ``top1`` at the front."""
+    back = [[x, y, z0] for x in (-0.2, 0.2) for y in (0.55, top0)]
+    front = [[x, y, z1] for x in (-0.2, 0.2) for y in (0.55, top1)]
+    return trimesh.convex.convex_hull(np.array(back + front))
+
+
+def test_a_slid_pelvis_follows_a_rising_seat_top():
+    """A seat whose top rises 2.5 cm over its 40 cm depth (a cushion crowned toward the
+    front, as 75_17's piano bench), a 1.75 m body seated 20 cm behind the front edge, the
+    feet landing in front of the seat: the thighs slope down through the slab. Before, the
+    slide stopped after 8 cm, where the pelvis was 5 mm nearer the seat than it started
+    (the legs 4 cm less deep, 6 cm still in the slab); now the pelvis rises with the top
+    and slides on to PERCH_EDGE_MARGIN inside the front edge (16 cm)."""
+    scene = Scene([Part("bench", "support", _wedge(-0.95, -0.55, 0.70, 0.725))], floor=0.0)
+    sk = manipret.Skeleton.default(1.75)
+    rot = sk.rest_rotations(1).astype(np.float32)
+    pelvis = np.array([[0.0, 0.86, -0.75]])
+    moved = sk.forward(rot, pelvis.astype(np.float32)).astype(np.float64)
+    pin_h = np.zeros((1, len(sk)))
+    for r in ("left_foot", "right_foot"):
+        moved[:, sk.role(r), 2] = -0.4
+        pin_h[:, sk.role(r)] = 0.08
+    fwd = np.array([0.0, 0.0, 1.0])
+    need, bound = F._perch_needs(sk, rot, pelvis, moved, pin_h, 0.0, scene, 0, fwd, 0.3)
+    assert bound[0] >= 0.15 and need[0] >= 0.15  # before: 0.08 and 0.07
+    rise = F._seat_rise(scene, 0, pelvis)(pelvis + need[0] * fwd)
+    assert 0.005 < rise[0] < 0.015  # the top is higher ahead, the pelvis goes up with it
