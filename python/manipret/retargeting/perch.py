@@ -132,9 +132,9 @@ def apply_perch(
     """Bring the seated pelvis up to the perch ``line`` (:func:`perch_slide`): each seated
     frame's contact target in ``sc.snapped`` and reference root in ``ref_root (F, 3)`` slides
     forward to the line where it is behind it, with a smooth corner
-    (:data:`PERCH_BLEND` wide) so that the pelvis's forward motion stays smooth; frames ahead
-    of it stay, following the seat's surface (of ``target``) up or down as the slide's
-    :func:`_perch_needs` did. In place, ramped in and out of seated runs (the nearest seated frame's slide,
+    (:data:`PERCH_BLEND` wide) so that the pelvis's forward motion stays smooth, and rises or
+    falls with the seat of ``target`` as in :func:`_perch_needs`; frames ahead of it stay. In
+    place, ramped in and out of seated runs (the nearest seated frame's slide and rise,
     Gaussian weights) so that the pelvis never jumps. Returns the slide of every frame,
     ``(F,)`` m along the line's direction."""
     kp = sc.index("pelvis")
@@ -243,12 +243,12 @@ def _seat_below(scene: Scene, seat: int, points: NDArray, down: NDArray) -> NDAr
 def _body_room(
     sk: Skeleton, pos: NDArray, scene: Scene, seat: int
 ) -> Callable[[NDArray, NDArray], NDArray]:
-    """A test of a slide ``off (3,)`` or ``(n, 3)`` m of the reference poses ``pos (n, J, 3)`` on the frames
-    ``rows (n,)`` bool: True where the trunk and head (:data:`PERCH_TRUNK`, their capsules
-    sampled every :data:`PERCH_BODY_SPACING`) are no deeper in the furniture other than the seat (a table,
-    a counter) than before the slide plus :data:`PERCH_CLEAR` (synth_mouse: the lower trunk
-    slid 1.2 cm into a standing table's edge). Always True when the seat is the only
-    furniture."""
+    """A test of a slide ``off (3,)`` or ``(n, 3)`` m of the reference poses ``pos (n, J, 3)``
+    on the frames ``rows (n,)`` bool: True where the trunk and head (:data:`PERCH_TRUNK`,
+    their capsules sampled every :data:`PERCH_BODY_SPACING`) are no deeper in the furniture
+    other than the seat (a table, a counter) than before the slide plus :data:`PERCH_CLEAR`
+    (synth_mouse: the lower trunk slid 1.2 cm into a standing table's edge). Always True
+    when the seat is the only furniture."""
     others = [p for i, p in enumerate(scene.parts) if i != seat and p.name != "floor"]
     if not others:
         return lambda off, rows: np.ones(len(rows), dtype=bool)
@@ -310,9 +310,9 @@ def _perch_needs(
     knee under a table is the legroom's). A slid pelvis follows the seat's surface up or down
     (:func:`_seat_rise`: 75_17's piano bench cushion is 4-9 mm nearer 5 cm ahead). A frame
     may slide while it stays on the seat (:func:`_seat_bounds`) and its distance to the seat
-    part, so followed, is within 5 mm of what it was (the support contact's measure); it needs the smallest slide within that
-    whose legs clear (to :data:`PERCH_CLEAR`), else the one
-    whose legs are least deep, or 0 when they clear where it is or the slide gains less than
+    part, so followed, is within 5 mm of what it was (the support contact's measure); it
+    needs the smallest slide within that whose legs clear (to :data:`PERCH_CLEAR`), else the
+    one whose legs are least deep, or 0 when they clear where it is or the slide gains less than
     :data:`PERCH_GAIN`.
     """
     legs = _leg_capsules(sk)
