@@ -519,8 +519,7 @@ def _no_added_slide(w: NDArray, ankle: NDArray, shift: float) -> NDArray:
     return out
 
 
-def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True,
-            source_jump: float = 0.0) -> bool:  # fmt: skip
+def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True, source_jump=0.0) -> bool:
     """Whether a new solve's ``(overlap (F, 2), positions (F, J, 3))`` is kept over the kept
     one's ``old``. Unguarded (the first search's pin shifts, as before knee swivels): less
     overlap (summed over frames, the deepest of both groups) and a largest joint jump at most
@@ -529,8 +528,7 @@ def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True,
     :data:`DEPTH_SLACK` deeper, and a largest joint jump at most :data:`POP_GROWTH` and a mean
     jerk at most :data:`JERK_GROWTH` times those of the ``first`` solve's positions (so that
     passes do not compound them). A largest jump within ``source_jump`` (m, the source's own)
-    is never a pop: a kept solve whose largest jump fell (75_17 -> club armchair: 69 -> 62 mm,
-    the head's end site) barred the next passes' 82-85 mm against the source's 92."""
+    is never a pop (a kept solve whose jump fell barred the next passes below the source's)."""
     (o_new, p_new), (o_old, p_old) = new, old
     jump = largest_jump(p_new)
     if not guarded:
@@ -561,17 +559,14 @@ def make_legroom(
     """Up to ``passes`` times: move the legs of stance runs that overlap the furniture and
     ``solve(frame_targets, hard)`` again, trying in turn the foot pins alone by the first
     search (:func:`pin_shifts`), then :func:`leg_moves`'s :data:`CANDIDATES` (pins and knees,
-    the knees alone); the first new solve that is better than the kept one (:func:`_better`:
-    less overlap and no larger pop; for the knee moves also not deeper and no larger jerk than
-    the first solve's: a new solve is a new solution of the whole motion, and may pop where
-    the first did not) is kept; a pass
-    that keeps none ends the search. A move whose targets are the kept solve's own, bit for
-    bit (:func:`~manipret.retargeting.guards.same_targets`: a knee swivel on a run that
-    already has its knee target and no shift), is not solved: its solve is the kept one,
-    which is not better than itself. ``solved`` is the first solve's ``(rotations (F, J, 4),
-    roots (F, 3))``; ``forward`` the workplace's (see :func:`leg_moves`); ``source (F', J, 3)``
-    the whole source motion's joints (m; its largest jump: :func:`_better`); returns the kept
-    one."""
+    the knees alone); the first new solve better than the kept one (:func:`_better`: less
+    overlap, no larger pop; for knee moves also not deeper and no larger jerk than the first
+    solve's, since a new solve may pop where the first did not) is kept; a pass that keeps
+    none ends the search. A move whose targets are the kept solve's own, bit for bit
+    (:func:`~manipret.retargeting.guards.same_targets`), is not solved: it cannot be better
+    than itself. ``solved``: the first solve's ``(rotations (F, J, 4), roots (F, 3))``;
+    ``forward``: the workplace's (:func:`leg_moves`); ``source (F', J, 3)``: the whole source
+    motion's joints, m (its largest jump: :func:`_better`). Returns the kept solve."""
     best = solved
     pos = sk.forward(*best)
     best_overlap = body_overlap(sk, pos, scene, spacing)
@@ -595,8 +590,8 @@ def make_legroom(
             out = solve(trial, trial_held)
             out_pos = sk.forward(*out)
             overlap = body_overlap(sk, out_pos, scene, spacing)
-            if _better((overlap, out_pos), (best_overlap, pos), first, shifts is not None,
-                       source_jump):  # fmt: skip
+            guarded = shifts is not None
+            if _better((overlap, out_pos), (best_overlap, pos), first, guarded, source_jump):
                 kept = (out, overlap, trial, trial_held, out_pos)
                 break
         if kept is None:
