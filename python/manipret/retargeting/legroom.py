@@ -519,7 +519,7 @@ def _no_added_slide(w: NDArray, ankle: NDArray, shift: float) -> NDArray:
     return out
 
 
-def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True) -> bool:
+def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True, source_jump=0.0) -> bool:
     """Whether a new solve's ``(overlap (F, 2), positions (F, J, 3))`` is kept over the kept
     one's ``old``. Unguarded (the first search's pin shifts, as before knee swivels): less
     overlap (summed over frames, the deepest of both groups) and a largest joint jump at most
@@ -527,17 +527,19 @@ def _better(new: tuple, old: tuple, first: NDArray, guarded: bool = True) -> boo
     less closely): less overlap summed over both groups, a deepest overlap at most
     :data:`DEPTH_SLACK` deeper, and a largest joint jump at most :data:`POP_GROWTH` and a mean
     jerk at most :data:`JERK_GROWTH` times those of the ``first`` solve's positions (so that
-    passes do not compound them)."""
+    passes do not compound them). A largest jump within ``source_jump`` (m, the source's own)
+    is never a pop (a kept solve whose jump fell barred the next passes below the source's)."""
     (o_new, p_new), (o_old, p_old) = new, old
+    jump = largest_jump(p_new)
     if not guarded:
         return bool(
             o_new.max(axis=1).sum() < o_old.max(axis=1).sum()
-            and largest_jump(p_new) <= POP_GROWTH * largest_jump(p_old)
+            and jump <= max(POP_GROWTH * largest_jump(p_old), source_jump)
         )
     return bool(
         o_new.sum() < o_old.sum()
         and o_new.max(initial=0.0) <= o_old.max(initial=0.0) + DEPTH_SLACK
-        and largest_jump(p_new) <= POP_GROWTH * largest_jump(first)
+        and jump <= max(POP_GROWTH * largest_jump(first), source_jump)
         and mean_jerk(p_new) <= JERK_GROWTH * mean_jerk(first)
     )
 
@@ -552,24 +554,24 @@ def make_legroom(
     forward: NDArray,
     passes: int,
     spacing: float,
+    source: NDArray,
 ) -> tuple[NDArray, NDArray]:
     """Up to ``passes`` times: move the legs of stance runs that overlap the furniture and
     ``solve(frame_targets, hard)`` again, trying in turn the foot pins alone by the first
     search (:func:`pin_shifts`), then :func:`leg_moves`'s :data:`CANDIDATES` (pins and knees,
-    the knees alone); the first new solve that is better than the kept one (:func:`_better`:
-    less overlap and no larger pop; for the knee moves also not deeper and no larger jerk than
-    the first solve's: a new solve is a new solution of the whole motion, and may pop where
-    the first did not) is kept; a pass
-    that keeps none ends the search. A move whose targets are the kept solve's own, bit for
-    bit (:func:`~manipret.retargeting.guards.same_targets`: a knee swivel on a run that already has its knee target and
-    no shift), is not solved: its solve is the kept one, which is not better than itself. ``solved`` is the first solve's ``(rotations (F, J, 4),
-    roots (F, 3))``; ``forward`` the workplace's (see :func:`leg_moves`); returns the kept
-    one."""
+    the knees alone); the first new solve better than the kept one (:func:`_better`: less
+    overlap, no larger pop; for knee moves also not deeper and no larger jerk than the first
+    solve's, since a new solve may pop where the first did not) is kept; a pass that keeps
+    none ends the search. A move whose targets are the kept solve's own, bit for bit
+    (:func:`~manipret.retargeting.guards.same_targets`), is not solved: it cannot be better
+    than itself. ``solved``: the first solve's ``(rotations (F, J, 4), roots (F, 3))``;
+    ``forward``: the workplace's (:func:`leg_moves`); ``source (F', J, 3)``: the whole source
+    motion's joints, m (its largest jump: :func:`_better`). Returns the kept solve."""
     best = solved
     pos = sk.forward(*best)
     best_overlap = body_overlap(sk, pos, scene, spacing)
     current, held = frame_targets, hard
-    first = pos
+    first, source_jump = pos, largest_jump(source)
     for _ in range(passes):
         runs = stance_runs(sk, current, held)
         kept = None
@@ -588,7 +590,8 @@ def make_legroom(
             out = solve(trial, trial_held)
             out_pos = sk.forward(*out)
             overlap = body_overlap(sk, out_pos, scene, spacing)
-            if _better((overlap, out_pos), (best_overlap, pos), first, shifts is not None):
+            guarded = shifts is not None
+            if _better((overlap, out_pos), (best_overlap, pos), first, guarded, source_jump):
                 kept = (out, overlap, trial, trial_held, out_pos)
                 break
         if kept is None:
