@@ -308,7 +308,8 @@ def test_a_move_that_leaves_the_targets_as_they_are_is_not_solved(sk, monkeypatc
         calls.append(trial)
         return rot, root
 
-    out = legroom.make_legroom(sk, ft, hard, solve, (rot, root), scene, FORWARD, 2, 0.04)
+    still = sk.forward(rot, root)  # the source: no jump at all
+    out = legroom.make_legroom(sk, ft, hard, solve, (rot, root), scene, FORWARD, 2, 0.04, still)
     assert calls == []
     assert np.array_equal(out[0], rot) and np.array_equal(out[1], root)
     assert guards.same_targets((ft, hard), ([(dict(t), dict(p)) for t, p in ft], list(hard)))
