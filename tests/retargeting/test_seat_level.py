@@ -85,7 +85,9 @@ def test_the_seated_pelvis_target_keeps_its_source_distance_to_the_whole_target_
     ):
         moved = src_pos.astype(np.float64).copy()
         moved += np.asarray(at) - moved[:, kp][:, None]
-        sc = contacts.source_contacts(sk, src_pos, moved, src, target, RetargetOptions())
+        sc = contacts.source_contacts(
+            sk, src_pos, moved, src, target, RetargetOptions(), np.arange(2), 30.0
+        )
         k = sc.index("pelvis")
         assert sc.near[:, k].all() and sc.seated().all()
         for f in range(2):
@@ -104,7 +106,7 @@ def test_a_trunk_bent_over_the_seat_is_not_a_back_on_the_backrest(sk):
     src_pos[0, kc] = [0.0, 0.59, BACK_FRONT + 0.25]
     src_pos[1, kc] = [0.0, 0.75, BACK_FRONT + 0.08]
     sc = contacts.source_contacts(sk, src_pos.astype(np.float32), src_pos, scene, scene,
-                                  RetargetOptions())  # fmt: skip
+                                  RetargetOptions(), np.arange(2), 30.0)  # fmt: skip
     k = sc.index("chest")
     assert sc.near[:, k].all()
     assert sc.kind_of("chest", 0, False, 0) == "auxiliary"
@@ -121,7 +123,7 @@ def test_a_back_target_nearer_another_piece_of_the_part_is_sacrificed(sk):
     ).astype(np.float64)
     src_pos[0, sk.role("chest")] = [0.0, 0.75, BACK_FRONT + 0.08]
     sc = contacts.source_contacts(sk, src_pos.astype(np.float32), src_pos, scene, scene,
-                                  RetargetOptions())  # fmt: skip
+                                  RetargetOptions(), np.arange(1), 30.0)  # fmt: skip
     k = sc.index("chest")
     assert sc.kind_of("chest", 0, False, 0) == "support" and sc.back_holds(0, k)
     targets, prio = {}, {}

@@ -19,6 +19,7 @@ from manipret.retargeting.options import (
     RetargetOptions,
 )
 from manipret.retargeting.parts import closest_on_part, distance_to_part, region_mesh
+from manipret.retargeting.seat_steady import SEAT_STEADY, steady_on_seat
 from manipret.scene.scene import Scene
 
 __all__ = [
@@ -175,9 +176,12 @@ def source_contacts(
     source: Scene,
     target: Scene,
     opt: RetargetOptions,
+    frames: NDArray,
+    fps: float,
 ) -> SourceContacts:
-    """Contacts of the source motion (``src_pos (F, J, 3)``) and their target positions, from
-    the transferred joints ``moved (F, J, 3)``."""
+    """Contacts of the source motion (``src_pos (F, J, 3)``: the frames numbered ``frames
+    (F,)`` of a clip at ``fps``; a run of consecutive numbers is a run of consecutive frames)
+    and their target positions, from the transferred joints ``moved (F, J, 3)``."""
     n_frames = src_pos.shape[0]
     scale = sk.stature / DEFAULT_HEIGHT
     pm = part_map(source, target)
@@ -207,6 +211,8 @@ def source_contacts(
         keep = np.maximum(src_dist[m], np.broadcast_to(clear, m.shape)[m])
         snapped[m] = q.point + q.normal * keep[:, None]
     _seat_pelvis(sk, src_pos, (src_part, src_dist), snapped, contact_roles, pm, source, target)
+    held = np.where(near, src_part, -1)  # the nearest part where the contact is held
+    steady_on_seat(snapped, contact_roles, (held, frames), pm, (source, target), SEAT_STEADY * fps)
     off_back = _back_on_backrest(
         (src_pos[:, cj], moved[:, cj]),
         src_part,

@@ -259,7 +259,7 @@ def _plan(
     corr, moved = _transfer(sk, src_pos, source, target, correspondence, opt)
     # 3. Source contacts, stance feet (of the whole clip) and their landing heights.
     src_wp, tgt_wp = (workplace_of(source) if has_task else None), workplace_of(target)
-    sc = source_contacts(sk, src_pos, moved, source, target, opt)
+    sc = source_contacts(sk, src_pos, moved, source, target, opt, np.arange(lo, hi), fps)
     whole_pos = src_pos if motion is whole else sk.forward(whole.rotations, whole.root_positions)
     stance_all = foot_contacts(whole_pos, sk, source.floor, fps)
     pin_h = pin_heights(sk, src_pos, source.floor)
@@ -333,7 +333,7 @@ class _Probe:
         sk, w = self.whole.skeleton, self.whole
         pos = self.whole_pos[idx]
         _, moved = _transfer(sk, pos, self.source, self.target, self.corr, self.opt)
-        sc = source_contacts(sk, pos, moved, self.source, self.target, self.opt)
+        sc = source_contacts(sk, pos, moved, self.source, self.target, self.opt, idx, w.fps)
         sub = Motion(sk, w.rotations[idx], w.root_positions[idx], w.fps)
         ref_rot, _ = _source_reference(sub, pos, moved, self.yaw)
         return sc, ref_rot, moved, pin_heights(sk, pos, self.source.floor)
