@@ -151,3 +151,22 @@ def thigh_seat_depth(
     h = np.asarray(hip, dtype=np.float64)[None]
     depth = capsule_depths(sk, side, h, ankle, np.asarray(knee) - h, seats, ("thigh",))
     return max(0.0, float(depth[0]))
+
+
+def approach_landings(sk: Skeleton, frame_targets: list, stance: NDArray, moved: NDArray) -> None:
+    """Hold the frame before each landing of a stance foot at its pins (priority 0) offset by
+    the source's own step into the landing, in place (``frame_targets`` keyed by role,
+    ``stance (F, 2)`` bool, ``moved (F, J, 3)`` transferred joints, m). The landing frame is a
+    stance frame and its step from the frame before is a planted foot's step: before, that
+    frame's foot had no target and reached the pin from wherever the pose put it (synth_reading's
+    left foot: 33 mm in one frame, 15 mm after leg room; the source's: under 1 cm)."""
+    for k, (r, _, _) in enumerate(LEGS):
+        joints = [j for j in (r, r.replace("foot", "toe")) if j in sk.roles]
+        if not joints or stance.ndim != 2:
+            continue
+        for f in np.flatnonzero(stance[1:, k] & ~stance[:-1, k]):
+            nxt, prio_n = frame_targets[f + 1]
+            targets, prio = frame_targets[f]
+            for j in (j for j in joints if j in nxt and prio_n.get(j) == 0):
+                step = moved[f, sk.role(j)] - moved[f + 1, sk.role(j)]
+                targets[j], prio[j] = np.asarray(nxt[j], dtype=np.float64) + step, 0

@@ -63,6 +63,7 @@ from manipret.retargeting.contacts import (
 )
 from manipret.retargeting.feet import StancePins, pin_heights, seated_pose
 from manipret.retargeting.legroom import make_legroom
+from manipret.retargeting.legs import approach_landings
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
 from manipret.retargeting.perch import PERCH_PROBES, apply_perch, perch_slide
 from manipret.retargeting.solve import FrameMemo, FrameTargets, kept_joints, solve_motion
@@ -298,6 +299,7 @@ def _plan(
     frame_targets, frame_refs, statuses = _frame_targets(
         sk, sc, pins, moved, labels, (ref_rot, ref_root), (gen_rot, gen_root), opt, fps
     )
+    approach_landings(sk, frame_targets, stance, moved)  # a landing foot steps as the source's
     # Contacts that start or end mid-motion (hands landing on the task plane) are eased in
     # and out before the onset and after the release, so every kept contact is still exact.
     eased = [r for r in sc.roles if r != "pelvis" and not r.endswith("_foot")]
