@@ -17,6 +17,7 @@ from manipret.scene.scene import Scene
 __all__ = [
     "HIGH_SEAT",
     "LEGS",
+    "approach_landings",
     "capsule_depths",
     "leg_crosses",
     "leg_depth",
@@ -154,19 +155,29 @@ def thigh_seat_depth(
 
 
 def approach_landings(sk: Skeleton, frame_targets: list, stance: NDArray, moved: NDArray) -> None:
-    """Hold the frame before each landing of a stance foot at its pins (priority 0) offset by
-    the source's own step into the landing, in place (``frame_targets`` keyed by role,
-    ``stance (F, 2)`` bool, ``moved (F, J, 3)`` transferred joints, m). The landing frame is a
-    stance frame and its step from the frame before is a planted foot's step: before, that
-    frame's foot had no target and reached the pin from wherever the pose put it (synth_reading's
-    left foot: 33 mm in one frame, 15 mm after leg room; the source's: under 1 cm)."""
+    """Hold the frame before each landing of a stance foot (priority 0, in place) at the
+    landing's pins, raised by the source's own drop into the landing (``moved (F, J, 3)``
+    transferred joints, m), the toe kept a foot's length from the ankle: a stance foot is
+    planted from the frame before its first stance frame on, as the pins hold it on the
+    others. ``frame_targets`` per frame ``(targets, priorities)`` keyed by role, ``stance
+    (F, 2)`` bool (left, right). Before, that frame's foot had no target and reached the pin
+    from wherever the pose put it: synth_reading's left toe stepped 33 mm into its landing
+    (15 mm after leg room), synth_head_rest's feet 2 of 9 stance frames."""
     for k, (r, _, _) in enumerate(LEGS):
         joints = [j for j in (r, r.replace("foot", "toe")) if j in sk.roles]
         if not joints or stance.ndim != 2:
             continue
+        idx = [sk.role(j) for j in joints]
         for f in np.flatnonzero(stance[1:, k] & ~stance[:-1, k]):
             nxt, prio_n = frame_targets[f + 1]
+            if any(j not in nxt or prio_n.get(j) != 0 for j in joints):
+                continue
+            pins = np.array([nxt[j] for j in joints], dtype=np.float64)
+            held = pins.copy()
+            held[:, 1] += moved[f, idx, 1] - moved[f + 1, idx, 1]
+            if len(joints) == 2:
+                toe = held[1] - held[0]
+                held[1] = held[0] + toe * np.linalg.norm(pins[1] - pins[0]) / np.linalg.norm(toe)
             targets, prio = frame_targets[f]
-            for j in (j for j in joints if j in nxt and prio_n.get(j) == 0):
-                step = moved[f, sk.role(j)] - moved[f + 1, sk.role(j)]
-                targets[j], prio[j] = np.asarray(nxt[j], dtype=np.float64) + step, 0
+            for j, p in zip(joints, held, strict=True):
+                targets[j], prio[j] = p, 0

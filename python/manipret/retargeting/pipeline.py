@@ -299,16 +299,14 @@ def _plan(
     frame_targets, frame_refs, statuses = _frame_targets(
         sk, sc, pins, moved, labels, (ref_rot, ref_root), (gen_rot, gen_root), opt, fps
     )
-    approach_landings(sk, frame_targets, stance, moved)  # a landing foot steps as the source's
+    approach_landings(sk, frame_targets, stance, moved)  # planted from the frame before landing
     # Contacts that start or end mid-motion (hands landing on the task plane) are eased in
     # and out before the onset and after the release, so every kept contact is still exact.
     eased = [r for r in sc.roles if r != "pelvis" and not r.endswith("_foot")]
     easing = _ease_contacts(frame_targets, eased, max(0, int(round(opt.contact_ease * fps))))
     # One key per joint: roles become joint names.
-    frame_targets = [
-        ({sk.roles.get(k, k): v for k, v in t.items()}, {sk.roles.get(k, k): v for k, v in p.items()})
-        for t, p in frame_targets
-    ]  # fmt: skip
+    frame_targets = [({sk.roles.get(k, k): v for k, v in t.items()},
+                      {sk.roles.get(k, k): v for k, v in p.items()}) for t, p in frame_targets]  # fmt: skip
     return _Plan(labels, scores, raw, corr, src_pos, sc, frame_targets, frame_refs, statuses,
                  easing)  # fmt: skip
 
