@@ -24,6 +24,10 @@ def test_the_frame_before_a_landing_is_held_at_the_pins_raised_by_the_source_dro
     assert np.isclose(foot, np.linalg.norm(pins["left_toe"] - pins["left_foot"]))
     assert np.hypot(*(t["left_toe"] - pins["left_toe"])[[0, 2]]) < 0.005
     assert ft[2] == ({}, {})  # a lift-off is no landing
+    floor = ({"left_foot": np.array([0.0, 0.1, 0.0])}, {"left_foot": 0})
+    ft = [floor, (dict(pins), {"left_foot": 0, "left_toe": 0}), ({}, {})]
+    approach_landings(sk, ft, stance, moved)
+    assert ft[0] is floor and list(floor[0]) == ["left_foot"]  # a floor contact holds it
 
 
 def test_synth_reading_left_foot_lands_without_sliding():

@@ -159,10 +159,12 @@ def approach_landings(sk: Skeleton, frame_targets: list, stance: NDArray, moved:
     landing's pins, raised by the source's own drop into the landing (``moved (F, J, 3)``
     transferred joints, m), the toe kept a foot's length from the ankle: a stance foot is
     planted from the frame before its first stance frame on, as the pins hold it on the
-    others. ``frame_targets`` per frame ``(targets, priorities)`` keyed by role, ``stance
-    (F, 2)`` bool (left, right). Before, that frame's foot had no target and reached the pin
-    from wherever the pose put it: synth_reading's left toe stepped 33 mm into its landing
-    (15 mm after leg room), synth_head_rest's feet 2 of 9 stance frames."""
+    others; a frame whose foot already has a target (a floor contact, held) is left alone
+    (holding 75_17's at the pin instead put 57 frames' bones through the club armchair).
+    ``frame_targets`` per frame ``(targets, priorities)`` keyed by role, ``stance (F, 2)``
+    bool (left, right). Before, that frame's foot had no target and reached the pin from
+    wherever the pose put it: synth_reading's left toe stepped 33 mm into its landing (15 mm
+    after leg room), synth_head_rest's feet slid on 2 of its 9 stance frames."""
     for k, (r, _, _) in enumerate(LEGS):
         joints = [j for j in (r, r.replace("foot", "toe")) if j in sk.roles]
         if not joints or stance.ndim != 2:
@@ -170,14 +172,14 @@ def approach_landings(sk: Skeleton, frame_targets: list, stance: NDArray, moved:
         idx = [sk.role(j) for j in joints]
         for f in np.flatnonzero(stance[1:, k] & ~stance[:-1, k]):
             nxt, prio_n = frame_targets[f + 1]
-            if any(j not in nxt or prio_n.get(j) != 0 for j in joints):
-                continue
+            targets, prio = frame_targets[f]
+            if r in targets or any(j not in nxt or prio_n.get(j) != 0 for j in joints):
+                continue  # a foot on a floor contact already is held there
             pins = np.array([nxt[j] for j in joints], dtype=np.float64)
             held = pins.copy()
             held[:, 1] += moved[f, idx, 1] - moved[f + 1, idx, 1]
             if len(joints) == 2:
                 toe = held[1] - held[0]
                 held[1] = held[0] + toe * np.linalg.norm(pins[1] - pins[0]) / np.linalg.norm(toe)
-            targets, prio = frame_targets[f]
             for j, p in zip(joints, held, strict=True):
                 targets[j], prio[j] = p, 0
