@@ -204,7 +204,7 @@ def test_a_new_solve_is_kept_only_when_it_overlaps_less(sk):
         shift = np.asarray(trial[0][0]["LeftFoot"]) - ankle[0]
         return rot, (root + shift).astype(np.float32)
 
-    still = sk.forward(rot, root)  # the source: no jump at all
+    still = guards.largest_jump(sk.forward(rot, root))  # the source: no jump at all
     out_rot, out_root = legroom.make_legroom(
         sk, ft, hard, follows_the_pin, (rot, root), scene, FORWARD, 2, 0.04, still
     )
@@ -279,9 +279,9 @@ def test_a_solve_that_follows_part_of_each_shift_is_searched_until_the_leg_is_fr
         shift = np.asarray(trial[0][0]["LeftFoot"]) - ankle[0]
         return rot, (root + 0.35 * shift).astype(np.float32)
 
-    passes = RetargetOptions().legroom_passes
+    passes, still = RetargetOptions().legroom_passes, guards.largest_jump(sk.forward(rot, root))
     out = legroom.make_legroom(
-        sk, ft, hard, follows_part, (rot, root), scene, FORWARD, passes, 0.04, sk.forward(rot, root)
+        sk, ft, hard, follows_part, (rot, root), scene, FORWARD, passes, 0.04, still
     )
     assert leg_depth(sk, sk.forward(*out).astype(np.float64), scene) <= 1e-3
 
@@ -308,7 +308,7 @@ def test_a_move_that_leaves_the_targets_as_they_are_is_not_solved(sk, monkeypatc
         calls.append(trial)
         return rot, root
 
-    still = sk.forward(rot, root)  # the source: no jump at all
+    still = guards.largest_jump(sk.forward(rot, root))  # the source: no jump at all
     out = legroom.make_legroom(sk, ft, hard, solve, (rot, root), scene, FORWARD, 2, 0.04, still)
     assert calls == []
     assert np.array_equal(out[0], rot) and np.array_equal(out[1], root)

@@ -554,7 +554,7 @@ def make_legroom(
     forward: NDArray,
     passes: int,
     spacing: float,
-    source: NDArray,
+    source_jump: float,
 ) -> tuple[NDArray, NDArray]:
     """Up to ``passes`` times: move the legs of stance runs that overlap the furniture and
     ``solve(frame_targets, hard)`` again, trying in turn the foot pins alone by the first
@@ -565,13 +565,13 @@ def make_legroom(
     none ends the search. A move whose targets are the kept solve's own, bit for bit
     (:func:`~manipret.retargeting.guards.same_targets`), is not solved: it cannot be better
     than itself. ``solved``: the first solve's ``(rotations (F, J, 4), roots (F, 3))``;
-    ``forward``: the workplace's (:func:`leg_moves`); ``source (F', J, 3)``: the whole source
-    motion's joints, m (its largest jump: :func:`_better`). Returns the kept solve."""
+    ``forward``: the workplace's (:func:`leg_moves`); ``source_jump``: the whole source
+    motion's largest joint jump, m (:func:`_better`). Returns the kept solve."""
     best = solved
     pos = sk.forward(*best)
     best_overlap = body_overlap(sk, pos, scene, spacing)
     current, held = frame_targets, hard
-    first, source_jump = pos, largest_jump(source)
+    first = pos
     for _ in range(passes):
         runs = stance_runs(sk, current, held)
         kept = None

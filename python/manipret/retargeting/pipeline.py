@@ -6,10 +6,9 @@ Per frame:
    manipulation classifier; labels are smoothed over time (no segment shorter than
    ``label_min_duration``);
 2. **contacts** — every contact joint (hands, elbows, pelvis, back, feet) near a source part
-   becomes a contact whose *kind* follows from the joint, the part's role and the label:
-   hands on the task part of a manipulating frame are ``manipulation``; pelvis on a seat, back
-   on a backrest, feet on the floor are ``support``; the rest (an elbow on the desk…) are
-   ``auxiliary``;
+   becomes a contact whose *kind* follows from the joint, the part's role and the label: hands
+   on the task part of a manipulating frame are ``manipulation``; pelvis on a seat, back on a
+   backrest, feet on the floor are ``support``; the rest (an elbow on the desk…) ``auxiliary``;
 3. **descriptors** — the source joints are encoded against sample points of the source scene
    and transferred to the corresponding target samples (relationship descriptors);
 4. **reference pose** — manipulating frames: the generator builds a pose for the target task
@@ -62,6 +61,7 @@ from manipret.retargeting.contacts import (
     source_contacts,
 )
 from manipret.retargeting.feet import StancePins, pin_heights, seated_pose
+from manipret.retargeting.guards import largest_jump
 from manipret.retargeting.legroom import make_legroom
 from manipret.retargeting.legs import approach_landings
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
@@ -140,8 +140,7 @@ def retarget(
 
     A single pose is a one-frame Motion. ``classifier`` and ``generator`` default to the
     models that ship with the package; ``correspondence`` defaults to the automatic one.
-    ``progress(done, total)`` is called after each frame. The steps are those of the module's
-    docstring.
+    ``progress(done, total)`` is called after each frame. The steps are the module docstring's.
 
     ``frames=(start, end)`` retargets only those frames of ``motion`` (the result has
     ``end - start``), as a part of the whole: what the method decides from longer stretches of
@@ -190,7 +189,7 @@ def retarget(
             out_rot, out_root = make_legroom(
                 sk, plan.frame_targets, hard, solve, (out_rot, out_root), target,
                 workplace_of(target).forward, opt.legroom_passes, opt.motion.spacing,
-                sk.forward(motion.rotations, motion.root_positions))  # fmt: skip
+                plan.source_jump)  # fmt: skip
         out_rot[:, keep] = part.rotations[:, keep]
     else:
         out_rot, out_root = part.rotations.copy(), part.root_positions.copy()
@@ -209,8 +208,8 @@ def retarget(
 class _Plan:
     """What the solve needs, per frame of the frames planned: labels ``(F,)``, classifier
     scores and raw labels, the correspondence, source joint positions ``(F, J, 3)``, the
-    source contacts, the targets (keyed by joint name), posture references, contact
-    statuses and easings of every frame."""
+    source contacts, the targets (keyed by joint name), posture references, contact statuses
+    and easings of every frame; the whole clip's largest source joint jump (m, leg room's)."""
 
     labels: NDArray[np.bool_]
     scores: NDArray[np.float32]
@@ -222,13 +221,14 @@ class _Plan:
     frame_refs: list[tuple[NDArray, NDArray]]
     statuses: list[list[tuple[int, ContactStatus]]]
     easing: list[dict]
+    source_jump: float
 
     def at(self, frames: slice) -> _Plan:
         """The plan of ``frames`` (a slice of the planned frames) only."""
         return _Plan(
             self.labels[frames], self.scores[frames], self.raw[frames], self.corr,
             self.src_pos[frames], self.sc.at(frames), self.frame_targets[frames],
-            self.frame_refs[frames], self.statuses[frames], self.easing[frames],
+            self.frame_refs[frames], self.statuses[frames], self.easing[frames], self.source_jump,
         )  # fmt: skip
 
 
@@ -308,7 +308,7 @@ def _plan(
     frame_targets = [({sk.roles.get(k, k): v for k, v in t.items()},
                       {sk.roles.get(k, k): v for k, v in p.items()}) for t, p in frame_targets]  # fmt: skip
     return _Plan(labels, scores, raw, corr, src_pos, sc, frame_targets, frame_refs, statuses,
-                 easing)  # fmt: skip
+                 easing, largest_jump(whole_pos))  # fmt: skip
 
 
 class _Probe:
