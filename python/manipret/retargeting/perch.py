@@ -11,7 +11,7 @@ from numpy.typing import NDArray
 
 from manipret.body.capsules import bone_segments, capsule_samples
 from manipret.body.skeleton import Skeleton
-from manipret.constants import DEFAULT_HEIGHT
+from manipret.constants import DEFAULT_HEIGHT, UP
 from manipret.report.volume import trusted_signed_distance
 from manipret.retargeting.contacts import SourceContacts
 from manipret.retargeting.legs import LEGS, capsule_depths
@@ -158,7 +158,7 @@ def apply_perch(
     w[seated] = 1.0
     rise = _followed_rise(sc, kp, seated, slide * seated, fwd, target)
     s = w * slide[nearest]
-    move = s[:, None] * fwd + (w * rise[nearest])[:, None] * _UP
+    move = s[:, None] * fwd + (w * rise[nearest])[:, None] * UP
     sc.snapped[:, kp] += move
     ref_root += move
     return s
@@ -219,9 +219,6 @@ def _seat_bounds(
         return ok
 
     return inside
-
-
-_UP = np.array([0.0, 1.0, 0.0])
 
 
 def _seat_rise(scene: Scene, seat: int, pelvis: NDArray) -> Callable[[NDArray], NDArray]:
@@ -336,7 +333,7 @@ def _perch_needs(
     free = np.ones(n, dtype=bool)  # frames that may still slide
     for s in np.arange(0.01, longest + 1e-9, 0.01):
         up = rise(pelvis + s * fwd)  # the pelvis follows the seat's surface
-        off = s * fwd + up[:, None] * _UP
+        off = s * fwd + up[:, None] * UP
         lift = np.abs(distance_to_part(scene, seat, pelvis + off) - base)
         free &= (lift <= 0.005) & on_seat(pelvis + s * fwd) & body(off, free)
         bound[free] = s
