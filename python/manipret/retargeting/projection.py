@@ -140,17 +140,17 @@ CLEAR_SIGMA = 2.0 / 30.0
 
 
 def _inside(sk: Skeleton, furn: Scene,
-            motion: tuple[NDArray, NDArray]) -> tuple[NDArray, BoneCrossings]:  # fmt: skip
+            motion: tuple[NDArray, NDArray]) -> tuple[NDArray, BoneCrossings, NDArray]:  # fmt: skip
     """(F,) bool: the frames of ``motion`` (rotations (F, J, 4), roots (F, 3)) with a bone
     through the furniture ``furn`` or a body point inside it (deeper than
     :data:`~manipret.constants.PENETRATION_TOLERANCE`, signs as the metric trusts them),
-    and the motion's bone crossings of ``furn``."""
+    the motion's bone crossings of ``furn`` and its joint positions ``(F, J, 3)``."""
     pos = sk.forward(motion[0], motion[1])
     pts = body_points(sk, pos)
     sd, _ = trusted_signed_distance(furn, pts.reshape(-1, 3))
     deep = -sd.reshape(len(pts), -1).min(axis=1) > PENETRATION_TOLERANCE
     crossed = bone_crossings(sk, pos, furn)
-    return deep | (crossed.per_frame > 0), crossed
+    return deep | (crossed.per_frame > 0), crossed, pos
 
 
 def _spread(base: tuple[NDArray, NDArray], moved: tuple[NDArray, NDArray], frames: NDArray,
@@ -239,7 +239,7 @@ def _clear(sk: Skeleton, scene: Scene, targets: list[dict[str, NDArray]],
     if furn is None:
         return out
     scene = furn
-    inside, crossed = _inside(sk, scene, out)
+    inside, crossed, a = _inside(sk, scene, out)
     fr = np.flatnonzero(inside)
     names = sorted(set().union(*(reach[f] for f in fr))) if fr.size else []
     if not names or len(out[0]) < 2 or crossed.frames == 0:
@@ -262,7 +262,7 @@ def _clear(sk: Skeleton, scene: Scene, targets: list[dict[str, NDArray]],
     new = hold_hard_targets(
         sk, targets, reach, sm, IkOptions(posture_weight=opt.posture_weight, fixed=keep)
     )
-    a, b = sk.forward(out[0], out[1]), sk.forward(new[0], new[1])
+    b = sk.forward(new[0], new[1])
     kept = (
         bone_crossings(sk, b, scene).frames < crossed.frames
         and largest_jump(b) <= POP_GROWTH * largest_jump(a)
