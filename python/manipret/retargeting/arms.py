@@ -220,7 +220,7 @@ Solve = Callable[
 ]
 
 
-def _kept(sk: Skeleton, scene: Scene, old: NDArray, new: NDArray) -> bool:
+def _kept(sk: Skeleton, scene: Scene, old: NDArray, new: NDArray, source_jump: float = 0.0) -> bool:
     """Whether the arm pass's solve (joint positions ``new (F, J, 3)``) is kept over the
     first one's ``old``: see :func:`arm_pass`."""
 
@@ -232,14 +232,15 @@ def _kept(sk: Skeleton, scene: Scene, old: NDArray, new: NDArray) -> bool:
         arms_overlap(sk, scene, new) <= ARM_GAIN * arms_overlap(sk, scene, old)
         and moved <= PELVIS_MOVE * sk.stature / DEFAULT_HEIGHT
         and total(new) <= total(old)
-        and largest_jump(new) <= POP_GROWTH * largest_jump(old)
+        and largest_jump(new) <= POP_GROWTH * max(largest_jump(old), source_jump)
         and mean_jerk(new) <= JERK_GROWTH * mean_jerk(old)
     )
 
 
 def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
              targets: list[dict[str, NDArray]], prios: list[dict[str, int]],
-             solve: Solve) -> tuple[NDArray, NDArray]:  # fmt: skip
+             solve: Solve, source: tuple[NDArray, NDArray] | None = None,
+             ) -> tuple[NDArray, NDArray]:  # fmt: skip
     """The whole-motion solve ``st`` (rotations (F, J, 4), roots (F, 3)) of ``targets`` /
     ``prios`` (per frame, keyed by joint name) or, when an arm still overlaps the furniture
     there, ``solve(start, targets, priorities)`` run again from its arms swung out
@@ -248,7 +249,12 @@ def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
     of the first's, the root moves at most :data:`PELVIS_MOVE` on every frame, the body's
     summed deepest overlap per frame is no larger, and the largest joint jump and the mean
     jerk grow by at most the leg room's :data:`~manipret.retargeting.guards.POP_GROWTH` /
-    :data:`~manipret.retargeting.guards.JERK_GROWTH`."""
+    :data:`~manipret.retargeting.guards.JERK_GROWTH`; the jump's growth over the larger of
+    the first solve's largest jump and the ``source`` motion's (rotations (F, J, 4), roots
+    (F, 3); as in the leg room, a jump the source itself makes is no pop): with the hands and
+    toes held (:func:`~manipret.retargeting.hands.still_ends`), synth_writing's second
+    solve freed its right forearm from the table (10 frames through, 5.2 cm deep) with a
+    largest jump of 86 mm, against the first solve's 72 mm and the source's 84 mm."""
     start, elbows = arm_room(sk, scene, st, targets)
     if start is st:
         return st
@@ -257,4 +263,7 @@ def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
         p | dict.fromkeys(e, ELBOW_PRIORITY) if e else p for p, e in zip(prios, elbows, strict=True)
     ]
     new = solve(start, tg, pr)
-    return new if _kept(sk, scene, sk.forward(st[0], st[1]), sk.forward(new[0], new[1])) else st
+    jump = 0.0 if source is None else largest_jump(sk.forward(*source))
+    return (
+        new if _kept(sk, scene, sk.forward(st[0], st[1]), sk.forward(new[0], new[1]), jump) else st
+    )

@@ -62,6 +62,7 @@ from manipret.retargeting.contacts import (
 )
 from manipret.retargeting.feet import StancePins, pin_heights, seated_pose
 from manipret.retargeting.guards import largest_jump
+from manipret.retargeting.hands import still_ends
 from manipret.retargeting.legroom import make_legroom
 from manipret.retargeting.legs import approach_landings
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
@@ -84,15 +85,8 @@ from manipret.scene.workplace import Workplace, workplace_of
 from manipret.transfer.correspond import Correspondence, correspond
 from manipret.transfer.descriptors import RelationshipDescriptors
 
-__all__ = [
-    "RetargetOptions",
-    "Contact",
-    "RetargetResult",
-    "retarget",
-    "retarget_pose",
-    "smooth_labels",
-    "CONTACT_KINDS",
-]
+__all__ = ["RetargetOptions", "Contact", "RetargetResult", "retarget", "retarget_pose",
+           "smooth_labels", "CONTACT_KINDS"]  # fmt: skip
 
 
 @dataclass
@@ -171,6 +165,8 @@ def retarget(
     # and feet: it is the input, on the target's floor.
     if _interacts(plan.sc, plan.labels):
         names = kept_joints(sk, motion.rotations) if opt.keep_unassigned else ()
+        kept = [sk.index(n) for n in names]  # put back after the solve (still ends are not)
+        names += still_ends(sk, motion.rotations, names) if opt.keep_unassigned else ()
         keep = [sk.index(n) for n in names]
         for f, (r_rot, _) in enumerate(plan.frame_refs):
             r_rot[keep] = part.rotations[f, keep]
@@ -190,7 +186,7 @@ def retarget(
                 sk, plan.frame_targets, hard, solve, (out_rot, out_root), target,
                 workplace_of(target).forward, opt.legroom_passes, opt.motion.spacing,
                 plan.source_jump)  # fmt: skip
-        out_rot[:, keep] = part.rotations[:, keep]
+        out_rot[:, kept] = part.rotations[:, kept]
     else:
         out_rot, out_root = part.rotations.copy(), part.root_positions.copy()
         out_root[:, 1] += (target.floor or 0.0) - (source.floor or 0.0)

@@ -454,7 +454,7 @@ def _space_time(
                                   options=opt.motion, fixed=keep, hard=hard, dynamics=dynamics,
                                   weights=weights)  # fmt: skip
 
-    st = arm_pass(sk, scene, solve(init, targets, prios), targets, prios, solve)
+    st = arm_pass(sk, scene, solve(init, targets, prios), targets, prios, solve, dynamics)
     if not hard or not any(hard):
         return st
     out = project(sk, scene, targets, hard, st, opt, keep, fps)
