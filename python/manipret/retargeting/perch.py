@@ -221,12 +221,15 @@ def _seat_bounds(
     return inside
 
 
-def _seat_rise(scene: Scene, seat: int, pelvis: NDArray) -> Callable[[NDArray], NDArray]:
+def _seat_rise(
+    scene: Scene, seat: int, pelvis: NDArray, base: NDArray | None = None
+) -> Callable[[NDArray], NDArray]:
     """A measure of moved pelvis targets ``(n, 3)`` m: how far (m, negative down) each must
     rise to be as far from part ``seat`` as its start ``pelvis (n, 3)`` is (the distance to
     the part, not to the point straight below: 75_17's piano bench cushion is tufted, its top
-    2 cm lower in the dimples, its distance within 1 cm)."""
-    base = distance_to_part(scene, seat, pelvis)
+    2 cm lower in the dimples, its distance within 1 cm). ``base (n,)`` m: those starts'
+    distances to the part when the caller has them."""
+    base = distance_to_part(scene, seat, pelvis) if base is None else base
     return lambda p: base - distance_to_part(scene, seat, p)
 
 
@@ -324,7 +327,7 @@ def _perch_needs(
     ankles[..., 1] = floor + np.stack([pin_h[:, fj] for _, (_, _, fj) in legs], axis=1)
     base = distance_to_part(scene, seat, pelvis)
     on_seat = _seat_bounds(sk, scene, seat, pelvis, fwd)
-    rise = _seat_rise(scene, seat, pelvis)
+    rise = _seat_rise(scene, seat, pelvis, base)
     body = _body_room(sk, pos, scene, seat)
     need, bound = np.zeros(n), np.zeros(n)
     best = _leg_depths(sk, legs, hips, ankles, furn, fwd)
