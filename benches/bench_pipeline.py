@@ -145,8 +145,8 @@ def _instrumented(clf: Any, gen: Any) -> Iterator[_Stages]:
         ),
         (RelationshipDescriptors, "transfer", st.wrap(corr, RelationshipDescriptors.transfer)),
         (gen, "generate", st.wrap(gen_s, gen.generate)),
-        (rt, "_smooth_quats", st.wrap(gen_s, rt._smooth_quats)),
-        (rt, "_smooth_rows", st.wrap(gen_s, rt._smooth_rows)),
+        (rt, "smooth_quats", st.wrap(gen_s, rt.smooth_quats)),
+        (rt, "smooth_rows", st.wrap(gen_s, rt.smooth_rows)),
         (rt, "workplace_of", st.wrap(STAGES[5], rt.workplace_of)),
         # The scene caches its analysis: only the first call of each scene costs time.
         (Scene, "support_regions", st.wrap(STAGES[5], Scene.support_regions)),

@@ -3,7 +3,7 @@
 import tracemalloc
 
 import numpy as np
-from manipret.retargeting.timing import _smooth_quats, _smooth_rows
+from manipret.retargeting.timing import smooth_quats, smooth_rows
 
 
 def _dense(x, idx, sigma):
@@ -19,9 +19,9 @@ def test_banded_smoothing_equals_dense_within_runs():
     x = rng.normal(size=(260, 5))
     idx = np.r_[0:90, 100:200, 201:271]  # three runs: no weight crosses a gap
     for sigma in (0.5, 1.5, 4.5, 40.0):
-        np.testing.assert_allclose(_smooth_rows(x, idx, sigma), _dense(x, idx, sigma), atol=1e-12)
+        np.testing.assert_allclose(smooth_rows(x, idx, sigma), _dense(x, idx, sigma), atol=1e-12)
     # A run of one frame keeps its value.
-    np.testing.assert_allclose(_smooth_rows(x[:1], idx[:1], 3.0), x[:1])
+    np.testing.assert_allclose(smooth_rows(x[:1], idx[:1], 3.0), x[:1])
 
 
 def test_smoothing_memory_is_linear_in_frames():
@@ -30,7 +30,7 @@ def test_smoothing_memory_is_linear_in_frames():
     rng = np.random.default_rng(4)
     q = rng.normal(size=(n, 3, 4))
     tracemalloc.start()
-    out = _smooth_quats(q, np.arange(n), 4.5)
+    out = smooth_quats(q, np.arange(n), 4.5)
     peak = tracemalloc.get_traced_memory()[1]
     tracemalloc.stop()
     assert out.shape == q.shape

@@ -42,7 +42,7 @@ from manipret.retargeting.guards import (
     largest_jump,
     mean_jerk,
 )
-from manipret.retargeting.timing import _smooth_rows
+from manipret.retargeting.timing import smooth_rows
 from manipret.scene.scene import Scene
 
 __all__ = ["hand_room", "free_arms", "still_ends", "LIFT_ANGLES", "LIFT_SIGMA"]
@@ -153,7 +153,7 @@ def _smooth_plan(ang: NDArray, lo: NDArray, hi: NDArray) -> NDArray:
     out = np.maximum(win, 0.0).max(axis=1) + np.minimum(win, 0.0).min(axis=1)
     idx = np.arange(len(ang))
     for _ in range(LIFT_ROUNDS):
-        out = _smooth_rows(np.clip(out, lo, hi)[:, None], idx, LIFT_SIGMA)[:, 0]
+        out = smooth_rows(np.clip(out, lo, hi)[:, None], idx, LIFT_SIGMA)[:, 0]
     return np.clip(out, lo, hi)
 
 

@@ -17,7 +17,7 @@ from manipret.retargeting.contacts import SourceContacts
 from manipret.retargeting.legs import LEGS, capsule_depths
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.parts import distance_to_part
-from manipret.retargeting.timing import _smooth_rows
+from manipret.retargeting.timing import smooth_rows
 from manipret.scene.scene import Scene
 
 __all__ = ["perch_slide", "apply_perch", "PERCH_PROBES"]
@@ -153,7 +153,7 @@ def apply_perch(
     left = idx[np.maximum(after - 1, 0)]
     nearest = np.where(np.abs(left - frames) < np.abs(right - frames), left, right)
     sig = max(1.0, 0.5 * opt.transition * fps)
-    ramp = _smooth_rows(seated.astype(np.float64), np.arange(n), sig)
+    ramp = smooth_rows(seated.astype(np.float64), np.arange(n), sig)
     w = np.minimum(1.0, 2.0 * ramp[:, 0])
     w[seated] = 1.0
     rise = _followed_rise(sc, kp, seated, slide * seated, fwd, target)

@@ -70,13 +70,13 @@ from manipret.retargeting.perch import PERCH_PROBES, apply_perch, perch_slide
 from manipret.retargeting.solve import FrameMemo, FrameTargets, kept_joints, solve_motion
 from manipret.retargeting.timing import (
     _ease_contacts,
-    _smooth_quats,
-    _smooth_rows,
     blend_frame,
     blend_weight,
     context_frames,
     label_changes,
     smooth_labels,
+    smooth_quats,
+    smooth_rows,
 )
 from manipret.retargeting.trunk import hold_backs, trunk_room
 from manipret.scene.samples import SamplePoints, sample_points
@@ -487,8 +487,8 @@ def _generated_reference(
         # time so the posture they pull toward does not flicker (contacts are IK targets and
         # stay exact).
         sigma = max(1.0, opt.reference_smoothing * fps)
-        gen_rot[manip_idx] = _smooth_quats(g_rot, manip_idx, sigma)
-        gen_root[manip_idx] = _smooth_rows(g_root, manip_idx, sigma)
+        gen_rot[manip_idx] = smooth_quats(g_rot, manip_idx, sigma)
+        gen_root[manip_idx] = smooth_rows(g_root, manip_idx, sigma)
     return gen_rot, gen_root
 
 

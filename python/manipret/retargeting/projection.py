@@ -39,7 +39,7 @@ from manipret.retargeting.guards import JERK_GROWTH, POP_GROWTH, largest_jump, m
 from manipret.retargeting.hands import free_arms, hand_room
 from manipret.retargeting.hysteresis import steady_backs
 from manipret.retargeting.options import RetargetOptions
-from manipret.retargeting.timing import _smooth_quats, _smooth_rows
+from manipret.retargeting.timing import smooth_quats, smooth_rows
 from manipret.scene.scene import Scene
 
 __all__ = ["project", "REACH_TOLERANCE"]
@@ -167,10 +167,10 @@ def _spread(base: tuple[NDArray, NDArray], moved: tuple[NDArray, NDArray], frame
     shift = np.zeros(base[1].shape)
     shift[frames] = moved[1] - base[1][frames]
     idx = np.arange(len(o_rot))
-    rot = quat_normalize(quat_multiply(_smooth_quats(d, idx, sigma), o_rot)).astype(np.float32)
+    rot = quat_normalize(quat_multiply(smooth_quats(d, idx, sigma), o_rot)).astype(np.float32)
     held = [sk.index(n) for n in keep]
     rot[:, held] = base[0][:, held]
-    return rot, (base[1] + _smooth_rows(shift, idx, sigma)).astype(np.float32)
+    return rot, (base[1] + smooth_rows(shift, idx, sigma)).astype(np.float32)
 
 
 def _deepest(sk: Skeleton, pos: NDArray, scene: Scene) -> float:

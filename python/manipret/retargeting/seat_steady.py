@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from manipret.retargeting.timing import _smooth_rows
+from manipret.retargeting.timing import smooth_rows
 from manipret.scene.scene import Scene
 
 __all__ = ["SEAT_STEADY", "steady_on_seat"]
@@ -40,5 +40,5 @@ def steady_on_seat(snapped: NDArray, roles: list[str], held: tuple[NDArray, NDAr
             continue
         ax = np.asarray(rt.axes, dtype=np.float64)
         local = (snapped[idx, c] - rt.center) @ ax
-        local[:, :2] = _smooth_rows(local[:, :2], np.asarray(held[1])[idx], sigma)
+        local[:, :2] = smooth_rows(local[:, :2], np.asarray(held[1])[idx], sigma)
         snapped[idx, c] = rt.center + local @ ax.T

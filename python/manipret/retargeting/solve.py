@@ -18,7 +18,7 @@ from manipret.ik.solve import IkOptions, solve_ik
 from manipret.retargeting.arms import arm_pass
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.projection import project
-from manipret.retargeting.timing import _Ease, _smooth_quats, _smooth_rows
+from manipret.retargeting.timing import _Ease, smooth_quats, smooth_rows
 from manipret.scene.scene import Scene
 
 __all__ = ["solve_motion", "kept_joints", "FrameMemo"]
@@ -395,8 +395,8 @@ def _refine(
     priorities are solved as one batch (a target missing from a frame gets weight 0); eased
     contacts (``frame_soft``) yield to the push-out, as in the first solve."""
     idx = np.arange(len(rot))
-    sm_rot = _smooth_quats(rot, idx, sigma).astype(np.float32)
-    sm_root = _smooth_rows(root, idx, sigma).astype(np.float32)
+    sm_rot = smooth_quats(rot, idx, sigma).astype(np.float32)
+    sm_root = smooth_rows(root, idx, sigma).astype(np.float32)
     held = [sk.index(n) for n in keep]
     sm_rot[:, held] = rot[:, held]
     out_rot, out_root = rot.copy(), root.copy()

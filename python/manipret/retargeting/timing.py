@@ -16,6 +16,8 @@ __all__ = [
     "label_changes",
     "context_frames",
     "hold_largest",
+    "smooth_quats",
+    "smooth_rows",
 ]
 
 
@@ -62,12 +64,12 @@ def _gauss_smooth(x: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]
     return num / den[:, None]
 
 
-def _smooth_rows(x: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
+def smooth_rows(x: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
     """``x (n, ...)`` smoothed over frames ``idx``, returned as ``(n, D)`` float64."""
     return _gauss_smooth(np.asarray(x, dtype=np.float64).reshape(len(idx), -1), idx, sigma)
 
 
-def _smooth_quats(q: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
+def smooth_quats(q: NDArray, idx: NDArray, sigma: float) -> NDArray[np.float64]:
     """Quaternions ``(n, J, 4)`` averaged over nearby frames (signs aligned, renormalised)."""
     q = np.asarray(q, dtype=np.float64).copy()
     for i in range(1, len(q)):

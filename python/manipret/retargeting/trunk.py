@@ -46,7 +46,7 @@ from manipret.retargeting.contacts import (
 )
 from manipret.retargeting.hysteresis import MAX_GAP, MIN_HOLD, frames_of, runs, steady
 from manipret.retargeting.parts import region_mesh
-from manipret.retargeting.timing import _smooth_rows, hold_largest
+from manipret.retargeting.timing import hold_largest, smooth_rows
 from manipret.scene.scene import Scene
 
 __all__ = ["TRUNK_SEGMENTS", "trunk_room", "room_shifts", "hold_backs"]
@@ -183,7 +183,7 @@ def trunk_room(
     if not np.any(shift):
         return shift
     hold = max(1, int(round(ROOM_HOLD * fps)))
-    smooth = _smooth_rows(
+    smooth = smooth_rows(
         hold_largest(shift, hold)[:, None], np.arange(n_frames), max(1.0, 0.5 * hold)
     )[:, 0]  # fmt: skip
     before = sc.snapped[:, kp].copy()

@@ -188,7 +188,7 @@ def _settle(
     centimetres into its own chair on most frames, and a source that is already inside its
     furniture teaches the retargeting nothing about where the body may go."""
     from manipret.ik.motion import MotionOptions, hold_hard_targets, solve_motion
-    from manipret.retargeting.timing import _smooth_quats, _smooth_rows
+    from manipret.retargeting.timing import smooth_quats, smooth_rows
 
     # The body volume above the rules' targets (3000 per metre of overlap against 1000 per
     # metre of a hard target), so a hand placed behind the head of a body leaning into the
@@ -198,8 +198,8 @@ def _settle(
     opts = MotionOptions(collision_weight=3000.0)
     idx = np.arange(fb.n)
     smooth = (
-        _smooth_quats(motion[0], idx, SETTLE_SIGMA),
-        _smooth_rows(motion[1], idx, SETTLE_SIGMA),
+        smooth_quats(motion[0], idx, SETTLE_SIGMA),
+        smooth_rows(motion[1], idx, SETTLE_SIGMA),
     )
     targets, hard = _frame_targets(fb)
     priorities = [{k: 0 if k in h else 1 for k in t} for t, h in zip(targets, hard, strict=True)]
