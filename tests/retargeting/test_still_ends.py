@@ -1,4 +1,4 @@
-"""Still end joints (retargeting.hands.still_ends): joints whose rotation moves only end sites
+"""Still end joints (retargeting.solve.still_ends): joints whose rotation moves only end sites
 (hands, toes) and that the input never rotates are held by the whole-motion solve, so the
 rig-invariant goal holds; on main the generated reference turned synth_handling's hands by
 0.48 rad and the solve turned synth_typing's toes by 0.66 rad and synth_writing's by 0.044
@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from manipret.body.rotations import quat_from_axis_angle
 from manipret.report import evaluation as ev
-from manipret.retargeting import hands
+from manipret.retargeting import solve
 
 
 @pytest.fixture(scope="module")
@@ -30,15 +30,15 @@ def still_motion(sk, frames=4):
 
 
 def test_the_ends_the_input_never_rotates_are_held(sk):
-    names = hands.still_ends(sk, still_motion(sk))
+    names = solve.still_ends(sk, still_motion(sk))
     # Every child of each is an end site; the rotated left hand and spine are not held.
     assert set(names) == {"Head", "RightHand", "LeftToeBase", "RightToeBase"}
     assert "LeftHand" not in names and "Spine" not in names
 
 
 def test_joints_already_held_and_single_poses_are_left_out(sk):
-    assert "Head" not in hands.still_ends(sk, still_motion(sk), ("Head",))
-    assert hands.still_ends(sk, still_motion(sk, 1)) == ()
+    assert "Head" not in solve.still_ends(sk, still_motion(sk), ("Head",))
+    assert solve.still_ends(sk, still_motion(sk, 1)) == ()
 
 
 @pytest.mark.parametrize("name", ["synth_typing", "synth_handling", "synth_writing"])

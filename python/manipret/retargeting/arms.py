@@ -252,7 +252,7 @@ def arm_pass(sk: Skeleton, scene: Scene, st: tuple[NDArray, NDArray],
     :data:`~manipret.retargeting.guards.JERK_GROWTH`; the jump's growth over the larger of
     the first solve's largest jump and the ``source`` motion's (rotations (F, J, 4), roots
     (F, 3); as in the leg room, a jump the source itself makes is no pop): with the hands and
-    toes held (:func:`~manipret.retargeting.hands.still_ends`), synth_writing's second
+    toes held (:func:`~manipret.retargeting.solve.still_ends`), synth_writing's second
     solve freed its right forearm from the table (10 frames through, 5.2 cm deep) with a
     largest jump of 86 mm, against the first solve's 72 mm and the source's 84 mm."""
     start, elbows = arm_room(sk, scene, st, targets)

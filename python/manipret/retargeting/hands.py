@@ -45,7 +45,7 @@ from manipret.retargeting.guards import (
 from manipret.retargeting.timing import smooth_rows
 from manipret.scene.scene import Scene
 
-__all__ = ["hand_room", "free_arms", "still_ends", "LIFT_ANGLES", "LIFT_SIGMA"]
+__all__ = ["hand_room", "free_arms", "LIFT_ANGLES", "LIFT_SIGMA"]
 
 #: Lift angles (rad) searched about a pitch axis (:func:`_pitch_axes`): positive lifts the
 #: far end of the lifted limb toward the world up.
@@ -259,33 +259,3 @@ def _kept(sk: Skeleton, scene: Scene, old: NDArray, new: NDArray) -> bool:
         and largest_jump(new) <= POP_GROWTH * largest_jump(old)
         and mean_jerk(new) <= JERK_GROWTH * mean_jerk(old)
     )
-
-
-def still_ends(sk: Skeleton, rotations: NDArray, skip: tuple[str, ...] = ()) -> tuple[str, ...]:
-    """Joints whose rotation moves end sites only (every child an end site: the default
-    rig's hands, toes and head) and that the input ``rotations (F, J, 4)`` (F >= 2) never
-    rotates (the same test as :func:`~manipret.retargeting.solve.kept_joints`), but for those
-    in ``skip``: the whole-motion solve holds them at the input's rotations.
-
-    No target acts on them (a hand contact is the wrist joint's position, a toe pin the toe
-    joint's; their rotations move only the end sites), but the generated reference of a
-    manipulating frame turns the hands (0.78–0.85 rad on synth_handling) and the solve
-    turned the toes; the rig-invariant goal (joints the input never rotates stay so) failed
-    on synth_typing (toes, 0.66 rad), synth_writing (toes, 0.044) and synth_handling (hands,
-    0.48). They are not put back after the solve: the hand room may still pitch a hand whose
-    capsules stay in the furniture (the demo's finger tips in the board)."""
-    if len(rotations) < 2:
-        return ()
-    parents = np.asarray(sk.parents)
-    ends = np.asarray(sk.end_sites, dtype=bool)
-    first = np.asarray(rotations[:1], dtype=np.float64)
-    q = np.asarray(rotations, dtype=np.float64)
-    constant = (1.0 - np.abs(np.sum(q * first, axis=-1)).min(axis=0)) < 1e-10  # (J,)
-    out = []
-    for j, name in enumerate(sk.names):
-        kids = parents == j
-        if j == 0 or ends[j] or not kids.any() or not ends[kids].all() or name in skip:
-            continue
-        if constant[j]:
-            out.append(name)
-    return tuple(out)

@@ -62,12 +62,17 @@ from manipret.retargeting.contacts import (
 )
 from manipret.retargeting.feet import StancePins, pin_heights, seated_pose
 from manipret.retargeting.guards import largest_jump
-from manipret.retargeting.hands import still_ends
 from manipret.retargeting.legroom import make_legroom
 from manipret.retargeting.legs import approach_landings
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
 from manipret.retargeting.perch import PERCH_PROBES, apply_perch, perch_slide
-from manipret.retargeting.solve import FrameMemo, FrameTargets, kept_joints, solve_motion
+from manipret.retargeting.solve import (
+    FrameMemo,
+    FrameTargets,
+    kept_joints,
+    solve_motion,
+    still_ends,
+)
 from manipret.retargeting.timing import (
     _ease_contacts,
     blend_frame,

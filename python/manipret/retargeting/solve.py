@@ -21,7 +21,7 @@ from manipret.retargeting.projection import project
 from manipret.retargeting.timing import _Ease, smooth_quats, smooth_rows
 from manipret.scene.scene import Scene
 
-__all__ = ["solve_motion", "kept_joints", "FrameMemo"]
+__all__ = ["solve_motion", "kept_joints", "still_ends", "FrameMemo"]
 
 FrameTargets = tuple[dict[str, NDArray], dict[str, int]]
 
@@ -305,7 +305,7 @@ TARGET_ROLES = frozenset(
 STILL_ANGLE = 1e-3
 
 
-#: Frames per block of :func:`kept_joints`' tests.
+#: Frames per block of :func:`_still_masks`' tests.
 _KEPT_BLOCK = 4096
 
 
@@ -327,16 +327,7 @@ def kept_joints(sk: Skeleton, rotations: NDArray) -> tuple[str, ...]:
     stool from 4.3 to 6.9 cm and its jerk from 7.3 to 57 times the source's."""
     if len(rotations) < 2:
         return ()
-    first = np.asarray(rotations[:1], dtype=np.float64)
-    constant = np.ones(len(sk.names), dtype=bool)  # (J,)
-    identity = np.ones(len(sk.names), dtype=bool)
-    # Blocks of frames: the same elementwise tests as on the whole clip, without its float64
-    # copy (227 MiB transient at 100k frames, on every chunk of a streamed run).
-    for lo in range(0, len(rotations), _KEPT_BLOCK):
-        q = np.asarray(rotations[lo : lo + _KEPT_BLOCK], dtype=np.float64)
-        constant &= (1.0 - np.abs(np.sum(q * first, axis=-1)).min(axis=0)) < 1e-10
-        w = np.abs(q[..., 3]) / np.maximum(np.linalg.norm(q, axis=-1), 1e-12)
-        identity &= (2.0 * np.arccos(np.clip(w, 0.0, 1.0)) <= STILL_ANGLE).all(axis=0)
+    constant, identity = _still_masks(rotations)
     role_of = {n: r for r, n in sk.roles.items()}
     out = []
     for j, n in enumerate(sk.names):
@@ -346,6 +337,51 @@ def kept_joints(sk: Skeleton, rotations: NDArray) -> tuple[str, ...]:
         if (role is None and constant[j]) or (role not in TARGET_ROLES and identity[j]):
             out.append(n)
     return tuple(out)
+
+
+def still_ends(sk: Skeleton, rotations: NDArray, skip: tuple[str, ...] = ()) -> tuple[str, ...]:
+    """Joints whose rotation moves end sites only (every child an end site: the default
+    rig's hands, toes and head) and that the input ``rotations (F, J, 4)`` (F >= 2) never
+    rotates (:func:`kept_joints`' test), but for those in ``skip``: the whole-motion solve
+    holds them at the input's rotations.
+
+    No target acts on them (a hand contact is the wrist joint's position, a toe pin the toe
+    joint's; their rotations move only the end sites), but the generated reference of a
+    manipulating frame turns the hands (0.78–0.85 rad on synth_handling) and the solve
+    turned the toes; the rig-invariant goal (joints the input never rotates stay so) failed
+    on synth_typing (toes, 0.66 rad), synth_writing (toes, 0.044) and synth_handling (hands,
+    0.48). They are not put back after the solve: the hand room may still pitch a hand whose
+    capsules stay in the furniture (the demo's finger tips in the board)."""
+    if len(rotations) < 2:
+        return ()
+    parents = np.asarray(sk.parents)
+    ends = np.asarray(sk.end_sites, dtype=bool)
+    constant, _ = _still_masks(rotations)
+    out = []
+    for j, name in enumerate(sk.names):
+        kids = parents == j
+        if j == 0 or ends[j] or not kids.any() or not ends[kids].all() or name in skip:
+            continue
+        if constant[j]:
+            out.append(name)
+    return tuple(out)
+
+
+def _still_masks(rotations: NDArray) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+    """``(constant, identity)``, ``(J,)`` bool each: the joints whose rotations ``(F, J, 4)``
+    are the first frame's on every frame (up to sign), and those within :data:`STILL_ANGLE`
+    of the identity on every frame. Tested in blocks of frames: the same elementwise tests as
+    on the whole clip, without its float64 copy (227 MiB transient at 100k frames, on every
+    chunk of a streamed run)."""
+    first = np.asarray(rotations[:1], dtype=np.float64)
+    constant = np.ones(rotations.shape[1], dtype=bool)
+    identity = np.ones(rotations.shape[1], dtype=bool)
+    for lo in range(0, len(rotations), _KEPT_BLOCK):
+        q = np.asarray(rotations[lo : lo + _KEPT_BLOCK], dtype=np.float64)
+        constant &= (1.0 - np.abs(np.sum(q * first, axis=-1)).min(axis=0)) < 1e-10
+        w = np.abs(q[..., 3]) / np.maximum(np.linalg.norm(q, axis=-1), 1e-12)
+        identity &= (2.0 * np.arccos(np.clip(w, 0.0, 1.0)) <= STILL_ANGLE).all(axis=0)
+    return constant, identity
 
 
 def _solve_batch(
