@@ -233,15 +233,12 @@ pub fn solve_motion(
     let n_frames = check(spec, skel, problem, opts)?;
     let m = Model::new(skel, &spec.fixed);
     let j = skel.len();
-    let closed: Vec<bool> = obstacles
-        .furniture
-        .map(|s| s.parts.iter().map(|p| p.mesh.closed).collect())
-        .unwrap_or_default();
+    let solid = obstacles.furniture.map(collide::Solid::new);
     let samples = collide::samples(&spec.capsules, &m.offsets, opts.spacing as f64);
     let terms = Terms {
         m: &m,
         samples: &samples,
-        scene: obstacles.furniture.map(|s| (s, closed.as_slice())),
+        scene: solid.as_ref(),
         floor: obstacles.floor.map(|f| f as f64),
         opts,
         lever: levers(&m),

@@ -297,12 +297,12 @@ fn gradient_matches_finite_differences() {
     }
     let m = Model::new(&c.sk, &c.spec.fixed);
     let samples = collide::samples(&c.spec.capsules, &m.offsets, 0.04);
-    let closed = vec![true];
+    let solid = collide::Solid::new(&scene);
     let opts = MotionOptions::default();
     let t = Terms {
         m: &m,
         samples: &samples,
-        scene: Some((&scene, &closed)),
+        scene: Some(&solid),
         floor: None,
         opts: &opts,
         lever: levers(&m),
