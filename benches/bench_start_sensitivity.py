@@ -1,7 +1,7 @@
 """Sensitivity of the whole-motion solve to its start (issue 10, session 17).
 
 Run: ``python benches/bench_start_sensitivity.py CASE [--shifts 5] [--pipeline]
-[--mocap ../shared/data/mocap] [--option name=value ...]``.
+[--per-iteration K] [--mocap ../shared/data/mocap] [--option name=value ...]``.
 
 The case's first whole-motion solve (:func:`manipret.ik.motion.solve_motion`, as
 :mod:`manipret.retargeting.solve` calls it) is captured; it is then solved from its own start
@@ -11,10 +11,23 @@ printed. ``--option`` overrides a :class:`~manipret.ik.motion.MotionOptions` fie
 ``--option collision_weight=0``). ``--pipeline`` instead shifts every whole-motion solve's start
 in a whole run of the case (:func:`manipret.report.evaluation.run_case`) and prints the failing
 goals of each run: how much of a case's result a 0.1 mm change of a start decides.
+``--per-iteration K`` prints, for shift 1, the largest joint distance (mm) from the unshifted
+solve after 1..K iterations on the frames the first window alone decides (before the second
+window's overlap): where a discrete event (a jump) or a steady growth separates the two.
 
 Measured at main e00ee98 (first solve, 4 shifts, largest distance): the island counter 63-74 cm,
 the pedestal desk 21-24 cm, the piano bench 13-31 cm, the trestle table 21-35 cm, the demo
 5-31 cm; with the collision weight at 0, 0 cm; a case without contact (synth_typing) 0-1.6 cm.
+
+Measured in session 18 (helper escape18, 4 shifts): with the side of a two-sided face decided
+by the inside test (``rust/core/src/motion/collide.rs``, ``Solid``) the island counter 38-57 cm
+(main 63-74); the demo (5-31 cm) and the piano bench (13-31 cm) unchanged, their first solves
+meet no twin face. ``--per-iteration`` on the island: main 0.036, 0.015, 39.9 mm after 1-3
+iterations (the jump: a thigh or spine sample 1-8 mm from the counter's double-faced panel,
+inside or outside by which twin face the closest-point query met); with the inside test 0.03,
+0.10, 0.67, 5.5, 63 mm after 1-5: a steady growth with the same accept/reject sequence of the
+LM steps, no sample changing side, the same growth on the demo (0.002, 0.019, 0.07, 0.66, 7 mm)
+and the piano bench.
 """
 
 from __future__ import annotations
@@ -81,6 +94,22 @@ def solve_sensitivity(case: Any, mocap: Path, shifts: int, options: dict[str, fl
     print("largest joint distance from the unshifted solve (cm):", np.round(dev, 2).tolist())
 
 
+def iteration_sensitivity(case: Any, mocap: Path, k_max: int) -> None:
+    """Print shift 1's largest joint distance (mm) from the unshifted solve after each of the
+    first ``k_max`` iterations, on the first window's own frames."""
+    (sk, targets, prios, ref, init, scene, fps), kw = first_solve(case, mocap)
+    base = kw.get("options") or MotionOptions()
+    own = min(base.window - base.overlap, len(targets))
+    for it in range(1, k_max + 1):
+        opt = dataclasses.replace(base, iterations=it)
+        pos = [sk.forward(*solve_motion(sk, targets, prios, ref, _shifted(init, k), scene, fps,
+                                        **{**kw, "options": opt}))
+               for k in (0, 1)]  # fmt: skip
+        d = np.linalg.norm(pos[1][:own] - pos[0][:own], axis=-1)
+        f, j = np.unravel_index(int(np.argmax(d)), d.shape)
+        print(f"iteration {it}: {d.max() * 1000:.4f} mm (frame {f}, {sk.names[j]})")
+
+
 def pipeline_sensitivity(case: Any, mocap: Path, shifts: int) -> None:
     """Print each whole run's failing goals and its output distance (cm) from the first run."""
     real = solve_module._space_time
@@ -109,6 +138,7 @@ def main() -> None:
     ap.add_argument("--shifts", type=int, default=4)
     ap.add_argument("--mocap", type=Path, default=Path("../shared/data/mocap"))
     ap.add_argument("--pipeline", action="store_true")
+    ap.add_argument("--per-iteration", type=int, default=0, metavar="K")
     ap.add_argument("--option", action="append", default=[], metavar="NAME=VALUE")
     a = ap.parse_args()
     case = next((c for c in default_cases() if c.name == a.case), None)
@@ -116,6 +146,9 @@ def main() -> None:
         raise SystemExit(f"no eval case {a.case}")
     if a.pipeline:
         pipeline_sensitivity(case, a.mocap, a.shifts)
+        return
+    if a.per_iteration:
+        iteration_sensitivity(case, a.mocap, a.per_iteration)
         return
     options: dict[str, float] = {}
     for o in a.option:

@@ -273,6 +273,57 @@ mod tests {
         assert!(dir.y > 0.99, "pushed up, away from the sheet: {dir}");
     }
 
+    /// A 60 × 40 × 60 cm box whose every face has a back-to-back twin (an open part by the
+    /// closed-mesh test), the twins listed before or after the outward faces.
+    fn doubled_box(twins_first: bool) -> (SceneGeometry, Vec3, Vec3) {
+        let (v, f) = crate::scene::test_cube();
+        let v: Vec<Vec3> = v.iter().map(|&p| p * Vec3::new(0.6, 0.4, 0.6)).collect();
+        let back: Vec<[u32; 3]> = f.iter().map(|&[a, b, c]| [a, c, b]).collect();
+        let faces = if twins_first {
+            [back, f].concat()
+        } else {
+            [f, back].concat()
+        };
+        let s = SceneGeometry::new(vec![("cabinet".into(), v, faces)]).unwrap();
+        (s, Vec3::ZERO, Vec3::new(0.6, 0.4, 0.6))
+    }
+
+    #[test]
+    fn the_side_of_a_two_sided_face_does_not_depend_on_which_twin_is_nearest() {
+        // 1 cm inside and 1 cm outside each wall but the bottom, on a grid over the wall: the
+        // signed distance is -1 / +1 cm whichever twin the closest-point query meets first
+        // (the face normal of the nearest twin had decided it: a sample 6.5 mm inside the
+        // island counter's double-faced panel was outside or inside by 36 um of its start).
+        for twins_first in [false, true] {
+            let (s, lo, hi) = doubled_box(twins_first);
+            let solid = Solid::new(&s);
+            assert!(!solid.closed[0] && solid.two_sided[0].iter().all(|&t| t));
+            let mid = (lo + hi) / 2.0;
+            for axis in [0usize, 1, 2] {
+                for side in [-1.0f32, 1.0] {
+                    if axis == 1 && side < 0.0 {
+                        continue; // the bottom: the inside test looks up and sideways only
+                    }
+                    let wall = if side > 0.0 { hi[axis] } else { lo[axis] };
+                    for (a, b) in [(0.3f32, 0.3f32), (0.2, 0.7), (0.8, 0.4), (0.6, 0.55)] {
+                        let mut p = mid;
+                        let others: Vec<usize> = (0..3).filter(|&k| k != axis).collect();
+                        p[others[0]] = lo[others[0]] + a * (hi[others[0]] - lo[others[0]]);
+                        p[others[1]] = lo[others[1]] + b * (hi[others[1]] - lo[others[1]]);
+                        for (off, want) in [(-0.01f32, -0.01f64), (0.01, 0.01)] {
+                            p[axis] = wall + side * off;
+                            let (d, _) = surface_distance(&solid, p.as_dvec3(), 0.1).unwrap();
+                            assert!(
+                                (d - want).abs() < 1e-4,
+                                "twins first {twins_first}, axis {axis} side {side} at {p}: {d}"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     #[test]
     fn a_point_inside_an_open_bottomed_box_stays_inside() {
         // A box with no bottom face (an upholstered base): rays down leave, the others cross.
