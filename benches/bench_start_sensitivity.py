@@ -23,11 +23,11 @@ Measured in session 18 (helper escape18, 4 shifts): with the side of a two-sided
 by the inside test (``rust/core/src/motion/collide.rs``, ``Solid``) the island counter 38-57 cm
 (main 63-74); the demo (5-31 cm) and the piano bench (13-31 cm) unchanged, their first solves
 meet no twin face. ``--per-iteration`` on the island: main 0.036, 0.015, 39.9 mm after 1-3
-iterations (the jump: a thigh or spine sample 1-8 mm from the counter's double-faced panel,
-inside or outside by which twin face the closest-point query met); with the inside test 0.03,
-0.10, 0.67, 5.5, 63 mm after 1-5: a steady growth with the same accept/reject sequence of the
-LM steps, no sample changing side, the same growth on the demo (0.002, 0.019, 0.07, 0.66, 7 mm)
-and the piano bench.
+iterations (the jump: thigh, spine and upper-arm samples 1-8 mm from the counter's
+double-faced panel, inside or outside by which twin face the closest-point query met); with
+the inside test 0.03, 0.10, 0.67, 5.5, 63 mm after 1-5: a steady growth with the same
+accept/reject sequence of the LM steps, no sample changing side, the same growth on the demo
+(0.002, 0.019, 0.07, 0.66, 7 mm) and the piano bench.
 """
 
 from __future__ import annotations
