@@ -62,6 +62,7 @@ from manipret.retargeting.contacts import (
 )
 from manipret.retargeting.feet import StancePins, pin_heights, seated_pose
 from manipret.retargeting.guards import largest_jump
+from manipret.retargeting.hip_room import hip_room, tilted
 from manipret.retargeting.legroom import make_legroom
 from manipret.retargeting.legs import approach_landings
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
@@ -177,11 +178,13 @@ def retarget(
             r_rot[keep] = part.rotations[f, keep]
         hard = _hard_targets(sk, plan.frame_targets)
         memo: FrameMemo = {}  # leg room's solves share the unmoved frames' start poses
+        dyn = (tilted(sk, part.rotations, part.root_positions, plan.tilt,
+                      workplace_of(target).forward, names), part.root_positions)  # fmt: skip
 
         def solve(ft: list[FrameTargets], held: list, report=None) -> tuple[NDArray, NDArray]:
             return solve_motion(
                 sk, [(dict(t), dict(p)) for t, p in ft], plan.frame_refs, plan.easing, target,
-                opt, motion.fps, report, names, held, (part.rotations, part.root_positions),
+                opt, motion.fps, report, names, held, dyn,
                 lead, memo,
             )  # fmt: skip
 
@@ -223,6 +226,7 @@ class _Plan:
     statuses: list[list[tuple[int, ContactStatus]]]
     easing: list[dict]
     source_jump: float
+    tilt: NDArray
 
     def at(self, frames: slice) -> _Plan:
         """The plan of ``frames`` (a slice of the planned frames) only."""
@@ -230,6 +234,7 @@ class _Plan:
             self.labels[frames], self.scores[frames], self.raw[frames], self.corr,
             self.src_pos[frames], self.sc.at(frames), self.frame_targets[frames],
             self.frame_refs[frames], self.statuses[frames], self.easing[frames], self.source_jump,
+            self.tilt[frames],
         )  # fmt: skip
 
 
@@ -284,6 +289,8 @@ def _plan(
     if opt.trunk_room:
         trunk_room(sk, sc, ref_rot, ref_root, target, tgt_wp.forward, fps, opt.motion.spacing)
     hold_backs(sk, sc, src_pos, target, fps)
+    tilt = hip_room(sk, sc, ref_rot, ref_root, target, tgt_wp.forward, fps, opt.transition,
+                    kept_joints(sk, whole.rotations) if opt.keep_unassigned else ())  # fmt: skip
     gen_rot, gen_root = _generated_reference(sk, gen, src_glob, moved, labels, src_wp, tgt_wp, opt,
                                              fps)  # fmt: skip
     # 5. Targets of every frame; feet planted before the first frame stay where they landed.
@@ -309,7 +316,7 @@ def _plan(
     frame_targets = [({sk.roles.get(k, k): v for k, v in t.items()},
                       {sk.roles.get(k, k): v for k, v in p.items()}) for t, p in frame_targets]  # fmt: skip
     return _Plan(labels, scores, raw, corr, src_pos, sc, frame_targets, frame_refs, statuses,
-                 easing, largest_jump(whole_pos))  # fmt: skip
+                 easing, largest_jump(whole_pos), tilt)  # fmt: skip
 
 
 class _Probe:

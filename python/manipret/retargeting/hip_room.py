@@ -1,0 +1,166 @@
+"""Hip room: a seated pelvis tilted back where the reference's hip joints lie in the seat.
+
+A seated pelvis is a hard target of the whole-motion solve at the source's distance from its
+seat, and the feet are pinned: the thighs hang from the hip joints, whose height above the
+seat is set by the pelvis's tilt. A capture that lands on its seat leaning forward pitches
+its pelvis forward by 20-35°, which puts its hip joints 6-11 cm below the pelvis joint
+instead of 1-7 cm (CMU 75_17 frames 22-26 and 61-64, 75_18 frames 16-17 and 49-50; their
+thighs 1.6-5 cm inside the source's own seat). The whole-motion solve does tilt the pelvis
+back there, but the tilt changes over a few frames and the time-difference terms hold it
+back: the thigh capsule stayed 1.4-3.7 cm in the target seat on those frames, the deepest
+overlap of all six CMU sits.
+
+So before the solve, per frame near a seated run, the reference pelvis is turned about the
+horizontal axis across the workplace (:func:`hip_room`) by the smallest angle, at most
+:data:`MAX_TILT`, that lifts its hip joints to the thigh capsule's radius above the seats;
+every joint below keeps its world orientation (the trunk and the legs do not turn with it:
+only the pelvis segment tilts, and the pelvis joint, the support contact, stays put). The
+tilt is spread over time (a running maximum, then a Gaussian) so that it rises before a
+landing and falls after a rise.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from manipret.body.capsules import CAPSULE_RADII
+from manipret.body.rotations import quat_conjugate, quat_from_axis_angle, quat_multiply
+from manipret.body.skeleton import Skeleton
+from manipret.constants import DEFAULT_HEIGHT, UP
+from manipret.report.volume import trusted_signed_distance
+from manipret.retargeting.contacts import SourceContacts
+from manipret.retargeting.legs import seat_parts
+from manipret.retargeting.timing import smooth_rows
+from manipret.scene.scene import Scene
+
+__all__ = ["hip_room", "tilted", "MAX_TILT", "TILT_STEP"]
+
+#: Largest tilt (radians) of the pelvis segment.
+MAX_TILT = float(np.radians(30.0))
+#: Step (radians) of the tilts searched.
+TILT_STEP = float(np.radians(2.5))
+#: A tilt is made only where it lifts the lowest hip joint at least this far (m).
+MIN_GAIN = 0.01
+#: The hip joints are lifted this far (m, at 1.75 m) beyond the thigh capsule's radius.
+HIP_MARGIN = 0.005
+
+
+def hip_room(
+    sk: Skeleton,
+    sc: SourceContacts,
+    ref_rot: NDArray,
+    ref_root: NDArray,
+    target: Scene,
+    forward: NDArray,
+    fps: float,
+    transition: float,
+    keep: tuple[str, ...] = (),
+) -> NDArray:
+    """Tilt the reference pelvis of the frames within ``transition`` s of a seated frame
+    (``sc.seated()``) so that its hip joints clear the target's seats by the thigh capsule's
+    radius (see the module's docstring). ``ref_rot (F, J, 4)`` local rotations and
+    ``ref_root (F, 3)`` m are the reference poses, changed in place (rotations only);
+    ``forward (3,)`` the workplace's; ``keep`` names joints whose local rotations never
+    change. Returns the tilt of every frame ``(F,)`` radians."""
+    n = len(ref_rot)
+    tilt = np.zeros(n)
+    seats = seat_parts(target)
+    legs = [sk.role(r) for r in ("left_thigh", "right_thigh") if r in sk.roles]
+    seated = sc.seated()
+    if seats is None or not legs or not seated.any() or sk.parents[0] >= 0:
+        return tilt
+    width = max(1, int(round(transition * fps)))
+    near = _dilate(seated.astype(np.float64), width) > 0
+    axis = _axis(forward)
+    scale = sk.stature / DEFAULT_HEIGHT
+    clear = (CAPSULE_RADII["thigh"] + HIP_MARGIN) * scale
+    idx = np.flatnonzero(near)
+    pos = sk.forward(ref_rot[idx], ref_root[idx]).astype(np.float64)
+    tilt[idx] = _least_tilt(pos[:, 0], pos[:, legs], axis, seats, clear)
+    width = max(1, width // 4)
+    tilt = -smooth_rows(_dilate(-tilt, width), np.arange(n), width / 2.0)[:, 0]
+    _apply(sk, ref_rot, ref_root, tilt, axis, keep)
+    return tilt
+
+
+def _axis(forward: NDArray) -> NDArray:
+    """The horizontal unit axis ``(3,)`` across the workplace whose ``forward`` is given."""
+    axis = np.cross(UP, np.asarray(forward, dtype=np.float64) * np.array([1.0, 0.0, 1.0]))
+    return axis / max(float(np.linalg.norm(axis)), 1e-9)
+
+
+def tilted(sk: Skeleton, rot: NDArray, root: NDArray, tilt: NDArray, forward: NDArray,
+           keep: tuple[str, ...] = ()) -> NDArray:  # fmt: skip
+    """A copy of ``rot (F, J, 4)`` (with roots ``root (F, 3)``) with the pelvis segment
+    tilted by ``tilt (F,)`` as :func:`hip_room` tilts the reference."""
+    out = np.array(rot, copy=True)
+    _apply(sk, out, np.asarray(root), np.asarray(tilt, dtype=np.float64), _axis(forward), keep)
+    return out
+
+
+def _least_tilt(root: NDArray, hips: NDArray, axis: NDArray, seats: Scene, clear: float) -> NDArray:
+    """Per frame the backward tilt ``(n,)`` radians (negative about ``axis (3,)``, through
+    ``root (n, 3)``: the pelvis's top goes back, hip joints in front of it rise) of the
+    smallest size that puts every hip joint ``hips (n, L, 3)`` at least ``clear`` m from the
+    ``seats``; 0 when they already are, or when no tilt up to :data:`MAX_TILT` lifts the
+    lowest by :data:`MIN_GAIN` (a hip joint beside the pelvis joint, not in front of it,
+    barely rises); the one that leaves them farthest when none clears."""
+    n, legs = hips.shape[:2]
+    grid = -np.arange(0.0, MAX_TILT + 1e-9, TILT_STEP)
+    q = quat_from_axis_angle(np.broadcast_to(axis, (len(grid), 3)), grid)  # (G, 4)
+    v = hips - root[:, None]
+    turned = _rotate(q[:, None, None], v[None])  # (G, n, L, 3)
+    pts = root[None, :, None] + turned
+    sd, _ = trusted_signed_distance(seats, pts.reshape(-1, 3))
+    low = np.minimum(sd.reshape(len(grid), n, legs).min(axis=2), clear)  # (G, n)
+    out = np.zeros(n)
+    for f in range(n):
+        if low[0, f] >= clear or low[:, f].max() < low[0, f] + MIN_GAIN:
+            continue
+        out[f] = grid[int(np.argmax(low[:, f] >= low[:, f].max() - 1e-4))]
+    return out
+
+
+def _rotate(q: NDArray, v: NDArray) -> NDArray:
+    """Vectors ``v (..., 3)`` turned by unit quaternions ``q (..., 4)`` xyzw (broadcast)."""
+    u, w = q[..., :3], q[..., 3:4]
+    t = 2.0 * np.cross(u, v)
+    return v + w * t + np.cross(u, t)
+
+
+def _dilate(x: NDArray, width: int) -> NDArray:
+    """``x (n,)`` with each value replaced by the largest within ``width`` frames."""
+    return np.array([x[max(0, f - width) : f + width + 1].max() for f in range(len(x))])
+
+
+def _apply(sk: Skeleton, rot: NDArray, root: NDArray, tilt: NDArray, axis: NDArray,
+           keep: tuple[str, ...]) -> None:  # fmt: skip
+    """Turn the root joint of ``rot (F, J, 4)`` by ``tilt (F,)`` radians about the world
+    ``axis (3,)``, in place; every other joint keeps its world orientation, except the
+    ``keep`` joints and end sites, which keep their local rotations (their first descendants
+    that may turn take up the change)."""
+    frames = np.flatnonzero(np.abs(tilt) > 1e-9)
+    if not frames.size:
+        return
+    _, glob = sk.forward(rot[frames], root[frames], with_globals=True)
+    glob = glob.astype(np.float64)
+    q = quat_from_axis_angle(np.broadcast_to(axis, (len(frames), 3)), tilt[frames])
+    new_glob = glob.copy()
+    new_glob[:, 0] = quat_multiply(q, glob[:, 0])
+    local = rot[frames].astype(np.float64)
+    local[:, 0] = new_glob[:, 0]
+    fixed = np.array(sk.end_sites, dtype=bool) | np.isin(sk.names, list(keep))
+    changed = np.zeros(len(sk), dtype=bool)
+    changed[0] = True
+    for j in range(1, len(sk)):
+        p = int(sk.parents[j])
+        if not changed[p]:
+            continue
+        if fixed[j]:
+            new_glob[:, j] = quat_multiply(new_glob[:, p], local[:, j])
+            changed[j] = True
+        else:
+            local[:, j] = quat_multiply(quat_conjugate(new_glob[:, p]), glob[:, j])
+    local /= np.linalg.norm(local, axis=-1, keepdims=True)
+    rot[frames] = local.astype(rot.dtype)
