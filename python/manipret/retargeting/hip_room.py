@@ -42,9 +42,6 @@ MAX_TILT = float(np.radians(40.0))
 TILT_STEP = float(np.radians(2.5))
 #: A tilt is made only where it lifts the lowest hip joint at least this far (m).
 MIN_GAIN = 0.01
-#: Largest rise (m, at 1.75 m) of a seated pelvis whose tilted hip joints still lie in the
-#: seat: a support contact is kept when the pelvis is within 1 cm of its source distance.
-SEAT_RISE = 0.005
 #: The hip joints are lifted this far (m, at 1.75 m) beyond the thigh capsule's radius.
 HIP_MARGIN = 0.005
 
@@ -85,17 +82,6 @@ def hip_room(
     width = max(1, width // 4)
     tilt = -smooth_rows(_dilate(-tilt, width), np.arange(n), width / 2.0)[:, 0]
     _apply(sk, ref_rot, ref_root, tilt, axis, keep)
-    pos = _at_pelvis(sk.forward(ref_rot[idx], ref_root[idx]).astype(np.float64), pelvis[idx])
-    sd, _ = trusted_signed_distance(seats, pos[:, legs].reshape(-1, 3))
-    rise = np.zeros(n)
-    rise[idx] = np.clip(clear - sd.reshape(len(idx), len(legs)).min(axis=1), 0.0, SEAT_RISE * scale)
-    rise = smooth_rows(_dilate(rise, width), np.arange(n), width / 2.0)[:, 0]
-    _lift(sc, ref_root, rise, seated)
-    import os
-    if os.environ.get('HRDBG'):
-        low = sd.reshape(len(idx), len(legs)).min(axis=1)
-        for k, f in enumerate(idx):
-            print('HR', f, int(seated[f]), 'tilt %.1f' % np.degrees(tilt[f]), 'low %.4f' % low[k], 'clear %.4f' % clear, 'rise %.4f' % rise[f])
     return tilt
 
 
@@ -111,15 +97,6 @@ def _pelvis_targets(sc: SourceContacts, ref_root: NDArray, seated: NDArray) -> N
 def _at_pelvis(pos: NDArray, pelvis: NDArray) -> NDArray:
     """Joint positions ``pos (n, J, 3)`` moved so that the root joint is at ``pelvis (n, 3)``."""
     return pos + (pelvis - pos[:, 0])[:, None]
-
-
-def _lift(sc: SourceContacts, ref_root: NDArray, rise: NDArray, seated: NDArray) -> None:
-    """Raise the reference roots ``(F, 3)`` and the seated pelvis targets by ``rise (F,)`` m
-    (in place)."""
-    up = np.asarray(UP, dtype=np.float64)
-    ref_root += rise[:, None] * up
-    c = sc.index("pelvis")
-    sc.snapped[seated, c] += rise[seated, None] * up
 
 
 def _axis(forward: NDArray) -> NDArray:
