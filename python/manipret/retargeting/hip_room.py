@@ -40,6 +40,9 @@ __all__ = ["hip_room", "tilted", "MAX_TILT", "TILT_STEP"]
 MAX_TILT = float(np.radians(40.0))
 #: Step (radians) of the tilts searched.
 TILT_STEP = float(np.radians(2.5))
+#: Half-width (s) over which a tilt is held (a running maximum) and eased in and out (a
+#: Gaussian of half that): 4 frames at 30 fps put 75_17 -> piano bench's jerk over its goal.
+TILT_RAMP = 0.2
 #: A tilt is made only where it lifts the lowest hip joint at least this far (m).
 MIN_GAIN = 0.01
 #: The hip joints are lifted this far (m, at 1.75 m) beyond the thigh capsule's radius.
@@ -79,7 +82,7 @@ def hip_room(
     pelvis = _pelvis_targets(sc, ref_root, seated)
     pos = _at_pelvis(sk.forward(ref_rot[idx], ref_root[idx]).astype(np.float64), pelvis[idx])
     tilt[idx] = _least_tilt(pos[:, 0], pos[:, legs], axis, seats, clear)
-    width = max(1, width // 4)
+    width = max(1, int(round(TILT_RAMP * fps)))
     tilt = -smooth_rows(_dilate(-tilt, width), np.arange(n), width / 2.0)[:, 0]
     _apply(sk, ref_rot, ref_root, tilt, axis, keep)
     return tilt
