@@ -10,13 +10,24 @@ back there, but the tilt changes over a few frames and the time-difference terms
 back: the thigh capsule stayed 1.4-3.7 cm in the target seat on those frames, the deepest
 overlap of all six CMU sits.
 
-So before the solve, per frame near a seated run, the reference pelvis is turned about the
-horizontal axis across the workplace (:func:`hip_room`) by the smallest angle, at most
-:data:`MAX_TILT`, that lifts its hip joints to the thigh capsule's radius above the seats;
-every joint below keeps its world orientation (the trunk and the legs do not turn with it:
-only the pelvis segment tilts, and the pelvis joint, the support contact, stays put). The
-tilt is spread over time (a running maximum, then a Gaussian) so that it rises before a
-landing and falls after a rise.
+So before the solve, per frame within ``transition`` of a seated frame, the reference pelvis
+is turned about the horizontal axis across the workplace (:func:`hip_room`) by the smallest
+angle, at most :data:`MAX_TILT`, that lifts its hip joints to the thigh capsule's radius
+(plus :data:`HIP_MARGIN`) above the seats, measured with the pelvis where the solve holds
+it: at the seated pelvis target on seated frames (the transferred pelvis was 0.3-1.5 cm off
+it on 75_17's landing), at the reference root elsewhere. Every joint below keeps its world
+orientation (the trunk and the legs do not turn with it: only the pelvis segment tilts, and
+the pelvis joint, the support contact, stays put; the joints the input never rotates, CMU's
+``LHipJoint``, keep their local rotations, so the hip joints move with the pelvis). The
+tilt is spread over time (a running maximum over :data:`TILT_RAMP`, then a Gaussian) so that
+it rises before a landing and falls after a rise; the source motion whose frame-to-frame
+changes the solve keeps is tilted alike (:func:`tilted`), or its time-difference terms would
+pull the tilt back out.
+
+Measured (branch sits18): 75_17's landing frame 23 needs 35-40° (at 30° its hips stayed
+2.6 cm above the club armchair's seat against 4.9 cm; the thigh 1.3 cm deep); raising the
+seated pelvis 5 mm where the tilt fell short failed the support goal of four synthetic cases
+(their pelvis already 6-8 mm off its source distance).
 """
 
 from __future__ import annotations
