@@ -36,16 +36,20 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.body.capsules import CAPSULE_RADII
+from manipret.body.motion import Motion
 from manipret.body.rotations import quat_conjugate, quat_from_axis_angle, quat_multiply
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT, UP
 from manipret.report.volume import trusted_signed_distance
 from manipret.retargeting.contacts import SourceContacts
 from manipret.retargeting.legs import seat_parts
+from manipret.retargeting.options import RetargetOptions
+from manipret.retargeting.solve import kept_joints
 from manipret.retargeting.timing import smooth_rows
 from manipret.scene.scene import Scene
+from manipret.scene.workplace import workplace_of
 
-__all__ = ["hip_room", "tilted", "MAX_TILT", "TILT_STEP"]
+__all__ = ["hip_room", "tilted", "source_dynamics", "MAX_TILT", "TILT_STEP", "TILT_RAMP"]
 
 #: Largest tilt (radians) of the pelvis segment.
 MAX_TILT = float(np.radians(40.0))
@@ -68,15 +72,19 @@ def hip_room(
     target: Scene,
     forward: NDArray,
     fps: float,
-    transition: float,
-    keep: tuple[str, ...] = (),
+    opt: RetargetOptions,
+    rotations: NDArray,
 ) -> NDArray:
-    """Tilt the reference pelvis of the frames within ``transition`` s of a seated frame
+    """Tilt the reference pelvis of the frames within ``opt.transition`` s of a seated frame
     (``sc.seated()``) so that its hip joints clear the target's seats by the thigh capsule's
     radius (see the module's docstring). ``ref_rot (F, J, 4)`` local rotations and
     ``ref_root (F, 3)`` m are the reference poses, changed in place (rotations only);
-    ``forward (3,)`` the workplace's; ``keep`` names joints whose local rotations never
-    change. Returns the tilt of every frame ``(F,)`` radians."""
+    ``forward (3,)`` the workplace's; ``rotations (N, J, 4)``: the whole clip's source
+    rotations, whose joints that never rotate (:func:`kept_joints`, with
+    ``opt.keep_unassigned``) keep their local rotations. Returns the tilt of every frame
+    ``(F,)`` radians."""
+    keep = kept_joints(sk, rotations) if opt.keep_unassigned else ()
+    transition = opt.transition
     n = len(ref_rot)
     tilt = np.zeros(n)
     seats = seat_parts(target)
@@ -117,6 +125,17 @@ def _axis(forward: NDArray) -> NDArray:
     """The horizontal unit axis ``(3,)`` across the workplace whose ``forward`` is given."""
     axis = np.cross(UP, np.asarray(forward, dtype=np.float64) * np.array([1.0, 0.0, 1.0]))
     return axis / max(float(np.linalg.norm(axis)), 1e-9)
+
+
+def source_dynamics(sk: Skeleton, motion: Motion, tilt: NDArray, target: Scene,
+                    keep: tuple[str, ...]) -> tuple[NDArray, NDArray]:  # fmt: skip
+    """The source motion whose frame-to-frame changes the whole-motion solve keeps:
+    ``(rotations (F, J, 4), roots (F, 3))`` of ``motion`` with its pelvis segment tilted by
+    ``tilt (F,)`` radians as :func:`hip_room` tilts the reference (about the axis across
+    ``target``'s workplace; ``keep`` joints keep their local rotations)."""
+    fwd = workplace_of(target).forward
+    rot = tilted(sk, motion.rotations, motion.root_positions, tilt, fwd, keep)
+    return rot, motion.root_positions
 
 
 def tilted(sk: Skeleton, rot: NDArray, root: NDArray, tilt: NDArray, forward: NDArray,

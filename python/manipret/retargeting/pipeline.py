@@ -62,7 +62,7 @@ from manipret.retargeting.contacts import (
 )
 from manipret.retargeting.feet import StancePins, pin_heights, seated_pose
 from manipret.retargeting.guards import largest_jump
-from manipret.retargeting.hip_room import hip_room, tilted
+from manipret.retargeting.hip_room import hip_room, source_dynamics
 from manipret.retargeting.legroom import make_legroom
 from manipret.retargeting.legs import approach_landings
 from manipret.retargeting.options import CONTACT_KINDS, ContactStatus, RetargetOptions
@@ -178,14 +178,12 @@ def retarget(
             r_rot[keep] = part.rotations[f, keep]
         hard = _hard_targets(sk, plan.frame_targets)
         memo: FrameMemo = {}  # leg room's solves share the unmoved frames' start poses
-        dyn = (tilted(sk, part.rotations, part.root_positions, plan.tilt,
-                      workplace_of(target).forward, names), part.root_positions)  # fmt: skip
+        dyn = source_dynamics(sk, part, plan.tilt, target, names)  # the hip room's tilt
 
         def solve(ft: list[FrameTargets], held: list, report=None) -> tuple[NDArray, NDArray]:
             return solve_motion(
                 sk, [(dict(t), dict(p)) for t, p in ft], plan.frame_refs, plan.easing, target,
-                opt, motion.fps, report, names, held, dyn,
-                lead, memo,
+                opt, motion.fps, report, names, held, dyn, lead, memo,
             )  # fmt: skip
 
         out_rot, out_root = solve(plan.frame_targets, hard, progress)
@@ -289,8 +287,7 @@ def _plan(
     if opt.trunk_room:
         trunk_room(sk, sc, ref_rot, ref_root, target, tgt_wp.forward, fps, opt.motion.spacing)
     hold_backs(sk, sc, src_pos, target, fps)
-    tilt = hip_room(sk, sc, ref_rot, ref_root, target, tgt_wp.forward, fps, opt.transition,
-                    kept_joints(sk, whole.rotations) if opt.keep_unassigned else ())  # fmt: skip
+    tilt = hip_room(sk, sc, ref_rot, ref_root, target, tgt_wp.forward, fps, opt, whole.rotations)
     gen_rot, gen_root = _generated_reference(sk, gen, src_glob, moved, labels, src_wp, tgt_wp, opt,
                                              fps)  # fmt: skip
     # 5. Targets of every frame; feet planted before the first frame stay where they landed.
