@@ -62,6 +62,7 @@ from manipret.retargeting.contacts import (
 )
 from manipret.retargeting.feet import StancePins, pin_heights, seated_pose
 from manipret.retargeting.guards import largest_jump
+from manipret.retargeting.heading import yaw_delta
 from manipret.retargeting.hip_room import hip_room, source_dynamics
 from manipret.retargeting.legroom import make_legroom
 from manipret.retargeting.legs import approach_landings
@@ -117,10 +118,6 @@ class RetargetResult:
 
     def contacts_of(self, frame: int) -> list[Contact]:
         return [c for c in self.contacts if c.frame == frame]
-
-
-def _yaw_of(f: NDArray) -> float:
-    return float(np.arctan2(f[0], f[2]))
 
 
 def retarget(
@@ -270,7 +267,7 @@ def _plan(
     pin_h = pin_heights(sk, src_pos, source.floor)
     # 4. Reference poses: the source turned to the target workplace, the perch on a high
     # seat (from probe frames of the whole clip), the generated poses of manipulating frames.
-    yaw = _yaw_delta(source, target, src_wp, tgt_wp)
+    yaw = yaw_delta(source, target, src_wp, tgt_wp)
     ref_rot, ref_root = _source_reference(motion, src_pos, moved, yaw)
     seated = seated_pose(sk, sc, ref_rot)  # before the perch and trunk room move the pelvis
     # The probe keeps a copy of the contacts as they are now: the perch and trunk room move
@@ -418,28 +415,6 @@ def _interacts(sc: SourceContacts, labels: NDArray[np.bool_]) -> bool:
         return True
     not_floor = np.array([p.name != "floor" for p in sc.source.parts], dtype=bool)
     return bool((sc.near & not_floor[sc.part]).any())
-
-
-def _heading(scene: Scene, wp: Workplace | None) -> NDArray | None:
-    """The direction a user of ``scene`` faces: into the task plane, else out of the primary
-    seat's front; None without either."""
-    if wp is not None:
-        return np.asarray(wp.forward, dtype=np.float64)
-    seats = scene.support_regions().seats
-    if seats:
-        return np.asarray(seats[0].front, dtype=np.float64)
-    return None
-
-
-def _yaw_delta(source: Scene, target: Scene, src_wp: Workplace | None, tgt_wp: Workplace) -> float:
-    """Yaw (rad) that turns the source user's heading into the target's: workplace to
-    workplace, or seat to seat when the source has no task part; 0 without a source heading."""
-    if src_wp is not None:
-        return _yaw_of(tgt_wp.forward) - _yaw_of(src_wp.forward)
-    src = _heading(source, None)
-    tgt_seats = target.support_regions().seats
-    tgt = np.asarray(tgt_seats[0].front, dtype=np.float64) if tgt_seats else tgt_wp.forward
-    return 0.0 if src is None else _yaw_of(tgt) - _yaw_of(src)
 
 
 def _source_reference(
