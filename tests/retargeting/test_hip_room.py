@@ -89,3 +89,31 @@ def test_landing_thighs_no_deeper_than_a_centimetre_in_the_club_armchair():
     worst = float(depth[:, np.isin(cs.bone, cols)].max())
     assert worst <= 0.01, f"thighs {worst * 100:.2f} cm into the seat (2.2 cm on main)"
     assert res.goals["kept_support_contacts"]["passed"]
+
+
+def test_the_hip_joints_turn_with_the_pelvis_without_kept_joints():
+    """A CMU-named rig (tests/data/cmu_names.bvh, committed): the zero-offset LHipJoint /
+    RHipJoint between the root and the thighs turn with the pelvis even when no kept joints
+    are given (a one-frame clip, ``keep_unassigned`` off), so a tilt lifts the hip joints
+    rigidly about the pelvis joint, as ``_least_tilt`` predicts; the spine keeps its world
+    orientation."""
+    motion = manipret.load_bvh(Path(__file__).parents[1] / "data" / "cmu_names.bvh", 0.056444)
+    sk = motion.skeleton
+    rot = motion.rotations[:1].astype(np.float64)
+    root = motion.root_positions[:1].astype(np.float64)
+    pos, glob = sk.forward(rot, root, with_globals=True)
+    fwd = np.array([0.0, 0.0, 1.0])
+    tilt = np.array([-np.radians(30.0)])
+    out = hr.tilted(sk, rot, root, tilt, fwd, keep=())
+    new_pos, new_glob = sk.forward(out, root, with_globals=True)
+    axis = hr._axis(fwd)
+    hips = [sk.role("left_thigh"), sk.role("right_thigh")]
+    q = manipret.body.rotations.quat_from_axis_angle(axis[None], tilt)
+    expect = pos[0, 0] + hr._rotate(q, pos[0, hips] - pos[0, 0])
+    np.testing.assert_allclose(new_pos[0, hips], expect, atol=1e-5)
+    assert np.abs(new_pos[0, hips, 1] - pos[0, hips, 1]).max() > 1e-3  # the hips moved
+    np.testing.assert_allclose(new_pos[0, 0], pos[0, 0], atol=1e-9)  # the pelvis joint stays
+    spine = sk.role("spine")
+    dot = np.abs(np.sum(new_glob[0, spine] * glob[0, spine]))
+    assert dot > 1 - 1e-6  # the spine's world orientation is kept
+

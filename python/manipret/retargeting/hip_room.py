@@ -84,13 +84,14 @@ def hip_room(
     ``opt.keep_unassigned``) keep their local rotations. Returns the tilt of every frame
     ``(F,)`` radians."""
     keep = kept_joints(sk, rotations) if opt.keep_unassigned else ()
+    legs = _thighs(sk)
     transition = opt.transition
     n = len(ref_rot)
     tilt = np.zeros(n)
     seats = seat_parts(target)
-    legs = [sk.role(r) for r in ("left_thigh", "right_thigh") if r in sk.roles]
     seated = sc.seated()
-    if seats is None or not legs or not seated.any() or sk.parents[0] >= 0:
+    pelvis_is_root = "pelvis" in sk.roles and sk.role("pelvis") == 0
+    if seats is None or not legs or not seated.any() or not pelvis_is_root:
         return tilt
     width = max(1, int(round(transition * fps)))
     near = _dilate(seated.astype(np.float64), width) > 0
@@ -105,6 +106,25 @@ def hip_room(
     tilt = -smooth_rows(_dilate(-tilt, width), np.arange(n), width / 2.0)[:, 0]
     _apply(sk, ref_rot, ref_root, tilt, axis, keep)
     return tilt
+
+
+def _thighs(sk: Skeleton) -> list[int]:
+    """The thigh joints (the hip joints' positions) of ``sk``'s legs."""
+    return [sk.role(r) for r in ("left_thigh", "right_thigh") if r in sk.roles]
+
+
+def _pelvis_chain(sk: Skeleton) -> NDArray[np.bool_]:
+    """``(J,)`` bool: the joints between the root and a thigh joint (CMU's ``LHipJoint``).
+    They turn with the pelvis, so that the hip joints rise as :func:`_least_tilt` assumes
+    whatever :func:`kept_joints` found (nothing on a one-frame clip or with
+    ``keep_unassigned`` off)."""
+    out = np.zeros(len(sk), dtype=bool)
+    for j in _thighs(sk):
+        p = int(sk.parents[j])
+        while p > 0:
+            out[p] = True
+            p = int(sk.parents[p])
+    return out
 
 
 def _pelvis_targets(sc: SourceContacts, ref_root: NDArray, seated: NDArray) -> NDArray:
@@ -186,8 +206,9 @@ def _apply(sk: Skeleton, rot: NDArray, root: NDArray, tilt: NDArray, axis: NDArr
            keep: tuple[str, ...]) -> None:  # fmt: skip
     """Turn the root joint of ``rot (F, J, 4)`` by ``tilt (F,)`` radians about the world
     ``axis (3,)``, in place; every other joint keeps its world orientation, except the
-    ``keep`` joints and end sites, which keep their local rotations (their first descendants
-    that may turn take up the change)."""
+    ``keep`` joints, the joints between the root and the thighs (:func:`_pelvis_chain`) and
+    end sites, which keep their local rotations (their first descendants that may turn take
+    up the change)."""
     frames = np.flatnonzero(np.abs(tilt) > 1e-9)
     if not frames.size:
         return
@@ -198,7 +219,7 @@ def _apply(sk: Skeleton, rot: NDArray, root: NDArray, tilt: NDArray, axis: NDArr
     new_glob[:, 0] = quat_multiply(q, glob[:, 0])
     local = rot[frames].astype(np.float64)
     local[:, 0] = new_glob[:, 0]
-    fixed = np.array(sk.end_sites, dtype=bool) | np.isin(sk.names, list(keep))
+    fixed = np.array(sk.end_sites, dtype=bool) | np.isin(sk.names, list(keep)) | _pelvis_chain(sk)
     changed = np.zeros(len(sk), dtype=bool)
     changed[0] = True
     for j in range(1, len(sk)):
