@@ -52,6 +52,12 @@ def problem(sk, frames=5, scene="box", seed=0, **opts):
         y = sk.forward(init, root)[:, arm, 1].min() - 0.02
         v = np.array([[0.3, y, -0.4], [1.3, y, -0.4], [1.3, y, 0.4], [0.3, y, 0.4]])
         furniture = trimesh.Trimesh(v, np.array([[0, 1, 2], [0, 2, 3]]), process=False)
+    elif scene == "doubled":  # a box doubled back to back (twins first), the forearm 1 cm in
+        mid = (pos[0, sk.role("left_forearm")] + pos[0, sk.role("left_hand")]) / 2
+        lo = mid + np.array([-0.05, -0.05, -0.01])
+        m = box_mesh(lo, lo + np.array([0.1, 0.1, 0.3]))
+        faces = np.vstack([m.faces[:, ::-1], m.faces])
+        furniture = trimesh.Trimesh(m.vertices, faces, process=False)
     elif scene == "open":
         m = box_mesh([-0.25, 0.82, -0.15], [0.25, 0.92, 0.35])
         m = trimesh.Trimesh(m.vertices, m.faces[m.face_normals[:, 1] < 0.5], process=False)
@@ -83,7 +89,9 @@ def both(sk, batch, sc):
     return (sk.forward(rc, tc), ic), (sk.forward(rt, tt), it)
 
 
-@pytest.mark.parametrize("scene, frames", [(None, 6), ("box", 5), ("open", 5), ("box", 1)], ids=str)
+@pytest.mark.parametrize(
+    "scene, frames", [(None, 6), ("box", 5), ("open", 5), ("box", 1), ("doubled", 5)], ids=str
+)
 def test_core_and_twin_agree(sk, scene, frames):
     batch, sc = problem(sk, frames=frames, scene=scene)
     (pc, ic), (pt, it) = both(sk, batch, sc)

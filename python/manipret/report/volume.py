@@ -36,6 +36,7 @@ from manipret.body.points import as_positions
 from manipret.body.skeleton import Skeleton
 from manipret.constants import PENETRATION_TOLERANCE
 from manipret.errors import InputError
+from manipret.scene.mesh import scene_two_sided
 from manipret.scene.queries import ClosestPoints
 from manipret.scene.scene import Scene
 
@@ -168,15 +169,24 @@ def _trusted_sign(scene: Scene, points: NDArray[np.float32], cp, sd: F64) -> F64
     """Signed distances whose sign is trusted: exact for a closed part; for an open part (most
     real furniture) a negative sign is kept only when ray parity agrees that the point is
     inside, otherwise the distance counts as outside (an open mesh's face normals do not
-    define an inside: a point under a desk top is behind its lower face)."""
+    define an inside: a point under a desk top is behind its lower face). Next to a
+    two-sided face (:func:`~manipret.scene.mesh.two_sided_faces`: back-to-back twins, where
+    the closest-point query meets either twin by rounding) the sign is the parity's alone."""
     closed = np.asarray(scene.closed_parts(), dtype=bool)
     part = np.asarray(cp.part)
-    neg = (sd < 0) & (part >= 0)
-    neg[neg] = ~closed[part[neg]]
-    if not neg.any():
+    check = (part >= 0) & ~closed[np.maximum(part, 0)]
+    if check.any():
+        twins = scene_two_sided(scene)
+        tri = np.asarray(cp.triangle)
+        two = np.zeros(len(sd), dtype=bool)
+        for k in np.unique(part[check]):
+            on = check & (part == k)
+            two[on] = twins[int(k)][tri[on]]
+        check &= (sd < 0) | two
+    if not check.any():
         return sd
     out = sd.copy()
-    idx = np.flatnonzero(neg)
+    idx = np.flatnonzero(check)
     inside = _inside_by_parity(scene, points[idx], part[idx])
     # Parity misleads on open meshes with single-sided shells (a bar stool's backrest and
     # layered cushion: every ray from 2-5 cm above the cushion crossed the part an odd number
@@ -185,7 +195,7 @@ def _trusted_sign(scene: Scene, points: NDArray[np.float32], cp, sd: F64) -> F64
     if inside.any():
         ins = np.flatnonzero(inside)
         inside[ins] = _escapes(scene, points[idx[ins]], part[idx[ins]]) < _ESCAPES_OUTSIDE
-    out[idx[~inside]] = np.abs(out[idx[~inside]])
+    out[idx] = np.where(inside, -np.abs(out[idx]), np.abs(out[idx]))
     return out
 
 

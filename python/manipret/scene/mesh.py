@@ -43,6 +43,8 @@ __all__ = [
     "snap_to_axis_edge",
     "polygon",
     "bounding_frame",
+    "two_sided_faces",
+    "scene_two_sided",
 ]
 
 
@@ -309,3 +311,36 @@ def bounding_frame(m: PartMesh, front: NDArray[np.float64] | None) -> PartFrame:
     local = pts @ axes
     lo, hi = local.min(axis=0), local.max(axis=0)
     return PartFrame(axes @ (0.5 * (lo + hi)), axes, np.maximum(0.5 * (hi - lo), 1e-6))
+
+
+def two_sided_faces(vertices: NDArray, faces: NDArray) -> NDArray[np.bool_]:
+    """Per face ``(T,)`` bool: another face of the mesh has the same three vertex positions
+    (float32 bit for bit, −0.0 as 0.0, in any order) and a face normal pointing the other way
+    — back-to-back faces, as real furniture meshes model a thin panel. Next to such a face
+    the nearest face's side says nothing about inside (the core's collision term,
+    ``rust/core/src/motion/collide.rs`` ``two_sided_faces``, the metric's
+    :func:`manipret.report.volume.trusted_signed_distance` and the twin use this rule).
+    ``vertices (V, 3)`` m, ``faces (T, 3)`` int."""
+    v = np.asarray(vertices, dtype=np.float32) + np.float32(0.0)
+    f = np.asarray(faces, dtype=np.int64)
+    out = np.zeros(len(f), dtype=bool)
+    if not len(f):
+        return out
+    _, vid = np.unique(v.view(np.uint32).reshape(len(v), 3), axis=0, return_inverse=True)
+    key = np.sort(vid.reshape(-1)[f], axis=1)
+    _, group, count = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    group = group.reshape(-1)
+    tri = v[f].astype(np.float64)
+    n = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    for g in np.flatnonzero(count > 1):
+        idx = np.flatnonzero(group == g)
+        dots = n[idx] @ n[idx].T
+        out[idx] = (dots < 0).any(axis=1)
+    return out
+
+
+def scene_two_sided(scene: Scene) -> list[NDArray[np.bool_]]:
+    """:func:`two_sided_faces` of every part of ``scene``, cached on the scene."""
+    return scene.cached(
+        "two_sided_faces", lambda: [two_sided_faces(p.vertices, p.faces) for p in scene.parts]
+    )

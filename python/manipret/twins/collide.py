@@ -19,6 +19,7 @@ from manipret.report.volume import (
     _PARITY_DIRECTIONS,
     _PARITY_HITS,
 )
+from manipret.scene.mesh import two_sided_faces
 from manipret.twins.scene import closest_points, raycast
 
 __all__ = ["Obstacles", "capsule_samples", "mesh_closed", "setting"]
@@ -57,6 +58,8 @@ class Obstacles:
             for p in items:
                 self.parts.append((p.vertices, p.faces) if hasattr(p, "vertices") else p)
         self.closed = np.array([mesh_closed(v, f) for v, f in self.parts], bool)
+        # Back-to-back twin faces: the side there is the inside test's (the core's Solid).
+        self.two_sided = [two_sided_faces(v, f) for v, f in self.parts]
         self.floor = None if floor is None else setting(floor)
 
     def _march(self, pts: NDArray, part: NDArray, d: NDArray, first: bool = False):
@@ -112,11 +115,14 @@ class Obstacles:
             i = np.flatnonzero(near)
             d = cp.signed_distance[i].astype(np.float64)
             part = cp.part[i]
-            flip = (d < 0) & ~self.closed[part]
+            two = np.array(
+                [self.two_sided[k][t] for k, t in zip(part, cp.triangle[i], strict=True)], bool
+            )
+            flip = ((d < 0) | two) & ~self.closed[part]
             if flip.any():
                 fi = np.flatnonzero(flip)
                 inside = self._inside(p[i[fi]], part[fi])
-                d[fi[~inside]] *= -1
+                d[fi] = np.where(inside, -np.abs(d[fi]), np.abs(d[fi]))
             away = p[i] - cp.point[i].astype(np.float64)
             ln = np.linalg.norm(away, axis=1)
             nrm = cp.normal[i].astype(np.float64)

@@ -43,7 +43,8 @@ impl<'a> Solid<'a> {
     }
 }
 
-/// Per face: whether another face has the same vertex positions (bit for bit, in any order)
+/// Per face: whether another face has the same vertex positions (bit for bit, -0.0 as 0.0, in
+/// any order; `manipret.scene.mesh.two_sided_faces` is the NumPy rule)
 /// and a face normal pointing the other way.
 pub(crate) fn two_sided_faces(
     vertices: &[Vec3],
@@ -52,7 +53,8 @@ pub(crate) fn two_sided_faces(
 ) -> Vec<bool> {
     let mut groups: HashMap<[[u32; 3]; 3], Vec<usize>> = HashMap::new();
     for (i, f) in faces.iter().enumerate() {
-        let mut key = f.map(|v| vertices[v as usize].to_array().map(f32::to_bits));
+        // -0.0 as 0.0, as the mesh weld keys positions.
+        let mut key = f.map(|v| vertices[v as usize].to_array().map(|c| (c + 0.0).to_bits()));
         key.sort_unstable();
         groups.entry(key).or_default().push(i);
     }
