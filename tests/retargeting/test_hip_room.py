@@ -116,4 +116,3 @@ def test_the_hip_joints_turn_with_the_pelvis_without_kept_joints():
     spine = sk.role("spine")
     dot = np.abs(np.sum(new_glob[0, spine] * glob[0, spine]))
     assert dot > 1 - 1e-6  # the spine's world orientation is kept
-
