@@ -29,8 +29,8 @@ GAUSS_CUTOFF = 8.0
 def context_frames(opt: Any, fps: float) -> int:
     """How many frames either side of a frame the steps before the solve look at (label
     smoothing, the blend at a label change, contact easing, the generated references'
-    smoothing and the perch's ramp, each Gaussian to its cut-off; the trunk room's hold and
-    ramp on top of those): a part of a clip retargeted with this many frames of context on
+    smoothing and the perch's ramp, each Gaussian to its cut-off; the trunk room's and the
+    hip room's hold and ramp on top of those): a part of a clip retargeted with this many frames of context on
     both sides gets the targets and references the whole clip gets. ``opt`` is a RetargetOptions."""
     sigma = max(opt.reference_smoothing, 0.5 * opt.transition)
     reach = opt.label_min_duration + opt.transition + opt.contact_ease + GAUSS_CUTOFF * sigma
@@ -38,6 +38,10 @@ def context_frames(opt: Any, fps: float) -> int:
         from manipret.retargeting.trunk import ROOM_HOLD
 
         reach += ROOM_HOLD * (1.0 + 0.5 * GAUSS_CUTOFF)
+    from manipret.retargeting.hip_room import TILT_RAMP
+
+    # Hip room: a frame's tilt is the largest within TILT_RAMP, then a Gaussian of half that.
+    reach += TILT_RAMP * (1.0 + 0.5 * GAUSS_CUTOFF)
     return int(np.ceil(reach * fps)) + 1
 
 
