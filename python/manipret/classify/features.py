@@ -10,7 +10,7 @@
    any other furniture but is not "the desk", so that a posture gives the same features over
    a four-legged desk and over a pedestal desk of the same top. (Off by default: the shipped
    classifier was trained on whole task parts, and a model trained with it has not yet
-   been as good on every protocol; see the README.)
+   been as good on every protocol; see docs/RESULTS.md.)
 2. **mean head distance** — the mean hit distance of those rays, m (``no_hit_distance``
    when none hits the desk);
 3. **projected area** — the area of the task surface covered by the vertical projection of the
