@@ -109,7 +109,7 @@ def test_the_hip_joints_turn_with_the_pelvis_without_kept_joints():
     axis = hr._axis(fwd)
     hips = [sk.role("left_thigh"), sk.role("right_thigh")]
     q = manipret.body.rotations.quat_from_axis_angle(axis[None], tilt)
-    expect = pos[0, 0] + hr._rotate(q, pos[0, hips] - pos[0, 0])
+    expect = pos[0, 0] + manipret.body.rotations.quat_rotate(q, pos[0, hips] - pos[0, 0])
     np.testing.assert_allclose(new_pos[0, hips], expect, atol=1e-5)
     assert np.abs(new_pos[0, hips, 1] - pos[0, hips, 1]).max() > 1e-3  # the hips moved
     np.testing.assert_allclose(new_pos[0, 0], pos[0, 0], atol=1e-9)  # the pelvis joint stays

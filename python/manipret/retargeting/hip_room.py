@@ -37,7 +37,12 @@ from numpy.typing import NDArray
 
 from manipret.body.capsules import CAPSULE_RADII
 from manipret.body.motion import Motion
-from manipret.body.rotations import quat_conjugate, quat_from_axis_angle, quat_multiply
+from manipret.body.rotations import (
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_multiply,
+    quat_rotate,
+)
 from manipret.body.skeleton import Skeleton
 from manipret.constants import DEFAULT_HEIGHT, UP
 from manipret.report.volume import trusted_signed_distance
@@ -45,9 +50,8 @@ from manipret.retargeting.contacts import SourceContacts
 from manipret.retargeting.legs import seat_parts
 from manipret.retargeting.options import RetargetOptions
 from manipret.retargeting.solve import kept_joints
-from manipret.retargeting.timing import smooth_rows
+from manipret.retargeting.timing import hold_largest, smooth_rows
 from manipret.scene.scene import Scene
-from manipret.scene.workplace import workplace_of
 
 __all__ = ["hip_room", "tilted", "source_dynamics", "MAX_TILT", "TILT_STEP", "TILT_RAMP"]
 
@@ -94,7 +98,7 @@ def hip_room(
     if seats is None or not legs or not seated.any() or not pelvis_is_root:
         return tilt
     width = max(1, int(round(transition * fps)))
-    near = _dilate(seated.astype(np.float64), width) > 0
+    near = hold_largest(seated.astype(np.float64), width) > 0
     axis = _axis(forward)
     scale = sk.stature / DEFAULT_HEIGHT
     clear = (CAPSULE_RADII["thigh"] + HIP_MARGIN) * scale
@@ -103,7 +107,7 @@ def hip_room(
     pos = _at_pelvis(sk.forward(ref_rot[idx], ref_root[idx]).astype(np.float64), pelvis[idx])
     tilt[idx] = _least_tilt(pos[:, 0], pos[:, legs], axis, seats, clear)
     width = max(1, int(round(TILT_RAMP * fps)))
-    tilt = -smooth_rows(_dilate(-tilt, width), np.arange(n), width / 2.0)[:, 0]
+    tilt = -smooth_rows(hold_largest(-tilt, width), np.arange(n), width / 2.0)[:, 0]
     _apply(sk, ref_rot, ref_root, tilt, axis, keep)
     return tilt
 
@@ -147,14 +151,14 @@ def _axis(forward: NDArray) -> NDArray:
     return axis / max(float(np.linalg.norm(axis)), 1e-9)
 
 
-def source_dynamics(sk: Skeleton, motion: Motion, tilt: NDArray, target: Scene,
+def source_dynamics(sk: Skeleton, motion: Motion, tilt: NDArray, forward: NDArray,
                     keep: tuple[str, ...]) -> tuple[NDArray, NDArray]:  # fmt: skip
     """The source motion whose frame-to-frame changes the whole-motion solve keeps:
     ``(rotations (F, J, 4), roots (F, 3))`` of ``motion`` with its pelvis segment tilted by
-    ``tilt (F,)`` radians as :func:`hip_room` tilts the reference (about the axis across
-    ``target``'s workplace; ``keep`` joints keep their local rotations)."""
-    fwd = workplace_of(target).forward
-    rot = tilted(sk, motion.rotations, motion.root_positions, tilt, fwd, keep)
+    ``tilt (F,)`` radians as :func:`hip_room` tilts the reference (about the axis across the
+    target workplace whose ``forward (3,)`` is given; ``keep`` joints keep their local
+    rotations)."""
+    rot = tilted(sk, motion.rotations, motion.root_positions, tilt, forward, keep)
     return rot, motion.root_positions
 
 
@@ -178,7 +182,7 @@ def _least_tilt(root: NDArray, hips: NDArray, axis: NDArray, seats: Scene, clear
     grid = -np.arange(0.0, MAX_TILT + 1e-9, TILT_STEP)
     q = quat_from_axis_angle(np.broadcast_to(axis, (len(grid), 3)), grid)  # (G, 4)
     v = hips - root[:, None]
-    turned = _rotate(q[:, None, None], v[None])  # (G, n, L, 3)
+    turned = quat_rotate(q[:, None, None], v[None])  # (G, n, L, 3)
     pts = root[None, :, None] + turned
     sd, _ = trusted_signed_distance(seats, pts.reshape(-1, 3))
     low = np.minimum(sd.reshape(len(grid), n, legs).min(axis=2), clear)  # (G, n)
@@ -188,18 +192,6 @@ def _least_tilt(root: NDArray, hips: NDArray, axis: NDArray, seats: Scene, clear
             continue
         out[f] = grid[int(np.argmax(low[:, f] >= low[:, f].max() - 1e-4))]
     return out
-
-
-def _rotate(q: NDArray, v: NDArray) -> NDArray:
-    """Vectors ``v (..., 3)`` turned by unit quaternions ``q (..., 4)`` xyzw (broadcast)."""
-    u, w = q[..., :3], q[..., 3:4]
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
-
-
-def _dilate(x: NDArray, width: int) -> NDArray:
-    """``x (n,)`` with each value replaced by the largest within ``width`` frames."""
-    return np.array([x[max(0, f - width) : f + width + 1].max() for f in range(len(x))])
 
 
 def _apply(sk: Skeleton, rot: NDArray, root: NDArray, tilt: NDArray, axis: NDArray,

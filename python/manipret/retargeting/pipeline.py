@@ -175,7 +175,8 @@ def retarget(
             r_rot[keep] = part.rotations[f, keep]
         hard = _hard_targets(sk, plan.frame_targets)
         memo: FrameMemo = {}  # leg room's solves share the unmoved frames' start poses
-        dyn = source_dynamics(sk, part, plan.tilt, target, names)  # the hip room's tilt
+        forward = workplace_of(target).forward
+        dyn = source_dynamics(sk, part, plan.tilt, forward, names)  # the hip room's tilt
 
         def solve(ft: list[FrameTargets], held: list, report=None) -> tuple[NDArray, NDArray]:
             return solve_motion(
@@ -187,7 +188,7 @@ def retarget(
         if opt.solver == "space-time" and opt.legroom_passes > 0:
             out_rot, out_root = make_legroom(
                 sk, plan.frame_targets, hard, solve, (out_rot, out_root), target,
-                workplace_of(target).forward, opt.legroom_passes, opt.motion.spacing,
+                forward, opt.legroom_passes, opt.motion.spacing,
                 plan.source_jump)  # fmt: skip
         out_rot[:, kept] = part.rotations[:, kept]
     else:
