@@ -20,7 +20,7 @@ the pedestal desk 21-24 cm, the piano bench 13-31 cm, the trestle table 21-35 cm
 5-31 cm; with the collision weight at 0, 0 cm; a case without contact (synth_typing) 0-1.6 cm.
 
 Measured in session 18 (helper escape18, 4 shifts): with the side of a two-sided face decided
-by the inside test (``rust/core/src/motion/collide.rs``, ``Solid``) the island counter 38-57 cm
+by the inside test (``rust/core/src/motion/collide.rs``, ``TriMesh::two_sided``) the island counter 38-57 cm
 (main 63-74); the demo (5-31 cm) and the piano bench (13-31 cm) unchanged, their first solves
 meet no twin face. ``--per-iteration`` on the island: main 0.036, 0.015, 39.9 mm after 1-3
 iterations (the jump: thigh, spine and upper-arm samples 1-8 mm from the counter's

@@ -318,7 +318,7 @@ def two_sided_faces(vertices: NDArray, faces: NDArray) -> NDArray[np.bool_]:
     (float32 bit for bit, −0.0 as 0.0, in any order) and a face normal pointing the other way
     — back-to-back faces, as real furniture meshes model a thin panel. Next to such a face
     the nearest face's side says nothing about inside (the core's collision term,
-    ``rust/core/src/motion/collide.rs`` ``two_sided_faces``, the metric's
+    ``TriMesh::two_sided`` in ``rust/core/src/scene/mesh.rs``, the metric's
     :func:`manipret.report.volume.trusted_signed_distance` and the twin use this rule).
     ``vertices (V, 3)`` m, ``faces (T, 3)`` int."""
     v = np.asarray(vertices, dtype=np.float32) + np.float32(0.0)

@@ -58,7 +58,7 @@ class Obstacles:
             for p in items:
                 self.parts.append((p.vertices, p.faces) if hasattr(p, "vertices") else p)
         self.closed = np.array([mesh_closed(v, f) for v, f in self.parts], bool)
-        # Back-to-back twin faces: the side there is the inside test's (the core's Solid).
+        # Back-to-back twin faces: the side there is the inside test's (the core's TriMesh::two_sided).
         self.two_sided = [two_sided_faces(v, f) for v, f in self.parts]
         self.floor = None if floor is None else setting(floor)
 

@@ -1,71 +1,9 @@
 //! The body volume against the scene: capsule samples along the bones, their signed distance
 //! to the furniture and to the floor plane, and the outward direction that pushes them free.
 
-use std::collections::HashMap;
-
 use glam::{DVec3, Vec3};
 
 use crate::scene::SceneGeometry;
-
-/// The furniture as the collision term sees it: its geometry, per part whether its mesh is
-/// closed, and per part and face whether the face is *two-sided*: another face of the part
-/// has the same three vertex positions and the opposite orientation (back-to-back faces, as
-/// many real furniture meshes model a thin panel). Near such a face the signed distance's
-/// sign is whichever of the twins the closest-point query meets first, a tie that rounding
-/// decides: a 36 µm move of a thigh sample 6.5 mm from the island counter's double-faced
-/// panel flipped it from inside to outside, its push from one side of the panel to the other,
-/// and the whole solve into another local minimum (63–74 cm apart after 20 iterations).
-pub(crate) struct Solid<'a> {
-    pub(crate) geo: &'a SceneGeometry,
-    pub(crate) closed: Vec<bool>,
-    pub(crate) two_sided: Vec<Vec<bool>>,
-}
-
-impl<'a> Solid<'a> {
-    pub(crate) fn new(geo: &'a SceneGeometry) -> Self {
-        let closed = geo.parts.iter().map(|p| p.mesh.closed).collect();
-        let two_sided = geo
-            .parts
-            .iter()
-            .map(|p| {
-                if p.mesh.closed {
-                    vec![false; p.mesh.faces.len()]
-                } else {
-                    two_sided_faces(&p.mesh.vertices, &p.mesh.faces, &p.mesh.face_normals)
-                }
-            })
-            .collect();
-        Solid {
-            geo,
-            closed,
-            two_sided,
-        }
-    }
-}
-
-/// Per face: whether another face has the same vertex positions (bit for bit, -0.0 as 0.0, in
-/// any order; `manipret.scene.mesh.two_sided_faces` is the NumPy rule)
-/// and a face normal pointing the other way.
-pub(crate) fn two_sided_faces(
-    vertices: &[Vec3],
-    faces: &[[u32; 3]],
-    normals: &[Vec3],
-) -> Vec<bool> {
-    let mut groups: HashMap<[[u32; 3]; 3], Vec<usize>> = HashMap::new();
-    for (i, f) in faces.iter().enumerate() {
-        // -0.0 as 0.0, as the mesh weld keys positions.
-        let mut key = f.map(|v| vertices[v as usize].to_array().map(|c| (c + 0.0).to_bits()));
-        key.sort_unstable();
-        groups.entry(key).or_default().push(i);
-    }
-    let mut out = vec![false; faces.len()];
-    for idx in groups.values().filter(|g| g.len() > 1) {
-        for &a in idx {
-            out[a] = idx.iter().any(|&b| normals[a].dot(normals[b]) < 0.0);
-        }
-    }
-    out
-}
 
 /// One capsule of the body volume: the bone `parent → child` and its radius (m). Against the
 /// floor plane the capsule counts with `floor_radius` (0 for leg bones: their axis must stay
@@ -197,18 +135,22 @@ pub(crate) fn inside_open_part(scene: &SceneGeometry, p: Vec3, part: i32) -> boo
 /// Signed distance (m, negative inside) of `p` to the nearest furniture surface within
 /// `reach`, and the unit direction in which it grows; `None` when nothing is that near.
 /// On an open part the sign is the metric's (behind the nearest face and inside by
-/// [`inside_open_part`]), and next to a two-sided face ([`Solid`]), where the face says
-/// nothing, by [`inside_open_part`] alone.
-pub(crate) fn surface_distance(solid: &Solid<'_>, p: DVec3, reach: f64) -> Option<(f64, DVec3)> {
+/// [`inside_open_part`]), and next to a two-sided face ([`TriMesh::two_sided`](crate::scene::TriMesh::two_sided)),
+/// where the face says nothing, by [`inside_open_part`] alone.
+pub(crate) fn surface_distance(
+    scene: &SceneGeometry,
+    p: DVec3,
+    reach: f64,
+) -> Option<(f64, DVec3)> {
     let pf = p.as_vec3();
-    let h = solid.geo.closest_within(pf, reach as f32);
+    let h = scene.closest_within(pf, reach as f32);
     if h.part < 0 {
         return None;
     }
     let mut d = h.signed_distance as f64;
-    let part = h.part as usize;
-    if !solid.closed[part] && (d < 0.0 || solid.two_sided[part][h.triangle as usize]) {
-        let inside = inside_open_part(solid.geo, pf, h.part);
+    let mesh = &scene.parts[h.part as usize].mesh;
+    if !mesh.closed && (d < 0.0 || mesh.two_sided[h.triangle as usize]) {
+        let inside = inside_open_part(scene, pf, h.part);
         d = if inside { -d.abs() } else { d.abs() };
     }
     let away = p - h.point.as_dvec3();
@@ -270,7 +212,7 @@ mod tests {
         assert!(votes >= 2, "parity alone would call it inside");
         assert!(s.closest_within(p, 0.1).signed_distance < 0.0);
         assert!(!inside_open_part(&s, p, 0));
-        let (d, dir) = surface_distance(&Solid::new(&s), p.as_dvec3(), 0.1).unwrap();
+        let (d, dir) = surface_distance(&s, p.as_dvec3(), 0.1).unwrap();
         assert!((d - 0.036).abs() < 1e-4, "{d}");
         assert!(dir.y > 0.99, "pushed up, away from the sheet: {dir}");
     }
@@ -298,8 +240,8 @@ mod tests {
         // island counter's double-faced panel was outside or inside by 36 um of its start).
         for twins_first in [false, true] {
             let (s, lo, hi) = doubled_box(twins_first);
-            let solid = Solid::new(&s);
-            assert!(!solid.closed[0] && solid.two_sided[0].iter().all(|&t| t));
+            let mesh = &s.parts[0].mesh;
+            assert!(!mesh.closed && mesh.two_sided.iter().all(|&t| t));
             let mid = (lo + hi) / 2.0;
             for axis in [0usize, 1, 2] {
                 for side in [-1.0f32, 1.0] {
@@ -314,7 +256,7 @@ mod tests {
                         p[others[1]] = lo[others[1]] + b * (hi[others[1]] - lo[others[1]]);
                         for (off, want) in [(-0.01f32, -0.01f64), (0.01, 0.01)] {
                             p[axis] = wall + side * off;
-                            let (d, _) = surface_distance(&solid, p.as_dvec3(), 0.1).unwrap();
+                            let (d, _) = surface_distance(&s, p.as_dvec3(), 0.1).unwrap();
                             assert!(
                                 (d - want).abs() < 1e-4,
                                 "twins first {twins_first}, axis {axis} side {side} at {p}: {d}"
@@ -343,7 +285,7 @@ mod tests {
         let hi = v.iter().fold(Vec3::NEG_INFINITY, |m, &p| m.max(p));
         let mid = (lo + hi) / 2.0;
         assert!(inside_open_part(&s, mid, 0));
-        let (d, _) = surface_distance(&Solid::new(&s), mid.as_dvec3(), 0.5).unwrap();
+        let (d, _) = surface_distance(&s, mid.as_dvec3(), 0.5).unwrap();
         assert!((d + 0.2).abs() < 1e-4, "{d}");
     }
 }

@@ -233,12 +233,11 @@ pub fn solve_motion(
     let n_frames = check(spec, skel, problem, opts)?;
     let m = Model::new(skel, &spec.fixed);
     let j = skel.len();
-    let solid = obstacles.furniture.map(collide::Solid::new);
     let samples = collide::samples(&spec.capsules, &m.offsets, opts.spacing as f64);
     let terms = Terms {
         m: &m,
         samples: &samples,
-        scene: solid.as_ref(),
+        scene: obstacles.furniture,
         floor: obstacles.floor.map(|f| f as f64),
         opts,
         lever: levers(&m),

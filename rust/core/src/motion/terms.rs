@@ -11,9 +11,10 @@ use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
 use super::banded::Band;
-use super::collide::{surface_distance, Sample, Solid};
+use super::collide::{surface_distance, Sample};
 use super::MotionOptions;
 use crate::ik::model::{Kind, Model, Pose};
+use crate::scene::SceneGeometry;
 
 /// A position target of one frame: joint, world position (m), weight (residual multiplier).
 pub(crate) type Target = (usize, DVec3, f64);
@@ -22,7 +23,7 @@ pub(crate) type Target = (usize, DVec3, f64);
 pub(crate) struct Terms<'a> {
     pub(crate) m: &'a Model,
     pub(crate) samples: &'a [Sample],
-    pub(crate) scene: Option<&'a Solid<'a>>,
+    pub(crate) scene: Option<&'a SceneGeometry>,
     pub(crate) floor: Option<f64>,
     pub(crate) opts: &'a MotionOptions,
     /// Per joint: the farthest its subtree reaches at rest (m, ≥ 5 cm).
@@ -160,9 +161,9 @@ impl Terms<'_> {
                         next += 1;
                     }
                 }
-            } else if let Some(solid) = self.scene {
+            } else if let Some(scene) = self.scene {
                 let reach = smp.radius + margin;
-                if let Some((d, dir)) = surface_distance(solid, p, reach) {
+                if let Some((d, dir)) = surface_distance(scene, p, reach) {
                     if d < reach {
                         hits[nh] = (reach - d, dir);
                         nh += 1;

@@ -297,12 +297,11 @@ fn gradient_matches_finite_differences() {
     }
     let m = Model::new(&c.sk, &c.spec.fixed);
     let samples = collide::samples(&c.spec.capsules, &m.offsets, 0.04);
-    let solid = collide::Solid::new(&scene);
     let opts = MotionOptions::default();
     let t = Terms {
         m: &m,
         samples: &samples,
-        scene: Some(&solid),
+        scene: Some(&scene),
         floor: None,
         opts: &opts,
         lever: levers(&m),

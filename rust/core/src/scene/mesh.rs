@@ -22,6 +22,15 @@ pub struct TriMesh {
     /// Every edge (vertices welded by exact position) has exactly two faces, with opposite
     /// orientation: the mesh bounds a volume and the sign of the distance is inside/outside.
     pub closed: bool,
+    /// Per face, of an open mesh: another face has the same three (welded) vertices and a
+    /// face normal pointing the other way — back-to-back faces, as many real furniture meshes
+    /// model a thin panel. Next to such a face the sign of the distance is whichever twin the
+    /// closest-point query meets first, a tie that rounding decides (a 36 µm move of a thigh
+    /// sample 6.5 mm from the island counter's double-faced panel flipped it from inside to
+    /// outside, and the whole-motion solve into another local minimum), so the collision term
+    /// asks the inside test there. All false for a closed mesh.
+    /// `manipret.scene.mesh.two_sided_faces` is the NumPy rule.
+    pub two_sided: Vec<bool>,
 }
 
 impl TriMesh {
@@ -93,6 +102,11 @@ impl TriMesh {
             }
         }
         let closed = esum.values().all(|&(_, count, bal)| count == 2 && bal == 0);
+        let two_sided = if closed {
+            vec![false; faces.len()]
+        } else {
+            two_sided_faces(&faces, &canon, &face_normals)
+        };
         let mut vertex_pn = Vec::with_capacity(faces.len());
         let mut edge_pn = Vec::with_capacity(faces.len());
         for tri in &faces {
@@ -110,6 +124,7 @@ impl TriMesh {
             vertex_pn,
             edge_pn,
             closed,
+            two_sided,
         })
     }
 
@@ -118,6 +133,25 @@ impl TriMesh {
     pub fn triangle(&self, f: usize) -> [Vec3; 3] {
         self.faces[f].map(|i| self.vertices[i as usize])
     }
+}
+
+/// Per face: whether another face has the same welded vertices (`canon`: every vertex's
+/// first vertex at its exact position, -0.0 as 0.0; in any order) and a face normal
+/// pointing the other way ([`TriMesh::two_sided`]).
+fn two_sided_faces(faces: &[[u32; 3]], canon: &[u32], normals: &[Vec3]) -> Vec<bool> {
+    let mut groups: HashMap<[u32; 3], Vec<usize>> = HashMap::new();
+    for (i, f) in faces.iter().enumerate() {
+        let mut key = f.map(|v| canon[v as usize]);
+        key.sort_unstable();
+        groups.entry(key).or_default().push(i);
+    }
+    let mut out = vec![false; faces.len()];
+    for idx in groups.values().filter(|g| g.len() > 1) {
+        for &a in idx {
+            out[a] = idx.iter().any(|&b| normals[a].dot(normals[b]) < 0.0);
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -174,5 +208,22 @@ pub(crate) mod tests {
         let (v, mut f) = cube();
         f.pop();
         assert!(!TriMesh::new("open", v, f).unwrap().closed);
+    }
+
+    #[test]
+    fn two_sided_faces_are_reversed_twins_of_welded_vertices() {
+        // Faces: 0 and its reversed twin 1 (one corner at -0.0: welded to 0.0), 2 and a
+        // duplicate of the same orientation 3, a single face 4.
+        let v = vec![
+            Vec3::ZERO,
+            Vec3::X,
+            Vec3::Y,
+            Vec3::Z,
+            Vec3::new(-0.0, 0.0, 0.0),
+        ];
+        let f = vec![[0, 1, 2], [4, 2, 1], [0, 1, 3], [1, 3, 0], [1, 2, 3]];
+        let m = TriMesh::new("panel", v, f).unwrap();
+        assert!(!m.closed);
+        assert_eq!(m.two_sided, vec![true, true, false, false, false]);
     }
 }
