@@ -172,10 +172,14 @@ def test_protocols_keep_groups_apart_and_report_baselines():
         kind=kind, label=label, participant=rng.integers(0, 12, n),
         workplace=rng.integers(0, N_PROCEDURAL + 2, n),
     )  # fmt: skip
-    x = rng.normal(size=(n, 3))
-    x[:, 0] += 3.0 * label  # one informative feature
+    x = rng.normal(size=(n, 9))  # the extended features' columns
+    x[:, 0] += 3.0 * label  # one informative feature, among the paper's three
     real = poses.workplace >= N_PROCEDURAL
-    res = {r.name: r for r in classifier_protocols(poses, x, real)}
+    results = classifier_protocols(poses, x, real)
+    res = {r.name: r for r in results if r.features == "extended"}
+    paper = {r.name: r for r in results if r.features == "paper"}
+    assert len(res) == len(paper) == len(results) // 2 and set(res) == set(paper)
+    assert all(r.errors["svm"] < 0.2 for r in paper.values())
     assert {"paper", "grouped", "grouped_cv", "heights", "furniture", "real"} <= set(res)
     assert {f"type:{k}" for k in kinds} <= set(res)
     for r in res.values():
@@ -304,8 +308,11 @@ def test_shipped_training_report_has_every_protocol_and_the_clip_split():
 
     rep = json.loads(data_path("models", "training_report.json").read_text())
     names = [p["name"] for p in rep["protocols"]]
-    assert names[:6] == ["paper", "grouped", "grouped_cv", "heights", "furniture", "real"]
-    assert names[6:] == [f"type:{k}" for k in INTERACTION_TYPES]
+    rows = ["paper", "grouped", "grouped_cv", "heights", "furniture", "real"]
+    rows += [f"type:{k}" for k in INTERACTION_TYPES]
+    # Every protocol on the extended features, then on the paper's three alone.
+    assert names == rows + rows
+    assert [p["features"] for p in rep["protocols"]] == ["extended"] * 18 + ["paper"] * 18
     cv = rep["protocols"][2]
     assert cv["n_test"] > rep["protocols"][1]["n_test"] and set(cv["errors"]) == {
         "svm",
@@ -333,7 +340,9 @@ def test_train_prints_the_grouped_cv_row_and_the_clip_split(capsys):
     _print_clip_split(rep["clip_errors"])
     out = capsys.readouterr().out.splitlines()
     cv = [ln for ln in out if ln.split()[:1] == ["grouped_cv"]]
-    assert len(cv) == 1 and f"{rep['protocols'][2]['errors']['svm']:.4f}" in cv[0]
+    assert [ln.split()[1] for ln in cv] == ["extended", "paper"]
+    assert f"{rep['protocols'][2]['errors']['svm']:.4f}" in cv[0]
+    assert f"{rep['protocols'][20]['errors']['svm']:.4f}" in cv[1]
     c = rep["clip_errors"]
     assert any(ln.strip().startswith(f"steady frames ({c['n_steady']})") for ln in out)
     assert sum(ln.split()[0] in c["per_type"] for ln in out if ln.strip()) == len(c["per_type"])

@@ -320,24 +320,26 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
             x, poses.label, poses.kind, poses.participant, poses.workplace, poses.clip, real,
             strict=True,
         ):  # fmt: skip
-            fh.write(
-                f"{row[0]:.6f},{row[1]:.6f},{row[2]:.6f},{int(lab)},{k},{p},{w},{c},{int(r)}\n"
-            )
+            cols = ",".join(f"{v:.6f}" for v in row)
+            fh.write(f"{cols},{int(lab)},{k},{p},{w},{c},{int(r)}\n")
     _print_dropped(poses.dropped, len(poses))
     print(f"wrote {len(poses)} labelled synthetic poses to {out}/poses.npz and {out}/features.csv")
     return 0
 
 
 def _print_protocols(protocols: list[dict]) -> None:
-    print("test error by protocol (hyperparameters chosen on the validation rows):")
     print(
-        f"  {'protocol':22s} {'train':>6s} {'val':>5s} {'test':>5s}   {'SVM':>6s} {'tree':>6s} {'k-NN':>6s}"
-        "   (SVM validation error)"
+        "test error by protocol (hyperparameters chosen on the validation rows; features: "
+        "extended = the paper's three and the hands', paper = the paper's three alone):"
+    )
+    print(
+        f"  {'protocol':22s} {'features':8s} {'train':>6s} {'val':>5s} {'test':>5s}   {'SVM':>6s} "
+        f"{'tree':>6s} {'k-NN':>6s}   (SVM validation error)"
     )
     for p in protocols:
         e = p["errors"]
         print(
-            f"  {p['name']:22s} {p['n_train']:6d} {p['n_validation']:5d} {p['n_test']:5d}   "
+            f"  {p['name']:22s} {p.get('features', 'paper'):8s} {p['n_train']:6d} {p['n_validation']:5d} {p['n_test']:5d}   "
             f"{e['svm']:6.4f} {e['tree']:6.4f} {e['knn']:6.4f}   "
             f"({p.get('validation_errors', {}).get('svm', float('nan')):.4f}) {p['description']}"
         )

@@ -54,7 +54,12 @@ from numpy.typing import NDArray
 from manipret.classify.captures import read_labels_csv
 from manipret.classify.classifier import ManipulationClassifier
 from manipret.classify.clips import clip_errors
-from manipret.classify.features import FeatureParams, manipulation_features
+from manipret.classify.features import (
+    FEATURE_NAMES,
+    PAPER_FEATURE_NAMES,
+    FeatureParams,
+    classifier_features,
+)
 from manipret.classify.protocols import (
     ProtocolResult,
     best_single_feature_error,
@@ -189,8 +194,9 @@ def _seat_height(wp: Workplace) -> float:
 
 
 def pose_dataset_features(poses: Poses, params: FeatureParams | None = None) -> NDArray[np.float32]:
-    """Features ``(n, 3)`` of every pose in its own workplace's scene."""
-    out = np.zeros((len(poses), 3), dtype=np.float32)
+    """Features ``(n, len(FEATURE_NAMES))`` of every pose in its own workplace's scene (the
+    paper's three are its first columns, :data:`PAPER_FEATURE_NAMES`)."""
+    out = np.zeros((len(poses), len(FEATURE_NAMES)), dtype=np.float32)
     for wi, wp in enumerate(poses.workplaces):
         for pi, sk in enumerate(poses.skeletons):
             m = (poses.workplace == wi) & (poses.participant == pi)
@@ -198,7 +204,7 @@ def pose_dataset_features(poses: Poses, params: FeatureParams | None = None) -> 
                 continue
             assert wp.scene is not None
             _, glob = sk.forward(poses.rotations[m], poses.root_positions[m], with_globals=True)
-            out[m] = manipulation_features(
+            out[m] = classifier_features(
                 poses.positions[m], wp.scene, skeleton=sk, rotations=glob, params=params
             )
     return out
@@ -251,7 +257,7 @@ def classifier_dataset(
     per_combination: int | None = None,
     jobs: int = 1,
 ) -> tuple[Poses, NDArray[np.float32], NDArray[np.bool_]]:
-    """The classifier's poses, their features ``(n, 3)`` and whether each was made at real
+    """The classifier's poses, their features ``(n, len(FEATURE_NAMES))`` and whether each was made at real
     furniture ``(n,)`` (see the module docstring); ``jobs`` processes solve the poses (the
     same poses at any count)."""
     people = participants(N_PARTICIPANTS, seed=seed, heights=PARTICIPANT_HEIGHTS)
@@ -269,7 +275,30 @@ def classifier_dataset(
 def classifier_protocols(
     poses: Poses, x: NDArray, real: NDArray, seed: int = 0, progress: Progress | None = None
 ) -> list[ProtocolResult]:
-    """Every protocol of the module docstring on one pose set."""
+    """Every protocol of the module docstring on one pose set, on the extended features
+    ``x (n, len(FEATURE_NAMES))`` (results named as the protocols, ``features`` "extended"),
+    then the same protocols on the paper's three alone (its first columns; ``features``
+    "paper"), so that what the hands' features add is read on every row."""
+    ext = _protocols_of(poses, x, real, seed, progress, 2)
+    paper = _protocols_of(
+        poses, x[:, : len(PAPER_FEATURE_NAMES)], real, seed, progress, 2, len(ext)
+    )
+    for r in paper:
+        r.features = "paper"
+    return ext + paper
+
+
+def _protocols_of(
+    poses: Poses,
+    x: NDArray,
+    real: NDArray,
+    seed: int,
+    progress: Progress | None,
+    runs: int = 1,
+    before: int = 0,
+) -> list[ProtocolResult]:
+    """The protocols of :func:`classifier_protocols` on one feature matrix; ``progress``
+    counts ``runs`` such calls, ``before`` results already done."""
     y, kind, pi, wi = poses.label, poses.kind, poses.participant, poses.workplace
     proc = ~real
     p_va, p_te = np.isin(pi, GROUP_PEOPLE["validation"]), np.isin(pi, GROUP_PEOPLE["test"])
@@ -309,13 +338,13 @@ def classifier_protocols(
     if real.any():
         specs.append(("real", "trained on procedural furniture, tested on real CC0 furniture",
                       proc & ~w_va, w_va, real))  # fmt: skip
-    steps = len(specs) + 1 + len(INTERACTION_TYPES)
+    steps = runs * (len(specs) + 1 + len(INTERACTION_TYPES))
     out: list[ProtocolResult] = []
 
     def done(res: ProtocolResult) -> None:
         out.append(res)
         if progress is not None:
-            progress("protocols", len(out), steps)
+            progress("protocols", before + len(out), steps)
 
     for name, desc, tr, va, te in specs:
         done(run_protocol(name, desc, x, y, kind, tr, va, te, seed=seed))
@@ -543,7 +572,7 @@ def train_on_captures(
                 raise InputError(f"{mp}: clips[{k}]: field {key!r} (a path) is required")
         motion = load_bvh(mp.parent / c["bvh"], scale=c.get("bvh_scale"))
         scene = Scene.from_file(mp.parent / c["scene"])
-        xs.append(manipulation_features(motion, scene))
+        xs.append(classifier_features(motion, scene))
         ys.append(read_labels_csv(mp.parent / c["labels"], len(motion)))
     x, y = np.concatenate(xs), np.concatenate(ys)
     clip = np.concatenate([np.full(len(v), k) for k, v in enumerate(ys)])

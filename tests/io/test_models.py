@@ -153,7 +153,7 @@ def test_classifier_round_trip(fitted_classifier, tmp_path):
     doc = json.loads((tmp_path / "clf.json").read_text())
     assert doc["format"] == "manipret-model" and doc["format_version"] == 1
     assert doc["kind"] == "manipulation-classifier" and doc["sklearn_version"]
-    assert doc["metadata"]["feature_names"] == list(ManipulationClassifier.feature_names)
+    assert doc["metadata"]["feature_names"] == list(clf.feature_names)
     assert set(doc["arrays"]) >= {"support_vectors", "dual_coef", "scaler_mean"}
     # No temporary files left behind.
     assert sorted(p.name for p in tmp_path.iterdir()) == ["clf.json", "clf.npz"]

@@ -1,4 +1,9 @@
-"""The manipulation classifier (DESIGN.md §3.3): an RBF C-SVM on the paper's three features.
+"""The manipulation classifier (DESIGN.md §3.3): an RBF C-SVM on the manipulation features.
+
+Its columns are one of :data:`~manipret.classify.features.FEATURE_SETS` (the shipped model:
+:data:`~manipret.classify.features.FEATURE_NAMES`, the paper's three and the hands'); a
+model records them, and a model file whose columns are no feature set, or whose arrays do
+not match them, is refused (:class:`~manipret.errors.ModelError`).
 
 Training uses scikit-learn — ``Pipeline(StandardScaler, SVC(kernel="rbf"))`` with C and gamma
 chosen by ``GridSearchCV`` over a 10-fold stratified, shuffled (seeded) split. Once fitted, the
@@ -18,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from manipret import kernels
 from manipret._core import CoreSvc
-from manipret.classify.features import FEATURE_NAMES
+from manipret.classify.features import FEATURE_NAMES, FEATURE_SETS
 from manipret.errors import InputError, ModelError
 from manipret.io.models import ModelFile, default_model_path, load_model, save_model
 
@@ -30,18 +35,32 @@ DEFAULT_C_GRID: tuple[float, ...] = (0.1, 1.0, 10.0, 100.0, 1000.0)
 DEFAULT_GAMMA_GRID: tuple[float, ...] = (0.01, 0.03, 0.1, 0.3, 1.0, 3.0, 10.0)
 
 
-def _features(X: ArrayLike, name: str = "X") -> NDArray[np.float64]:
+def _features(
+    X: ArrayLike, name: str = "X", names: tuple[str, ...] = FEATURE_NAMES
+) -> NDArray[np.float64]:
     x = np.asarray(X, dtype=np.float64)
-    if x.ndim != 2 or x.shape[1] != len(FEATURE_NAMES):
+    if x.ndim != 2 or x.shape[1] != len(names):
         raise InputError(
-            f"{name}: expected shape (n, {len(FEATURE_NAMES)}) with columns "
-            f"{', '.join(FEATURE_NAMES)}; got {x.shape}"
+            f"{name}: expected shape (n, {len(names)}) with columns "
+            f"{', '.join(names)}; got {x.shape}"
         )
     bad = ~np.isfinite(x)
     if bad.any():
         r, c = np.argwhere(bad)[0]
-        raise InputError(f"{name}: non-finite {FEATURE_NAMES[c]} in row {r}")
+        raise InputError(f"{name}: non-finite {names[c]} in row {r}")
     return np.ascontiguousarray(x)
+
+
+def _feature_set(names: Sequence[str], where: str) -> tuple[str, ...]:
+    """``names`` as a tuple when it is one of :data:`FEATURE_SETS`, else ModelError."""
+    t = tuple(names)
+    if t not in FEATURE_SETS.values():
+        known = "; ".join(f"{k}: {list(v)}" for k, v in FEATURE_SETS.items())
+        raise ModelError(
+            f"{where}: field 'metadata.feature_names' is {list(t)!r}, not a feature set this "
+            f"version computes ({known}); retrain the model with `manipret train`"
+        )
+    return t
 
 
 def _labels(y: ArrayLike, n: int) -> NDArray[np.bool_]:
@@ -55,10 +74,14 @@ def _labels(y: ArrayLike, n: int) -> NDArray[np.bool_]:
 
 
 class ManipulationClassifier:
-    """Is a pose a manipulating interaction? RBF C-SVM on ``FEATURE_NAMES``.
+    """Is a pose a manipulating interaction? RBF C-SVM on the columns ``feature_names``.
 
     Parameters
     ----------
+    feature_names : the columns of ``X``, one of
+        :data:`~manipret.classify.features.FEATURE_SETS`; by default the set with as many
+        columns as the ``X`` given to :meth:`fit`. Saved with the model, and what the
+        pipeline computes for it (:func:`~manipret.classify.features.classifier_features`).
     C_grid, gamma_grid : the values searched by cross-validation.
     n_splits : folds of the stratified cross-validation (the paper's 10).
     seed : seeds the fold shuffle, so the same data gives the same model.
@@ -74,11 +97,10 @@ class ManipulationClassifier:
     pipeline_ : the fitted scikit-learn pipeline (after ``fit`` only; None after ``load``).
     """
 
-    feature_names: tuple[str, ...] = FEATURE_NAMES
-
     def __init__(
         self,
         *,
+        feature_names: Sequence[str] | None = None,
         C_grid: Sequence[float] = DEFAULT_C_GRID,
         gamma_grid: Sequence[float] = DEFAULT_GAMMA_GRID,
         n_splits: int = 10,
@@ -89,6 +111,12 @@ class ManipulationClassifier:
             raise InputError("C_grid and gamma_grid must be non-empty lists of positive numbers")
         if n_splits < 2:
             raise InputError(f"n_splits: {n_splits} folds, need at least 2")
+        self.feature_names: tuple[str, ...] | None = None
+        if feature_names is not None:
+            try:
+                self.feature_names = _feature_set(feature_names, "ManipulationClassifier")
+            except ModelError as e:
+                raise InputError(str(e)) from None
         self.C_grid = tuple(float(c) for c in C_grid)
         self.gamma_grid = tuple(float(g) for g in gamma_grid)
         self.n_splits = int(n_splits)
@@ -112,7 +140,7 @@ class ManipulationClassifier:
         *,
         validation: tuple[ArrayLike, ArrayLike] | None = None,
     ) -> ManipulationClassifier:
-        """Fit on features ``X (n, 3)`` (any real dtype) and labels ``y (n,)`` bool or 0/1.
+        """Fit on features ``X (n, len(feature_names))`` (any real dtype) and labels ``y (n,)`` bool or 0/1.
 
         C and gamma are chosen on ``validation = (X_val, y_val)`` when given (the lowest
         validation error; the first in grid order on a tie), else by stratified k-fold CV on
@@ -127,7 +155,7 @@ class ManipulationClassifier:
         from sklearn.preprocessing import StandardScaler
         from sklearn.svm import SVC
 
-        x = _features(X)
+        x = _features(X, names=self._names_for(X))
         lab = _labels(y, len(x))
         smaller = int(min(lab.sum(), (~lab).sum()))
         if smaller < 2:
@@ -164,9 +192,9 @@ class ManipulationClassifier:
         from sklearn.preprocessing import StandardScaler
         from sklearn.svm import SVC
 
-        x = _features(X)
+        x = _features(X, names=self._names_for(X))
         lab = _labels(y, len(x))
-        xv = _features(validation[0], "X_val")
+        xv = _features(validation[0], "X_val", self._names_for(X))
         yv = _labels(validation[1], len(xv))
         if lab.all() or not lab.any():
             raise InputError("y: both classes are needed to fit")
@@ -186,6 +214,18 @@ class ManipulationClassifier:
         self.metadata_ = {"n_train": len(x), "n_validation": len(xv), "selection": "validation"}
         self._adopt(best)
         return self
+
+    def _names_for(self, X: ArrayLike) -> tuple[str, ...]:
+        """The columns of ``X`` to fit on: ``feature_names`` when given, else the feature set
+        with as many columns as ``X`` (set on the model)."""
+        if self.feature_names is None:
+            width = np.shape(X)[1] if np.ndim(X) == 2 else -1
+            match = [v for v in FEATURE_SETS.values() if len(v) == width]
+            if not match:
+                sets = " or ".join(f"(n, {len(v)}) ({k})" for k, v in FEATURE_SETS.items())
+                raise InputError(f"X: expected shape {sets} feature columns; got {np.shape(X)}")
+            self.feature_names = match[0]
+        return self.feature_names
 
     def _adopt(self, best: Any) -> None:
         """Copy a fitted scaler + SVC pipeline into the Rust core."""
@@ -216,10 +256,11 @@ class ManipulationClassifier:
             )
         except ModelError as e:
             raise ModelError(f"{where}: {e}") from None
-        if self._core.n_features != len(FEATURE_NAMES):
+        assert self.feature_names is not None
+        if self._core.n_features != len(self.feature_names):
             raise ModelError(
                 f"{where}: the model takes {self._core.n_features} features, expected "
-                f"{len(FEATURE_NAMES)}"
+                f"{len(self.feature_names)} ({', '.join(self.feature_names)})"
             )
         self._params = params
         self.n_support_ = self._core.n_support
@@ -238,15 +279,18 @@ class ManipulationClassifier:
     def decision_function(self, X: ArrayLike) -> NDArray[np.float64]:
         """Signed distance-like score ``(n,)`` float64; positive means manipulating."""
         core = kernels.core_of(self, self._require())
-        return core.decision_function(_features(X))
+        assert self.feature_names is not None
+        return core.decision_function(_features(X, names=self.feature_names))
 
     def predict(self, X: ArrayLike) -> NDArray[np.bool_]:
         """``(n,)`` bool: True for manipulating poses."""
         return self.decision_function(X) > 0.0
 
     def score(self, X: ArrayLike, y: ArrayLike) -> float:
-        """Accuracy on ``X (n, 3)``, ``y (n,)``."""
-        x = _features(X)
+        """Accuracy on ``X (n, len(feature_names))``, ``y (n,)``."""
+        self._require()
+        assert self.feature_names is not None
+        x = _features(X, names=self.feature_names)
         return float(np.mean(self.predict(x) == _labels(y, len(x))))
 
     # -- files ----------------------------------------------------------------------------
@@ -268,7 +312,7 @@ class ManipulationClassifier:
                 "seed": self.seed,
             },
             metadata={
-                "feature_names": list(FEATURE_NAMES),
+                "feature_names": list(self.feature_names or ()),
                 "cv_error": self.cv_error_,
                 **self.metadata_,
             },
@@ -284,9 +328,10 @@ class ManipulationClassifier:
     def _from_file(cls, mf: ModelFile) -> ManipulationClassifier:
         where = str(mf.path)
         names = mf.metadata.get("feature_names")
-        if names != list(FEATURE_NAMES):
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
             raise ModelError(f"{where}: field 'metadata.feature_names' is {names!r}")
-        d = len(FEATURE_NAMES)
+        feature_names = _feature_set(names, where)
+        d = len(feature_names)
         sv = mf.array("support_vectors", 2, shape=(None, d))
         p = {
             "scaler_mean": mf.array("scaler_mean", 1, shape=(d,)),
@@ -299,6 +344,7 @@ class ManipulationClassifier:
         hp = mf.hyperparameters
         try:
             obj = cls(
+                feature_names=feature_names,
                 C_grid=hp.get("C_grid", DEFAULT_C_GRID),
                 gamma_grid=hp.get("gamma_grid", DEFAULT_GAMMA_GRID),
                 n_splits=int(hp.get("n_splits", 10)),

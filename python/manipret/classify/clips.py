@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.classify.classifier import ManipulationClassifier
-from manipret.classify.features import manipulation_features
+from manipret.classify.features import FEATURE_NAMES, classifier_features
 from manipret.scene.workplace import Workplace
 
 __all__ = ["CLIP_FRAMES", "CLIP_FPS", "CLIP_SEGMENTS", "ClipErrors", "clip_kinds", "clip_errors"]
@@ -99,10 +99,11 @@ def clip_errors(
     min_frames = max(1, int(round(label_min_duration * CLIP_FPS)))
     # The draws first, in order (the same clips at any ``jobs``), then the clips built.
     items = []
+    names = getattr(clf, "feature_names", None) or FEATURE_NAMES
     for pi in range(len(people)):
         for wi in range(len(workplaces)):
             kinds = clip_kinds(rng)
-            items.append((pi, wi, kinds, int(rng.integers(2**31))))
+            items.append((pi, wi, kinds, int(rng.integers(2**31)), names))
     made = map_items(_clip_features, items, people, workplaces, jobs=jobs, progress=progress)
     kind_all, between, wrong_raw, wrong_smooth, all_right = [], [], [], [], 0
     for x, frame_kind, btw in made:
@@ -155,15 +156,17 @@ def _tally(
 
 
 def _clip_features(
-    people: Sequence[Any], workplaces: Sequence[Workplace], item: tuple[int, int, list[str], int]
+    people: Sequence[Any],
+    workplaces: Sequence[Workplace],
+    item: tuple[int, int, list[str], int, tuple[str, ...]],
 ) -> tuple[NDArray[np.float32], NDArray[np.str_], NDArray[np.bool_]]:
-    """One clip of :func:`clip_errors` built (person and workplace indices, types, seed):
-    its features ``(F, 3)`` in the workplace's scene, its per-frame types ``(F,)`` and which
+    """One clip of :func:`clip_errors` built (person and workplace indices, types, seed,
+    feature columns): its features ``(F, d)`` in the workplace's scene, its per-frame types ``(F,)`` and which
     frames are in between two types ``(F,)`` (:attr:`manipret.synth.clips.Clip.between`)."""
     from manipret.synth.clips import build_clip
 
-    pi, wi, kinds, clip_seed = item
+    pi, wi, kinds, clip_seed, names = item
     wp = workplaces[wi]
     clip = build_clip(kinds, wp, people[pi], frames=CLIP_FRAMES, fps=CLIP_FPS, seed=clip_seed)
     assert wp.scene is not None
-    return manipulation_features(clip.motion, wp.scene), clip.frame_kind, clip.between
+    return classifier_features(clip.motion, wp.scene, names=names), clip.frame_kind, clip.between

@@ -1,4 +1,10 @@
-"""The three manipulation features of the paper (§2.1), per pose.
+"""The manipulation features, per pose: the paper's three (§2.1) and the hands' (extended).
+
+The classifier's input is :data:`FEATURE_NAMES`: the paper's three
+(:data:`PAPER_FEATURE_NAMES`, :func:`manipulation_features`) and where the hands are and
+whether the eyes are on them (:data:`~manipret.classify.hands.HAND_FEATURE_NAMES`,
+:func:`~manipret.classify.hands.hand_features`); :func:`classifier_features` gives the
+columns of either set (:data:`FEATURE_SETS`). The paper's three:
 
 1. **visual-field ratio** — ``rays`` rays from the head centre, spread evenly (a sunflower
    pattern) over a cone of ``half_angle_deg`` around the gaze axis
@@ -43,12 +49,16 @@ from manipret.body.gaze import GAZE_LOCAL
 from manipret.body.motion import Motion
 from manipret.body.skeleton import Skeleton
 from manipret.checks import real_array
+from manipret.classify.hands import HAND_FEATURE_NAMES, hand_features
 from manipret.constants import DEFAULT_HEIGHT
 from manipret.errors import InputError
 from manipret.scene.scene import Part, Scene
 
 __all__ = [
     "FEATURE_NAMES",
+    "PAPER_FEATURE_NAMES",
+    "FEATURE_SETS",
+    "classifier_features",
     "FeatureParams",
     "manipulation_features",
     "view_cone",
@@ -66,13 +76,22 @@ __all__ = [
 SURFACE_TOLERANCE = 0.02
 SURFACE_MAX_ANGLE_DEG = 25.0
 
-#: The feature columns (the distance and the area scaled to a body of DEFAULT_HEIGHT; a model
-#: trained on unscaled features, named ``head_distance`` and ``projected_area``, is refused).
-FEATURE_NAMES: tuple[str, ...] = (
+#: The paper's three feature columns (the distance and the area scaled to a body of
+#: DEFAULT_HEIGHT; a model trained on unscaled features, named ``head_distance`` and
+#: ``projected_area``, is refused).
+PAPER_FEATURE_NAMES: tuple[str, ...] = (
     "visual_field_ratio",
     "head_distance_scaled",
     "projected_area_scaled",
 )
+#: The classifier's feature columns: the paper's three, then the hands'.
+FEATURE_NAMES: tuple[str, ...] = PAPER_FEATURE_NAMES + HAND_FEATURE_NAMES
+#: The feature sets a classifier may be trained on (``manipret train`` reports both on every
+#: protocol); a model of any other columns is refused.
+FEATURE_SETS: dict[str, tuple[str, ...]] = {
+    "paper": PAPER_FEATURE_NAMES,
+    "extended": FEATURE_NAMES,
+}
 
 
 @dataclass(frozen=True)
@@ -256,31 +275,11 @@ def manipulation_features(
     poses : a :class:`Motion`, or world joint positions ``(n, J, 3)`` with ``skeleton`` and the
     world rotations ``rotations (n, J, 4)`` (the head's orientation gives the gaze).
     backend : ``"core"`` (Rust) or ``"reference"`` (NumPy twin, slow; for tests).
-    Columns: :data:`FEATURE_NAMES` (scaled by ``skeleton.stature`` unless
+    Columns: :data:`PAPER_FEATURE_NAMES` (scaled by ``skeleton.stature`` unless
     ``params.body_scale`` is off: :func:`body_scaled`).
     """
     params = params or FeatureParams()
-    if isinstance(poses, Motion):
-        skeleton = poses.skeleton
-        positions, globals_ = skeleton.forward(
-            poses.rotations, poses.root_positions, with_globals=True
-        )
-    else:
-        if skeleton is None or rotations is None:
-            raise InputError(
-                "manipulation_features: positions need skeleton= and rotations= (world)"
-            )
-        positions = real_array(poses, "manipulation_features: positions")
-        globals_ = real_array(rotations, "manipulation_features: rotations")
-        if (
-            positions.ndim != 3
-            or positions.shape[1:] != (len(skeleton), 3)
-            or globals_.shape != positions.shape[:2] + (4,)
-        ):
-            raise InputError(
-                f"manipulation_features: positions {positions.shape} and rotations {globals_.shape}; "
-                f"expected (n, {len(skeleton)}, 3) and (n, {len(skeleton)}, 4)"
-            )
+    skeleton, positions, globals_ = _pose_arrays(poses, skeleton, rotations)
     if params.surface_only:
         seen, task = visual_scene(scene)
     else:
@@ -345,3 +344,63 @@ def scene_task_cells(scene: Scene, cell: float) -> tuple[NDArray[np.float32], fl
     """:func:`task_cells`, cached on the scene (:meth:`Scene.cached`: the same for every pose;
     computed again when the geometry changes)."""
     return scene.cached(("task_cells", float(cell)), lambda: task_cells(scene, cell))
+
+
+def _pose_arrays(
+    poses: Motion | NDArray, skeleton: Skeleton | None, rotations: NDArray | None
+) -> tuple[Skeleton, NDArray, NDArray]:
+    """The skeleton, world joint positions ``(n, J, 3)`` and world rotations ``(n, J, 4)``
+    of a :class:`Motion` or of positions given with ``skeleton`` and ``rotations``."""
+    if isinstance(poses, Motion):
+        skeleton = poses.skeleton
+        positions, globals_ = skeleton.forward(
+            poses.rotations, poses.root_positions, with_globals=True
+        )
+        return skeleton, positions, globals_
+    if skeleton is None or rotations is None:
+        raise InputError("manipulation_features: positions need skeleton= and rotations= (world)")
+    positions = real_array(poses, "manipulation_features: positions")
+    globals_ = real_array(rotations, "manipulation_features: rotations")
+    if (
+        positions.ndim != 3
+        or positions.shape[1:] != (len(skeleton), 3)
+        or globals_.shape != positions.shape[:2] + (4,)
+    ):
+        raise InputError(
+            f"manipulation_features: positions {positions.shape} and rotations {globals_.shape}; "
+            f"expected (n, {len(skeleton)}, 3) and (n, {len(skeleton)}, 4)"
+        )
+    return skeleton, positions, globals_
+
+
+def classifier_features(
+    poses: Motion | NDArray,
+    scene: Scene,
+    *,
+    skeleton: Skeleton | None = None,
+    rotations: NDArray | None = None,
+    params: FeatureParams | None = None,
+    names: tuple[str, ...] = FEATURE_NAMES,
+) -> NDArray[np.float32]:
+    """The columns ``names`` (one of :data:`FEATURE_SETS`) ``(n, len(names))`` float32 of each
+    pose in ``scene``: :func:`manipulation_features`, then for the extended set
+    :func:`~manipret.classify.hands.hand_features` (always body-scaled). Inputs as
+    :func:`manipulation_features`.
+
+    Raises
+    ------
+    InputError
+        ``names`` is not a feature set, or the inputs are malformed."""
+    names = tuple(names)
+    if names not in FEATURE_SETS.values():
+        known = "; ".join(f"{k}: {', '.join(v)}" for k, v in FEATURE_SETS.items())
+        raise InputError(
+            f"classifier_features: unknown feature columns {names}; known sets: {known}"
+        )
+    sk, positions, globals_ = _pose_arrays(poses, skeleton, rotations)
+    paper = manipulation_features(positions, scene, skeleton=sk, rotations=globals_, params=params)
+    if names == PAPER_FEATURE_NAMES:
+        return paper
+    heads, frames = head_frames(sk, positions, globals_)
+    hands = hand_features(sk, positions, heads, frames[:, :, 2], scene)
+    return np.concatenate([paper, hands], axis=1)

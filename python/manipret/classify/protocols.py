@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.classify.classifier import ManipulationClassifier
-from manipret.classify.features import FEATURE_NAMES
+from manipret.classify.features import FEATURE_SETS
 from manipret.errors import InputError
 
 if TYPE_CHECKING:
@@ -45,6 +45,7 @@ __all__ = [
     "FOLD_OFFSETS",
     "best_single_feature_error",
     "choose_cone",
+    "feature_set_of",
 ]
 
 MODELS = ("svm", "tree", "knn")
@@ -61,6 +62,15 @@ N_FOLDS = 6
 FOLD_OFFSETS = (0, 3)
 
 
+def feature_set_of(x: NDArray) -> tuple[str, ...]:
+    """The columns of features ``x (n, d)``: the feature set of
+    :data:`~manipret.classify.features.FEATURE_SETS` with ``d`` columns (their widths differ)."""
+    for names in FEATURE_SETS.values():
+        if x.shape[1] == len(names):
+            return names
+    raise InputError(f"features of {x.shape[1]} columns: no feature set has that many")
+
+
 @dataclass
 class ProtocolResult:
     """Test errors of the three models on one protocol.
@@ -69,7 +79,8 @@ class ProtocolResult:
     errors : model → test error; validation_errors : model → error on the validation rows
     (what chose the hyperparameters; absent with ``fixed`` ones); params : model → the
     chosen hyperparameters; per_type : interaction type → SVM test error on that type's
-    test rows.
+    test rows; features : the feature set the three models were given ("extended" or
+    "paper", :data:`~manipret.classify.features.FEATURE_SETS`).
     """
 
     name: str
@@ -81,6 +92,7 @@ class ProtocolResult:
     validation_errors: dict[str, float] = field(default_factory=dict)
     params: dict[str, dict[str, float]] = field(default_factory=dict)
     per_type: dict[str, float] = field(default_factory=dict)
+    features: str = "extended"
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -142,7 +154,8 @@ def run_protocol(
 ) -> ProtocolResult:
     """Fit the three models on ``x[train]`` (hyperparameters on ``validation``, or ``fixed``
     ``{"svm": {"C", "gamma"}, "tree": {"depth"}, "knn": {"k"}}``) and score them on
-    ``test``. x : (n, 3) features; y : (n,) bool; kind : (n,) type names; masks (n,) bool."""
+    ``test``. x : (n, d) features of a feature set (:func:`feature_set_of`); y : (n,) bool;
+    kind : (n,) type names; masks (n,) bool."""
     tr, va, te = (np.asarray(m, dtype=bool) for m in (train, validation, test))
     if (tr & te).any() or (tr & va).any():
         raise InputError(f"protocol {name}: training rows overlap validation or test rows")
@@ -151,12 +164,17 @@ def run_protocol(
     out = ProtocolResult(name, description, int(tr.sum()), int(va.sum()), int(te.sum()))
     if fixed is None and va.sum() == 0:
         raise InputError(f"protocol {name}: no validation rows to choose hyperparameters")
+    names = feature_set_of(x)
     if fixed is not None:
         p = fixed["svm"]
-        clf = ManipulationClassifier(C_grid=(p["C"],), gamma_grid=(p["gamma"],), seed=seed)
+        clf = ManipulationClassifier(
+            feature_names=names, C_grid=(p["C"],), gamma_grid=(p["gamma"],), seed=seed
+        )
         clf.fit(x[tr], y[tr], validation=(x[tr][:1], y[tr][:1]))
     else:
-        clf = ManipulationClassifier(C_grid=SVM_C_GRID, gamma_grid=SVM_GAMMA_GRID, seed=seed)
+        clf = ManipulationClassifier(
+            feature_names=names, C_grid=SVM_C_GRID, gamma_grid=SVM_GAMMA_GRID, seed=seed
+        )
         clf.fit(x[tr], y[tr], validation=(x[va], y[va]))
     assert clf.best_params_ is not None
     pred = clf.predict(x[te])
@@ -252,7 +270,7 @@ def best_single_feature_error(
     """Test error of the best threshold on each feature alone (fitted on the training set):
     how separable the data is without combining features."""
     out = {}
-    for k, name in enumerate(FEATURE_NAMES):
+    for k, name in enumerate(feature_set_of(x_train)):
         v = np.sort(np.unique(x_train[:, k]))
         cands = np.concatenate([[v[0] - 1], (v[:-1] + v[1:]) / 2, [v[-1] + 1]]) if v.size > 1 else v
         cands = cands[np.linspace(0, cands.size - 1, min(cands.size, 400)).astype(int)]

@@ -46,7 +46,7 @@ from manipret.body.points import foot_contacts
 from manipret.body.rotations import quat_from_axis_angle, quat_multiply, quat_slerp
 from manipret.body.skeleton import Skeleton
 from manipret.classify.classifier import ManipulationClassifier
-from manipret.classify.features import manipulation_features
+from manipret.classify.features import FEATURE_NAMES, classifier_features
 from manipret.constants import DEFAULT_HEIGHT, UP
 from manipret.errors import InputError
 from manipret.refpose.generator import ReferencePoseGenerator, hand_normal_angle
@@ -364,8 +364,10 @@ def _classify(
     opt: RetargetOptions,
     fps: float,
 ) -> tuple[NDArray[np.float32], NDArray[np.bool_], NDArray[np.bool_]]:
-    """Classifier scores (F,), raw labels (F,) and labels smoothed over time (F,)."""
-    feats = manipulation_features(src_pos, source, skeleton=sk, rotations=src_glob)
+    """Classifier scores (F,), raw labels (F,) and labels smoothed over time (F,); the
+    features are the columns the classifier was trained on (``clf.feature_names``)."""
+    names = clf.feature_names or FEATURE_NAMES
+    feats = classifier_features(src_pos, source, skeleton=sk, rotations=src_glob, names=names)
     scores = np.asarray(clf.decision_function(feats), dtype=np.float32)
     raw = scores > 0
     labels = smooth_labels(raw, max(1, int(round(opt.label_min_duration * fps))))
