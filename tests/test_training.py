@@ -3,6 +3,7 @@
 import manipret
 import numpy as np
 import pytest
+from manipret.classify.features import FEATURE_SETS, SHIPPED_FEATURES
 from manipret.cli import main
 from manipret.constants import SEATED_PELVIS_HEIGHT
 from manipret.refpose.generator import GENERATOR_INPUTS, GENERATOR_OUTPUTS, ReferencePoseGenerator
@@ -325,6 +326,13 @@ def test_shipped_training_report_has_every_protocol_and_the_clip_split():
     assert set(c["per_type"]) <= set(INTERACTION_TYPES) and len(c["per_type"]) >= 6
     clf = ManipulationClassifier.default()
     assert clf.best_params_ == {"C": rep["C"], "gamma": rep["gamma"]}
+    # The headline figures and the shipped model are the shipped set's (the paper's three),
+    # not the extended rows that come first in the report.
+    assert clf.feature_names == FEATURE_SETS[SHIPPED_FEATURES]
+    shipped = [p for p in rep["protocols"] if p["features"] == SHIPPED_FEATURES]
+    assert rep["test_error"] == shipped[0]["errors"]["svm"]
+    assert {"C": rep["C"], "gamma": rep["gamma"]} == shipped[1]["params"]["svm"]
+    assert rep["per_type_test_error"] == shipped[1]["per_type"]
 
 
 def test_train_prints_the_grouped_cv_row_and_the_clip_split(capsys):

@@ -328,9 +328,12 @@ def _cmd_dataset(args: argparse.Namespace) -> int:
 
 
 def _print_protocols(protocols: list[dict]) -> None:
+    from manipret.classify.features import SHIPPED_FEATURES
+
     print(
         "test error by protocol (hyperparameters chosen on the validation rows; features: "
-        "extended = the paper's three and the hands', paper = the paper's three alone):"
+        "extended = the paper's three and the hands', paper = the paper's three alone; "
+        f"the shipped model: {SHIPPED_FEATURES}):"
     )
     print(
         f"  {'protocol':22s} {'features':8s} {'train':>6s} {'val':>5s} {'test':>5s}   {'SVM':>6s} "

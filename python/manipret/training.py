@@ -56,7 +56,9 @@ from manipret.classify.classifier import ManipulationClassifier
 from manipret.classify.clips import clip_errors
 from manipret.classify.features import (
     FEATURE_NAMES,
+    FEATURE_SETS,
     PAPER_FEATURE_NAMES,
+    SHIPPED_FEATURES,
     FeatureParams,
     classifier_features,
 )
@@ -365,6 +367,12 @@ def _protocols_of(
     return out
 
 
+def shipped_columns() -> list[int]:
+    """Columns of :data:`FEATURE_NAMES` the shipped classifier is fitted on
+    (:data:`~manipret.classify.features.SHIPPED_FEATURES`)."""
+    return [FEATURE_NAMES.index(n) for n in FEATURE_SETS[SHIPPED_FEATURES]]
+
+
 def cone_validation_errors(
     poses: Poses,
     real: NDArray,
@@ -386,7 +394,8 @@ def cone_validation_errors(
         if default_x is not None and FeatureParams(half_angle_deg=angle) == FeatureParams():
             x = default_x
         else:
-            x = pose_dataset_features(poses, FeatureParams(half_angle_deg=angle))
+            cone = FeatureParams(half_angle_deg=angle)
+            x = pose_dataset_features(poses, cone)[:, shipped_columns()]
         clf = ManipulationClassifier(C_grid=SVM_C_GRID, gamma_grid=SVM_GAMMA_GRID, seed=seed)
         clf.fit(x[tr], y[tr], validation=(x[va], y[va]))
         out[float(angle)] = float(clf.validation_error_ or 0.0)
@@ -406,17 +415,18 @@ def train_classifier(
     classifier on all poses with the C and gamma the grouped protocol chose on its
     validation rows."""
     report = report or TrainingReport()
-    poses, x, real = classifier_dataset(seed, progress, jobs=jobs)
+    poses, x_all, real = classifier_dataset(seed, progress, jobs=jobs)
     y = poses.label
     report.n_poses, report.n_real_poses, report.dropped = len(poses), int(real.sum()), poses.dropped
+    x = x_all[:, shipped_columns()]
     cones = cone_validation_errors(poses, real, seed, default_x=x)
     report.cone_validation_error = {f"{k:g}": v for k, v in cones.items()}
     report.cone_default_deg = FeatureParams().half_angle_deg
     n_va = int(_mask(poses, GROUP_PEOPLE, GROUP_FURNITURE, real, "validation").sum())
     report.cone_chosen_deg = choose_cone(cones, n_va, report.cone_default_deg)
-    results = classifier_protocols(poses, x, real, seed, progress)
+    results = classifier_protocols(poses, x_all, real, seed, progress)
     report.protocols = [r.to_dict() for r in results]
-    paper, grouped = results[0], results[1]
+    paper, grouped = [r for r in results if r.features == SHIPPED_FEATURES][:2]
     report.n_train, report.n_validation, report.n_test = (
         paper.n_train, paper.n_validation, paper.n_test,
     )  # fmt: skip
@@ -572,7 +582,7 @@ def train_on_captures(
                 raise InputError(f"{mp}: clips[{k}]: field {key!r} (a path) is required")
         motion = load_bvh(mp.parent / c["bvh"], scale=c.get("bvh_scale"))
         scene = Scene.from_file(mp.parent / c["scene"])
-        xs.append(classifier_features(motion, scene))
+        xs.append(classifier_features(motion, scene, names=FEATURE_SETS[SHIPPED_FEATURES]))
         ys.append(read_labels_csv(mp.parent / c["labels"], len(motion)))
     x, y = np.concatenate(xs), np.concatenate(ys)
     clip = np.concatenate([np.full(len(v), k) for k, v in enumerate(ys)])

@@ -147,5 +147,8 @@ def test_a_model_with_other_feature_columns_is_refused(tmp_path, names, match):
     assert "m.json" in str(e.value)
 
 
-def test_the_shipped_classifier_reads_the_extended_features():
-    assert ManipulationClassifier.default().feature_names == FEATURE_NAMES
+def test_the_shipped_classifier_reads_the_shipped_feature_set():
+    """``manipret train`` fits the shipped model on SHIPPED_FEATURES (the paper's three)."""
+    from manipret.classify.features import FEATURE_SETS, SHIPPED_FEATURES
+
+    assert ManipulationClassifier.default().feature_names == FEATURE_SETS[SHIPPED_FEATURES]

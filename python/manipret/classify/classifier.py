@@ -1,7 +1,7 @@
 """The manipulation classifier (DESIGN.md §3.3): an RBF C-SVM on the manipulation features.
 
 Its columns are one of :data:`~manipret.classify.features.FEATURE_SETS` (the shipped model:
-:data:`~manipret.classify.features.FEATURE_NAMES`, the paper's three and the hands'); a
+:data:`~manipret.classify.features.SHIPPED_FEATURES`, the paper's three); a
 model records them, and a model file whose columns are no feature set, or whose arrays do
 not match them, is refused (:class:`~manipret.errors.ModelError`).
 

@@ -58,6 +58,7 @@ __all__ = [
     "FEATURE_NAMES",
     "PAPER_FEATURE_NAMES",
     "FEATURE_SETS",
+    "SHIPPED_FEATURES",
     "classifier_features",
     "FeatureParams",
     "manipulation_features",
@@ -92,6 +93,10 @@ FEATURE_SETS: dict[str, tuple[str, ...]] = {
     "paper": PAPER_FEATURE_NAMES,
     "extended": FEATURE_NAMES,
 }
+#: The set ``manipret train`` fits the shipped classifier on (the other is reported beside it
+#: on every protocol). The paper's three: on the eval, every extended model measured so far
+#: lost goals (docs/RESULTS.md, releases 18 and 19).
+SHIPPED_FEATURES = "paper"
 
 
 @dataclass(frozen=True)
