@@ -4,7 +4,7 @@
 bundled office scene to the bundled drafting scene. The stages are timed by wrapping the public
 functions :func:`manipret.retargeting.pipeline` calls (``time.perf_counter`` around each call):
 
-* features + classification — ``manipulation_features``, the classifier, label smoothing;
+* features + classification — ``classifier_features``, the classifier, label smoothing;
 * correspondence + descriptors — ``sample_points``, ``correspond``, descriptor encode/transfer;
 * generator — ``ReferencePoseGenerator.generate`` and the smoothing of its poses;
 * per-frame IK loop — first to last ``_solve_frame`` (IK, push-out, the per-frame targets);
@@ -133,7 +133,7 @@ def _instrumented(clf: Any, gen: Any) -> Iterator[_Stages]:
     st = _Stages()
     feat, corr, gen_s = STAGES[0], STAGES[1], STAGES[2]
     patches: list[tuple[Any, str, Any]] = [
-        (rt, "manipulation_features", st.wrap(feat, rt.manipulation_features)),
+        (rt, "classifier_features", st.wrap(feat, rt.classifier_features)),
         (rt, "smooth_labels", st.wrap(feat, rt.smooth_labels)),
         (clf, "decision_function", st.wrap(feat, clf.decision_function)),
         (rt, "sample_points", st.wrap(corr, rt.sample_points)),
