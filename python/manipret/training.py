@@ -195,10 +195,13 @@ def _seat_height(wp: Workplace) -> float:
     return 0.0 if wp.seat is None else float(wp.seat[1] - wp.floor)
 
 
-def pose_dataset_features(poses: Poses, params: FeatureParams | None = None) -> NDArray[np.float32]:
-    """Features ``(n, len(FEATURE_NAMES))`` of every pose in its own workplace's scene (the
-    paper's three are its first columns, :data:`PAPER_FEATURE_NAMES`)."""
-    out = np.zeros((len(poses), len(FEATURE_NAMES)), dtype=np.float32)
+def pose_dataset_features(
+    poses: Poses, params: FeatureParams | None = None, names: tuple[str, ...] = FEATURE_NAMES
+) -> NDArray[np.float32]:
+    """Features ``(n, len(names))`` (``names`` one of :data:`FEATURE_SETS`; by default the
+    extended set, whose first columns are the paper's three) of every pose in its own
+    workplace's scene."""
+    out = np.zeros((len(poses), len(names)), dtype=np.float32)
     for wi, wp in enumerate(poses.workplaces):
         for pi, sk in enumerate(poses.skeletons):
             m = (poses.workplace == wi) & (poses.participant == pi)
@@ -207,8 +210,9 @@ def pose_dataset_features(poses: Poses, params: FeatureParams | None = None) -> 
             assert wp.scene is not None
             _, glob = sk.forward(poses.rotations[m], poses.root_positions[m], with_globals=True)
             out[m] = classifier_features(
-                poses.positions[m], wp.scene, skeleton=sk, rotations=glob, params=params
-            )
+                poses.positions[m], wp.scene, skeleton=sk, rotations=glob, params=params,
+                names=names,
+            )  # fmt: skip
     return out
 
 
@@ -283,7 +287,7 @@ def classifier_protocols(
     "paper"), so that what the hands' features add is read on every row."""
     ext = _protocols_of(poses, x, real, seed, progress, 2)
     paper = _protocols_of(
-        poses, x[:, : len(PAPER_FEATURE_NAMES)], real, seed, progress, 2, len(ext)
+        poses, x[:, feature_columns(PAPER_FEATURE_NAMES)], real, seed, progress, 2, len(ext)
     )
     for r in paper:
         r.features = "paper"
@@ -367,10 +371,9 @@ def _protocols_of(
     return out
 
 
-def shipped_columns() -> list[int]:
-    """Columns of :data:`FEATURE_NAMES` the shipped classifier is fitted on
-    (:data:`~manipret.classify.features.SHIPPED_FEATURES`)."""
-    return [FEATURE_NAMES.index(n) for n in FEATURE_SETS[SHIPPED_FEATURES]]
+def feature_columns(names: tuple[str, ...]) -> list[int]:
+    """Columns of :data:`FEATURE_NAMES` (the extended features) that hold ``names``."""
+    return [FEATURE_NAMES.index(n) for n in names]
 
 
 def cone_validation_errors(
@@ -394,8 +397,9 @@ def cone_validation_errors(
         if default_x is not None and FeatureParams(half_angle_deg=angle) == FeatureParams():
             x = default_x
         else:
+            # The shipped columns only: the hands' features do not depend on the cone.
             cone = FeatureParams(half_angle_deg=angle)
-            x = pose_dataset_features(poses, cone)[:, shipped_columns()]
+            x = pose_dataset_features(poses, cone, FEATURE_SETS[SHIPPED_FEATURES])
         clf = ManipulationClassifier(C_grid=SVM_C_GRID, gamma_grid=SVM_GAMMA_GRID, seed=seed)
         clf.fit(x[tr], y[tr], validation=(x[va], y[va]))
         out[float(angle)] = float(clf.validation_error_ or 0.0)
@@ -418,7 +422,7 @@ def train_classifier(
     poses, x_all, real = classifier_dataset(seed, progress, jobs=jobs)
     y = poses.label
     report.n_poses, report.n_real_poses, report.dropped = len(poses), int(real.sum()), poses.dropped
-    x = x_all[:, shipped_columns()]
+    x = x_all[:, feature_columns(FEATURE_SETS[SHIPPED_FEATURES])]
     cones = cone_validation_errors(poses, real, seed, default_x=x)
     report.cone_validation_error = {f"{k:g}": v for k, v in cones.items()}
     report.cone_default_deg = FeatureParams().half_angle_deg
