@@ -23,7 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from manipret import kernels
 from manipret._core import CoreSvc
-from manipret.classify.features import FEATURE_NAMES, FEATURE_SETS
+from manipret.classify.features import FEATURE_NAMES, FEATURE_SETS, feature_set_of
 from manipret.errors import InputError, ModelError
 from manipret.io.models import ModelFile, default_model_path, load_model, save_model
 
@@ -219,12 +219,7 @@ class ManipulationClassifier:
         """The columns of ``X`` to fit on: ``feature_names`` when given, else the feature set
         with as many columns as ``X`` (set on the model)."""
         if self.feature_names is None:
-            width = np.shape(X)[1] if np.ndim(X) == 2 else -1
-            match = [v for v in FEATURE_SETS.values() if len(v) == width]
-            if not match:
-                sets = " or ".join(f"(n, {len(v)}) ({k})" for k, v in FEATURE_SETS.items())
-                raise InputError(f"X: expected shape {sets} feature columns; got {np.shape(X)}")
-            self.feature_names = match[0]
+            self.feature_names = feature_set_of(X)
         return self.feature_names
 
     def _adopt(self, best: Any) -> None:

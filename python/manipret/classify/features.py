@@ -41,7 +41,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from manipret import kernels
 from manipret.body.capsules import body_capsules
@@ -60,6 +60,7 @@ __all__ = [
     "FEATURE_SETS",
     "SHIPPED_FEATURES",
     "classifier_features",
+    "feature_set_of",
     "FeatureParams",
     "manipulation_features",
     "view_cone",
@@ -376,6 +377,17 @@ def _pose_arrays(
             f"expected (n, {len(skeleton)}, 3) and (n, {len(skeleton)}, 4)"
         )
     return skeleton, positions, globals_
+
+
+def feature_set_of(x: ArrayLike, name: str = "X") -> tuple[str, ...]:
+    """The set of :data:`FEATURE_SETS` with as many columns as the features ``x (n, d)``
+    (the sets' widths differ); InputError naming ``name`` when none has ``d``."""
+    width = np.shape(x)[1] if np.ndim(x) == 2 else -1
+    for names in FEATURE_SETS.values():
+        if len(names) == width:
+            return names
+    sets = " or ".join(f"(n, {len(v)}) ({k})" for k, v in FEATURE_SETS.items())
+    raise InputError(f"{name}: expected shape {sets} feature columns; got {np.shape(x)}")
 
 
 def classifier_features(

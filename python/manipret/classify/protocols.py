@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from manipret.classify.classifier import ManipulationClassifier
-from manipret.classify.features import FEATURE_SETS
+from manipret.classify.features import feature_set_of
 from manipret.errors import InputError
 
 if TYPE_CHECKING:
@@ -45,7 +45,6 @@ __all__ = [
     "FOLD_OFFSETS",
     "best_single_feature_error",
     "choose_cone",
-    "feature_set_of",
 ]
 
 MODELS = ("svm", "tree", "knn")
@@ -60,15 +59,6 @@ SVM_GAMMA_GRID: tuple[float, ...] = (0.03, 0.1, 0.3, 1.0, 3.0)
 #: third of the procedural poses are test rows (all 36 cells took 2 minutes more).
 N_FOLDS = 6
 FOLD_OFFSETS = (0, 3)
-
-
-def feature_set_of(x: NDArray) -> tuple[str, ...]:
-    """The columns of features ``x (n, d)``: the feature set of
-    :data:`~manipret.classify.features.FEATURE_SETS` with ``d`` columns (their widths differ)."""
-    for names in FEATURE_SETS.values():
-        if x.shape[1] == len(names):
-            return names
-    raise InputError(f"features of {x.shape[1]} columns: no feature set has that many")
 
 
 @dataclass
